@@ -1,0 +1,122 @@
+// The parameters of a scene, in the paper's symbols. Filled from TOML (scene.hpp)
+// by the executable and, through the same parser, by Python; checked once.
+#pragma once
+
+#include "lattice.hpp"
+
+#include <cstdint>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace grainca {
+
+// A number as an error message shows it.
+inline std::string show_number(double x) {
+    std::ostringstream os;
+    os.precision(6);
+    os << x;
+    return os.str();
+}
+
+// Bad input: a message that names the parameter and, where one exists, its bound.
+struct SceneError : std::invalid_argument {
+    using std::invalid_argument::invalid_argument;
+};
+
+// A per-step probability above 1 (literal conversion), or a calibrated
+// segregation rate that no probability can represent.
+struct ProbabilityError : SceneError {
+    using SceneError::SceneError;
+};
+
+enum class Conversion { calibrated, literal };
+enum class SegregationMean { row, x_neighbours, z_neighbours };
+enum class ShearProfile { simple, inclined, custom };
+enum class InitialKind { powerlaw, bidisperse, layered, array };
+enum class Order { random, sorted };
+
+struct LatticeParams {
+    Index nz = 100;
+    Index nx = 1000;
+    std::uint64_t seed = 1;
+};
+
+struct TimeParams {
+    double dt = 0.01;
+    std::optional<double> end;  // required unless the scene has [cycles]
+};
+
+struct ShearParams {
+    ShearProfile profile = ShearProfile::simple;
+    std::vector<double> values;  // custom profile, N_z values
+};
+
+struct InitialParams {
+    InitialKind kind = InitialKind::powerlaw;
+    double alpha = -2.0;
+    Order order = Order::random;
+    double small = 0.5;
+    double large = 1.0;
+    double fraction_small = 0.5;
+};
+
+struct ComminutionParams {
+    double k_b = 1.0;
+    double beta = 0.2;
+    Index neighbourhood = 1;
+};
+
+struct SegregationParams {
+    double k_s = 1.0;
+    SegregationMean mean = SegregationMean::row;
+};
+
+struct MixingParams {
+    double D = 0.01;
+};
+
+struct CyclesParams {
+    std::int64_t count = 500;
+};
+
+struct OutputParams {
+    std::optional<double> every;
+    std::optional<double> checkpoint_every;
+    std::vector<double> snapshots;
+};
+
+struct Scene {
+    std::string description;
+    LatticeParams lattice;
+    TimeParams time;
+    ShearParams shear;
+    InitialParams initial;
+    std::optional<ComminutionParams> comminution;  // absent: the rule is off
+    std::optional<SegregationParams> segregation;
+    std::optional<MixingParams> mixing;
+    Conversion conversion = Conversion::calibrated;
+    std::optional<CyclesParams> cycles;
+    OutputParams output;
+
+    double dz() const { return 1.0 / static_cast<double>(lattice.nz); }
+    // A rule that is present but whose coefficient is zero is as good as absent.
+    bool comminution_on() const { return comminution && comminution->k_b > 0; }
+    bool segregation_on() const { return segregation && segregation->k_s > 0 && lattice.nz > 1; }
+    bool mixing_on() const { return mixing && mixing->D > 0 && lattice.nz > 1; }
+};
+
+// gdot_i for every row.
+inline std::vector<double> shear_rate(const Scene& sc) {
+    const Index nz = sc.lattice.nz;
+    std::vector<double> g(static_cast<std::size_t>(nz), 1.0);
+    if (sc.shear.profile == ShearProfile::inclined)
+        for (Index i = 0; i < nz; ++i) g[i] = std::sqrt(1.0 - row_centre(i, nz));
+    else if (sc.shear.profile == ShearProfile::custom)
+        g = sc.shear.values;
+    return g;
+}
+
+}  // namespace grainca

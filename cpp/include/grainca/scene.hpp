@@ -1,0 +1,378 @@
+// Scene schema v1: TOML text <-> Scene, with every check a scene needs before a
+// lattice exists. The executable and the Python module both come through here,
+// so there is one set of rules for what is valid. Errors name the key
+// ("comminution.beta") and, where one exists, the admissible bound.
+#pragma once
+
+#include "params.hpp"
+
+#include <toml.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <iomanip>
+#include <map>
+#include <set>
+#include <sstream>
+#include <string>
+
+namespace grainca {
+
+// std::map keeps keys sorted, so errors and the canonical text are deterministic.
+using TomlValue = toml::basic_value<toml::discard_comments, std::map, std::vector>;
+using TomlTable = TomlValue::table_type;
+
+constexpr std::int64_t scene_schema_version = 1;
+
+namespace detail {
+
+inline std::string type_name(const TomlValue& v) {
+    switch (v.type()) {
+        case toml::value_t::boolean: return "a boolean";
+        case toml::value_t::integer: return "an integer";
+        case toml::value_t::floating: return "a float";
+        case toml::value_t::string: return "a string";
+        case toml::value_t::array: return "an array";
+        case toml::value_t::table: return "a table";
+        default: return "a date or time";
+    }
+}
+
+inline std::string show(double x) { return show_number(x); }
+
+// Reads one table; remembers which keys were read so that the rest are errors.
+class Reader {
+  public:
+    Reader(const TomlTable& t, std::string name) : t_(t), name_(std::move(name)) {}
+
+    std::string key(const std::string& k) const { return name_ + "." + k; }
+    bool has(const std::string& k) const { return t_.count(k) != 0; }
+
+    const TomlValue* get(const std::string& k) {
+        used_.insert(k);
+        auto it = t_.find(k);
+        return it == t_.end() ? nullptr : &it->second;
+    }
+
+    double number(const std::string& k, double dflt) {
+        const TomlValue* v = get(k);
+        if (!v) return dflt;
+        double x;
+        if (v->is_floating()) x = v->as_floating();
+        else if (v->is_integer()) x = static_cast<double>(v->as_integer());
+        else throw SceneError(key(k) + " must be a number, not " + type_name(*v));
+        if (!std::isfinite(x)) throw SceneError(key(k) + " must be finite (got " + show(x) + ")");
+        return x;
+    }
+    double number_at_least(const std::string& k, double dflt, double lo, bool strict) {
+        const double x = number(k, dflt);
+        if (strict ? !(x > lo) : !(x >= lo))
+            throw SceneError(key(k) + " must be " + (strict ? "> " : ">= ") + show(lo) +
+                             " (got " + show(x) + ")");
+        return x;
+    }
+    std::int64_t integer(const std::string& k, std::int64_t dflt, std::int64_t lo, std::int64_t hi) {
+        const TomlValue* v = get(k);
+        if (!v) return dflt;
+        if (!v->is_integer()) throw SceneError(key(k) + " must be an integer, not " + type_name(*v));
+        const std::int64_t x = v->as_integer();
+        if (x < lo || x > hi)
+            throw SceneError(key(k) + " must be in " + std::to_string(lo) + ".." + std::to_string(hi) +
+                             " (got " + std::to_string(x) + ")");
+        return x;
+    }
+    std::string choice(const std::string& k, const std::string& dflt, const std::set<std::string>& allowed) {
+        const TomlValue* v = get(k);
+        if (!v) return dflt;
+        if (!v->is_string()) throw SceneError(key(k) + " must be a string, not " + type_name(*v));
+        const std::string s = v->as_string().str;
+        if (!allowed.count(s)) {
+            std::string list;
+            for (const auto& a : allowed) list += (list.empty() ? "\"" : ", \"") + a + "\"";
+            throw SceneError(key(k) + " must be one of " + list + " (got \"" + s + "\")");
+        }
+        return s;
+    }
+    std::vector<double> numbers(const std::string& k) {
+        const TomlValue* v = get(k);
+        std::vector<double> out;
+        if (!v) return out;
+        if (!v->is_array()) throw SceneError(key(k) + " must be an array of numbers, not " + type_name(*v));
+        for (const auto& e : v->as_array()) {
+            double x;
+            if (e.is_floating()) x = e.as_floating();
+            else if (e.is_integer()) x = static_cast<double>(e.as_integer());
+            else throw SceneError(key(k) + " must hold numbers, not " + type_name(e));
+            if (!std::isfinite(x)) throw SceneError(key(k) + " must hold finite numbers (got " + show(x) + ")");
+            out.push_back(x);
+        }
+        return out;
+    }
+    // Keys this table does not know.
+    void finish() const {
+        for (const auto& kv : t_)
+            if (!used_.count(kv.first)) throw SceneError("unknown key " + key(kv.first));
+    }
+
+  private:
+    const TomlTable& t_;
+    std::string name_;
+    std::set<std::string> used_;
+};
+
+inline const TomlTable* table(const TomlTable& root, const std::string& name, bool required) {
+    auto it = root.find(name);
+    if (it == root.end()) {
+        if (required) throw SceneError("missing table [" + name + "]");
+        return nullptr;
+    }
+    if (!it->second.is_table()) throw SceneError(name + " must be a table, not " + type_name(it->second));
+    return &it->second.as_table();
+}
+
+}  // namespace detail
+
+// The largest dt at which the literal conversion keeps a probability p = rate * dt <= 1.
+inline void check_literal(const std::string& rule, const std::string& formula, double c, double dt) {
+    if (c > 1.0)
+        throw ProbabilityError(rule + ": with rates.conversion = \"literal\", p = " + formula + " = " +
+                               detail::show(c) + " > 1; the largest admissible time.dt is " +
+                               detail::show(dt / c));
+}
+
+inline Scene parse_scene(const TomlValue& root_value) {
+    using namespace detail;
+    if (!root_value.is_table()) throw SceneError("a scene must be a table");
+    const TomlTable& root = root_value.as_table();
+    static const std::set<std::string> tables = {"lattice", "time", "shear", "initial", "comminution",
+                                                 "segregation", "mixing", "rates", "cycles", "output"};
+    Scene sc;
+    for (const auto& kv : root) {
+        if (kv.first == "schema") {
+            if (!kv.second.is_integer() || kv.second.as_integer() != scene_schema_version)
+                throw SceneError("schema must be the integer " + std::to_string(scene_schema_version));
+        } else if (kv.first == "description") {
+            if (!kv.second.is_string()) throw SceneError("description must be a string, not " + type_name(kv.second));
+            sc.description = kv.second.as_string().str;
+        } else if (!tables.count(kv.first)) {
+            throw SceneError("unknown table [" + kv.first + "]");
+        }
+    }
+
+    {
+        Reader r(*table(root, "lattice", true), "lattice");
+        sc.lattice.nz = r.integer("nz", 100, 1, std::int64_t(1) << 31);
+        sc.lattice.nx = r.integer("nx", 1000, 1, std::int64_t(1) << 33);
+        sc.lattice.seed = static_cast<std::uint64_t>(r.integer("seed", 1, 0, INT64_MAX));
+        r.finish();
+        if (static_cast<double>(sc.lattice.nz) * static_cast<double>(sc.lattice.nx) > 0x1p36)
+            throw SceneError("lattice.nz * lattice.nx must be at most 2^36 cells");
+    }
+    const bool has_cycles = root.count("cycles") != 0;
+    {
+        Reader r(*table(root, "time", true), "time");
+        sc.time.dt = r.number_at_least("dt", 0.01, 0.0, true);
+        if (r.has("end")) sc.time.end = r.number_at_least("end", 0.0, 0.0, true);
+        else r.get("end");
+        r.finish();
+        if (!sc.time.end && !has_cycles) throw SceneError("time.end is required (unless the scene has [cycles])");
+        if (sc.time.end && *sc.time.end / sc.time.dt > 0x1p52)
+            throw SceneError("time.end / time.dt must be at most 2^52 steps");
+    }
+    if (const TomlTable* t = table(root, "shear", false)) {
+        Reader r(*t, "shear");
+        const TomlValue* p = r.get("profile");
+        if (p && p->is_array()) {
+            sc.shear.profile = ShearProfile::custom;
+            sc.shear.values = r.numbers("profile");
+            if (static_cast<Index>(sc.shear.values.size()) != sc.lattice.nz)
+                throw SceneError("shear.profile must hold lattice.nz = " + std::to_string(sc.lattice.nz) +
+                                 " values (got " + std::to_string(sc.shear.values.size()) + ")");
+        } else {
+            const std::string s = r.choice("profile", "simple", {"simple", "inclined"});
+            sc.shear.profile = s == "inclined" ? ShearProfile::inclined : ShearProfile::simple;
+        }
+        r.finish();
+    }
+    {
+        Reader r(*table(root, "initial", true), "initial");
+        const std::string kind = r.choice("kind", "powerlaw", {"powerlaw", "bidisperse", "layered", "array"});
+        if (kind == "powerlaw") {
+            sc.initial.kind = InitialKind::powerlaw;
+            sc.initial.alpha = r.number("alpha", -2.0);
+            if (!(sc.initial.alpha < 3.0))
+                throw SceneError("initial.alpha must be < 3 (got " + show(sc.initial.alpha) + ")");
+            sc.initial.order = r.choice("order", "random", {"random", "sorted"}) == "sorted" ? Order::sorted : Order::random;
+        } else if (kind == "bidisperse" || kind == "layered") {
+            sc.initial.kind = kind == "layered" ? InitialKind::layered : InitialKind::bidisperse;
+            sc.initial.small = r.number_at_least("small", 0.5, 0.0, true);
+            sc.initial.large = r.number_at_least("large", 1.0, 0.0, true);
+            sc.initial.fraction_small = r.number_at_least("fraction_small", 0.5, 0.0, false);
+            if (sc.initial.fraction_small > 1.0)
+                throw SceneError("initial.fraction_small must be <= 1 (got " + show(sc.initial.fraction_small) + ")");
+        } else {
+            sc.initial.kind = InitialKind::array;
+        }
+        r.finish();
+    }
+    if (const TomlTable* t = table(root, "comminution", false)) {
+        Reader r(*t, "comminution");
+        ComminutionParams c;
+        c.k_b = r.number_at_least("k_b", 1.0, 0.0, false);
+        c.beta = r.number_at_least("beta", 0.2, 0.0, false);
+        c.neighbourhood = r.integer("neighbourhood", 1, 1, 1 << 20);
+        r.finish();
+        if (sc.lattice.nx < 2 * c.neighbourhood + 1)
+            throw SceneError("comminution.neighbourhood = " + std::to_string(c.neighbourhood) +
+                             " needs lattice.nx >= " + std::to_string(2 * c.neighbourhood + 1) + " (got " +
+                             std::to_string(sc.lattice.nx) + ")");
+        sc.comminution = c;
+    }
+    if (const TomlTable* t = table(root, "segregation", false)) {
+        Reader r(*t, "segregation");
+        SegregationParams s;
+        s.k_s = r.number_at_least("k_s", 1.0, 0.0, false);
+        const std::string m = r.choice("mean", "row", {"row", "x-neighbours", "z-neighbours"});
+        s.mean = m == "row" ? SegregationMean::row
+                            : m == "x-neighbours" ? SegregationMean::x_neighbours : SegregationMean::z_neighbours;
+        r.finish();
+        sc.segregation = s;
+    }
+    if (const TomlTable* t = table(root, "mixing", false)) {
+        Reader r(*t, "mixing");
+        MixingParams m;
+        m.D = r.number_at_least("D", 0.01, 0.0, false);
+        r.finish();
+        sc.mixing = m;
+    }
+    if (const TomlTable* t = table(root, "rates", false)) {
+        Reader r(*t, "rates");
+        sc.conversion = r.choice("conversion", "calibrated", {"calibrated", "literal"}) == "literal"
+                            ? Conversion::literal : Conversion::calibrated;
+        r.finish();
+    }
+    if (const TomlTable* t = table(root, "cycles", false)) {
+        Reader r(*t, "cycles");
+        CyclesParams c;
+        c.count = r.integer("count", 500, 1, std::int64_t(1) << 32);
+        r.finish();
+        if (!sc.comminution) throw SceneError("[cycles] needs a [comminution] table: cycles of crushing crush");
+        if (sc.segregation || sc.mixing)
+            throw SceneError("[cycles] is for closed systems: remove [segregation] and [mixing]");
+        sc.cycles = c;
+    }
+    if (const TomlTable* t = table(root, "output", false)) {
+        Reader r(*t, "output");
+        if (r.has("every")) sc.output.every = r.number_at_least("every", 0.0, 0.0, true);
+        else r.get("every");
+        if (r.has("checkpoint_every")) sc.output.checkpoint_every = r.number_at_least("checkpoint_every", 0.0, 0.0, true);
+        else r.get("checkpoint_every");
+        sc.output.snapshots = r.numbers("snapshots");
+        for (double x : sc.output.snapshots)
+            if (x < 0) throw SceneError("output.snapshots must hold times >= 0 (got " + show(x) + ")");
+        r.finish();
+    }
+
+    // Probabilities that do not depend on the lattice. Segregation's depend on
+    // the sizes, so the simulation checks them against its lattice.
+    const std::vector<double> g = shear_rate(sc);
+    double gmax = 0;
+    for (double x : g) gmax = std::max(gmax, std::abs(x));
+    if (sc.conversion == Conversion::literal) {
+        if (sc.comminution_on())
+            check_literal("comminution", "k_b*|gdot|*dt", sc.comminution->k_b * gmax * sc.time.dt, sc.time.dt);
+        if (sc.mixing_on()) {
+            const double dz = sc.dz();
+            check_literal("mixing", "D*dt/dz^2", sc.mixing->D * sc.time.dt / (dz * dz), sc.time.dt);
+        }
+    }
+    return sc;
+}
+
+inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
+    std::istringstream is(text);
+    TomlValue v;
+    try {
+        v = toml::parse<toml::discard_comments, std::map, std::vector>(is, name);
+    } catch (const std::exception& e) {
+        // toml11's messages span several lines with a picture of the source; keep the first.
+        std::string msg = e.what();
+        const auto nl = msg.find('\n');
+        if (nl != std::string::npos) {
+            std::string rest = msg.substr(nl + 1);
+            msg = msg.substr(0, nl);
+            const auto at = rest.find("--> ");
+            if (at != std::string::npos) msg += " (" + rest.substr(at + 4, rest.find('\n', at) - at - 4) + ")";
+        }
+        if (msg.rfind("[error] ", 0) == 0) msg = msg.substr(8);
+        throw SceneError(name + ": not valid TOML: " + msg);
+    }
+    return parse_scene(v);
+}
+
+inline std::string read_text_file(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) throw SceneError("cannot read scene file " + path);
+    std::ostringstream os;
+    os << f.rdbuf();
+    return os.str();
+}
+
+inline Scene load_scene(const std::string& path) { return parse_scene_text(read_text_file(path), path); }
+
+// The canonical form of a scene: every default filled in, keys sorted.
+inline TomlValue to_toml(const Scene& sc) {
+    TomlTable root;
+    root["schema"] = scene_schema_version;
+    if (!sc.description.empty()) root["description"] = sc.description;
+    root["lattice"] = TomlTable{{"nz", sc.lattice.nz}, {"nx", sc.lattice.nx},
+                                {"seed", static_cast<std::int64_t>(sc.lattice.seed)}};
+    TomlTable time{{"dt", sc.time.dt}};
+    if (sc.time.end) time["end"] = *sc.time.end;
+    root["time"] = time;
+    if (sc.shear.profile == ShearProfile::custom) {
+        TomlValue::array_type a(sc.shear.values.begin(), sc.shear.values.end());
+        root["shear"] = TomlTable{{"profile", a}};
+    } else {
+        root["shear"] = TomlTable{{"profile", sc.shear.profile == ShearProfile::inclined ? "inclined" : "simple"}};
+    }
+    switch (sc.initial.kind) {
+        case InitialKind::powerlaw:
+            root["initial"] = TomlTable{{"kind", "powerlaw"}, {"alpha", sc.initial.alpha},
+                                        {"order", sc.initial.order == Order::sorted ? "sorted" : "random"}};
+            break;
+        case InitialKind::bidisperse:
+        case InitialKind::layered:
+            root["initial"] = TomlTable{{"kind", sc.initial.kind == InitialKind::layered ? "layered" : "bidisperse"},
+                                        {"small", sc.initial.small}, {"large", sc.initial.large},
+                                        {"fraction_small", sc.initial.fraction_small}};
+            break;
+        case InitialKind::array: root["initial"] = TomlTable{{"kind", "array"}}; break;
+    }
+    if (sc.comminution)
+        root["comminution"] = TomlTable{{"k_b", sc.comminution->k_b}, {"beta", sc.comminution->beta},
+                                        {"neighbourhood", sc.comminution->neighbourhood}};
+    if (sc.segregation) {
+        const char* m = sc.segregation->mean == SegregationMean::row ? "row"
+                        : sc.segregation->mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
+        root["segregation"] = TomlTable{{"k_s", sc.segregation->k_s}, {"mean", m}};
+    }
+    if (sc.mixing) root["mixing"] = TomlTable{{"D", sc.mixing->D}};
+    root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"}};
+    if (sc.cycles) root["cycles"] = TomlTable{{"count", sc.cycles->count}};
+    TomlTable out;
+    if (sc.output.every) out["every"] = *sc.output.every;
+    if (sc.output.checkpoint_every) out["checkpoint_every"] = *sc.output.checkpoint_every;
+    if (!sc.output.snapshots.empty())
+        out["snapshots"] = TomlValue::array_type(sc.output.snapshots.begin(), sc.output.snapshots.end());
+    if (!out.empty()) root["output"] = out;
+    return TomlValue(root);
+}
+
+inline std::string to_toml_text(const Scene& sc) {
+    std::ostringstream os;
+    os << std::setprecision(17) << to_toml(sc);
+    return os.str();
+}
+
+}  // namespace grainca

@@ -1,0 +1,210 @@
+// One simulation: a scene, its lattice, and the rules the scene switches on.
+// A step is comminution, then segregation (two half-steps), then mixing (two
+// half-steps); a rule the scene leaves out is never constructed and costs nothing.
+// Everything a step reads is here or in the scene: there is no global state.
+#pragma once
+
+#include "comminution.hpp"
+#include "cycles.hpp"
+#include "initial.hpp"
+#include "mixing.hpp"
+#include "params.hpp"
+#include "segregation.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <optional>
+
+namespace grainca {
+
+struct Counters {
+    std::uint64_t crushes = 0;
+    std::uint64_t segregation_swaps = 0;
+    std::uint64_t mixing_swaps = 0;
+};
+
+// What a checkpoint must hold besides the scene and the lattice.
+struct Progress {
+    std::int64_t steps = 0;
+    std::int64_t cycles_done = 0;
+    Counters counters;
+};
+
+class Simulation {
+  public:
+    // Called about every `interval` of wall time during a run and once at its end;
+    // returning false stops the run after the current step.
+    using Observer = std::function<bool(const Simulation&)>;
+
+    explicit Simulation(Scene scene, std::optional<Lattice> initial = std::nullopt, int threads = 0)
+        : scene_(std::move(scene)), threads_(threads > 0 ? threads : default_threads()) {
+        if (initial) {
+            check_lattice(scene_, *initial);
+            s_ = std::move(*initial);
+        } else {
+            s_ = initial_lattice(scene_);
+        }
+        const std::vector<double> g = shear_rate(scene_);
+        const double dt = scene_.time.dt, dz = scene_.dz();
+        if (scene_.comminution_on()) comminution_.emplace(*scene_.comminution, g, dt, scene_.conversion);
+        if (scene_.segregation_on()) {
+            segregation_.emplace(*scene_.segregation, g, dz, dt, scene_.conversion);
+            check_segregation_rates();
+        }
+        if (scene_.mixing_on()) mixing_.emplace(*scene_.mixing, dz, dt, scene_.conversion);
+    }
+
+    const Scene& scene() const { return scene_; }
+    const Lattice& lattice() const { return s_; }
+    int threads() const { return threads_; }
+    void set_threads(int t) { threads_ = t > 0 ? t : default_threads(); }
+
+    std::int64_t steps() const { return progress_.steps; }
+    double time() const { return static_cast<double>(progress_.steps) * scene_.time.dt; }
+    std::int64_t cycles_done() const { return progress_.cycles_done; }
+    const Counters& counters() const { return progress_.counters; }
+    const Progress& progress() const { return progress_; }
+
+    std::vector<double> row_mean() const { return row_means(s_); }
+
+    // Only comminution moves and no cell can break: nothing will ever change again.
+    bool absorbing() {
+        if (!comminution_ || segregation_ || mixing_) return false;
+        return comminution_->mark_eligible(s_, threads_) == 0;
+    }
+    // Cells that could break now (0 when comminution is off).
+    std::uint64_t active_cells() { return comminution_ ? comminution_->mark_eligible(s_, threads_) : 0; }
+
+    // One step. Returns false, and changes nothing, at an absorbing state.
+    bool step() {
+        guard();
+        failed_ = true;  // cleared on success: an exception mid-step leaves the state unusable
+        const std::uint64_t seed = scene_.lattice.seed, n = static_cast<std::uint64_t>(progress_.steps);
+        if (comminution_) {
+            const std::uint64_t can_break = comminution_->mark_eligible(s_, threads_);
+            if (can_break == 0 && !segregation_ && !mixing_) {
+                failed_ = false;
+                return false;
+            }
+            if (can_break) progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
+        }
+        if (segregation_) progress_.counters.segregation_swaps += segregation_->apply(s_, seed, n, threads_);
+        if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_);
+        ++progress_.steps;
+        failed_ = false;
+        return true;
+    }
+
+    // Steps until `steps()` reaches target_steps, an absorbing state, or the observer says stop.
+    // Returns the number of steps taken.
+    std::int64_t run_to_step(std::int64_t target_steps, const Observer& observe = {}, double interval = 0.2) {
+        guard();
+        const std::int64_t start = progress_.steps;
+        if (!comminution_ && !segregation_ && !mixing_) {
+            progress_.steps = std::max(progress_.steps, target_steps);  // nothing to draw, nothing to change
+        } else {
+            Clock clock(interval);
+            while (progress_.steps < target_steps) {
+                if (!step()) break;
+                if (observe && clock.due() && !observe(*this)) break;
+            }
+        }
+        if (observe) observe(*this);
+        return progress_.steps - start;
+    }
+
+    // The step count at model time t: round(t / dt) when t is a whole number of
+    // steps to within rounding, otherwise the first step at or after t.
+    std::int64_t step_at(double t) const {
+        const double n = t / scene_.time.dt;
+        const double r = std::round(n);
+        return static_cast<std::int64_t>(std::abs(n - r) <= 1e-9 * std::max(1.0, r) ? r : std::ceil(n));
+    }
+
+    std::int64_t run_until(double t, const Observer& observe = {}) { return run_to_step(step_at(t), observe); }
+
+    // Cycles of crushing: crush to the absorbing state, then shuffle every row if
+    // another cycle follows. Runs `n` cycles (fewer if the scene's count or time.end
+    // comes first); returns the number completed.
+    std::int64_t run_cycles(std::int64_t n, const Observer& observe = {}) {
+        guard();
+        if (!scene_.cycles) throw SceneError("this scene has no [cycles] table");
+        const std::int64_t total = scene_.cycles->count;
+        const std::int64_t cap = scene_.time.end ? step_at(*scene_.time.end) : INT64_MAX;
+        const std::int64_t start = progress_.cycles_done;
+        Clock clock(0.2);
+        while (progress_.cycles_done < std::min(total, start + n) && progress_.steps < cap) {
+            bool stopped = false;
+            while (progress_.steps < cap) {
+                if (!step()) break;
+                if (observe && clock.due() && !observe(*this)) { stopped = true; break; }
+            }
+            if (stopped || progress_.steps >= cap) break;
+            ++progress_.cycles_done;
+            if (progress_.cycles_done < total)
+                shuffle_rows(s_, scene_.lattice.seed, static_cast<std::uint64_t>(progress_.cycles_done), threads_);
+            if (observe && clock.due() && !observe(*this)) break;
+        }
+        if (observe) observe(*this);
+        return progress_.cycles_done - start;
+    }
+
+    // The whole scene: to time.end, or through all its cycles of crushing.
+    void run(const Observer& observe = {}) {
+        if (scene_.cycles) run_cycles(scene_.cycles->count, observe);
+        else run_until(*scene_.time.end, observe);
+    }
+
+    bool finished() {
+        if (scene_.cycles) return progress_.cycles_done >= scene_.cycles->count ||
+                                  (scene_.time.end && progress_.steps >= step_at(*scene_.time.end));
+        return progress_.steps >= step_at(*scene_.time.end) || absorbing();
+    }
+
+    // Restores a state written by a checkpoint of the same scene.
+    void restore(const Lattice& s, const Progress& p) {
+        check_lattice(scene_, s);
+        s_ = s;
+        progress_ = p;
+        failed_ = false;
+    }
+
+  private:
+    struct Clock {
+        using C = std::chrono::steady_clock;
+        explicit Clock(double seconds) : every(seconds), next(C::now()) { next += dur(); }
+        bool due() {
+            const auto now = C::now();
+            if (now < next) return false;
+            next = now + dur();
+            return true;
+        }
+        C::duration dur() const { return std::chrono::duration_cast<C::duration>(std::chrono::duration<double>(every)); }
+        double every;
+        C::time_point next;
+    };
+
+    void guard() const {
+        if (failed_) throw std::logic_error("this simulation stopped in the middle of a step after an error and cannot continue");
+    }
+
+    void check_segregation_rates() {
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            const double c = segregation_->max_c(s_, h, threads_);
+            if (c > segregation_c_limit(scene_.conversion))
+                throw segregation_too_fast(scene_.conversion, c, scene_.time.dt, "on the initial lattice");
+        }
+    }
+
+    Scene scene_;
+    int threads_;
+    Lattice s_;
+    Progress progress_;
+    bool failed_ = false;
+    std::optional<Comminution> comminution_;
+    std::optional<Segregation> segregation_;
+    std::optional<Mixing> mixing_;
+};
+
+}  // namespace grainca

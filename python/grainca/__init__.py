@@ -1,0 +1,11 @@
+"""grainca: a cellular automaton for comminution, segregation and remixing in granular flows.
+
+The engine is C++ (``grainca._core``); this package owns the names, the keyword
+arguments and the documentation.
+"""
+
+from ._core import __version__, have_openmp
+from .scene import load_scene, validate_scene
+from .simulation import Simulation
+
+__all__ = ["Simulation", "load_scene", "validate_scene", "__version__", "have_openmp"]

@@ -1,0 +1,55 @@
+"""Scene files (schema v1, see docs/scenes.md).
+
+Validation is done once, in C++ (``cpp/include/grainca/scene.hpp``), for the
+executable and for Python alike: these functions only hand it the data.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Mapping, Union
+
+import numpy as np
+
+from . import _core
+
+SceneLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
+
+
+def _plain(obj: Any, key: str = "scene") -> Any:
+    """Turn numpy scalars and arrays into the Python types a TOML table holds."""
+    if isinstance(obj, Mapping):
+        return {k: _plain(v, f"{key}.{k}" if key != "scene" else str(k)) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v, key) for v in obj]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def load_scene(path: Union[str, "os.PathLike[str]"]) -> dict:
+    """Read and validate a TOML scene file.
+
+    Returns the scene as a dict in canonical form: every default filled in.
+    Raises ``ValueError`` naming the offending key (and ``FileNotFoundError``
+    if there is no such file).
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no scene file {path!r}")
+    return _core.parse_scene_file(path)
+
+
+def validate_scene(scene: SceneLike) -> dict:
+    """Validate a scene given as a path or a dict; return its canonical dict."""
+    if isinstance(scene, (str, os.PathLike)):
+        return load_scene(scene)
+    if not isinstance(scene, Mapping):
+        raise TypeError(f"a scene is a path or a dict, not {type(scene).__name__}")
+    return _core.parse_scene(_plain(scene))

@@ -1,0 +1,159 @@
+"""The Python face of the engine."""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Callable, Mapping, Optional
+
+import numpy as np
+
+from . import _core
+from .scene import SceneLike, _plain, load_scene
+
+
+class Simulation:
+    """A grainca simulation of one scene.
+
+    Parameters
+    ----------
+    scene
+        Path to a TOML scene file, or a dict of the same structure
+        (docs/scenes.md). Validated on construction; a bad scene raises
+        ``ValueError`` naming the key.
+    lattice
+        Optional initial grainsizes, an ``(N_z, N_x)`` array of finite sizes
+        > 0. Overrides the scene's ``[initial]`` table (which may then be
+        omitted).
+    threads
+        OpenMP threads; ``None`` uses all available. The result does not depend
+        on it, bit for bit.
+    """
+
+    def __init__(self, scene: SceneLike, lattice: Optional[np.ndarray] = None, threads: Optional[int] = None):
+        if isinstance(scene, (str, os.PathLike)):
+            scene = load_scene(scene)
+        elif not isinstance(scene, Mapping):
+            raise TypeError(f"scene must be a path or a dict, not {type(scene).__name__}")
+        scene = _plain(scene)
+        if lattice is not None:
+            lattice = np.asarray(lattice, dtype=np.float64)
+            scene = dict(scene)
+            scene.setdefault("initial", {"kind": "array"})
+        if threads is not None and (not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads must be a positive integer (got {threads!r})")
+        self._sim = _core.Simulation(scene, lattice, threads or 0)
+
+    # -- state ---------------------------------------------------------------
+    @property
+    def lattice(self) -> np.ndarray:
+        """The grainsizes, ``(N_z, N_x)`` float64: a read-only live view (no copy).
+
+        It shows the state as it is now and changes as the simulation runs;
+        take ``.copy()`` to keep a snapshot.
+        """
+        return self._sim.lattice
+
+    @property
+    def time(self) -> float:
+        """Model time, ``steps * dt``."""
+        return self._sim.time
+
+    @property
+    def steps(self) -> int:
+        return self._sim.steps
+
+    @property
+    def cycles_done(self) -> int:
+        """Completed cycles of crushing (scenes with ``[cycles]``)."""
+        return self._sim.cycles_done
+
+    @property
+    def crushes(self) -> int:
+        """Breakage events so far."""
+        return self._sim.crushes
+
+    @property
+    def segregation_swaps(self) -> int:
+        return self._sim.segregation_swaps
+
+    @property
+    def mixing_swaps(self) -> int:
+        return self._sim.mixing_swaps
+
+    @property
+    def threads(self) -> int:
+        return self._sim.threads
+
+    @threads.setter
+    def threads(self, n: int) -> None:
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"threads must be a positive integer (got {n!r})")
+        self._sim.threads = n
+
+    @property
+    def scene(self) -> dict:
+        """The scene in canonical form (every default filled in)."""
+        return self._sim.scene
+
+    @property
+    def scene_text(self) -> str:
+        """The canonical scene as TOML text."""
+        return self._sim.scene_text
+
+    def row_mean(self) -> np.ndarray:
+        """Mean grainsize of each row, ``(N_z,)``."""
+        return self._sim.row_mean()
+
+    def absorbing(self) -> bool:
+        """True when only comminution acts and no cell can break any more."""
+        return self._sim.absorbing()
+
+    def active_cells(self) -> int:
+        """Cells that could break now (eligible, in a row with shear)."""
+        return self._sim.active_cells()
+
+    # -- running -------------------------------------------------------------
+    def step(self) -> bool:
+        """One step; False (and nothing changes) at an absorbing state."""
+        return self._sim.step()
+
+    def run(self, steps: Optional[int] = None, until: Optional[float] = None, cycles: Optional[int] = None,
+            progress: Optional[Callable[[int, float], None]] = None) -> "Simulation":
+        """Run the simulation.
+
+        With ``steps``, take that many steps; with ``until``, run to model time
+        ``until``; with ``cycles``, run that many cycles of crushing; with none,
+        run the scene to its end (``time.end``, or all its cycles). A run stops
+        early at an absorbing state. ``progress(steps, time)`` is called about
+        five times a second. Ctrl-C stops the run between steps and raises
+        ``KeyboardInterrupt``; the simulation stays usable.
+        """
+        given = [x is not None for x in (steps, until, cycles)]
+        if sum(given) > 1:
+            raise ValueError("give at most one of steps, until and cycles")
+        if steps is not None:
+            if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+                raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
+            self._sim.run_to_step(self.steps + int(steps), progress)
+        elif until is not None:
+            if not math.isfinite(until):
+                raise ValueError(f"until must be a finite time (got {until!r})")
+            self._sim.run_to_step(max(self.steps, self._sim.step_at(float(until))), progress)
+        elif cycles is not None:
+            if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 0:
+                raise ValueError(f"cycles must be a non-negative integer (got {cycles!r})")
+            self._sim.run_cycles(int(cycles), progress)
+        else:
+            sc = self.scene
+            if "cycles" in sc:
+                self._sim.run_cycles(sc["cycles"]["count"], progress)
+            else:
+                self._sim.run_to_step(self._sim.step_at(sc["time"]["end"]), progress)
+        return self
+
+    def __repr__(self) -> str:
+        sc = self.scene
+        rules = [r for r in ("comminution", "segregation", "mixing") if r in sc]
+        return (f"<grainca.Simulation {sc['lattice']['nz']}x{sc['lattice']['nx']} "
+                f"rules={'+'.join(rules) or 'none'} t={self.time:g} steps={self.steps}>")
