@@ -34,6 +34,9 @@ target_include_directories(grainca INTERFACE
 target_include_directories(grainca SYSTEM INTERFACE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(grainca INTERFACE Eigen3::Eigen toml11::toml11)
 target_compile_definitions(grainca INTERFACE EIGEN_DONT_PARALLELIZE)
+# No fused multiply-add contraction: a native build then gives the same bits as a
+# portable one, and the NumPy reference in the tests can match the engine exactly.
+target_compile_options(grainca INTERFACE $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off>)
 if(GRAINCA_OPENMP)
   find_package(OpenMP)
   if(OpenMP_CXX_FOUND)

@@ -1,0 +1,161 @@
+"""A slow, plain NumPy/Python implementation of one grainca step, fed the same
+counter-based draws as the engine (through ``grainca._core.philox``), so that the
+C++ kernels can be checked cell for cell on small lattices. Written from
+MODEL.md, not from the C++: where the two disagree, one of them is wrong."""
+
+import math
+
+import numpy as np
+
+from grainca import _core
+
+S = _core.streams
+DBL_MIN = np.finfo(float).tiny
+
+
+def u01(w):
+    return (w + 0.5) * 2.0**-32
+
+
+def u01_53(hi, lo):
+    return ((((hi << 32) | lo) >> 11) + 0.5) * 2.0**-53
+
+
+def row_sum(row):
+    # The engine's fixed summation order: eight interleaved partial sums, fixed tree.
+    acc = [0.0] * 8
+    for j, x in enumerate(row):
+        acc[j % 8] += float(x)
+    return ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
+
+
+def shear_rate(scene):
+    nz = scene["lattice"]["nz"]
+    prof = scene["shear"]["profile"]
+    if prof == "simple":
+        return [1.0] * nz
+    if prof == "inclined":
+        return [math.sqrt(1.0 - (i + 0.5) / nz) for i in range(nz)]
+    return [float(x) for x in prof]
+
+
+def comminution(s, scene, step):
+    seed = scene["lattice"]["seed"]
+    p = scene["comminution"]
+    dt = scene["time"]["dt"]
+    n = p["neighbourhood"]
+    nz, nx = s.shape
+    g = shear_rate(scene)
+    calibrated = scene["rates"]["conversion"] == "calibrated"
+    old = s.copy()
+    eligible = np.zeros(s.shape, bool)
+    for i in range(nz):
+        for j in range(nx):
+            tot = 0.0
+            for k in range(n, 0, -1):
+                tot += old[i, (j - k) % nx]
+            for k in range(1, n + 1):
+                tot += old[i, (j + k) % nx]
+            sbar = tot / (2 * n)
+            eligible[i, j] = abs(old[i, j] - sbar) <= p["beta"] * old[i, j]
+    breaks = 0
+    for i in range(nz):
+        b_dt = p["k_b"] * abs(g[i]) * dt
+        prob = -math.expm1(-b_dt) if calibrated else b_dt
+        if prob <= 0:
+            continue
+        for b in range((nx + 3) // 4):
+            js = range(4 * b, min(4 * b + 4, nx))
+            if not any(eligible[i, j] for j in js):
+                continue
+            w = _core.philox(seed, step, S["comminution_break"], 0, i, b)
+            for j in js:
+                if eligible[i, j] and u01(w[j - 4 * b]) < prob:
+                    f = _core.philox(seed, step, S["comminution_fragment"], 0, i, j)
+                    s[i, j] = max(u01_53(f[0], f[1]) * s[i, j], DBL_MIN)
+                    breaks += 1
+    return eligible, breaks
+
+
+def _mean(s, i, j, mode, row_means):
+    nz, nx = s.shape
+    if mode == "row":
+        return row_means[i]
+    if mode == "x-neighbours":
+        return 0.5 * (s[i, (j - 1) % nx] + s[i, (j + 1) % nx])
+    if i == 0:
+        return s[1, j]
+    if i == nz - 1:
+        return s[nz - 2, j]
+    return 0.5 * (s[i - 1, j] + s[i + 1, j])
+
+
+def segregation(s, scene, step):
+    seed = scene["lattice"]["seed"]
+    k_s = scene["segregation"]["k_s"]
+    mode = scene["segregation"]["mean"]
+    dt = scene["time"]["dt"]
+    nz, nx = s.shape
+    dz = 1.0 / nz
+    g = shear_rate(scene)
+    calibrated = scene["rates"]["conversion"] == "calibrated"
+    swaps = 0
+    for h in (0, 1):
+        row_means = [row_sum(s[i]) / nx for i in range(nz)]
+        decide = []
+        for lo in range(h, nz - 1, 2):
+            for b in range((nx + 3) // 4):
+                js = list(range(4 * b, min(4 * b + 4, nx)))
+                cs = []
+                for j in js:
+                    s_lo, s_hi = s[lo, j], s[lo + 1, j]
+                    if not s_lo > s_hi:
+                        cs.append(0.0)
+                        continue
+                    m_lo = _mean(s, lo, j, mode, row_means)
+                    m_hi = _mean(s, lo + 1, j, mode, row_means)
+                    if calibrated:
+                        m_lo = m_hi = 0.5 * (m_lo + m_hi)
+                    r = (k_s * abs(g[lo]) / dz) * max(s_lo / m_lo - 1.0, 0.0) + \
+                        (k_s * abs(g[lo + 1]) / dz) * max(1.0 - s_hi / m_hi, 0.0)
+                    cs.append(r * dt)
+                if not any(c > 0 for c in cs):
+                    continue
+                w = _core.philox(seed, step, S["segregation"], h, lo, b)
+                for j, c in zip(js, cs):
+                    prob = 2.0 * c / (2.0 + c) if calibrated else c
+                    if c > 0 and u01(w[j - 4 * b]) < prob:
+                        decide.append((lo, j))
+        for lo, j in decide:
+            s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
+            swaps += 1
+    return swaps
+
+
+def mixing(s, scene, step):
+    seed = scene["lattice"]["seed"]
+    dt = scene["time"]["dt"]
+    nz, nx = s.shape
+    dz = 1.0 / nz
+    lam = scene["mixing"]["D"] * dt / (dz * dz)
+    prob = lam / (1.0 + lam) if scene["rates"]["conversion"] == "calibrated" else lam
+    swaps = 0
+    for h in (0, 1):
+        for lo in range(h, nz - 1, 2):
+            for b in range((nx + 3) // 4):
+                w = _core.philox(seed, step, S["mixing"], h, lo, b)
+                for j in range(4 * b, min(4 * b + 4, nx)):
+                    if u01(w[j - 4 * b]) < prob:
+                        s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
+                        swaps += 1
+    return swaps
+
+
+def step(s, scene, n):
+    """One step of the scene (a canonical dict) on lattice s, in place."""
+    if "comminution" in scene and scene["comminution"]["k_b"] > 0:
+        comminution(s, scene, n)
+    if "segregation" in scene and scene["segregation"]["k_s"] > 0 and s.shape[0] > 1:
+        segregation(s, scene, n)
+    if "mixing" in scene and scene["mixing"]["D"] > 0 and s.shape[0] > 1:
+        mixing(s, scene, n)

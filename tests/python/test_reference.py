@@ -1,0 +1,47 @@
+"""The engine against a plain Python implementation of MODEL.md fed the same
+draws: every cell, every step, exactly (np.array_equal on float64)."""
+
+import numpy as np
+import pytest
+
+import grainca
+import reference
+from conftest import scene
+
+POLY = {"kind": "powerlaw", "alpha": -2.0}
+BI = {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5}
+
+CASES = {
+    "comminution": scene(lattice={"nz": 3, "nx": 13, "seed": 4}, comminution={"k_b": 5.0, "beta": 0.3}),
+    "comminution-n2-inclined-literal": scene(lattice={"nz": 4, "nx": 11, "seed": 9}, shear={"profile": "inclined"},
+                                             comminution={"k_b": 20.0, "beta": 0.4, "neighbourhood": 2},
+                                             rates={"conversion": "literal"}, time={"dt": 0.04, "end": 1.0}),
+    "segregation-row": scene(lattice={"nz": 9, "nx": 10, "seed": 2}, initial=BI, segregation={"k_s": 1.0},
+                             time={"dt": 0.02, "end": 1.0}),
+    "segregation-row-literal-poly": scene(lattice={"nz": 8, "nx": 7, "seed": 3}, initial=POLY,
+                                          segregation={"k_s": 0.5}, rates={"conversion": "literal"},
+                                          time={"dt": 0.01, "end": 1.0}),
+    "segregation-x": scene(lattice={"nz": 7, "nx": 9, "seed": 5}, initial=POLY,
+                           segregation={"k_s": 1.0, "mean": "x-neighbours"}, time={"dt": 0.01, "end": 1.0}),
+    "segregation-z-custom-shear": scene(lattice={"nz": 6, "nx": 5, "seed": 6}, initial=POLY,
+                                        shear={"profile": [1.0, 0.5, -0.2, 0.0, 2.0, 1.0]},
+                                        segregation={"k_s": 1.0, "mean": "z-neighbours"}, time={"dt": 0.01, "end": 1.0}),
+    "mixing": scene(lattice={"nz": 7, "nx": 6, "seed": 7}, initial=BI, mixing={"D": 0.01}),
+    "all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
+                       segregation={"k_s": 1.0}, mixing={"D": 0.005}, time={"dt": 0.01, "end": 1.0}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_engine_matches_reference_cell_for_cell(name):
+    sc = CASES[name]
+    sim = grainca.Simulation(sc, threads=2)
+    canonical = sim.scene
+    s = sim.lattice.copy()
+    changed = False
+    for n in range(12):
+        assert sim.step(), "no case here reaches an absorbing state"
+        reference.step(s, canonical, n)
+        assert np.array_equal(sim.lattice, s), f"{name}: step {n} differs from the reference"
+        changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
+    assert changed, f"{name}: nothing happened in 12 steps, so the comparison proves nothing"
