@@ -18,7 +18,7 @@ def u01(w):
 
 
 def u01_53(hi, lo):
-    return ((((hi << 32) | lo) >> 11) + 0.5) * 2.0**-53
+    return ((((hi << 32) | lo) >> 12) + 0.5) * 2.0**-52
 
 
 def row_sum(row):

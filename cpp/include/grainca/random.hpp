@@ -52,11 +52,12 @@ inline double u01(std::uint32_t x) {
     return (static_cast<double>(x) + 0.5) * 0x1p-32;
 }
 
-// 53-bit uniform from two words, strictly inside (0, 1); used where resolution
-// matters more than speed (fragment sizes, drawn only for the cells that break).
+// Fine uniform from two words: the centres of 2^52 equal bins, strictly inside
+// (0, 1) (with 53 bits the top centre would round to 1). Used where resolution
+// matters more than speed: fragment sizes, drawn only for the cells that break.
 inline double u01_53(std::uint32_t hi, std::uint32_t lo) {
-    const std::uint64_t bits = ((static_cast<std::uint64_t>(hi) << 32) | lo) >> 11;
-    return (static_cast<double>(bits) + 0.5) * 0x1p-53;
+    const std::uint64_t bits = ((static_cast<std::uint64_t>(hi) << 32) | lo) >> 12;
+    return (static_cast<double>(bits) + 0.5) * 0x1p-52;
 }
 
 // Uniform integer in [0, n) from 64 random bits (multiply-shift, bias < n / 2^64).
