@@ -126,9 +126,12 @@ PYBIND11_MODULE(_core, m) {
                             {"comminution_fragment", Stream::comminution_fragment},
                             {"segregation", Stream::segregation},
                             {"mixing", Stream::mixing},
-                            {"shuffle", Stream::shuffle}})
+                            {"shuffle", Stream::shuffle},
+                            {"comminution_events", Stream::comminution_events},
+                            {"mixing_events", Stream::mixing_events}})
         streams[name] = static_cast<std::uint32_t>(id);
     m.attr("streams") = streams;
+    m.attr("sparse_below") = sparse_below;
 
     py::class_<Simulation>(m, "Simulation")
         .def(py::init([](const py::object& scene, std::optional<py::array_t<double, py::array::c_style | py::array::forcecast>> lattice,

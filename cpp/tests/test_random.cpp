@@ -43,3 +43,29 @@ TEST_CASE("below(n) covers 0..n-1 and nothing else") {
     CHECK(below(5, 0xFFFFFFFFu, 0xFFFFFFFFu) == 4);
     CHECK(below(5, 0, 0) == 0);
 }
+
+TEST_CASE("the lane-parallel Philox is bit-identical to Random123's") {
+    for (std::uint64_t seed : {std::uint64_t(0), std::uint64_t(1), std::uint64_t(0xDEADBEEF12345678ull)}) {
+        std::uint32_t out[4][16];
+        const std::uint64_t step = 0x123456789ull;
+        philox_lanes<16>(seed, 1000, 7, static_cast<std::uint32_t>(step), counter3(step, Stream::mixing, 1), out);
+        for (int l = 0; l < 16; ++l) {
+            const Words w = philox(seed, step, Stream::mixing, 1, 7, 1000 + l);
+            for (int k = 0; k < 4; ++k) REQUIRE(out[k][l] == w[k]);
+        }
+        std::uint32_t cw[64];
+        cell_words<16>(seed, step, Stream::segregation, 0, 3, 64, cw);
+        for (int j = 0; j < 64; ++j) REQUIRE(cw[j] == philox(seed, step, Stream::segregation, 0, 3, (64 + j) / 4)[j % 4]);
+    }
+}
+
+TEST_CASE("an integer threshold decides exactly as u01(w) < p") {
+    for (double p : {0.0, 1e-12, 0x1p-33, 0x1p-32, 1.5 * 0x1p-32, 0.1, 1.0 / 3.0, 0.5, 1.0 - 0x1p-33, 1.0}) {
+        const std::uint64_t t = word_threshold(p);
+        for (std::uint64_t w : {t == 0 ? 0 : t - 1, t, t + 1, std::uint64_t(0), std::uint64_t(0xFFFFFFFFu)}) {
+            if (w > 0xFFFFFFFFu) continue;
+            INFO("p = " << p << ", w = " << w);
+            CHECK((w < t) == (u01(static_cast<std::uint32_t>(w)) < p));
+        }
+    }
+}

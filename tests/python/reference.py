@@ -11,6 +11,21 @@ from grainca import _core
 
 S = _core.streams
 DBL_MIN = np.finfo(float).tiny
+SPARSE_BELOW = 1.0 / 32.0
+
+
+def events(p, n, seed, step, stream, half, line):
+    """Positions (and draws) of a Bernoulli(p) process on 0..n-1 by geometric gaps."""
+    log_q = math.log1p(-p)
+    pos, k = -1, 0
+    while True:
+        w = _core.philox(seed, step, stream, half, line, k)
+        k += 1
+        gap = math.floor(math.log(u01_53(w[0], w[1])) / log_q)
+        if not gap < n - pos - 1:
+            return
+        pos += 1 + gap
+        yield pos, w
 
 
 def u01(w):
@@ -39,6 +54,10 @@ def shear_rate(scene):
     return [float(x) for x in prof]
 
 
+def _on(scene, rule, coefficient):
+    return rule in scene and scene[rule][coefficient] > 0 and scene["lattice"]["nz"] > 1
+
+
 def comminution(s, scene, step):
     seed = scene["lattice"]["seed"]
     p = scene["comminution"]
@@ -59,10 +78,18 @@ def comminution(s, scene, step):
             sbar = tot / (2 * n)
             eligible[i, j] = abs(old[i, j] - sbar) <= p["beta"] * old[i, j]
     breaks = 0
+    closed = not (_on(scene, "segregation", "k_s") or _on(scene, "mixing", "D"))
     for i in range(nz):
         b_dt = p["k_b"] * abs(g[i]) * dt
         prob = -math.expm1(-b_dt) if calibrated else b_dt
         if prob <= 0:
+            continue
+        if not closed and prob < SPARSE_BELOW:
+            # candidate breaks by geometric gaps over the row; a candidate on an eligible cell breaks
+            for j, w in events(prob, nx, seed, step, S["comminution_events"], 0, i):
+                if eligible[i, j]:
+                    s[i, j] = max(u01_53(w[2], w[3]) * s[i, j], DBL_MIN)
+                    breaks += 1
             continue
         for b in range((nx + 3) // 4):
             js = range(4 * b, min(4 * b + 4, nx))
@@ -115,16 +142,19 @@ def segregation(s, scene, step):
                     m_lo = _mean(s, lo, j, mode, row_means)
                     m_hi = _mean(s, lo + 1, j, mode, row_means)
                     if calibrated:
-                        m_lo = m_hi = 0.5 * (m_lo + m_hi)
-                    r = (k_s * abs(g[lo]) / dz) * max(s_lo / m_lo - 1.0, 0.0) + \
-                        (k_s * abs(g[lo + 1]) / dz) * max(1.0 - s_hi / m_hi, 0.0)
-                    cs.append(r * dt)
+                        inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi))
+                    else:
+                        inv_lo, inv_hi = 1.0 / m_lo, 1.0 / m_hi
+                    # s/m as s * (1/m), and the rate coefficients times dt, as the engine does
+                    cs.append((k_s * abs(g[lo]) / dz * dt) * max(s_lo * inv_lo - 1.0, 0.0) +
+                              (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0))
                 if not any(c > 0 for c in cs):
                     continue
                 w = _core.philox(seed, step, S["segregation"], h, lo, b)
                 for j, c in zip(js, cs):
-                    prob = 2.0 * c / (2.0 + c) if calibrated else c
-                    if c > 0 and u01(w[j - 4 * b]) < prob:
+                    u = u01(w[j - 4 * b])
+                    # u < 2c/(2+c), taken without the division
+                    if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
                         decide.append((lo, j))
         for lo, j in decide:
             s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
@@ -141,6 +171,12 @@ def mixing(s, scene, step):
     prob = lam / (1.0 + lam) if scene["rates"]["conversion"] == "calibrated" else lam
     swaps = 0
     for h in (0, 1):
+        if prob < SPARSE_BELOW:
+            for lo in range(h, nz - 1, 2):
+                for j, _ in events(prob, nx, seed, step, S["mixing_events"], h, lo):
+                    s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
+                    swaps += 1
+            continue
         for lo in range(h, nz - 1, 2):
             for b in range((nx + 3) // 4):
                 w = _core.philox(seed, step, S["mixing"], h, lo, b)

@@ -27,6 +27,13 @@ CASES = {
                                         shear={"profile": [1.0, 0.5, -0.2, 0.0, 2.0, 1.0]},
                                         segregation={"k_s": 1.0, "mean": "z-neighbours"}, time={"dt": 0.01, "end": 1.0}),
     "mixing": scene(lattice={"nz": 7, "nx": 6, "seed": 7}, initial=BI, mixing={"D": 0.01}),
+    "mixing-wide": scene(lattice={"nz": 5, "nx": 133, "seed": 7}, initial=POLY, mixing={"D": 0.02}),
+    "mixing-sparse": scene(lattice={"nz": 6, "nx": 300, "seed": 7}, initial=POLY, mixing={"D": 0.02},
+                           time={"dt": 0.01, "end": 1.0}),
+    "mixing-p1-literal": scene(lattice={"nz": 8, "nx": 9, "seed": 7}, initial=POLY, mixing={"D": 1.5625},
+                               rates={"conversion": "literal"}),
+    "comminution-open-dense": scene(lattice={"nz": 4, "nx": 70, "seed": 3}, comminution={"k_b": 5.0, "beta": 0.3},
+                                    mixing={"D": 0.01}),
     "all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
                        segregation={"k_s": 1.0}, mixing={"D": 0.005}, time={"dt": 0.01, "end": 1.0}),
 }

@@ -4,6 +4,9 @@
 // pairs (2k+1, 2k+2); each pair swaps with probability p(lam), lam = D dt / dz^2
 // (conversion.hpp). A pair's decision reads nothing but its own draw, so the swaps of
 // a half-step are applied as they are drawn.
+// Dense form (p >= sparse_below): cell j of pair-row lo swaps when its word of the
+// `mixing` stream is below word_threshold(p). Sparse form: the swaps of a pair-row are
+// the events of for_each_event over its N_x columns (`mixing_events` stream).
 #pragma once
 
 #include "conversion.hpp"
@@ -19,33 +22,65 @@ namespace grainca {
 class Mixing {
   public:
     Mixing(const MixingParams& p, double dz, double dt, Conversion conv)
-        : p_(mixing_probability(p.D * dt / (dz * dz), conv)) {}
+        : p_(mixing_probability(p.D * dt / (dz * dz), conv)), threshold_(word_threshold(p_)),
+          sparse_(p_ < sparse_below) {}
 
     std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) const {
-        const Index nz = s.rows(), nx = s.cols(), nblocks = (nx + 3) / 4;
         std::uint64_t swaps = 0;
-        for (std::uint32_t h = 0; h < 2; ++h) {
-            const Index npairs = (nz - h) / 2;
-#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
-            for (Index k = 0; k < npairs; ++k)
-                for (Index b = 0; b < nblocks; ++b) {
-                    const Index lo = h + 2 * k, j0 = 4 * b, j1 = std::min(j0 + 4, nx);
-                    const Block u(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo), b);
-                    double* a = s.data() + lo * nx;
-                    for (Index j = j0; j < j1; ++j)
-                        if (u.u[j - j0] < p_) {
-                            std::swap(a[j], a[nx + j]);
-                            ++swaps;
-                        }
-                }
-        }
+        for (std::uint32_t h = 0; h < 2; ++h)
+            swaps += sparse_ ? sparse_half(s, seed, step, h, threads) : dense_half(s, seed, step, h, threads);
         return swaps;
     }
 
     double probability() const { return p_; }
+    bool sparse() const { return sparse_; }
 
   private:
+    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
+
+    std::uint64_t dense_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) const {
+        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+        const bool all = threshold_ >> 32;  // p = 1
+        const std::uint32_t t = static_cast<std::uint32_t>(threshold_);
+        std::uint64_t swaps = 0;
+#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k)
+            for (Index c = 0; c < nchunks; ++c) {
+                const Index lo = h + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                std::uint32_t w[4 * L];
+                cell_words<L>(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
+                              static_cast<std::uint64_t>(j0), w);
+                double* a = s.data() + lo * nx + j0;
+                double* b = a + nx;
+                std::uint64_t n_swaps = 0;
+                for (Index j = 0; j < n; ++j) {
+                    const bool m = all | (w[j] < t);
+                    const double x = a[j], y = b[j];
+                    a[j] = m ? y : x;
+                    b[j] = m ? x : y;
+                    n_swaps += m;
+                }
+                swaps += n_swaps;
+            }
+        return swaps;
+    }
+
+    std::uint64_t sparse_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) const {
+        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2;
+        std::uint64_t swaps = 0;
+#pragma omp parallel for schedule(dynamic, 4) reduction(+ : swaps) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k) {
+            const Index lo = h + 2 * k;
+            double* a = s.data() + lo * nx;
+            swaps += for_each_event(p_, nx, seed, step, Stream::mixing_events, h, static_cast<std::uint64_t>(lo),
+                                    [&](std::int64_t j, const Words&) { std::swap(a[j], a[nx + j]); });
+        }
+        return swaps;
+    }
+
     double p_;
+    std::uint64_t threshold_;
+    bool sparse_;
 };
 
 }  // namespace grainca

@@ -11,9 +11,12 @@
 // so a row of N_x cells costs N_x / 4 calls.
 #pragma once
 
+#include "philox_simd.hpp"
+
 #include <Random123/philox.h>
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 
 namespace grainca {
@@ -27,7 +30,14 @@ enum class Stream : std::uint32_t {
     segregation = 4,           // does a pair swap?
     mixing = 5,                // does a pair swap?
     shuffle = 6,               // the permutation of a row between cycles of crushing
+    comminution_events = 7,    // sparse form: gaps between candidate breaks in a row
+    mixing_events = 8,         // sparse form: gaps between swaps in a pair of rows
 };
+
+// Below this per-step probability a rule draws the gaps between its events
+// (geometric, from the *_events streams) instead of one uniform per cell: an event
+// costs about as much as 30 cell draws. The choice depends only on the scene.
+constexpr double sparse_below = 1.0 / 32.0;
 
 using Words = std::array<std::uint32_t, 4>;
 
@@ -44,6 +54,62 @@ inline Words philox(std::uint64_t seed, std::uint64_t step, Stream stream,
                                   (static_cast<std::uint32_t>(stream) << 24)}};
     const G::ctr_type r = G()(ctr, key);
     return {r[0], r[1], r[2], r[3]};
+}
+
+// Philox4x32-10 on L counters (L a multiple of 8) that differ only in their first
+// word: out[w][l] is word w of the draw with counter (c0 + l, c1, c2, c3), the same
+// bits as philox() (see philox_simd.hpp for why it is not a plain loop).
+template <int L>
+inline void philox_lanes(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1, std::uint32_t c2,
+                         std::uint32_t c3, std::uint32_t (&out)[4][L]) {
+    static_assert(L % 8 == 0, "lanes come in eights");
+#ifdef GRAINCA_X86_SIMD
+    const bool avx2 = simd::have_avx2();
+#endif
+    for (int g = 0; g < L; g += 8) {
+        std::uint32_t o[4][8];
+        const std::uint32_t base = c0 + static_cast<std::uint32_t>(g);
+#ifdef GRAINCA_X86_SIMD
+        if (avx2) simd::philox8_avx2(seed, base, c1, c2, c3, o);
+        else simd::philox8_sse2(seed, base, c1, c2, c3, o);
+#else
+        using G = r123::Philox4x32;
+        const G::key_type key = {{static_cast<std::uint32_t>(seed), static_cast<std::uint32_t>(seed >> 32)}};
+        for (int l = 0; l < 8; ++l) {
+            const G::ctr_type r = G()(G::ctr_type{{base + static_cast<std::uint32_t>(l), c1, c2, c3}}, key);
+            for (int k = 0; k < 4; ++k) o[k][l] = r[k];
+        }
+#endif
+        for (int k = 0; k < 4; ++k)
+            for (int l = 0; l < 8; ++l) out[k][g + l] = o[k][l];
+    }
+}
+
+// The last three counter words of a stream, shared by every block of one row.
+inline std::uint32_t counter3(std::uint64_t step, Stream stream, std::uint32_t half) {
+    return static_cast<std::uint32_t>((step >> 32) & 0xFFFFFu) | ((half & 0xFu) << 20) |
+           (static_cast<std::uint32_t>(stream) << 24);
+}
+
+// The uniforms of cells j0 .. j0 + 4L - 1 (j0 a multiple of 4) as 32-bit words in
+// cell order: cell j gets word j % 4 of block j / 4, exactly as Block does.
+template <int L>
+inline void cell_words(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
+                       std::uint64_t i, std::uint64_t j0, std::uint32_t (&w)[4 * L]) {
+    std::uint32_t out[4][L];
+    philox_lanes<L>(seed, static_cast<std::uint32_t>(j0 / 4), static_cast<std::uint32_t>(i),
+                    static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
+    for (int l = 0; l < L; ++l)
+        for (int k = 0; k < 4; ++k) w[4 * l + k] = out[k][l];
+}
+
+// The largest word count T with u01(w) < p exactly when w < T, so a decision can be
+// an integer comparison and still agree bit for bit with `u01(w) < p`.
+inline std::uint64_t word_threshold(double p) {
+    if (!(p > 0)) return 0;
+    const double x = p * 0x1p32 - 0.5;  // exact: p <= 1 needs at most 33 bits here
+    if (x >= 0x1p32) return std::uint64_t(1) << 32;
+    return static_cast<std::uint64_t>(std::ceil(x));
 }
 
 // (x + 1/2) / 2^32: strictly inside (0, 1), so a fragment is never zero and
@@ -64,6 +130,25 @@ inline double u01_53(std::uint32_t hi, std::uint32_t lo) {
 inline std::uint64_t below(std::uint64_t n, std::uint32_t hi, std::uint32_t lo) {
     const std::uint64_t bits = (static_cast<std::uint64_t>(hi) << 32) | lo;
     return static_cast<std::uint64_t>((static_cast<unsigned __int128>(bits) * n) >> 64);
+}
+
+// Walks the events of a Bernoulli(p) process over positions 0..n-1 by geometric gaps:
+// the k-th gap is floor(ln u_k / ln(1 - p)), u_k from words 0-1 of the draw keyed by
+// (step, stream, half, line, k). Calls visit(position, words) for each event, in
+// increasing position; words 2-3 of the same draw are the event's own to use.
+template <class Visit>
+inline std::uint64_t for_each_event(double p, std::int64_t n, std::uint64_t seed, std::uint64_t step,
+                                    Stream stream, std::uint32_t half, std::uint64_t line, Visit&& visit) {
+    const double log_q = std::log1p(-p);
+    std::int64_t pos = -1;
+    std::uint64_t k = 0;
+    while (true) {
+        const Words w = philox(seed, step, stream, half, line, k++);
+        const double gap = std::floor(std::log(u01_53(w[0], w[1])) / log_q);
+        if (!(gap < static_cast<double>(n - pos - 1))) return k - 1;
+        pos += 1 + static_cast<std::int64_t>(gap);
+        visit(pos, w);
+    }
 }
 
 // The four uniforms of one block of cells of one stream.

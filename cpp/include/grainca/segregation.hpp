@@ -3,7 +3,9 @@
 // Brick-wall form: half-step h = 0 pairs rows (2k, 2k+1), h = 1 pairs (2k+1, 2k+2).
 // A pair (lo, hi) in column j with s_lo > s_hi swaps with rate
 //     r = (k_s / dz) ( |gdot_lo| max(s_lo / m_lo - 1, 0) + |gdot_hi| max(1 - s_hi / m_hi, 0) )
-// and probability p(r dt) (conversion.hpp); a pair with s_lo <= s_hi never swaps.
+// and probability p(c), c = r dt (conversion.hpp); a pair with s_lo <= s_hi never swaps.
+// In the code s/m is s * (1/m), and a calibrated decision u < 2c/(2+c) is taken as
+// u (2 + c) < 2c (no division); the reference implementation does the same.
 // sbar is the row mean, the mean of the x-neighbours (s[i,j-1] + s[i,j+1]) / 2, or of
 // the z-neighbours (s[i-1,j] + s[i+1,j]) / 2 (the one that exists at a wall), all taken
 // at the start of the half-step. The calibrated conversion gives both cells of a pair
@@ -43,13 +45,127 @@ class Segregation {
     // the half-step changes anything, if some pair's c exceeds what the conversion allows.
     std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
         std::uint64_t swaps = 0;
-        for (std::uint32_t h = 0; h < 2; ++h) swaps += half_step(s, seed, step, h, threads);
+        for (std::uint32_t h = 0; h < 2; ++h)
+            swaps += mean_ == SegregationMean::row ? row_half_step(s, seed, step, h, threads)
+                                                   : generic_half_step(s, seed, step, h, threads);
         return swaps;
     }
 
     // The largest c = r dt of the pairs of half-step h on this state (no draws).
     double max_c(const Lattice& s, std::uint32_t h, int threads) {
         prepare_means(s, threads);
+        return exact_max_c(s, h, threads);
+    }
+
+  private:
+    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
+
+    // Row means: every decision of a pair reads only the pair's two cells and the
+    // two row means, so each chunk is decided and swapped in one pass.
+    std::uint64_t row_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
+        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+        prepare_means(s, threads);
+        // A cheap bound from each row's extremes; only if it exceeds the limit is the
+        // exact largest c computed (and perhaps an error raised) before any swap.
+        double bound = 0;
+        for (Index k = 0; k < npairs; ++k) {
+            const Index lo = h + 2 * k;
+            double inv_lo, inv_hi;
+            inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+            bound = std::max(bound, dt_ * (k_row_[lo] * std::max(row_max_[lo] * inv_lo - 1.0, 0.0) +
+                                           k_row_[lo + 1] * std::max(1.0 - row_min_[lo + 1] * inv_hi, 0.0)));
+        }
+        if (bound > c_limit_) {
+            const double cmax = exact_max_c(s, h, threads);
+            if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        }
+        // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
+        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
+        std::uint64_t swaps = 0;
+#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k)
+            for (Index ch = 0; ch < nchunks; ++ch) {
+                const Index lo = h + 2 * k, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                double inv_lo, inv_hi;
+                inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+                const double k_lo = k_row_[lo] * dt_, k_hi = k_row_[lo + 1] * dt_;
+                double* a = s.data() + lo * nx + j0;
+                double* b = a + nx;
+                double c[4 * L];
+                double cmax = 0;
+                for (Index j = 0; j < n; ++j) {
+                    const double r = k_lo * std::max(a[j] * inv_lo - 1.0, 0.0) + k_hi * std::max(1.0 - b[j] * inv_hi, 0.0);
+                    c[j] = a[j] > b[j] ? r : 0.0;
+                }
+                for (Index j = 0; j < n; ++j) cmax = std::max(cmax, c[j]);
+                if (!(cmax > 0)) continue;
+                swaps += decide_and_swap(a, b, n, c, alpha, beta, seed, step, h, lo, j0);
+            }
+        return swaps;
+    }
+
+    static std::uint64_t decide_and_swap(double* a, double* b, Index n, const double* c, double alpha, double beta,
+                                         std::uint64_t seed, std::uint64_t step, std::uint32_t h, Index lo, Index j0) {
+        std::uint32_t w[4 * L];
+        cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo), static_cast<std::uint64_t>(j0), w);
+        std::uint64_t n_swaps = 0;
+        for (Index j = 0; j < n; ++j) {
+            const double u = (static_cast<double>(w[j]) + 0.5) * 0x1p-32;
+            const bool m = u * (alpha + beta * c[j]) < alpha * c[j];
+            const double x = a[j], y = b[j];
+            a[j] = m ? y : x;
+            b[j] = m ? x : y;
+            n_swaps += m;
+        }
+        return n_swaps;
+    }
+
+    // x- and z-neighbour means read cells of other columns or other pairs, so every
+    // decision is taken on the start-of-half-step state before any swap is applied.
+    std::uint64_t generic_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
+        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+        swap_.assign(static_cast<std::size_t>(npairs * nx), 0);
+        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
+        double cmax = 0;
+#pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k)
+            for (Index ch = 0; ch < nchunks; ++ch) {
+                const Index lo = h + 2 * k, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                double c[4 * L];
+                bool any = false;
+                for (Index j = 0; j < n; ++j) {
+                    c[j] = c_of(s, lo, j0 + j);
+                    any |= c[j] > 0;
+                    cmax = std::max(cmax, c[j]);
+                }
+                if (!any) continue;
+                std::uint32_t w[4 * L];
+                cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                              static_cast<std::uint64_t>(j0), w);
+                for (Index j = 0; j < n; ++j) {
+                    const double u = u01(w[j]);
+                    swap_[k * nx + j0 + j] = u * (alpha + beta * c[j]) < alpha * c[j];
+                }
+            }
+        if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        std::uint64_t swaps = 0;
+#pragma omp parallel for schedule(static) reduction(+ : swaps) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k) {
+            const Index lo = h + 2 * k;
+            double* a = s.data() + lo * nx;
+            const std::uint8_t* d = swap_.data() + k * nx;
+            for (Index j = 0; j < nx; ++j) {
+                const bool m = d[j];
+                const double x = a[j], y = a[nx + j];
+                a[j] = m ? y : x;
+                a[nx + j] = m ? x : y;
+                swaps += m;
+            }
+        }
+        return swaps;
+    }
+
+    double exact_max_c(const Lattice& s, std::uint32_t h, int threads) const {
         const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
@@ -58,41 +174,13 @@ class Segregation {
         return cmax;
     }
 
-  private:
-    std::uint64_t half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nblocks = (nx + 3) / 4;
-        prepare_means(s, threads);
-        swap_.assign(static_cast<std::size_t>(npairs * nx), 0);
-        double cmax = 0;
-        // Decide every pair from the state at the start of the half-step ...
-#pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
-        for (Index k = 0; k < npairs; ++k)
-            for (Index b = 0; b < nblocks; ++b) {
-                const Index lo = h + 2 * k, j0 = 4 * b, j1 = std::min(j0 + 4, nx);
-                double c[4] = {0, 0, 0, 0};
-                bool any = false;
-                for (Index j = j0; j < j1; ++j) {
-                    c[j - j0] = c_of(s, lo, j);
-                    any |= c[j - j0] > 0;
-                    cmax = std::max(cmax, c[j - j0]);
-                }
-                if (!any) continue;
-                const Block u(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo), b);
-                for (Index j = j0; j < j1; ++j)
-                    swap_[k * nx + j] = c[j - j0] > 0 && u.u[j - j0] < segregation_probability(c[j - j0], conv_);
-            }
-        if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
-        // ... then apply them, so no decision sees a swap of the same half-step.
-        std::uint64_t swaps = 0;
-#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
-        for (Index k = 0; k < npairs; ++k)
-            for (Index j = 0; j < nx; ++j)
-                if (swap_[k * nx + j]) {
-                    const Index lo = h + 2 * k;
-                    std::swap(s.data()[lo * nx + j], s.data()[(lo + 1) * nx + j]);
-                    ++swaps;
-                }
-        return swaps;
+    void inverse_means(double m_lo, double m_hi, double& inv_lo, double& inv_hi) const {
+        if (conv_ == Conversion::calibrated) {
+            inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi));
+        } else {
+            inv_lo = 1.0 / m_lo;
+            inv_hi = 1.0 / m_hi;
+        }
     }
 
     // The mean size cell (i, j) compares itself with.
@@ -115,25 +203,37 @@ class Segregation {
         const Index nx = s.cols();
         const double s_lo = s.data()[lo * nx + j], s_hi = s.data()[(lo + 1) * nx + j];
         if (!(s_lo > s_hi)) return 0;
-        double m_lo = own_mean(s, lo, j), m_hi = own_mean(s, lo + 1, j);
-        if (conv_ == Conversion::calibrated) m_lo = m_hi = 0.5 * (m_lo + m_hi);
-        const double r = k_row_[lo] * std::max(s_lo / m_lo - 1.0, 0.0) + k_row_[lo + 1] * std::max(1.0 - s_hi / m_hi, 0.0);
-        return r * dt_;
+        double inv_lo, inv_hi;
+        inverse_means(own_mean(s, lo, j), own_mean(s, lo + 1, j), inv_lo, inv_hi);
+        return (k_row_[lo] * dt_) * std::max(s_lo * inv_lo - 1.0, 0.0) +
+               (k_row_[lo + 1] * dt_) * std::max(1.0 - s_hi * inv_hi, 0.0);
     }
 
     void prepare_means(const Lattice& s, int threads) {
         if (mean_ != SegregationMean::row) return;
         const Index nz = s.rows(), nx = s.cols();
         row_mean_.resize(static_cast<std::size_t>(nz));
+        row_max_.resize(static_cast<std::size_t>(nz));
+        row_min_.resize(static_cast<std::size_t>(nz));
 #pragma omp parallel for schedule(static) num_threads(threads)
-        for (Index i = 0; i < nz; ++i) row_mean_[i] = row_sum(s.data() + i * nx, nx) / static_cast<double>(nx);
+        for (Index i = 0; i < nz; ++i) {
+            const double* r = s.data() + i * nx;
+            row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
+            double mx = r[0], mn = r[0];
+            for (Index j = 1; j < nx; ++j) {
+                mx = std::max(mx, r[j]);
+                mn = std::min(mn, r[j]);
+            }
+            row_max_[i] = mx;
+            row_min_[i] = mn;
+        }
     }
 
     SegregationMean mean_;
     Conversion conv_;
     double dt_, c_limit_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
-    std::vector<double> row_mean_;
+    std::vector<double> row_mean_, row_max_, row_min_;
     std::vector<std::uint8_t> swap_;  // scratch: the decisions of one half-step
 };
 

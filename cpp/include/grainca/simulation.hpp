@@ -47,7 +47,9 @@ class Simulation {
         }
         const std::vector<double> g = shear_rate(scene_);
         const double dt = scene_.time.dt, dz = scene_.dz();
-        if (scene_.comminution_on()) comminution_.emplace(*scene_.comminution, g, dt, scene_.conversion);
+        if (scene_.comminution_on())
+            comminution_.emplace(*scene_.comminution, g, dt, scene_.conversion,
+                                 /*closed=*/!scene_.segregation_on() && !scene_.mixing_on());
         if (scene_.segregation_on()) {
             segregation_.emplace(*scene_.segregation, g, dz, dt, scene_.conversion);
             check_segregation_rates();
@@ -71,10 +73,10 @@ class Simulation {
     // Only comminution moves and no cell can break: nothing will ever change again.
     bool absorbing() {
         if (!comminution_ || segregation_ || mixing_) return false;
-        return comminution_->mark_eligible(s_, threads_) == 0;
+        return comminution_->can_break(s_, threads_) == 0;
     }
     // Cells that could break now (0 when comminution is off).
-    std::uint64_t active_cells() { return comminution_ ? comminution_->mark_eligible(s_, threads_) : 0; }
+    std::uint64_t active_cells() { return comminution_ ? comminution_->can_break(s_, threads_) : 0; }
 
     // One step. Returns false, and changes nothing, at an absorbing state.
     bool step() {
@@ -82,12 +84,11 @@ class Simulation {
         failed_ = true;  // cleared on success: an exception mid-step leaves the state unusable
         const std::uint64_t seed = scene_.lattice.seed, n = static_cast<std::uint64_t>(progress_.steps);
         if (comminution_) {
-            const std::uint64_t can_break = comminution_->mark_eligible(s_, threads_);
-            if (can_break == 0 && !segregation_ && !mixing_) {
+            if (!segregation_ && !mixing_ && comminution_->can_break(s_, threads_) == 0) {
                 failed_ = false;
                 return false;
             }
-            if (can_break) progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
+            progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
         }
         if (segregation_) progress_.counters.segregation_swaps += segregation_->apply(s_, seed, n, threads_);
         if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_);
@@ -142,8 +143,10 @@ class Simulation {
             }
             if (stopped || progress_.steps >= cap) break;
             ++progress_.cycles_done;
-            if (progress_.cycles_done < total)
+            if (progress_.cycles_done < total) {
                 shuffle_rows(s_, scene_.lattice.seed, static_cast<std::uint64_t>(progress_.cycles_done), threads_);
+                comminution_->invalidate();
+            }
             if (observe && clock.due() && !observe(*this)) break;
         }
         if (observe) observe(*this);
@@ -168,6 +171,7 @@ class Simulation {
         s_ = s;
         progress_ = p;
         failed_ = false;
+        if (comminution_) comminution_->invalidate();
     }
 
   private:

@@ -1,0 +1,102 @@
+// Philox4x32-10 on eight counters at once with x86 SIMD, bit-identical to
+// r123::Philox4x32 (the tests compare them word for word). Random123's C++ API
+// is scalar, and compilers do not vectorise its 32 x 32 -> 64-bit multiplies, so
+// the rounds are written with _mm*_mul_epu32 (even lanes) on the even and odd
+// lanes. AVX2 is used when the CPU has it (checked at run time, so the default
+// build stays portable); SSE2 is the x86-64 baseline. Elsewhere: scalar Random123.
+#pragma once
+
+#include <cstdint>
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define GRAINCA_X86_SIMD 1
+#include <immintrin.h>
+#endif
+
+namespace grainca {
+namespace simd {
+
+constexpr std::uint32_t M0 = 0xD2511F53u, M1 = 0xCD9E8D57u, W0 = 0x9E3779B9u, W1 = 0xBB67AE85u;
+
+#ifdef GRAINCA_X86_SIMD
+// hi and lo 32-bit halves of m * x in every 32-bit lane.
+__attribute__((target("avx2"))) inline void mulhilo8(__m256i m, __m256i x, __m256i& hi, __m256i& lo) {
+    const __m256i even = _mm256_mul_epu32(x, m);
+    const __m256i odd = _mm256_mul_epu32(_mm256_srli_epi64(x, 32), m);
+    lo = _mm256_blend_epi32(even, _mm256_slli_epi64(odd, 32), 0xAA);
+    hi = _mm256_blend_epi32(_mm256_srli_epi64(even, 32), odd, 0xAA);
+}
+
+__attribute__((target("avx2"))) inline void philox8_avx2(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
+                                                         std::uint32_t c2, std::uint32_t c3, std::uint32_t (&out)[4][8]) {
+    __m256i x0 = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(c0)), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    __m256i x1 = _mm256_set1_epi32(static_cast<int>(c1));
+    __m256i x2 = _mm256_set1_epi32(static_cast<int>(c2));
+    __m256i x3 = _mm256_set1_epi32(static_cast<int>(c3));
+    const __m256i m0 = _mm256_set1_epi32(static_cast<int>(M0)), m1 = _mm256_set1_epi32(static_cast<int>(M1));
+    std::uint32_t k0 = static_cast<std::uint32_t>(seed), k1 = static_cast<std::uint32_t>(seed >> 32);
+    for (int r = 0; r < 10; ++r) {
+        __m256i hi0, lo0, hi1, lo1;
+        mulhilo8(m0, x0, hi0, lo0);
+        mulhilo8(m1, x2, hi1, lo1);
+        x0 = _mm256_xor_si256(_mm256_xor_si256(hi1, x1), _mm256_set1_epi32(static_cast<int>(k0)));
+        x1 = lo1;
+        x2 = _mm256_xor_si256(_mm256_xor_si256(hi0, x3), _mm256_set1_epi32(static_cast<int>(k1)));
+        x3 = lo0;
+        k0 += W0;
+        k1 += W1;
+    }
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out[0]), x0);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out[1]), x1);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out[2]), x2);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out[3]), x3);
+}
+
+inline void mulhilo4(__m128i m, __m128i x, __m128i& hi, __m128i& lo) {
+    const __m128i even = _mm_mul_epu32(x, m);
+    const __m128i odd = _mm_mul_epu32(_mm_srli_epi64(x, 32), m);
+    const __m128i low32 = _mm_set_epi32(0, -1, 0, -1);
+    lo = _mm_or_si128(_mm_and_si128(even, low32), _mm_slli_epi64(odd, 32));
+    hi = _mm_or_si128(_mm_srli_epi64(even, 32), _mm_andnot_si128(low32, odd));
+}
+
+inline void philox4_sse2(std::uint64_t seed, __m128i x0, std::uint32_t c1, std::uint32_t c2, std::uint32_t c3,
+                         __m128i& o0, __m128i& o1, __m128i& o2, __m128i& o3) {
+    __m128i x1 = _mm_set1_epi32(static_cast<int>(c1));
+    __m128i x2 = _mm_set1_epi32(static_cast<int>(c2));
+    __m128i x3 = _mm_set1_epi32(static_cast<int>(c3));
+    const __m128i m0 = _mm_set1_epi32(static_cast<int>(M0)), m1 = _mm_set1_epi32(static_cast<int>(M1));
+    std::uint32_t k0 = static_cast<std::uint32_t>(seed), k1 = static_cast<std::uint32_t>(seed >> 32);
+    for (int r = 0; r < 10; ++r) {
+        __m128i hi0, lo0, hi1, lo1;
+        mulhilo4(m0, x0, hi0, lo0);
+        mulhilo4(m1, x2, hi1, lo1);
+        x0 = _mm_xor_si128(_mm_xor_si128(hi1, x1), _mm_set1_epi32(static_cast<int>(k0)));
+        x1 = lo1;
+        x2 = _mm_xor_si128(_mm_xor_si128(hi0, x3), _mm_set1_epi32(static_cast<int>(k1)));
+        x3 = lo0;
+        k0 += W0;
+        k1 += W1;
+    }
+    o0 = x0, o1 = x1, o2 = x2, o3 = x3;
+}
+
+inline void philox8_sse2(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1, std::uint32_t c2, std::uint32_t c3,
+                         std::uint32_t (&out)[4][8]) {
+    for (int half = 0; half < 2; ++half) {
+        const std::uint32_t b = c0 + 4u * static_cast<std::uint32_t>(half);
+        const __m128i x0 = _mm_add_epi32(_mm_set1_epi32(static_cast<int>(b)), _mm_setr_epi32(0, 1, 2, 3));
+        __m128i o[4];
+        philox4_sse2(seed, x0, c1, c2, c3, o[0], o[1], o[2], o[3]);
+        for (int k = 0; k < 4; ++k) _mm_storeu_si128(reinterpret_cast<__m128i*>(out[k] + 4 * half), o[k]);
+    }
+}
+
+inline bool have_avx2() {
+    // __builtin_cpu_supports reads libgcc's CPU model, filled once at start-up.
+    return __builtin_cpu_supports("avx2");
+}
+#endif
+
+}  // namespace simd
+}  // namespace grainca
