@@ -36,7 +36,9 @@ target_link_libraries(grainca INTERFACE Eigen3::Eigen toml11::toml11)
 target_compile_definitions(grainca INTERFACE EIGEN_DONT_PARALLELIZE)
 # No fused multiply-add contraction: a native build then gives the same bits as a
 # portable one, and the NumPy reference in the tests can match the engine exactly.
-target_compile_options(grainca INTERFACE $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off>)
+# -fno-trapping-math lets the compiler turn the rules' selects into vector blends; it
+# changes no result (grainca reads no floating-point exception flags).
+target_compile_options(grainca INTERFACE $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off -fno-trapping-math>)
 if(GRAINCA_OPENMP)
   find_package(OpenMP)
   if(OpenMP_CXX_FOUND)
@@ -47,6 +49,7 @@ if(GRAINCA_OPENMP)
 endif()
 if(GRAINCA_NATIVE)
   target_compile_options(grainca INTERFACE -march=native)
+  target_compile_definitions(grainca INTERFACE GRAINCA_NATIVE_BUILD)
 endif()
 
 set(GRAINCA_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wno-unknown-pragmas>)

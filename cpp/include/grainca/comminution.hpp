@@ -132,13 +132,17 @@ class Comminution {
 
     // Eligibility of one row into e[0..nx): a branch-free pass for the interior, the
     // periodic wrap only at the ends.
+    GRAINCA_KERNEL static void mark_interior(const double* __restrict row, Index nx, std::uint8_t* __restrict e, double b) {
+        for (Index j = 1; j + 1 < nx; ++j) {
+            const double sbar = (row[j - 1] + row[j + 1]) / 2.0;
+            const double d = row[j] - sbar;
+            e[j] = (d < 0.0 ? -d : d) <= b * row[j];
+        }
+    }
+
     void mark_row(const double* row, Index nx, std::uint8_t* e) const {
         if (n_ == 1 && nx >= 3) {
-            const double b = beta_;
-            for (Index j = 1; j + 1 < nx; ++j) {
-                const double sbar = (row[j - 1] + row[j + 1]) / 2.0;
-                e[j] = std::abs(row[j] - sbar) <= b * row[j];
-            }
+            mark_interior(row, nx, e, beta_);
             e[0] = is_eligible(row, nx, 0);
             e[nx - 1] = is_eligible(row, nx, nx - 1);
             return;
@@ -159,16 +163,18 @@ class Comminution {
                 std::uint8_t* e = eligible_.data() + i * nx;
                 const Index chunk = 1 << 14, nchunks = (nx + chunk - 1) / chunk;
 #pragma omp parallel for schedule(static) num_threads(threads)
-                for (Index c = 0; c < nchunks; ++c)
-                    for (Index j = c * chunk; j < std::min(nx, (c + 1) * chunk); ++j) e[j] = is_eligible_fast(row, nx, j);
+                for (Index c = 0; c < nchunks; ++c) {
+                    const Index j0 = c * chunk, j1 = std::min(nx, (c + 1) * chunk);
+                    if (n_ == 1 && j0 > 0 && j1 < nx) {
+                        // the interior kernel on cells j0..j1-1 (it skips its first and last)
+                        mark_interior(row + j0 - 1, j1 - j0 + 2, e + j0 - 1, beta_);
+                    } else {
+                        for (Index j = j0; j < j1; ++j) e[j] = is_eligible(row, nx, j);
+                    }
+                }
             }
         }
         marked_ = true;
-    }
-
-    bool is_eligible_fast(const double* row, Index nx, Index j) const {
-        if (n_ == 1 && j > 0 && j + 1 < nx) return std::abs(row[j] - (row[j - 1] + row[j + 1]) / 2.0) <= beta_ * row[j];
-        return is_eligible(row, nx, j);
     }
 
     // -- closed systems: lists of eligible cells ---------------------------------

@@ -3,10 +3,13 @@
 // H = 1, dz = 1 / N_z, z_i = (i + 1/2) dz.
 #pragma once
 
+#include "parallel.hpp"
+
 #include <Eigen/Core>
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace grainca {
@@ -20,13 +23,50 @@ inline double row_centre(Index i, Index nz) { return (static_cast<double>(i) + 0
 // Sum of a row in an order fixed by j alone (eight interleaved partial sums,
 // combined as a fixed tree), never by the address of the row or the thread that
 // sums it: row means feed swap decisions, so their bits must not vary.
-inline double row_sum(const double* s, Index nx) {
+GRAINCA_KERNEL inline double row_sum(const double* __restrict s, Index nx) {
     double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
     Index j = 0;
     for (; j + 8 <= nx; j += 8)
         for (int k = 0; k < 8; ++k) acc[k] += s[j + k];
     for (int k = 0; j < nx; ++j, ++k) acc[k] += s[j];
     return ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]));
+}
+
+// Swaps a[j] and b[j] where mask[j] is all ones (mask 0 or -1); returns the count.
+// Integer blends, so the loop vectorises and no value passes through an FP unit.
+GRAINCA_KERNEL inline std::uint64_t swap_where(double* __restrict a, double* __restrict b,
+                                              const std::int64_t* __restrict mask, Index n) {
+    std::int64_t count = 0;
+    for (Index j = 0; j < n; ++j) {
+        std::uint64_t x, y;
+        std::memcpy(&x, a + j, 8);
+        std::memcpy(&y, b + j, 8);
+        const std::uint64_t d = (x ^ y) & static_cast<std::uint64_t>(mask[j]);
+        x ^= d;
+        y ^= d;
+        std::memcpy(a + j, &x, 8);
+        std::memcpy(b + j, &y, 8);
+        count -= mask[j];
+    }
+    return static_cast<std::uint64_t>(count);
+}
+
+// Smallest and largest size of a row (eight interleaved lanes, so it vectorises).
+GRAINCA_KERNEL inline void row_extent(const double* __restrict s, Index nx, double& lo, double& hi) {
+    double mn[8], mx[8];
+    for (int k = 0; k < 8; ++k) mn[k] = mx[k] = s[0];
+    Index j = 0;
+    for (; j + 8 <= nx; j += 8)
+        for (int k = 0; k < 8; ++k) {
+            mn[k] = s[j + k] < mn[k] ? s[j + k] : mn[k];
+            mx[k] = s[j + k] > mx[k] ? s[j + k] : mx[k];
+        }
+    for (; j < nx; ++j) {
+        mn[0] = s[j] < mn[0] ? s[j] : mn[0];
+        mx[0] = s[j] > mx[0] ? s[j] : mx[0];
+    }
+    lo = mn[0], hi = mx[0];
+    for (int k = 1; k < 8; ++k) lo = mn[k] < lo ? mn[k] : lo, hi = mx[k] > hi ? mx[k] : hi;
 }
 
 inline std::vector<double> row_means(const Lattice& s) {

@@ -51,16 +51,9 @@ class Mixing {
                 cell_words<L>(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
                 double* a = s.data() + lo * nx + j0;
-                double* b = a + nx;
-                std::uint64_t n_swaps = 0;
-                for (Index j = 0; j < n; ++j) {
-                    const bool m = all | (w[j] < t);
-                    const double x = a[j], y = b[j];
-                    a[j] = m ? y : x;
-                    b[j] = m ? x : y;
-                    n_swaps += m;
-                }
-                swaps += n_swaps;
+                std::int64_t mask[4 * L];
+                below_threshold(w, mask, n, t, all);
+                swaps += swap_where(a, a + nx, mask, n);
             }
         return swaps;
     }
@@ -76,6 +69,12 @@ class Mixing {
                                     [&](std::int64_t j, const Words&) { std::swap(a[j], a[nx + j]); });
         }
         return swaps;
+    }
+
+    GRAINCA_KERNEL static void below_threshold(const std::uint32_t* __restrict w, std::int64_t* __restrict mask, Index n,
+                                               std::uint32_t t, bool all) {
+        const std::int64_t a = all ? -1 : 0;
+        for (Index j = 0; j < n; ++j) mask[j] = a | -static_cast<std::int64_t>(w[j] < t);
     }
 
     double p_;

@@ -118,6 +118,11 @@ inline double u01(std::uint32_t x) {
     return (static_cast<double>(x) + 0.5) * 0x1p-32;
 }
 
+// The same value as u01(x), through a signed conversion, which SSE2 can vectorise.
+inline double u01_signed(std::uint32_t x) {
+    return (static_cast<double>(static_cast<std::int32_t>(x ^ 0x80000000u)) + 2147483648.5) * 0x1p-32;
+}
+
 // Fine uniform from two words: the centres of 2^52 equal bins, strictly inside
 // (0, 1) (with 53 bits the top centre would round to 1). Used where resolution
 // matters more than speed: fragment sizes, drawn only for the cells that break.

@@ -92,39 +92,43 @@ class Segregation {
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
                 double c[4 * L];
-                double cmax = 0;
-                for (Index j = 0; j < n; ++j) {
-                    const double r = k_lo * std::max(a[j] * inv_lo - 1.0, 0.0) + k_hi * std::max(1.0 - b[j] * inv_hi, 0.0);
-                    c[j] = a[j] > b[j] ? r : 0.0;
-                }
-                for (Index j = 0; j < n; ++j) cmax = std::max(cmax, c[j]);
-                if (!(cmax > 0)) continue;
-                swaps += decide_and_swap(a, b, n, c, alpha, beta, seed, step, h, lo, j0);
+                if (!pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi)) continue;
+                std::uint32_t w[4 * L];
+                cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                              static_cast<std::uint64_t>(j0), w);
+                std::int64_t mask[4 * L];
+                decide(w, c, mask, n, alpha, beta);
+                swaps += swap_where(a, b, mask, n);
             }
         return swaps;
     }
 
-    static std::uint64_t decide_and_swap(double* a, double* b, Index n, const double* c, double alpha, double beta,
-                                         std::uint64_t seed, std::uint64_t step, std::uint32_t h, Index lo, Index j0) {
-        std::uint32_t w[4 * L];
-        cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo), static_cast<std::uint64_t>(j0), w);
-        std::uint64_t n_swaps = 0;
+    // c of each pair of a chunk (0 where s_lo <= s_hi); false if no pair can swap.
+    // Selects rather than std::max, and separate simple loops, so that they vectorise.
+    GRAINCA_KERNEL static bool pair_rates(const double* __restrict a, const double* __restrict b, double* __restrict c,
+                                          Index n, double k_lo, double k_hi, double inv_lo, double inv_hi) {
+        int any = 0;
         for (Index j = 0; j < n; ++j) {
-            const double u = (static_cast<double>(w[j]) + 0.5) * 0x1p-32;
-            const bool m = u * (alpha + beta * c[j]) < alpha * c[j];
-            const double x = a[j], y = b[j];
-            a[j] = m ? y : x;
-            b[j] = m ? x : y;
-            n_swaps += m;
+            const double rise = a[j] * inv_lo - 1.0, sink = 1.0 - b[j] * inv_hi;
+            const double r = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
+            const int order = a[j] > b[j];
+            c[j] = order ? r : 0.0;
+            any |= order;
         }
-        return n_swaps;
+        return any != 0;
+    }
+
+    // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal.
+    GRAINCA_KERNEL static void decide(const std::uint32_t* __restrict w, const double* __restrict c,
+                                      std::int64_t* __restrict mask, Index n, double alpha, double beta) {
+        for (Index j = 0; j < n; ++j) mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * c[j]) < alpha * c[j]);
     }
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
     // decision is taken on the start-of-half-step state before any swap is applied.
     std::uint64_t generic_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
         const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
-        swap_.assign(static_cast<std::size_t>(npairs * nx), 0);
+        swap_.assign(static_cast<std::size_t>(npairs * nx), 0);  // masks: 0 or -1
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
@@ -142,10 +146,7 @@ class Segregation {
                 std::uint32_t w[4 * L];
                 cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
-                for (Index j = 0; j < n; ++j) {
-                    const double u = u01(w[j]);
-                    swap_[k * nx + j0 + j] = u * (alpha + beta * c[j]) < alpha * c[j];
-                }
+                decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta);
             }
         if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
         std::uint64_t swaps = 0;
@@ -153,14 +154,7 @@ class Segregation {
         for (Index k = 0; k < npairs; ++k) {
             const Index lo = h + 2 * k;
             double* a = s.data() + lo * nx;
-            const std::uint8_t* d = swap_.data() + k * nx;
-            for (Index j = 0; j < nx; ++j) {
-                const bool m = d[j];
-                const double x = a[j], y = a[nx + j];
-                a[j] = m ? y : x;
-                a[nx + j] = m ? x : y;
-                swaps += m;
-            }
+            swaps += swap_where(a, a + nx, swap_.data() + k * nx, nx);
         }
         return swaps;
     }
@@ -219,13 +213,7 @@ class Segregation {
         for (Index i = 0; i < nz; ++i) {
             const double* r = s.data() + i * nx;
             row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
-            double mx = r[0], mn = r[0];
-            for (Index j = 1; j < nx; ++j) {
-                mx = std::max(mx, r[j]);
-                mn = std::min(mn, r[j]);
-            }
-            row_max_[i] = mx;
-            row_min_[i] = mn;
+            row_extent(r, nx, row_min_[i], row_max_[i]);
         }
     }
 
@@ -234,7 +222,7 @@ class Segregation {
     double dt_, c_limit_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
     std::vector<double> row_mean_, row_max_, row_min_;
-    std::vector<std::uint8_t> swap_;  // scratch: the decisions of one half-step
+    std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
 
 }  // namespace grainca
