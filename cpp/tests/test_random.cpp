@@ -54,8 +54,9 @@ TEST_CASE("the lane-parallel Philox is bit-identical to Random123's") {
             for (int k = 0; k < 4; ++k) REQUIRE(out[k][l] == w[k]);
         }
         std::uint32_t cw[64];
-        cell_words<16>(seed, step, Stream::segregation, 0, 3, 64, cw);
-        for (int j = 0; j < 64; ++j) REQUIRE(cw[j] == philox(seed, step, Stream::segregation, 0, 3, (64 + j) / 4)[j % 4]);
+        chunk_words(seed, step, Stream::segregation, 0, 3, 128, cw);
+        for (int j = 0; j < 64; ++j) REQUIRE(cw[j] == cell_word(seed, step, Stream::segregation, 0, 3, 128 + j));
+        for (int j = 0; j < 64; ++j) REQUIRE(cw[j] == philox(seed, step, Stream::segregation, 0, 3, 32 + j % 16)[j / 16]);
     }
 }
 

@@ -28,6 +28,11 @@ def events(p, n, seed, step, stream, half, line):
         yield pos, w
 
 
+def word(seed, step, stream, half, i, j):
+    """The 32-bit word of cell j: word (j % 64) // 16 of the draw with counter 16 (j // 64) + j % 16."""
+    return _core.philox(seed, step, stream, half, i, 16 * (j // 64) + j % 16)[(j % 64) // 16]
+
+
 def u01(w):
     return (w + 0.5) * 2.0**-32
 
@@ -91,16 +96,11 @@ def comminution(s, scene, step):
                     s[i, j] = max(u01_53(w[2], w[3]) * s[i, j], DBL_MIN)
                     breaks += 1
             continue
-        for b in range((nx + 3) // 4):
-            js = range(4 * b, min(4 * b + 4, nx))
-            if not any(eligible[i, j] for j in js):
-                continue
-            w = _core.philox(seed, step, S["comminution_break"], 0, i, b)
-            for j in js:
-                if eligible[i, j] and u01(w[j - 4 * b]) < prob:
-                    f = _core.philox(seed, step, S["comminution_fragment"], 0, i, j)
-                    s[i, j] = max(u01_53(f[0], f[1]) * s[i, j], DBL_MIN)
-                    breaks += 1
+        for j in range(nx):
+            if eligible[i, j] and u01(word(seed, step, S["comminution_break"], 0, i, j)) < prob:
+                f = _core.philox(seed, step, S["comminution_fragment"], 0, i, j)
+                s[i, j] = max(u01_53(f[0], f[1]) * s[i, j], DBL_MIN)
+                breaks += 1
     return eligible, breaks
 
 
@@ -131,31 +131,23 @@ def segregation(s, scene, step):
         row_means = [row_sum(s[i]) / nx for i in range(nz)]
         decide = []
         for lo in range(h, nz - 1, 2):
-            for b in range((nx + 3) // 4):
-                js = list(range(4 * b, min(4 * b + 4, nx)))
-                cs = []
-                for j in js:
-                    s_lo, s_hi = s[lo, j], s[lo + 1, j]
-                    if not s_lo > s_hi:
-                        cs.append(0.0)
-                        continue
-                    m_lo = _mean(s, lo, j, mode, row_means)
-                    m_hi = _mean(s, lo + 1, j, mode, row_means)
-                    if calibrated:
-                        inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi))
-                    else:
-                        inv_lo, inv_hi = 1.0 / m_lo, 1.0 / m_hi
-                    # s/m as s * (1/m), and the rate coefficients times dt, as the engine does
-                    cs.append((k_s * abs(g[lo]) / dz * dt) * max(s_lo * inv_lo - 1.0, 0.0) +
-                              (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0))
-                if not any(c > 0 for c in cs):
+            for j in range(nx):
+                s_lo, s_hi = s[lo, j], s[lo + 1, j]
+                if not s_lo > s_hi:
                     continue
-                w = _core.philox(seed, step, S["segregation"], h, lo, b)
-                for j, c in zip(js, cs):
-                    u = u01(w[j - 4 * b])
-                    # u < 2c/(2+c), taken without the division
-                    if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
-                        decide.append((lo, j))
+                m_lo = _mean(s, lo, j, mode, row_means)
+                m_hi = _mean(s, lo + 1, j, mode, row_means)
+                if calibrated:
+                    inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi))
+                else:
+                    inv_lo, inv_hi = 1.0 / m_lo, 1.0 / m_hi
+                # s/m as s * (1/m), and the rate coefficients times dt, as the engine does
+                c = (k_s * abs(g[lo]) / dz * dt) * max(s_lo * inv_lo - 1.0, 0.0) + \
+                    (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0)
+                u = u01(word(seed, step, S["segregation"], h, lo, j))
+                # u < 2c/(2+c), taken without the division
+                if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
+                    decide.append((lo, j))
         for lo, j in decide:
             s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
             swaps += 1
@@ -178,12 +170,10 @@ def mixing(s, scene, step):
                     swaps += 1
             continue
         for lo in range(h, nz - 1, 2):
-            for b in range((nx + 3) // 4):
-                w = _core.philox(seed, step, S["mixing"], h, lo, b)
-                for j in range(4 * b, min(4 * b + 4, nx)):
-                    if u01(w[j - 4 * b]) < prob:
-                        s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
-                        swaps += 1
+            for j in range(nx):
+                if u01(word(seed, step, S["mixing"], h, lo, j)) < prob:
+                    s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
+                    swaps += 1
     return swaps
 
 

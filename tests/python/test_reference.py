@@ -25,7 +25,7 @@ CASES = {
                            segregation={"k_s": 1.0, "mean": "x-neighbours"}, time={"dt": 0.01, "end": 1.0}),
     "segregation-z-custom-shear": scene(lattice={"nz": 6, "nx": 5, "seed": 6}, initial=POLY,
                                         shear={"profile": [1.0, 0.5, -0.2, 0.0, 2.0, 1.0]},
-                                        segregation={"k_s": 1.0, "mean": "z-neighbours"}, time={"dt": 0.01, "end": 1.0}),
+                                        segregation={"k_s": 3.0, "mean": "z-neighbours"}, time={"dt": 0.01, "end": 1.0}),
     "mixing": scene(lattice={"nz": 7, "nx": 6, "seed": 7}, initial=BI, mixing={"D": 0.01}),
     "mixing-wide": scene(lattice={"nz": 5, "nx": 133, "seed": 7}, initial=POLY, mixing={"D": 0.02}),
     "mixing-sparse": scene(lattice={"nz": 6, "nx": 300, "seed": 7}, initial=POLY, mixing={"D": 0.02},

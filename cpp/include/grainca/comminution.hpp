@@ -114,8 +114,8 @@ class Comminution {
         std::uint8_t any = 0;
         for (Index j = 0; j < n; ++j) any |= e[j0 + j];
         if (!any) return 0;
-        std::uint32_t w[4 * L];
-        cell_words<L>(seed, step, Stream::comminution_break, 0, static_cast<std::uint64_t>(i),
+        std::uint32_t w[64];
+        chunk_words(seed, step, Stream::comminution_break, 0, static_cast<std::uint64_t>(i),
                       static_cast<std::uint64_t>(j0), w);
         const std::uint64_t t = threshold_[i];
         std::uint64_t breaks = 0;
@@ -203,16 +203,10 @@ class Comminution {
             const std::uint64_t t = threshold_[i];
             std::vector<Index> broken;
             // Decide every listed cell on the start-of-step state, then break them.
-            Index last_block = -1;
-            Words w{};
-            for (Index j : list) {
-                const Index b = j / 4;
-                if (b != last_block) {
-                    w = philox(seed, step, Stream::comminution_break, 0, static_cast<std::uint64_t>(i), static_cast<std::uint64_t>(b));
-                    last_block = b;
-                }
-                if (w[j % 4] < t) broken.push_back(j);
-            }
+            for (Index j : list)
+                if (cell_word(seed, step, Stream::comminution_break, 0, static_cast<std::uint64_t>(i),
+                              static_cast<std::uint64_t>(j)) < t)
+                    broken.push_back(j);
             for (Index j : broken) {
                 const Words f = philox(seed, step, Stream::comminution_fragment, 0, static_cast<std::uint64_t>(i),
                                        static_cast<std::uint64_t>(j));

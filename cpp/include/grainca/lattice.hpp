@@ -51,24 +51,6 @@ GRAINCA_KERNEL inline std::uint64_t swap_where(double* __restrict a, double* __r
     return static_cast<std::uint64_t>(count);
 }
 
-// Smallest and largest size of a row (eight interleaved lanes, so it vectorises).
-GRAINCA_KERNEL inline void row_extent(const double* __restrict s, Index nx, double& lo, double& hi) {
-    double mn[8], mx[8];
-    for (int k = 0; k < 8; ++k) mn[k] = mx[k] = s[0];
-    Index j = 0;
-    for (; j + 8 <= nx; j += 8)
-        for (int k = 0; k < 8; ++k) {
-            mn[k] = s[j + k] < mn[k] ? s[j + k] : mn[k];
-            mx[k] = s[j + k] > mx[k] ? s[j + k] : mx[k];
-        }
-    for (; j < nx; ++j) {
-        mn[0] = s[j] < mn[0] ? s[j] : mn[0];
-        mx[0] = s[j] > mx[0] ? s[j] : mx[0];
-    }
-    lo = mn[0], hi = mx[0];
-    for (int k = 1; k < 8; ++k) lo = mn[k] < lo ? mn[k] : lo, hi = mx[k] > hi ? mx[k] : hi;
-}
-
 inline std::vector<double> row_means(const Lattice& s) {
     const Index nz = s.rows(), nx = s.cols();
     std::vector<double> m(static_cast<std::size_t>(nz));

@@ -47,8 +47,8 @@ class Mixing {
         for (Index k = 0; k < npairs; ++k)
             for (Index c = 0; c < nchunks; ++c) {
                 const Index lo = h + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                std::uint32_t w[4 * L];
-                cell_words<L>(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
+                std::uint32_t w[64];
+                chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
                 double* a = s.data() + lo * nx + j0;
                 std::int64_t mask[4 * L];

@@ -7,8 +7,10 @@
 // so the lattice a seed produces does not depend on the number of threads, on the
 // order in which rows are visited, or on a checkpoint taken in between.
 //
-// One Philox call gives four 32-bit words; cell j uses word j % 4 of block j / 4,
-// so a row of N_x cells costs N_x / 4 calls.
+// One Philox call gives four 32-bit words, so a row of N_x cells costs N_x / 4 calls.
+// Cells come in chunks of 64 (j0 = 64 q): cell j0 + 16 k + l uses word k of the
+// draw with first counter word 16 q + l, the order in which sixteen SIMD lanes
+// produce them (cell_word gives one cell's word).
 #pragma once
 
 #include "philox_simd.hpp"
@@ -91,16 +93,18 @@ inline std::uint32_t counter3(std::uint64_t step, Stream stream, std::uint32_t h
            (static_cast<std::uint32_t>(stream) << 24);
 }
 
-// The uniforms of cells j0 .. j0 + 4L - 1 (j0 a multiple of 4) as 32-bit words in
-// cell order: cell j gets word j % 4 of block j / 4, exactly as Block does.
-template <int L>
-inline void cell_words(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
-                       std::uint64_t i, std::uint64_t j0, std::uint32_t (&w)[4 * L]) {
-    std::uint32_t out[4][L];
-    philox_lanes<L>(seed, static_cast<std::uint32_t>(j0 / 4), static_cast<std::uint32_t>(i),
-                    static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
-    for (int l = 0; l < L; ++l)
-        for (int k = 0; k < 4; ++k) w[4 * l + k] = out[k][l];
+// The words of the 64 cells j0 .. j0 + 63 (j0 a multiple of 64), in cell order.
+inline void chunk_words(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
+                        std::uint64_t i, std::uint64_t j0, std::uint32_t (&w)[64]) {
+    std::uint32_t (&out)[4][16] = *reinterpret_cast<std::uint32_t (*)[4][16]>(&w);
+    philox_lanes<16>(seed, static_cast<std::uint32_t>(j0 / 4), static_cast<std::uint32_t>(i),
+                     static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
+}
+
+// The word of one cell, the same as chunk_words gives it.
+inline std::uint32_t cell_word(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
+                               std::uint64_t i, std::uint64_t j) {
+    return philox(seed, step, stream, half, i, 16 * (j / 64) + j % 16)[(j % 64) / 16];
 }
 
 // The largest word count T with u01(w) < p exactly when w < T, so a decision can be
@@ -155,15 +159,5 @@ inline std::uint64_t for_each_event(double p, std::int64_t n, std::uint64_t seed
         visit(pos, w);
     }
 }
-
-// The four uniforms of one block of cells of one stream.
-struct Block {
-    std::array<double, 4> u;
-    Block(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
-          std::uint64_t i, std::uint64_t jblock) {
-        const Words w = philox(seed, step, stream, half, i, jblock);
-        for (int k = 0; k < 4; ++k) u[k] = u01(w[k]);
-    }
-};
 
 }  // namespace grainca

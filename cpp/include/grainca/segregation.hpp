@@ -41,8 +41,10 @@ class Segregation {
         for (double g : gdot) k_row_.push_back(p.k_s * std::abs(g) / dz);
     }
 
-    // Both half-steps; returns the number of swaps. Throws ProbabilityError, before
-    // the half-step changes anything, if some pair's c exceeds what the conversion allows.
+    // Both half-steps; returns the number of swaps. Throws ProbabilityError if some
+    // pair's c exceeds what the conversion allows (the generic path before its
+    // half-step changes anything, the row-mean path after it: either way the
+    // Simulation then refuses to continue).
     std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
         std::uint64_t swaps = 0;
         for (std::uint32_t h = 0; h < 2; ++h)
@@ -65,24 +67,11 @@ class Segregation {
     std::uint64_t row_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
         const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
         prepare_means(s, threads);
-        // A cheap bound from each row's extremes; only if it exceeds the limit is the
-        // exact largest c computed (and perhaps an error raised) before any swap.
-        double bound = 0;
-        for (Index k = 0; k < npairs; ++k) {
-            const Index lo = h + 2 * k;
-            double inv_lo, inv_hi;
-            inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
-            bound = std::max(bound, dt_ * (k_row_[lo] * std::max(row_max_[lo] * inv_lo - 1.0, 0.0) +
-                                           k_row_[lo + 1] * std::max(1.0 - row_min_[lo + 1] * inv_hi, 0.0)));
-        }
-        if (bound > c_limit_) {
-            const double cmax = exact_max_c(s, h, threads);
-            if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
-        }
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
         std::uint64_t swaps = 0;
-#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
+        double cmax = 0;
+#pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
                 const Index lo = h + 2 * k, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
@@ -92,30 +81,38 @@ class Segregation {
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
                 double c[4 * L];
-                if (!pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi)) continue;
-                std::uint32_t w[4 * L];
-                cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                const double chunk_max = pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi);
+                cmax = std::max(cmax, chunk_max);
+                if (!(chunk_max > 0)) continue;
+                std::uint32_t w[64];
+                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
                 std::int64_t mask[4 * L];
                 decide(w, c, mask, n, alpha, beta);
                 swaps += swap_where(a, b, mask, n);
             }
+        // Found only once the half-step is done: the simulation then refuses to go on.
+        if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
         return swaps;
     }
 
-    // c of each pair of a chunk (0 where s_lo <= s_hi); false if no pair can swap.
-    // Selects rather than std::max, and separate simple loops, so that they vectorise.
-    GRAINCA_KERNEL static bool pair_rates(const double* __restrict a, const double* __restrict b, double* __restrict c,
-                                          Index n, double k_lo, double k_hi, double inv_lo, double inv_hi) {
-        int any = 0;
+    // c of each pair of a chunk (0 where s_lo <= s_hi); returns the largest.
+    // Selects rather than std::max, and eight interleaved maxima, so that it vectorises.
+    GRAINCA_KERNEL static double pair_rates(const double* __restrict a, const double* __restrict b, double* __restrict c,
+                                            Index n, double k_lo, double k_hi, double inv_lo, double inv_hi) {
         for (Index j = 0; j < n; ++j) {
             const double rise = a[j] * inv_lo - 1.0, sink = 1.0 - b[j] * inv_hi;
             const double r = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
-            const int order = a[j] > b[j];
-            c[j] = order ? r : 0.0;
-            any |= order;
+            c[j] = a[j] > b[j] ? r : 0.0;
         }
-        return any != 0;
+        double m[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        Index j = 0;
+        for (; j + 8 <= n; j += 8)
+            for (int k = 0; k < 8; ++k) m[k] = c[j + k] > m[k] ? c[j + k] : m[k];
+        for (; j < n; ++j) m[0] = c[j] > m[0] ? c[j] : m[0];
+        double top = m[0];
+        for (int k = 1; k < 8; ++k) top = m[k] > top ? m[k] : top;
+        return top;
     }
 
     // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal.
@@ -143,8 +140,8 @@ class Segregation {
                     cmax = std::max(cmax, c[j]);
                 }
                 if (!any) continue;
-                std::uint32_t w[4 * L];
-                cell_words<L>(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                std::uint32_t w[64];
+                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
                 decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta);
             }
@@ -207,13 +204,10 @@ class Segregation {
         if (mean_ != SegregationMean::row) return;
         const Index nz = s.rows(), nx = s.cols();
         row_mean_.resize(static_cast<std::size_t>(nz));
-        row_max_.resize(static_cast<std::size_t>(nz));
-        row_min_.resize(static_cast<std::size_t>(nz));
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (Index i = 0; i < nz; ++i) {
             const double* r = s.data() + i * nx;
             row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
-            row_extent(r, nx, row_min_[i], row_max_[i]);
         }
     }
 
@@ -221,7 +215,7 @@ class Segregation {
     Conversion conv_;
     double dt_, c_limit_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
-    std::vector<double> row_mean_, row_max_, row_min_;
+    std::vector<double> row_mean_;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
 
