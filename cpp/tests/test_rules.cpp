@@ -69,3 +69,26 @@ TEST_CASE("a supplied lattice must fit the scene and hold sizes > 0") {
     bad(2, 3) = 0.0;
     CHECK_THROWS_WITH(Simulation(sc, bad), Catch::Contains("cell 2, 3"));
 }
+
+TEST_CASE("the bucket shuffle is a uniform permutation and ignores the thread count") {
+    // n = 64 cells in 8 buckets of 8; 40000 shuffles. Each (cell, position) count is
+    // Binomial(40000, 1/64): mean 625, sd 24.8; the band 625 +- 5 sd fails by chance with
+    // probability about 2.3e-3 over all 4096 counts together (Bonferroni: 4096 * 5.7e-7).
+    const Index n = 64, reps = 40000;
+    std::vector<std::vector<int>> hits(n, std::vector<int>(n, 0));
+    for (Index r = 0; r < reps; ++r) {
+        std::vector<double> a(n), b(n);
+        for (Index k = 0; k < n; ++k) a[k] = b[k] = static_cast<double>(k);
+        shuffle_row(a.data(), n, 11, static_cast<std::uint64_t>(r), 3, 1, 8);
+        shuffle_row(b.data(), n, 11, static_cast<std::uint64_t>(r), 3, 2, 8);
+        REQUIRE(a == b);
+        std::vector<double> sorted = a;
+        std::sort(sorted.begin(), sorted.end());
+        for (Index k = 0; k < n; ++k) REQUIRE(sorted[k] == static_cast<double>(k));
+        for (Index p = 0; p < n; ++p) ++hits[static_cast<std::size_t>(a[p])][p];
+    }
+    int worst = 0;
+    for (const auto& row : hits)
+        for (int h : row) worst = std::max(worst, std::abs(h - 625));
+    CHECK(worst < 5 * 24.8);
+}

@@ -89,7 +89,15 @@ def comminution(s, scene, step):
         prob = -math.expm1(-b_dt) if calibrated else b_dt
         if prob <= 0:
             continue
-        if not closed and prob < SPARSE_BELOW:
+        if closed:
+            # events over the row's eligible cells, in increasing j
+            cells = [j for j in range(nx) if eligible[i, j]]
+            for k, w in events(prob, len(cells), seed, step, S["comminution_events"], 0, i):
+                j = cells[k]
+                s[i, j] = max(u01_53(w[2], w[3]) * s[i, j], DBL_MIN)
+                breaks += 1
+            continue
+        if prob < SPARSE_BELOW:
             # candidate breaks by geometric gaps over the row; a candidate on an eligible cell breaks
             for j, w in events(prob, nx, seed, step, S["comminution_events"], 0, i):
                 if eligible[i, j]:

@@ -5,16 +5,19 @@
 //   and then s[i,j] <- U s[i,j],  U ~ Uniform(0, 1), never 0.
 // Eligibility is judged for the whole lattice before any cell breaks (a synchronous
 // update), so the result cannot depend on the order cells are visited.
-// Draws. Dense form (p_i >= sparse_below, and always in a closed system): eligible cell
-// j breaks when its word of the `comminution_break` stream is below word_threshold(p_i),
-// and U comes from the `comminution_fragment` draw keyed by the cell. Sparse form (an
-// open system with p_i < sparse_below): candidate breaks are the events of
-// for_each_event over the row (`comminution_events`), a candidate on an eligible cell
-// breaks (thinning: every eligible cell then breaks with probability p_i exactly), and
-// U comes from words 2-3 of the event's draw.
-// A closed system (comminution alone) keeps the list of eligible cells: a break can
-// change the eligibility only of cells within n of it, so a step costs the few cells
-// near the absorbing state rather than the whole lattice.
+// Draws (all from counter-based streams, so the same for any thread count):
+// - open system, p_i >= sparse_below (dense): eligible cell j breaks when its word of
+//   the `comminution_break` stream is below word_threshold(p_i); U comes from the
+//   `comminution_fragment` draw keyed by the cell;
+// - open system, p_i < sparse_below: candidate breaks are the events of for_each_event
+//   over the row's N_x cells (`comminution_events`); a candidate on an eligible cell
+//   breaks (thinning: each eligible cell then breaks with probability p_i exactly);
+// - closed system (comminution alone): the events of for_each_event over the row's
+//   eligible cells in increasing j (`comminution_events`).
+//   The rule keeps the eligibility of every cell and a count per block of 64 cells: a
+//   break can change the eligibility only of cells within n of it, so a step costs
+//   its events and a walk over the block counts rather than the whole lattice.
+// In both event forms U comes from words 2-3 of the event's draw.
 #pragma once
 
 #include "conversion.hpp"
@@ -24,6 +27,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <vector>
 
@@ -44,9 +48,9 @@ class Comminution {
     // Cells that can break now: eligible, in a row whose breakage probability is not zero.
     std::uint64_t can_break(const Lattice& s, int threads) {
         if (closed_) {
-            if (!lists_ready_) build_lists(s, threads);
+            if (!counts_ready_) count_eligible(s, threads);
             std::uint64_t n = 0;
-            for (std::size_t i = 0; i < list_.size(); ++i) n += p_row_[i] > 0 ? list_[i].size() : 0;
+            for (std::size_t i = 0; i < row_count_.size(); ++i) n += p_row_[i] > 0 ? row_count_[i] : 0;
             return n;
         }
         mark_all(s, threads);
@@ -91,12 +95,13 @@ class Comminution {
     }
 
     // The lattice changed under the rule's feet (a shuffle, a restore).
-    void invalidate() { lists_ready_ = false, marked_ = false; }
+    void invalidate() { counts_ready_ = false, marked_ = false; }
 
     bool is_eligible(const double* row, Index nx, Index j) const {
+        // nx >= 2n + 1 (checked with the scene), so one wrap at most each way.
         double sum = 0;
-        for (Index k = n_; k >= 1; --k) sum += row[(j - k % nx + nx) % nx];
-        for (Index k = 1; k <= n_; ++k) sum += row[(j + k) % nx];
+        for (Index k = n_; k >= 1; --k) sum += row[j - k < 0 ? j - k + nx : j - k];
+        for (Index k = 1; k <= n_; ++k) sum += row[j + k >= nx ? j + k - nx : j + k];
         const double sbar = sum / static_cast<double>(2 * n_);
         return std::abs(row[j] - sbar) <= beta_ * row[j];
     }
@@ -177,58 +182,72 @@ class Comminution {
         marked_ = true;
     }
 
-    // -- closed systems: lists of eligible cells ---------------------------------
-    void build_lists(const Lattice& s, int threads) {
+    // -- closed systems: counts of eligible cells per block of 64 --------------
+    void count_eligible(const Lattice& s, int threads) {
         mark_all(s, threads);
-        const Index nz = s.rows(), nx = s.cols();
-        list_.assign(static_cast<std::size_t>(nz), {});
+        const Index nz = s.rows(), nx = s.cols(), nb = (nx + 63) / 64;
+        block_count_.assign(static_cast<std::size_t>(nz * nb), 0);
+        row_count_.assign(static_cast<std::size_t>(nz), 0);
         for (Index i = 0; i < nz; ++i) {
             const std::uint8_t* e = eligible_.data() + i * nx;
-            for (Index j = 0; j < nx; ++j)
-                if (e[j]) list_[i].push_back(j);
+            std::uint32_t* cnt = block_count_.data() + i * nb;
+            std::uint64_t total = 0;
+            for (Index j = 0; j < nx; ++j) cnt[j / 64] += e[j];
+            for (Index b = 0; b < nb; ++b) total += cnt[b];
+            row_count_[i] = total;
         }
-        lists_ready_ = true;
+        counts_ready_ = true;
+    }
+
+    // The r-th (from 0) eligible cell of the block starting at j0: eight bytes at a
+    // time (the bytes are 0 or 1, so their sum is a multiply away), then byte by byte.
+    static Index nth_eligible(const std::uint8_t* e, Index j0, Index nx, std::uint64_t r) {
+        Index j = j0;
+        for (; j + 8 <= nx; j += 8) {
+            std::uint64_t x;
+            std::memcpy(&x, e + j, 8);
+            const std::uint64_t ones = (x * 0x0101010101010101ull) >> 56;
+            if (r < ones) break;
+            r -= ones;
+        }
+        for (;; ++j)
+            if (e[j] && r-- == 0) return j;
     }
 
     std::uint64_t apply_closed(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
-        const Index nz = s.rows(), nx = s.cols();
-        if (!lists_ready_) build_lists(s, threads);
+        const Index nz = s.rows(), nx = s.cols(), nb = (nx + 63) / 64;
+        if (!counts_ready_) count_eligible(s, threads);
         std::uint64_t breaks = 0;
-#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads) if (nz > 1)
         for (Index i = 0; i < nz; ++i) {
-            std::vector<Index>& list = list_[i];
-            if (list.empty() || !(p_row_[i] > 0)) continue;
+            if (row_count_[i] == 0 || !(p_row_[i] > 0)) continue;
             double* row = s.data() + i * nx;
             std::uint8_t* e = eligible_.data() + i * nx;
-            const std::uint64_t t = threshold_[i];
+            std::uint32_t* cnt = block_count_.data() + i * nb;
+            // The breaks are the events of the row's eligible cells taken in increasing j:
+            // each breaks with probability p_i, decided on the start-of-step state. The
+            // k-th eligible cell is found from the block counts with a cursor that only
+            // moves forward, as the events come in increasing k.
             std::vector<Index> broken;
-            // Decide every listed cell on the start-of-step state, then break them.
-            for (Index j : list)
-                if (cell_word(seed, step, Stream::comminution_break, 0, static_cast<std::uint64_t>(i),
-                              static_cast<std::uint64_t>(j)) < t)
-                    broken.push_back(j);
-            for (Index j : broken) {
-                const Words f = philox(seed, step, Stream::comminution_fragment, 0, static_cast<std::uint64_t>(i),
-                                       static_cast<std::uint64_t>(j));
-                row[j] = fragment(row[j], f[0], f[1]);
-            }
+            Index b = 0;
+            std::uint64_t before = 0;  // eligible cells in blocks < b
+            for_each_event(p_row_[i], static_cast<std::int64_t>(row_count_[i]), seed, step, Stream::comminution_events, 0,
+                           static_cast<std::uint64_t>(i), [&](std::int64_t k, const Words& w) {
+                               while (before + cnt[b] <= static_cast<std::uint64_t>(k)) before += cnt[b++];
+                               const Index j = nth_eligible(e, 64 * b, nx, static_cast<std::uint64_t>(k) - before);
+                               row[j] = fragment(row[j], w[2], w[3]);
+                               broken.push_back(j);
+                           });
             breaks += broken.size();
-            if (broken.empty()) continue;
             // Re-judge the cells within n of a break; the rest keep their verdict.
-            std::vector<Index> touched;
             for (Index j : broken)
-                for (Index k = -n_; k <= n_; ++k) touched.push_back(((j + k) % nx + nx) % nx);
-            std::sort(touched.begin(), touched.end());
-            touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
-            for (Index j : touched) e[j] = is_eligible(row, nx, j);
-            // New list, in increasing j: the old cells still eligible plus the touched ones now eligible.
-            std::vector<Index> next;
-            next.reserve(list.size() + touched.size());
-            std::merge(list.begin(), list.end(), touched.begin(), touched.end(), std::back_inserter(next));
-            next.erase(std::unique(next.begin(), next.end()), next.end());
-            list.clear();
-            for (Index j : next)
-                if (e[j]) list.push_back(j);
+                for (Index d = -n_; d <= n_; ++d) {
+                    const Index jj = j + d < 0 ? j + d + nx : (j + d >= nx ? j + d - nx : j + d);
+                    const std::uint8_t now = is_eligible(row, nx, jj);
+                    cnt[jj / 64] += static_cast<std::uint32_t>(now) - e[jj];
+                    row_count_[i] += static_cast<std::uint64_t>(now) - e[jj];
+                    e[jj] = now;
+                }
         }
         return breaks;
     }
@@ -241,8 +260,9 @@ class Comminution {
     std::vector<bool> sparse_;
     std::vector<std::uint8_t> eligible_;  // one byte per cell
     bool marked_ = false;                 // eligible_ describes the current lattice
-    std::vector<std::vector<Index>> list_;  // closed systems: eligible cells of each row, increasing j
-    bool lists_ready_ = false;
+    std::vector<std::uint32_t> block_count_;  // closed systems: eligible cells per block of 64
+    std::vector<std::uint64_t> row_count_;    // closed systems: eligible cells per row
+    bool counts_ready_ = false;
 };
 
 }  // namespace grainca

@@ -149,14 +149,20 @@ template <class Visit>
 inline std::uint64_t for_each_event(double p, std::int64_t n, std::uint64_t seed, std::uint64_t step,
                                     Stream stream, std::uint32_t half, std::uint64_t line, Visit&& visit) {
     const double log_q = std::log1p(-p);
+    const std::uint32_t c3 = counter3(step, stream, half);
     std::int64_t pos = -1;
-    std::uint64_t k = 0;
-    while (true) {
-        const Words w = philox(seed, step, stream, half, line, k++);
-        const double gap = std::floor(std::log(u01_53(w[0], w[1])) / log_q);
-        if (!(gap < static_cast<double>(n - pos - 1))) return k - 1;
-        pos += 1 + static_cast<std::int64_t>(gap);
-        visit(pos, w);
+    // Sixteen events' draws at a time: draw k has counter (k, line, step, ...) whatever
+    // the batch, so the bits are those of philox(seed, step, stream, half, line, k).
+    for (std::uint64_t k0 = 0;; k0 += 16) {
+        std::uint32_t out[4][16];
+        philox_lanes<16>(seed, static_cast<std::uint32_t>(k0), static_cast<std::uint32_t>(line),
+                         static_cast<std::uint32_t>(step), c3, out);
+        for (int l = 0; l < 16; ++l) {
+            const double gap = std::floor(std::log(u01_53(out[0][l], out[1][l])) / log_q);
+            if (!(gap < static_cast<double>(n - pos - 1))) return k0 + static_cast<std::uint64_t>(l);
+            pos += 1 + static_cast<std::int64_t>(gap);
+            visit(pos, Words{out[0][l], out[1][l], out[2][l], out[3][l]});
+        }
     }
 }
 
