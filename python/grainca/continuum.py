@@ -1,0 +1,541 @@
+"""Continuum references for the segregation and mixing rules (docs/continuum.md).
+
+Pure numpy/scipy: nothing here touches the compiled engine, so the CA can be
+judged against solutions that share none of its code.
+
+The equation is the CA's own mean-field limit for a bimixture of smalls
+(size ``s_small``) and larges (``s_large``) on ``0 <= z <= 1``, ``phi`` the
+small volume fraction:
+
+    phi_t + d/dz( k_s |shear_rate(z)| f(phi) - D phi_z ) = 0,
+    f(phi) = phi (s_small / sbar - 1),   sbar = phi s_small + (1 - phi) s_large,
+
+with no flux through either wall. Writing ``a = 1 - s_small/s_large``,
+``f(phi) = -a phi (1 - phi) / (1 - a phi)``: negative (smalls sink) and
+convex, ``f'' = 2 a (1 - a) / (1 - a phi)^3 > 0``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Callable, NamedTuple, Optional, Union
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+__all__ = [
+    "segregation_flux",
+    "bidisperse_exact",
+    "bidisperse_mean_size",
+    "bidisperse_shocks",
+    "bidisperse_steady",
+    "mixing_exact",
+    "finite_volume",
+    "l1_error",
+    "STABILITY_LIMITS",
+]
+
+ShearLike = Union[str, Callable[[np.ndarray], np.ndarray]]
+
+# Largest admissible CFL number per scheme (docs/continuum.md, "Finite volumes").
+# MUSCL's is 1/2, not 1: a limited slope may double the jump a face sees.
+STABILITY_LIMITS = {"godunov": 1.0, "lax-wendroff": 1.0, "muscl": 0.5}
+DIFFUSION_LIMIT = 0.5
+
+
+# --------------------------------------------------------------------------- #
+# The flux
+# --------------------------------------------------------------------------- #
+
+def _check_sizes(s_small: float, s_large: float) -> float:
+    if not (s_small > 0 and s_large > 0 and math.isfinite(s_small) and math.isfinite(s_large)):
+        raise ValueError(f"s_small={s_small} and s_large={s_large} must be finite and > 0")
+    if not s_small < s_large:
+        raise ValueError(f"s_small={s_small} must be smaller than s_large={s_large}")
+    return 1.0 - s_small / s_large
+
+
+def _check_phi0(phi0: float) -> None:
+    if not (0.0 <= phi0 <= 1.0):
+        raise ValueError(f"phi0={phi0} must lie in [0, 1]")
+
+
+def _check_k_s(k_s: float) -> None:
+    if not (k_s >= 0 and math.isfinite(k_s)):
+        raise ValueError(f"k_s={k_s} must be finite and >= 0")
+
+
+def _f(phi, a):
+    """Small flux per unit k_s |shear_rate|, in terms of a = 1 - s_small/s_large."""
+    return -a * phi * (1.0 - phi) / (1.0 - a * phi)
+
+
+def _df(phi, a):
+    return (1.0 - a) / (1.0 - a * phi) ** 2 - 1.0
+
+
+def _phi_min_flux(a):
+    """Where the convex f has its minimum (f' = 0): the sonic point of the Godunov flux."""
+    return (1.0 - math.sqrt(1.0 - a)) / a
+
+
+def segregation_flux(phi, s_small: float = 0.5, s_large: float = 1.0):
+    """f(phi) = phi (s_small/sbar - 1): volume flux of smalls per unit k_s |shear_rate|."""
+    phi = np.asarray(phi, dtype=float)
+    sbar = phi * s_small + (1.0 - phi) * s_large
+    return phi * (s_small / sbar - 1.0)
+
+
+def _shear_rate(shear: ShearLike) -> Callable[[np.ndarray], np.ndarray]:
+    if callable(shear):
+        return lambda z: np.abs(np.asarray(shear(np.asarray(z, dtype=float)), dtype=float))
+    if shear == "simple":
+        return lambda z: np.ones_like(np.asarray(z, dtype=float))
+    if shear == "inclined":
+        # clip: faces at z = 1 must not turn a rounding error into a NaN
+        return lambda z: np.sqrt(np.clip(1.0 - np.asarray(z, dtype=float), 0.0, None))
+    raise ValueError(f"shear={shear!r} must be 'simple', 'inclined' or a callable shear_rate(z)")
+
+
+# --------------------------------------------------------------------------- #
+# Exact entropy solution, no diffusion, homogeneous start
+# --------------------------------------------------------------------------- #
+
+class _Inclined(NamedTuple):
+    """The inclined-shear solution in similarity form, shared by every t (k_s t = 1 units)."""
+    a: float
+    phi0: float
+    phi_upper: float       # constant state just below the upper shock
+    eta_upper: float       # upper shock at sqrt(1 - z) = eta_upper * k_s t
+    p_of_time: object      # dense output: lower-shock state p -> log v of the lower shock
+    t_meet: float          # k_s * meeting time
+    z_meet: float          # where the shocks meet (= phi0 by mass; checked in the tests)
+
+
+def _tau(p, phi0, a):
+    """k_s t / v0 for the characteristic that left v0 = sqrt(1 - z0) with phi0 and now carries p.
+
+    Along a characteristic v = sqrt(1 - z) obeys dv/dt = -k_s f'(phi)/2 and
+    v f(phi) is conserved, so dp/d(k_s t/v0) = f(p)^2 / (2 f(phi0)): an
+    integral in closed form with the partial fractions of
+    (1 - a p)/(p (1 - p)) = 1/p + (1 - a)/(1 - p).
+    """
+    def antiderivative(q):
+        return -1.0 / q + 2.0 * (1.0 - a) * np.log(q / (1.0 - q)) + (1.0 - a) ** 2 / (1.0 - q)
+    f0 = abs(_f(phi0, a))
+    return 2.0 * f0 / a ** 2 * (antiderivative(phi0) - antiderivative(p))
+
+
+def _eta(p, phi0, a):
+    """sqrt(1 - z) / (k_s t) of the point that carries p (valid between the shocks)."""
+    f0 = abs(_f(phi0, a))
+    return f0 / (np.abs(_f(p, a)) * _tau(p, phi0, a))
+
+
+@functools.lru_cache(maxsize=64)
+def _inclined(phi0: float, a: float) -> _Inclined:
+    # Pure function of its arguments: the cache only saves the shock ODE solve.
+    f0 = abs(_f(phi0, a))
+
+    # Upper shock: phi = 0 above, p below, self-similar v = eta k_s t. Rankine-Hugoniot
+    # with the local shear rate gives eta = |f(p)| / (2 p); p must also sit at eta.
+    def mismatch(p):
+        return _eta(p, phi0, a) - abs(_f(p, a)) / (2.0 * p)
+
+    # eta(p) falls from +inf at phi0 to a minimum and then rises towards a/2 (the
+    # characteristics cross there): the root we want is the first sign change
+    # coming down from phi0, on the branch where eta is still monotone.
+    d = np.geomspace(1e-14, 1.0, 4000)
+    grid = np.unique(np.concatenate([phi0 - phi0 * d, phi0 * d]))
+    grid = grid[(grid > 0) & (grid < phi0)][::-1]
+    m = mismatch(grid)
+    k = int(np.argmax(m < 0))
+    if not m[k] < 0:
+        raise RuntimeError(f"no upper shock found for phi0={phi0}")
+    phi_upper = brentq(mismatch, grid[k], grid[k - 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
+    eta_upper = abs(_f(phi_upper, a)) / (2.0 * phi_upper)
+
+    # Lower shock: phi = 1 below, p above, dv/dt = -k_s c(p), c = (a/2) p/(1 - a p).
+    # With v = k_s t eta(p), y = log v obeys dy/dp = c L s / (c s + 1), where
+    # s = 1/eta and L s = f'(p) tau/|f0| + 2/|f(p)| is regular at p = phi0.
+    def rhs(p, y):
+        tau = _tau(p, phi0, a)
+        fp = abs(_f(p, a))
+        s = fp * tau / f0
+        c = 0.5 * a * p / (1.0 - a * p)
+        ls = _df(p, a) * tau / f0 + 2.0 / fp
+        return [c * ls / (c * s + 1.0)]
+
+    sol = solve_ivp(rhs, (phi0, phi_upper), [0.0], method="DOP853", rtol=1e-12, atol=1e-12,
+                    dense_output=True)
+    if not sol.success:
+        raise RuntimeError(f"lower-shock ODE failed: {sol.message}")
+    y_meet = float(sol.y[0, -1])
+    v_meet = math.exp(y_meet)
+    t_meet = v_meet / eta_upper
+    return _Inclined(a, phi0, phi_upper, eta_upper, sol.sol, t_meet, 1.0 - v_meet ** 2)
+
+
+def _inclined_lower_state(sol: _Inclined, kt: float) -> float:
+    """State p just above the lower shock at scaled time kt (< t_meet)."""
+    a, phi0 = sol.a, sol.phi0
+
+    def time_of(p):
+        return math.exp(float(sol.p_of_time(p)[0])) / float(_eta(p, phi0, a))
+
+    hi = phi0 * (1 - 1e-15)
+    if kt <= time_of(hi):
+        return hi
+    return brentq(lambda p: time_of(p) - kt, sol.phi_upper, hi, xtol=1e-15,
+                  rtol=4 * np.finfo(float).eps)
+
+
+class Shocks(NamedTuple):
+    """Positions and states of the two shocks of the homogeneous start at one time."""
+    z_lower: float
+    z_upper: float
+    phi_below_upper: float   # state between the shocks next to the upper shock
+    phi_above_lower: float   # state between the shocks next to the lower shock
+    t_meet: float
+    z_final: float
+
+
+def bidisperse_shocks(t: float, phi0: float, s_small: float = 0.5, s_large: float = 1.0,
+                      k_s: float = 1.0, shear: str = "simple") -> Shocks:
+    """The shocks of the exact solution from phi(z, 0) = phi0 (docs/continuum.md).
+
+    Below ``z_lower`` phi = 1, above ``z_upper`` phi = 0. From ``t_meet`` on they
+    are one stationary interface at ``z_final`` (= phi0).
+    """
+    a = _check_sizes(s_small, s_large)
+    _check_phi0(phi0)
+    _check_k_s(k_s)
+    if not t >= 0:
+        raise ValueError(f"t={t} must be >= 0")
+    if shear not in ("simple", "inclined"):
+        raise ValueError(f"shear={shear!r}: the exact solution exists for 'simple' and 'inclined'")
+    if phi0 in (0.0, 1.0):
+        return Shocks(phi0, phi0, 0.0, 1.0, 0.0, phi0)
+    if k_s == 0:
+        return Shocks(0.0, 1.0, phi0, phi0, math.inf, phi0)
+    if shear == "simple":
+        sbar0 = phi0 * s_small + (1 - phi0) * s_large
+        speed_lower = k_s * (s_large - s_small) * phi0 / sbar0
+        speed_upper = -k_s * (s_large - s_small) * (1 - phi0) / sbar0
+        t_meet = sbar0 / (k_s * (s_large - s_small))
+        if t >= t_meet:
+            return Shocks(phi0, phi0, 0.0, 1.0, t_meet, phi0)
+        return Shocks(speed_lower * t, 1.0 + speed_upper * t, phi0, phi0, t_meet, phi0)
+    else:
+        sol = _inclined(float(phi0), float(a))
+        t_meet = sol.t_meet / k_s
+        kt = k_s * t
+        if kt >= sol.t_meet:
+            return Shocks(phi0, phi0, 0.0, 1.0, t_meet, phi0)
+        if kt == 0:
+            return Shocks(0.0, 1.0, phi0, phi0, t_meet, phi0)
+        p = _inclined_lower_state(sol, kt)
+        v_lower = kt * float(_eta(p, phi0, a))
+        v_upper = kt * sol.eta_upper
+        return Shocks(1.0 - v_lower ** 2, 1.0 - v_upper ** 2, sol.phi_upper, p, t_meet, phi0)
+
+
+def _invert_eta(eta_target: np.ndarray, lo: float, hi: float, phi0: float, a: float) -> np.ndarray:
+    """p in [lo, hi] with eta(p) = eta_target; eta increases with p there. Bisection, vectorised."""
+    lo = np.full_like(eta_target, lo)
+    hi = np.full_like(eta_target, hi)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        up = _eta(mid, phi0, a) < eta_target
+        lo = np.where(up, mid, lo)
+        hi = np.where(up, hi, mid)
+        if np.all(hi - lo <= 4 * np.finfo(float).eps * np.maximum(hi, 1e-300)):
+            break
+    return 0.5 * (lo + hi)
+
+
+def bidisperse_exact(z, t: float, phi0: float, s_small: float = 0.5, s_large: float = 1.0,
+                     k_s: float = 1.0, shear: str = "simple") -> np.ndarray:
+    """Exact entropy solution phi(z, t) of segregation alone from phi(z, 0) = phi0.
+
+    ``shear`` is ``"simple"`` (shear_rate 1) or ``"inclined"`` (sqrt(1 - z)).
+    Vectorised over ``z``; at a shock the value below it is returned for
+    points exactly on it.
+    """
+    z = np.asarray(z, dtype=float)
+    sh = bidisperse_shocks(t, phi0, s_small, s_large, k_s, shear)
+    out = np.where(z < sh.z_lower, 1.0, np.where(z <= sh.z_upper, float(phi0), 0.0))
+    if shear == "inclined" and 0 < t and k_s * t < k_s * sh.t_meet and 0 < phi0 < 1:
+        a = 1.0 - s_small / s_large
+        between = (z >= sh.z_lower) & (z <= sh.z_upper)
+        if np.any(between):
+            eta = np.sqrt(1.0 - z[between]) / (k_s * t)
+            out[between] = _invert_eta(eta, sh.phi_below_upper, sh.phi_above_lower, phi0, a)
+    return out
+
+
+def bidisperse_mean_size(z, t: float, phi0: float, s_small: float = 0.5, s_large: float = 1.0,
+                         k_s: float = 1.0, shear: str = "simple") -> np.ndarray:
+    """Row mean size sbar(z, t) = phi s_small + (1 - phi) s_large of the exact solution."""
+    phi = bidisperse_exact(z, t, phi0, s_small, s_large, k_s, shear)
+    return phi * s_small + (1.0 - phi) * s_large
+
+
+# --------------------------------------------------------------------------- #
+# Steady state with diffusion
+# --------------------------------------------------------------------------- #
+
+def bidisperse_steady(z, phi0: float, D: float, s_small: float = 0.5, s_large: float = 1.0,
+                      k_s: float = 1.0, shear: ShearLike = "simple") -> np.ndarray:
+    """Steady state of segregation with diffusion D: zero total flux and mean phi0.
+
+    Zero flux at the walls and a steady state give zero flux everywhere:
+    ``D phi' = k_s |shear_rate| f(phi)``. It is integrated with solve_ivp
+    (DOP853, rtol = atol = 1e-12) and the starting value is shot for by brentq
+    (xtol 1e-12) until the mean is phi0. The unknown is the log-odds
+    theta = log(phi/(1 - phi)), not phi(0): for D = 0.002 the bottom holds
+    phi(0) = 1 - e^-250, which no double can tell from 1, while theta(0) is
+    an ordinary number and the mean depends smoothly on it.
+    """
+    a = _check_sizes(s_small, s_large)
+    _check_phi0(phi0)
+    _check_k_s(k_s)
+    if not (D > 0 and math.isfinite(D)):
+        raise ValueError(f"D={D} must be finite and > 0 (without diffusion see bidisperse_exact)")
+    z = np.asarray(z, dtype=float)
+    if np.any((z < 0) | (z > 1)):
+        raise ValueError("z must lie in [0, 1]")
+    if phi0 in (0.0, 1.0) or k_s == 0:
+        return np.full_like(z, phi0)
+    rate = _shear_rate(shear)
+
+    def expit(theta):
+        return 0.5 * (1.0 + math.tanh(0.5 * theta))
+
+    # d theta/dz = phi'/(phi (1 - phi)) = -(a k_s/D) |shear_rate| / (1 - a phi)
+    def rhs(zz, y):
+        phi = expit(y[0])
+        return [-a * k_s * float(rate(zz)) / (D * (1.0 - a * phi)), phi]
+
+    def shoot(theta0, z_eval=None):
+        return solve_ivp(rhs, (0.0, 1.0), [theta0, 0.0], method="DOP853", rtol=1e-12,
+                         atol=1e-12, t_eval=z_eval)
+
+    def mean_excess(theta0):
+        return shoot(theta0).y[1, -1] - phi0
+
+    # theta falls by between a k_s G/D and a k_s G/(D (1 - a)) over the column,
+    # G = integral of |shear_rate|: starting at logit(phi0) every phi is <= phi0,
+    # starting that much higher every phi is >= phi0.
+    zq = np.linspace(0.0, 1.0, 2001)
+    g = rate(zq)
+    drop = a * k_s * float(np.sum(0.5 * (g[1:] + g[:-1])) * (zq[1] - zq[0])) / (D * (1.0 - a))
+    lo = math.log(phi0 / (1.0 - phi0))
+    hi = lo + 1.01 * drop + 1.0
+    theta0 = brentq(mean_excess, lo, hi, xtol=1e-12, rtol=4 * np.finfo(float).eps)
+    order = np.argsort(z.ravel())
+    zs = z.ravel()[order]
+    # solve_ivp wants z_eval strictly inside the span and increasing
+    sol = shoot(theta0, np.clip(zs, 0.0, 1.0))
+    theta = np.empty_like(zs)
+    theta[order] = sol.y[0]
+    return (0.5 * (1.0 + np.tanh(0.5 * theta))).reshape(z.shape)
+
+
+# --------------------------------------------------------------------------- #
+# Mixing only: Fourier series
+# --------------------------------------------------------------------------- #
+
+def _mixing_terms(D: float, t: float, tol: float) -> int:
+    """Terms of the cosine series whose tail is below tol (bound in docs/continuum.md)."""
+    c = D * math.pi ** 2 * t
+    n = 1
+    while True:
+        # tail after n terms <= 2/(pi (n+1)) * sum_{m>n} e^{-c m^2}
+        #                  <= 2/(pi (n+1)) * sqrt(pi/c)/2 * erfc(n sqrt(c))
+        bound = 2.0 / (math.pi * (n + 1)) * 0.5 * math.sqrt(math.pi / c) * math.erfc(n * math.sqrt(c))
+        if bound < tol:
+            return n
+        n = max(n + 1, int(n * 1.2))
+
+
+def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12) -> np.ndarray:
+    """Fick's law from the layered start (phi = 1 below z = phi0, 0 above), no-flux walls.
+
+    phi = phi0 + sum_n 2 sin(n pi phi0)/(n pi) cos(n pi z) exp(-D n^2 pi^2 t), summed
+    until the tail is bounded by ``tol``. At t = 0 the start itself is returned.
+    """
+    _check_phi0(phi0)
+    if not (D >= 0 and math.isfinite(D)):
+        raise ValueError(f"D={D} must be finite and >= 0")
+    if not t >= 0:
+        raise ValueError(f"t={t} must be >= 0")
+    z = np.asarray(z, dtype=float)
+    if t == 0 or D == 0:
+        return np.where(z < phi0, 1.0, 0.0)
+    n_terms = _mixing_terms(D, t, tol)
+    out = np.full(z.shape, float(phi0))
+    zf = z.ravel()
+    # blocks of modes keep the (modes x points) table small for early times
+    block = max(1, 2 ** 20 // max(1, zf.size))
+    for start in range(1, n_terms + 1, block):
+        n = np.arange(start, min(n_terms, start + block - 1) + 1, dtype=float)
+        amp = 2.0 * np.sin(n * math.pi * phi0) / (n * math.pi) * np.exp(-D * (n * math.pi) ** 2 * t)
+        out += (amp[:, None] * np.cos(np.outer(n, math.pi * zf))).sum(axis=0).reshape(z.shape)
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Finite volumes
+# --------------------------------------------------------------------------- #
+
+def l1_error(z, a, b) -> float:
+    """L1 distance of two profiles on the same grid: sum |a - b| dz (cell widths from z).
+
+    For cell centres of a uniform grid on [0, 1] this is the exact L1 norm of
+    the difference of the two piecewise-constant profiles.
+    """
+    z = np.asarray(z, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if not (z.shape == a.shape == b.shape and z.ndim == 1):
+        raise ValueError("z, a and b must be 1-D arrays of the same length")
+    if z.size == 1:
+        return float(abs(a[0] - b[0]))
+    # cell edges half-way between centres, walls at 0 and 1 when the grid reaches them
+    edges = np.concatenate([[max(0.0, z[0] - 0.5 * (z[1] - z[0]))], 0.5 * (z[1:] + z[:-1]),
+                            [min(1.0, z[-1] + 0.5 * (z[-1] - z[-2]))]])
+    return float(np.sum(np.abs(a - b) * np.diff(edges)))
+
+
+def _limited_slope(u: np.ndarray, limiter: str) -> np.ndarray:
+    """Cell slopes (times dz); zero in the wall cells, so the walls see first order."""
+    dm = u[1:-1] - u[:-2]
+    dp = u[2:] - u[1:-1]
+    slope = np.zeros_like(u)
+    same_sign = dm * dp > 0
+    if limiter == "minmod":
+        s = np.where(np.abs(dm) < np.abs(dp), dm, dp)
+    else:  # monotonised central
+        s = np.sign(dm) * np.minimum(np.minimum(2 * np.abs(dm), 2 * np.abs(dp)), 0.5 * np.abs(dm + dp))
+    slope[1:-1] = np.where(same_sign, s, 0.0)
+    return slope
+
+
+def finite_volume(scheme: str, N: int, t_end: float, phi0: float, D: float = 0.0,
+                  cfl: float = 0.5, diffusion_number: float = 0.25,
+                  s_small: float = 0.5, s_large: float = 1.0, k_s: float = 1.0,
+                  shear: ShearLike = "simple", limiter: str = "mc",
+                  initial: Union[None, str, np.ndarray] = None,
+                  allow_unstable: bool = False):
+    """Finite-volume solution of phi_t + (k_s |shear_rate| f(phi) - D phi_z)_z = 0.
+
+    ``scheme``: ``"godunov"`` (first order, exact Riemann flux), ``"lax-wendroff"``
+    (Richtmyer two-step) or ``"muscl"`` (MUSCL, ``limiter`` ``"minmod"`` or ``"mc"``,
+    SSP-RK2). N cells of width 1/N, no flux through the walls; diffusion by
+    central differences. The step is the largest with advective CFL number
+    ``cfl`` (max |dF/dphi| dt/dz) and diffusion number ``diffusion_number``
+    (D dt/dz^2), shortened so that a whole number of steps ends at ``t_end``.
+
+    ``initial``: None (phi0 everywhere), ``"layered"`` (phi = 1 below z = phi0,
+    0 above, as exact cell averages) or an array of N cell averages.
+
+    Returns ``(z_centres, phi)``. ``cfl`` above the scheme's limit
+    (``STABILITY_LIMITS``) or ``diffusion_number`` above 1/2 raises ValueError
+    unless ``allow_unstable=True``; an unstable run stops at the first
+    non-finite value and returns what it has.
+    """
+    if scheme not in STABILITY_LIMITS:
+        raise ValueError(f"scheme={scheme!r} must be one of {sorted(STABILITY_LIMITS)}")
+    if limiter not in ("minmod", "mc"):
+        raise ValueError(f"limiter={limiter!r} must be 'minmod' or 'mc'")
+    if not (isinstance(N, (int, np.integer)) and N >= 3):
+        raise ValueError(f"N={N} must be an integer >= 3")
+    if not (t_end >= 0 and math.isfinite(t_end)):
+        raise ValueError(f"t_end={t_end} must be finite and >= 0")
+    if not (D >= 0 and math.isfinite(D)):
+        raise ValueError(f"D={D} must be finite and >= 0")
+    if not (cfl > 0 and math.isfinite(cfl)):
+        raise ValueError(f"cfl={cfl} must be finite and > 0")
+    if not (diffusion_number > 0 and math.isfinite(diffusion_number)):
+        raise ValueError(f"diffusion_number={diffusion_number} must be finite and > 0")
+    a = _check_sizes(s_small, s_large)
+    _check_phi0(phi0)
+    _check_k_s(k_s)
+    if not allow_unstable:
+        if cfl > STABILITY_LIMITS[scheme]:
+            raise ValueError(f"cfl={cfl} is past the stability limit {STABILITY_LIMITS[scheme]} of "
+                             f"scheme {scheme!r} (pass allow_unstable=True to run it anyway)")
+        if D > 0 and diffusion_number > DIFFUSION_LIMIT:
+            raise ValueError(f"diffusion_number={diffusion_number} (D dt/dz^2) is past the explicit "
+                             f"diffusion limit {DIFFUSION_LIMIT} (pass allow_unstable=True to run it anyway)")
+
+    N = int(N)
+    dz = 1.0 / N
+    z = (np.arange(N) + 0.5) * dz
+    faces = np.arange(1, N) * dz          # interior faces; the walls carry no flux
+    rate = _shear_rate(shear)
+    g_face = rate(faces)
+    g_centre = rate(z)
+
+    if initial is None:
+        phi = np.full(N, float(phi0))
+    elif isinstance(initial, str):
+        if initial != "layered":
+            raise ValueError(f"initial={initial!r} must be None, 'layered' or an array")
+        phi = np.clip((phi0 - np.arange(N) * dz) / dz, 0.0, 1.0)
+    else:
+        phi = np.array(initial, dtype=float)
+        if phi.shape != (N,):
+            raise ValueError(f"initial must have shape ({N},), not {phi.shape}")
+
+    # Fastest characteristic: |f'| peaks at a wall of [0, 1]: f'(0) = -a, f'(1) = a/(1 - a).
+    speed = k_s * float(np.max(np.concatenate([g_face, g_centre]))) * max(a, a / (1.0 - a))
+    dt_limits = []
+    if speed > 0:
+        dt_limits.append(cfl * dz / speed)
+    if D > 0:
+        dt_limits.append(diffusion_number * dz * dz / D)
+    if not dt_limits or t_end == 0:
+        return z, phi
+    n_steps = max(1, math.ceil(t_end / min(dt_limits) - 1e-9))
+    dt = t_end / n_steps
+    phi_m = _phi_min_flux(a)
+
+    def godunov(ul, ur):
+        # convex f: max(f(max(ul, phi_m)), f(min(ur, phi_m))) is the exact Riemann flux
+        return np.maximum(_f(np.maximum(ul, phi_m), a), _f(np.minimum(ur, phi_m), a))
+
+    def divergence(face_flux):
+        full = np.concatenate([[0.0], face_flux, [0.0]])
+        return (full[1:] - full[:-1]) / dz
+
+    def diffusive(u):
+        return -D * (u[1:] - u[:-1]) / dz
+
+    def muscl_rate(u):
+        slope = _limited_slope(u, limiter)
+        ul = u[:-1] + 0.5 * slope[:-1]
+        ur = u[1:] - 0.5 * slope[1:]
+        return -divergence(k_s * g_face * godunov(ul, ur) + diffusive(u))
+
+    def step(u):
+        if scheme == "godunov":
+            return u - dt * divergence(k_s * g_face * godunov(u[:-1], u[1:]) + diffusive(u))
+        if scheme == "lax-wendroff":
+            flux_c = k_s * g_centre * _f(u, a)
+            half = 0.5 * (u[1:] + u[:-1]) - 0.5 * dt / dz * (flux_c[1:] - flux_c[:-1])
+            return u - dt * divergence(k_s * g_face * _f(half, a) + diffusive(u))
+        u1 = u + dt * muscl_rate(u)
+        return 0.5 * (u + u1 + dt * muscl_rate(u1))
+
+    # underflow is harmless (phi -> 0 far above a shock); an overflow is not, unless asked for
+    errors = "ignore" if allow_unstable else "raise"
+    with np.errstate(over=errors, invalid=errors, divide=errors, under="ignore"):
+        for _ in range(n_steps):
+            phi = step(phi)
+            if allow_unstable and not np.all(np.isfinite(phi)):
+                break
+    return z, phi
