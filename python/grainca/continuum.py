@@ -24,6 +24,7 @@ from typing import Callable, NamedTuple, Optional, Union
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
+from scipy.special import expit as _expit
 
 __all__ = [
     "segregation_flux",
@@ -312,7 +313,12 @@ def bidisperse_steady(z, phi0: float, D: float, s_small: float = 0.5, s_large: f
     rate = _shear_rate(shear)
 
     def expit(theta):
-        return 0.5 * (1.0 + math.tanh(0.5 * theta))
+        # both branches keep phi's relative precision: far above the interface
+        # phi ~ 1e-100, which 0.5 (1 + tanh) would round to 0
+        if theta >= 0:
+            return 1.0 / (1.0 + math.exp(-theta))
+        e = math.exp(theta)
+        return e / (1.0 + e)
 
     # d theta/dz = phi'/(phi (1 - phi)) = -(a k_s/D) |shear_rate| / (1 - a phi)
     def rhs(zz, y):
@@ -341,7 +347,7 @@ def bidisperse_steady(z, phi0: float, D: float, s_small: float = 0.5, s_large: f
     sol = shoot(theta0, np.clip(zs, 0.0, 1.0))
     theta = np.empty_like(zs)
     theta[order] = sol.y[0]
-    return (0.5 * (1.0 + np.tanh(0.5 * theta))).reshape(z.shape)
+    return _expit(theta).reshape(z.shape)
 
 
 # --------------------------------------------------------------------------- #

@@ -1,0 +1,322 @@
+"""Continuum references (python/grainca/continuum.py, docs/continuum.md).
+
+Every exact solution is checked against something that shares none of its
+derivation: Rankine-Hugoniot written out here, characteristics integrated
+here, mass by quadrature, the method of images for the Fourier series, the
+closed-form first integral for the steady state, and the finite-volume
+schemes. Tolerances are derived in the comment next to each.
+"""
+
+import importlib.util
+import math
+import pathlib
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+from scipy.special import erf
+
+try:
+    import grainca.continuum as cont
+except ImportError:  # the package __init__ needs the compiled engine; this module does not
+    _path = pathlib.Path(__file__).resolve().parents[2] / "python" / "grainca" / "continuum.py"
+    _spec = importlib.util.spec_from_file_location("grainca_continuum", _path)
+    cont = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(cont)
+
+S_SMALL, S_LARGE, K_S = 0.5, 1.0, 1.0
+
+
+def flux(phi):
+    """F/(k_s |shear_rate|) written from the definition, not from the module's algebra."""
+    sbar = phi * S_SMALL + (1 - phi) * S_LARGE
+    return phi * (S_SMALL / sbar - 1)
+
+
+def dflux(phi, h=1e-6):
+    return (flux(phi + h) - flux(phi - h)) / (2 * h)
+
+
+def shear_rate(z, shear):
+    return 1.0 if shear == "simple" else math.sqrt(max(1.0 - z, 0.0))
+
+
+def jump_position(func, lo, hi, level):
+    """Bisect for where a monotone profile crosses level (a jump, to 1e-14)."""
+    flo = func(lo) > level
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if (func(mid) > level) == flo:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# --------------------------------------------------------------------------- #
+# The flux
+# --------------------------------------------------------------------------- #
+
+def test_flux_is_negative_and_convex_for_small_below_large():
+    phi = np.linspace(0.0, 1.0, 1001)
+    f = cont.segregation_flux(phi, S_SMALL, S_LARGE)
+    assert np.allclose(f, flux(phi), rtol=0, atol=1e-15)
+    assert f[0] == 0 and abs(f[-1]) < 1e-15 and np.all(f[1:-1] < 0)
+    # second differences of a convex function are >= 0; their size is f'' h^2 >= 0.5*h^2
+    assert np.all(np.diff(f, 2) > 0)
+
+
+# --------------------------------------------------------------------------- #
+# Exact entropy solution
+# --------------------------------------------------------------------------- #
+
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_simple_shear_shocks_obey_rankine_hugoniot(phi0):
+    # Shock speeds from the jump condition, lower: 1 below | phi0 above; upper: phi0 | 0.
+    speed_lower = K_S * (flux(phi0) - flux(1.0)) / (phi0 - 1.0)
+    speed_upper = K_S * (flux(0.0) - flux(phi0)) / (0.0 - phi0)
+    t_meet = 1.0 / (speed_lower - speed_upper)
+    assert speed_lower > 0 > speed_upper
+    sh = cont.bidisperse_shocks(0.0, phi0, S_SMALL, S_LARGE, K_S, "simple")
+    assert sh.t_meet == pytest.approx(t_meet, rel=1e-14)
+    for t in (0.3, 0.7 * t_meet):
+        prof = lambda z: float(cont.bidisperse_exact(z, t, phi0, S_SMALL, S_LARGE, K_S)[()])
+        # bisection on the returned profile, so the jumps are located independently
+        z_lo = jump_position(prof, 0.0, 0.5 * (speed_lower * t + 1 + speed_upper * t), 0.5 * (1 + phi0))
+        z_hi = jump_position(prof, z_lo + 1e-9, 1.0, 0.5 * phi0)
+        assert z_lo == pytest.approx(speed_lower * t, abs=1e-13)
+        assert z_hi == pytest.approx(1.0 + speed_upper * t, abs=1e-13)
+        # Lax: characteristics run into both shocks
+        assert dflux(1.0) > speed_lower / K_S > dflux(phi0)
+        assert dflux(phi0) > speed_upper / K_S > dflux(0.0)
+    # after the meeting: smalls below z = phi0, stationary (F(1) = F(0) = 0)
+    z = np.array([phi0 - 1e-9, phi0 + 1e-9])
+    for t in (t_meet * (1 + 1e-12), 10 * t_meet):
+        assert cont.bidisperse_exact(z, t, phi0).tolist() == [1.0, 0.0]
+
+
+def _mass(t, phi0, shear):
+    sh = cont.bidisperse_shocks(t, phi0, shear=shear)
+    prof = lambda z: float(cont.bidisperse_exact(z, t, phi0, shear=shear)[()])
+    pts = sorted({min(max(sh.z_lower, 0.0), 1.0), min(max(sh.z_upper, 0.0), 1.0)})
+    # the pieces are constant or smooth between the breakpoints: quad reaches 1e-13
+    edges = [0.0] + pts + [1.0]
+    return sum(quad(prof, lo, hi, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+               for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo)
+
+
+@pytest.mark.parametrize("shear", ["simple", "inclined"])
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_exact_solution_conserves_mass(shear, phi0):
+    t_meet = cont.bidisperse_shocks(0.0, phi0, shear=shear).t_meet
+    for t in (0.05, 0.5 * t_meet, 0.95 * t_meet, 2 * t_meet):
+        # quadrature and the 1e-12 solves inside are far below the 1e-10 asked for
+        assert abs(_mass(t, phi0, shear) - phi0) < 1e-10
+
+
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_inclined_interior_follows_characteristics(phi0):
+    # dz/dt = k_s g f'(phi), dphi/dt = -k_s g'(z) f(phi): integrated here in (z, phi),
+    # the exact solution must carry the same phi at the same place. f' comes from a
+    # 1e-6 central difference of the flux written above (error ~1e-12).
+    def rhs(t, y):
+        z, p = y
+        g = math.sqrt(1 - z)
+        return [K_S * g * dflux(p), -K_S * (-0.5 / g) * flux(p)]
+
+    t_end = 0.8 * cont.bidisperse_shocks(0.0, phi0, shear="inclined").t_meet
+    for z0 in (0.05, 0.3, 0.6, 0.9):
+        sol = solve_ivp(rhs, (0.0, t_end), [z0, phi0], rtol=1e-11, atol=1e-12, dense_output=True)
+        for t in np.linspace(0.05, t_end, 7):
+            z, p = sol.sol(t)
+            sh = cont.bidisperse_shocks(t, phi0, shear="inclined")
+            if sh.z_lower + 1e-6 < z < sh.z_upper - 1e-6:
+                # both sides are solved to ~1e-11; 1e-8 leaves room for the FD f'
+                assert float(cont.bidisperse_exact(z, t, phi0, shear="inclined")[()]) == \
+                    pytest.approx(p, abs=1e-8)
+
+
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_inclined_shocks_obey_rankine_hugoniot_with_local_shear(phi0):
+    sh0 = cont.bidisperse_shocks(0.0, phi0, shear="inclined")
+    h = 1e-5
+    for t in (0.2, 0.5 * sh0.t_meet, 0.9 * sh0.t_meet):
+        before, now, after = (cont.bidisperse_shocks(tt, phi0, shear="inclined") for tt in (t - h, t, t + h))
+        # states next to each shock read off the solution itself, 1e-9 away
+        below_upper = float(cont.bidisperse_exact(now.z_upper - 1e-9, t, phi0, shear="inclined")[()])
+        above_lower = float(cont.bidisperse_exact(now.z_lower + 1e-9, t, phi0, shear="inclined")[()])
+        rh_upper = K_S * shear_rate(now.z_upper, "inclined") * (flux(0.0) - flux(below_upper)) / (0.0 - below_upper)
+        rh_lower = K_S * shear_rate(now.z_lower, "inclined") * (flux(above_lower) - flux(1.0)) / (above_lower - 1.0)
+        # central differences in t: error h^2 z'''/6 ~ 1e-10; the 1e-9 offset moves the
+        # states by ~1e-9 |phi_z|: 1e-7 covers both
+        assert (after.z_upper - before.z_upper) / (2 * h) == pytest.approx(rh_upper, abs=1e-7)
+        assert (after.z_lower - before.z_lower) / (2 * h) == pytest.approx(rh_lower, abs=1e-7)
+    # the two shocks meet where mass puts the final interface
+    assert sh0.z_final == phi0
+    assert cont._inclined(phi0, 1 - S_SMALL / S_LARGE).z_meet == pytest.approx(phi0, abs=1e-10)
+    # shear changes the transient, not the final state
+    z = np.linspace(0.0, 1.0, 101)
+    assert np.array_equal(cont.bidisperse_exact(z, 1.01 * sh0.t_meet, phi0, shear="inclined"),
+                          cont.bidisperse_exact(z, 10.0, phi0, shear="simple"))
+
+
+def test_mean_size_is_the_mixture_rule():
+    z = np.linspace(0, 1, 51)
+    phi = cont.bidisperse_exact(z, 0.7, 0.5, shear="inclined")
+    sbar = cont.bidisperse_mean_size(z, 0.7, 0.5, shear="inclined")
+    assert np.allclose(sbar, phi * S_SMALL + (1 - phi) * S_LARGE, rtol=0, atol=1e-15)
+
+
+# --------------------------------------------------------------------------- #
+# Finite volumes against the exact solution
+# --------------------------------------------------------------------------- #
+
+def _fv_l1(scheme, N, t, phi0, shear, sub=32):
+    """L1 distance of the FV cell averages from the exact solution, sampled at
+    `sub` points per cell: the only quadrature error is in the two shock cells,
+    about dz/sub each, below 1/sub of the O(dz) error measured."""
+    z, phi = cont.finite_volume(scheme, N, t, phi0, shear=shear)
+    zf = (np.arange(N * sub) + 0.5) / (N * sub)
+    return cont.l1_error(zf, np.repeat(phi, sub), cont.bidisperse_exact(zf, t, phi0, shear=shear))
+
+
+@pytest.mark.parametrize("shear", ["simple", "inclined"])
+def test_muscl_converges_on_exact_solution_at_first_order(shear):
+    # A captured shock is spread over a fixed number of cells, so the L1 error is C dz:
+    # order 1 even for a second-order scheme. Where the shock sits inside its cell
+    # makes the error swing by ~+-15% between neighbouring grids; across a factor 4
+    # in N that moves the order by < 0.15, hence the band [0.8, 1.2].
+    e200 = _fv_l1("muscl", 200, 1.0, 0.5, shear)
+    e800 = _fv_l1("muscl", 800, 1.0, 0.5, shear)
+    order = math.log(e200 / e800) / math.log(4)
+    assert 0.8 <= order <= 1.2, order
+    assert e800 < 1e-3
+
+
+def test_lax_wendroff_oscillates_godunov_and_muscl_keep_the_maximum_principle():
+    for scheme, limiter in (("godunov", "mc"), ("muscl", "minmod"), ("muscl", "mc")):
+        for shear in ("simple", "inclined"):
+            _, phi = cont.finite_volume(scheme, 200, 1.0, 0.5, shear=shear, limiter=limiter)
+            assert phi.min() >= -1e-12 and phi.max() <= 1 + 1e-12, (scheme, limiter, shear)
+    _, phi = cont.finite_volume("lax-wendroff", 200, 1.0, 0.5)
+    overshoot = max(phi.max() - 1.0, -phi.min())
+    # measured at N = 200: min -0.19, max 1.21 next to the shocks; anything past 0.05
+    # is an oscillation, not rounding
+    assert overshoot > 0.05
+
+
+def test_stability_limits_are_enforced_unless_asked():
+    with pytest.raises(ValueError, match="cfl"):
+        cont.finite_volume("muscl", 50, 0.1, 0.5, cfl=0.6)
+    with pytest.raises(ValueError, match="cfl"):
+        cont.finite_volume("godunov", 50, 0.1, 0.5, cfl=1.2)
+    with pytest.raises(ValueError, match="diffusion_number"):
+        cont.finite_volume("godunov", 50, 0.1, 0.5, D=0.01, diffusion_number=0.6)
+    with pytest.raises(ValueError, match="scheme"):
+        cont.finite_volume("upwind2", 50, 0.1, 0.5)
+    # past the limit on purpose: it runs and, diffusion at 1.5 x the limit, blows up
+    _, phi = cont.finite_volume("godunov", 50, 2.0, 0.5, D=0.05, k_s=0.0, initial="layered",
+                                diffusion_number=0.75, allow_unstable=True)
+    assert not np.all(np.isfinite(phi)) or np.abs(phi).max() > 10
+
+
+# --------------------------------------------------------------------------- #
+# Steady state with diffusion
+# --------------------------------------------------------------------------- #
+
+@pytest.mark.parametrize("shear", ["simple", "inclined"])
+@pytest.mark.parametrize("D", [0.002, 0.01, 0.05])
+def test_steady_state_has_zero_flux_and_the_right_mean(shear, D):
+    phi0, a = 0.5, 1 - S_SMALL / S_LARGE
+    z = np.linspace(0.0, 1.0, 8001)
+    phi = cont.bidisperse_steady(z, phi0, D, shear=shear)
+    # Zero flux D phi' = k_s g f(phi) has the first integral
+    #   w = log(phi) - (1 - a) log(1 - phi) + (a k_s/D) G(z) = const,  G' = g,
+    # (partial fractions of 1/f). Its spread measures the flux residual integrated
+    # over the column, without differentiating the returned profile.
+    G = z if shear == "simple" else (2 / 3) * (1 - (1 - z) ** 1.5)
+    # where both logs are resolved: 1 - phi carries a rounding of 1e-16, which moves
+    # log(1 - phi) by 1e-16/(1 - phi); keeping 1 - phi > 1e-6 holds that below 1e-10
+    ok = (phi > 1e-300) & (1 - phi > 1e-6)
+    w = np.log(phi[ok]) - (1 - a) * np.log1p(-phi[ok]) + a * K_S * G[ok] / D
+    assert np.ptp(w) < 1e-8
+    # pointwise flux residual where phi is well resolved: 4th-order central
+    # difference with h = 1e-3, error h^4 |phi^(5)|/30 <= 1e-12 (a/D)^5 ~ 1e-7 at D = 0.05
+    if D == 0.05:
+        h = 1e-3
+        zc = np.linspace(0.1, 0.9, 9)
+        p = lambda x: cont.bidisperse_steady(x, phi0, D, shear=shear)
+        dphi = (-p(zc + 2 * h) + 8 * p(zc + h) - 8 * p(zc - h) + p(zc - 2 * h)) / (12 * h)
+        g = np.array([shear_rate(x, shear) for x in zc])
+        assert np.max(np.abs(D * dphi - K_S * g * flux(p(zc)))) < 1e-7
+    # mean by Simpson on 8001 points: error h^4 |phi''''|/180 <= (1.25e-4)^4 (a/D)^4/180 < 1e-10
+    from scipy.integrate import simpson
+    assert abs(simpson(phi, x=z) - phi0) < 1e-8
+    assert np.all(np.diff(phi) <= 1e-15)   # smalls below
+
+
+def test_steady_state_is_where_the_finite_volumes_settle():
+    D, phi0 = 0.05, 0.5
+    # t = 10: the slowest relaxation of the linearised problem is no slower than pure
+    # diffusion's, rate D pi^2 = 0.49, so the transient has decayed by e^-4.9 at least
+    # (measured: t = 10 and t = 20 differ by 1.4e-10). MUSCL is second order on this
+    # smooth profile: measured max errors 2.1e-3 (N = 25) and 6.3e-4 (N = 50), a ratio
+    # of 3.4 while the O(dz^3) remainder still shows; asserted: a ratio above 3.
+    errors = []
+    for N in (25, 50):
+        z, phi = cont.finite_volume("muscl", N, 10.0, phi0, D=D)
+        errors.append(np.max(np.abs(phi - cont.bidisperse_steady(z, phi0, D))))
+        assert abs(phi.mean() - phi0) < 1e-12       # the scheme is conservative
+    assert errors[0] / errors[1] > 3.0
+    assert errors[1] < 1e-3
+
+
+# --------------------------------------------------------------------------- #
+# Mixing only
+# --------------------------------------------------------------------------- #
+
+def images(z, t, phi0, D):
+    """Method of images: the layered start reflected in both walls (period 2)."""
+    s = 2 * math.sqrt(D * t)
+    m = np.arange(-60, 61)[:, None]
+    return (0.5 * (erf((z + phi0 - 2 * m) / s) - erf((z - phi0 - 2 * m) / s))).sum(axis=0)
+
+
+@pytest.mark.parametrize("t", [1e-4, 0.05, 1.0, 20.0])
+def test_fourier_mixing_matches_images_conserves_mass_and_has_no_wall_flux(t):
+    D, phi0 = 0.01, 0.3
+    z = np.linspace(0.0, 1.0, 2001)
+    phi = cont.mixing_exact(z, t, phi0, D)
+    # two exact representations, each summed to ~1e-12
+    assert np.max(np.abs(phi - images(z, t, phi0, D))) < 1e-11
+    mass = quad(lambda x: float(cont.mixing_exact(np.array([x]), t, phi0, D)[0]), 0, 1,
+                points=[phi0], epsabs=1e-13, limit=200)[0]
+    assert abs(mass - phi0) < 1e-10
+    # no flux: the one-sided slope at a wall is h phi_zz/2 + O(h^3); with h = 1e-6 and
+    # |phi_zz| < 1/(D t) it is below 1e-6/(2 D t)
+    h = 1e-6
+    for wall, inside in ((0.0, h), (1.0, 1.0 - h)):
+        slope = (cont.mixing_exact(np.array([inside]), t, phi0, D)[0]
+                 - cont.mixing_exact(np.array([wall]), t, phi0, D)[0]) / h
+        assert abs(slope) < max(1e-6 / (2 * D * t), 1e-8) + 1e-9
+
+
+def test_diffusion_only_finite_volumes_converge_on_fourier():
+    D, phi0, t = 0.01, 0.5, 1.0
+    errors = []
+    for N in (50, 100):
+        z, phi = cont.finite_volume("godunov", N, t, phi0, D=D, k_s=0.0, initial="layered")
+        # cell averages against point values at centres: both are second order
+        errors.append(np.max(np.abs(phi - cont.mixing_exact(z, t, phi0, D))))
+    # central differences are second order: the error falls by 4 (3.5 to 4.5 allows
+    # the O(dz^4) remainder and the time-step error at fixed diffusion number)
+    assert 3.5 < errors[0] / errors[1] < 4.5
+    assert errors[1] < 5e-5
+
+
+def test_l1_error_is_the_integral_of_the_difference():
+    z = (np.arange(10) + 0.5) / 10
+    assert cont.l1_error(z, np.ones(10), np.zeros(10)) == pytest.approx(1.0, abs=1e-15)
+    assert cont.l1_error(z, z, z) == 0.0
+    with pytest.raises(ValueError):
+        cont.l1_error(z, z[:-1], z[:-1])
