@@ -110,9 +110,14 @@ class _Inclined(NamedTuple):
     phi0: float
     phi_upper: float       # constant state just below the upper shock
     eta_upper: float       # upper shock at sqrt(1 - z) = eta_upper * k_s t
-    p_of_time: object      # dense output: lower-shock state p -> log v of the lower shock
+    log_v_lower: object    # dense output: log p of the state above the lower shock -> log v
     t_meet: float          # k_s * meeting time
     z_meet: float          # where the shocks meet (= phi0 by mass; checked in the tests)
+
+
+def _log_ratio_antiderivative(q, a):
+    """I(q) = integral of (1 - a q)^2 / (q (1 - q))^2, so that tau = 2|f0| (I(phi0) - I(p)) / a^2."""
+    return -1.0 / q + 2.0 * (1.0 - a) * np.log(q / (1.0 - q)) + (1.0 - a) ** 2 / (1.0 - q)
 
 
 def _tau(p, phi0, a):
@@ -123,10 +128,8 @@ def _tau(p, phi0, a):
     integral in closed form with the partial fractions of
     (1 - a p)/(p (1 - p)) = 1/p + (1 - a)/(1 - p).
     """
-    def antiderivative(q):
-        return -1.0 / q + 2.0 * (1.0 - a) * np.log(q / (1.0 - q)) + (1.0 - a) ** 2 / (1.0 - q)
     f0 = abs(_f(phi0, a))
-    return 2.0 * f0 / a ** 2 * (antiderivative(phi0) - antiderivative(p))
+    return 2.0 * f0 / a ** 2 * (_log_ratio_antiderivative(phi0, a) - _log_ratio_antiderivative(p, a))
 
 
 def _eta(p, phi0, a):
@@ -141,36 +144,49 @@ def _inclined(phi0: float, a: float) -> _Inclined:
     f0 = abs(_f(phi0, a))
 
     # Upper shock: phi = 0 above, p below, self-similar v = eta k_s t. Rankine-Hugoniot
-    # with the local shear rate gives eta = |f(p)| / (2 p); p must also sit at eta.
-    def mismatch(p):
-        return _eta(p, phi0, a) - abs(_f(p, a)) / (2.0 * p)
+    # with the local shear rate gives eta = |f(p)|/(2 p); p must also sit at eta(p).
+    # eta - |f|/(2p) is a difference of two numbers near a/2 that differ by O(p): for
+    # small phi0 the root lies near exp(-1/(2 (1 - a) phi0)), far below where that
+    # difference is resolved. Written as f^2 tau/(2 p |f0|) = 1 + p R(p), the same
+    # condition R(p) = 0 has no cancellation (docs/continuum.md):
+    log_ratio_0 = _log_ratio_antiderivative(phi0, a)
+
+    def excess(log_p):
+        q = math.exp(log_p)
+        j = log_ratio_0 - 2.0 * (1.0 - a) * (log_p - math.log1p(-q)) - (1.0 - a) ** 2 / (1.0 - q)
+        return ((1.0 - q) / (1.0 - a * q)) ** 2 * j - (1.0 - a) * (2.0 - (1.0 + a) * q) / (1.0 - a * q) ** 2
 
     # eta(p) falls from +inf at phi0 to a minimum and then rises towards a/2 (the
     # characteristics cross there): the root we want is the first sign change
     # coming down from phi0, on the branch where eta is still monotone.
-    d = np.geomspace(1e-14, 1.0, 4000)
-    grid = np.unique(np.concatenate([phi0 - phi0 * d, phi0 * d]))
-    grid = grid[(grid > 0) & (grid < phi0)][::-1]
-    m = mismatch(grid)
-    k = int(np.argmax(m < 0))
-    if not m[k] < 0:
-        raise RuntimeError(f"no upper shock found for phi0={phi0}")
-    phi_upper = brentq(mismatch, grid[k], grid[k - 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
+    log_grid = np.concatenate([np.log(phi0) + np.log1p(-np.geomspace(1e-12, 0.5, 200)),
+                               np.linspace(np.log(0.5 * phi0), math.log(1e-300), 4000)[1:]])
+    m = np.array([excess(x) for x in log_grid])
+    if not np.any(m > 0):
+        # below 1e-300 the upper shock has no amplitude a double can show
+        log_phi_upper = math.log(1e-300)
+    else:
+        k = int(np.argmax(m > 0))
+        log_phi_upper = brentq(excess, log_grid[k], log_grid[k - 1], xtol=1e-14,
+                               rtol=4 * np.finfo(float).eps)
+    phi_upper = math.exp(log_phi_upper)
     eta_upper = abs(_f(phi_upper, a)) / (2.0 * phi_upper)
 
     # Lower shock: phi = 1 below, p above, dv/dt = -k_s c(p), c = (a/2) p/(1 - a p).
     # With v = k_s t eta(p), y = log v obeys dy/dp = c L s / (c s + 1), where
     # s = 1/eta and L s = f'(p) tau/|f0| + 2/|f(p)| is regular at p = phi0.
-    def rhs(p, y):
+    # integrated in log p: for small phi0 the upstream state runs down to ~1e-300
+    def rhs(log_p, y):
+        p = math.exp(log_p)
         tau = _tau(p, phi0, a)
         fp = abs(_f(p, a))
         s = fp * tau / f0
         c = 0.5 * a * p / (1.0 - a * p)
         ls = _df(p, a) * tau / f0 + 2.0 / fp
-        return [c * ls / (c * s + 1.0)]
+        return [p * c * ls / (c * s + 1.0)]
 
-    sol = solve_ivp(rhs, (phi0, phi_upper), [0.0], method="DOP853", rtol=1e-12, atol=1e-12,
-                    dense_output=True)
+    sol = solve_ivp(rhs, (math.log(phi0), log_phi_upper), [0.0], method="DOP853", rtol=1e-12,
+                    atol=1e-12, dense_output=True)
     if not sol.success:
         raise RuntimeError(f"lower-shock ODE failed: {sol.message}")
     y_meet = float(sol.y[0, -1])
@@ -183,14 +199,14 @@ def _inclined_lower_state(sol: _Inclined, kt: float) -> float:
     """State p just above the lower shock at scaled time kt (< t_meet)."""
     a, phi0 = sol.a, sol.phi0
 
-    def time_of(p):
-        return math.exp(float(sol.p_of_time(p)[0])) / float(_eta(p, phi0, a))
+    def time_of(log_p):
+        return math.exp(float(sol.log_v_lower(log_p)[0])) / float(_eta(math.exp(log_p), phi0, a))
 
-    hi = phi0 * (1 - 1e-15)
+    hi = math.log(phi0) + math.log1p(-1e-15)
     if kt <= time_of(hi):
-        return hi
-    return brentq(lambda p: time_of(p) - kt, sol.phi_upper, hi, xtol=1e-15,
-                  rtol=4 * np.finfo(float).eps)
+        return math.exp(hi)
+    return math.exp(brentq(lambda x: time_of(x) - kt, math.log(sol.phi_upper), hi, xtol=1e-14,
+                           rtol=4 * np.finfo(float).eps))
 
 
 class Shocks(NamedTuple):
@@ -266,6 +282,8 @@ def bidisperse_exact(z, t: float, phi0: float, s_small: float = 0.5, s_large: fl
     points exactly on it.
     """
     z = np.asarray(z, dtype=float)
+    if np.any((z < 0) | (z > 1)):
+        raise ValueError("z must lie in [0, 1]")
     sh = bidisperse_shocks(t, phi0, s_small, s_large, k_s, shear)
     out = np.where(z < sh.z_lower, 1.0, np.where(z <= sh.z_upper, float(phi0), 0.0))
     if shear == "inclined" and 0 < t and k_s * t < k_s * sh.t_meet and 0 < phi0 < 1:

@@ -95,14 +95,26 @@ def test_simple_shear_shocks_obey_rankine_hugoniot(phi0):
         assert cont.bidisperse_exact(z, t, phi0).tolist() == [1.0, 0.0]
 
 
-def _mass(t, phi0, shear):
+def _mass(t, phi0, shear, pieces=400, order=20):
+    """Composite Gauss-Legendre, one vectorised call, in v = sqrt(1 - z) (dz = 2 v dv).
+
+    Between the shocks the inclined solution is smooth in v / t but varies on a
+    scale t^2 in z next to the top; in v it needs no grading. The worst case is
+    the steep front below a weak upper shock (phi0 = 0.2, t = 0.05): the
+    quadrature error there is 7e-11, 2e-11, 6e-12, 3e-13 with 100, 200, 400,
+    1600 pieces, so 400 keeps it an order below the 1e-10 asserted.
+    """
     sh = cont.bidisperse_shocks(t, phi0, shear=shear)
-    prof = lambda z: float(cont.bidisperse_exact(z, t, phi0, shear=shear)[()])
-    pts = sorted({min(max(sh.z_lower, 0.0), 1.0), min(max(sh.z_upper, 0.0), 1.0)})
-    # the pieces are constant or smooth between the breakpoints: quad reaches 1e-13
-    edges = [0.0] + pts + [1.0]
-    return sum(quad(prof, lo, hi, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
-               for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo)
+    v_breaks = sorted({1.0, 0.0, math.sqrt(max(1 - sh.z_lower, 0.0)), math.sqrt(max(1 - sh.z_upper, 0.0))})
+    x, w = np.polynomial.legendre.leggauss(order)
+    vs, ws = [], []
+    for lo, hi in zip(v_breaks[:-1], v_breaks[1:]):
+        b = np.linspace(lo, hi, pieces + 1)
+        mid, half = 0.5 * (b[1:] + b[:-1]), 0.5 * (b[1:] - b[:-1])
+        vs.append((mid[:, None] + half[:, None] * x).ravel())
+        ws.append((half[:, None] * w).ravel())
+    v, w = np.concatenate(vs), np.concatenate(ws)
+    return float(np.sum(w * 2 * v * cont.bidisperse_exact(1 - v * v, t, phi0, shear=shear)))
 
 
 @pytest.mark.parametrize("shear", ["simple", "inclined"])
@@ -112,6 +124,14 @@ def test_exact_solution_conserves_mass(shear, phi0):
     for t in (0.05, 0.5 * t_meet, 0.95 * t_meet, 2 * t_meet):
         # quadrature and the 1e-12 solves inside are far below the 1e-10 asked for
         assert abs(_mass(t, phi0, shear) - phi0) < 1e-10
+
+
+@pytest.mark.parametrize("phi0", [0.01, 0.99])
+def test_inclined_extreme_fractions_still_conserve_mass(phi0):
+    # at phi0 = 0.01 the upper shock's state is ~1e-46: the root is found in log p
+    sol = cont._inclined(phi0, 1 - S_SMALL / S_LARGE)
+    assert sol.z_meet == pytest.approx(phi0, abs=1e-10)
+    assert abs(_mass(0.5 * sol.t_meet / K_S, phi0, "inclined") - phi0) < 1e-10
 
 
 @pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
@@ -253,6 +273,15 @@ def test_steady_state_has_zero_flux_and_the_right_mean(shear, D):
     from scipy.integrate import simpson
     assert abs(simpson(phi, x=z) - phi0) < 1e-8
     assert np.all(np.diff(phi) <= 1e-15)   # smalls below
+
+
+def test_a_callable_shear_rate_is_the_named_profile():
+    z = np.linspace(0.0, 1.0, 11)
+    inclined = lambda x: np.sqrt(np.clip(1 - x, 0, None))
+    assert np.allclose(cont.bidisperse_steady(z, 0.4, 0.02, shear=inclined),
+                       cont.bidisperse_steady(z, 0.4, 0.02, shear="inclined"), rtol=0, atol=1e-13)
+    assert np.array_equal(cont.finite_volume("muscl", 40, 0.3, 0.4, shear=inclined)[1],
+                          cont.finite_volume("muscl", 40, 0.3, 0.4, shear="inclined")[1])
 
 
 def test_steady_state_is_where_the_finite_volumes_settle():
