@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Callable, NamedTuple, Optional, Union
+from types import MappingProxyType
+from typing import Callable, NamedTuple, Union
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -31,10 +32,12 @@ __all__ = [
     "bidisperse_exact",
     "bidisperse_mean_size",
     "bidisperse_shocks",
+    "bidisperse_inverted_exact",
     "bidisperse_steady",
     "mixing_exact",
     "finite_volume",
     "l1_error",
+    "Shocks",
     "STABILITY_LIMITS",
 ]
 
@@ -42,7 +45,7 @@ ShearLike = Union[str, Callable[[np.ndarray], np.ndarray]]
 
 # Largest admissible CFL number per scheme (docs/continuum.md, "Finite volumes").
 # MUSCL's is 1/2, not 1: a limited slope may double the jump a face sees.
-STABILITY_LIMITS = {"godunov": 1.0, "lax-wendroff": 1.0, "muscl": 0.5}
+STABILITY_LIMITS = MappingProxyType({"godunov": 1.0, "lax-wendroff": 1.0, "muscl": 0.5})
 DIFFUSION_LIMIT = 0.5
 
 
@@ -278,20 +281,100 @@ def bidisperse_exact(z, t: float, phi0: float, s_small: float = 0.5, s_large: fl
     """Exact entropy solution phi(z, t) of segregation alone from phi(z, 0) = phi0.
 
     ``shear`` is ``"simple"`` (shear_rate 1) or ``"inclined"`` (sqrt(1 - z)).
-    Vectorised over ``z``; at a shock the value below it is returned for
-    points exactly on it.
+    Vectorised over ``z``; a point exactly on a shock gets the value below it.
     """
     z = np.asarray(z, dtype=float)
     if np.any((z < 0) | (z > 1)):
         raise ValueError("z must lie in [0, 1]")
     sh = bidisperse_shocks(t, phi0, s_small, s_large, k_s, shear)
-    out = np.where(z < sh.z_lower, 1.0, np.where(z <= sh.z_upper, float(phi0), 0.0))
+    out = np.where(z <= sh.z_lower, 1.0, np.where(z <= sh.z_upper, float(phi0), 0.0))
     if shear == "inclined" and 0 < t and k_s * t < k_s * sh.t_meet and 0 < phi0 < 1:
         a = 1.0 - s_small / s_large
-        between = (z >= sh.z_lower) & (z <= sh.z_upper)
+        between = (z > sh.z_lower) & (z <= sh.z_upper)
         if np.any(between):
             eta = np.sqrt(1.0 - z[between]) / (k_s * t)
             out[between] = _invert_eta(eta, sh.phi_below_upper, sh.phi_above_lower, phi0, a)
+    return out
+
+
+def _fan(xi, a):
+    """phi with f'(phi) = xi: the centred rarefaction of the convex f, xi in [-a, a/(1-a)]."""
+    xi = np.clip(xi, -a, a / (1.0 - a))
+    return (1.0 - np.sqrt((1.0 - a) / (1.0 + xi))) / a
+
+
+class _Inverted(NamedTuple):
+    a: float
+    phi0: float
+    t_bottom: float        # k_s t at which the fan reaches the bottom wall
+    t_top: float           # ... and the top wall
+    t_meet: float
+    z_meet: float
+
+    def shocks(self, kt):
+        """(z_lower, z_upper) at scaled time kt; each at its wall before it forms.
+
+        Mass below a fan ray xi is kt (xi phi - f(phi)) at every time, which with 1
+        below the lower shock gives its upstream state p in closed form:
+        kt = z0 (1 - a p)^2 / (a (1 - p)^2); for the upper shock
+        kt = phi0 (1 - a p)^2 / (a (1 - a) p^2) (docs/continuum.md).
+        """
+        a, phi0 = self.a, self.phi0
+        z0 = 1.0 - phi0
+        kt = min(kt, self.t_meet)
+        z_lower, z_upper = 0.0, 1.0
+        if kt > self.t_bottom:
+            r = math.sqrt(a * kt / z0)
+            p = (r - 1.0) / (r - a)
+            z_lower = z0 + float(_df(p, a)) * kt
+        if kt > self.t_top:
+            q = math.sqrt(a * (1.0 - a) * kt / phi0)
+            p = 1.0 / (q + a)
+            z_upper = z0 + float(_df(p, a)) * kt
+        return z_lower, z_upper
+
+
+@functools.lru_cache(maxsize=64)
+def _inverted(phi0: float, a: float) -> _Inverted:
+    z0 = 1.0 - phi0
+    # the shocks meet on the ray whose state p* makes both formulas agree
+    p_meet = math.sqrt(phi0) / (math.sqrt(phi0) + math.sqrt((1.0 - a) * z0))
+    t_meet = (math.sqrt((1.0 - a) * phi0) + math.sqrt(z0)) ** 2 / a
+    z_meet = z0 + float(_df(p_meet, a)) * t_meet
+    return _Inverted(a, phi0, z0 / a, phi0 * (1.0 - a) / a, t_meet, z_meet)
+
+
+def bidisperse_inverted_exact(z, t: float, phi0: float, s_small: float = 0.5,
+                              s_large: float = 1.0, k_s: float = 1.0) -> np.ndarray:
+    """Exact entropy solution from inverted layers: larges below z = 1 - phi0, smalls above.
+
+    Simple shear only. The jump 0 | 1 opens into a centred rarefaction (the
+    convex f); when the fan reaches a wall a shock forms there, the two shocks
+    meet and leave the stationary interface at z = phi0 (docs/continuum.md).
+    The CA with row means keeps the inverted layers frozen: a stationary weak
+    solution that this entropy solution is not.
+    """
+    a = _check_sizes(s_small, s_large)
+    _check_phi0(phi0)
+    _check_k_s(k_s)
+    if not t >= 0:
+        raise ValueError(f"t={t} must be >= 0")
+    z = np.asarray(z, dtype=float)
+    if np.any((z < 0) | (z > 1)):
+        raise ValueError("z must lie in [0, 1]")
+    z0 = 1.0 - phi0
+    kt = k_s * t
+    if kt == 0 or phi0 in (0.0, 1.0):
+        return np.where(z <= z0, 0.0, 1.0)
+    sol = _inverted(float(phi0), float(a))
+    if kt >= sol.t_meet:
+        return np.where(z <= phi0, 1.0, 0.0)
+    out = _fan((z - z0) / kt, a)
+    z_lower, z_upper = sol.shocks(max(kt, min(sol.t_bottom, sol.t_top)))
+    if kt > sol.t_bottom:
+        out = np.where(z <= z_lower, 1.0, out)
+    if kt > sol.t_top:
+        out = np.where(z > z_upper, 0.0, out)
     return out
 
 
@@ -398,7 +481,7 @@ def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12) -> np.n
         raise ValueError(f"t={t} must be >= 0")
     z = np.asarray(z, dtype=float)
     if t == 0 or D == 0:
-        return np.where(z < phi0, 1.0, 0.0)
+        return np.where(z <= phi0, 1.0, 0.0)
     n_terms = _mixing_terms(D, t, tol)
     out = np.full(z.shape, float(phi0))
     zf = z.ravel()
@@ -464,7 +547,8 @@ def finite_volume(scheme: str, N: int, t_end: float, phi0: float, D: float = 0.0
     (D dt/dz^2), shortened so that a whole number of steps ends at ``t_end``.
 
     ``initial``: None (phi0 everywhere), ``"layered"`` (phi = 1 below z = phi0,
-    0 above, as exact cell averages) or an array of N cell averages.
+    0 above, as exact cell averages), ``"inverted"`` (phi = 1 above z = 1 - phi0)
+    or an array of N cell averages.
 
     Returns ``(z_centres, phi)``. ``cfl`` above the scheme's limit
     (``STABILITY_LIMITS``) or ``diffusion_number`` above 1/2 raises ValueError
@@ -507,9 +591,13 @@ def finite_volume(scheme: str, N: int, t_end: float, phi0: float, D: float = 0.0
     if initial is None:
         phi = np.full(N, float(phi0))
     elif isinstance(initial, str):
-        if initial != "layered":
-            raise ValueError(f"initial={initial!r} must be None, 'layered' or an array")
-        phi = np.clip((phi0 - np.arange(N) * dz) / dz, 0.0, 1.0)
+        below = np.clip((phi0 - np.arange(N) * dz) / dz, 0.0, 1.0)   # cell averages of z < phi0
+        if initial == "layered":
+            phi = below
+        elif initial == "inverted":
+            phi = below[::-1].copy()                               # smalls in the top phi0
+        else:
+            raise ValueError(f"initial={initial!r} must be None, 'layered', 'inverted' or an array")
     else:
         phi = np.array(initial, dtype=float)
         if phi.shape != (N,):

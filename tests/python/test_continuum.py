@@ -13,7 +13,8 @@ import pathlib
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, solve_ivp
+from scipy.integrate import quad, simpson, solve_ivp
+from scipy.optimize import brentq
 from scipy.special import erf
 
 try:
@@ -180,6 +181,108 @@ def test_inclined_shocks_obey_rankine_hugoniot_with_local_shear(phi0):
                           cont.bidisperse_exact(z, 10.0, phi0, shear="simple"))
 
 
+def _inverted_pieces(t, phi0):
+    """Breakpoints of the inverted-layer solution: the fan's edges and the two shocks."""
+    a = 1 - S_SMALL / S_LARGE
+    z0, kt = 1 - phi0, K_S * t
+    sol = cont._inverted(phi0, a)
+    z_lower, z_upper = sol.shocks(max(kt, min(sol.t_bottom, sol.t_top)))
+    pts = [z0 - a * kt, z0 + a / (1 - a) * kt, z0]
+    pts += [z_lower] if kt > sol.t_bottom else []
+    pts += [z_upper] if kt > sol.t_top else []
+    return sorted({0.0, 1.0, *[min(max(p, 0.0), 1.0) for p in pts]}), (z_lower, z_upper), sol
+
+
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_inverted_layers_open_into_a_fan_and_settle_below(phi0):
+    a = 1 - S_SMALL / S_LARGE
+    sol = cont._inverted(phi0, a)
+    x, w = np.polynomial.legendre.leggauss(20)
+    for t in (0.3, 1.0, 0.5 * (sol.t_bottom + sol.t_meet), 0.95 * sol.t_meet):
+        edges, (z_lower, z_upper), _ = _inverted_pieces(t, phi0)
+        # mass: Gauss-Legendre on pieces where the profile is smooth (the fan is a
+        # square root of z, analytic inside), 100 x 20 points reach rounding
+        b = np.concatenate([np.linspace(lo, hi, 101)[:-1] for lo, hi in zip(edges[:-1], edges[1:])] + [[1.0]])
+        mid, half = 0.5 * (b[1:] + b[:-1]), 0.5 * (b[1:] - b[:-1])
+        zq = (mid[:, None] + half[:, None] * x).ravel()
+        mass = np.sum((half[:, None] * w).ravel() * cont.bidisperse_inverted_exact(zq, t, phi0))
+        assert abs(mass - phi0) < 1e-10
+        # inside the fan each phi travels at its own characteristic speed f'(phi) = (z - z0)/t
+        z0 = 1 - phi0
+        zf = np.linspace(max(z0 - a * t, z_lower if K_S * t > sol.t_bottom else 0.0) + 1e-6,
+                         min(z0 + a / (1 - a) * t, z_upper if K_S * t > sol.t_top else 1.0) - 1e-6, 7)
+        for zz in zf:
+            phi = float(cont.bidisperse_inverted_exact(zz, t, phi0)[()])
+            assert K_S * dflux(phi) == pytest.approx((zz - z0) / t, abs=1e-8)
+    # Rankine-Hugoniot for both shocks, positions by central differences (error ~1e-10)
+    t, h = 0.5 * (max(sol.t_bottom, sol.t_top) + sol.t_meet), 1e-5
+    (zl0, zu0), (zl1, zu1), (zl, zu) = sol.shocks(t - h), sol.shocks(t + h), sol.shocks(t)
+    above = float(cont.bidisperse_inverted_exact(zl + 1e-9, t, phi0)[()])
+    below = float(cont.bidisperse_inverted_exact(zu - 1e-9, t, phi0)[()])
+    assert (zl1 - zl0) / (2 * h) == pytest.approx(K_S * (flux(above) - flux(1.0)) / (above - 1.0), abs=1e-7)
+    assert (zu1 - zu0) / (2 * h) == pytest.approx(K_S * (flux(0.0) - flux(below)) / (0.0 - below), abs=1e-7)
+    # the same final state as the homogeneous start: smalls in the bottom phi0
+    assert sol.z_meet == pytest.approx(phi0, abs=1e-10)
+    z = np.linspace(0, 1, 101)
+    assert np.array_equal(cont.bidisperse_inverted_exact(z, 1.01 * sol.t_meet, phi0),
+                          cont.bidisperse_exact(z, 10.0, phi0))
+
+
+@pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
+def test_inverted_layer_shocks_follow_rankine_hugoniot_through_the_fan(phi0):
+    # The module has the shock paths in closed form; here they are integrated as
+    # Rankine-Hugoniot ODEs through the fan phi = (f')^-1((z - z0)/t), f' inverted by
+    # bisection on the flux written above, and must meet where the module says.
+    z0, sol = 1 - phi0, cont._inverted(phi0, 1 - S_SMALL / S_LARGE)
+
+    def fan(xi):
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if dflux(mid) < xi else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    # each shock from its own formation time, so no right-hand side switches on mid-step
+    def rh_lower(t, y):
+        p = fan((y[0] - z0) / t)
+        return [(flux(p) - flux(1.0)) / (p - 1.0)]
+
+    def rh_upper(t, y):
+        p = fan((y[0] - z0) / t)
+        return [(flux(0.0) - flux(p)) / (0.0 - p)]
+
+    t_end = 1.5 * sol.t_meet / K_S
+    lower = solve_ivp(rh_lower, (sol.t_bottom, t_end), [0.0], rtol=1e-11, atol=1e-12, dense_output=True)
+    upper = solve_ivp(rh_upper, (sol.t_top, t_end), [1.0], rtol=1e-11, atol=1e-12, dense_output=True)
+    t_meet = brentq(lambda t: upper.sol(t)[0] - lower.sol(t)[0], max(sol.t_bottom, sol.t_top) + 1e-9,
+                    t_end, xtol=1e-14)
+    # ODE tolerance 1e-11, the 1e-6 FD of f' (1e-12), bisection of the fan (1e-18):
+    # positions to ~1e-10, and the meeting time as well (the shocks close at speed >= a)
+    assert t_meet == pytest.approx(sol.t_meet / K_S, abs=1e-9)
+    assert sol.z_meet == pytest.approx(phi0, abs=1e-12)
+    for t in np.linspace(max(sol.t_bottom, sol.t_top), 0.999 * sol.t_meet, 12):
+        assert np.allclose(sol.shocks(K_S * t), [lower.sol(t)[0], upper.sol(t)[0]], rtol=0, atol=1e-9)
+
+
+def test_inverted_layers_are_not_a_steady_state_of_the_entropy_solution():
+    # the frozen CA state (MODEL.md) is a weak solution -- F(0) = F(1) = 0, no jump
+    # speed -- but characteristics leave it (f'(0) < 0 < f'(1)); the Godunov flux
+    # at the 0 | 1 face is f(phi_m) != 0, so the schemes open it as the exact solution does
+    z = np.linspace(0.0, 1.0, 201)
+    start = cont.bidisperse_inverted_exact(z, 0.0, 0.5)
+    later = cont.bidisperse_inverted_exact(z, 0.2, 0.5)
+    assert cont.l1_error(z, start, later) > 0.01
+    # t = 2: the fan has reached both walls and both shocks are running. Same
+    # first-order argument and band as for the homogeneous start (measured 1.03).
+    sub, errors = 32, []
+    for N in (200, 800):
+        _, phi = cont.finite_volume("muscl", N, 2.0, 0.5, initial="inverted")
+        zf = (np.arange(N * sub) + 0.5) / (N * sub)
+        errors.append(cont.l1_error(zf, np.repeat(phi, sub), cont.bidisperse_inverted_exact(zf, 2.0, 0.5)))
+    order = math.log(errors[0] / errors[1]) / math.log(4)
+    assert 0.8 <= order <= 1.2, order
+
+
 def test_mean_size_is_the_mixture_rule():
     z = np.linspace(0, 1, 51)
     phi = cont.bidisperse_exact(z, 0.7, 0.5, shear="inclined")
@@ -270,7 +373,6 @@ def test_steady_state_has_zero_flux_and_the_right_mean(shear, D):
         g = np.array([shear_rate(x, shear) for x in zc])
         assert np.max(np.abs(D * dphi - K_S * g * flux(p(zc)))) < 1e-7
     # mean by Simpson on 8001 points: error h^4 |phi''''|/180 <= (1.25e-4)^4 (a/D)^4/180 < 1e-10
-    from scipy.integrate import simpson
     assert abs(simpson(phi, x=z) - phi0) < 1e-8
     assert np.all(np.diff(phi) <= 1e-15)   # smalls below
 
