@@ -1,0 +1,226 @@
+"""Reproduce the paper's figures and numbers: ``python -m grainca.reproduce``.
+
+Reads the figure files in ``scenes/paper/`` (scenes/paper/README.md), runs every
+member with every seed in parallel worker processes, then writes one PNG per paper
+figure and ``report.md``, a table of every number the paper quotes beside
+grainca's measurement (mean +- standard deviation over seeds).
+
+``--quick`` applies each figure file's ``[quick]`` overrides (smaller lattices,
+shorter runs) so the whole set runs in a few minutes; the full mode is what
+docs/paper/ is made from. ``--estimate`` times the first moments of every full-size
+member and prints what the full run would cost, without running it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import pickle
+import sys
+import time
+
+from .figfile import figure_files, load_figure
+from .runners import RUNNERS, cost
+
+__all__ = ["main", "run_figures"]
+
+_PROGRESS = None   # shared array of cell-updates done, one slot per task (workers)
+
+
+def _init_worker(progress):
+    global _PROGRESS
+    _PROGRESS = progress
+
+
+def _work(args):
+    slot, kind, scene, record, threads = args
+
+    def report(done):
+        _PROGRESS[slot] = float(done)
+
+    t0 = time.perf_counter()
+    res = RUNNERS[kind](scene, record, report=report, threads=threads)
+    res["wall_total"] = time.perf_counter() - t0
+    return slot, res
+
+
+def _fmt_time(s):
+    if s != s or s == float("inf"):
+        return "--:--"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:d}:{s % 60:02d}"
+
+
+class ProgressLine:
+    """One updating stderr line: bar, work fraction, runs done, elapsed, ETA."""
+
+    def __init__(self, total_work, n_tasks, stream=sys.stderr, width=30):
+        self.total, self.n, self.stream, self.width = float(total_work), n_tasks, stream, width
+        self.start = time.perf_counter()
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self._last = 0.0
+
+    def update(self, work, done, force=False):
+        now = time.perf_counter()
+        if not force and now - self._last < (0.5 if self.tty else 10.0):
+            return
+        self._last = now
+        frac = min(1.0, work / self.total) if self.total > 0 else 1.0
+        el = now - self.start
+        eta = el * (1 - frac) / frac if frac > 0 else float("nan")
+        fill = int(round(frac * self.width))
+        line = (f"[{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:5.1f}%  {done}/{self.n} runs  "
+                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
+        self.stream.write(("\r" + line + " ") if self.tty else (line + "\n"))
+        self.stream.flush()
+
+    def close(self):
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_figures(figs, jobs=2, threads=1, progress=True):
+    """Run every member and seed of ``figs``; return {figure: {member name: [result per seed]}}."""
+    tasks, where = [], []
+    for fig in figs:
+        for runs in fig.members:
+            for m in runs:
+                tasks.append((fig.kind, m.scene, fig.record, threads))
+                where.append((fig.figure, m.name, m.seed))
+    weights = [cost(t[1], t[0]) for t in tasks]
+    order = sorted(range(len(tasks)), key=lambda k: -weights[k])   # longest first
+    ctx = mp.get_context("spawn")
+    shared = ctx.Array("d", len(tasks), lock=False)
+    bar = ProgressLine(sum(weights), len(tasks)) if progress else None
+    results = {}
+    done = 0
+    with ctx.Pool(processes=max(1, jobs), initializer=_init_worker, initargs=(shared,)) as pool:
+        pending = pool.imap_unordered(_work, [(k, *tasks[k]) for k in order])
+        finished = [False] * len(tasks)
+        while done < len(tasks):
+            try:
+                slot, res = pending.next(timeout=0.5)
+            except mp.TimeoutError:
+                slot = None
+            if slot is not None:
+                finished[slot] = True
+                done += 1
+                name, member, seed = where[slot]
+                res["seed"] = seed
+                results.setdefault(name, {}).setdefault(member, []).append(res)
+            if bar:
+                work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
+                bar.update(work, done, force=slot is not None and done == len(tasks))
+    if bar:
+        bar.close()
+    # seeds in file order, whatever order they finished in
+    for name in results:
+        for member in results[name]:
+            results[name][member].sort(key=lambda r: r["seed"])
+    return results
+
+
+def estimate(figs, budget=3.0, threads=1, jobs=2, stream=sys.stdout):
+    """Time each member (first seed) for up to ``budget`` seconds; extrapolate to the run."""
+    from ..simulation import Simulation
+
+    rows = []
+    for fig in figs:
+        fig_wall = 0.0
+        for runs in fig.members:
+            m = runs[0]
+            sim = Simulation(m.scene, threads=threads)
+            t0 = time.perf_counter()
+            if fig.kind == "cycles":
+                count = m.scene["cycles"]["count"]
+                k = 0
+                while time.perf_counter() - t0 < budget and k < count:
+                    sim.run(cycles=1)
+                    k += 1
+                wall = (time.perf_counter() - t0) / k * count
+                note = f"{k} of {count} cycles timed, {sim.steps / k:.0f} steps per cycle"
+            else:
+                end_step = max(1, round(m.scene["time"]["end"] / m.scene["time"]["dt"]))
+                chunk = max(1, min(end_step, 10))
+                while time.perf_counter() - t0 < budget and sim.steps < end_step and not sim.absorbing():
+                    sim.run(steps=min(chunk, end_step - sim.steps))
+                    chunk = min(chunk * 2, 10**6)
+                el = time.perf_counter() - t0
+                finished = sim.steps >= end_step or sim.absorbing()
+                wall = el if finished else el * end_step / max(1, sim.steps)
+                note = ("ran to the end" if finished else
+                        f"{sim.steps} of {end_step} steps timed "
+                        f"({sim.steps * sim.lattice.size / el / 1e6:.0f} M cell-updates/s)")
+            member_wall = wall * len(runs)
+            fig_wall += member_wall
+            rows.append((fig.figure, m.name, member_wall, note))
+            stream.write(f"  {fig.figure:24s} {m.name:28s} {_fmt_time(member_wall):>9s}  ({note})\n")
+            stream.flush()
+        rows.append((fig.figure, "TOTAL", fig_wall, f"{_fmt_time(fig_wall / jobs)} on {jobs} processes"))
+        stream.write(f"  {fig.figure:24s} {'TOTAL (one core)':28s} {_fmt_time(fig_wall):>9s}  "
+                     f"-> {_fmt_time(fig_wall / jobs)} on {jobs} processes\n")
+    total = sum(r[2] for r in rows if r[1] == "TOTAL")
+    stream.write(f"  all figures: {_fmt_time(total)} of one core, about {_fmt_time(total / jobs)} "
+                 f"on {jobs} processes\n")
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m grainca.reproduce", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="small lattices and short runs (CI)")
+    p.add_argument("--scenes", default=os.path.join("scenes", "paper"), help="folder of figure files")
+    p.add_argument("-o", "--out", default=None, help="output folder (default: out/paper or out/paper-quick)")
+    p.add_argument("-j", "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
+    p.add_argument("--threads", type=int, default=1, help="OpenMP threads per worker")
+    p.add_argument("--only", default=None, help="comma-separated figure names or prefixes (fig03,fig08)")
+    p.add_argument("--estimate", action="store_true", help="time each member briefly and print the cost")
+    p.add_argument("--budget", type=float, default=3.0, help="seconds per member for --estimate")
+    p.add_argument("--replot", action="store_true", help="redo figures and report from saved data")
+    args = p.parse_args(argv)
+
+    from . import paper
+
+    try:
+        files = figure_files(args.scenes)
+        figs = [load_figure(f, quick=args.quick) for f in files]
+    except (ValueError, FileNotFoundError) as e:
+        print(f"grainca.reproduce: error: {e}", file=sys.stderr)
+        return 2
+    if args.only:
+        keys = [k.strip() for k in args.only.split(",") if k.strip()]
+        figs = [f for f in figs if any(f.figure.startswith(k) for k in keys)]
+        if not figs:
+            print(f"grainca.reproduce: error: no figure matches --only {args.only}", file=sys.stderr)
+            return 2
+    if args.estimate:
+        print(f"estimating the {'quick' if args.quick else 'full'} run ({args.budget:g} s per member, "
+              f"threads = {args.threads}):")
+        estimate(figs, budget=args.budget, threads=args.threads, jobs=args.jobs)
+        return 0
+
+    out = args.out or os.path.join("out", "paper-quick" if args.quick else "paper")
+    os.makedirs(os.path.join(out, "data"), exist_ok=True)
+    n_runs = sum(len(r) for f in figs for r in f.members)
+    start = time.perf_counter()
+    if args.replot:
+        results = {}
+        for f in figs:
+            with open(os.path.join(out, "data", f.figure + ".pkl"), "rb") as fh:
+                results[f.figure] = pickle.load(fh)
+    else:
+        print(f"grainca.reproduce: {len(figs)} figures, {n_runs} runs, {args.jobs} processes"
+              f"{' (quick)' if args.quick else ''} -> {out}", file=sys.stderr)
+        results = run_figures(figs, jobs=args.jobs, threads=args.threads)
+        for f in figs:
+            with open(os.path.join(out, "data", f.figure + ".pkl"), "wb") as fh:
+                pickle.dump(results.get(f.figure, {}), fh)
+    wall = time.perf_counter() - start
+    pngs = [paper.plot(f, results.get(f.figure, {}), os.path.join(out, f.figure + ".png"), quick=args.quick)
+            for f in figs]
+    report = paper.write_report(figs, results, os.path.join(out, "report.md"), quick=args.quick, wall=wall,
+                                jobs=args.jobs, replot=args.replot)
+    print(f"wrote {len(pngs)} figures and {report} in {_fmt_time(wall)}", file=sys.stderr)
+    return 0
