@@ -86,4 +86,5 @@ def test_quick_reproduction_fills_every_report_row(tmp_path):
         assert len(cells) == 6, row
         measured = cells[3]
         assert measured and "nan" not in measured.lower(), f"row without a measured value: {row}"
+        assert "run failed" not in measured, row
         assert cells[4] in ("agrees", "differs", "—"), row

@@ -40,7 +40,10 @@ def _work(args):
         _PROGRESS[slot] = float(done)
 
     t0 = time.perf_counter()
-    res = RUNNERS[kind](scene, record, report=report, threads=threads)
+    try:
+        res = RUNNERS[kind](scene, record, report=report, threads=threads)
+    except Exception as e:  # one failed member must not lose the others' hours of work
+        res = {"error": f"{type(e).__name__}: {e}"}
     res["wall_total"] = time.perf_counter() - t0
     return slot, res
 
@@ -110,6 +113,8 @@ def run_figures(figs, jobs=2, threads=1, progress=True):
                 name, member, seed = where[slot]
                 res["seed"] = seed
                 results.setdefault(name, {}).setdefault(member, []).append(res)
+                if "error" in res:
+                    sys.stderr.write(f"\n{name}, {member}, seed {seed}: {res['error']}\n")
             if bar:
                 work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
                 bar.update(work, done, force=slot is not None and done == len(tasks))
@@ -126,9 +131,9 @@ def estimate(figs, budget=3.0, threads=1, jobs=2, stream=sys.stdout):
     """Time each member (first seed) for up to ``budget`` seconds; extrapolate to the run."""
     from ..simulation import Simulation
 
-    rows = []
+    rows, all_tasks = [], []
     for fig in figs:
-        fig_wall = 0.0
+        fig_wall, fig_tasks = 0.0, []
         for runs in fig.members:
             m = runs[0]
             sim = Simulation(m.scene, threads=threads)
@@ -155,16 +160,28 @@ def estimate(figs, budget=3.0, threads=1, jobs=2, stream=sys.stdout):
                         f"({sim.steps * sim.lattice.size / el / 1e6:.0f} M cell-updates/s)")
             member_wall = wall * len(runs)
             fig_wall += member_wall
+            fig_tasks += [wall] * len(runs)
             rows.append((fig.figure, m.name, member_wall, note))
             stream.write(f"  {fig.figure:24s} {m.name:28s} {_fmt_time(member_wall):>9s}  ({note})\n")
             stream.flush()
-        rows.append((fig.figure, "TOTAL", fig_wall, f"{_fmt_time(fig_wall / jobs)} on {jobs} processes"))
+        all_tasks += fig_tasks
+        span = _makespan(fig_tasks, jobs)
+        rows.append((fig.figure, "TOTAL", fig_wall, f"{_fmt_time(span)} on {jobs} processes"))
         stream.write(f"  {fig.figure:24s} {'TOTAL (one core)':28s} {_fmt_time(fig_wall):>9s}  "
-                     f"-> {_fmt_time(fig_wall / jobs)} on {jobs} processes\n")
+                     f"-> {_fmt_time(span)} on {jobs} processes alone\n")
     total = sum(r[2] for r in rows if r[1] == "TOTAL")
-    stream.write(f"  all figures: {_fmt_time(total)} of one core, about {_fmt_time(total / jobs)} "
-                 f"on {jobs} processes\n")
+    stream.write(f"  all figures: {_fmt_time(total)} of one core, about {_fmt_time(_makespan(all_tasks, jobs))} "
+                 f"on {jobs} processes (longest run first, as the run schedules them); engine time only, "
+                 f"the analysis adds seconds per member\n")
     return rows
+
+
+def _makespan(walls, jobs):
+    """Wall time of running tasks longest first on ``jobs`` processes (greedy)."""
+    loads = [0.0] * max(1, jobs)
+    for w in sorted(walls, reverse=True):
+        loads[loads.index(min(loads))] += w
+    return max(loads)
 
 
 def main(argv=None) -> int:
@@ -219,8 +236,12 @@ def main(argv=None) -> int:
                 pickle.dump(results.get(f.figure, {}), fh)
     wall = time.perf_counter() - start
     pngs = [paper.plot(f, results.get(f.figure, {}), os.path.join(out, f.figure + ".png"), quick=args.quick)
-            for f in figs]
+            for f in figs if not paper.failures(results.get(f.figure, {}))]
     report = paper.write_report(figs, results, os.path.join(out, "report.md"), quick=args.quick, wall=wall,
                                 jobs=args.jobs, replot=args.replot)
     print(f"wrote {len(pngs)} figures and {report} in {_fmt_time(wall)}", file=sys.stderr)
+    failed = [f.figure for f in figs if paper.failures(results.get(f.figure, {}))]
+    if failed:
+        print(f"grainca.reproduce: runs failed in {', '.join(failed)} (see report.md)", file=sys.stderr)
+        return 1
     return 0

@@ -102,7 +102,7 @@ def _colour_map(ax, t, z, sbar, vmin=None, vmax=None):
 
 
 def _tag(quick):
-    return " [--quick: reduced lattices]" if quick else ""
+    return "\n[--quick: reduced lattices]" if quick else ""
 
 
 # ---------------------------------------------------------------------------
@@ -161,11 +161,15 @@ def rows_fig03(fig, res, quick):
                         f"(all α_i)", "≈ 5 ('does not change appreciably after t = 5')", fmt_time(ss, end),
                         "agrees" if (np.isfinite(m) and m <= 7.5) else "differs",
                         "agrees when the mean is below 7.5 (the paper's 5 within a factor 1.5)"))
-        finals = [msd([r["alpha"][-1] for r in by[(a, b)]])[0] for a in alphas]
-        spread = [max(finals) - min(finals)]
+        finals = [msd([r["alpha"][-1] for r in by[(a, b)]]) for a in alphas]
+        means = [f[0] for f in finals]
+        spread = max(means) - min(means)
+        sd = max(f[1] for f in finals)
         rows.append(Row(fig.figure, f"spread of final α over the three α_i, β = {b:g}",
-                        "'largely independent of the initial grading'", f"{spread[0]:.3f} (of seed means)",
-                        "agrees" if spread[0] <= 0.05 else "differs", "agrees when below 0.05"))
+                        "'largely independent of the initial grading'",
+                        f"{spread:.3f} (range of seed means; largest sd over seeds {sd:.3f})",
+                        "agrees" if spread <= 0.05 + 2 * sd else "differs",
+                        "agrees when below 0.05 plus 2 sd"))
     for b in large:
         for a in alphas:
             fin = [r["alpha"][-1] for r in by[(a, b)]]
@@ -261,12 +265,28 @@ def rows_fig05(fig, res, quick):
     big = L >= min(int(fig.record.get("compare_from", 10000)), nx)
     dev_big = [np.nanmax(np.abs(r["alpha"][:, big] - r["alpha_all"])) for r in runs]
     dev_small = [np.nanmax(np.abs(r["alpha"][:, 0] - r["alpha_all"])) for r in runs]
+    # systematic change with L: the mean over centres and seeds of alpha(L, a) - alpha(N_x),
+    # whose sampling noise averages out, against its standard error
+    flat = np.array([r["alpha"] - r["alpha_all"] for r in runs]).reshape(-1, L.size)   # (seed, centre) x L
+    n_eff = np.sum(np.isfinite(flat), axis=0)
+    bias = np.nanmean(flat, axis=0)
+    se = np.nanstd(flat, axis=0, ddof=1) / np.sqrt(np.maximum(n_eff, 1))
+    sel = np.flatnonzero(big & (L < nx))
+    if sel.size:
+        k = sel[int(np.nanargmax(np.abs(bias[sel])))]
+        bias_row = Row(fig.figure, f"systematic change: largest |mean over centres and seeds of α(L, a) − α(N_x)| "
+                       f"for {int(L[big].min())} ≤ L < N_x (at L = {int(L[k])})", "'does not change slope significantly'",
+                       f"{bias[k]:+.3f} ± {se[k]:.3f} (standard error, n = {int(n_eff[k])})",
+                       "agrees" if abs(bias[k]) <= 0.02 + 2 * se[k] else "differs", "agrees within 0.02 plus 2 se")
+    else:
+        bias_row = Row(fig.figure, "systematic change of α with L", "'does not change slope significantly'",
+                       "no window between compare_from and N_x", "differs", "lattice too small for the windows")
     return [
         Row(fig.figure, "α of the whole row", "1.99 ± 0.01 (figure 3, β = 0.2)", fmt(whole), close_to(whole, 1.99, 0.01),
             "tolerance ± 0.01 plus 2 sd"),
         Row(fig.figure, f"largest |α(L, a) − α(N_x)| over L ≥ {int(L[big].min())} and the four centres",
-            "'does not change slope significantly'", fmt(dev_big), "agrees" if msd(dev_big)[0] <= 0.05 else "differs",
-            "agrees when below 0.05"),
+            "'does not change slope significantly'", fmt(dev_big), "—", "single windows: sampling noise included"),
+        bias_row,
         Row(fig.figure, f"largest |α(L, a) − α(N_x)| at the smallest window L = {int(L[0])}", "— (range of L not given)",
             fmt(dev_small), "—", "sampling noise: few cells fall below s = 1e-3 in a small window"),
     ]
@@ -590,13 +610,15 @@ def rows_fig13(fig, res, quick):
     for k, D in enumerate(Ds):
         rows.append(Row(fig.figure, f"α at t = {t_last:g}, D/(k_b H²) = {D:g}", "between 2 and 3, higher for larger D",
                         fmt(last[k]), "—", "the paper plots these but quotes no value"))
-    means = [msd(v)[0] for v in last]
-    order = [Ds[k] for k in np.argsort(Ds)]
-    m_sorted = [means[Ds.index(d)] for d in order]
-    inc = all(np.diff(m_sorted) > -0.01)
+    stats_ = [msd(v) for v in last]
+    idx = list(np.argsort(Ds))
+    m_sorted = [stats_[k][0] for k in idx]
+    s_sorted = [stats_[k][1] for k in idx]
+    inc = all(m_sorted[k + 1] - m_sorted[k] > -0.01 - 2 * math.hypot(s_sorted[k], s_sorted[k + 1])
+              for k in range(len(idx) - 1))
     rows.append(Row(fig.figure, f"α at t = {t_last:g} does not decrease as D grows", "yes ('faster as D grows')",
                     "yes" if inc else "no: " + ", ".join(f"{x:.3f}" for x in m_sorted), "agrees" if inc else "differs",
-                    "seed means; a drop of less than 0.01 counts as flat"))
+                    "seed means; a drop of less than 0.01 plus 2 combined sd counts as flat"))
     return rows
 
 
@@ -716,15 +738,15 @@ def _ln_rows(fig, res, label_quantity):
             p = fits[:, 3]
             measured = (f"μ = {fmt(fits[:, 0], 2)}; σ = {fmt(fits[:, 1], 2)}; KS D = {fmt(fits[:, 2], 3)}; "
                         f"p = {fmt_g(p, 2)}")
-            D_mean = msd(fits[:, 2])[0]
             if z <= 0.5:
                 verdict = "agrees" if np.nanmax(p) < 1e-3 else "differs"
                 paper = "log-normal; p < 0.001 in the bottom half"
-                note = "verdict on p < 0.001 for every seed (the paper's statement)"
+                note = ("verdict on p < 0.001 for every seed, as the paper states it (such a p rejects the "
+                        "log-normal; p falls with N_x for the same shape)")
             else:
-                verdict = "agrees" if D_mean < 0.05 else "differs"
+                verdict = "agrees" if np.nanmin(p) >= 0.05 else "differs"
                 paper = "log-normal"
-                note = "verdict: KS distance below 0.05"
+                note = "verdict: KS does not reject the log-normal at 5 % for any seed (p ≥ 0.05)"
             rows.append(Row(fig.figure, f"{label_quantity} at z = {z:g}, {runs[0].name} (N_x cells of one row)",
                             paper, measured, verdict, note))
     return rows
@@ -815,7 +837,16 @@ def plot(fig, res, path, quick=False):
     return globals()[f"plot_{_key(fig)}"](fig, res, path, quick)
 
 
+def failures(res):
+    """Error messages of the runs of one figure that failed."""
+    return [f"{name}, seed {r.get('seed')}: {r['error']}" for name, rr in res.items() for r in rr if "error" in r]
+
+
 def rows(fig, res, quick=False):
+    failed = failures(res)
+    if failed or not res:
+        return [Row(fig.figure, "the runs of this figure", "—", "run failed: " + ("; ".join(failed) or "no results"),
+                    "differs", "no figure and no numbers; fix the run and use --replot or rerun --only this figure")]
     return globals()[f"rows_{_key(fig)}"](fig, res, quick)
 
 
