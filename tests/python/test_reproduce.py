@@ -77,7 +77,7 @@ def test_quick_reproduction_fills_every_report_row(tmp_path):
         png = out / f"{name}.png"
         assert png.is_file() and png.stat().st_size > 10_000, name
     text = (out / "report.md").read_text()
-    rows = [line for line in text.splitlines() if line.startswith("| fig")]
+    rows = [line for line in text.splitlines() if re.match(r"\| fig\d", line)]
     assert len(rows) >= 40
     for name in names:
         assert any(r.startswith(f"| {name} |") for r in rows), f"no report row for {name}"

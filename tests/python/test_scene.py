@@ -129,7 +129,10 @@ def test_load_scene_errors(tmp_path):
 def test_every_shipped_scene_is_valid():
     import glob
 
-    files = glob.glob(f"{REPO}/scenes/**/*.toml", recursive=True)
+    # scenes/paper/ holds figure files (a base scene plus members), not scenes; each
+    # member's scene is validated by tests/python/test_reproduce.py
+    files = [f for f in glob.glob(f"{REPO}/scenes/**/*.toml", recursive=True)
+             if not f.startswith(f"{REPO}/scenes/paper/")]
     assert files
     for f in files:
         grainca.load_scene(f)
