@@ -222,11 +222,16 @@ def main(argv=None) -> int:
     os.makedirs(os.path.join(out, "data"), exist_ok=True)
     n_runs = sum(len(r) for f in figs for r in f.members)
     start = time.perf_counter()
+    meta_path = os.path.join(out, "data", "_run.pkl")
     if args.replot:
         results = {}
         for f in figs:
             with open(os.path.join(out, "data", f.figure + ".pkl"), "rb") as fh:
                 results[f.figure] = pickle.load(fh)
+        if os.path.isfile(meta_path):
+            with open(meta_path, "rb") as fh:
+                meta = pickle.load(fh)
+            start -= meta.get("wall", 0.0)   # report the run's wall time, not the replot's
     else:
         print(f"grainca.reproduce: {len(figs)} figures, {n_runs} runs, {args.jobs} processes"
               f"{' (quick)' if args.quick else ''} -> {out}", file=sys.stderr)
@@ -234,6 +239,8 @@ def main(argv=None) -> int:
         for f in figs:
             with open(os.path.join(out, "data", f.figure + ".pkl"), "wb") as fh:
                 pickle.dump(results.get(f.figure, {}), fh)
+        with open(meta_path, "wb") as fh:
+            pickle.dump({"wall": time.perf_counter() - start, "jobs": args.jobs}, fh)
     wall = time.perf_counter() - start
     pngs = [paper.plot(f, results.get(f.figure, {}), os.path.join(out, f.figure + ".png"), quick=args.quick)
             for f in figs if not paper.failures(results.get(f.figure, {}))]

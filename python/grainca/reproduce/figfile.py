@@ -99,6 +99,8 @@ def load_figure(path: str, quick: bool = False) -> Figure:
                 _set(scene, key, v, f"{where} [quick]")
             for key, v in mquick.items():
                 _set(scene, key, v, f"{where} member {name!r} quick")
+            if mquick:   # say so in the name, which labels panels and report rows
+                name += " (quick: " + ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in mquick.items()) + ")"
         runs = []
         for seed in seeds:
             sc = copy.deepcopy(scene)

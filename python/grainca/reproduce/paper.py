@@ -353,20 +353,25 @@ def plot_fig08(fig, res, path, quick):
 
 def rows_fig08(fig, res, quick):
     rows = []
-    rms_means = []
+    rms = []
     for runs in fig.members:
-        sc = runs[0].scene
         vals = [_rms_vs_shocks(r, m.scene) for r, m in zip(res[runs[0].name], runs)]
-        rms_means.append(msd(vals)[0])
+        rms.append(msd(vals))
         rows.append(Row(fig.figure, f"RMS |φ − φ_continuum| over z and t, {runs[0].name}",
                         "converges on the shock solution as N_x grows", fmt(vals), "—",
                         "φ = volume fraction of small grains from the row mean; "
                         "the binomial noise alone is of order 0.5 / sqrt(N_x)"))
-    trend = all(np.diff(rms_means[1:]) < 0) and rms_means[-1] < rms_means[0]
-    rows.append(Row(fig.figure, "RMS error decreases with N_x (N_x ≥ 10) and ends below N_x = 1", "yes",
-                    "yes" if trend else "no: " + ", ".join(f"{x:.3f}" for x in rms_means),
+    trend = rms[-1][0] < rms[0][0] and all(
+        rms[k + 1][0] < rms[k][0] + 2 * math.hypot(rms[k][1], rms[k + 1][1]) for k in range(1, len(rms) - 1))
+    rows.append(Row(fig.figure, "RMS error does not grow with N_x (N_x ≥ 10) and ends below N_x = 1", "yes",
+                    "yes" if trend else "no: " + ", ".join(f"{x[0]:.3f}" for x in rms),
                     "agrees" if trend else "differs",
-                    "with the row mean a row of one size has no drive, so N_x ~ 10 can stall (docs/model.md)"))
+                    "growth within 2 combined sd counts as flat; at large N_x the error is set by dz, not N_x"))
+    for runs in fig.members:
+        v = [_segregated_fraction(r, m.scene) for r, m in zip(res[runs[0].name], runs)]
+        rows.append(Row(fig.figure, f"fraction of small grains below z = φ0 at the end, {runs[0].name}",
+                        "— (complete segregation shown for every N_x)", fmt(v), "—",
+                        "MODEL.md expects N_x ~ 10 to jam with own-row means; the calibrated pair mean un-jams"))
     runs = fig.members[-1]
     rows += _shock_rows(fig.figure, runs, res, (0.25, 0.5, 0.75), final=True)
     return rows
@@ -899,7 +904,7 @@ def write_report(figs, results, path, quick=False, wall=float("nan"), jobs=2, re
         f"{os.cpu_count()} cores, {jobs} processes).",
         "",
         f"{len(figs)} figures, {n_runs} runs (every member with every seed), {cells / 1e9:.3g} × 10⁹ cell-updates, "
-        f"{run_wall:.0f} s of worker time, {wall:.0f} s wall" + (" (replotted from saved data)" if replot else "") + ".",
+        f"{run_wall:.0f} s of worker time, {wall:.0f} s wall for the runs" + (" (figures and report redone from the saved data)" if replot else "") + ".",
         "",
     ]
     if quick:
