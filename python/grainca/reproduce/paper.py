@@ -779,6 +779,7 @@ def rows_fig15(fig, res, quick):
         rows.append(Row(fig.figure, f"relative change of the column-mean s̄ over the last 20 % of the run, {runs[0].name}",
                         "no significant change at steady state", fmt(v), "agrees" if msd(v)[0] < 0.02 else "differs",
                         "agrees below 2 %: crushing continues wherever segregation has made neighbours alike"))
+    drifting = any(msd([_drift(r) for r in res[runs[0].name]])[0] >= 0.02 for runs in fig.members)
     keys = sorted(tss)
     ok = True
     for a in keys:
@@ -786,8 +787,11 @@ def rows_fig15(fig, res, quick):
             if a != b and a[0] <= b[0] and a[1] <= b[1] and np.isfinite(tss[a]) and np.isfinite(tss[b]):
                 ok &= tss[b] <= tss[a]
     rows.append(Row(fig.figure, "steady-state time never grows when k_b or k_s grows", "yes",
-                    "yes" if ok else "no: " + ", ".join(f"{k}: {tss[k]:.2f}" for k in keys), "agrees" if ok else "differs",
-                    "pairwise over the cases with a finite time"))
+                    ("yes" if ok else "no") + ": " + ", ".join(f"(k_b, k_s) = {k}: {tss[k]:.2f}" for k in keys),
+                    "—" if drifting else ("agrees" if ok else "differs"),
+                    "pairwise over the cases with a finite time" + (
+                        "; not tested: some case is still drifting (rows above), so these times mostly measure "
+                        "the length of the run" if drifting else "")))
     rows += _ln_rows(fig, res, "log-normal fit of the final grading")
     return rows
 
@@ -819,14 +823,17 @@ def rows_fig16(fig, res, quick):
     for runs in fig.members:
         rr = res[runs[0].name]
         v = [r["sbar"][-1][0] for r in rr]
-        bottoms.append((runs[0].scene["mixing"]["D"], msd(v)[0]))
+        bottoms.append((runs[0].scene["mixing"]["D"], msd(v)[0], msd(v)[1]))
         rows.append(Row(fig.figure, f"final s̄ of the bottom row, {runs[0].name}", "smaller with mixing",
                         fmt_g(v, 3), "—", ""))
     bottoms.sort()
-    ok = bottoms[-1][1] < bottoms[0][1]
-    rows.append(Row(fig.figure, "mixing reduces the bottom-row size (largest D against D = 0)", "yes",
-                    "yes" if ok else "no: " + ", ".join(f"D = {d:g}: {m:.3g}" for d, m in bottoms),
-                    "agrees" if ok else "differs", "seed means"))
+    (d0, m0, s0), (d1, m1, s1) = bottoms[0], bottoms[-1]
+    resolved = abs(m1 - m0) > 2 * math.hypot(s0, s1)
+    ok = m1 < m0
+    rows.append(Row(fig.figure, f"mixing reduces the bottom-row size (D = {d1:g} against D = {d0:g})", "yes",
+                    ("yes" if ok else "no") + ": " + ", ".join(f"D = {d:g}: {m:.3g} ± {sd:.2g}" for d, m, sd in bottoms),
+                    ("agrees" if ok else "differs") if resolved else "—",
+                    "seed means ± sd" + ("" if resolved else "; not resolved: the difference is within 2 combined sd")))
     return rows
 
 
@@ -883,8 +890,8 @@ EXPLANATIONS = {
              "Under our rules crushing does not stop: segregation makes x-neighbours alike, which is exactly the "
              "crushing condition, so the mean size keeps falling (the drift rows) and a 'steady-state time' "
              "mostly measures the length of the run. Our (k_b, k_s) cases are not the paper's (it gives none).",
-    "fig16": "As figure 15 for the fits. Mixing brings coarse grains back into the bottom rows, which raises "
-             "their mean size in grainca; the paper's lubrication argument (finer bottom layer with mixing) may "
+    "fig16": "As figure 15 for the fits. Where the bottom-row row differs: mixing brings coarse grains back "
+             "into the bottom rows, which raises their mean size; the paper's finer bottom layer with mixing may "
              "rest on a different time, β or lattice, none of which it gives.",
 }
 
