@@ -73,8 +73,9 @@ class ProgressLine:
         el = now - self.start
         eta = el * (1 - frac) / frac if frac > 0 else float("nan")
         fill = int(round(frac * self.width))
+        rate = work / el / 1e6 if el > 0 else 0.0
         line = (f"[{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:5.1f}%  {done}/{self.n} runs  "
-                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
+                f"{rate:6.1f} M cell-updates/s  elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
         self.stream.write(("\r" + line + " ") if self.tty else (line + "\n"))
         self.stream.flush()
 
