@@ -70,3 +70,12 @@ if(GRAINCA_TESTS)
   include(Catch)
   catch_discover_tests(grainca_tests)
 endif()
+
+# benchmarks/limits.cpp: memory bandwidth and Philox rate with the engine's own flags
+# (docs/performance.md). benchmarks/run.py compiles it itself unless given --limits-exe.
+option(GRAINCA_BENCHMARKS "Build grainca_limits, the limits program of the benchmarks" OFF)
+if(GRAINCA_BENCHMARKS)
+  add_executable(grainca_limits benchmarks/limits.cpp)
+  target_link_libraries(grainca_limits PRIVATE grainca)
+  target_compile_options(grainca_limits PRIVATE ${GRAINCA_WARNINGS})
+endif()

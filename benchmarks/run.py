@@ -178,7 +178,8 @@ def run_limits(args, threads, workdir):
     log(f"limits: {' '.join(cmd[1:])}")
     r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     lim = json.loads(r.stdout)
-    lim["flags"] = "-O3 -fopenmp" + (" -march=native" if args.native else " (portable)")
+    lim["flags"] = (f"prebuilt {args.limits_exe}" if args.limits_exe
+                    else "-O3 -fopenmp" + (" -march=native" if args.native else " (portable)"))
     return lim
 
 
