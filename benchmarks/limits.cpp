@@ -16,7 +16,7 @@
 // Build: cmake -DGRAINCA_BENCHMARKS=ON (target grainca_limits), or what
 // benchmarks/run.py does: g++ -O3 -fopenmp -std=c++17 -Icpp/include benchmarks/limits.cpp
 //
-// Usage: grainca_limits [--mb MB] [--reps R] [--rng-calls N] [--threads 1,2]
+// Usage: grainca_limits [--mb MB] [--reps R] [--rng-calls N] [--threads 1,2] [--no-rng]
 #include <grainca/random.hpp>
 
 #include <Random123/philox.h>
@@ -105,8 +105,13 @@ int main(int argc, char** argv) {
     int reps = 5;
     std::uint64_t rng_calls = std::uint64_t{1} << 25;
     std::vector<int> threads;
+    bool rng = true;
     for (int a = 1; a < argc; ++a) {
         const std::string arg = argv[a];
+        if (arg == "--no-rng") {
+            rng = false;
+            continue;
+        }
         const char* val = a + 1 < argc ? argv[a + 1] : nullptr;
         if (!val) {
             std::fprintf(stderr, "limits: %s needs a value\n", arg.c_str());
@@ -155,24 +160,32 @@ int main(int argc, char** argv) {
         c[k] = 0.5;
     }
 
+    // Small (cache-resident) arrays: enough passes per timing to move about 1.2 GB.
+    const int passes = static_cast<int>(std::max<double>(1, 1.2e9 / (3.0 * static_cast<double>(n) * sizeof(double))));
     std::string out = "{\n  \"array_bytes\": " + std::to_string(n * sizeof(double)) +
-                      ",\n  \"reps\": " + std::to_string(reps) + ",\n  \"openmp\": " +
+                      ",\n  \"passes\": " + std::to_string(passes) + ",\n  \"reps\": " + std::to_string(reps) + ",\n  \"openmp\": " +
                       (openmp ? "true" : "false") +
                       ",\n  \"philox_batch\": " + (have_batch ? "true" : "false") + ",\n  \"bandwidth\": {";
     bool first = true;
     for (int t : threads) {
-        const double bytes = static_cast<double>(n) * sizeof(double);
+        const double bytes = static_cast<double>(n) * sizeof(double) * passes;
         const Stats copy = rates(reps, 2 * bytes, [&] {
+            for (int r = 0; r < passes; ++r) {
 #pragma omp parallel for schedule(static) num_threads(t)
-            for (std::size_t k = 0; k < n; ++k) c[k] = a[k];
+                for (std::size_t k = 0; k < n; ++k) c[k] = a[k];
+            }
         });
         const Stats scale = rates(reps, 2 * bytes, [&] {
+            for (int r = 0; r < passes; ++r) {
 #pragma omp parallel for schedule(static) num_threads(t)
-            for (std::size_t k = 0; k < n; ++k) a[k] = q * a[k];
+                for (std::size_t k = 0; k < n; ++k) a[k] = q * a[k];
+            }
         });
         const Stats triad = rates(reps, 3 * bytes, [&] {
+            for (int r = 0; r < passes; ++r) {
 #pragma omp parallel for schedule(static) num_threads(t)
-            for (std::size_t k = 0; k < n; ++k) a[k] = b[k] + q * c[k];
+                for (std::size_t k = 0; k < n; ++k) a[k] = b[k] + q * c[k];
+            }
         });
         out += std::string(first ? "" : ",") + "\n    \"" + std::to_string(t) + "\": {\"copy\": " + json_stats(copy) +
                ", \"scale\": " + json_stats(scale) + ", \"triad\": " + json_stats(triad) + "}";
@@ -184,6 +197,7 @@ int main(int argc, char** argv) {
     double sink = 0;
     first = true;
     for (int t : threads) {
+        if (!rng) break;
         const double uniforms = 4.0 * static_cast<double>(rng_calls);
         const Stats r123 = rates(reps, uniforms, [&] {
             double sum = 0;

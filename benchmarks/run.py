@@ -178,6 +178,10 @@ def run_limits(args, threads, workdir):
     log(f"limits: {' '.join(cmd[1:])}")
     r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     lim = json.loads(r.stdout)
+    # The same kernels on 3 arrays of an 8 MB lattice's size: what a cache-resident lattice sees.
+    cmd = [exe, "--mb", "2.67", "--reps", str(args.reps), "--threads", ",".join(map(str, threads)), "--no-rng"]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    lim["bandwidth_cache"] = json.loads(r.stdout)["bandwidth"]
     lim["flags"] = (f"prebuilt {args.limits_exe}" if args.limits_exe
                     else "-O3 -fopenmp" + (" -march=native" if args.native else " (portable)"))
     return lim
@@ -221,6 +225,15 @@ def timed_rates(step_fn, count_fn, cells, reps, min_time, max_steps=10**6):
     return out
 
 
+def rule_params(nz):
+    """dt and D of the rules workloads. dt = 0.002, D = 0.01 are not admissible on 1000 rows
+    (segregation's c = k_s dt / dz (s_lo - s_hi) / sbar reaches 2.4 > 2), so for N_z > 100
+    dt and D shrink by 100 / N_z, which keeps k_s dt / dz and D dt / dz^2, hence every
+    segregation and mixing probability, those of N_z = 100 (comminution's p shrinks)."""
+    f = min(1.0, 100.0 / nz)
+    return 0.002 * f, 0.01 * f
+
+
 def scene(nz, nx, dt=0.002, workload="full", D=0.01, seed=1, **extra):
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": 1e9 * dt},
           "initial": {"kind": "powerlaw", "alpha": -2.0}}
@@ -261,13 +274,9 @@ def rules_section(cfg, threads, lim):
             if nz < 2 and w in ("segregation", "mixing"):
                 rows.append({"workload": w, "nz": nz, "nx": nx, "impl": "grainca", "note": "one row: no pairs"})
                 continue
-            sc = scene(nz, nx, workload=w)
-            log(f"rules: {w} {nz}x{nx} grainca threads {threads}")
-            eng, init = engine_rates(sc, threads, cfg["reps"], cfg["min_time"])
-            log(f"rules: {w} {nz}x{nx} numpy dense / events")
-            npd = numpy_rates(sc, init, False, cfg["reps"], cfg["min_time"])
-            npe = numpy_rates(sc, init, True, cfg["reps"], cfg["min_time"])
-            rows += table_rows(w, nz, nx, eng, npd, npe, lim, dt=0.002, D=0.01)
+            dt, D = rule_params(nz)
+            sc = scene(nz, nx, dt=dt, D=D, workload=w)
+            rows += measure(f"rules: {w} {nz}x{nx} (dt {dt:g}, D {D:g})", w, sc, threads, cfg, lim)
     return rows
 
 
@@ -296,11 +305,25 @@ def row(w, nz, nx, impl, t, r, lim, best_np, dt, D):
 def small_p_section(cfg, threads, lim):
     nz, nx = cfg["small_p_size"]
     sc = scene(nz, nx, dt=0.0005, D=0.001)
-    log(f"small p: full {nz}x{nx} dt=0.0005 D=0.001")
-    eng, init = engine_rates(sc, threads, cfg["reps"], cfg["min_time"])
+    return measure(f"small p: full {nz}x{nx} dt=0.0005 D=0.001", "full", sc, threads, cfg, lim)
+
+
+def measure(what, w, sc, threads, cfg, lim):
+    """grainca on every thread count, then NumPy dense and event drawing from the same
+    initial lattice. An error (a scene this engine refuses, say) is recorded, not fatal."""
+    nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    dt, D = sc["time"]["dt"], sc.get("mixing", {}).get("D")
+    log(f"{what}: grainca threads {threads}")
+    try:
+        eng, init = engine_rates(sc, threads, cfg["reps"], cfg["min_time"])
+    except Exception as e:  # noqa: BLE001 - report whatever the engine says
+        log(f"{what}: grainca failed: {e}")
+        return [{"workload": w, "nz": nz, "nx": nx, "dt": dt, "D": D, "impl": "grainca",
+                 "note": f"error: {type(e).__name__}: {e}"}]
+    log(f"{what}: numpy dense / events")
     npd = numpy_rates(sc, init, False, cfg["reps"], cfg["min_time"])
     npe = numpy_rates(sc, init, True, cfg["reps"], cfg["min_time"])
-    return table_rows("full", nz, nx, eng, npd, npe, lim, dt=0.0005, D=0.001)
+    return table_rows(w, nz, nx, eng, npd, npe, lim, dt=dt, D=D)
 
 
 def closed_scene(nx, beta, cycles=None):
@@ -451,11 +474,18 @@ def report(res, cfg):
         rows.append([t] + [f"{b[k]['median'] / 1e9:.1f} ({100 * (b[k]['max'] - b[k]['min']) / b[k]['median']:.0f}%)"
                            for k in ("copy", "scale", "triad")]
                     + [f"{r[k]['median'] / 1e9:.3f}" if k in r else "absent" for k in ("r123", "grainca", "batch")])
+    for t in res["threads"]:
+        b = lim.get("bandwidth_cache", {}).get(str(t))
+        if b:
+            rows.append([f"{t}, 3 x 2.7 MB (for reference)"]
+                        + [f"{b[k]['median'] / 1e9:.1f} ({100 * (b[k]['max'] - b[k]['min']) / b[k]['median']:.0f}%)"
+                           for k in ("copy", "scale", "triad")] + ["", "", ""])
     L.append(md_table(["threads", "copy GB/s", "scale GB/s", "triad GB/s", "Philox r123 G uniforms/s",
                        "grainca::philox", "grainca::philox_batch"], rows))
     L.append("")
-    L.append("Memory bound of a kernel = best of copy/scale/triad / (bytes per cell); RNG bound = "
-             "best Philox rate / (uniforms per cell).")
+    L.append("Memory bound of a kernel = best of copy/scale/triad on the large arrays / (bytes per cell); "
+             "RNG bound = best Philox rate / (uniforms per cell). The 2.7 MB rows (3 arrays the size of an "
+             "8 MB lattice, cache-resident) are not used in any ratio.")
     L.append("")
 
     def rule_table(rows_in, title):
@@ -476,7 +506,15 @@ def report(res, cfg):
                            "x mem bound (as built)", "x mem bound (16 B floor)", "x RNG bound", "x best NumPy"], out))
         L.append("")
 
-    rule_table(res["rules"], "### Rules and full step (k_b = k_s = 1, beta = 0.2, D = 0.01, dt = 0.002, alpha_i = -2)")
+    rule_table(res["rules"], "### Rules and full step (k_b = k_s = 1, beta = 0.2, alpha_i = -2; dt and D below)")
+    per = {}
+    for x in res["rules"]:
+        if x["workload"] == "full" and "dt" in x:
+            per[x["nz"]] = (x["dt"], x["D"])
+    L.append("dt, D by N_z: " + "; ".join(f"N_z = {nz}: dt = {dt:g}, D = {D:g}" for nz, (dt, D) in sorted(per.items()))
+             + ". For N_z > 100, dt and D are scaled by 100/N_z: dt = 0.002 is not admissible for segregation "
+               "on 1000 rows; the scaling keeps every segregation and mixing probability that of N_z = 100.")
+    L.append("")
     acc = sorted({(x["workload"], x["nz"]) for x in res["rules"] if "note" not in x},
                  key=lambda k: (k[1], WORKLOADS.index(k[0])))
     L.append(md_table(["workload", "N_z", "bytes/cell as built", "floor", "uniforms/cell"],
