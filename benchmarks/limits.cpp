@@ -10,6 +10,9 @@
 //              grainca   grainca::philox (the engine's keyed wrapper)
 //              batch     grainca::philox_batch, when the engine provides one with the
 //                        signature below (found at compile time; absent otherwise)
+//              lanes     for reference: the same Philox4x32-10 over 16 counters at a time in
+//                        plain loops a compiler can vectorise (checked bit for bit against
+//                        r123 first): what a SIMD generator can reach here. Not a bound.
 // each on 1 thread and on every thread count asked for. Every figure is the median of
 // `reps` repetitions, with the minimum and maximum. Output: one JSON object on stdout.
 //
@@ -90,6 +93,56 @@ Stats rates(int reps, double work, F&& f) {
 }
 
 double u01(std::uint32_t x) { return (static_cast<double>(x) + 0.5) * 0x1p-32; }
+
+// Philox4x32-10 on L counters at once, structure of arrays: x[w][l] is word w of lane l.
+constexpr int L = 16;
+inline void philox_lanes(std::uint32_t (&x)[4][L], std::uint32_t key0, std::uint32_t key1) {
+    for (int l = 0; l < L; ++l) {  // lanes outermost: the rounds unroll, the lanes vectorise
+        std::uint32_t a = x[0][l], b = x[1][l], c = x[2][l], d = x[3][l], k0 = key0, k1 = key1;
+        for (int r = 0; r < 10; ++r) {
+            const std::uint64_t p0 = std::uint64_t{0xD2511F53u} * a;
+            const std::uint64_t p1 = std::uint64_t{0xCD9E8D57u} * c;
+            a = static_cast<std::uint32_t>(p1 >> 32) ^ b ^ k0;
+            b = static_cast<std::uint32_t>(p1);
+            c = static_cast<std::uint32_t>(p0 >> 32) ^ d ^ k1;
+            d = static_cast<std::uint32_t>(p0);
+            k0 += 0x9E3779B9u;
+            k1 += 0xBB67AE85u;
+        }
+        x[0][l] = a;
+        x[1][l] = b;
+        x[2][l] = c;
+        x[3][l] = d;
+    }
+}
+
+inline void lanes_block(std::uint64_t k, std::uint32_t (&x)[4][L]) {
+    for (int l = 0; l < L; ++l) {
+        const std::uint64_t c = k * L + l;
+        x[0][l] = static_cast<std::uint32_t>(c);
+        x[1][l] = static_cast<std::uint32_t>(c >> 32);
+        x[2][l] = 7;
+        x[3][l] = 0;
+    }
+    philox_lanes(x, 1, 0);
+}
+
+// The lanes must give r123's bits, or their rate means nothing.
+bool lanes_match_r123() {
+    using G = r123::Philox4x32;
+    for (std::uint64_t k : {std::uint64_t{0}, std::uint64_t{12345}, std::uint64_t{1} << 33}) {
+        std::uint32_t x[4][L];
+        lanes_block(k, x);
+        for (int l = 0; l < L; ++l) {
+            const std::uint64_t c = k * L + l;
+            const G::ctr_type ctr = {{static_cast<std::uint32_t>(c), static_cast<std::uint32_t>(c >> 32), 7, 0}};
+            const G::ctr_type w = G()(ctr, G::key_type{{1, 0}});
+            for (int q = 0; q < 4; ++q)
+                if (w[q] != x[q][l]) return false;
+        }
+    }
+    return true;
+}
 
 std::string json_stats(const Stats& s) {
     char buf[160];
@@ -196,6 +249,8 @@ int main(int argc, char** argv) {
     // Something every draw feeds, so no loop is optimised away.
     double sink = 0;
     first = true;
+    const bool lanes_ok = lanes_match_r123();
+    if (!lanes_ok) std::fprintf(stderr, "limits: the 16-lane Philox does not match r123; not measured\n");
     for (int t : threads) {
         if (!rng) break;
         const double uniforms = 4.0 * static_cast<double>(rng_calls);
@@ -222,6 +277,26 @@ int main(int argc, char** argv) {
         });
         out += std::string(first ? "" : ",") + "\n    \"" + std::to_string(t) + "\": {\"r123\": " + json_stats(r123) +
                ", \"grainca\": " + json_stats(wrapped);
+        if (lanes_ok) {
+            const std::uint64_t blocks = std::max<std::uint64_t>(1, rng_calls / L);
+            const Stats lanes = rates(reps, 4.0 * static_cast<double>(blocks * L), [&] {
+                double sum = 0;
+#pragma omp parallel num_threads(t) reduction(+ : sum)
+                {
+                    double part[L] = {};  // one sum per lane, so the adds vectorise too
+#pragma omp for schedule(static)
+                    for (std::uint64_t k = 0; k < blocks; ++k) {
+                        std::uint32_t x[4][L];
+                        lanes_block(k, x);
+                        for (int q = 0; q < 4; ++q)
+                            for (int l = 0; l < L; ++l) part[l] += u01(x[q][l]);
+                    }
+                    for (int l = 0; l < L; ++l) sum += part[l];
+                }
+                sink += sum;
+            });
+            out += ", \"lanes\": " + json_stats(lanes);
+        }
         if constexpr (have_batch) {
             // Rows of 4096 blocks (16384 words), as a kernel would draw a stretch of a row.
             constexpr std::size_t nb = 4096;

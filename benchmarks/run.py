@@ -473,19 +473,21 @@ def report(res, cfg):
         b, r = lim["bandwidth"][str(t)], lim["rng"][str(t)]
         rows.append([t] + [f"{b[k]['median'] / 1e9:.1f} ({100 * (b[k]['max'] - b[k]['min']) / b[k]['median']:.0f}%)"
                            for k in ("copy", "scale", "triad")]
-                    + [f"{r[k]['median'] / 1e9:.3f}" if k in r else "absent" for k in ("r123", "grainca", "batch")])
+                    + [f"{r[k]['median'] / 1e9:.3f}" if k in r else "absent"
+                       for k in ("r123", "grainca", "batch", "lanes")])
     for t in res["threads"]:
         b = lim.get("bandwidth_cache", {}).get(str(t))
         if b:
             rows.append([f"{t}, 3 x 2.7 MB (for reference)"]
                         + [f"{b[k]['median'] / 1e9:.1f} ({100 * (b[k]['max'] - b[k]['min']) / b[k]['median']:.0f}%)"
-                           for k in ("copy", "scale", "triad")] + ["", "", ""])
+                           for k in ("copy", "scale", "triad")] + ["", "", "", ""])
     L.append(md_table(["threads", "copy GB/s", "scale GB/s", "triad GB/s", "Philox r123 G uniforms/s",
-                       "grainca::philox", "grainca::philox_batch"], rows))
+                       "grainca::philox", "grainca::philox_batch", "16-lane Philox (reference)"], rows))
     L.append("")
     L.append("Memory bound of a kernel = best of copy/scale/triad on the large arrays / (bytes per cell); "
              "RNG bound = best Philox rate / (uniforms per cell). The 2.7 MB rows (3 arrays the size of an "
-             "8 MB lattice, cache-resident) are not used in any ratio.")
+             "8 MB lattice, cache-resident) and the 16-lane Philox (the same bits from loops the compiler "
+             "vectorises: what a SIMD generator reaches here) are not used in any ratio.")
     L.append("")
 
     def rule_table(rows_in, title):
