@@ -199,30 +199,52 @@ def rng_rate(lim, t):
 
 # -- timing -------------------------------------------------------------------------------
 
-def timed_rates(step_fn, count_fn, cells, reps, min_time, max_steps=10**6):
+MAX_STEPS = 500  # steps a simulation runs before it is rebuilt from its initial lattice
+
+
+def timed_rates(make, cells, reps, min_time, max_total=MAX_STEPS):
     """Cell-updates/s of `reps` repetitions, each of enough steps to take about min_time.
-    step_fn(n) advances n steps; count_fn() is the step counter (so a run that stops at
-    an absorbing state counts only the steps it took). The first call is a warm-up."""
-    s0 = count_fn()
+
+    make() builds a simulation (anything with .run(steps=n) and .steps); a run that
+    stops at an absorbing state counts only the steps it took. The first step is a
+    warm-up that also sizes the repetitions. No simulation runs more than max_total
+    steps: long runs crush the grains until segregation's c passes its limit (the
+    engine then refuses to go on, rightly) and would measure another state anyway,
+    so it is rebuilt, outside the timing, from its initial lattice."""
+    sim = make()
+    s0 = sim.steps
     t0 = time.perf_counter()
-    step_fn(1)
+    sim.run(steps=1)
     per_step = max(time.perf_counter() - t0, 1e-6)
-    if count_fn() == s0:
+    if sim.steps == s0:
         return None
-    n = int(max(1, min(max_steps, math.ceil(min_time / per_step))))
-    rates = []
+    n = int(max(1, min(max_total - 1, math.ceil(min_time / per_step))))
+    rates, since = [], sim.steps - s0
     for _ in range(reps):
-        s0 = count_fn()
+        if since + n > max_total:
+            sim = make()
+            since = 0
+        s0 = sim.steps
         t0 = time.perf_counter()
-        step_fn(n)
+        sim.run(steps=n)
         dt = time.perf_counter() - t0
-        done = count_fn() - s0
+        done = sim.steps - s0
+        since += done
         if done > 0:
             rates.append(cells * done / dt)
     out = summary(rates)
     if out:
         out["steps_per_rep"] = n
     return out
+
+
+def first_then(obj, make):
+    """A factory that returns obj the first time (already built) and make() after."""
+    box = [obj]
+
+    def f():
+        return box.pop() if box else make()
+    return f
 
 
 def rule_params(nz):
@@ -251,18 +273,15 @@ def engine_rates(sc, threads, reps, min_time):
     init = np.array(sim.lattice, copy=True)
     out = {}
     for t in threads:
-        try:
-            sim.threads = t
-        except AttributeError:  # an engine without the setter: a fresh simulation
-            sim = grainca.Simulation(sc, lattice=init, threads=t)
-        out[t] = timed_rates(lambda n: sim.run(steps=n), lambda: sim.steps, nz * nx, reps, min_time)
+        def fresh(t=t):
+            return grainca.Simulation(sc, lattice=init, threads=t)
+        out[t] = timed_rates(first_then(sim, fresh) if t == threads[0] else fresh, nz * nx, reps, min_time)
     return out, init
 
 
 def numpy_rates(sc, init, events, reps, min_time):
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
-    ns = NumpySimulation(sc, lattice=init, events=events)
-    return timed_rates(lambda n: ns.run(n), lambda: ns.steps, nz * nx, reps, min_time)
+    return timed_rates(lambda: NumpySimulation(sc, lattice=init, events=events), nz * nx, reps, min_time)
 
 
 # -- sections -------------------------------------------------------------------------------
@@ -371,7 +390,9 @@ def closed_section(cfg, threads):
 
 
 def cycles_section(cfg, threads):
-    nx, n, budget = cfg["cycles_nx"], cfg["cycles"], cfg["cycles_budget"]
+    nx, n = cfg["cycles_nx"], cfg["cycles"]
+    # leave the scaling section its budget before the run's deadline
+    budget = max(10.0, min(cfg["cycles_budget"], cfg["deadline"] - time.perf_counter() - cfg["scaling_budget"]))
     sc = closed_scene(nx, 0.2, cycles=500)
     t = threads[-1]
     log(f"cycles: 1x{nx} beta=0.2, up to {n} cycles or {budget:.0f} s, grainca threads {t}")
@@ -413,7 +434,7 @@ def scaling_section(cfg, threads):
         nz = 100
         cells = nz * nx
         reps = cfg["scaling_reps"]
-        left = cfg["scaling_budget"] - (time.perf_counter() - start)
+        left = min(cfg["scaling_budget"] - (time.perf_counter() - start), cfg["deadline"] - time.perf_counter())
         if ns_cell is not None:
             step_s = ns_cell * 1e-9 * cells
             if step_s * 3 > left:
@@ -424,14 +445,23 @@ def scaling_section(cfg, threads):
             reps = int(max(1, min(reps, left / step_s - 2)))
         sc = scene(nz, nx)
         log(f"scaling: full {nz}x{nx} ({cells:.0e} cells), threads {t}, {reps} reps")
-        t0 = time.perf_counter()
-        sim = grainca.Simulation(sc, threads=t)
-        build = time.perf_counter() - t0
-        r = timed_rates(lambda n: sim.run(steps=n), lambda: sim.steps, cells, reps, cfg["min_time"])
+        try:
+            t0 = time.perf_counter()
+            sim = grainca.Simulation(sc, threads=t)
+            build = time.perf_counter() - t0
+            init = np.array(sim.lattice, copy=True) if cells <= 10**7 else None
+            make = first_then(sim, lambda: grainca.Simulation(sc, lattice=init, threads=t) if init is not None
+                              else grainca.Simulation(sc, threads=t))
+            del sim
+            r = timed_rates(make, cells, reps, cfg["min_time"])
+        except Exception as e:  # noqa: BLE001 - report whatever the engine says
+            log(f"scaling: {nz}x{nx} failed: {e}")
+            rows.append({"nz": nz, "nx": nx, "cells": cells, "threads": t, "rate": None, "build_s": None,
+                         "note": f"error: {type(e).__name__}: {e}"})
+            continue
         rows.append({"nz": nz, "nx": nx, "cells": cells, "threads": t, "rate": r, "build_s": build})
         if r:
             ns_cell = 1e9 / r["median"]
-        del sim
     return rows
 
 
@@ -462,6 +492,8 @@ def report(res, cfg):
     busy = max(la["start"], la["end"]) > 0.5
     L.append(f"- load average (1 min) at start {la['start']:.2f}, at end {la['end']:.2f}"
              + (" - THE MACHINE WAS BUSY: these figures are noisy" if busy else ""))
+    for name, err in res.get("errors", {}).items():
+        L.append(f"- SECTION FAILED: {name}: {err}")
     L.append(f"- medians of {cfg['reps']} repetitions (each >= {cfg['min_time']} s of steps); spread = (max - min) / median")
     L.append("")
 
@@ -525,12 +557,12 @@ def report(res, cfg):
     L.append("")
     rule_table(res["small_p"], "### Small per-step probabilities (full step, dt = 0.0005, D = 0.001)")
 
-    c = res["closed"]
+    c = res["closed"] or {"nx": cfg["closed_nx"], "beta": 0.05, "grainca": {}, "numpy": {}}
     L.append(f"### Closed comminution to the absorbing state (1 x {c['nx']}, beta = {c['beta']}, k_b = 1, dt = 0.05, "
              "alpha_i = -2)")
     L.append("")
     rows = []
-    best = min(g["run_s"]["median"] for g in c["numpy"].values())
+    best = min((g["run_s"]["median"] for g in c["numpy"].values()), default=float("nan"))
     for t, g in c["grainca"].items():
         rows.append([f"grainca, {t} thread(s)", f"{g['run_s']['median']:.3g}", fmt_spread(g["run_s"]),
                      "/".join(map(str, g["steps"])), f"{g['build_s']['median']:.3g}",
@@ -542,12 +574,14 @@ def report(res, cfg):
                        "x best NumPy (its time / this time)"], rows))
     L.append("")
 
-    y = res["cycles"]
+    y = res["cycles"] or {"nx": cfg["cycles_nx"], "threads": res["threads"][-1], "grainca": {"per_cycle": None}}
     g = y["grainca"]
     L.append(f"### Cycles of crushing (1 x {y['nx']}, beta = 0.2, k_b = 1, dt = 0.05, alpha_i = -2, "
              f"{y['threads']} threads)")
     L.append("")
-    if g["per_cycle"]:
+    if not g["per_cycle"]:
+        L.append("- not measured" + (f" ({res['errors']['cycles']})" if "cycles" in res.get("errors", {}) else ""))
+    else:
         pc = g["per_cycle"]
         L.append(f"- measured {g['cycles']} cycles: per cycle median {pc['median']:.3g} s "
                  f"(min {pc['min']:.3g}, max {pc['max']:.3g}), mean {statistics.fmean(g['per_cycle_s']):.3g} s, "
@@ -607,16 +641,18 @@ def targets(res, cfg):
         x = rule("full", 100, 10**4, "grainca", rows)
         v = x.get("x_numpy") if x else None
         out.append([title, f"{v:.3g}x" if v else "—", verdict(v >= 10 if v else None)])
-    c = res["closed"]["grainca"].get(t2)
+    closed = res["closed"] or {}
+    c = closed.get("grainca", {}).get(t2)
     v = c["run_s"]["median"] if c and c["run_s"] else None
     out.append(["closed comminution 1 x 10^6 to absorbing <= 0.1 s",
-                f"{v:.3g} s (1 x {res['closed']['nx']})" if v else "—",
-                verdict(v <= 0.1 if v is not None and res["closed"]["nx"] == 10**6 else None)])
-    g = res["cycles"]["grainca"]
-    v = g["projection_500_s"]
+                f"{v:.3g} s (1 x {closed['nx']})" if v else "—",
+                verdict(v <= 0.1 if v is not None and closed["nx"] == 10**6 else None)])
+    cyc = res["cycles"] or {}
+    g = cyc.get("grainca", {})
+    v = g.get("projection_500_s")
     out.append(["cycles of crushing 1 x 10^6, 500 cycles <= 60 s",
-                f"{v:.3g} s PROJECTED from {g['cycles']} cycles (1 x {res['cycles']['nx']})" if v else "—",
-                verdict(v <= 60 if v is not None and res["cycles"]["nx"] == 10**6 else None)])
+                f"{v:.3g} s PROJECTED from {g['cycles']} cycles (1 x {cyc['nx']})" if v else "—",
+                verdict(v <= 60 if v is not None and cyc["nx"] == 10**6 else None)])
     sc = [x for x in res["scaling"] if x["rate"]]
     if sc:
         ns = [1e9 / x["rate"]["median"] for x in sc]
@@ -675,15 +711,22 @@ def main(argv=None):
     threads = sorted({1, min(2, allt), allt})
 
     t_start = time.perf_counter()
-    res = {"config": {k: v for k, v in cfg.items()}, "threads": threads, "machine": machine(),
+    cfg["deadline"] = t_start + (50 if args.quick else 13 * 60)  # the budget sections shrink to fit
+    res = {"config": {k: v for k, v in cfg.items() if k != "deadline"}, "threads": threads, "machine": machine(),
            "load": {"start": loadavg()}}
     with tempfile.TemporaryDirectory(prefix="grainca-bench-") as wd:
         res["limits"] = run_limits(args, threads, wd)
-    res["rules"] = rules_section(cfg, threads, res["limits"])
-    res["small_p"] = small_p_section(cfg, threads, res["limits"])
-    res["closed"] = closed_section(cfg, threads)
-    res["cycles"] = cycles_section(cfg, threads)
-    res["scaling"] = scaling_section(cfg, threads)
+    for name, fn, empty in (("rules", lambda: rules_section(cfg, threads, res["limits"]), []),
+                            ("small_p", lambda: small_p_section(cfg, threads, res["limits"]), []),
+                            ("closed", lambda: closed_section(cfg, threads), None),
+                            ("cycles", lambda: cycles_section(cfg, threads), None),
+                            ("scaling", lambda: scaling_section(cfg, threads), [])):
+        try:
+            res[name] = fn()
+        except Exception as e:  # noqa: BLE001 - one failed section must not lose the others
+            log(f"{name}: failed: {type(e).__name__}: {e}")
+            res[name] = empty
+            res.setdefault("errors", {})[name] = f"{type(e).__name__}: {e}"
     res["load"]["end"] = loadavg()
     res["wall_s"] = time.perf_counter() - t_start
     res["targets"] = targets(res, cfg)
