@@ -11,15 +11,22 @@ Two ways of drawing:
 - ``events=False`` (dense): one uniform per cell or pair, compared with its
   probability, as ``rng.random(shape) < p``.
 - ``events=True`` (event drawing): when per-step probabilities are small a good
-  NumPy implementation draws only the events. The number of events among ``n``
-  independent trials of probability ``p`` is ``Binomial(n, p)`` and, given the
-  number, which trials they are is a uniform random subset, so
-  ``rng.binomial`` + ``rng.choice(..., replace=False)`` gives exactly the same law
-  as the dense draw. The per-row-pair counts of a half-step have the same ``p``
-  (simple shear), so one binomial over all row-pairs together stands for them (a
-  sum of independent binomials of equal ``p``). Where ``p`` varies from pair to pair
-  (segregation, or a shear profile), trials are drawn with the largest ``p`` and
-  each is kept with probability ``p / p_max`` (thinning), which is again exact.
+  NumPy implementation draws only the events, and does work only where they are.
+  The number of events among ``n`` independent trials of probability ``p`` is
+  ``Binomial(n, p)`` and, given the number, which trials they are is a uniform
+  random subset, so ``rng.binomial`` + ``rng.choice(..., replace=False)`` gives
+  exactly the law of the dense draw. The per-row-pair counts of a half-step have the
+  same ``p`` (simple shear), so one binomial over all row-pairs together stands for
+  them (a sum of independent binomials of equal ``p``). Where ``p`` varies from pair
+  to pair, candidates are drawn with a bound ``p_B >= p`` and each is kept with
+  probability ``p / p_B`` (thinning), which is again exact; only the candidates'
+  sizes are read:
+    * comminution: candidates at the break probability, then kept if eligible (judged
+      on the start-of-step state for every candidate before any breaks). Alone, the
+      rule still judges every cell, as the absorbing state must be detected;
+    * segregation: ``c <= dt (k_lo max(s_max/m_lo - 1, 0) + k_hi)`` with ``s_max`` the
+      largest size ever present (sizes never grow), so ``p_B = p(max of that)``; the
+      row means are still a dense (read-only) pass per half-step.
 
 Only what the benchmark needs: ``segregation.mean = "row"``, comminution
 neighbourhood 1, shear ``simple``, ``inclined`` or a list.
@@ -88,6 +95,7 @@ class NumpySimulation:
             if ini.get("kind") != "powerlaw":
                 raise NotImplementedError("numpy_rules draws only the powerlaw initial grading")
             self.s = powerlaw(self.nz, self.nx, float(ini.get("alpha", -2.0)), self.rng)
+        self.s_max = float(self.s.max())  # no size ever grows: a bound for segregation's thinning
         self.steps = 0
         self.crushes = self.segregation_swaps = self.mixing_swaps = 0
         self.cycles_done = 0
@@ -135,9 +143,23 @@ class NumpySimulation:
         e &= (self.p_break > 0)[:, None]
         return e
 
-    def comminute(self, e: np.ndarray) -> int:
-        """Breaks eligible cells (judged before any breaks: synchronous); returns the count."""
+    def comminute(self, e: Optional[np.ndarray]) -> int:
+        """Breaks eligible cells (judged before any breaks: synchronous); returns the count.
+        With event drawing and no mask `e`, eligibility is judged at the candidates only."""
         s = self.s
+        if self.events and e is None:
+            nz, nx = s.shape
+            pmax = float(self.p_break.max())
+            pick = _choose(self.rng, nz * nx, pmax)
+            if not np.all(self.p_break == pmax):
+                pick = pick[self.rng.random(pick.size) * pmax < self.p_break[pick // nx]]
+            i, j = np.divmod(pick, nx)
+            x = s[i, j]
+            sbar = 0.5 * (s[i, (j - 1) % nx] + s[i, (j + 1) % nx])
+            pick = pick[np.abs(x - sbar) <= self.beta * x]
+            flat = s.reshape(-1)
+            flat[pick] = np.maximum(flat[pick] * (1.0 - self.rng.random(pick.size)), TINY)
+            return int(pick.size)
         if self.events:
             idx = np.flatnonzero(e)
             pmax = float(self.p_break.max())
@@ -174,6 +196,8 @@ class NumpySimulation:
         return int(where.size)
 
     def segregate_half(self, h: int) -> int:
+        if self.events:
+            return self._segregate_half_events(h)
         n, lo, hi = self._pairs(h)
         if n == 0:
             return 0
@@ -190,16 +214,32 @@ class NumpySimulation:
         if cmax > limit:
             raise ValueError(f"segregation: c = rate*dt reaches {cmax:g} > {limit:g} at step {self.steps}")
         p = 2.0 * c / (2.0 + c) if self.calibrated else c
-        if self.events:
-            idx = np.flatnonzero(c)
-            if idx.size == 0:
-                return 0
-            pc = p.reshape(-1)[idx]
-            pmax = float(pc.max())
-            pick = _choose(self.rng, idx.size, pmax)
-            pick = pick[self.rng.random(pick.size) * pmax < pc[pick]]  # thinning
-            return self._swap(h, lo, hi, idx[pick])
         return self._swap(h, lo, hi, self.rng.random(c.shape) < p)
+
+    def _segregate_half_events(self, h: int) -> int:
+        n, lo, hi = self._pairs(h)
+        if n == 0:
+            return 0
+        nx = self.nx
+        sbar = self.s.mean(axis=1)  # row means at the start of the half-step
+        m_lo, m_hi = sbar[h:h + 2 * n:2], sbar[h + 1:h + 2 * n:2]
+        if self.calibrated:
+            m_lo = m_hi = 0.5 * (m_lo + m_hi)
+        k_lo, k_hi = self.k_row[h:h + 2 * n:2], self.k_row[h + 1:h + 2 * n:2]
+        c_bound = float(np.max(k_lo * np.maximum(self.s_max / m_lo - 1.0, 0.0) + k_hi)) * self.dt
+        limit = 2.0 if self.calibrated else 1.0
+        p_bound = min(1.0, 2.0 * c_bound / (2.0 + c_bound) if self.calibrated else c_bound)
+        pick = _choose(self.rng, n * nx, p_bound)
+        k, j = np.divmod(pick, nx)
+        a, b = lo[k, j], hi[k, j]
+        c = (k_lo[k] * np.maximum(a / m_lo[k] - 1.0, 0.0) + k_hi[k] * np.maximum(1.0 - b / m_hi[k], 0.0)) * self.dt
+        c[a <= b] = 0.0
+        # c is only known at the candidates: a c beyond the limit is caught where it is drawn
+        if c.size and float(c.max()) > limit:
+            raise ValueError(f"segregation: c = rate*dt reaches {float(c.max()):g} > {limit:g} at step {self.steps}")
+        p = 2.0 * c / (2.0 + c) if self.calibrated else c
+        keep = self.rng.random(pick.size) * p_bound < p  # thinning
+        return self._swap(h, lo, hi, pick[keep])
 
     def mix_half(self, h: int) -> int:
         n, lo, hi = self._pairs(h)
@@ -219,10 +259,13 @@ class NumpySimulation:
     def step(self) -> bool:
         """One step; False, changing nothing, at the absorbing state."""
         if self.comminution:
-            e = self.eligible()
-            if self.only_comminution() and not e.any():
-                return False
-            self.crushes += self.comminute(e)
+            if self.events and not self.only_comminution():
+                self.crushes += self.comminute(None)
+            else:
+                e = self.eligible()
+                if self.only_comminution() and not e.any():
+                    return False
+                self.crushes += self.comminute(e)
         if self.segregation:
             for h in (0, 1):
                 self.segregation_swaps += self.segregate_half(h)

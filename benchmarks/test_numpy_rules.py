@@ -44,6 +44,19 @@ def test_comminution_only_shrinks_eligible_cells(events):
         assert np.all(sim.s[changed] < old[changed]) and np.all(sim.s > 0)
 
 
+def test_event_drawn_comminution_judges_candidates_on_the_start_of_step_state():
+    # With other rules on, event drawing judges eligibility at the candidates only.
+    sim = NumpySimulation(scene(dt=0.5, comminution={"k_b": 1.0, "beta": 0.2}, mixing={"D": 1e-4}), events=True)
+    for _ in range(5):
+        old = sim.s.copy()
+        sbar = 0.5 * (np.roll(old, 1, axis=1) + np.roll(old, -1, axis=1))
+        eligible = np.abs(old - sbar) <= 0.2 * old
+        assert sim.comminute(None) > 0
+        changed = sim.s != old
+        assert not (changed & ~eligible).any()
+        assert np.all(sim.s[changed] < old[changed]) and np.all(sim.s > 0)
+
+
 def test_closed_comminution_reaches_an_absorbing_state():
     sim = NumpySimulation(scene(nz=1, nx=200, dt=0.5, comminution={"k_b": 1.0, "beta": 0.05}))
     sim.run_to_absorbing()
@@ -57,12 +70,14 @@ def test_segregation_raises_large_cells():
     assert m[-1] > m[0]
 
 
-@pytest.mark.parametrize("rule", ["mixing", "segregation", "comminution"])
+@pytest.mark.parametrize("rule", ["mixing", "segregation", "comminution", "full"])
 def test_event_drawing_makes_as_many_events_as_dense_drawing(rule):
     # The same law, different bits: mean event counts agree to a few standard errors.
     tables = {"mixing": {"mixing": {"D": 0.001}},
               "segregation": {"segregation": {"k_s": 1.0}},
-              "comminution": {"comminution": {"k_b": 1.0, "beta": 0.2}}}[rule]
+              "comminution": {"comminution": {"k_b": 1.0, "beta": 0.2}},
+              "full": {"comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0},
+                       "mixing": {"D": 0.001}}}[rule]
     counts = {}
     for events in (False, True):
         total = 0
