@@ -558,7 +558,7 @@ def report(res, cfg):
     rule_table(res["small_p"], "### Small per-step probabilities (full step, dt = 0.0005, D = 0.001)")
 
     c = res["closed"] or {"nx": cfg["closed_nx"], "beta": 0.05, "grainca": {}, "numpy": {}}
-    L.append(f"### Closed comminution to the absorbing state (1 x {c['nx']}, beta = {c['beta']}, k_b = 1, dt = 0.05, "
+    L.append(f"### Closed comminution to the absorbing state ({lattice_name(1, c['nx'])}, beta = {c['beta']}, k_b = 1, dt = 0.05, "
              "alpha_i = -2)")
     L.append("")
     rows = []
@@ -576,7 +576,7 @@ def report(res, cfg):
 
     y = res["cycles"] or {"nx": cfg["cycles_nx"], "threads": res["threads"][-1], "grainca": {"per_cycle": None}}
     g = y["grainca"]
-    L.append(f"### Cycles of crushing (1 x {y['nx']}, beta = 0.2, k_b = 1, dt = 0.05, alpha_i = -2, "
+    L.append(f"### Cycles of crushing ({lattice_name(1, y['nx'])}, beta = 0.2, k_b = 1, dt = 0.05, alpha_i = -2, "
              f"{y['threads']} threads)")
     L.append("")
     if not g["per_cycle"]:
@@ -645,13 +645,13 @@ def targets(res, cfg):
     c = closed.get("grainca", {}).get(t2)
     v = c["run_s"]["median"] if c and c["run_s"] else None
     out.append(["closed comminution 1 x 10^6 to absorbing <= 0.1 s",
-                f"{v:.3g} s (1 x {closed['nx']})" if v else "—",
+                f"{v:.3g} s ({lattice_name(1, closed['nx'])})" if v else "—",
                 verdict(v <= 0.1 if v is not None and closed["nx"] == 10**6 else None)])
     cyc = res["cycles"] or {}
     g = cyc.get("grainca", {})
     v = g.get("projection_500_s")
     out.append(["cycles of crushing 1 x 10^6, 500 cycles <= 60 s",
-                f"{v:.3g} s PROJECTED from {g['cycles']} cycles (1 x {cyc['nx']})" if v else "—",
+                f"{v:.3g} s PROJECTED from {g['cycles']} cycles ({lattice_name(1, cyc['nx'])})" if v else "—",
                 verdict(v <= 60 if v is not None and cyc["nx"] == 10**6 else None)])
     sc = [x for x in res["scaling"] if x["rate"]]
     if sc:
