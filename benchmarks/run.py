@@ -220,7 +220,12 @@ def timed_rates(make, cells, reps, min_time, max_total=MAX_STEPS):
         return None
     n = int(max(1, min(max_total - 1, math.ceil(min_time / per_step))))
     rates, since = [], sim.steps - s0
+    # A machine that slows down mid-measurement must not stall the run: stop repeating
+    # once the repetitions have taken four times what the warm-up promised (n says how many ran).
+    stop_at = time.perf_counter() + 4 * reps * max(min_time, n * per_step) + 1.0
     for _ in range(reps):
+        if rates and time.perf_counter() > stop_at:
+            break
         if since + n > max_total:
             sim = make()
             since = 0
@@ -392,7 +397,8 @@ def closed_section(cfg, threads):
 def cycles_section(cfg, threads):
     nx, n = cfg["cycles_nx"], cfg["cycles"]
     # leave the scaling section its budget before the run's deadline
-    budget = max(10.0, min(cfg["cycles_budget"], cfg["deadline"] - time.perf_counter() - cfg["scaling_budget"]))
+    budget = min(cfg["cycles_budget"],
+                 max(0.1 * cfg["cycles_budget"], cfg["deadline"] - time.perf_counter() - cfg["scaling_budget"]))
     sc = closed_scene(nx, 0.2, cycles=500)
     t = threads[-1]
     log(f"cycles: 1x{nx} beta=0.2, up to {n} cycles or {budget:.0f} s, grainca threads {t}")
