@@ -109,11 +109,15 @@ def fmt_g(x, digits=3):
 
 # -- the machine ----------------------------------------------------------------------
 
+def _value(x):
+    return x() if callable(x) else x
+
+
 def machine():
     info = {"nproc": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
             "numpy": np.__version__, "grainca": getattr(grainca, "__version__", "?"),
             "grainca_path": os.path.dirname(grainca.__file__),
-            "grainca_openmp": bool(getattr(grainca, "have_openmp", False)),
+            "grainca_openmp": bool(_value(getattr(grainca, "have_openmp", False))),
             "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
     info["omp_env"] = {k: v for k, v in os.environ.items() if k.startswith(("OMP_", "GOMP_"))}
     try:
