@@ -11,8 +11,10 @@
 #include "params.hpp"
 #include "random.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <utility>
+#include <vector>
 
 namespace grainca {
 
@@ -34,10 +36,15 @@ inline Lattice initial_lattice(const Scene& sc) {
     Lattice s(nz, nx);
     switch (p.kind) {
         case InitialKind::powerlaw: {
+            // Every row holds the same sizes: compute them once, shuffle each row's copy.
             const double e = 1.0 / (3.0 - p.alpha);
+            std::vector<double> sizes(static_cast<std::size_t>(nx));
+#pragma omp parallel for schedule(static)
+            for (Index j = 0; j < nx; ++j) sizes[j] = std::pow(static_cast<double>(j + 1) / nx, e);
+#pragma omp parallel for schedule(dynamic)
             for (Index i = 0; i < nz; ++i) {
                 double* row = s.data() + i * nx;
-                for (Index j = 0; j < nx; ++j) row[j] = std::pow(static_cast<double>(j + 1) / nx, e);
+                std::copy(sizes.begin(), sizes.end(), row);
                 if (p.order == Order::random) shuffle_strided(row, nx, 1, seed, 0, Stream::initial, i);
             }
             break;
@@ -46,8 +53,10 @@ inline Lattice initial_lattice(const Scene& sc) {
         case InitialKind::layered: {
             const Index n_small = static_cast<Index>(std::llround(p.fraction_small * nz));
             for (Index i = 0; i < nz; ++i) s.row(i).setConstant(i < n_small ? p.small : p.large);
-            if (p.kind == InitialKind::bidisperse)
+            if (p.kind == InitialKind::bidisperse) {
+#pragma omp parallel for schedule(static)
                 for (Index j = 0; j < nx; ++j) shuffle_strided(s.data() + j, nz, nx, seed, 1, Stream::initial, j);
+            }
             break;
         }
         case InitialKind::array:

@@ -93,6 +93,26 @@ inline std::uint32_t counter3(std::uint64_t step, Stream stream, std::uint32_t h
            (static_cast<std::uint32_t>(stream) << 24);
 }
 
+// The draws of counters jblock0 .. jblock0 + nblocks - 1 of one line, four words each
+// (out[4b + k] = word k of block b): the SIMD generator for callers outside the rules
+// (the benchmarks measure the RNG bound with it).
+inline void philox_batch(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half, std::uint64_t i,
+                         std::uint64_t jblock0, std::size_t nblocks, std::uint32_t* out) {
+    const std::uint32_t c3 = counter3(step, stream, half);
+    std::size_t b = 0;
+    for (; b + 16 <= nblocks; b += 16) {
+        std::uint32_t o[4][16];
+        philox_lanes<16>(seed, static_cast<std::uint32_t>(jblock0 + b), static_cast<std::uint32_t>(i),
+                         static_cast<std::uint32_t>(step), c3, o);
+        for (int l = 0; l < 16; ++l)
+            for (int k = 0; k < 4; ++k) out[4 * (b + l) + k] = o[k][l];
+    }
+    for (; b < nblocks; ++b) {
+        const Words w = philox(seed, step, stream, half, i, jblock0 + b);
+        for (int k = 0; k < 4; ++k) out[4 * b + k] = w[k];
+    }
+}
+
 // The words of the 64 cells j0 .. j0 + 63 (j0 a multiple of 64), in cell order.
 inline void chunk_words(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
                         std::uint64_t i, std::uint64_t j0, std::uint32_t (&w)[64]) {
