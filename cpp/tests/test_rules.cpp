@@ -31,7 +31,9 @@ TEST_CASE("segregation and mixing permute each column") {
 }
 
 TEST_CASE("the thread count does not change a bit") {
-    const Scene sc = scene_with("[comminution]\n[segregation]\n[mixing]\n");
+    // Lattices below 2^16 cells run on one thread whatever is asked, so this one is larger.
+    const Scene sc = parse_scene_text("[lattice]\nnz = 64\nnx = 1101\nseed = 5\n[time]\ndt = 0.002\nend = 0.02\n"
+                                      "[initial]\n[comminution]\nk_b = 5.0\n[segregation]\n[mixing]\n");
     Simulation one(sc, std::nullopt, 1), two(sc, std::nullopt, 2);
     one.run();
     two.run();

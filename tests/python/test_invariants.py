@@ -49,8 +49,9 @@ def test_comminution_shrinks_only_cells_eligible_at_the_start_of_the_step_and_ne
         assert (eligible & ~changed).any()
 
 
+# Lattices below 2^16 cells run on one thread whatever is asked, so these are larger.
 def test_same_seed_same_bits_for_one_and_two_threads():
-    sc = scene(lattice={"nz": 30, "nx": 501, "seed": 21}, time={"dt": 0.002, "end": 0.1},
+    sc = scene(lattice={"nz": 64, "nx": 1101, "seed": 21}, time={"dt": 0.002, "end": 0.1},
                comminution={"k_b": 1.0, "beta": 0.2}, segregation={"k_s": 1.0}, mixing={"D": 0.01})
     runs = []
     for threads in (1, 2):
@@ -62,7 +63,7 @@ def test_same_seed_same_bits_for_one_and_two_threads():
 
 
 def test_same_seed_same_bits_for_cycles_with_one_and_two_threads():
-    sc = scene(lattice={"nz": 2, "nx": 3000, "seed": 3}, time={"dt": 0.05}, comminution={"beta": 0.2},
+    sc = scene(lattice={"nz": 2, "nx": 40001, "seed": 3}, time={"dt": 0.05}, comminution={"beta": 0.2},
                cycles={"count": 3})
     out = []
     for threads in (1, 2):

@@ -18,6 +18,9 @@
 
 namespace grainca {
 
+// Lattices smaller than this run on one thread (see Simulation::set_threads).
+constexpr double parallel_min_cells = 1 << 16;
+
 inline int default_threads() {
 #ifdef _OPENMP
     return omp_get_max_threads();

@@ -38,7 +38,8 @@ class Simulation {
     using Observer = std::function<bool(const Simulation&)>;
 
     explicit Simulation(Scene scene, std::optional<Lattice> initial = std::nullopt, int threads = 0)
-        : scene_(std::move(scene)), threads_(threads > 0 ? threads : default_threads()) {
+        : scene_(std::move(scene)) {
+        set_threads(threads);
         if (initial) {
             check_lattice(scene_, *initial);
             s_ = std::move(*initial);
@@ -59,8 +60,14 @@ class Simulation {
 
     const Scene& scene() const { return scene_; }
     const Lattice& lattice() const { return s_; }
-    int threads() const { return threads_; }
-    void set_threads(int t) { threads_ = t > 0 ? t : default_threads(); }
+    int threads() const { return requested_threads_; }
+    // A lattice too small to share pays more in waking threads at every parallel loop
+    // than it gains (and far more when another program holds a core), so it runs on one.
+    void set_threads(int t) {
+        requested_threads_ = t > 0 ? t : default_threads();
+        const double cells = static_cast<double>(scene_.lattice.nz) * static_cast<double>(scene_.lattice.nx);
+        threads_ = cells >= parallel_min_cells ? requested_threads_ : 1;
+    }
 
     std::int64_t steps() const { return progress_.steps; }
     double time() const { return static_cast<double>(progress_.steps) * scene_.time.dt; }
@@ -202,7 +209,8 @@ class Simulation {
     }
 
     Scene scene_;
-    int threads_;
+    int requested_threads_ = 1;
+    int threads_ = 1;  // what the loops use
     Lattice s_;
     Progress progress_;
     bool failed_ = false;
