@@ -1,0 +1,407 @@
+// grainca: run a scene file to an HDF5 output file, with checkpoints and exact
+// restart, and no Python in the loop. See `grainca --help`, README.md and docs/output.md.
+#include <grainca/grainca.hpp>
+#include <grainca/io/runner.hpp>
+
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <csignal>
+#include <cstdlib>
+#include <iostream>
+#include <new>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+
+// Exit codes (documented in --help, README.md and docs/output.md).
+constexpr int exit_done = 0;         // the run reached its end; the output is complete
+constexpr int exit_failure = 1;      // failed while running (I/O error, out of memory); the last checkpoint stands
+constexpr int exit_bad_input = 2;    // bad command line, scene or file; nothing was written or changed
+constexpr int exit_interrupted = 3;  // stopped by SIGINT or SIGTERM; a checkpoint was written: resume it
+
+volatile std::sig_atomic_t g_stop = 0;
+extern "C" void on_signal(int) { g_stop = 1; }
+
+const char* usage_text = R"(usage:
+  grainca run SCENE.toml -o OUT.h5 [--threads N] [--progress] [--force] [--checkpoint-interval SECONDS]
+  grainca resume OUT.h5 [--end T] [--threads N] [--progress] [--checkpoint-interval SECONDS]
+  grainca info OUT.h5
+  grainca check SCENE.toml
+  grainca --help | --version
+
+Runs a grainca scene (TOML, schema v1) and writes an HDF5 file (docs/output.md).
+
+commands:
+  run      run SCENE.toml to its end and write OUT.h5. While it runs, its state is
+           in the directory OUT.h5.run/ (checkpoints, snapshots); OUT.h5 appears,
+           complete, only when the run ends.
+  resume   continue the run of OUT.h5 from its last checkpoint (OUT.h5.run/), or a
+           finished OUT.h5 to a later --end. The result is bit-identical to a run
+           that was never interrupted.
+  info     print the scene, the progress and what the file (or run) holds.
+  check    validate SCENE.toml as `run` would and print its canonical form.
+
+options:
+  -o, --output OUT.h5        the output file (run)
+  -t, --threads N            OpenMP threads (default: all); results do not depend on it
+  -p, --progress             a progress line on stderr (default: only on a terminal)
+  -q, --quiet                no progress line, even on a terminal
+  -f, --force                replace OUT.h5 and discard an unfinished OUT.h5.run/
+  --end T                    resume: run to model time T instead of the scene's time.end
+  --checkpoint-interval S    also checkpoint every S seconds of wall time (default 600; 0: never)
+  -h, --help                 this text
+  -V, --version              the version
+
+checkpoints are written every [output] checkpoint_every of model time, every
+--checkpoint-interval seconds, and on SIGINT or SIGTERM.
+
+exit codes:
+  0  done: the run reached its end and OUT.h5 is complete
+  1  failed while running (I/O error, out of memory); the last checkpoint stands
+  2  bad input (command line, scene, or file); nothing was written or changed
+  3  interrupted by SIGINT or SIGTERM; a checkpoint was written: grainca resume OUT.h5
+)";
+
+// Exit with status 2 and one line.
+struct Usage : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+std::string one_line(std::string s) {
+    for (char& c : s)
+        if (c == '\n' || c == '\r') c = ' ';
+    return s;
+}
+
+int fail(int code, const std::string& msg) {
+    std::cerr << "grainca: error: " << one_line(msg) << std::endl;
+    return code;
+}
+
+struct Args {
+    std::string command;
+    std::vector<std::string> positional;
+    std::string output;
+    int threads = 0;
+    bool progress = false, quiet = false, force = false;
+    std::optional<double> end;
+    double checkpoint_seconds = 600;
+};
+
+double parse_number(const std::string& opt, const std::string& v) {
+    errno = 0;
+    char* endp = nullptr;
+    const double x = std::strtod(v.c_str(), &endp);
+    if (v.empty() || *endp != '\0' || errno == ERANGE || !std::isfinite(x))
+        throw Usage(opt + " needs a finite number (got \"" + v + "\")");
+    return x;
+}
+
+Args parse_args(int argc, char** argv) {
+    Args a;
+    std::vector<std::string> v(argv + 1, argv + argc);
+    for (std::size_t k = 0; k < v.size(); ++k) {
+        const std::string& s = v[k];
+        auto value = [&](const std::string& opt) -> std::string {
+            if (k + 1 >= v.size()) throw Usage(opt + " needs a value");
+            return v[++k];
+        };
+        if (s == "-o" || s == "--output") a.output = value(s);
+        else if (s == "-t" || s == "--threads") {
+            const std::string x = value(s);
+            char* endp = nullptr;
+            errno = 0;
+            const long n = std::strtol(x.c_str(), &endp, 10);
+            if (x.empty() || *endp != '\0' || errno == ERANGE || n < 1 || n > 4096)
+                throw Usage("--threads needs a whole number from 1 to 4096 (got \"" + x + "\")");
+            a.threads = static_cast<int>(n);
+        } else if (s == "-p" || s == "--progress") a.progress = true;
+        else if (s == "-q" || s == "--quiet") a.quiet = true;
+        else if (s == "-f" || s == "--force") a.force = true;
+        else if (s == "--end") a.end = parse_number(s, value(s));
+        else if (s == "--checkpoint-interval") {
+            a.checkpoint_seconds = parse_number(s, value(s));
+            if (a.checkpoint_seconds < 0) throw Usage("--checkpoint-interval must be >= 0 seconds");
+        } else if (s == "--") {
+            for (++k; k < v.size(); ++k) a.positional.push_back(v[k]);
+        } else if (s.size() > 1 && s[0] == '-') throw Usage("unknown option " + s + " (see grainca --help)");
+        else if (a.command.empty()) a.command = s;
+        else a.positional.push_back(s);
+    }
+    return a;
+}
+
+// One updating line on stderr: step, model time, cell-updates per second, ETA.
+class ProgressLine {
+  public:
+    ProgressLine(bool on, std::int64_t end_step, bool cycles) : on_(on), end_(end_step), cycles_(cycles) {}
+    void operator()(const grainca::Simulation& sim, bool last = false) {
+        if (!on_) return;
+        const auto now = Clock::now();
+        if (!started_) {
+            started_ = true;
+            t0_ = now;
+            s0_ = sim.steps();
+        }
+        if (!last && now < next_) return;
+        next_ = now + std::chrono::milliseconds(500);
+        const double el = std::chrono::duration<double>(now - t0_).count();
+        const double steps = static_cast<double>(sim.steps() - s0_);
+        const double cells = static_cast<double>(sim.scene().lattice.nz) * static_cast<double>(sim.scene().lattice.nx);
+        std::ostringstream os;
+        os << "\rgrainca: step " << sim.steps();
+        if (!cycles_ && end_ < INT64_MAX) os << "/" << end_;
+        os << "  t " << grainca::show_number(sim.time());
+        if (cycles_) os << "  cycle " << sim.cycles_done() << "/" << sim.scene().cycles->count;
+        if (el > 0 && steps > 0) {
+            char rate[32];
+            std::snprintf(rate, sizeof rate, "%.3g", steps * cells / el);
+            os << "  " << rate << " cell-updates/s";
+            if (!cycles_ && end_ < INT64_MAX) {
+                const double eta = static_cast<double>(end_ - sim.steps()) * el / steps;
+                const long e = static_cast<long>(eta + 0.5);
+                char buf[32];
+                std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", e / 3600, (e / 60) % 60, e % 60);
+                os << "  ETA " << buf;
+            }
+        }
+        std::string line = os.str();
+        if (line.size() < width_) line += std::string(width_ - line.size(), ' ');
+        width_ = std::max(width_, line.size());
+        std::cerr << line << std::flush;
+        shown_ = true;
+    }
+    void end() {
+        if (shown_) std::cerr << "\n" << std::flush;
+        shown_ = false;
+    }
+
+  private:
+    using Clock = std::chrono::steady_clock;
+    bool on_;
+    std::int64_t end_;
+    bool cycles_;
+    bool started_ = false, shown_ = false;
+    Clock::time_point t0_, next_;
+    std::int64_t s0_ = 0;
+    std::size_t width_ = 0;
+};
+
+void install_signals() {
+    struct sigaction sa {};
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = 0;
+    sigaction(SIGINT, &sa, nullptr);
+    sigaction(SIGTERM, &sa, nullptr);
+}
+
+bool show_progress(const Args& a) { return !a.quiet && (a.progress || ::isatty(2)); }
+
+int drive(grainca::io::Run& run, const Args& a, ProgressLine& line, const std::string& out) {
+    using grainca::io::RunResult;
+    const RunResult r = run.run();
+    line.end();
+    if (r == RunResult::interrupted) {
+        std::cerr << "grainca: interrupted at step " << run.simulation().steps() << " (t = "
+                  << grainca::show_number(run.simulation().time()) << "); checkpoint written; continue with: grainca resume "
+                  << out << std::endl;
+        return exit_interrupted;
+    }
+    (void)a;
+    return exit_done;
+}
+
+grainca::io::RunOptions options(const Args& a, ProgressLine*& line_slot) {
+    grainca::io::RunOptions opt;
+    opt.threads = a.threads;
+    opt.stop = &g_stop;
+    opt.checkpoint_seconds = a.checkpoint_seconds;
+    opt.progress = [&line_slot](const grainca::Simulation& s) {
+        if (line_slot) (*line_slot)(s);
+    };
+    opt.warn = [](const std::string& w) { std::cerr << "grainca: warning: " << one_line(w) << std::endl; };
+    return opt;
+}
+
+std::string dirname_of(const std::string& p) { return grainca::io::parent_dir(p); }
+
+int cmd_run(const Args& a) {
+    namespace io = grainca::io;
+    if (a.positional.size() != 1) throw Usage("run needs one scene file: grainca run SCENE.toml -o OUT.h5");
+    if (a.output.empty()) throw Usage("run needs an output file: -o OUT.h5");
+    if (a.end) throw Usage("--end is for resume; a new run goes to the scene's time.end");
+    const std::string& out = a.output;
+    const std::string dir = io::run_dir_of(out);
+    const grainca::Scene scene = grainca::load_scene(a.positional[0]);
+    if (!io::is_dir(dirname_of(out))) throw Usage("the directory of " + out + " does not exist");
+    if (io::exists(out) && !a.force)
+        throw Usage(out + " exists (use --force to replace it, or grainca resume " + out + " --end T to extend it)");
+    if (io::exists(dir) && !a.force)
+        throw Usage(dir + "/ holds an unfinished run (grainca resume " + out + " continues it; --force discards it)");
+    if (io::exists(out) && io::is_dir(out)) throw Usage(out + " is a directory");
+
+    ProgressLine* slot = nullptr;
+    // Build the simulation (the last of the checks) before anything is removed or created.
+    std::optional<io::Run> run;
+    if (a.force && io::is_dir(dir)) {
+        // Validate first by building a throwaway? Run::start validates before mkdir, so
+        // remove the old run directory only after the scene has been checked once here.
+        grainca::Simulation check(scene, std::nullopt, 1);
+        for (const std::string& n : io::list_dir(dir)) io::remove_if_exists(dir + "/" + n);
+        if (::rmdir(dir.c_str()) != 0) throw io::IoError("cannot remove " + dir + ": " + io::errno_text());
+    }
+    run.emplace(io::Run::start(scene, out, options(a, slot)));
+    ProgressLine line(show_progress(a), run->end_step(), run->cycles());
+    slot = &line;
+    try {
+        return drive(*run, a, line, out);
+    } catch (const grainca::SceneError&) {
+        // The scene turned out impossible mid-run (e.g. segregation too fast for dt):
+        // nothing of this run is worth resuming.
+        line.end();
+        for (const std::string& n : io::list_dir(dir)) std::remove((dir + "/" + n).c_str());
+        ::rmdir(dir.c_str());
+        throw;
+    }
+}
+
+int cmd_resume(const Args& a) {
+    namespace io = grainca::io;
+    if (a.positional.size() != 1) throw Usage("resume needs one output file: grainca resume OUT.h5");
+    if (!a.output.empty()) throw Usage("resume writes to the file it resumes; -o is for run");
+    const std::string& out = a.positional[0];
+    ProgressLine* slot = nullptr;
+    io::Run run = io::Run::resume(out, a.end, options(a, slot));
+    if (run.already_complete()) {
+        std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
+                  << "); give --end T to run it further" << std::endl;
+        return exit_done;
+    }
+    ProgressLine line(show_progress(a), run.end_step(), run.cycles());
+    slot = &line;
+    return drive(run, a, line, out);
+}
+
+void describe(std::ostream& os, const std::string& path, const grainca::io::RunFile& rf) {
+    const grainca::Scene& sc = rf.scene;
+    const auto& se = rf.series;
+    os << "file: " << path << " (grainca output format " << grainca::io::format_version << ", written by grainca "
+       << rf.version << ")\n";
+    os << "status: " << (rf.status == "complete" ? "complete" : "checkpoint (the run is not finished)") << "\n";
+    os << "progress: step " << rf.progress.steps << ", t = " << grainca::show_number(rf.progress.steps * sc.time.dt);
+    if (sc.time.end) os << " of time.end = " << grainca::show_number(*sc.time.end);
+    if (sc.cycles) os << ", cycles " << rf.progress.cycles_done << " of " << sc.cycles->count;
+    os << "\ncounters: crushes " << rf.progress.counters.crushes << ", segregation swaps "
+       << rf.progress.counters.segregation_swaps << ", mixing swaps " << rf.progress.counters.mixing_swaps << "\n";
+    os << "lattice: " << sc.lattice.nz << " x " << sc.lattice.nx << " (z x x), seed " << sc.lattice.seed << "\n";
+    os << "time series: " << se.size() << " records";
+    if (se.size()) os << " from t = " << grainca::show_number(se.time.front()) << " to " << grainca::show_number(se.time.back());
+    if (rf.record_every > 0) os << ", every " << rf.record_every << " steps";
+    else os << ", one per cycle";
+    os << "; mean_size(time, z), grading(time, z, size) on " << se.bins() << " size bins up to "
+       << grainca::show_number(se.edges.back()) << "\n";
+    os << "snapshots: " << rf.snapshot_time.size();
+    if (!rf.snapshot_time.empty()) {
+        os << " at t =";
+        for (double t : rf.snapshot_time) os << " " << grainca::show_number(t);
+    }
+    if (rf.status != "complete" && !rf.snapshot_time.empty()) os << " (data in the run directory until the run ends)";
+    os << "\nscene:\n" << rf.scene_text;
+    if (!rf.scene_text.empty() && rf.scene_text.back() != '\n') os << "\n";
+}
+
+int cmd_info(const Args& a) {
+    namespace io = grainca::io;
+    if (a.positional.size() != 1) throw Usage("info needs one file: grainca info OUT.h5");
+    const std::string& p = a.positional[0];
+    const std::string dir = io::run_dir_of(p);
+    std::ostringstream os;
+    if (io::is_dir(dir)) {
+        os << "run: " << dir << "/ holds an unfinished run; grainca resume " << p << " continues it\n";
+        const std::string ck = dir + "/checkpoint.h5", prev = dir + "/checkpoint_prev.h5";
+        if (io::exists(ck) || io::exists(prev)) {
+            std::string which = ck;
+            io::RunFile rf;
+            try {
+                rf = io::read_run_file(ck);
+            } catch (const io::FileError&) {
+                which = prev;
+                rf = io::read_run_file(prev);
+            }
+            describe(os, which, rf);
+        } else {
+            os << "no checkpoint yet: resume starts again from step 0\n";
+        }
+        if (io::exists(p)) os << "(" << p << " exists too, from an earlier run; the unfinished run will replace it)\n";
+    } else {
+        describe(os, p, io::read_run_file(p));
+    }
+    std::cout << os.str() << std::flush;
+    return exit_done;
+}
+
+int cmd_check(const Args& a) {
+    if (a.positional.size() != 1) throw Usage("check needs one scene file: grainca check SCENE.toml");
+    const grainca::Scene sc = grainca::load_scene(a.positional[0]);
+    if (sc.initial.kind == grainca::InitialKind::array)
+        throw grainca::SceneError("initial.kind = \"array\" needs a lattice supplied with the scene; the executable "
+                                  "cannot supply one (use the Python Simulation)");
+    grainca::Simulation sim(sc, std::nullopt, 1);  // the checks that need the lattice
+    std::cout << grainca::to_toml_text(sc);
+    return exit_done;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    std::ios::sync_with_stdio(true);
+    grainca::io::h5::quiet();
+    try {
+        const Args a = parse_args(argc, argv);
+        if (a.command == "-h" || a.command == "--help" || a.command == "help") {
+            std::cout << usage_text;
+            return exit_done;
+        }
+        for (int k = 1; k < argc; ++k) {
+            const std::string s = argv[k];
+            if (s == "-h" || s == "--help") {
+                std::cout << usage_text;
+                return exit_done;
+            }
+            if (s == "-V" || s == "--version") {
+                std::cout << "grainca " << grainca::version() << " (scene schema v" << grainca::scene_schema_version
+                          << ", output format " << grainca::io::format_version << ", "
+                          << (grainca::have_openmp() ? "OpenMP" : "serial") << ", HDF5 " << H5_VERS_MAJOR << "."
+                          << H5_VERS_MINOR << "." << H5_VERS_RELEASE << ")\n";
+                return exit_done;
+            }
+        }
+        install_signals();
+        if (a.command.empty()) throw Usage("no command (see grainca --help)");
+        if (a.command == "run") return cmd_run(a);
+        if (a.command == "resume") return cmd_resume(a);
+        if (a.command == "info") return cmd_info(a);
+        if (a.command == "check") return cmd_check(a);
+        throw Usage("unknown command \"" + a.command + "\" (see grainca --help)");
+    } catch (const Usage& e) {
+        return fail(exit_bad_input, e.what());
+    } catch (const grainca::SceneError& e) {
+        return fail(exit_bad_input, e.what());
+    } catch (const grainca::io::FileError& e) {
+        return fail(exit_bad_input, e.what());
+    } catch (const grainca::io::IoError& e) {
+        return fail(exit_failure, e.what());
+    } catch (const std::bad_alloc&) {
+        return fail(exit_failure, "out of memory");
+    } catch (const std::exception& e) {
+        return fail(exit_failure, e.what());
+    } catch (...) {
+        return fail(exit_failure, "unknown failure");
+    }
+}

@@ -1,0 +1,87 @@
+// Write aside, then switch: a file that grainca will read back is written under a
+// temporary name, closed, fsync'd, and only then renamed into place (rename(2)
+// replaces its target atomically), after which its directory is fsync'd. A named
+// file is never modified again, so at any instant it is either absent or whole.
+#pragma once
+
+#include "hdf5.hpp"
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <dirent.h>
+#include <fcntl.h>
+#include <fstream>
+#include <string>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <vector>
+
+namespace grainca::io {
+
+inline std::string errno_text() { return std::strerror(errno); }
+
+inline bool exists(const std::string& p) {
+    struct stat st;
+    return ::lstat(p.c_str(), &st) == 0;
+}
+
+inline bool is_dir(const std::string& p) {
+    struct stat st;
+    return ::stat(p.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+inline std::string parent_dir(const std::string& p) {
+    const auto k = p.find_last_of('/');
+    if (k == std::string::npos) return ".";
+    if (k == 0) return "/";
+    return p.substr(0, k);
+}
+
+inline void fsync_path(const std::string& p, bool directory) {
+    const int fd = ::open(p.c_str(), directory ? (O_RDONLY | O_DIRECTORY) : O_RDONLY);
+    if (fd < 0) throw IoError("cannot open " + p + " to sync it: " + errno_text());
+    const int r = ::fsync(fd);
+    const int e = errno;
+    ::close(fd);
+    // Some file systems cannot sync a directory; the rename is still atomic there.
+    if (r != 0 && !(directory && (e == EINVAL || e == EBADF)))
+        throw IoError("cannot sync " + p + ": " + std::strerror(e));
+}
+
+// Makes `tmp` durable and renames it to `target`.
+inline void publish(const std::string& tmp, const std::string& target) {
+    fsync_path(tmp, false);
+    if (std::rename(tmp.c_str(), target.c_str()) != 0)
+        throw IoError("cannot rename " + tmp + " to " + target + ": " + errno_text());
+    fsync_path(parent_dir(target), true);
+}
+
+inline void write_text_durably(const std::string& target, const std::string& text) {
+    const std::string tmp = target + ".tmp";
+    {
+        std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+        f << text;
+        f.flush();
+        if (!f) throw IoError("cannot write " + tmp);
+    }
+    publish(tmp, target);
+}
+
+inline void remove_if_exists(const std::string& p) {
+    if (std::remove(p.c_str()) != 0 && errno != ENOENT) throw IoError("cannot remove " + p + ": " + errno_text());
+}
+
+inline std::vector<std::string> list_dir(const std::string& dir) {
+    std::vector<std::string> out;
+    DIR* d = ::opendir(dir.c_str());
+    if (!d) return out;
+    while (dirent* e = ::readdir(d)) {
+        const std::string n = e->d_name;
+        if (n != "." && n != "..") out.push_back(n);
+    }
+    ::closedir(d);
+    return out;
+}
+
+}  // namespace grainca::io

@@ -1,0 +1,250 @@
+// A thin, exception-safe layer over the HDF5 C API (Debian's serial libhdf5):
+// owning handles, typed datasets and attributes, netCDF-style dimension scales,
+// and errors reduced to one line. Only the executable and the io headers
+// include HDF5; the engine knows nothing of it.
+#pragma once
+
+#include <hdf5.h>
+#include <hdf5_hl.h>
+
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+namespace grainca::io {
+
+// A file that cannot be read as what it claims to be: bad input (exit code 2).
+struct FileError : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+// A failure to write or to sync: the environment, not the input (exit code 1).
+struct IoError : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+namespace h5 {
+
+// The innermost message of HDF5's error stack, i.e. the cause ("truncated file: eof = ...").
+inline std::string last_error() {
+    std::string msg;
+    auto walk = [](unsigned n, const H5E_error2_t* e, void* data) -> herr_t {
+        auto* m = static_cast<std::string*>(data);
+        if (n == 0 && e && e->desc) *m = e->desc;
+        return 0;
+    };
+    H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, walk, &msg);
+    H5Eclear2(H5E_DEFAULT);
+    return msg.empty() ? "HDF5 error" : msg;
+}
+
+// HDF5 prints its whole error stack to stderr by default; grainca reports one line itself.
+inline void quiet() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
+
+class Handle {
+  public:
+    using Closer = herr_t (*)(hid_t);
+    Handle() = default;
+    Handle(hid_t id, Closer close, const std::string& what) : id_(id), close_(close) {
+        if (id_ < 0) throw IoError(what + ": " + last_error());
+    }
+    Handle(const Handle&) = delete;
+    Handle& operator=(const Handle&) = delete;
+    Handle(Handle&& o) noexcept : id_(o.id_), close_(o.close_) { o.id_ = -1; }
+    Handle& operator=(Handle&& o) noexcept {
+        if (this != &o) {
+            reset();
+            id_ = o.id_;
+            close_ = o.close_;
+            o.id_ = -1;
+        }
+        return *this;
+    }
+    ~Handle() { reset(); }
+    hid_t get() const { return id_; }
+    operator hid_t() const { return id_; }
+    void reset() {
+        if (id_ >= 0 && close_) close_(id_);
+        id_ = -1;
+    }
+    // Closes now and reports a failure (a file's close is where HDF5 flushes).
+    void close(const std::string& what) {
+        if (id_ < 0) return;
+        const herr_t r = close_(id_);
+        id_ = -1;
+        if (r < 0) throw IoError(what + ": " + last_error());
+    }
+
+  private:
+    hid_t id_ = -1;
+    Closer close_ = nullptr;
+};
+
+inline void check(herr_t r, const std::string& what) {
+    if (r < 0) throw IoError(what + ": " + last_error());
+}
+
+template <class T>
+hid_t native_type() {
+    if constexpr (std::is_same_v<T, double>) return H5T_NATIVE_DOUBLE;
+    else if constexpr (std::is_same_v<T, std::int64_t>) return H5T_NATIVE_INT64;
+    else if constexpr (std::is_same_v<T, std::uint64_t>) return H5T_NATIVE_UINT64;
+    else static_assert(sizeof(T) == 0, "unsupported element type");
+}
+
+inline Handle utf8_string_type() {
+    Handle t(H5Tcopy(H5T_C_S1), H5Tclose, "string type");
+    check(H5Tset_size(t, H5T_VARIABLE), "string type");
+    check(H5Tset_cset(t, H5T_CSET_UTF8), "string type");
+    return t;
+}
+
+// ---- writing -------------------------------------------------------------
+
+inline void attr_string(hid_t obj, const std::string& name, const std::string& value) {
+    Handle t = utf8_string_type();
+    Handle sp(H5Screate(H5S_SCALAR), H5Sclose, "attribute " + name);
+    Handle a(H5Acreate2(obj, name.c_str(), t, sp, H5P_DEFAULT, H5P_DEFAULT), H5Aclose, "attribute " + name);
+    const char* p = value.c_str();
+    check(H5Awrite(a, t, &p), "attribute " + name);
+}
+
+template <class T>
+void attr_scalar(hid_t obj, const std::string& name, T value) {
+    Handle sp(H5Screate(H5S_SCALAR), H5Sclose, "attribute " + name);
+    Handle a(H5Acreate2(obj, name.c_str(), native_type<T>(), sp, H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
+             "attribute " + name);
+    check(H5Awrite(a, native_type<T>(), &value), "attribute " + name);
+}
+
+struct Layout {
+    std::vector<hsize_t> chunk;  // empty: contiguous
+    bool compress = false;       // deflate (level 4) after byte shuffle
+    bool checksum = false;       // fletcher32 per chunk: corruption is detected on read
+    bool unlimited_first = false;
+    bool nan_fill = false;       // chunks never written read as NaN
+};
+
+// Creates and fills a dataset; data holds prod(dims) elements in C order.
+template <class T>
+Handle write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const T* data,
+                     const Layout& layout = {}) {
+    std::vector<hsize_t> maxdims = dims;
+    if (layout.unlimited_first) maxdims[0] = H5S_UNLIMITED;
+    Handle sp(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), maxdims.data()), H5Sclose,
+              "dataspace of " + name);
+    Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "dataset " + name);
+    hsize_t n = 1;
+    for (hsize_t d : dims) n *= d;
+    if (!layout.chunk.empty()) {
+        check(H5Pset_chunk(dcpl, static_cast<int>(layout.chunk.size()), layout.chunk.data()), "chunks of " + name);
+        if (layout.nan_fill) {
+            const double nan = std::numeric_limits<double>::quiet_NaN();
+            check(H5Pset_fill_value(dcpl, H5T_NATIVE_DOUBLE, &nan), "fill value of " + name);
+        }
+        if (layout.checksum) check(H5Pset_fletcher32(dcpl), "checksum of " + name);
+        if (layout.compress) {
+            check(H5Pset_shuffle(dcpl), "shuffle of " + name);
+            check(H5Pset_deflate(dcpl, 4), "compression of " + name);
+        }
+    }
+    Handle ds(H5Dcreate2(loc, name.c_str(), native_type<T>(), sp, H5P_DEFAULT, dcpl, H5P_DEFAULT), H5Dclose,
+              "dataset " + name);
+    if (n > 0 && data) check(H5Dwrite(ds, native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "writing " + name);
+    return ds;
+}
+
+// Writes one slab [first, first + 1) along dimension 0 of an existing dataset.
+template <class T>
+void write_slab(hid_t ds, hsize_t index, const std::vector<hsize_t>& dims, const T* data, const std::string& name) {
+    Handle fs(H5Dget_space(ds), H5Sclose, "dataspace of " + name);
+    std::vector<hsize_t> start(dims.size(), 0), count = dims;
+    start[0] = index;
+    count[0] = 1;
+    check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr), "slab of " + name);
+    Handle ms(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose, "slab of " + name);
+    check(H5Dwrite(ds, native_type<T>(), ms, fs, H5P_DEFAULT, data), "writing " + name);
+}
+
+// Makes `scale` a netCDF dimension (named after the dataset) and attaches it to
+// dimension `idx` of `var`.
+inline void make_scale(hid_t scale, const std::string& name) { check(H5DSset_scale(scale, name.c_str()), "scale " + name); }
+inline void attach(hid_t var, hid_t scale, unsigned idx, const std::string& what) {
+    check(H5DSattach_scale(var, scale, idx), "attaching a dimension to " + what);
+}
+
+// ---- reading -------------------------------------------------------------
+
+inline bool has_link(hid_t loc, const std::string& name) { return H5Lexists(loc, name.c_str(), H5P_DEFAULT) > 0; }
+inline bool has_attr(hid_t obj, const std::string& name) { return H5Aexists(obj, name.c_str()) > 0; }
+
+// Readers throw FileError with `where` (the file) in front: a bad file is bad input.
+inline std::string read_attr_string(hid_t obj, const std::string& name, const std::string& where) {
+    if (!has_attr(obj, name)) throw FileError(where + ": attribute " + name + " is missing");
+    Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
+    Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
+    Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
+    if (H5Tget_class(ft) != H5T_STRING || H5Tis_variable_str(ft) <= 0 || H5Sget_simple_extent_npoints(sp) != 1)
+        throw FileError(where + ": attribute " + name + " is not a string");
+    Handle t = utf8_string_type();
+    char* p = nullptr;
+    if (H5Aread(a, t, &p) < 0) throw FileError(where + ": cannot read attribute " + name + " (" + last_error() + ")");
+    std::string s = p ? p : "";
+    if (p) H5free_memory(p);
+    return s;
+}
+
+template <class T>
+T read_attr_scalar(hid_t obj, const std::string& name, const std::string& where) {
+    if (!has_attr(obj, name)) throw FileError(where + ": attribute " + name + " is missing");
+    Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
+    Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
+    Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
+    const H5T_class_t c = H5Tget_class(ft);
+    const bool want_int = !std::is_same_v<T, double>;
+    if ((want_int && c != H5T_INTEGER) || (!want_int && c != H5T_FLOAT) || H5Sget_simple_extent_npoints(sp) != 1)
+        throw FileError(where + ": attribute " + name + " has the wrong type");
+    T v{};
+    if (H5Aread(a, native_type<T>(), &v) < 0)
+        throw FileError(where + ": cannot read attribute " + name + " (" + last_error() + ")");
+    return v;
+}
+
+// Reads a whole dataset, checking its shape against `expect` (-1: any extent).
+template <class T>
+std::vector<T> read_dataset(hid_t loc, const std::string& name, const std::vector<long long>& expect,
+                            const std::string& where, std::vector<hsize_t>* dims_out = nullptr) {
+    if (!has_link(loc, name)) throw FileError(where + ": dataset /" + name + " is missing");
+    Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, where + ": dataset /" + name);
+    Handle sp(H5Dget_space(ds), H5Sclose, where + ": dataset /" + name);
+    const int rank = H5Sget_simple_extent_ndims(sp);
+    if (rank != static_cast<int>(expect.size()))
+        throw FileError(where + ": dataset /" + name + " has " + std::to_string(rank) + " dimensions, expected " +
+                        std::to_string(expect.size()));
+    std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
+    H5Sget_simple_extent_dims(sp, dims.data(), nullptr);
+    hsize_t n = 1;
+    std::string shape;
+    for (int k = 0; k < rank; ++k) {
+        n *= dims[k];
+        shape += (k ? " x " : "") + std::to_string(dims[k]);
+    }
+    for (int k = 0; k < rank; ++k)
+        if (expect[k] >= 0 && dims[k] != static_cast<hsize_t>(expect[k]))
+            throw FileError(where + ": dataset /" + name + " is " + shape + ", which does not fit the scene");
+    Handle ft(H5Dget_type(ds), H5Tclose, where + ": dataset /" + name);
+    const H5T_class_t c = H5Tget_class(ft);
+    if ((std::is_same_v<T, double> && c != H5T_FLOAT) || (!std::is_same_v<T, double> && c != H5T_INTEGER))
+        throw FileError(where + ": dataset /" + name + " has the wrong element type");
+    std::vector<T> out(static_cast<std::size_t>(n));
+    if (n > 0 && H5Dread(ds, native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+        throw FileError(where + ": dataset /" + name + " cannot be read (" + last_error() + ")");
+    if (dims_out) *dims_out = dims;
+    return out;
+}
+
+}  // namespace h5
+}  // namespace grainca::io

@@ -1,0 +1,400 @@
+// A run of a scene to an output file, with records, snapshots, checkpoints and
+// exact continuation. While it runs, its state is in the run directory OUT.run/:
+//   scene.toml          the run's canonical scene (what every checkpoint must match)
+//   checkpoint.h5       the latest checkpoint, a run file with status "checkpoint"
+//   checkpoint_prev.h5  the one before it (a hard link kept when the next is switched in)
+//   snapshot_NNNNNN.h5  snapshot k, written before any checkpoint that counts it
+//   *.tmp               being written; never read
+// When it ends, OUT.part is written from the series, the lattice and the snapshots,
+// renamed to OUT, and the run directory is removed.
+//
+// Exactness: every random draw is a function of (seed, step, ...) and the records,
+// snapshots and checkpoints are taken at step boundaries fixed by the scene, so a run
+// resumed from any checkpoint repeats the uninterrupted run bit for bit.
+#pragma once
+
+#include "durable.hpp"
+#include "output.hpp"
+
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <optional>
+#include <set>
+
+namespace grainca::io {
+
+struct RunOptions {
+    int threads = 0;
+    // Set (by a signal handler) to ask the run to stop: it writes a checkpoint and returns.
+    const volatile std::sig_atomic_t* stop = nullptr;
+    // Wall-clock seconds between checkpoints on top of the scene's checkpoint_every (0: none).
+    double checkpoint_seconds = 0;
+    // Seconds between observer calls (signal checks, progress).
+    double observe_seconds = 0.1;
+    // Called at every observer call and once at the end.
+    std::function<void(const Simulation&)> progress;
+    // Called with a one-line warning (a checkpoint fell back to the previous one).
+    std::function<void(const std::string&)> warn;
+};
+
+enum class RunResult { complete, interrupted };
+
+inline std::string run_dir_of(const std::string& out) { return out + ".run"; }
+
+class Run {
+  public:
+    // A new run of `scene` to `out`. Checks the scene completely (by building the
+    // simulation) before it creates anything; then creates the run directory.
+    static Run start(const Scene& scene, const std::string& out, RunOptions opt) {
+        Run r(out, std::move(opt));
+        r.begin(scene, nullptr);
+        if (::mkdir(r.dir_.c_str(), 0777) != 0) throw IoError("cannot create " + r.dir_ + ": " + errno_text());
+        write_text_durably(r.dir_ + "/scene.toml", r.state_.scene_text);
+        return r;
+    }
+
+    // Continues the run of `out`: from its run directory if there is one, else from a
+    // finished file (which needs a later `end`). Reads and checks everything before
+    // it changes anything.
+    static Run resume(const std::string& out, std::optional<double> end, RunOptions opt) {
+        Run r(out, std::move(opt));
+        if (is_dir(r.dir_)) r.resume_dir(end);
+        else r.resume_finished(end);
+        return r;
+    }
+
+    const Simulation& simulation() const { return *sim_; }
+    std::int64_t end_step() const { return end_step_; }
+    bool cycles() const { return state_.scene.cycles.has_value(); }
+    const std::string& output() const { return out_; }
+    const std::string& run_dir() const { return dir_; }
+    bool already_complete() const { return already_complete_; }
+
+    // Runs to the end (then writes the output and removes the run directory) or
+    // until a stop is requested (then writes a checkpoint).
+    RunResult run() {
+        if (already_complete_) return RunResult::complete;
+        Simulation& sim = *sim_;
+        wall_next_ = wall_next();
+        if (state_.series.size() == 0) take_events(0);
+        const bool done = cycles() ? run_cycles_mode(sim) : run_steps_mode(sim);
+        if (opt_.progress) opt_.progress(sim);
+        if (!done) {
+            checkpoint(sim);
+            return RunResult::interrupted;
+        }
+        finish();
+        return RunResult::complete;
+    }
+
+    // Writes a checkpoint of the current state (write aside, then switch).
+    void checkpoint(const Simulation& sim) {
+        const std::string ck = dir_ + "/checkpoint.h5", prev = dir_ + "/checkpoint_prev.h5", tmp = ck + ".tmp";
+        RunFile& st = state_;
+        st.status = "checkpoint";
+        st.progress = sim.progress();
+        write_run_file(tmp, st, sim.lattice());
+        fsync_path(tmp, false);
+        if (exists(ck)) {
+            remove_if_exists(prev);
+            if (::link(ck.c_str(), prev.c_str()) != 0 && std::rename(ck.c_str(), prev.c_str()) != 0)
+                throw IoError("cannot keep the previous checkpoint as " + prev + ": " + errno_text());
+        }
+        if (std::rename(tmp.c_str(), ck.c_str()) != 0)
+            throw IoError("cannot rename " + tmp + " to " + ck + ": " + errno_text());
+        fsync_path(dir_, true);
+        last_checkpoint_step_ = sim.steps();
+        ++checkpoints_written_;
+    }
+
+    int checkpoints_written() const { return checkpoints_written_; }
+
+  private:
+    using Clock = std::chrono::steady_clock;
+
+    Run(std::string out, RunOptions opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
+
+    // The next wall-clock checkpoint (never, without --checkpoint-interval).
+    Clock::time_point wall_next() const {
+        if (!(opt_.checkpoint_seconds > 0)) return Clock::time_point::max();
+        const double s = std::min(opt_.checkpoint_seconds, 1e9);
+        return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+    }
+    bool stop_requested() const { return opt_.stop && *opt_.stop; }
+
+    // Sets up the simulation and the schedule for `scene` (time.end already final).
+    // With a checkpoint, restores its state and carries on its series.
+    void begin(const Scene& scene, const RunFile* from) {
+        if (scene.initial.kind == InitialKind::array && !from)
+            throw SceneError("initial.kind = \"array\" needs a lattice supplied with the scene; the executable "
+                             "cannot supply one (use the Python Simulation)");
+        state_.scene = scene;
+        state_.scene_text = to_toml_text(scene);
+        if (from && scene.initial.kind == InitialKind::array) sim_.emplace(scene, from->lattice, opt_.threads);
+        else sim_.emplace(scene, std::nullopt, opt_.threads);
+        const Simulation& sim = *sim_;
+        end_step_ = scene.time.end ? sim.step_at(*scene.time.end) : INT64_MAX;
+        if (from) {
+            sim_->restore(from->lattice, from->progress);
+            state_.series = from->series;
+            state_.record_every = from->record_every;
+            state_.snapshot_time = from->snapshot_time;
+            state_.snapshot_step = from->snapshot_step;
+            if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
+        } else {
+            const Lattice& s = sim.lattice();
+            state_.series.edges = grading_edges(s.maxCoeff());
+            if (cycles()) state_.record_every = 0;
+            else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
+            else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
+        }
+        std::set<std::int64_t> snaps;
+        for (double t : scene.output.snapshots) {
+            const std::int64_t n = sim.step_at(t);
+            if (n <= end_step_) snaps.insert(n);
+        }
+        snapshot_schedule_.assign(snaps.begin(), snaps.end());
+        if (scene.output.checkpoint_every)
+            checkpoint_every_ = std::max<std::int64_t>(1, sim.step_at(*scene.output.checkpoint_every));
+        last_checkpoint_step_ = sim.steps();
+    }
+
+    // Reads a checkpoint, falling back to the previous one; nullopt when the run
+    // directory holds none (the run was stopped before its first).
+    std::optional<RunFile> read_checkpoint() {
+        const std::string ck = dir_ + "/checkpoint.h5", prev = dir_ + "/checkpoint_prev.h5";
+        std::optional<std::string> first_error;
+        for (const std::string& p : {ck, prev}) {
+            if (!exists(p)) continue;
+            try {
+                RunFile rf = read_run_file(p);
+                if (rf.status != "checkpoint") throw FileError(p + ": not a checkpoint (status " + rf.status + ")");
+                if (first_error && opt_.warn) opt_.warn(*first_error + "; using " + p + " instead");
+                from_path_ = p;
+                return rf;
+            } catch (const FileError& e) {
+                if (!first_error) first_error = e.what();
+            }
+        }
+        if (first_error) throw FileError(*first_error);
+        return std::nullopt;
+    }
+
+    void resume_dir(std::optional<double> end) {
+        const std::string scene_path = dir_ + "/scene.toml";
+        if (!exists(scene_path)) throw FileError(dir_ + ": not a grainca run directory (no scene.toml)");
+        Scene run_scene;
+        try {
+            run_scene = load_scene(scene_path);
+        } catch (const SceneError& e) {
+            throw FileError(scene_path + ": " + e.what());
+        }
+        std::optional<RunFile> ck = read_checkpoint();
+        if (ck) {
+            const std::string diff = scene_difference(run_scene, ck->scene);
+            if (!diff.empty())
+                throw FileError(from_path_ + " is from another scene than " + scene_path + " (" + diff + " differs)");
+        }
+        Scene sc = with_end(run_scene, end);
+        begin(sc, ck ? &*ck : nullptr);
+        check_end(end);
+        // Snapshots the checkpoint counts must be there and of this run; later ones are redone.
+        const std::size_t keep = state_.snapshot_time.size();
+        Lattice buf(sc.lattice.nz, sc.lattice.nx);
+        for (std::size_t k = 0; k < keep; ++k) read_snapshot_file(snapshot_path(k), sc, state_.snapshot_step[k], buf);
+        for (const std::string& n : list_dir(dir_)) {
+            const bool stale_snapshot = n.size() == 18 && n.rfind("snapshot_", 0) == 0 &&
+                                        n.compare(15, 3, ".h5") == 0 &&
+                                        n.find_first_not_of("0123456789", 9) == 15 &&
+                                        std::stoul(n.substr(9, 6)) >= keep;
+            const bool tmp = n.size() > 4 && n.compare(n.size() - 4, 4, ".tmp") == 0;
+            if (stale_snapshot || tmp) remove_if_exists(dir_ + "/" + n);
+        }
+        if (end) write_text_durably(scene_path, state_.scene_text);
+    }
+
+    void resume_finished(std::optional<double> end) {
+        if (!exists(out_)) throw FileError("nothing to resume: neither " + out_ + " nor " + dir_ + "/ exists");
+        RunFile rf = read_run_file(out_);
+        from_path_ = out_;
+        if (rf.status != "complete")
+            throw FileError(out_ + " is a checkpoint; resume the output path of its run (the name before .run/)");
+        Scene sc = with_end(rf.scene, end);
+        begin(sc, &rf);
+        check_end(end);
+        if (!end || finished_now()) {
+            already_complete_ = true;
+            return;
+        }
+        // Carry the finished file's snapshots into a new run directory, then run on.
+        if (::mkdir(dir_.c_str(), 0777) != 0) throw IoError("cannot create " + dir_ + ": " + errno_text());
+        write_text_durably(dir_ + "/scene.toml", state_.scene_text);
+        Lattice buf(sc.lattice.nz, sc.lattice.nx);
+        for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
+            read_snapshot(out_, k, buf);
+            const std::string p = snapshot_path(k);
+            write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k], buf);
+            publish(p + ".tmp", p);
+        }
+    }
+
+    bool finished_now() {
+        if (cycles()) return sim_->finished();
+        return !state_.series.step.empty() && state_.series.step.back() >= end_step_;
+    }
+
+    // The scene with a new time.end, checked by the scene parser like any other.
+    static Scene with_end(const Scene& sc, std::optional<double> end) {
+        if (!end) return sc;
+        Scene out = sc;
+        out.time.end = *end;
+        try {
+            return parse_scene_text(to_toml_text(out), "--end");
+        } catch (const SceneError& e) {
+            throw SceneError(std::string("--end: ") + e.what());
+        }
+    }
+    void check_end(std::optional<double> end) const {
+        const Simulation& sim = *sim_;
+        const std::int64_t last = state_.series.size() ? state_.series.step.back() : 0;
+        if (end && end_step_ < std::max(sim.steps(), last))
+            throw SceneError("--end " + show_number(*end) + " is before the state to resume from (t = " +
+                             show_number(static_cast<double>(std::max(sim.steps(), last)) * sim.scene().time.dt) + ")");
+    }
+
+    std::string snapshot_path(std::size_t k) const {
+        char buf[48];
+        std::snprintf(buf, sizeof buf, "/snapshot_%06zu.h5", k % 1000000);
+        return dir_ + buf;
+    }
+
+    // The next record after the last one (step 0 first): every record_every steps, and the end.
+    std::int64_t next_record_step() const {
+        const Series& se = state_.series;
+        if (se.size() == 0) return 0;
+        const std::int64_t last = se.step.back();
+        const std::int64_t e = state_.record_every;
+        const std::int64_t next = (last / e + 1) * e;
+        return std::min(next, end_step_);
+    }
+    std::int64_t next_snapshot_step() const {
+        const std::int64_t last = state_.snapshot_step.empty() ? -1 : state_.snapshot_step.back();
+        auto it = std::upper_bound(snapshot_schedule_.begin(), snapshot_schedule_.end(), last);
+        return it == snapshot_schedule_.end() ? INT64_MAX : *it;
+    }
+
+    // Records and snapshots due at schedule step `at`.
+    void take_events(std::int64_t at) {
+        const Simulation& sim = *sim_;
+        if (cycles() ? (state_.series.size() == 0 || state_.series.step.back() != at || state_.series.cycle.back() != sim.cycles_done())
+                     : next_record_step() == at && (state_.series.size() == 0 || state_.series.step.back() < at))
+            state_.series.record(sim, at);
+        if (next_snapshot_step() <= at) take_snapshot(sim, at);
+    }
+
+    void take_snapshot(const Simulation& sim, std::int64_t at) {
+        const std::size_t k = state_.snapshot_time.size();
+        const double t = static_cast<double>(at) * sim.scene().time.dt;
+        const std::string p = snapshot_path(k);
+        write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.lattice());
+        publish(p + ".tmp", p);
+        state_.snapshot_time.push_back(t);
+        state_.snapshot_step.push_back(at);
+    }
+
+    Simulation::Observer observer() {
+        return [this](const Simulation& sim) {
+            if (opt_.progress) opt_.progress(sim);
+            if (stop_requested()) return false;
+            const auto now = Clock::now();
+            const bool wall = now >= wall_next_;
+            const bool model = cycles() && checkpoint_every_ > 0 && sim.steps() >= last_checkpoint_step_ + checkpoint_every_;
+            if ((wall || model) && sim.steps() != last_checkpoint_step_) {
+                checkpoint(sim);
+                wall_next_ = wall_next();
+            }
+            return true;
+        };
+    }
+
+    // Time-driven scenes: step to each event (record, snapshot, checkpoint, end) in turn.
+    // Returns true at the end, false when stopped.
+    bool run_steps_mode(Simulation& sim) {
+        const auto observe = observer();
+        bool frozen = false;  // absorbing: the state no longer changes; the schedule goes on
+        while (true) {
+            if (stop_requested()) return false;
+            std::int64_t target = std::min({next_record_step(), next_snapshot_step(), end_step_});
+            if (!frozen && checkpoint_every_ > 0)
+                target = std::min(target, (sim.steps() / checkpoint_every_ + 1) * checkpoint_every_);
+            if (!frozen && sim.steps() < target) {
+                sim.run_to_step(target, observe, opt_.observe_seconds);
+                if (stop_requested()) return false;
+                if (sim.steps() < target) frozen = true;
+            }
+            const std::int64_t at = frozen ? target : sim.steps();
+            if (at != target) continue;
+            take_events(at);
+            if (at >= end_step_) return true;
+            if (!frozen && checkpoint_every_ > 0 && at % checkpoint_every_ == 0 && at != last_checkpoint_step_)
+                checkpoint(sim);
+        }
+    }
+
+    // Cycles of crushing: one record after every cycle; snapshots at the first record
+    // at or after their time. Returns true at the end, false when stopped.
+    bool run_cycles_mode(Simulation& sim) {
+        const auto observe = observer();
+        while (true) {
+            if (stop_requested()) return false;
+            // A checkpoint may have been taken just after a cycle ended, before its record.
+            if (state_.series.cycle.back() < sim.cycles_done()) take_events(sim.steps());
+            if (sim.finished()) break;
+            const std::int64_t before = sim.cycles_done();
+            sim.run_cycles(1, observe);
+            if (stop_requested()) return false;
+            if (sim.cycles_done() > before) take_events(sim.steps());
+            else break;  // time.end reached inside a cycle
+        }
+        const Series& se = state_.series;
+        if (se.step.back() != sim.steps() || se.cycle.back() != sim.cycles_done()) take_events(sim.steps());
+        return true;
+    }
+
+    void finish() {
+        const Simulation& sim = *sim_;
+        RunFile& st = state_;
+        st.status = "complete";
+        st.progress = sim.progress();
+        const std::string part = out_ + ".part";
+        const Scene& sc = st.scene;
+        try {
+            write_run_file(part, st, sim.lattice(), [&](std::size_t k, Lattice& buf) {
+                read_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k], buf);
+            });
+            publish(part, out_);
+        } catch (...) {
+            std::remove(part.c_str());  // never leave a partial output; the run directory stays
+            throw;
+        }
+        for (const std::string& n : list_dir(dir_)) remove_if_exists(dir_ + "/" + n);
+        if (::rmdir(dir_.c_str()) != 0) throw IoError("cannot remove " + dir_ + ": " + errno_text());
+        fsync_path(parent_dir(out_), true);
+    }
+
+    std::string out_, dir_;
+    RunOptions opt_;
+    RunFile state_;
+    std::optional<Simulation> sim_;
+    std::int64_t end_step_ = 0;
+    std::vector<std::int64_t> snapshot_schedule_;
+    std::int64_t checkpoint_every_ = 0;
+    std::int64_t last_checkpoint_step_ = 0;
+    int checkpoints_written_ = 0;
+    Clock::time_point wall_next_;
+    bool already_complete_ = false;
+    std::string from_path_;
+};
+
+}  // namespace grainca::io

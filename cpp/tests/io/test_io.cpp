@@ -1,0 +1,244 @@
+// The output file, checkpoints and exact continuation, from C++ (no subprocesses:
+// the stop request that a signal would set is set by the progress callback).
+#define CATCH_CONFIG_MAIN
+#include <catch2/catch.hpp>
+
+#include <grainca/grainca.hpp>
+#include <grainca/io/runner.hpp>
+
+#include <cstdlib>
+#include <fstream>
+#include <string>
+
+using namespace grainca;
+namespace gio = grainca::io;
+
+namespace {
+
+struct TempDir {
+    std::string path;
+    TempDir() {
+        char tmpl[] = "/tmp/grainca-io-test-XXXXXX";
+        const char* p = ::mkdtemp(tmpl);
+        REQUIRE(p != nullptr);
+        path = p;
+    }
+    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
+};
+
+const char* mixed_scene = R"(
+[lattice]
+nz = 12
+nx = 40
+seed = 7
+[time]
+dt = 0.02
+end = 3.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+k_b = 1
+beta = 0.3
+[segregation]
+k_s = 0.5
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+checkpoint_every = 0.5
+snapshots = [0.0, 1.0, 2.5]
+)";
+
+const char* cycles_scene = R"(
+[lattice]
+nz = 1
+nx = 300
+seed = 3
+[time]
+dt = 0.05
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.2
+[cycles]
+count = 6
+)";
+
+gio::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at) {
+    gio::RunOptions o;
+    o.threads = 2;
+    o.stop = stop;
+    o.observe_seconds = 0;  // observe after every step, so the stop lands where the test says
+    if (stop)
+        o.progress = [stop, stop_at](const Simulation& s) {
+            if (s.steps() >= stop_at) *stop = 1;
+        };
+    return o;
+}
+
+void same_files(const std::string& a, const std::string& b) {
+    const gio::RunFile x = gio::read_run_file(a), y = gio::read_run_file(b);
+    CHECK(x.status == "complete");
+    CHECK(y.status == "complete");
+    CHECK(x.scene_text == y.scene_text);
+    CHECK(x.progress.steps == y.progress.steps);
+    CHECK(x.progress.cycles_done == y.progress.cycles_done);
+    CHECK(x.progress.counters.crushes == y.progress.counters.crushes);
+    CHECK(x.progress.counters.segregation_swaps == y.progress.counters.segregation_swaps);
+    CHECK(x.progress.counters.mixing_swaps == y.progress.counters.mixing_swaps);
+    CHECK((x.lattice == y.lattice).all());
+    CHECK(x.series.time == y.series.time);
+    CHECK(x.series.step == y.series.step);
+    CHECK(x.series.mean_size == y.series.mean_size);
+    CHECK(x.series.grading == y.series.grading);
+    CHECK(x.snapshot_time == y.snapshot_time);
+    Lattice sa(x.scene.lattice.nz, x.scene.lattice.nx), sb = sa;
+    for (std::size_t k = 0; k < x.snapshot_time.size(); ++k) {
+        gio::read_snapshot(a, k, sa);
+        gio::read_snapshot(b, k, sb);
+        CHECK((sa == sb).all());
+    }
+}
+
+}  // namespace
+
+TEST_CASE("a run file holds the series, the final lattice and the snapshots", "[io]") {
+    TempDir d;
+    const std::string out = d.path + "/out.h5";
+    gio::Run run = gio::Run::start(parse_scene_text(mixed_scene), out, opts(nullptr, 0));
+    REQUIRE(run.run() == gio::RunResult::complete);
+    CHECK_FALSE(gio::exists(gio::run_dir_of(out)));
+    const gio::RunFile f = gio::read_run_file(out);
+    CHECK(f.status == "complete");
+    CHECK(f.progress.steps == 150);
+    REQUIRE(f.series.size() == 31);  // every 5 steps from 0 to 150
+    CHECK(f.series.step.front() == 0);
+    CHECK(f.series.step.back() == 150);
+    CHECK(f.snapshot_step == std::vector<std::int64_t>{0, 50, 125});
+    // The last record is the final lattice.
+    const auto m = row_means(f.lattice);
+    for (std::size_t i = 0; i < m.size(); ++i) CHECK(f.series.mean_size[30 * m.size() + i] == m[i]);
+    // Every row's grading counts all its cells.
+    const std::size_t nb = f.series.bins();
+    for (std::size_t i = 0; i < 12; ++i) {
+        std::int64_t n = 0;
+        for (std::size_t k = 0; k < nb; ++k) n += f.series.grading[(30 * 12 + i) * nb + k];
+        CHECK(n == 40);
+    }
+}
+
+TEST_CASE("stopped and resumed runs are bit-identical to an uninterrupted one", "[io][restart]") {
+    TempDir d;
+    const Scene sc = parse_scene_text(mixed_scene);
+    const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
+    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+
+    for (std::int64_t stop_at : {1, 37, 50, 51, 149}) {
+        INFO("stopped at step " << stop_at);
+        volatile std::sig_atomic_t stop = 0;
+        gio::Run r = gio::Run::start(sc, cut, opts(&stop, stop_at));
+        REQUIRE(r.run() == gio::RunResult::interrupted);
+        CHECK_FALSE(gio::exists(cut));
+        CHECK(gio::exists(gio::run_dir_of(cut) + "/checkpoint.h5"));
+        gio::Run again = gio::Run::resume(cut, std::nullopt, opts(nullptr, 0));
+        REQUIRE(again.run() == gio::RunResult::complete);
+        same_files(full, cut);
+        std::remove(cut.c_str());
+    }
+}
+
+TEST_CASE("a damaged latest checkpoint falls back to the previous one", "[io][restart]") {
+    TempDir d;
+    const Scene sc = parse_scene_text(mixed_scene);
+    const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
+    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    volatile std::sig_atomic_t stop = 0;
+    REQUIRE(gio::Run::start(sc, cut, opts(&stop, 80)).run() == gio::RunResult::interrupted);
+    const std::string ck = gio::run_dir_of(cut) + "/checkpoint.h5";
+    REQUIRE(gio::exists(gio::run_dir_of(cut) + "/checkpoint_prev.h5"));
+    REQUIRE(::truncate(ck.c_str(), 1000) == 0);
+    std::string warning;
+    gio::RunOptions o = opts(nullptr, 0);
+    o.warn = [&](const std::string& w) { warning = w; };
+    gio::Run again = gio::Run::resume(cut, std::nullopt, o);
+    CHECK(again.simulation().steps() == 75);  // the checkpoint before, at t = 1.5
+    CHECK(warning.find("using") != std::string::npos);
+    REQUIRE(again.run() == gio::RunResult::complete);
+    same_files(full, cut);
+}
+
+TEST_CASE("resume --end extends a finished run exactly", "[io][restart]") {
+    TempDir d;
+    Scene sc = parse_scene_text(mixed_scene);
+    const std::string full = d.path + "/full.h5", part = d.path + "/part.h5";
+    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    sc.time.end = 1.33;  // step 67, between two records
+    REQUIRE(gio::Run::start(sc, part, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    CHECK(gio::read_run_file(part).series.step.back() == 67);
+    gio::Run more = gio::Run::resume(part, 3.0, opts(nullptr, 0));
+    REQUIRE(more.run() == gio::RunResult::complete);
+    const gio::RunFile a = gio::read_run_file(full), b = gio::read_run_file(part);
+    CHECK((a.lattice == b.lattice).all());
+    CHECK(a.snapshot_step == b.snapshot_step);
+    // The extended series has the old end (step 67) as an extra record.
+    CHECK(b.series.size() == a.series.size() + 1);
+    CHECK_THROWS_AS(gio::Run::resume(part, 1.0, opts(nullptr, 0)), SceneError);
+}
+
+TEST_CASE("cycles of crushing resume exactly, even mid-cycle", "[io][restart]") {
+    TempDir d;
+    const Scene sc = parse_scene_text(cycles_scene);
+    const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
+    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    const gio::RunFile f = gio::read_run_file(full);
+    CHECK(f.progress.cycles_done == 6);
+    CHECK(f.series.size() == 7);  // the start and one record per cycle
+    for (std::int64_t stop_at : {std::int64_t(3), f.series.step[2], f.series.step[2] + 1}) {
+        volatile std::sig_atomic_t stop = 0;
+        REQUIRE(gio::Run::start(sc, cut, opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
+        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0)).run() == gio::RunResult::complete);
+        same_files(full, cut);
+        std::remove(cut.c_str());
+    }
+}
+
+TEST_CASE("bad files are FileErrors that name the file", "[io][bad]") {
+    TempDir d;
+    const std::string empty = d.path + "/empty.h5", junk = d.path + "/junk.h5", good = d.path + "/good.h5",
+                      cut = d.path + "/cut.h5";
+    std::ofstream(empty).close();
+    std::ofstream(junk) << "this is not HDF5 at all";
+    REQUIRE(gio::Run::start(parse_scene_text(mixed_scene), good, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    std::system(("head -c 3000 '" + good + "' > '" + cut + "'").c_str());
+    for (const std::string& p : {empty, junk, cut, d.path + "/missing.h5"}) {
+        INFO(p);
+        try {
+            gio::read_run_file(p);
+            FAIL("no error");
+        } catch (const gio::FileError& e) {
+            const std::string m = e.what();
+            CHECK(m.rfind(p, 0) == 0);
+            CHECK(m.find('\n') == std::string::npos);
+        }
+    }
+}
+
+TEST_CASE("a checkpoint of another scene is refused", "[io][bad]") {
+    TempDir d;
+    const std::string a = d.path + "/a.h5", b = d.path + "/b.h5";
+    volatile std::sig_atomic_t stop = 0;
+    Scene sa = parse_scene_text(mixed_scene), sb = sa;
+    sb.lattice.seed = 8;
+    REQUIRE(gio::Run::start(sa, a, opts(&stop, 60)).run() == gio::RunResult::interrupted);
+    stop = 0;
+    REQUIRE(gio::Run::start(sb, b, opts(&stop, 60)).run() == gio::RunResult::interrupted);
+    std::system(("cp '" + gio::run_dir_of(b) + "/checkpoint.h5' '" + gio::run_dir_of(a) + "/checkpoint.h5'").c_str());
+    try {
+        gio::Run::resume(a, std::nullopt, opts(nullptr, 0));
+        FAIL("no error");
+    } catch (const gio::FileError& e) {
+        CHECK(std::string(e.what()).find("lattice.seed") != std::string::npos);
+    }
+}
