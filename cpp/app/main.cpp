@@ -206,6 +206,7 @@ bool show_progress(const Args& a) { return !a.quiet && (a.progress || ::isatty(2
 int drive(grainca::io::Run& run, const Args& a, ProgressLine& line, const std::string& out) {
     using grainca::io::RunResult;
     const RunResult r = run.run();
+    line(run.simulation(), true);
     line.end();
     if (r == RunResult::interrupted) {
         std::cerr << "grainca: interrupted at step " << run.simulation().steps() << " (t = "
@@ -247,14 +248,10 @@ int cmd_run(const Args& a) {
     if (io::exists(out) && io::is_dir(out)) throw Usage(out + " is a directory");
 
     ProgressLine* slot = nullptr;
-    // Build the simulation (the last of the checks) before anything is removed or created.
     std::optional<io::Run> run;
     if (a.force && io::is_dir(dir)) {
-        // Validate first by building a throwaway? Run::start validates before mkdir, so
-        // remove the old run directory only after the scene has been checked once here.
-        grainca::Simulation check(scene, std::nullopt, 1);
-        for (const std::string& n : io::list_dir(dir)) io::remove_if_exists(dir + "/" + n);
-        if (::rmdir(dir.c_str()) != 0) throw io::IoError("cannot remove " + dir + ": " + io::errno_text());
+        grainca::Simulation check(scene, std::nullopt, 1);  // a bad scene must not cost the old run
+        io::remove_flat_dir(dir);
     }
     run.emplace(io::Run::start(scene, out, options(a, slot)));
     ProgressLine line(show_progress(a), run->end_step(), run->cycles());
@@ -265,8 +262,10 @@ int cmd_run(const Args& a) {
         // The scene turned out impossible mid-run (e.g. segregation too fast for dt):
         // nothing of this run is worth resuming.
         line.end();
-        for (const std::string& n : io::list_dir(dir)) std::remove((dir + "/" + n).c_str());
-        ::rmdir(dir.c_str());
+        try {
+            io::remove_flat_dir(dir);
+        } catch (const io::IoError&) {
+        }
         throw;
     }
 }
@@ -349,9 +348,6 @@ int cmd_info(const Args& a) {
 int cmd_check(const Args& a) {
     if (a.positional.size() != 1) throw Usage("check needs one scene file: grainca check SCENE.toml");
     const grainca::Scene sc = grainca::load_scene(a.positional[0]);
-    if (sc.initial.kind == grainca::InitialKind::array)
-        throw grainca::SceneError("initial.kind = \"array\" needs a lattice supplied with the scene; the executable "
-                                  "cannot supply one (use the Python Simulation)");
     grainca::Simulation sim(sc, std::nullopt, 1);  // the checks that need the lattice
     std::cout << grainca::to_toml_text(sc);
     return exit_done;
@@ -363,14 +359,10 @@ int main(int argc, char** argv) {
     std::ios::sync_with_stdio(true);
     grainca::io::h5::quiet();
     try {
-        const Args a = parse_args(argc, argv);
-        if (a.command == "-h" || a.command == "--help" || a.command == "help") {
-            std::cout << usage_text;
-            return exit_done;
-        }
         for (int k = 1; k < argc; ++k) {
             const std::string s = argv[k];
-            if (s == "-h" || s == "--help") {
+            if (s == "--") break;
+            if (s == "-h" || s == "--help" || (k == 1 && s == "help")) {
                 std::cout << usage_text;
                 return exit_done;
             }
@@ -382,6 +374,7 @@ int main(int argc, char** argv) {
                 return exit_done;
             }
         }
+        const Args a = parse_args(argc, argv);
         install_signals();
         if (a.command.empty()) throw Usage("no command (see grainca --help)");
         if (a.command == "run") return cmd_run(a);

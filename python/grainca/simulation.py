@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Callable, Mapping, Optional
+from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
 
@@ -28,9 +28,15 @@ class Simulation:
     threads
         OpenMP threads; ``None`` uses all available. The result does not depend
         on it, bit for bit.
+    checkpoint
+        Optional path of a grainca file (an output file or a checkpoint, see
+        docs/output.md) to start from: its lattice, step and counters. Its scene
+        must be ``scene`` up to ``time.end``; otherwise ``ValueError`` names the
+        first key that differs. See also :meth:`from_checkpoint`.
     """
 
-    def __init__(self, scene: SceneLike, lattice: Optional[np.ndarray] = None, threads: Optional[int] = None):
+    def __init__(self, scene: SceneLike, lattice: Optional[np.ndarray] = None, threads: Optional[int] = None,
+                 checkpoint: Optional[Union[str, "os.PathLike[str]"]] = None):
         if isinstance(scene, (str, os.PathLike)):
             scene = load_scene(scene)
         elif not isinstance(scene, Mapping):
@@ -42,7 +48,34 @@ class Simulation:
             scene.setdefault("initial", {"kind": "array"})
         if threads is not None and (not isinstance(threads, int) or threads < 1):
             raise ValueError(f"threads must be a positive integer (got {threads!r})")
+        if checkpoint is not None:
+            if lattice is not None:
+                raise ValueError("give a lattice or a checkpoint, not both")
+            self._start_from(scene, checkpoint, threads)
+            return
         self._sim = _core.Simulation(scene, lattice, threads or 0)
+
+    def _start_from(self, scene: Mapping, checkpoint, threads: Optional[int]) -> None:
+        from . import io
+
+        f = io.open(checkpoint)
+        mine = _core.parse_scene(scene)
+        diff = io.scene_difference(mine, f.scene)
+        if diff:
+            raise ValueError(f"{f.path} is from another scene ({diff} differs)")
+        lattice = f.lattice if mine["initial"]["kind"] == "array" else None
+        self._sim = _core.Simulation(mine, lattice, threads or 0)
+        self._sim.restore(f.lattice, f.steps, f.cycles_done, f.crushes, f.segregation_swaps, f.mixing_swaps)
+
+    @classmethod
+    def from_checkpoint(cls, path: Union[str, "os.PathLike[str]"], threads: Optional[int] = None) -> "Simulation":
+        """A simulation that continues from a grainca file: an output file, a
+        checkpoint, or the latest checkpoint of an unfinished run (``OUT.h5``
+        whose ``OUT.h5.run/`` is still there). Running it on gives, bit for bit,
+        what the uninterrupted run gives."""
+        from . import io
+
+        return cls(io.open(path).scene, threads=threads, checkpoint=path)
 
     # -- state ---------------------------------------------------------------
     @property

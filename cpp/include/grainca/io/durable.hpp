@@ -84,4 +84,25 @@ inline std::vector<std::string> list_dir(const std::string& dir) {
     return out;
 }
 
+// Removes a directory of plain files (a run directory), if it exists.
+inline void remove_flat_dir(const std::string& dir) {
+    if (!is_dir(dir)) return;
+    for (const std::string& n : list_dir(dir)) remove_if_exists(dir + "/" + n);
+    if (::rmdir(dir.c_str()) != 0 && errno != ENOENT) throw IoError("cannot remove " + dir + ": " + errno_text());
+}
+
+// Creates a directory under `target + ".tmp"`, lets `fill` write into it, and renames
+// it to `target`: the directory appears whole or not at all.
+template <class F>
+void create_dir_durably(const std::string& target, F&& fill) {
+    const std::string tmp = target + ".tmp";
+    remove_flat_dir(tmp);
+    if (::mkdir(tmp.c_str(), 0777) != 0) throw IoError("cannot create " + tmp + ": " + errno_text());
+    fill(tmp);
+    fsync_path(tmp, true);
+    if (std::rename(tmp.c_str(), target.c_str()) != 0)
+        throw IoError("cannot rename " + tmp + " to " + target + ": " + errno_text());
+    fsync_path(parent_dir(target), true);
+}
+
 }  // namespace grainca::io

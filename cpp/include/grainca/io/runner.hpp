@@ -5,8 +5,9 @@
 //   checkpoint_prev.h5  the one before it (a hard link kept when the next is switched in)
 //   snapshot_NNNNNN.h5  snapshot k, written before any checkpoint that counts it
 //   *.tmp               being written; never read
-// When it ends, OUT.part is written from the series, the lattice and the snapshots,
-// renamed to OUT, and the run directory is removed.
+// The run directory is created whole (as OUT.run.tmp/, then renamed). When the run
+// ends, OUT.part is written from the series, the lattice and the snapshots, renamed
+// to OUT, and the run directory is renamed to OUT.run.done/ and removed.
 //
 // Exactness: every random draw is a function of (seed, step, ...) and the records,
 // snapshots and checkpoints are taken at step boundaries fixed by the scene, so a run
@@ -49,8 +50,8 @@ class Run {
     static Run start(const Scene& scene, const std::string& out, RunOptions opt) {
         Run r(out, std::move(opt));
         r.begin(scene, nullptr);
-        if (::mkdir(r.dir_.c_str(), 0777) != 0) throw IoError("cannot create " + r.dir_ + ": " + errno_text());
-        write_text_durably(r.dir_ + "/scene.toml", r.state_.scene_text);
+        remove_flat_dir(r.dir_ + ".done");
+        create_dir_durably(r.dir_, [&](const std::string& d) { write_text_durably(d + "/scene.toml", r.state_.scene_text); });
         return r;
     }
 
@@ -126,9 +127,6 @@ class Run {
     // Sets up the simulation and the schedule for `scene` (time.end already final).
     // With a checkpoint, restores its state and carries on its series.
     void begin(const Scene& scene, const RunFile* from) {
-        if (scene.initial.kind == InitialKind::array && !from)
-            throw SceneError("initial.kind = \"array\" needs a lattice supplied with the scene; the executable "
-                             "cannot supply one (use the Python Simulation)");
         state_.scene = scene;
         state_.scene_text = to_toml_text(scene);
         if (from && scene.initial.kind == InitialKind::array) sim_.emplace(scene, from->lattice, opt_.threads);
@@ -228,15 +226,17 @@ class Run {
             return;
         }
         // Carry the finished file's snapshots into a new run directory, then run on.
-        if (::mkdir(dir_.c_str(), 0777) != 0) throw IoError("cannot create " + dir_ + ": " + errno_text());
-        write_text_durably(dir_ + "/scene.toml", state_.scene_text);
+        remove_flat_dir(dir_ + ".done");
         Lattice buf(sc.lattice.nz, sc.lattice.nx);
-        for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
-            read_snapshot(out_, k, buf);
-            const std::string p = snapshot_path(k);
-            write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k], buf);
-            publish(p + ".tmp", p);
-        }
+        create_dir_durably(dir_, [&](const std::string& d) {
+            write_text_durably(d + "/scene.toml", state_.scene_text);
+            for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
+                read_snapshot(out_, k, buf);
+                const std::string p = d + snapshot_name(k);
+                write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k], buf);
+                publish(p + ".tmp", p);
+            }
+        });
     }
 
     bool finished_now() {
@@ -263,11 +263,12 @@ class Run {
                              show_number(static_cast<double>(std::max(sim.steps(), last)) * sim.scene().time.dt) + ")");
     }
 
-    std::string snapshot_path(std::size_t k) const {
+    static std::string snapshot_name(std::size_t k) {
         char buf[48];
         std::snprintf(buf, sizeof buf, "/snapshot_%06zu.h5", k % 1000000);
-        return dir_ + buf;
+        return buf;
     }
+    std::string snapshot_path(std::size_t k) const { return dir_ + snapshot_name(k); }
 
     // The next record after the last one (step 0 first): every record_every steps, and the end.
     std::int64_t next_record_step() const {
@@ -378,9 +379,15 @@ class Run {
             std::remove(part.c_str());  // never leave a partial output; the run directory stays
             throw;
         }
-        for (const std::string& n : list_dir(dir_)) remove_if_exists(dir_ + "/" + n);
-        if (::rmdir(dir_.c_str()) != 0) throw IoError("cannot remove " + dir_ + ": " + errno_text());
+        // OUT is whole; retire the run directory in one rename, so that a crash from
+        // here on leaves either the whole run directory or none (OUT.run.done is junk
+        // that the next run or resume removes).
+        const std::string done = dir_ + ".done";
+        remove_flat_dir(done);
+        if (std::rename(dir_.c_str(), done.c_str()) != 0)
+            throw IoError("cannot rename " + dir_ + " to " + done + ": " + errno_text());
         fsync_path(parent_dir(out_), true);
+        remove_flat_dir(done);
     }
 
     std::string out_, dir_;

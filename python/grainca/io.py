@@ -1,0 +1,190 @@
+"""Reading grainca output files (docs/output.md).
+
+A file written by the ``grainca`` executable is HDF5 with netCDF dimension
+scales: ``grainca.open(path)`` gives its contents as numpy arrays, and
+``.to_xarray()`` (or ``xarray.open_dataset(path, engine="h5netcdf")``) as an
+xarray Dataset with coordinates ``time``, ``z``, ``x``, ``size`` and
+``snapshot_time``. Needs h5py; xarray and h5netcdf only for ``to_xarray``.
+"""
+
+from __future__ import annotations
+
+import builtins
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Union
+
+import numpy as np
+
+from . import _core
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+FORMAT = "grainca"
+FORMAT_VERSION = 1
+
+
+def _h5py():
+    try:
+        import h5py
+    except ImportError as e:  # pragma: no cover - h5py is in the io and test extras
+        raise ImportError("reading grainca files needs h5py: pip install 'grainca[io]'") from e
+    return h5py
+
+
+def resolve(path: PathLike) -> str:
+    """The file that holds ``path``'s data: the file itself, or, while its run is
+    unfinished, the latest checkpoint in ``path + ".run/"``."""
+    path = os.fspath(path)
+    run = path + ".run"
+    if os.path.isdir(run):
+        for name in ("checkpoint.h5", "checkpoint_prev.h5"):
+            p = os.path.join(run, name)
+            if os.path.isfile(p):
+                try:
+                    _read(p)
+                except ValueError:
+                    continue  # a damaged latest checkpoint: the executable falls back too
+                return p
+        raise ValueError(f"{run}: holds no readable checkpoint")
+    if os.path.exists(path):
+        return path
+    raise FileNotFoundError(f"no grainca file {path!r} (nor a run directory {run!r} with a checkpoint)")
+
+
+def _attr(f, name, where):
+    if name not in f.attrs:
+        raise ValueError(f"{where}: attribute {name} is missing")
+    v = f.attrs[name]
+    if isinstance(v, bytes):
+        v = v.decode()
+    if isinstance(v, np.generic):
+        v = v.item()
+    return v
+
+
+@dataclass
+class Output:
+    """The contents of a grainca file. Array names follow the file's datasets."""
+
+    path: str
+    status: str                 #: "complete" or "checkpoint"
+    grainca_version: str
+    scene_text: str             #: the canonical scene (TOML)
+    scene: Dict[str, Any]       #: the same, as a dict
+    seed: int
+    dt: float
+    steps: int                  #: engine steps of the lattice
+    lattice_time: float
+    cycles_done: int
+    crushes: int
+    segregation_swaps: int
+    mixing_swaps: int
+    record_every_steps: int     #: 0 for scenes with [cycles] (one record per cycle)
+    time: np.ndarray            #: (time,) model time of each record
+    step: np.ndarray            #: (time,)
+    cycle: np.ndarray           #: (time,)
+    mean_size: np.ndarray       #: (time, z) row means
+    grading: np.ndarray         #: (time, z, size) cells per size bin
+    size: np.ndarray            #: (size,) upper bin edges
+    z: np.ndarray               #: (z,) row centres
+    lattice: np.ndarray         #: (z, x) at lattice_time
+    snapshot_time: np.ndarray   #: (snapshot_time,)
+    snapshot_step: np.ndarray   #: (snapshot_time,)
+    counters: Dict[str, np.ndarray] = field(default_factory=dict)  #: crushes etc. per record
+
+    def snapshot(self, k: int) -> np.ndarray:
+        """Snapshot ``k`` (``(z, x)``), read from the file. In a checkpoint the
+        snapshots' data are still in the run directory and read as NaN."""
+        with _h5py().File(self.path, "r") as f:
+            return f["snapshots"][k]
+
+    @property
+    def snapshots(self) -> np.ndarray:
+        """All snapshots, ``(snapshot_time, z, x)`` (read from the file)."""
+        with _h5py().File(self.path, "r") as f:
+            return f["snapshots"][...]
+
+    def cdf(self) -> np.ndarray:
+        """``F_i(size[k])`` per record: the fraction of each row's cells with size
+        <= ``size[k]``, ``(time, z, size)``."""
+        return np.cumsum(self.grading, axis=2) / float(self.lattice.shape[1])
+
+    def to_xarray(self):
+        """The file as an ``xarray.Dataset`` (loaded into memory), with coordinates."""
+        import xarray as xr
+
+        with xr.open_dataset(self.path, engine="h5netcdf") as ds:
+            return ds.load()
+
+
+def open(path: PathLike) -> Output:  # noqa: A001 - grainca.open, like h5py.File / xarray.open_dataset
+    """Read a grainca output file (or an unfinished run's latest checkpoint).
+
+    Raises ``FileNotFoundError`` if there is no such file and ``ValueError`` if
+    it is not a readable grainca file (truncated, corrupt, another format), or
+    if a run directory's checkpoint is from another scene than the run's.
+    """
+    p = resolve(path)
+    out = _read(p)
+    scene_toml = os.path.join(os.path.dirname(p), "scene.toml")
+    if p != os.fspath(path) and os.path.isfile(scene_toml):
+        with builtins.open(scene_toml, encoding="utf-8") as f:
+            run_scene = _core.parse_scene(f.read())
+        diff = scene_difference(run_scene, out.scene)
+        if diff:
+            raise ValueError(f"{p} is from another scene than {scene_toml} ({diff} differs)")
+    return out
+
+
+def _read(p: str) -> Output:
+    h5py = _h5py()
+    try:
+        f = h5py.File(p, "r")
+    except OSError as e:
+        raise ValueError(f"{p}: not a readable HDF5 file ({e})") from None
+    with f:
+        if f.attrs.get("format") not in (FORMAT, FORMAT.encode()):
+            raise ValueError(f"{p}: an HDF5 file, but not one written by grainca")
+        fv = _attr(f, "format_version", p)
+        if fv != FORMAT_VERSION:
+            raise ValueError(f"{p}: format_version {fv} is not one this grainca reads ({FORMAT_VERSION})")
+        scene_text = _attr(f, "scene", p)
+        try:
+            read = {k: f[k][...] for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z",
+                                            "lattice", "snapshot_time", "snapshot_step", "crushes",
+                                            "segregation_swaps", "mixing_swaps")}
+        except (KeyError, OSError) as e:
+            raise ValueError(f"{p}: not a complete grainca file ({e})") from None
+        return Output(
+            path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
+            scene_text=scene_text, scene=_core.parse_scene(scene_text), seed=int(_attr(f, "seed", p)),
+            dt=float(_attr(f, "dt", p)), steps=int(_attr(f, "steps", p)),
+            lattice_time=float(_attr(f, "lattice_time", p)), cycles_done=int(_attr(f, "cycles_done", p)),
+            crushes=int(_attr(f, "crushes", p)), segregation_swaps=int(_attr(f, "segregation_swaps", p)),
+            mixing_swaps=int(_attr(f, "mixing_swaps", p)),
+            record_every_steps=int(_attr(f, "record_every_steps", p)),
+            time=read["time"], step=read["step"], cycle=read["cycle"], mean_size=read["mean_size"],
+            grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
+            snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
+            counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
+        )
+
+
+def scene_difference(a: Dict[str, Any], b: Dict[str, Any], prefix: str = "") -> Optional[str]:
+    """The first key at which two canonical scene dicts differ, ignoring time.end."""
+    keys = sorted(set(a) | set(b))
+    for k in keys:
+        key = f"{prefix}.{k}" if prefix else k
+        if key == "time.end":
+            continue
+        if k not in a or k not in b:
+            return key
+        u, v = a[k], b[k]
+        if isinstance(u, dict) and isinstance(v, dict):
+            d = scene_difference(u, v, key)
+            if d:
+                return d
+        elif u != v:
+            return key
+    return None

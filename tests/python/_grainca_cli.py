@@ -1,0 +1,114 @@
+"""Helpers for the tests of the grainca executable (not a test module)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import sysconfig
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+def find_exe() -> str:
+    """The grainca executable: $GRAINCA_EXE, else the one pip installed beside this Python."""
+    env = os.environ.get("GRAINCA_EXE")
+    if env:
+        return env
+    for d in (Path(sys.executable).parent, Path(sysconfig.get_path("scripts"))):
+        p = d / "grainca"
+        if p.is_file() and os.access(p, os.X_OK):
+            return str(p)
+    p = shutil.which("grainca")
+    if p:
+        return p
+    pytest.fail("the grainca executable is not installed (pip install . puts it beside python)")
+
+
+EXE = None
+
+
+def exe() -> str:
+    global EXE
+    if EXE is None:
+        EXE = find_exe()
+    return EXE
+
+
+# OpenMP threads that spin while they wait make a busy shared machine crawl; the
+# results do not depend on it.
+ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
+
+
+def run(*args, timeout=120, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([exe(), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL, env=ENV, **kw)
+
+
+def start(*args) -> subprocess.Popen:
+    return subprocess.Popen([exe(), *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, env=ENV)
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout=30.0) -> bool:
+    """Waits until `path` exists (True) or the process ends (False)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if path.exists():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.01)
+    proc.kill()
+    pytest.fail(f"{path} did not appear within {timeout} s")
+
+
+def kill9(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+
+
+def one_error_line(stderr: str) -> str:
+    """Asserts the executable's bad-input report: exactly one line, 'grainca: error: ...'."""
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("grainca: error: "), stderr
+    return lines[0][len("grainca: error: "):]
+
+
+def read_all(path) -> dict:
+    """Everything a run file holds that must be reproducible, as numpy arrays."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "x", "lattice",
+                  "snapshot_time", "snapshot_step", "snapshots", "crushes", "segregation_swaps", "mixing_swaps"):
+            out[k] = f[k][...]
+        for k in ("scene", "seed", "steps", "cycles_done", "crushes", "segregation_swaps", "mixing_swaps",
+                  "status", "record_every_steps"):
+            out["@" + k] = f.attrs[k]
+    return out
+
+
+def assert_identical(a, b) -> None:
+    x, y = read_all(a), read_all(b)
+    assert x.keys() == y.keys()
+    for k in x:
+        u, v = x[k], y[k]
+        if isinstance(u, np.ndarray):
+            assert u.dtype == v.dtype and u.shape == v.shape, k
+            # Bit for bit (NaN-free data: snapshots of a finished file are all written).
+            assert u.tobytes() == v.tobytes(), k
+        else:
+            assert u == v, k
+
+
+def tree(d: Path) -> dict:
+    """Names and contents of every file under d, to show that nothing changed."""
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}

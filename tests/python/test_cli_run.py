@@ -1,0 +1,270 @@
+"""The grainca executable: runs, output files, kill -9 and signals, exact resume."""
+
+from __future__ import annotations
+
+import random
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+import grainca
+from _grainca_cli import assert_identical, exe, kill9, one_error_line, run, start, wait_for
+
+h5py = pytest.importorskip("h5py")
+
+# All three rules, snapshots and checkpoints; about a second on one core.
+LONG = """
+description = "cli test: comminution, segregation and mixing"
+[lattice]
+nz = 24
+nx = 1500
+seed = 5
+[time]
+dt = 0.01
+end = 6.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+k_b = 1
+beta = 0.3
+[segregation]
+k_s = 0.05
+[mixing]
+D = 0.002
+[output]
+every = 0.2
+checkpoint_every = 0.25
+snapshots = [1.0, 3.0, 5.5]
+"""
+
+SMALL = """
+[lattice]
+nz = 10
+nx = 64
+seed = 3
+[time]
+dt = 0.02
+end = 2.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.2
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+snapshots = [0.0, 1.0]
+"""
+
+CYCLES = """
+[lattice]
+nz = 1
+nx = 400
+seed = 9
+[time]
+dt = 0.05
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.2
+[cycles]
+count = 5
+"""
+
+
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory):
+    """LONG run to its end without interruption, on one thread."""
+    d = tmp_path_factory.mktemp("long")
+    (d / "scene.toml").write_text(LONG)
+    r = run("run", d / "scene.toml", "-o", d / "full.h5", "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
+def test_help_and_version():
+    r = run("--help")
+    assert r.returncode == 0 and "exit codes" in r.stdout and "resume" in r.stdout
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.startswith(f"grainca {grainca.__version__} ")
+    r = run()
+    assert r.returncode == 2
+    one_error_line(r.stderr)
+
+
+def test_run_writes_one_complete_file(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # no terminal, no --progress: silent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5", "s.toml"]
+    with h5py.File(tmp_path / "out.h5", "r") as f:
+        assert f.attrs["format"] == "grainca" and f.attrs["format_version"] == 1
+        assert f.attrs["status"] == "complete"
+        assert f.attrs["grainca_version"] == grainca.__version__
+        assert f.attrs["seed"] == 3
+        assert grainca.validate_scene(tmp_path / "s.toml") == grainca._core.parse_scene(f.attrs["scene"])
+        assert f["mean_size"].shape == (21, 10)
+        assert f["grading"].shape[:2] == (21, 10)
+        assert f["snapshots"].shape == (2, 10, 64)
+        assert f["snapshots"].compression == "gzip" and f["snapshots"].chunks is not None
+        np.testing.assert_array_equal(f["snapshot_time"][...], [0.0, 1.0])
+        np.testing.assert_array_equal(f["grading"][...].sum(axis=2), 64)
+
+
+def test_progress_line(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    r = subprocess.run([exe(), "run", tmp_path / "s.toml", "-o", tmp_path / "out.h5", "--progress", "--threads", "1"],
+                       capture_output=True, stdin=subprocess.DEVNULL, timeout=60)
+    assert r.returncode == 0
+    err = r.stderr.decode()
+    assert err.startswith("\rgrainca: step ") and err.endswith("\n") and err.count("\n") == 1
+    line = err.rstrip("\n").split("\r")[-1]
+    assert line.startswith("grainca: step 100/100  t 2") and "cell-updates/s" in line and "ETA" in line
+
+
+def test_xarray_matches_python_simulation_bit_for_bit(tmp_path):
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    (tmp_path / "s.toml").write_text(SMALL)
+    assert run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5").returncode == 0
+    ds = xr.open_dataset(tmp_path / "out.h5", engine="h5netcdf")
+    try:
+        assert set(ds.coords) >= {"time", "z", "x", "size", "snapshot_time"}
+        assert ds.mean_size.dims == ("time", "z")
+        assert ds.grading.dims == ("time", "z", "size")
+        assert ds.lattice.dims == ("z", "x")
+        assert ds.snapshots.dims == ("snapshot_time", "z", "x")
+        assert ds.attrs["seed"] == 3
+        sim = grainca.Simulation(tmp_path / "s.toml")
+        edges = ds["size"].values
+        for k, (t, n) in enumerate(zip(ds.time.values, ds.step.values)):
+            sim.run(steps=int(n) - sim.steps)
+            assert sim.steps == n and sim.time == t
+            assert ds.mean_size.values[k].tobytes() == sim.row_mean().tobytes()
+            counts = np.stack([np.bincount(np.searchsorted(edges, row, side="left"), minlength=edges.size)
+                               for row in sim.lattice])
+            np.testing.assert_array_equal(ds.grading.values[k], counts)
+            assert ds.crushes.values[k] == sim.crushes
+            assert ds.mixing_swaps.values[k] == sim.mixing_swaps
+            if t in ds.snapshot_time.values:
+                assert ds.snapshots.sel(snapshot_time=t).values.tobytes() == sim.lattice.tobytes()
+        assert ds.lattice.values.tobytes() == sim.lattice.tobytes()
+    finally:
+        ds.close()
+
+
+def test_grainca_open_and_from_checkpoint(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    assert run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5").returncode == 0
+    out = grainca.open(tmp_path / "out.h5")
+    assert out.status == "complete" and out.steps == 100 and out.time[-1] == 2.0
+    assert out.mean_size.shape == (21, 10) and out.lattice.shape == (10, 64)
+    np.testing.assert_array_equal(out.cdf()[:, :, -1], 1.0)
+    assert out.snapshot(1).shape == (10, 64)
+    ds = out.to_xarray()
+    assert ds.mean_size.values.tobytes() == out.mean_size.tobytes()
+    # Continue the finished run in Python to a later time: same as one long Python run.
+    sim = grainca.Simulation.from_checkpoint(tmp_path / "out.h5")
+    assert sim.steps == 100 and sim.lattice.tobytes() == out.lattice.tobytes()
+    sim.run(until=3.0)
+    ref = grainca.Simulation(tmp_path / "s.toml").run(until=3.0)
+    assert sim.lattice.tobytes() == ref.lattice.tobytes()
+    assert (sim.crushes, sim.segregation_swaps, sim.mixing_swaps) == (ref.crushes, ref.segregation_swaps,
+                                                                       ref.mixing_swaps)
+    # A scene that differs from the file's is refused, naming the key.
+    other = grainca.validate_scene(tmp_path / "s.toml")
+    other["lattice"]["seed"] = 4
+    with pytest.raises(ValueError, match="lattice.seed"):
+        grainca.Simulation(other, checkpoint=tmp_path / "out.h5")
+
+
+def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_path):
+    (tmp_path / "scene.toml").write_text(LONG)
+    out = tmp_path / "cut.h5"
+    rng = random.Random(1)
+    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 2)
+    kills = 0
+    while True:
+        # Let it write at least one checkpoint, then kill it at a random instant.
+        if wait_for(out.parent / "cut.h5.run" / "checkpoint.h5", proc) and kills < 4:
+            time.sleep(rng.uniform(0.0, 0.3))
+            if proc.poll() is None:
+                kill9(proc)
+                kills += 1
+                assert not out.exists()
+                proc = start("resume", out, "--threads", 2)
+                continue
+        _, err = proc.communicate(timeout=60)
+        if proc.returncode == 0:
+            break
+        pytest.fail(f"exit {proc.returncode}: {err}")
+    assert kills >= 1
+    assert not (tmp_path / "cut.h5.run").exists() and not (tmp_path / "cut.h5.part").exists()
+    assert_identical(long_run / "full.h5", out)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_writes_a_checkpoint_exits_3_and_resume_finishes(long_run, tmp_path, sig):
+    (tmp_path / "scene.toml").write_text(LONG)
+    out = tmp_path / "cut.h5"
+    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 1)
+    assert wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc)  # t >= 1: mid-run
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 3, err
+    assert "checkpoint written" in err and f"grainca resume {out}" in err
+    ck = grainca.open(out)  # the unfinished run's checkpoint
+    assert ck.status == "checkpoint" and 0 < ck.steps < 600
+    info = run("info", out)
+    assert info.returncode == 0 and "unfinished run" in info.stdout and "checkpoint" in info.stdout
+    r = run("resume", out, "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    assert_identical(long_run / "full.h5", out)
+
+
+def test_resume_end_extends_a_finished_file(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    assert run("run", tmp_path / "s.toml", "-o", tmp_path / "a.h5").returncode == 0
+    r = run("resume", tmp_path / "a.h5")
+    assert r.returncode == 0 and "already complete" in r.stderr
+    r = run("resume", tmp_path / "a.h5", "--end", 3)
+    assert r.returncode == 0, r.stderr
+    out = grainca.open(tmp_path / "a.h5")
+    assert out.time[-1] == 3.0 and out.scene["time"]["end"] == 3.0
+    ref = grainca.Simulation(tmp_path / "s.toml").run(until=3.0)
+    assert out.lattice.tobytes() == ref.lattice.tobytes()
+    r = run("resume", tmp_path / "a.h5", "--end", 1)
+    assert r.returncode == 2 and "--end" in one_error_line(r.stderr)
+
+
+def test_cycles_scene_one_record_per_cycle_and_exact_resume(tmp_path):
+    (tmp_path / "c.toml").write_text(CYCLES)
+    assert run("run", tmp_path / "c.toml", "-o", tmp_path / "full.h5").returncode == 0
+    out = grainca.open(tmp_path / "full.h5")
+    assert out.cycles_done == 5 and list(out.cycle) == [0, 1, 2, 3, 4, 5]
+    sim = grainca.Simulation(tmp_path / "c.toml")
+    for k in range(1, 6):
+        sim.run(cycles=1)
+        assert out.mean_size[k].tobytes() == sim.row_mean().tobytes()
+    assert out.lattice.tobytes() == sim.lattice.tobytes()
+
+
+def test_output_exists_is_refused_and_untouched(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    (tmp_path / "out.h5").write_bytes(b"precious")
+    r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
+    assert r.returncode == 2 and "exists" in one_error_line(r.stderr)
+    assert (tmp_path / "out.h5").read_bytes() == b"precious"
+    assert not (tmp_path / "out.h5.run").exists()
+    r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5", "--force")
+    assert r.returncode == 0
+    assert grainca.open(tmp_path / "out.h5").status == "complete"
