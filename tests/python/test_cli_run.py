@@ -218,6 +218,9 @@ def test_signal_writes_a_checkpoint_exits_3_and_resume_finishes(long_run, tmp_pa
     out = tmp_path / "cut.h5"
     proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 1)
     assert wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc)  # t >= 1: mid-run
+    # A second grainca on the same run is refused while the first holds it.
+    r = run("resume", out)
+    assert r.returncode == 2 and "being run by another grainca process" in one_error_line(r.stderr)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 3, err

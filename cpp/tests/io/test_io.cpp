@@ -138,12 +138,10 @@ TEST_CASE("stopped and resumed runs are bit-identical to an uninterrupted one", 
     for (std::int64_t stop_at : {1, 37, 50, 51, 149}) {
         INFO("stopped at step " << stop_at);
         volatile std::sig_atomic_t stop = 0;
-        gio::Run r = gio::Run::start(sc, cut, opts(&stop, stop_at));
-        REQUIRE(r.run() == gio::RunResult::interrupted);
+        REQUIRE(gio::Run::start(sc, cut, opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
         CHECK_FALSE(gio::exists(cut));
         CHECK(gio::exists(gio::run_dir_of(cut) + "/checkpoint.h5"));
-        gio::Run again = gio::Run::resume(cut, std::nullopt, opts(nullptr, 0));
-        REQUIRE(again.run() == gio::RunResult::complete);
+        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0)).run() == gio::RunResult::complete);
         same_files(full, cut);
         std::remove(cut.c_str());
     }
@@ -223,6 +221,15 @@ TEST_CASE("bad files are FileErrors that name the file", "[io][bad]") {
             CHECK(m.find('\n') == std::string::npos);
         }
     }
+}
+
+TEST_CASE("one run directory is run by one process at a time", "[io]") {
+    TempDir d;
+    const std::string out = d.path + "/out.h5";
+    volatile std::sig_atomic_t stop = 0;
+    gio::Run first = gio::Run::start(parse_scene_text(mixed_scene), out, opts(&stop, 10));
+    CHECK_THROWS_AS(gio::Run::resume(out, std::nullopt, opts(nullptr, 0)), gio::FileError);
+    REQUIRE(first.run() == gio::RunResult::interrupted);
 }
 
 TEST_CASE("a checkpoint of another scene is refused", "[io][bad]") {

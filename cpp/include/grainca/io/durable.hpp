@@ -13,6 +13,7 @@
 #include <fcntl.h>
 #include <fstream>
 #include <string>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <vector>
@@ -104,5 +105,43 @@ void create_dir_durably(const std::string& target, F&& fill) {
         throw IoError("cannot rename " + tmp + " to " + target + ": " + errno_text());
     fsync_path(parent_dir(target), true);
 }
+
+// An exclusive lock on a run directory for as long as one process runs it: a second
+// grainca on the same run is refused. The kernel drops it when the process dies, even
+// by kill -9, so a lock never outlives its holder.
+class DirLock {
+  public:
+    DirLock() = default;
+    explicit DirLock(const std::string& dir) {
+        fd_ = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+        if (fd_ < 0) throw IoError("cannot open " + dir + ": " + errno_text());
+        if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+            const int e = errno;
+            ::close(fd_);
+            fd_ = -1;
+            if (e == EWOULDBLOCK) throw FileError(dir + "/ is being run by another grainca process");
+            throw IoError("cannot lock " + dir + ": " + std::strerror(e));
+        }
+    }
+    DirLock(DirLock&& o) noexcept : fd_(o.fd_) { o.fd_ = -1; }
+    DirLock& operator=(DirLock&& o) noexcept {
+        if (this != &o) {
+            release();
+            fd_ = o.fd_;
+            o.fd_ = -1;
+        }
+        return *this;
+    }
+    DirLock(const DirLock&) = delete;
+    DirLock& operator=(const DirLock&) = delete;
+    ~DirLock() { release(); }
+    void release() {
+        if (fd_ >= 0) ::close(fd_);
+        fd_ = -1;
+    }
+
+  private:
+    int fd_ = -1;
+};
 
 }  // namespace grainca::io

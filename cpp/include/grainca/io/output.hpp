@@ -290,7 +290,11 @@ inline RunFile read_run_file(const std::string& path) {
     if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
     if (!S_ISREG(st.st_mode)) throw FileError(path + ": not a regular file");
     if (st.st_size == 0) throw FileError(path + ": empty file, not a grainca output file");
+#if H5_VERSION_GE(1, 12, 0)
+    const htri_t is = H5Fis_accessible(path.c_str(), H5P_DEFAULT);
+#else
     const htri_t is = H5Fis_hdf5(path.c_str());
+#endif
     if (is <= 0) {
         H5Eclear2(H5E_DEFAULT);
         throw FileError(path + ": not an HDF5 file");
@@ -399,7 +403,11 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
 inline void read_snapshot_file(const std::string& path, const Scene& sc, std::int64_t step, Lattice& out) {
     using namespace h5;
     quiet();
+#if H5_VERSION_GE(1, 12, 0)
+    if (H5Fis_accessible(path.c_str(), H5P_DEFAULT) <= 0) throw FileError(path + ": missing or not an HDF5 file");
+#else
     if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError(path + ": missing or not an HDF5 file");
+#endif
     const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);

@@ -52,6 +52,7 @@ class Run {
         r.begin(scene, nullptr);
         remove_flat_dir(r.dir_ + ".done");
         create_dir_durably(r.dir_, [&](const std::string& d) { write_text_durably(d + "/scene.toml", r.state_.scene_text); });
+        r.lock_ = DirLock(r.dir_);
         return r;
     }
 
@@ -115,6 +116,12 @@ class Run {
     using Clock = std::chrono::steady_clock;
 
     Run(std::string out, RunOptions opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
+
+  public:
+    Run(Run&&) = default;
+    Run& operator=(Run&&) = default;
+
+  private:
 
     // The next wall-clock checkpoint (never, without --checkpoint-interval).
     Clock::time_point wall_next() const {
@@ -180,6 +187,7 @@ class Run {
     }
 
     void resume_dir(std::optional<double> end) {
+        lock_ = DirLock(dir_);
         const std::string scene_path = dir_ + "/scene.toml";
         if (!exists(scene_path)) throw FileError(dir_ + ": not a grainca run directory (no scene.toml)");
         Scene run_scene;
@@ -237,6 +245,7 @@ class Run {
                 publish(p + ".tmp", p);
             }
         });
+        lock_ = DirLock(dir_);
     }
 
     bool finished_now() {
@@ -383,6 +392,7 @@ class Run {
         // here on leaves either the whole run directory or none (OUT.run.done is junk
         // that the next run or resume removes).
         const std::string done = dir_ + ".done";
+        lock_.release();
         remove_flat_dir(done);
         if (std::rename(dir_.c_str(), done.c_str()) != 0)
             throw IoError("cannot rename " + dir_ + " to " + done + ": " + errno_text());
@@ -391,6 +401,7 @@ class Run {
     }
 
     std::string out_, dir_;
+    DirLock lock_;
     RunOptions opt_;
     RunFile state_;
     std::optional<Simulation> sim_;
