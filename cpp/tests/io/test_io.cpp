@@ -66,9 +66,11 @@ beta = 0.2
 count = 6
 )";
 
-gio::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at) {
+// One thread by default (the machine is shared); the restart test resumes on two,
+// which must not change a bit.
+gio::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at, int threads = 1) {
     gio::RunOptions o;
-    o.threads = 2;
+    o.threads = threads;
     o.stop = stop;
     o.observe_seconds = 0;  // observe after every step, so the stop lands where the test says
     if (stop)
@@ -141,7 +143,7 @@ TEST_CASE("stopped and resumed runs are bit-identical to an uninterrupted one", 
         REQUIRE(gio::Run::start(sc, cut, opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
         CHECK_FALSE(gio::exists(cut));
         CHECK(gio::exists(gio::run_dir_of(cut) + "/checkpoint.h5"));
-        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0)).run() == gio::RunResult::complete);
+        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0, 2)).run() == gio::RunResult::complete);
         same_files(full, cut);
         std::remove(cut.c_str());
     }
