@@ -144,7 +144,7 @@ def test_xarray_matches_python_simulation_bit_for_bit(tmp_path):
         assert ds.lattice.dims == ("z", "x")
         assert ds.snapshots.dims == ("snapshot_time", "z", "x")
         assert ds.attrs["seed"] == 3
-        sim = grainca.Simulation(tmp_path / "s.toml")
+        sim = grainca.Simulation(tmp_path / "s.toml", threads=1)
         edges = ds["size"].values
         for k, (t, n) in enumerate(zip(ds.time.values, ds.step.values)):
             sim.run(steps=int(n) - sim.steps)
@@ -173,10 +173,10 @@ def test_grainca_open_and_from_checkpoint(tmp_path):
     ds = out.to_xarray()
     assert ds.mean_size.values.tobytes() == out.mean_size.tobytes()
     # Continue the finished run in Python to a later time: same as one long Python run.
-    sim = grainca.Simulation.from_checkpoint(tmp_path / "out.h5")
+    sim = grainca.Simulation.from_checkpoint(tmp_path / "out.h5", threads=1)
     assert sim.steps == 100 and sim.lattice.tobytes() == out.lattice.tobytes()
     sim.run(until=3.0)
-    ref = grainca.Simulation(tmp_path / "s.toml").run(until=3.0)
+    ref = grainca.Simulation(tmp_path / "s.toml", threads=1).run(until=3.0)
     assert sim.lattice.tobytes() == ref.lattice.tobytes()
     assert (sim.crushes, sim.segregation_swaps, sim.mixing_swaps) == (ref.crushes, ref.segregation_swaps,
                                                                        ref.mixing_swaps)
@@ -196,7 +196,7 @@ def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_pat
     while True:
         # Let it write at least one checkpoint, then kill it at a random instant.
         if wait_for(out.parent / "cut.h5.run" / "checkpoint.h5", proc) and kills < 4:
-            time.sleep(rng.uniform(0.0, 0.3))
+            time.sleep(rng.uniform(0.0, 0.15))
             if proc.poll() is None:
                 kill9(proc)
                 kills += 1
@@ -207,7 +207,7 @@ def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_pat
         if proc.returncode == 0:
             break
         pytest.fail(f"exit {proc.returncode}: {err}")
-    assert kills >= 1
+    assert kills >= 2, kills
     assert not (tmp_path / "cut.h5.run").exists() and not (tmp_path / "cut.h5.part").exists()
     assert_identical(long_run / "full.h5", out)
 
@@ -243,7 +243,7 @@ def test_resume_end_extends_a_finished_file(tmp_path):
     assert r.returncode == 0, r.stderr
     out = grainca.open(tmp_path / "a.h5")
     assert out.time[-1] == 3.0 and out.scene["time"]["end"] == 3.0
-    ref = grainca.Simulation(tmp_path / "s.toml").run(until=3.0)
+    ref = grainca.Simulation(tmp_path / "s.toml", threads=1).run(until=3.0)
     assert out.lattice.tobytes() == ref.lattice.tobytes()
     r = run("resume", tmp_path / "a.h5", "--end", 1)
     assert r.returncode == 2 and "--end" in one_error_line(r.stderr)
@@ -254,7 +254,7 @@ def test_cycles_scene_one_record_per_cycle_and_exact_resume(tmp_path):
     assert run("run", tmp_path / "c.toml", "-o", tmp_path / "full.h5").returncode == 0
     out = grainca.open(tmp_path / "full.h5")
     assert out.cycles_done == 5 and list(out.cycle) == [0, 1, 2, 3, 4, 5]
-    sim = grainca.Simulation(tmp_path / "c.toml")
+    sim = grainca.Simulation(tmp_path / "c.toml", threads=1)
     for k in range(1, 6):
         sim.run(cycles=1)
         assert out.mean_size[k].tobytes() == sim.row_mean().tobytes()
