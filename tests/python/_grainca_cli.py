@@ -107,6 +107,8 @@ def assert_identical(a, b) -> None:
             assert u.tobytes() == v.tobytes(), k
         else:
             assert u == v, k
+    # And the files themselves: the same write sequence, no timestamps.
+    assert Path(a).read_bytes() == Path(b).read_bytes()
 
 
 def tree(d: Path) -> dict:

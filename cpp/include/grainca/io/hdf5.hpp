@@ -137,6 +137,8 @@ Handle write_dataset(hid_t loc, const std::string& name, const std::vector<hsize
     Handle sp(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), maxdims.data()), H5Sclose,
               "dataspace of " + name);
     Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "dataset " + name);
+    // No modification times in object headers: the same run gives the same bytes.
+    check(H5Pset_obj_track_times(dcpl, false), "dataset " + name);
     hsize_t n = 1;
     for (hsize_t d : dims) n *= d;
     if (!layout.chunk.empty()) {
