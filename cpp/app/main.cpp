@@ -329,9 +329,15 @@ int cmd_info(const Args& a) {
             io::RunFile rf;
             try {
                 rf = io::read_run_file(ck);
-            } catch (const io::FileError&) {
+            } catch (const io::FileError& e) {
+                if (!io::exists(prev)) throw;
                 which = prev;
-                rf = io::read_run_file(prev);
+                try {
+                    rf = io::read_run_file(prev);
+                } catch (const io::FileError&) {
+                    throw e;
+                }
+                os << "(" << ck << " cannot be read; showing the previous checkpoint)\n";
             }
             describe(os, which, rf);
         } else {
