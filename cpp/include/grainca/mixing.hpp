@@ -47,20 +47,13 @@ class Mixing {
         for (Index k = 0; k < npairs; ++k)
             for (Index c = 0; c < nchunks; ++c) {
                 const Index lo = h + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                std::uint32_t w[4 * L];
-                cell_words<L>(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
+                std::uint32_t w[64];
+                chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
                               static_cast<std::uint64_t>(j0), w);
                 double* a = s.data() + lo * nx + j0;
-                double* b = a + nx;
-                std::uint64_t n_swaps = 0;
-                for (Index j = 0; j < n; ++j) {
-                    const bool m = all | (w[j] < t);
-                    const double x = a[j], y = b[j];
-                    a[j] = m ? y : x;
-                    b[j] = m ? x : y;
-                    n_swaps += m;
-                }
-                swaps += n_swaps;
+                std::int64_t mask[4 * L];
+                below_threshold(w, mask, n, t, all);
+                swaps += swap_where(a, a + nx, mask, n);
             }
         return swaps;
     }
@@ -76,6 +69,12 @@ class Mixing {
                                     [&](std::int64_t j, const Words&) { std::swap(a[j], a[nx + j]); });
         }
         return swaps;
+    }
+
+    GRAINCA_KERNEL static void below_threshold(const std::uint32_t* __restrict w, std::int64_t* __restrict mask, Index n,
+                                               std::uint32_t t, bool all) {
+        const std::int64_t a = all ? -1 : 0;
+        for (Index j = 0; j < n; ++j) mask[j] = a | -static_cast<std::int64_t>(w[j] < t);
     }
 
     double p_;
