@@ -271,3 +271,31 @@ def test_output_exists_is_refused_and_untouched(tmp_path):
     r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5", "--force")
     assert r.returncode == 0
     assert grainca.open(tmp_path / "out.h5").status == "complete"
+
+
+def test_wall_clock_checkpoints_alone_make_a_run_resumable(tmp_path):
+    # No [output] checkpoint_every: only --checkpoint-interval writes checkpoints.
+    text = LONG.replace("checkpoint_every = 0.25\n", "")
+    (tmp_path / "scene.toml").write_text(text)
+    assert run("run", tmp_path / "scene.toml", "-o", tmp_path / "full.h5", "--threads", 1).returncode == 0
+    out = tmp_path / "cut.h5"
+    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 1, "--checkpoint-interval", 0.1)
+    assert wait_for(tmp_path / "cut.h5.run" / "checkpoint.h5", proc)
+    kill9(proc)
+    assert grainca.open(out).steps > 0
+    r = run("resume", out, "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    assert_identical(tmp_path / "full.h5", out)
+
+
+def test_info_describes_a_finished_file(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    assert run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5", "--threads", 1).returncode == 0
+    r = run("info", tmp_path / "out.h5")
+    assert r.returncode == 0 and r.stderr == ""
+    assert "status: complete" in r.stdout
+    assert "progress: step 100, t = 2 of time.end = 2" in r.stdout
+    assert "time series: 21 records from t = 0 to 2, every 5 steps" in r.stdout
+    assert "snapshots: 2 at t = 0 1" in r.stdout
+    scene = r.stdout.split("scene:\n", 1)[1]
+    assert grainca._core.parse_scene(scene) == grainca.validate_scene(tmp_path / "s.toml")
