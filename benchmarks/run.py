@@ -63,14 +63,14 @@ def pair_fraction(nz: int):
 
 def bytes_as_built(workload: str, nz: int) -> float:
     """Lattice and mask bytes read + written per cell per step by the engine's passes
-    (cpp/include/grainca at version 0.1.0, commit af048a8), counting every lattice
-    line a pass may write as written (an upper bound when events are sparse).
+    (cpp/include/grainca as of the fused kernels: one pass per half-step), counting every
+    lattice line a pass may write as written (an upper bound when events are sparse).
     docs/performance.md derives each figure; update both when a kernel's passes change."""
     f = pair_fraction(nz)
-    comm = (8 + 1) + (1 + 16)  # mark: read s, write mask | apply: read mask, read+write s
-    # per half-step: row means (read s) + per pair cell: memset mask 0.5, decide
-    # (read s 8, write mask 0.5), apply (read mask 0.5, read+write s 16)
-    seg = sum(8 + fh * (0.5 + 8 + 0.5 + 0.5 + 16) for fh in f)
+    # open system: mark (read s 8, write mask 1) | apply (read mask 1; breaks are few)
+    comm = (8 + 1) + 1
+    # per half-step: row means (read s 8) + one fused pass: read + write both cells of a pair
+    seg = sum(8 + fh * 16 for fh in f)
     mix = sum(fh * 16 for fh in f)  # draw and swap in one pass, read + write s
     return {"comminution": comm, "segregation": seg, "mixing": mix, "full": comm + seg + mix}[workload]
 
