@@ -1,0 +1,503 @@
+#!/usr/bin/env python3
+"""Convergence, cost and stability of the CA and the finite-volume schemes (docs/accuracy.md).
+
+    python tools/accuracy.py [--quick] [--threads N]
+
+For each reference problem it measures the L1 error of the row-mean size
+sbar(z, t) against the reference, averaged over the cells of each row, and the
+wall time of the solve (time.perf_counter around the solve only), as the CA's
+N_x, N_z and dt vary and as each finite-volume scheme's grid varies. Then it
+maps where each method stays bounded and within 1 % of the reference. It writes
+docs/accuracy/*.png and docs/accuracy/results.json, copies the results to
+python/grainca/data/accuracy.json (what grainca.advise reads) and prints a table.
+
+Reference problems (sizes 0.5 / 1, k_s = 1, simple shear, t in TIMES):
+  segregation         phi0 = 0.5 homogeneous start, no diffusion; exact shock solution
+  segregation-mixing  the same with D = 0.01; MUSCL at N_REF cells
+  mixing              layered start (smalls below z = 0.5), D = 0.01; Fourier series
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import sys
+import time
+
+import numpy as np
+
+import grainca
+from grainca import continuum as C
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+OUT = os.path.join(ROOT, "docs", "accuracy")
+PACKAGE_DATA = os.path.join(ROOT, "python", "grainca", "data", "accuracy.json")
+
+S_SMALL, S_LARGE, PHI0, K_S, D_MIX = 0.5, 1.0, 0.5, 1.0, 0.01
+TIMES = (0.5, 1.0, 2.0)
+PROBLEMS = {
+    "segregation": {"k_s": K_S, "D": 0.0, "initial": "bidisperse"},
+    "segregation-mixing": {"k_s": K_S, "D": D_MIX, "initial": "bidisperse"},
+    "mixing": {"k_s": 0.0, "D": D_MIX, "initial": "layered"},
+}
+SCHEMES = ("godunov", "lax-wendroff", "muscl")
+SUB = 256                     # quadrature points per row for the exact cell averages
+
+# CA N_z are even so that round(phi0 N_z) = phi0 N_z: an odd N_z changes the mass.
+# Sweeps. Full: < 30 min on two shared cores (measured ~10 min); quick: < 2 min.
+FULL = dict(
+    seeds=(1, 2, 3, 4), n_ref=1600,
+    ca_nz=(20, 50, 100, 200, 400), ca_nx=(10, 30, 100, 300, 1000, 3000), ca_max_cells=600_000,
+    ca_c=(0.025, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0), ca_c_grid=(100, 1000),
+    fv_n=(25, 50, 100, 200, 400, 800),
+    map_cfl=(0.2, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.6), map_n=(25, 50, 100, 200, 400),
+    map_dn=(0.1, 0.25, 0.4, 0.5, 0.6, 1.0),
+    map_c=(0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0), map_lam=(0.05, 0.1, 0.3, 1.0, 3.0, 10.0),
+    map_nz=(20, 50, 100, 200), map_nx=(3, 10, 30, 100, 300, 1000), map_seeds=(1, 2),
+)
+QUICK = dict(
+    seeds=(1, 2), n_ref=400,
+    ca_nz=(20, 50, 100), ca_nx=(10, 100, 1000), ca_max_cells=100_000,
+    ca_c=(0.05, 0.1, 0.5, 2.0), ca_c_grid=(50, 300),
+    fv_n=(25, 50, 100, 200),
+    map_cfl=(0.5, 1.0, 1.2), map_n=(50, 100), map_dn=(0.25, 0.6),
+    map_c=(0.1, 1.0, 3.0), map_lam=(0.1, 1.0, 10.0),
+    map_nz=(20, 50), map_nx=(10, 100), map_seeds=(1,),
+)
+
+
+def sbar_of_phi(phi):
+    return phi * S_SMALL + (1.0 - phi) * S_LARGE
+
+
+# --------------------------------------------------------------------------- #
+# References: cell averages of sbar over each row [z_i - dz/2, z_i + dz/2]
+# --------------------------------------------------------------------------- #
+
+def _cell_average(fun, nz):
+    q = (np.arange(nz * SUB) + 0.5) / (nz * SUB)
+    return fun(q).reshape(nz, SUB).mean(axis=1)
+
+
+_FV_REF = {}
+
+
+def reference(problem, t, nz, n_ref):
+    """Row averages of the reference sbar(z, t) on nz rows."""
+    if problem == "segregation":
+        # piecewise constant: place the two shocks exactly instead of sampling
+        sh = C.bidisperse_shocks(t, PHI0, S_SMALL, S_LARGE, K_S)
+        edges = np.arange(nz + 1) / nz
+        below = np.clip(sh.z_lower - edges[:-1], 0, 1.0 / nz) * nz       # fraction of the row with phi = 1
+        above = np.clip(edges[1:] - sh.z_upper, 0, 1.0 / nz) * nz        # fraction with phi = 0
+        phi = below + PHI0 * np.clip(1.0 - below - above, 0, 1)
+        if t >= sh.t_meet:
+            phi = np.clip(sh.z_final - edges[:-1], 0, 1.0 / nz) * nz
+        return sbar_of_phi(phi)
+    if problem == "mixing":
+        return sbar_of_phi(_cell_average(lambda q: C.mixing_exact(q, t, PHI0, D_MIX), nz))
+    key = (round(t, 12), n_ref)
+    if key not in _FV_REF:
+        _FV_REF[key] = C.finite_volume("muscl", n_ref, t, PHI0, D=D_MIX, s_small=S_SMALL,
+                                       s_large=S_LARGE, k_s=K_S)[1]
+    fine = _FV_REF[key]
+    if n_ref % nz:
+        raise ValueError(f"N_z={nz} must divide N_REF={n_ref}")
+    return sbar_of_phi(fine.reshape(nz, n_ref // nz).mean(axis=1))
+
+
+def l1(a, b):
+    return float(np.mean(np.abs(np.asarray(a) - np.asarray(b))))
+
+
+def reference_norm(problem, n_ref):
+    """Integral of sbar: errors divided by it are the relative L1 errors advise uses."""
+    return float(np.mean([np.mean(reference(problem, t, 100, n_ref)) for t in TIMES]))
+
+
+# --------------------------------------------------------------------------- #
+# The CA
+# --------------------------------------------------------------------------- #
+
+def ca_dt(problem, nz, c):
+    """dt for which the largest pair probability parameter is about c.
+
+    Segregation: the largest drive of a pair of these sizes is about 1, so c = k_s dt/dz.
+    Mixing: lam = D dt/dz^2. With both, the smaller dt.
+    """
+    p = PROBLEMS[problem]
+    dz = 1.0 / nz
+    limits = []
+    if p["k_s"]:
+        limits.append(c * dz / p["k_s"])
+    if p["D"]:
+        limits.append(c * dz * dz / p["D"])
+    return min(limits)
+
+
+def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated"):
+    p = PROBLEMS[problem]
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
+          "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
+          "rates": {"conversion": conversion}}
+    if p["k_s"]:
+        sc["segregation"] = {"k_s": p["k_s"], "mean": "row"}
+    if p["D"]:
+        sc["mixing"] = {"D": p["D"]}
+    return sc
+
+
+def ca_run(problem, nz, nx, dt, seed, n_ref, threads, times=TIMES, conversion="calibrated"):
+    """Errors at each time and the wall time of the whole solve; None if the engine refuses."""
+    try:
+        sim = grainca.Simulation(ca_scene(problem, nz, nx, dt, seed, conversion), threads=threads)
+        errors, wall = [], 0.0
+        for t in times:
+            t0 = time.perf_counter()
+            sim.run(until=t)
+            wall += time.perf_counter() - t0
+            errors.append(l1(sim.row_mean(), reference(problem, sim.time, nz, n_ref)))
+    except ValueError as e:
+        return {"refused": str(e)}
+    return {"errors": errors, "wall": wall, "steps": sim.steps, "cell_updates": sim.steps * nz * nx}
+
+
+def summarise(runs):
+    """Mean over seeds of the time-averaged error, its seed spread, mean wall time."""
+    e = np.array([np.mean(r["errors"]) for r in runs])
+    per_t = np.array([r["errors"] for r in runs])
+    return {"error": float(e.mean()), "error_sd": float(e.std(ddof=1)) if e.size > 1 else 0.0,
+            "error_t": per_t.mean(axis=0).tolist(), "error_t_sd": (per_t.std(axis=0, ddof=1).tolist()
+                                                                   if e.size > 1 else [0.0] * len(TIMES)),
+            "wall": float(np.mean([r["wall"] for r in runs])),
+            "cell_updates": int(runs[0]["cell_updates"]), "steps": int(runs[0]["steps"]),
+            "seeds": len(runs)}
+
+
+def ca_point(problem, nz, nx, c, cfg, threads, seeds=None, conversion="calibrated"):
+    dt = ca_dt(problem, nz, c)
+    runs = [ca_run(problem, nz, nx, dt, s, cfg["n_ref"], threads, conversion=conversion)
+            for s in (seeds or cfg["seeds"])]
+    if any("refused" in r for r in runs):
+        return {"method": "ca", "nz": nz, "nx": nx, "c": c, "dt": dt, "conversion": conversion,
+                "refused": next(r["refused"] for r in runs if "refused" in r)}
+    return {"method": "ca", "nz": nz, "nx": nx, "c": c, "dt": dt, "conversion": conversion, **summarise(runs)}
+
+
+# --------------------------------------------------------------------------- #
+# Finite volumes
+# --------------------------------------------------------------------------- #
+
+def fv_solve(problem, scheme, n, t, cfl=0.5, dn=0.25, allow_unstable=False):
+    p = PROBLEMS[problem]
+    return C.finite_volume(scheme, n, t, PHI0, D=p["D"], cfl=cfl, diffusion_number=dn, s_small=S_SMALL,
+                           s_large=S_LARGE, k_s=p["k_s"] if p["k_s"] else 0.0,
+                           initial="layered" if p["initial"] == "layered" else None,
+                           allow_unstable=allow_unstable)[1]
+
+
+def fv_point(problem, scheme, n, cfg, cfl=0.5):
+    errors = []
+    wall = 0.0
+    for t in TIMES:
+        t0 = time.perf_counter()
+        phi = fv_solve(problem, scheme, n, t, cfl=cfl)
+        w = time.perf_counter() - t0
+        errors.append(l1(sbar_of_phi(phi), reference(problem, t, n, cfg["n_ref"])))
+    wall = w   # the run to the last time passes the earlier ones: its cost is the cost of the history
+    return {"method": scheme, "n": n, "cfl": cfl, "error": float(np.mean(errors)), "error_sd": 0.0,
+            "error_t": errors, "wall": wall}
+
+
+# --------------------------------------------------------------------------- #
+# Orders
+# --------------------------------------------------------------------------- #
+
+def slope(x, y):
+    """Least-squares order p of y ~ x^-p."""
+    x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    return float(-np.polyfit(x, y, 1)[0])
+
+
+def orders(results, cfg):
+    out = {}
+    for problem, res in results.items():
+        o = {}
+        for scheme in SCHEMES:
+            pts = sorted((r for r in res["fv"] if r["method"] == scheme), key=lambda r: r["n"])
+            fine = pts[len(pts) // 2 - 1:]   # the finer half: the asymptotic range
+            o[scheme] = slope([r["n"] for r in fine], [r["error"] for r in fine])
+        ca = [r for r in res["ca_grid"] if "error" in r]
+        nzs = sorted({r["nz"] for r in ca})
+        # noise: error against N_x at the finest N_z, over the N_x still well above the floor
+        nz_top = max(nzs)
+        row = sorted((r for r in ca if r["nz"] == nz_top), key=lambda r: r["nx"])
+        o["ca_nx_small"] = slope([r["nx"] for r in row[:3]], [r["error"] for r in row[:3]])
+        # floor: error at the largest N_x run at each N_z, against N_z
+        floor = []
+        for nz in nzs:
+            row = sorted((r for r in ca if r["nz"] == nz), key=lambda r: r["nx"])
+            floor.append((nz, row[-1]["nx"], row[-1]["error"], row[-1]["error_sd"]))
+        o["ca_floor"] = floor
+        o["ca_floor_nz"] = slope([f[0] for f in floor], [f[2] for f in floor])
+        fl = [f for f in floor if f[0] >= 50] or floor
+        o["ca_floor_nz_fine"] = slope([f[0] for f in fl], [f[2] for f in fl])
+        out[problem] = o
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Stability map
+# --------------------------------------------------------------------------- #
+
+def stability(cfg, threads):
+    t_map = 1.0
+    norm = reference_norm("segregation", cfg["n_ref"])
+    fv = []
+    for scheme in SCHEMES:
+        for cfl in cfg["map_cfl"]:
+            for n in cfg["map_n"]:
+                with np.errstate(all="ignore"):
+                    phi = fv_solve("segregation", scheme, n, t_map, cfl=cfl, allow_unstable=True)
+                finite = bool(np.all(np.isfinite(phi)))
+                rec = {"scheme": scheme, "cfl": cfl, "n": n, "finite": finite}
+                if finite:
+                    rec["overshoot"] = float(max(phi.max() - 1.0, -phi.min(), 0.0))
+                    rec["bounded"] = bool(np.max(np.abs(phi)) < 10)
+                    rec["rel_error"] = l1(sbar_of_phi(phi), reference("segregation", t_map, n, cfg["n_ref"])) / norm
+                fv.append(rec)
+    norm_mix = reference_norm("mixing", cfg["n_ref"])
+    fv_diff = []
+    for dn in cfg["map_dn"]:
+        for n in cfg["map_n"]:
+            with np.errstate(all="ignore"):
+                phi = fv_solve("mixing", "godunov", n, t_map, dn=dn, allow_unstable=True)
+            finite = bool(np.all(np.isfinite(phi)))
+            rec = {"scheme": "godunov", "diffusion_number": dn, "n": n, "finite": finite}
+            if finite:
+                rec["overshoot"] = float(max(phi.max() - 1.0, -phi.min(), 0.0))
+                rec["bounded"] = bool(np.max(np.abs(phi)) < 10)
+                rec["rel_error"] = l1(sbar_of_phi(phi), reference("mixing", t_map, n, cfg["n_ref"])) / norm_mix
+            fv_diff.append(rec)
+
+    def ca_map(problem, coeffs, conversion, nx=1000):
+        out = []
+        nrm = norm if problem == "segregation" else norm_mix
+        for c in coeffs:
+            for nz in cfg["map_nz"]:
+                runs = [ca_run(problem, nz, nx, ca_dt(problem, nz, c), s, cfg["n_ref"], threads,
+                               times=(t_map,), conversion=conversion) for s in cfg["map_seeds"]]
+                rec = {"c": c, "nz": nz, "nx": nx, "conversion": conversion}
+                bad = [r for r in runs if "refused" in r]
+                if bad:
+                    rec["refused"] = bad[0]["refused"]
+                else:
+                    rec["rel_error"] = float(np.mean([r["errors"][0] for r in runs])) / nrm
+                out.append(rec)
+        return out
+
+    ca = {"segregation-calibrated": ca_map("segregation", cfg["map_c"], "calibrated"),
+          "segregation-literal": ca_map("segregation", cfg["map_c"], "literal"),
+          "mixing-calibrated": ca_map("mixing", cfg["map_lam"], "calibrated"),
+          "mixing-literal": ca_map("mixing", cfg["map_lam"], "literal")}
+    small = []
+    for nx in cfg["map_nx"]:
+        for nz in cfg["map_nz"]:
+            runs = [ca_run("segregation", nz, nx, ca_dt("segregation", nz, 0.1), s, cfg["n_ref"], threads,
+                           times=(t_map,)) for s in cfg["seeds"]]
+            e = np.array([r["errors"][0] for r in runs]) / norm
+            small.append({"nx": nx, "nz": nz, "rel_error": float(e.mean()),
+                          "rel_error_sd": float(e.std(ddof=1)) if e.size > 1 else 0.0})
+    ca["small-nx"] = small
+    return {"t": t_map, "fv": fv, "fv_diffusion": fv_diff, "ca": ca}
+
+
+# --------------------------------------------------------------------------- #
+# Figures
+# --------------------------------------------------------------------------- #
+
+def pareto_front(points):
+    pts = sorted(points, key=lambda p: p[0])
+    front, best = [], math.inf
+    for w, e in pts:
+        if e < best:
+            front.append((w, e))
+            best = e
+    return front
+
+
+def figures(results, stab, label):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(OUT, exist_ok=True)
+    colours = {"godunov": "tab:blue", "lax-wendroff": "tab:orange", "muscl": "tab:green", "ca": "tab:red"}
+    for problem, res in results.items():
+        fig, ax = plt.subplots(figsize=(6.4, 4.6))
+        allpts = []
+        for scheme in SCHEMES:
+            pts = sorted((r for r in res["fv"] if r["method"] == scheme), key=lambda r: r["n"])
+            ax.loglog([max(r["wall"], 1e-5) for r in pts], [r["error"] for r in pts], "o-", color=colours[scheme],
+                      label=f"{scheme} (N = {pts[0]['n']}..{pts[-1]['n']})", ms=4)
+            allpts += [(max(r["wall"], 1e-5), r["error"]) for r in pts]
+        ca = [r for r in res["ca_grid"] + res["ca_dt"] if "error" in r]
+        for nz in sorted({r["nz"] for r in ca}):
+            row = sorted((r for r in res["ca_grid"] if r["nz"] == nz and "error" in r), key=lambda r: r["nx"])
+            ax.errorbar([r["wall"] for r in row], [r["error"] for r in row], yerr=[r["error_sd"] for r in row],
+                        fmt="s:", ms=3, color=colours["ca"], alpha=0.35 + 0.65 * nz / max(r["nz"] for r in ca),
+                        label=f"CA N_z = {nz}, N_x = {row[0]['nx']}..{row[-1]['nx']}")
+        allpts += [(r["wall"], r["error"]) for r in ca]
+        front = pareto_front(allpts)
+        ax.loglog(*zip(*front), "k-", lw=2, alpha=0.3, label="Pareto front")
+        ax.set_xlabel("wall time of the solve to t = 2 [s] (one core, shared machine)")
+        ax.set_ylabel("L1 error of sbar, mean over t = 0.5, 1, 2")
+        ax.set_title(f"{problem}{label}")
+        ax.legend(fontsize=6.5)
+        fig.tight_layout()
+        fig.savefig(os.path.join(OUT, f"pareto_{problem}.png"), dpi=110)
+        plt.close(fig)
+
+    # convergence: CA error against N_x at each N_z, and the floor against N_z
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for k, problem in enumerate(results):
+        ax = axes[k]
+        ca = [r for r in results[problem]["ca_grid"] if "error" in r]
+        for nz in sorted({r["nz"] for r in ca}):
+            row = sorted((r for r in ca if r["nz"] == nz), key=lambda r: r["nx"])
+            ax.errorbar([r["nx"] for r in row], [r["error"] for r in row], yerr=[r["error_sd"] for r in row],
+                        fmt="o-", ms=3, label=f"N_z = {nz}")
+        ax.set_xscale("log"); ax.set_yscale("log")
+        ax.set_xlabel("N_x"); ax.set_ylabel("L1 error of sbar")
+        ax.set_title(f"CA, {problem}{label}", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(OUT, "ca_convergence.png"), dpi=110)
+    plt.close(fig)
+
+    # stability map
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
+    cmap = plt.get_cmap("viridis")
+    norm = matplotlib.colors.LogNorm(1e-3, 1e-1)
+
+    def panel(ax, recs, xkey, ykey, title, xlabel):
+        xs = sorted({r[xkey] for r in recs}); ys = sorted({r[ykey] for r in recs})
+        for r in recs:
+            x, y = xs.index(r[xkey]), ys.index(r[ykey])
+            if "refused" in r:
+                ax.add_patch(plt.Rectangle((x - .5, y - .5), 1, 1, color="0.85"))
+                ax.text(x, y, "refused", ha="center", va="center", fontsize=6)
+                continue
+            if not r.get("finite", True) or not r.get("bounded", True):
+                ax.add_patch(plt.Rectangle((x - .5, y - .5), 1, 1, color="black"))
+                ax.text(x, y, "blew up", ha="center", va="center", fontsize=6, color="white")
+                continue
+            e = r["rel_error"]
+            ax.add_patch(plt.Rectangle((x - .5, y - .5), 1, 1, color=cmap(norm(np.clip(e, 1e-3, 1e-1)))))
+            txt = f"{100 * e:.1f}%"
+            if r.get("overshoot", 0) > 1e-3:
+                txt += f"\nosc {r['overshoot']:.2f}"
+            ax.text(x, y, txt, ha="center", va="center", fontsize=6, color="white" if e < 0.01 else "black",
+                    fontweight="bold" if e <= 0.01 else "normal")
+        ax.set_xlim(-.5, len(xs) - .5); ax.set_ylim(-.5, len(ys) - .5)
+        ax.set_xticks(range(len(xs))); ax.set_xticklabels([f"{x:g}" for x in xs], fontsize=7)
+        ax.set_yticks(range(len(ys))); ax.set_yticklabels([f"{y:g}" for y in ys], fontsize=7)
+        ax.set_xlabel(xlabel, fontsize=8); ax.set_ylabel("N (FV) / N_z (CA)", fontsize=8)
+        ax.set_title(title, fontsize=8)
+
+    for k, scheme in enumerate(SCHEMES):
+        panel(axes[0, k], [r for r in stab["fv"] if r["scheme"] == scheme], "cfl", "n",
+              f"{scheme}, segregation t = 1 (limit {C.STABILITY_LIMITS[scheme]:g})", "CFL number")
+    panel(axes[0, 3], stab["fv_diffusion"], "diffusion_number", "n", "FV diffusion, mixing t = 1 (limit 0.5)",
+          "D dt/dz^2")
+    for k, key in enumerate(["segregation-calibrated", "segregation-literal", "mixing-calibrated",
+                             "mixing-literal"]):
+        xl = "c = k_s dt/dz" if key.startswith("seg") else "lam = D dt/dz^2"
+        panel(axes[1, k], stab["ca"][key], "c", "nz", f"CA {key}, N_x = 1000, t = 1", xl)
+    fig.suptitle("relative L1 error of sbar at t = 1 (bold: within 1 %)" + label, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(os.path.join(OUT, "stability.png"), dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    panel(ax, stab["ca"]["small-nx"], "nx", "nz", "CA segregation, c = 0.1, t = 1: small N_x", "N_x")
+    fig.tight_layout()
+    fig.savefig(os.path.join(OUT, "stability_small_nx.png"), dpi=110)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- #
+
+def table(results, ords):
+    lines = []
+    for problem, res in results.items():
+        lines.append(f"\n== {problem}: L1 error of sbar (mean over t = {', '.join(map(str, TIMES))}), wall [s]")
+        lines.append(f"{'method':>14} {'resolution':>22} {'error':>10} {'sd':>9} {'wall':>9}")
+        for r in sorted(res["fv"], key=lambda r: (r["method"], r["n"])):
+            lines.append(f"{r['method']:>14} {'N=%d' % r['n']:>22} {r['error']:10.5f} {'':>9} {r['wall']:9.4f}")
+        for r in sorted(res["ca_grid"] + res["ca_dt"], key=lambda r: (r["nz"], r["nx"], r["c"])):
+            res_s = f"Nz={r['nz']} Nx={r['nx']} c={r['c']:g}"
+            if "refused" in r:
+                lines.append(f"{'ca':>14} {res_s:>22} refused")
+            else:
+                lines.append(f"{'ca':>14} {res_s:>22} {r['error']:10.5f} {r['error_sd']:9.5f} {r['wall']:9.4f}")
+        o = ords[problem]
+        lines.append("orders: " + ", ".join(f"{s} {o[s]:.2f}" for s in SCHEMES)
+                     + f"; CA in N_x (small N_x, N_z = max) {o['ca_nx_small']:.2f}"
+                     + f"; CA floor in N_z {o['ca_floor_nz']:.2f} (N_z >= 50: {o['ca_floor_nz_fine']:.2f})")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a small sweep (< 2 min), for checking the tool")
+    ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
+    args = ap.parse_args(argv)
+    cfg = QUICK if args.quick else FULL
+    start = time.perf_counter()
+    results = {}
+    for problem in PROBLEMS:
+        res = {"fv": [], "ca_grid": [], "ca_dt": [], "norm": reference_norm(problem, cfg["n_ref"])}
+        for scheme in SCHEMES:
+            for n in cfg["fv_n"]:
+                if n <= cfg["n_ref"] // 2:
+                    res["fv"].append(fv_point(problem, scheme, n, cfg))
+        nzs = [nz for nz in cfg["ca_nz"] if not (problem != "segregation" and nz > 200)]
+        for nz in nzs:
+            for nx in cfg["ca_nx"]:
+                if nz * nx <= cfg["ca_max_cells"] or nx == min(cfg["ca_nx"]):
+                    res["ca_grid"].append(ca_point(problem, nz, nx, 0.1, cfg, args.threads))
+        nz, nx = cfg["ca_c_grid"]
+        for c in cfg["ca_c"]:
+            if c != 0.1:
+                res["ca_dt"].append(ca_point(problem, nz, nx, c, cfg, args.threads))
+        results[problem] = res
+        print(f"[{time.perf_counter() - start:6.0f} s] {problem} done", file=sys.stderr, flush=True)
+    ords = orders(results, cfg)
+    stab = stability(cfg, args.threads)
+    print(f"[{time.perf_counter() - start:6.0f} s] stability map done", file=sys.stderr, flush=True)
+    label = " (QUICK run)" if args.quick else ""
+    data = {"quick": bool(args.quick), "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores shared with other jobs; "
+                       f"load average at start {os.getloadavg()[0]:.1f}",
+            "threads": args.threads, "grainca": grainca.__version__,
+            "problems": {k: {**v, "phi0": PHI0, "s_small": S_SMALL, "s_large": S_LARGE, "times": TIMES}
+                         for k, v in PROBLEMS.items()},
+            "n_ref": cfg["n_ref"], "seeds": list(cfg["seeds"]),
+            "results": results, "orders": ords, "stability": stab}
+    os.makedirs(OUT, exist_ok=True)
+    figures(results, stab, label)
+    with open(os.path.join(OUT, "results.json"), "w") as f:
+        json.dump(data, f, indent=1)
+    os.makedirs(os.path.dirname(PACKAGE_DATA), exist_ok=True)
+    shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
+    print(table(results, ords))
+    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png, results.json and {PACKAGE_DATA}")
+
+
+if __name__ == "__main__":
+    main()
