@@ -7,5 +7,6 @@ arguments and the documentation.
 from ._core import __version__, have_openmp
 from .scene import load_scene, validate_scene
 from .simulation import Simulation
+from .advise import advise
 
-__all__ = ["Simulation", "load_scene", "validate_scene", "__version__", "have_openmp"]
+__all__ = ["Simulation", "advise", "load_scene", "validate_scene", "__version__", "have_openmp"]
