@@ -24,8 +24,9 @@ The rule (docs/accuracy.md, "The rule advise uses"):
    say so: the advice is then an estimate, not a measurement.
 4. With comminution on, the CA is the only model; its N_x is the smallest
    measured N_x meeting the tolerance on the matching segregation/mixing
-   problem (comminution alone: no measurement applies, the scene's own
-   resolution is kept). Run time is scaled from the measured cost per
+   problem, at the measured N_z nearest the scene's if any N_x meets it
+   there, else at any N_z (comminution alone: no measurement applies, the
+   scene's own resolution is kept). Run time is scaled from the measured cost per
    cell-update, which does not include comminution.
 
 Wall times are those of the study (one thread, a shared two-core machine) scaled
@@ -153,14 +154,22 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
     meeting = [c for c in candidates if c[2] <= tolerance]
     if rules["comminution"]:
         meeting = [c for c in meeting if c[0] == "ca"]
-        ca_ok = sorted(meeting, key=lambda c: (c[1]["nx"], c[3]))
+        # keep the scene's N_z where the study measured it (the nearest measured N_z), else any N_z
+        nzs = sorted({c[1]["nz"] for c in candidates if c[0] == "ca"})
+        nz_near = min(nzs, key=lambda n: (abs(math.log(n / nz_scene)), n)) if nzs else None
+        at_nz = [c for c in meeting if c[1]["nz"] == nz_near]
+        ca_ok = sorted(at_nz or meeting, key=lambda c: (c[1]["nx"], c[3]))
         if ca_ok:
             m, resol, err, wall = ca_ok[0]
+            where = (f"at N_z = {nz_near}, the measured N_z nearest the scene's {nz_scene}" if at_nz
+                     else f"no N_x meets it at N_z = {nz_near}, the measured N_z nearest the scene's, so N_z = "
+                          f"{resol['nz']}")
             return Advice(m, resol, err, wall,
-                          f"comminution is on, so only the CA can run this scene; N_x = {resol['nx']} is the "
-                          f"smallest measured N_x whose error on the '{problem}' reference problem (mean + 2 sd "
-                          f"over seeds) is within {tolerance:.2%}; the wall time excludes the cost of "
-                          f"comminution", alternatives=ca_ok[1:6])
+                          f"comminution is on, so only the CA can run this scene; {where}, N_x = {resol['nx']} "
+                          f"is the smallest measured N_x whose error on the '{problem}' reference problem "
+                          f"(mean + 2 sd over seeds) is within {tolerance:.2%}; dt gives pair probabilities "
+                          f"c ~ 0.1 for these sizes (check the scene's own largest s/sbar); the wall time "
+                          f"excludes the cost of comminution", alternatives=ca_ok[1:6])
     elif meeting:
         best = min(meeting, key=lambda c: c[3])
         m, resol, err, wall = best

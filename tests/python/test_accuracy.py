@@ -89,13 +89,13 @@ def test_ca_error_floor_at_large_nx_falls_with_nz():
     assert differ(f4000, f200)
     order = np.log(f4000[0] / f200[0]) / np.log(4.0)
     se = np.hypot(f4000[1] / f4000[0], f200[1] / f200[0]) / np.log(4.0)
-    # Measured here 0.35 (seeds 1-2; docs/accuracy.md has the study's floor orders). The band
-    # [0.25, 0.50] is that value +- 0.12: 4 se of the seed spread (se ~ 0.01 here) plus the
-    # shift from the row-mean noise left at N_x = 2000 at N_z = 200 (about 7 % of the error
-    # there, <= 0.05 in the order). A diffusive wander of sqrt(rows crossed) would give 1/2;
-    # the band's top edge is the most that allows, and first order is excluded.
+    # Measured here 0.35 (seeds 1-2; docs/accuracy.md has the study's floor orders). Band:
+    # that value +- 0.1, i.e. 4 se of the seed spread (se = 0.007 here) plus 0.05 for the
+    # row-mean noise left at N_x = 2000 and N_z = 200 (about 7 % of the error there), rounded
+    # out to [0.25, 0.45]. A purely diffusive wander of sqrt(rows crossed) would give 1/2:
+    # the measured floor falls more slowly than that (docs/accuracy.md).
     assert se < 0.03
-    assert 0.25 <= order <= 0.50, (order, se, f4000, f200)
+    assert 0.25 <= order <= 0.45, (order, se, f4000, f200)
 
 
 # -- failure modes -------------------------------------------------------------
