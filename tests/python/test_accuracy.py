@@ -232,3 +232,17 @@ def test_advise_command_line(tmp_path):
 def test_advise_rejects_a_bad_tolerance():
     with pytest.raises(ValueError, match="tolerance"):
         grainca.advise(seg_scene(20, 10, 1), tolerance=-1)
+
+
+def test_the_shipped_study_has_the_orders_docs_accuracy_states():
+    # grainca/data/accuracy.json is what advise reads; its orders must be those
+    # docs/accuracy.md discusses (a stale or quick file would fail here).
+    from grainca.advise import load_accuracy_data
+    data = load_accuracy_data()
+    assert not data["quick"]
+    o = data["orders"]
+    assert 0.9 < o["segregation"]["godunov"] < 1.1 and 0.9 < o["segregation"]["muscl"] < 1.1
+    assert 1.8 < o["segregation-mixing"]["muscl"] < 2.2 and 1.8 < o["mixing"]["godunov"] < 2.2
+    assert 0.25 <= o["segregation"]["ca_floor_nz_fine"] <= 0.45      # the floor's order in N_z
+    floor = [f[2] for f in o["segregation"]["ca_floor"]]
+    assert all(a > b for a, b in zip(floor, floor[1:]))               # it falls with every N_z step
