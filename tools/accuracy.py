@@ -9,7 +9,8 @@ wall time of the solve (time.perf_counter around the solve only), as the CA's
 N_x, N_z and dt vary and as each finite-volume scheme's grid varies. Then it
 maps where each method stays bounded and within 1 % of the reference. It writes
 docs/accuracy/*.png and docs/accuracy/results.json, copies the results to
-python/grainca/data/accuracy.json (what grainca.advise reads) and prints a table.
+python/grainca/data/accuracy.json (what grainca.advise reads; full runs only),
+rewrites the generated section of docs/accuracy.md and prints a table.
 
 Reference problems (sizes 0.5 / 1, k_s = 1, simple shear, t in TIMES):
   segregation         phi0 = 0.5 homogeneous start, no diffusion; exact shock solution
@@ -555,11 +556,13 @@ def main(argv=None):
     figures(results, stab, label)
     with open(os.path.join(OUT, "results.json"), "w") as f:
         json.dump(data, f, indent=1)
-    os.makedirs(os.path.dirname(PACKAGE_DATA), exist_ok=True)
-    shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
+    if not args.quick:   # advise must never ship a quick sweep
+        os.makedirs(os.path.dirname(PACKAGE_DATA), exist_ok=True)
+        shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
     write_doc(data)
     print(table(results, ords))
-    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png, results.json and {PACKAGE_DATA}")
+    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png, results.json"
+          + ("" if args.quick else f" and {PACKAGE_DATA}"))
 
 
 if __name__ == "__main__":

@@ -75,6 +75,14 @@ def test_ca_error_falls_with_nx_at_fixed_nz():
     e10, e100, e1000 = (ca_error(100, nx, seeds) for nx in (10, 100, 1000))
     assert differ(e10, e100), (e10, e100)
     assert differ(e100, e1000), (e100, e1000)
+    # The same scenes and seeds as the study's (tools/accuracy.py, c = 0.1, t = 0.5 and 1), so
+    # the shipped measurements that advise and docs/accuracy.md use must come back bit for bit:
+    # if this fails the engine has changed and tools/accuracy.py must be rerun.
+    from grainca.advise import load_accuracy_data
+    study = {r["nx"]: np.mean(r["error_t"][:2]) for r in load_accuracy_data()["results"]["segregation"]["ca_grid"]
+             if r["nz"] == 100 and "error" in r}
+    for nx, e in ((10, e10), (100, e100), (1000, e1000)):
+        assert abs(e[0] - study[nx]) <= 1e-12, (nx, e[0], study[nx])
 
 
 def test_ca_error_floor_at_large_nx_falls_with_nz():
