@@ -364,7 +364,7 @@ def figures(results, stab, label):
         plt.close(fig)
 
     # convergence: CA error against N_x at each N_z, and the floor against N_z
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4))
     for k, problem in enumerate(results):
         ax = axes[k]
         ca = [r for r in results[problem]["ca_grid"] if "error" in r]
@@ -376,6 +376,19 @@ def figures(results, stab, label):
         ax.set_xlabel("N_x"); ax.set_ylabel("L1 error of sbar")
         ax.set_title(f"CA, {problem}{label}", fontsize=9)
         ax.legend(fontsize=7)
+    ax = axes[3]
+    ords = orders(results, None)
+    for problem in results:
+        fl = ords[problem]["ca_floor"]
+        ax.errorbar([f[0] for f in fl], [f[2] for f in fl], yerr=[f[3] for f in fl], fmt="o-", ms=3,
+                    label=f"{problem}: order {ords[problem]['ca_floor_nz_fine']:.2f} (N_z >= 50)")
+    ax.set_xscale("log"); ax.set_yscale("log")
+    nz_ticks = sorted({f[0] for o in ords.values() for f in o["ca_floor"]})
+    ax.set_xticks(nz_ticks); ax.set_xticks([], minor=True)
+    ax.set_xticklabels([str(n) for n in nz_ticks])
+    ax.set_xlabel("N_z"); ax.set_ylabel("L1 error at the largest N_x run")
+    ax.set_title(f"CA floor against N_z{label}", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(OUT, "ca_convergence.png"), dpi=110)
     plt.close(fig)
