@@ -8,5 +8,6 @@ from ._core import __version__, have_openmp
 from .scene import load_scene, validate_scene
 from .simulation import Simulation
 from .io import Output, open
+from .advise import advise
 
-__all__ = ["Simulation", "Output", "open", "load_scene", "validate_scene", "__version__", "have_openmp"]
+__all__ = ["Simulation", "Output", "open", "advise", "load_scene", "validate_scene", "__version__", "have_openmp"]
