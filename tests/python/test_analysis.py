@@ -10,40 +10,15 @@ Power-law samples: if U is uniform on (0, 1] then s = U**(1/beta) has
 F(s) = s**beta on (0, 1], i.e. a grading of fractal dimension alpha = 3 - beta.
 """
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
-_PYTHON_DIR = Path(__file__).resolve().parent.parent.parent / "python"
-_inserted = str(_PYTHON_DIR) not in sys.path
-if _inserted:
-    # Prefer the source tree over an installed (possibly stale) copy.
-    sys.path.insert(0, str(_PYTHON_DIR))
-_modules_before = set(sys.modules)
-try:
-    import grainca.analysis as analysis
-except ImportError:
-    # The package __init__ pulls in the compiled engine, which may not be
-    # built in the source tree.  Undo the path change and drop half-imported
-    # grainca modules so that other test modules in this pytest process still
-    # find an installed grainca, then load analysis.py (numpy/scipy only) alone.
-    if _inserted:
-        sys.path.remove(str(_PYTHON_DIR))
-    for _name in set(sys.modules) - _modules_before:
-        if _name == "grainca" or _name.startswith("grainca."):
-            del sys.modules[_name]
-    _spec = importlib.util.spec_from_file_location(
-        "grainca_analysis_standalone",
-        Path(__file__).resolve().parent / ".." / ".." / "python" / "grainca" / "analysis.py",
-    )
-    analysis = importlib.util.module_from_spec(_spec)
-    # dataclasses looks the defining module up in sys.modules.
-    sys.modules[_spec.name] = analysis
-    _spec.loader.exec_module(analysis)
+# The installed package (tools/setup.sh), like every other test module: putting the
+# source tree on sys.path would hand it, without its compiled engine, to the worker
+# processes other tests spawn.
+from grainca import analysis
 
 
 N_SAMPLES = 10**6
