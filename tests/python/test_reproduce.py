@@ -88,3 +88,14 @@ def test_quick_reproduction_fills_every_report_row(tmp_path):
         assert measured and "nan" not in measured.lower(), f"row without a measured value: {row}"
         assert "run failed" not in measured, row
         assert cells[4] in ("agrees", "differs", "—"), row
+
+
+def test_a_worker_that_cannot_import_grainca_ends_the_run_instead_of_hanging(tmp_path, monkeypatch):
+    # A source tree without the compiled engine, first on the workers' path: each
+    # spawned worker dies on import. The run must stop with an error, not respawn them.
+    fake = tmp_path / "fake" / "grainca"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError('no compiled engine here')\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "fake"))
+    code = reproduce.main(["--quick", "--scenes", SCENES, "--only", "fig05", "-o", str(tmp_path / "out"), "-j", "1"])
+    assert code == 1

@@ -19,6 +19,8 @@ import os
 import pickle
 import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 
 from .figfile import figure_files, load_figure
 from .runners import RUNNERS, cost
@@ -100,15 +102,18 @@ def run_figures(figs, jobs=2, threads=1, progress=True):
     bar = ProgressLine(sum(weights), len(tasks)) if progress else None
     results = {}
     done = 0
-    with ctx.Pool(processes=max(1, jobs), initializer=_init_worker, initargs=(shared,)) as pool:
-        pending = pool.imap_unordered(_work, [(k, *tasks[k]) for k in order])
+    # A process pool that reports a worker that died (BrokenProcessPool) instead of
+    # replacing it for ever, as multiprocessing.Pool does: a worker that cannot even
+    # import grainca must end the run with an error, not hang it.
+    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
+                             initargs=(shared,)) as pool:
+        futures = {pool.submit(_work, (k, *tasks[k])): k for k in order}
         finished = [False] * len(tasks)
-        while done < len(tasks):
-            try:
-                slot, res = pending.next(timeout=0.5)
-            except mp.TimeoutError:
-                slot = None
-            if slot is not None:
+        remaining = set(futures)
+        while remaining:
+            ready, remaining = wait(remaining, timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in ready:
+                slot, res = fut.result()
                 finished[slot] = True
                 done += 1
                 name, member, seed = where[slot]
@@ -118,7 +123,7 @@ def run_figures(figs, jobs=2, threads=1, progress=True):
                     sys.stderr.write(f"\n{name}, {member}, seed {seed}: {res['error']}\n")
             if bar:
                 work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
-                bar.update(work, done, force=slot is not None and done == len(tasks))
+                bar.update(work, done, force=bool(ready) and done == len(tasks))
     if bar:
         bar.close()
     # seeds in file order, whatever order they finished in
@@ -236,7 +241,11 @@ def main(argv=None) -> int:
     else:
         print(f"grainca.reproduce: {len(figs)} figures, {n_runs} runs, {args.jobs} processes"
               f"{' (quick)' if args.quick else ''} -> {out}", file=sys.stderr)
-        results = run_figures(figs, jobs=args.jobs, threads=args.threads)
+        try:
+            results = run_figures(figs, jobs=args.jobs, threads=args.threads)
+        except BrokenProcessPool as e:
+            print(f"grainca.reproduce: error: a worker process died ({e}); can it import grainca?", file=sys.stderr)
+            return 1
         for f in figs:
             with open(os.path.join(out, "data", f.figure + ".pkl"), "wb") as fh:
                 pickle.dump(results.get(f.figure, {}), fh)
