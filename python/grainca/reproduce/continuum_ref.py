@@ -1,11 +1,8 @@
 """Continuum references the reproductions are measured against.
 
-These are small closed-form or one-dimensional solutions written for the report.
-The project's continuum solver (``grainca.continuum``, another issue) will
-replace the bidisperse one: :func:`bidisperse_shocks` is the only function the
-report calls for the shock positions, so swapping it for one built on
-``grainca.continuum.bidisperse_exact(z, t, phi0, s_small, s_large, k_s, shear)``
-changes nothing else.
+The bidisperse shock solution is the project's exact one (``grainca.continuum``),
+here vectorised over time for the report; the rest are small closed-form or
+one-dimensional solutions written for the report.
 
 Symbols: ``phi`` is the volume fraction of small grains, ``s_small < s_large`` the
 two sizes, ``sbar = phi s_small + (1 - phi) s_large`` the local mean size.
@@ -15,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import integrate, optimize
+
+from .. import continuum
 
 
 def small_flux(phi, s_small, s_large, k_s, gdot=1.0):
@@ -28,40 +27,22 @@ def small_flux(phi, s_small, s_large, k_s, gdot=1.0):
 
 
 def bidisperse_shocks(t, phi0, s_small, s_large, k_s):
-    """Shock positions of bidisperse segregation under simple shear (gdot = 1).
-
-    Computed here from Rankine-Hugoniot until grainca.continuum lands (then build
-    this on ``bidisperse_exact``; the report calls nothing else).
-
-    From a homogeneous phi0 between walls at z = 0 and 1 (no flux through either),
-    the flux f(phi) = small_flux(phi) vanishes at phi = 0 and 1 and is convex on
-    [0, 1] for s_small < s_large, so two shocks form at once: the lower one between
-    pure small grains (phi = 1, below) and phi0, rising at
-    (f(1) - f(phi0)) / (1 - phi0) = -f(phi0) / (1 - phi0); the upper one between
-    phi0 and pure large grains (phi = 0, above), falling at f(phi0) / phi0. Both
-    satisfy Lax's condition (f' decreases across them). They meet at
-    t_meet = phi0 (1 - phi0) / (-f(phi0)) at z = phi0, where a stationary shock
-    between phi = 1 and phi = 0 remains.
-
-    Returns (z_lower, z_upper) for each t (arrays).
-    """
-    t = np.asarray(t, dtype=float)
-    f0 = float(small_flux(phi0, s_small, s_large, k_s))
-    z_lo = np.minimum(-f0 / (1 - phi0) * t, phi0)
-    z_hi = np.maximum(1 + f0 / phi0 * t, phi0)
-    return z_lo, z_hi
+    """Shock positions (z_lower, z_upper) of bidisperse segregation under simple shear,
+    for each t (arrays): grainca.continuum.bidisperse_shocks (docs/continuum.md),
+    vectorised over t. After the shocks meet both equal the final interface z = phi0."""
+    shocks = [continuum.bidisperse_shocks(float(x), phi0, s_small, s_large, k_s) for x in np.ravel(t)]
+    shape = np.shape(t)
+    return (np.reshape([sh.z_lower for sh in shocks], shape), np.reshape([sh.z_upper for sh in shocks], shape))
 
 
 def bidisperse_meeting_time(phi0, s_small, s_large, k_s):
-    """Time at which the two simple-shear shocks meet (see bidisperse_shocks)."""
-    return phi0 * (1 - phi0) / -float(small_flux(phi0, s_small, s_large, k_s))
+    """Time at which the two simple-shear shocks meet."""
+    return continuum.bidisperse_shocks(0.0, phi0, s_small, s_large, k_s).t_meet
 
 
 def bidisperse_profile(z, t, phi0, s_small, s_large, k_s):
     """phi(z, t) of the simple-shear shock solution (piecewise constant)."""
-    z = np.asarray(z, dtype=float)
-    z_lo, z_hi = bidisperse_shocks(t, phi0, s_small, s_large, k_s)
-    return np.where(z < z_lo, 1.0, np.where(z > z_hi, 0.0, phi0))
+    return continuum.bidisperse_exact(z, t, phi0, s_small, s_large, k_s)
 
 
 def bidisperse_steady_with_diffusion(z, phi0, s_small, s_large, k_s, D):
