@@ -20,6 +20,7 @@
 // In both event forms U comes from words 2-3 of the event's draw.
 #pragma once
 
+#include "band.hpp"
 #include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
@@ -45,20 +46,30 @@ class Comminution {
         }
     }
 
-    // Cells that can break now: eligible, in a row whose breakage probability is not zero.
+    // Split across processes, the rule works on the owned rows of the band; a row's
+    // draws and probability are those of its global index.
+    void use_band(const Band& band) {
+        band_ = band;
+        invalidate();
+    }
+
+    // Cells of the owned rows that can break now: eligible, in a row whose breakage
+    // probability is not zero.
     std::uint64_t can_break(const Lattice& s, int threads) {
+        const Band b = band_of(s);
         if (closed_) {
             if (!counts_ready_) count_eligible(s, threads);
             std::uint64_t n = 0;
-            for (std::size_t i = 0; i < row_count_.size(); ++i) n += p_row_[i] > 0 ? row_count_[i] : 0;
+            for (Index g = b.first; g < b.end; ++g) n += p_row_[g] > 0 ? row_count_[g - b.offset] : 0;
             return n;
         }
         mark_all(s, threads);
         std::uint64_t n = 0;
-        const Index nz = s.rows(), nx = s.cols();
+        const Index nx = s.cols();
 #pragma omp parallel for schedule(static) reduction(+ : n) num_threads(threads)
-        for (Index i = 0; i < nz; ++i) {
-            if (!(p_row_[i] > 0)) continue;
+        for (Index g = b.first; g < b.end; ++g) {
+            if (!(p_row_[g] > 0)) continue;
+            const Index i = g - b.offset;
             const std::uint8_t* e = eligible_.data() + i * nx;
             std::uint64_t k = 0;
             for (Index j = 0; j < nx; ++j) k += e[j];
@@ -71,17 +82,19 @@ class Comminution {
     // changed since can_break() unless invalidate() was called.
     std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
         if (closed_) return apply_closed(s, seed, step, threads);
+        const Band b = band_of(s);
         const Index nz = s.rows(), nx = s.cols();
         if (eligible_.size() != static_cast<std::size_t>(nz * nx) || !marked_) mark_all(s, threads);
         marked_ = false;
         std::uint64_t breaks = 0;
 #pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
-        for (Index i = 0; i < nz; ++i) {
-            if (!(p_row_[i] > 0)) continue;
+        for (Index i = b.first - b.offset; i < b.end - b.offset; ++i) {
+            const Index g = i + b.offset;
+            if (!(p_row_[g] > 0)) continue;
             double* row = s.data() + i * nx;
             const std::uint8_t* e = eligible_.data() + i * nx;
-            if (sparse_[i]) {
-                for_each_event(p_row_[i], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(i),
+            if (sparse_[g]) {
+                for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),
                                [&](std::int64_t j, const Words& w) {
                                    if (!e[j]) return;
                                    row[j] = fragment(row[j], w[2], w[3]);
@@ -89,7 +102,7 @@ class Comminution {
                                });
                 continue;
             }
-            for (Index j0 = 0; j0 < nx; j0 += 4 * L) breaks += dense_chunk(row, e, i, j0, std::min<Index>(4 * L, nx - j0), seed, step);
+            for (Index j0 = 0; j0 < nx; j0 += 4 * L) breaks += dense_chunk(row, e, g, j0, std::min<Index>(4 * L, nx - j0), seed, step);
         }
         return breaks;
     }
@@ -114,6 +127,7 @@ class Comminution {
         return std::max(u01_53(hi, lo) * x, std::numeric_limits<double>::min());
     }
 
+    // Row i is the global row.
     std::uint64_t dense_chunk(double* row, const std::uint8_t* e, Index i, Index j0, Index n,
                               std::uint64_t seed, std::uint64_t step) const {
         std::uint8_t any = 0;
@@ -155,15 +169,17 @@ class Comminution {
         for (Index j = 0; j < nx; ++j) e[j] = is_eligible(row, nx, j);
     }
 
+    // Eligibility of the owned rows (halo rows are never broken here).
     void mark_all(const Lattice& s, int threads) {
-        const Index nz = s.rows(), nx = s.cols();
+        const Band b = band_of(s);
+        const Index nz = s.rows(), nx = s.cols(), i0 = b.first - b.offset, i1 = b.end - b.offset;
         eligible_.resize(static_cast<std::size_t>(nz * nx));
-        if (nz >= 2 * threads) {
+        if (i1 - i0 >= 2 * threads) {
 #pragma omp parallel for schedule(static) num_threads(threads)
-            for (Index i = 0; i < nz; ++i) mark_row(s.data() + i * nx, nx, eligible_.data() + i * nx);
+            for (Index i = i0; i < i1; ++i) mark_row(s.data() + i * nx, nx, eligible_.data() + i * nx);
         } else {
             // Few long rows (closed comminution at N_z = 1): split each row instead.
-            for (Index i = 0; i < nz; ++i) {
+            for (Index i = i0; i < i1; ++i) {
                 const double* row = s.data() + i * nx;
                 std::uint8_t* e = eligible_.data() + i * nx;
                 const Index chunk = 1 << 14, nchunks = (nx + chunk - 1) / chunk;
@@ -185,10 +201,11 @@ class Comminution {
     // -- closed systems: counts of eligible cells per block of 64 --------------
     void count_eligible(const Lattice& s, int threads) {
         mark_all(s, threads);
+        const Band b = band_of(s);
         const Index nz = s.rows(), nx = s.cols(), nb = (nx + 63) / 64;
         block_count_.assign(static_cast<std::size_t>(nz * nb), 0);
         row_count_.assign(static_cast<std::size_t>(nz), 0);
-        for (Index i = 0; i < nz; ++i) {
+        for (Index i = b.first - b.offset; i < b.end - b.offset; ++i) {
             const std::uint8_t* e = eligible_.data() + i * nx;
             std::uint32_t* cnt = block_count_.data() + i * nb;
             std::uint64_t total = 0;
@@ -215,12 +232,14 @@ class Comminution {
     }
 
     std::uint64_t apply_closed(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
-        const Index nz = s.rows(), nx = s.cols(), nb = (nx + 63) / 64;
+        const Band b = band_of(s);
+        const Index nx = s.cols(), nb = (nx + 63) / 64, i0 = b.first - b.offset, i1 = b.end - b.offset;
         if (!counts_ready_) count_eligible(s, threads);
         std::uint64_t breaks = 0;
-#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads) if (nz > 1)
-        for (Index i = 0; i < nz; ++i) {
-            if (row_count_[i] == 0 || !(p_row_[i] > 0)) continue;
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads) if (i1 - i0 > 1)
+        for (Index i = i0; i < i1; ++i) {
+            const Index g = i + b.offset;
+            if (row_count_[i] == 0 || !(p_row_[g] > 0)) continue;
             double* row = s.data() + i * nx;
             std::uint8_t* e = eligible_.data() + i * nx;
             std::uint32_t* cnt = block_count_.data() + i * nb;
@@ -231,8 +250,8 @@ class Comminution {
             std::vector<Index> broken;
             Index b = 0;
             std::uint64_t before = 0;  // eligible cells in blocks < b
-            for_each_event(p_row_[i], static_cast<std::int64_t>(row_count_[i]), seed, step, Stream::comminution_events, 0,
-                           static_cast<std::uint64_t>(i), [&](std::int64_t k, const Words& w) {
+            for_each_event(p_row_[g], static_cast<std::int64_t>(row_count_[i]), seed, step, Stream::comminution_events, 0,
+                           static_cast<std::uint64_t>(g), [&](std::int64_t k, const Words& w) {
                                while (before + cnt[b] <= static_cast<std::uint64_t>(k)) before += cnt[b++];
                                const Index j = nth_eligible(e, 64 * b, nx, static_cast<std::uint64_t>(k) - before);
                                row[j] = fragment(row[j], w[2], w[3]);
@@ -252,6 +271,8 @@ class Comminution {
         return breaks;
     }
 
+    Band band_of(const Lattice& s) const { return band_.nz ? band_ : Band::whole(s.rows()); }
+
     double beta_;
     Index n_;
     bool closed_;
@@ -263,6 +284,7 @@ class Comminution {
     std::vector<std::uint32_t> block_count_;  // closed systems: eligible cells per block of 64
     std::vector<std::uint64_t> row_count_;    // closed systems: eligible cells per row
     bool counts_ready_ = false;
+    Band band_;  // unset (nz = 0): the lattice is whole
 };
 
 }  // namespace grainca

@@ -14,6 +14,7 @@
 // computed over fixed segments of the row, so no bit depends on the thread count.
 #pragma once
 
+#include "band.hpp"
 #include "initial.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
@@ -85,14 +86,18 @@ inline void shuffle_row(double* a, Index n, std::uint64_t seed, std::uint64_t cy
     std::copy(out.begin(), out.end(), a);
 }
 
-inline void shuffle_rows(Lattice& s, std::uint64_t seed, std::uint64_t cycle, int threads) {
-    const Index nz = s.rows(), nx = s.cols();
-    if (nz >= threads && nz > 1) {
+// The owned rows of the band (whole rows: a row's permutation is keyed by its global index).
+inline void shuffle_rows(Lattice& s, std::uint64_t seed, std::uint64_t cycle, int threads, const Band& band) {
+    const Index nx = s.cols(), i0 = band.first - band.offset, i1 = band.end - band.offset, off = band.offset;
+    if (i1 - i0 >= threads && i1 - i0 > 1) {
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
-        for (Index i = 0; i < nz; ++i) shuffle_row(s.data() + i * nx, nx, seed, cycle, i, 1);
+        for (Index i = i0; i < i1; ++i) shuffle_row(s.data() + i * nx, nx, seed, cycle, i + off, 1);
     } else {
-        for (Index i = 0; i < nz; ++i) shuffle_row(s.data() + i * nx, nx, seed, cycle, i, threads);
+        for (Index i = i0; i < i1; ++i) shuffle_row(s.data() + i * nx, nx, seed, cycle, i + off, threads);
     }
+}
+inline void shuffle_rows(Lattice& s, std::uint64_t seed, std::uint64_t cycle, int threads) {
+    shuffle_rows(s, seed, cycle, threads, Band::whole(s.rows()));
 }
 
 }  // namespace grainca

@@ -9,6 +9,7 @@
 // the events of for_each_event over its N_x columns (`mixing_events` stream).
 #pragma once
 
+#include "band.hpp"
 #include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
@@ -25,11 +26,17 @@ class Mixing {
         : p_(mixing_probability(p.D * dt / (dz * dz), conv)), threshold_(word_threshold(p_)),
           sparse_(p_ < sparse_below) {}
 
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) const {
+    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band,
+                        Collective& coll) const {
         std::uint64_t swaps = 0;
-        for (std::uint32_t h = 0; h < 2; ++h)
-            swaps += sparse_ ? sparse_half(s, seed, step, h, threads) : dense_half(s, seed, step, h, threads);
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            coll.refresh_halo(s, band);
+            swaps += sparse_ ? sparse_half(s, seed, step, h, threads, band) : dense_half(s, seed, step, h, threads, band);
+        }
         return swaps;
+    }
+    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) const {
+        return apply(s, seed, step, threads, Band::whole(s.rows()), Collective::single());
     }
 
     double probability() const { return p_; }
@@ -38,35 +45,41 @@ class Mixing {
   private:
     static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
 
-    std::uint64_t dense_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) const {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+    std::uint64_t dense_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
+                             const Band& band) const {
+        const Band::Pairs pr = band.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L);
         const bool all = threshold_ >> 32;  // p = 1
         const std::uint32_t t = static_cast<std::uint32_t>(threshold_);
         std::uint64_t swaps = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index c = 0; c < nchunks; ++c) {
-                const Index lo = h + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                const Index g = pr.lo0 + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(lo),
+                chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g),
                               static_cast<std::uint64_t>(j0), w);
-                double* a = s.data() + lo * nx + j0;
+                double* a = s.data() + (g - band.offset) * nx + j0;
                 std::int64_t mask[4 * L];
                 below_threshold(w, mask, n, t, all);
-                swaps += swap_where(a, a + nx, mask, n);
+                const std::uint64_t m = swap_where(a, a + nx, mask, n);
+                swaps += band.counts(g) ? m : 0;
             }
         return swaps;
     }
 
-    std::uint64_t sparse_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) const {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2;
+    std::uint64_t sparse_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
+                              const Band& band) const {
+        const Band::Pairs pr = band.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count;
         std::uint64_t swaps = 0;
 #pragma omp parallel for schedule(dynamic, 4) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k) {
-            const Index lo = h + 2 * k;
-            double* a = s.data() + lo * nx;
-            swaps += for_each_event(p_, nx, seed, step, Stream::mixing_events, h, static_cast<std::uint64_t>(lo),
-                                    [&](std::int64_t j, const Words&) { std::swap(a[j], a[nx + j]); });
+            const Index g = pr.lo0 + 2 * k;
+            double* a = s.data() + (g - band.offset) * nx;
+            const std::uint64_t m = for_each_event(p_, nx, seed, step, Stream::mixing_events, h, static_cast<std::uint64_t>(g),
+                                                   [&](std::int64_t j, const Words&) { std::swap(a[j], a[nx + j]); });
+            swaps += band.counts(g) ? m : 0;
         }
         return swaps;
     }

@@ -13,6 +13,7 @@
 // own-row means in a mixture; the literal conversion keeps the paper's m = own sbar.
 #pragma once
 
+#include "band.hpp"
 #include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
@@ -45,18 +46,31 @@ class Segregation {
     // pair's c exceeds what the conversion allows (the generic path before its
     // half-step changes anything, the row-mean path after it: either way the
     // Simulation then refuses to continue).
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
+    // Split across processes (band.hpp), each half-step first refreshes the halo rows,
+    // and the largest c is agreed before it is judged, so every process throws or none.
+    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads,
+                        const Band& band, Collective& coll) {
+        band_ = band;
         std::uint64_t swaps = 0;
-        for (std::uint32_t h = 0; h < 2; ++h)
-            swaps += mean_ == SegregationMean::row ? row_half_step(s, seed, step, h, threads)
-                                                   : generic_half_step(s, seed, step, h, threads);
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            coll.refresh_halo(s, band);
+            swaps += mean_ == SegregationMean::row ? row_half_step(s, seed, step, h, threads, coll)
+                                                   : generic_half_step(s, seed, step, h, threads, coll);
+        }
         return swaps;
+    }
+    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
+        return apply(s, seed, step, threads, Band::whole(s.rows()), Collective::single());
     }
 
     // The largest c = r dt of the pairs of half-step h on this state (no draws).
-    double max_c(const Lattice& s, std::uint32_t h, int threads) {
+    double max_c(const Lattice& s, std::uint32_t h, int threads, const Band& band, Collective& coll) {
+        band_ = band;
         prepare_means(s, threads);
-        return exact_max_c(s, h, threads);
+        return coll.max(exact_max_c(s, h, threads));
+    }
+    double max_c(const Lattice& s, std::uint32_t h, int threads) {
+        return max_c(s, h, threads, Band::whole(s.rows()), Collective::single());
     }
 
   private:
@@ -64,8 +78,10 @@ class Segregation {
 
     // Row means: every decision of a pair reads only the pair's two cells and the
     // two row means, so each chunk is decided and swapped in one pass.
-    std::uint64_t row_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+    std::uint64_t row_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
+                                Collective& coll) {
+        const Band::Pairs pr = band_.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
         prepare_means(s, threads);
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
@@ -74,10 +90,10 @@ class Segregation {
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index lo = h + 2 * k, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
                 double inv_lo, inv_hi;
                 inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
-                const double k_lo = k_row_[lo] * dt_, k_hi = k_row_[lo + 1] * dt_;
+                const double k_lo = k_row_[g] * dt_, k_hi = k_row_[g + 1] * dt_;
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
                 double c[4 * L];
@@ -85,13 +101,15 @@ class Segregation {
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(g),
                               static_cast<std::uint64_t>(j0), w);
                 std::int64_t mask[4 * L];
                 decide(w, c, mask, n, alpha, beta);
-                swaps += swap_where(a, b, mask, n);
+                const std::uint64_t m = swap_where(a, b, mask, n);
+                swaps += band_.counts(g) ? m : 0;
             }
         // Found only once the half-step is done: the simulation then refuses to go on.
+        cmax = coll.max(cmax);
         if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
         return swaps;
     }
@@ -123,15 +141,17 @@ class Segregation {
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
     // decision is taken on the start-of-half-step state before any swap is applied.
-    std::uint64_t generic_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads) {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2, nchunks = (nx + 4 * L - 1) / (4 * L);
+    std::uint64_t generic_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
+                                    Collective& coll) {
+        const Band::Pairs pr = band_.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
         swap_.assign(static_cast<std::size_t>(npairs * nx), 0);  // masks: 0 or -1
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index lo = h + 2 * k, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
                 double c[4 * L];
                 bool any = false;
                 for (Index j = 0; j < n; ++j) {
@@ -141,27 +161,30 @@ class Segregation {
                 }
                 if (!any) continue;
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(lo),
+                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(g),
                               static_cast<std::uint64_t>(j0), w);
                 decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta);
             }
+        cmax = coll.max(cmax);
         if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
         std::uint64_t swaps = 0;
 #pragma omp parallel for schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k) {
-            const Index lo = h + 2 * k;
-            double* a = s.data() + lo * nx;
-            swaps += swap_where(a, a + nx, swap_.data() + k * nx, nx);
+            const Index g = pr.lo0 + 2 * k;
+            double* a = s.data() + (g - off) * nx;
+            const std::uint64_t m = swap_where(a, a + nx, swap_.data() + k * nx, nx);
+            swaps += band_.counts(g) ? m : 0;
         }
         return swaps;
     }
 
     double exact_max_c(const Lattice& s, std::uint32_t h, int threads) const {
-        const Index nz = s.rows(), nx = s.cols(), npairs = (nz - h) / 2;
+        const Band::Pairs pr = band_.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count, lo0 = pr.lo0 - band_.offset;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
-            for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, h + 2 * k, j));
+            for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, lo0 + 2 * k, j));
         return cmax;
     }
 
@@ -174,30 +197,31 @@ class Segregation {
         }
     }
 
-    // The mean size cell (i, j) compares itself with.
+    // The mean size cell (i, j) (local row i) compares itself with.
     double own_mean(const Lattice& s, Index i, Index j) const {
-        const Index nz = s.rows(), nx = s.cols();
+        const Index nx = s.cols(), g = i + band_.offset;
         const double* d = s.data();
         switch (mean_) {
             case SegregationMean::row: return row_mean_[i];
             case SegregationMean::x_neighbours:
                 return 0.5 * (d[i * nx + (j + nx - 1) % nx] + d[i * nx + (j + 1) % nx]);
             case SegregationMean::z_neighbours:
-                if (i == 0) return d[nx + j];
-                if (i == nz - 1) return d[(nz - 2) * nx + j];
+                if (g == 0) return d[(i + 1) * nx + j];
+                if (g == band_.nz - 1) return d[(i - 1) * nx + j];
                 return 0.5 * (d[(i - 1) * nx + j] + d[(i + 1) * nx + j]);
         }
         return 0;
     }
 
+    // c of the pair whose lower row is local row lo.
     double c_of(const Lattice& s, Index lo, Index j) const {
-        const Index nx = s.cols();
+        const Index nx = s.cols(), g = lo + band_.offset;
         const double s_lo = s.data()[lo * nx + j], s_hi = s.data()[(lo + 1) * nx + j];
         if (!(s_lo > s_hi)) return 0;
         double inv_lo, inv_hi;
         inverse_means(own_mean(s, lo, j), own_mean(s, lo + 1, j), inv_lo, inv_hi);
-        return (k_row_[lo] * dt_) * std::max(s_lo * inv_lo - 1.0, 0.0) +
-               (k_row_[lo + 1] * dt_) * std::max(1.0 - s_hi * inv_hi, 0.0);
+        return (k_row_[g] * dt_) * std::max(s_lo * inv_lo - 1.0, 0.0) +
+               (k_row_[g + 1] * dt_) * std::max(1.0 - s_hi * inv_hi, 0.0);
     }
 
     void prepare_means(const Lattice& s, int threads) {
@@ -215,7 +239,8 @@ class Segregation {
     Conversion conv_;
     double dt_, c_limit_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
-    std::vector<double> row_mean_;
+    std::vector<double> row_mean_;  // of the local rows
+    Band band_;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
 

@@ -2,8 +2,12 @@
 // A step is comminution, then segregation (two half-steps), then mixing (two
 // half-steps); a rule the scene leaves out is never constructed and costs nothing.
 // Everything a step reads is here or in the scene: there is no global state.
+// Split across processes (band.hpp, mpi/), each process holds a Simulation of its
+// band; the public calls that need the others announce themselves through the
+// Collective, so that the other processes make the same call at the same point.
 #pragma once
 
+#include "band.hpp"
 #include "comminution.hpp"
 #include "cycles.hpp"
 #include "initial.hpp"
@@ -38,7 +42,7 @@ class Simulation {
     using Observer = std::function<bool(const Simulation&)>;
 
     explicit Simulation(Scene scene, std::optional<Lattice> initial = std::nullopt, int threads = 0)
-        : scene_(std::move(scene)) {
+        : scene_(std::move(scene)), band_(Band::whole(scene_.lattice.nz)) {
         set_threads(threads);
         if (initial) {
             check_lattice(scene_, *initial);
@@ -46,11 +50,31 @@ class Simulation {
         } else {
             s_ = initial_lattice(scene_);
         }
+        build_rules();
+    }
+
+    // One process's part of a lattice split into bands: `local` holds the band's rows
+    // (owned and halo), `coll` links it to the other processes, which must construct
+    // theirs at the same time (the segregation check on the initial state is collective).
+    Simulation(Scene scene, Lattice local, const Band& band, Collective& coll, int threads)
+        : scene_(std::move(scene)), band_(band), coll_(&coll) {
+        set_threads(threads);
+        if (local.rows() != band.rows || local.cols() != scene_.lattice.nx || band.nz != scene_.lattice.nz)
+            throw std::logic_error("a band of " + std::to_string(local.rows()) + " x " + std::to_string(local.cols()) +
+                                   " cells does not fit its scene");
+        s_ = std::move(local);
+        build_rules();
+    }
+
+  private:
+    void build_rules() {
         const std::vector<double> g = shear_rate(scene_);
         const double dt = scene_.time.dt, dz = scene_.dz();
-        if (scene_.comminution_on())
+        if (scene_.comminution_on()) {
             comminution_.emplace(*scene_.comminution, g, dt, scene_.conversion,
                                  /*closed=*/!scene_.segregation_on() && !scene_.mixing_on());
+            comminution_->use_band(band_);
+        }
         if (scene_.segregation_on()) {
             segregation_.emplace(*scene_.segregation, g, dz, dt, scene_.conversion);
             check_segregation_rates();
@@ -58,8 +82,11 @@ class Simulation {
         if (scene_.mixing_on()) mixing_.emplace(*scene_.mixing, dz, dt, scene_.conversion);
     }
 
+  public:
     const Scene& scene() const { return scene_; }
+    // The lattice this process holds: all of it, unless it is split into bands.
     const Lattice& lattice() const { return s_; }
+    const Band& band() const { return band_; }
     int threads() const { return requested_threads_; }
     // A lattice too small to share pays more in waking threads at every parallel loop
     // than it gains (and far more when another program holds a core), so it runs on one.
@@ -80,25 +107,42 @@ class Simulation {
     // Only comminution moves and no cell can break: nothing will ever change again.
     bool absorbing() {
         if (!comminution_ || segregation_ || mixing_) return false;
-        return comminution_->can_break(s_, threads_) == 0;
+        return active_cells() == 0;
     }
     // Cells that could break now (0 when comminution is off).
-    std::uint64_t active_cells() { return comminution_ ? comminution_->can_break(s_, threads_) : 0; }
+    std::uint64_t active_cells() {
+        if (!comminution_) return 0;
+        coll_->announce(Collective::Op::count);
+        return coll_->sum(comminution_->can_break(s_, threads_));
+    }
+
+    // The whole lattice, and the counters of all the bands (a collective call when split).
+    void gather_lattice(Lattice& whole) {
+        coll_->announce(Collective::Op::gather);
+        coll_->gather(s_, band_, whole);
+    }
+    Counters total_counters() {
+        coll_->announce(Collective::Op::counters);
+        const Counters& c = progress_.counters;
+        return Counters{coll_->sum(c.crushes), coll_->sum(c.segregation_swaps), coll_->sum(c.mixing_swaps)};
+    }
 
     // One step. Returns false, and changes nothing, at an absorbing state.
     bool step() {
         guard();
+        coll_->announce(Collective::Op::step);
         failed_ = true;  // cleared on success: an exception mid-step leaves the state unusable
         const std::uint64_t seed = scene_.lattice.seed, n = static_cast<std::uint64_t>(progress_.steps);
         if (comminution_) {
-            if (!segregation_ && !mixing_ && comminution_->can_break(s_, threads_) == 0) {
+            if (!segregation_ && !mixing_ && coll_->sum(comminution_->can_break(s_, threads_)) == 0) {
                 failed_ = false;
                 return false;
             }
             progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
         }
-        if (segregation_) progress_.counters.segregation_swaps += segregation_->apply(s_, seed, n, threads_);
-        if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_);
+        if (segregation_)
+            progress_.counters.segregation_swaps += segregation_->apply(s_, seed, n, threads_, band_, *coll_);
+        if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_, band_, *coll_);
         ++progress_.steps;
         failed_ = false;
         return true;
@@ -150,10 +194,7 @@ class Simulation {
             }
             if (stopped || progress_.steps >= cap) break;
             ++progress_.cycles_done;
-            if (progress_.cycles_done < total) {
-                shuffle_rows(s_, scene_.lattice.seed, static_cast<std::uint64_t>(progress_.cycles_done), threads_);
-                comminution_->invalidate();
-            }
+            if (progress_.cycles_done < total) shuffle(progress_.cycles_done);
             if (observe && clock.due() && !observe(*this)) break;
         }
         if (observe) observe(*this);
@@ -172,11 +213,30 @@ class Simulation {
         return progress_.steps >= step_at(*scene_.time.end) || absorbing();
     }
 
-    // Restores a state written by a checkpoint of the same scene.
+    // The shuffle of every row after cycle `cycle` of crushing.
+    void shuffle(std::int64_t cycle) {
+        if (!comminution_) throw std::logic_error("cycles of crushing need comminution");
+        coll_->announce(Collective::Op::shuffle, cycle);
+        shuffle_rows(s_, scene_.lattice.seed, static_cast<std::uint64_t>(cycle), threads_, band_);
+        progress_.cycles_done = cycle;
+        comminution_->invalidate();
+    }
+
+    // Restores a state written by a checkpoint of the same scene (the whole lattice).
     void restore(const Lattice& s, const Progress& p) {
-        check_lattice(scene_, s);
-        s_ = s;
-        progress_ = p;
+        check_lattice(scene_, s);  // before the other processes are told
+        coll_->announce(Collective::Op::restore);
+        receive_state(&s, p);
+    }
+    // The restore as the processes other than rank 0 take part in it (no lattice):
+    // rank 0's progress and each band's rows; rank 0 keeps the counters.
+    void receive_state(const Lattice* whole, const Progress& p) {
+        std::int64_t v[2] = {p.steps, p.cycles_done};
+        coll_->broadcast(v, 2);
+        coll_->scatter(whole ? *whole : Lattice(), band_, s_);
+        progress_.steps = v[0];
+        progress_.cycles_done = v[1];
+        progress_.counters = whole ? p.counters : Counters{};
         failed_ = false;
         if (comminution_) comminution_->invalidate();
     }
@@ -202,13 +262,16 @@ class Simulation {
 
     void check_segregation_rates() {
         for (std::uint32_t h = 0; h < 2; ++h) {
-            const double c = segregation_->max_c(s_, h, threads_);
+            coll_->refresh_halo(s_, band_);
+            const double c = segregation_->max_c(s_, h, threads_, band_, *coll_);
             if (c > segregation_c_limit(scene_.conversion))
                 throw segregation_too_fast(scene_.conversion, c, scene_.time.dt, "on the initial lattice");
         }
     }
 
     Scene scene_;
+    Band band_;
+    Collective* coll_ = &Collective::single();
     int requested_threads_ = 1;
     int threads_ = 1;  // what the loops use
     Lattice s_;

@@ -73,7 +73,8 @@ struct Series {
 
     // A record of the simulation's state, at schedule step `at` (>= its steps()
     // when the state is absorbing and no longer changes).
-    void record(const Simulation& sim, std::int64_t at) {
+    template <class Sim>
+    void record(const Sim& sim, std::int64_t at) {
         const Lattice& s = sim.lattice();
         time.push_back(static_cast<double>(at) * sim.scene().time.dt);
         step.push_back(at);

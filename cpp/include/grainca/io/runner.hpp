@@ -25,7 +25,9 @@
 
 namespace grainca::io {
 
-struct RunOptions {
+// Sim: Simulation, or mpi::Distributed (rank 0 of a lattice split across ranks).
+template <class Sim>
+struct BasicRunOptions {
     int threads = 0;
     // Set (by a signal handler) to ask the run to stop: it writes a checkpoint and returns.
     const volatile std::sig_atomic_t* stop = nullptr;
@@ -34,21 +36,23 @@ struct RunOptions {
     // Seconds between observer calls (signal checks, progress).
     double observe_seconds = 0.1;
     // Called at every observer call and once at the end.
-    std::function<void(const Simulation&)> progress;
+    std::function<void(const Sim&)> progress;
     // Called with a one-line warning (a checkpoint fell back to the previous one).
     std::function<void(const std::string&)> warn;
 };
+using RunOptions = BasicRunOptions<Simulation>;
 
 enum class RunResult { complete, interrupted };
 
 inline std::string run_dir_of(const std::string& out) { return out + ".run"; }
 
-class Run {
+template <class Sim>
+class BasicRun {
   public:
     // A new run of `scene` to `out`. Checks the scene completely (by building the
     // simulation) before it creates anything; then creates the run directory.
-    static Run start(const Scene& scene, const std::string& out, RunOptions opt) {
-        Run r(out, std::move(opt));
+    static BasicRun start(const Scene& scene, const std::string& out, BasicRunOptions<Sim> opt) {
+        BasicRun r(out, std::move(opt));
         r.begin(scene, nullptr);
         remove_flat_dir(r.dir_ + ".done");
         create_dir_durably(r.dir_, [&](const std::string& d) { write_text_durably(d + "/scene.toml", r.state_.scene_text); });
@@ -59,14 +63,14 @@ class Run {
     // Continues the run of `out`: from its run directory if there is one, else from a
     // finished file (which needs a later `end`). Reads and checks everything before
     // it changes anything.
-    static Run resume(const std::string& out, std::optional<double> end, RunOptions opt) {
-        Run r(out, std::move(opt));
+    static BasicRun resume(const std::string& out, std::optional<double> end, BasicRunOptions<Sim> opt) {
+        BasicRun r(out, std::move(opt));
         if (is_dir(r.dir_)) r.resume_dir(end);
         else r.resume_finished(end);
         return r;
     }
 
-    const Simulation& simulation() const { return *sim_; }
+    const Sim& simulation() const { return *sim_; }
     std::int64_t end_step() const { return end_step_; }
     bool cycles() const { return state_.scene.cycles.has_value(); }
     const std::string& output() const { return out_; }
@@ -77,7 +81,7 @@ class Run {
     // until a stop is requested (then writes a checkpoint).
     RunResult run() {
         if (already_complete_) return RunResult::complete;
-        Simulation& sim = *sim_;
+        Sim& sim = *sim_;
         wall_next_ = wall_next();
         if (state_.series.size() == 0) take_events(0);
         const bool done = cycles() ? run_cycles_mode(sim) : run_steps_mode(sim);
@@ -91,7 +95,7 @@ class Run {
     }
 
     // Writes a checkpoint of the current state (write aside, then switch).
-    void checkpoint(const Simulation& sim) {
+    void checkpoint(const Sim& sim) {
         const std::string ck = dir_ + "/checkpoint.h5", prev = dir_ + "/checkpoint_prev.h5", tmp = ck + ".tmp";
         RunFile& st = state_;
         st.status = "checkpoint";
@@ -115,11 +119,11 @@ class Run {
   private:
     using Clock = std::chrono::steady_clock;
 
-    Run(std::string out, RunOptions opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
+    BasicRun(std::string out, BasicRunOptions<Sim> opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
 
   public:
-    Run(Run&&) = default;
-    Run& operator=(Run&&) = default;
+    BasicRun(BasicRun&&) = default;
+    BasicRun& operator=(BasicRun&&) = default;
 
   private:
 
@@ -138,7 +142,7 @@ class Run {
         state_.scene_text = to_toml_text(scene);
         if (from && scene.initial.kind == InitialKind::array) sim_.emplace(scene, from->lattice, opt_.threads);
         else sim_.emplace(scene, std::nullopt, opt_.threads);
-        const Simulation& sim = *sim_;
+        const Sim& sim = *sim_;
         end_step_ = scene.time.end ? sim.step_at(*scene.time.end) : INT64_MAX;
         if (from) {
             sim_->restore(from->lattice, from->progress);
@@ -265,7 +269,7 @@ class Run {
         }
     }
     void check_end(std::optional<double> end) const {
-        const Simulation& sim = *sim_;
+        const Sim& sim = *sim_;
         const std::int64_t last = state_.series.size() ? state_.series.step.back() : 0;
         if (end && end_step_ < std::max(sim.steps(), last))
             throw SceneError("--end " + show_number(*end) + " is before the state to resume from (t = " +
@@ -296,14 +300,14 @@ class Run {
 
     // Records and snapshots due at schedule step `at`.
     void take_events(std::int64_t at) {
-        const Simulation& sim = *sim_;
+        const Sim& sim = *sim_;
         if (cycles() ? (state_.series.size() == 0 || state_.series.step.back() != at || state_.series.cycle.back() != sim.cycles_done())
                      : next_record_step() == at && (state_.series.size() == 0 || state_.series.step.back() < at))
             state_.series.record(sim, at);
         if (next_snapshot_step() <= at) take_snapshot(sim, at);
     }
 
-    void take_snapshot(const Simulation& sim, std::int64_t at) {
+    void take_snapshot(const Sim& sim, std::int64_t at) {
         const std::size_t k = state_.snapshot_time.size();
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
@@ -313,8 +317,8 @@ class Run {
         state_.snapshot_step.push_back(at);
     }
 
-    Simulation::Observer observer() {
-        return [this](const Simulation& sim) {
+    typename Sim::Observer observer() {
+        return [this](const Sim& sim) {
             if (opt_.progress) opt_.progress(sim);
             if (stop_requested()) return false;
             const auto now = Clock::now();
@@ -330,7 +334,7 @@ class Run {
 
     // Time-driven scenes: step to each event (record, snapshot, checkpoint, end) in turn.
     // Returns true at the end, false when stopped.
-    bool run_steps_mode(Simulation& sim) {
+    bool run_steps_mode(Sim& sim) {
         const auto observe = observer();
         bool frozen = false;  // absorbing: the state no longer changes; the schedule goes on
         while (true) {
@@ -354,7 +358,7 @@ class Run {
 
     // Cycles of crushing: one record after every cycle; snapshots at the first record
     // at or after their time. Returns true at the end, false when stopped.
-    bool run_cycles_mode(Simulation& sim) {
+    bool run_cycles_mode(Sim& sim) {
         const auto observe = observer();
         while (true) {
             if (stop_requested()) return false;
@@ -373,7 +377,7 @@ class Run {
     }
 
     void finish() {
-        const Simulation& sim = *sim_;
+        const Sim& sim = *sim_;
         RunFile& st = state_;
         st.status = "complete";
         st.progress = sim.progress();
@@ -402,9 +406,9 @@ class Run {
 
     std::string out_, dir_;
     DirLock lock_;
-    RunOptions opt_;
+    BasicRunOptions<Sim> opt_;
     RunFile state_;
-    std::optional<Simulation> sim_;
+    std::optional<Sim> sim_;
     std::int64_t end_step_ = 0;
     std::vector<std::int64_t> snapshot_schedule_;
     std::int64_t checkpoint_every_ = 0;
@@ -414,5 +418,7 @@ class Run {
     bool already_complete_ = false;
     std::string from_path_;
 };
+
+using Run = BasicRun<Simulation>;
 
 }  // namespace grainca::io
