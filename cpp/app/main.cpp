@@ -2,6 +2,9 @@
 // restart, and no Python in the loop. See `grainca --help`, README.md and docs/output.md.
 #include <grainca/grainca.hpp>
 #include <grainca/io/runner.hpp>
+#ifdef GRAINCA_MPI
+#include <grainca/mpi/distributed.hpp>
+#endif
 
 #include <unistd.h>
 
@@ -18,11 +21,25 @@
 
 namespace {
 
+// What `run` and `resume` drive: with MPI, rank 0's view of a lattice split over the ranks.
+#ifdef GRAINCA_MPI
+using Sim = grainca::mpi::Distributed;
+#else
+using Sim = grainca::Simulation;
+#endif
+using SimRun = grainca::io::BasicRun<Sim>;
+
 // Exit codes (documented in --help, README.md and docs/output.md).
 constexpr int exit_done = 0;         // the run reached its end; the output is complete
 constexpr int exit_failure = 1;      // failed while running (I/O error, out of memory); the last checkpoint stands
 constexpr int exit_bad_input = 2;    // bad command line, scene or file; nothing was written or changed
 constexpr int exit_interrupted = 3;  // stopped by SIGINT or SIGTERM; a checkpoint was written: resume it
+
+#ifdef GRAINCA_MPI
+constexpr bool mpi_build = true;
+#else
+constexpr bool mpi_build = false;
+#endif
 
 volatile std::sig_atomic_t g_stop = 0;
 extern "C" void on_signal(int) { g_stop = 1; }
@@ -140,7 +157,8 @@ Args parse_args(int argc, char** argv) {
 class ProgressLine {
   public:
     ProgressLine(bool on, std::int64_t end_step, bool cycles) : on_(on), end_(end_step), cycles_(cycles) {}
-    void operator()(const grainca::Simulation& sim, bool last = false) {
+    template <class S>
+    void operator()(const S& sim, bool last = false) {
         if (!on_) return;
         const auto now = Clock::now();
         if (!started_) {
@@ -203,7 +221,7 @@ void install_signals() {
 
 bool show_progress(const Args& a) { return !a.quiet && (a.progress || ::isatty(2)); }
 
-int drive(grainca::io::Run& run, const Args& a, ProgressLine& line, const std::string& out) {
+int drive(SimRun& run, const Args& a, ProgressLine& line, const std::string& out) {
     using grainca::io::RunResult;
     const RunResult r = run.run();
     line(run.simulation(), true);
@@ -218,12 +236,12 @@ int drive(grainca::io::Run& run, const Args& a, ProgressLine& line, const std::s
     return exit_done;
 }
 
-grainca::io::RunOptions options(const Args& a, ProgressLine*& line_slot) {
-    grainca::io::RunOptions opt;
+grainca::io::BasicRunOptions<Sim> options(const Args& a, ProgressLine*& line_slot) {
+    grainca::io::BasicRunOptions<Sim> opt;
     opt.threads = a.threads;
     opt.stop = &g_stop;
     opt.checkpoint_seconds = a.checkpoint_seconds;
-    opt.progress = [&line_slot](const grainca::Simulation& s) {
+    opt.progress = [&line_slot](const Sim& s) {
         if (line_slot) (*line_slot)(s);
     };
     opt.warn = [](const std::string& w) { std::cerr << "grainca: warning: " << one_line(w) << std::endl; };
@@ -248,12 +266,12 @@ int cmd_run(const Args& a) {
     if (io::exists(out) && io::is_dir(out)) throw Usage(out + " is a directory");
 
     ProgressLine* slot = nullptr;
-    std::optional<io::Run> run;
+    std::optional<SimRun> run;
     if (a.force && io::is_dir(dir)) {
         grainca::Simulation check(scene, std::nullopt, 1);  // a bad scene must not cost the old run
         io::remove_flat_dir(dir);
     }
-    run.emplace(io::Run::start(scene, out, options(a, slot)));
+    run.emplace(SimRun::start(scene, out, options(a, slot)));
     ProgressLine line(show_progress(a), run->end_step(), run->cycles());
     slot = &line;
     try {
@@ -276,7 +294,7 @@ int cmd_resume(const Args& a) {
     if (!a.output.empty()) throw Usage("resume writes to the file it resumes; -o is for run");
     const std::string& out = a.positional[0];
     ProgressLine* slot = nullptr;
-    io::Run run = io::Run::resume(out, a.end, options(a, slot));
+    SimRun run = SimRun::resume(out, a.end, options(a, slot));
     if (run.already_complete()) {
         std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
                   << "); give --end T to run it further" << std::endl;
@@ -361,7 +379,7 @@ int cmd_check(const Args& a) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int run_main(int argc, char** argv) {
     std::ios::sync_with_stdio(true);
     grainca::io::h5::quiet();
     try {
@@ -375,7 +393,7 @@ int main(int argc, char** argv) {
             if (s == "-V" || s == "--version") {
                 std::cout << "grainca " << grainca::version() << " (scene schema v" << grainca::scene_schema_version
                           << ", output format " << grainca::io::format_version << ", "
-                          << (grainca::have_openmp() ? "OpenMP" : "serial") << ", HDF5 " << H5_VERS_MAJOR << "."
+                          << (grainca::have_openmp() ? "OpenMP" : "serial") << (mpi_build ? ", MPI" : "") << ", HDF5 " << H5_VERS_MAJOR << "."
                           << H5_VERS_MINOR << "." << H5_VERS_RELEASE << ")\n";
                 return exit_done;
             }
@@ -403,4 +421,32 @@ int main(int argc, char** argv) {
     } catch (...) {
         return fail(exit_failure, "unknown failure");
     }
+}
+
+// With MPI, rank 0 is the program and the other ranks serve it (mpi/distributed.hpp).
+// They ignore SIGINT and SIGTERM: rank 0 takes the signal, gathers a checkpoint from
+// them, and then tells them to quit.
+int main(int argc, char** argv) {
+#ifdef GRAINCA_MPI
+    int provided = 0;
+    MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided);
+    int rank = 0;
+    MPI_Comm_rank(MPI_COMM_WORLD, &rank);
+    if (rank != 0) {
+        std::signal(SIGINT, SIG_IGN);
+        std::signal(SIGTERM, SIG_IGN);
+        grainca::mpi::serve();
+        MPI_Finalize();
+        return exit_done;
+    }
+    int code = exit_failure;
+    {
+        grainca::mpi::QuitOnExit quit;
+        code = run_main(argc, argv);
+    }
+    MPI_Finalize();
+    return code;
+#else
+    return run_main(argc, argv);
+#endif
 }

@@ -1,0 +1,140 @@
+// The Collective of band.hpp over MPI: the lattice split into bands of whole rows,
+// rank r owning rows [r N_z / P, (r + 1) N_z / P).
+// Why rows: a row mean (segregation) and comminution's neighbourhood (along x, periodic)
+// then never cross a rank, so no reduction feeds a decision and the bits cannot depend
+// on P; only the pairs of rows that straddle two bands need the neighbour's rows (one
+// halo row, two for z-neighbour means, refreshed before every half-step). The only
+// reductions are a maximum (segregation's c, judged the same on every rank) and
+// integer sums (counts), both exact in any order.
+// What it does not do: split a row. A lattice of few long rows (closed comminution at
+// N_z = 1) cannot use more ranks than it has rows; see docs/hpc.md.
+#pragma once
+
+#include "../band.hpp"
+
+#include <mpi.h>
+
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace grainca::mpi {
+
+inline void check(int rc, const char* what) {
+    if (rc != MPI_SUCCESS) throw std::runtime_error(std::string("MPI error in ") + what);
+}
+
+// A command from rank 0 to the others: what Simulation call to make next.
+struct Command {
+    std::int64_t op = 0, arg = 0;
+};
+
+class MpiCollective final : public Collective {
+  public:
+    MpiCollective(MPI_Comm comm, Index nz, Index nx, Index halo) : comm_(comm), nz_(nz), nx_(nx), halo_(halo) {
+        MPI_Comm_rank(comm_, &rank_);
+        MPI_Comm_size(comm_, &size_);
+        check(MPI_Type_contiguous(static_cast<int>(nx), MPI_DOUBLE, &row_), "a row type");
+        check(MPI_Type_commit(&row_), "a row type");
+    }
+    ~MpiCollective() override { MPI_Type_free(&row_); }
+    MpiCollective(const MpiCollective&) = delete;
+    MpiCollective& operator=(const MpiCollective&) = delete;
+
+    Band band() const { return band_of_rank(nz_, halo_, rank_, size_); }
+    int rank() const { return rank_; }
+
+    double max(double x) override {
+        check(MPI_Allreduce(MPI_IN_PLACE, &x, 1, MPI_DOUBLE, MPI_MAX, comm_), "a maximum");
+        return x;
+    }
+    std::uint64_t sum(std::uint64_t x) override {
+        check(MPI_Allreduce(MPI_IN_PLACE, &x, 1, MPI_UINT64_T, MPI_SUM, comm_), "a sum");
+        return x;
+    }
+
+    // Owned rows next to a boundary go to the neighbour, whose halo they are.
+    void refresh_halo(Lattice& s, const Band& b) override {
+        if (size_ == 1) return;
+        const int down = rank_ > 0 ? rank_ - 1 : MPI_PROC_NULL, up = rank_ + 1 < size_ ? rank_ + 1 : MPI_PROC_NULL;
+        const Index below = b.first - b.offset, above = b.offset + b.rows - b.end;
+        double* d = s.data();
+        const Index own0 = below, own1 = b.end - b.offset;  // local rows
+        // Up the lattice: my top rows to `up`'s lower halo; `down`'s top rows into mine.
+        check(MPI_Sendrecv(d + (own1 - halo_up(up)) * nx_, halo_up(up), row_, up, 1, d, static_cast<int>(below), row_, down,
+                           1, comm_, MPI_STATUS_IGNORE),
+              "a halo exchange");
+        // Down: my bottom rows to `down`'s upper halo; `up`'s bottom rows into mine.
+        check(MPI_Sendrecv(d + own0 * nx_, halo_down(down), row_, down, 2, d + own1 * nx_, static_cast<int>(above), row_, up,
+                           2, comm_, MPI_STATUS_IGNORE),
+              "a halo exchange");
+    }
+
+    void announce(Op op, std::int64_t arg) override {
+        if (rank_ != 0) return;  // the others are waiting in serve(), at receive_command
+        Command c{static_cast<std::int64_t>(op), arg};
+        send_command(comm_, c);
+    }
+
+    void gather(const Lattice& local, const Band& b, Lattice& whole) override {
+        std::vector<int> counts, displs;
+        layout(counts, displs);
+        if (rank_ == 0) whole.resize(nz_, nx_);
+        const double* own = local.data() + (b.first - b.offset) * nx_;
+        check(MPI_Gatherv(own, static_cast<int>(b.end - b.first), row_, rank_ == 0 ? whole.data() : nullptr, counts.data(),
+                          displs.data(), row_, 0, comm_),
+              "gathering the lattice");
+    }
+    void scatter(const Lattice& whole, const Band& b, Lattice& local) override {
+        std::vector<int> counts, displs;
+        layout(counts, displs);
+        local.resize(b.rows, nx_);
+        double* own = local.data() + (b.first - b.offset) * nx_;
+        check(MPI_Scatterv(rank_ == 0 ? whole.data() : nullptr, counts.data(), displs.data(), row_, own,
+                           static_cast<int>(b.end - b.first), row_, 0, comm_),
+              "scattering the lattice");
+        refresh_halo(local, b);
+    }
+    void broadcast(std::int64_t* x, int n) override { check(MPI_Bcast(x, n, MPI_INT64_T, 0, comm_), "a broadcast"); }
+
+    static void send_command(MPI_Comm comm, Command c) {
+        std::int64_t v[2] = {c.op, c.arg};
+        check(MPI_Bcast(v, 2, MPI_INT64_T, 0, comm), "sending a command");
+    }
+    static Command receive_command(MPI_Comm comm) {
+        std::int64_t v[2] = {0, 0};
+        check(MPI_Bcast(v, 2, MPI_INT64_T, 0, comm), "receiving a command");
+        return Command{v[0], v[1]};
+    }
+
+  private:
+    // Rows my neighbour keeps of mine as its halo (0 if there is none).
+    int halo_up(int up) const {
+        if (up == MPI_PROC_NULL) return 0;
+        const Band n = band_of_rank(nz_, halo_, up, size_);
+        return static_cast<int>(n.first - n.offset);
+    }
+    int halo_down(int down) const {
+        if (down == MPI_PROC_NULL) return 0;
+        const Band n = band_of_rank(nz_, halo_, down, size_);
+        return static_cast<int>(n.offset + n.rows - n.end);
+    }
+    void layout(std::vector<int>& counts, std::vector<int>& displs) const {
+        counts.resize(static_cast<std::size_t>(size_));
+        displs.resize(static_cast<std::size_t>(size_));
+        for (int r = 0; r < size_; ++r) {
+            const Band b = band_of_rank(nz_, halo_, r, size_);
+            counts[r] = static_cast<int>(b.end - b.first);
+            displs[r] = static_cast<int>(b.first);
+        }
+    }
+
+    MPI_Comm comm_;
+    Index nz_, nx_, halo_;
+    int rank_ = 0, size_ = 1;
+    MPI_Datatype row_{};
+};
+
+}  // namespace grainca::mpi

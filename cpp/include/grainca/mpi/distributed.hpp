@@ -1,0 +1,151 @@
+// One simulation on P MPI ranks. Rank 0 runs the program (the command line, the run
+// schedule, every file); the other ranks serve(): each call rank 0 makes that needs
+// them is announced (band.hpp's Collective::announce), and they make the same call on
+// their band at the same point. Rank 0 holds a Distributed, which looks to io::BasicRun
+// like a Simulation of the whole lattice: what it reads of the whole lattice (records,
+// snapshots, checkpoints, the output) is gathered to rank 0 and written there by the
+// same code as without MPI, so the file format is the same (docs/hpc.md).
+// Errors: a scene error is found on rank 0 before anything is announced; an error
+// inside a step (segregation too fast) is judged on agreed values, so every rank
+// meets it at once; rank 0 reports it and the others wait for the next command.
+#pragma once
+
+#include "../scene.hpp"
+#include "../simulation.hpp"
+#include "collective.hpp"
+
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+
+namespace grainca::mpi {
+
+inline void broadcast_text(MPI_Comm comm, std::string& text) {
+    std::int64_t n = static_cast<std::int64_t>(text.size());
+    check(MPI_Bcast(&n, 1, MPI_INT64_T, 0, comm), "sending the scene");
+    text.resize(static_cast<std::size_t>(n));
+    check(MPI_Bcast(text.data(), static_cast<int>(n), MPI_CHAR, 0, comm), "sending the scene");
+}
+
+// Every rank's part of setting up: the collective, the band, its rows of `whole`
+// (rank 0's; the others pass none), and the band's Simulation.
+struct Part {
+    std::unique_ptr<MpiCollective> coll;
+    std::optional<Simulation> sim;
+
+    Part(MPI_Comm comm, const Scene& sc, const Lattice* whole, int threads)
+        : coll(std::make_unique<MpiCollective>(comm, sc.lattice.nz, sc.lattice.nx, halo_rows(sc))) {
+        const Band band = coll->band();
+        Lattice local;
+        coll->scatter(whole ? *whole : Lattice(), band, local);
+        sim.emplace(sc, std::move(local), band, *coll, threads);
+    }
+};
+
+class Distributed {
+  public:
+    using Observer = std::function<bool(const Distributed&)>;
+
+    // Collective: the other ranks join through serve().
+    Distributed(const Scene& scene, std::optional<Lattice> initial, int threads, MPI_Comm comm = MPI_COMM_WORLD)
+        : comm_(comm) {
+        int size = 1;
+        MPI_Comm_size(comm_, &size);
+        check_split(scene, size);
+        Lattice whole = initial ? std::move(*initial) : initial_lattice(scene);
+        check_lattice(scene, whole);
+        std::string text = to_toml_text(scene);
+        MpiCollective::send_command(comm_, Command{static_cast<std::int64_t>(Collective::Op::setup), threads});
+        broadcast_text(comm_, text);
+        part_ = std::make_unique<Part>(comm_, scene, &whole, threads);
+    }
+
+    const Scene& scene() const { return sim().scene(); }
+    int threads() const { return sim().threads(); }
+    std::int64_t steps() const { return sim().steps(); }
+    double time() const { return sim().time(); }
+    std::int64_t cycles_done() const { return sim().cycles_done(); }
+    std::int64_t step_at(double t) const { return sim().step_at(t); }
+
+    // The whole lattice, gathered from the bands (a collective call).
+    const Lattice& lattice() const {
+        sim().gather_lattice(whole_);
+        return whole_;
+    }
+    std::vector<double> row_mean() const { return row_means(lattice()); }
+    Counters counters() const { return sim().total_counters(); }
+    Progress progress() const {
+        Progress p = sim().progress();
+        p.counters = counters();
+        return p;
+    }
+
+    bool absorbing() { return sim().absorbing(); }
+    bool finished() { return sim().finished(); }
+    bool step() { return sim().step(); }
+    void restore(const Lattice& s, const Progress& p) { sim().restore(s, p); }
+
+    std::int64_t run_to_step(std::int64_t target, const Observer& observe = {}, double interval = 0.2) {
+        return sim().run_to_step(target, inner(observe), interval);
+    }
+    std::int64_t run_cycles(std::int64_t n, const Observer& observe = {}) { return sim().run_cycles(n, inner(observe)); }
+
+  private:
+    Simulation& sim() const { return *part_->sim; }
+    Simulation::Observer inner(const Observer& observe) {
+        if (!observe) return {};
+        return [this, &observe](const Simulation&) { return observe(*this); };
+    }
+
+    MPI_Comm comm_;
+    std::unique_ptr<Part> part_;
+    mutable Lattice whole_;
+};
+
+// The other ranks: make rank 0's calls until it says quit.
+inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
+    std::unique_ptr<Part> part;
+    using Op = Collective::Op;
+    while (true) {
+        const Command c = MpiCollective::receive_command(comm);
+        try {
+            switch (static_cast<Op>(c.op)) {
+                case Op::setup: {
+                    std::string text;
+                    broadcast_text(comm, text);
+                    part.reset();
+                    part = std::make_unique<Part>(comm, parse_scene_text(text, "the scene from rank 0"), nullptr,
+                                                  static_cast<int>(c.arg));
+                    break;
+                }
+                case Op::step: part->sim->step(); break;
+                case Op::count: part->sim->active_cells(); break;
+                case Op::gather: {
+                    Lattice none;
+                    part->sim->gather_lattice(none);
+                    break;
+                }
+                case Op::restore: part->sim->receive_state(nullptr, Progress{}); break;
+                case Op::shuffle: part->sim->shuffle(c.arg); break;
+                case Op::counters: part->sim->total_counters(); break;
+                case Op::quit: return;
+                default: throw std::logic_error("unknown command " + std::to_string(c.op) + " from rank 0");
+            }
+        } catch (const ProbabilityError&) {
+            // Rank 0 met the same error at the same point and reports it.
+        } catch (const SceneError&) {
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "grainca: error on an MPI rank: %s\n", e.what());
+            MPI_Abort(comm, 1);
+        }
+    }
+}
+
+// Rank 0: tells the others to return from serve() (on every way out of main).
+struct QuitOnExit {
+    MPI_Comm comm = MPI_COMM_WORLD;
+    ~QuitOnExit() { MpiCollective::send_command(comm, Command{static_cast<std::int64_t>(Collective::Op::quit), 0}); }
+};
+
+}  // namespace grainca::mpi
