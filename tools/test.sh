@@ -11,5 +11,13 @@ cmake -S . -B build/tests -G Ninja -DCMAKE_BUILD_TYPE=Release -DGRAINCA_TESTS=ON
 cmake --build build/tests -j "$JOBS"
 ctest --test-dir build/tests --output-on-failure -j "$JOBS"
 
+# The MPI build of the executable (docs/hpc.md), for tests/python/test_mpi.py.
+if command -v mpirun >/dev/null 2>&1; then
+  echo "== MPI build of the executable"
+  cmake -S . -B build/mpi -G Ninja -DCMAKE_BUILD_TYPE=Release -DGRAINCA_MPI=ON -DGRAINCA_TESTS=OFF >/dev/null
+  cmake --build build/mpi -j "$JOBS"
+  export GRAINCA_MPI_EXE="$PWD/build/mpi/grainca"
+fi
+
 echo "== Python tests"
 "$PY" -m pytest "$@"

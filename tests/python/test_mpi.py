@@ -1,0 +1,236 @@
+"""One lattice split over MPI ranks (docs/hpc.md): the output of `mpirun -n P grainca run`
+is the serial build's file, byte for byte, for P = 1, 2, 3; a checkpoint written with
+some number of ranks resumes with another to the same bytes; and errors stop every rank.
+
+Needs the MPI build of the executable: $GRAINCA_MPI_EXE, or build/mpi/grainca
+(tools/test.sh builds it). Without it the tests skip, except under CI, where they fail.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from _grainca_cli import assert_identical, exe, one_error_line
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def mpi_exe() -> str:
+    env = os.environ.get("GRAINCA_MPI_EXE")
+    p = Path(env) if env else ROOT / "build" / "mpi" / "grainca"
+    if p.is_file() and os.access(p, os.X_OK) and shutil.which("mpirun"):
+        return str(p)
+    if os.environ.get("CI"):
+        pytest.fail(f"the MPI build of grainca ({p}) or mpirun is missing; tools/test.sh builds it")
+    pytest.skip(f"no MPI build of grainca at {p} (tools/test.sh builds it)")
+
+
+# mpirun as root needs its consent; shared memory between ranks on one machine.
+MPI_ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_btl="self,vader", OMPI_MCA_rmaps_base_oversubscribe="1", OMP_WAIT_POLICY="PASSIVE")
+
+
+def mpirun_args(ranks: int, *args) -> list[str]:
+    return ["mpirun", "-n", str(ranks), "--oversubscribe", mpi_exe(), *map(str, args)]
+
+
+def mpirun(ranks: int, *args, timeout=180) -> subprocess.CompletedProcess:
+    return subprocess.run(mpirun_args(ranks, *args), capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL, env=MPI_ENV)
+
+
+def serial(*args, timeout=180) -> subprocess.CompletedProcess:
+    return subprocess.run([exe(), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL, env=MPI_ENV)
+
+
+def grainca_error(stderr: str) -> str:
+    """grainca's one error line among what mpirun adds (its own report of the exit)."""
+    lines = [x for x in stderr.splitlines() if x.startswith("grainca: ")]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("grainca: error: "), stderr
+    return lines[0][len("grainca: error: "):]
+
+
+def ok(r: subprocess.CompletedProcess) -> None:
+    assert r.returncode == 0, r.stderr
+
+
+# Every rule and every way a rule draws, each on a lattice that P = 3 ranks can split.
+SCENES = {
+    # all three rules, row means, calibrated; records, snapshots and checkpoints
+    "open": """
+[lattice]
+nz = 23
+nx = 200
+seed = 7
+[time]
+dt = 0.001
+end = 0.5
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 1.0
+beta = 0.2
+[segregation]
+k_s = 1.0
+[mixing]
+D = 0.005
+[output]
+every = 0.05
+checkpoint_every = 0.1
+snapshots = [0.0, 0.25]
+""",
+    # z-neighbour means (two halo rows), literal conversion, sparse mixing
+    "z-neighbours": """
+[lattice]
+nz = 9
+nx = 130
+seed = 11
+[time]
+dt = 0.0002
+end = 1.0
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[rates]
+conversion = "literal"
+[comminution]
+k_b = 0.5
+beta = 0.2
+[segregation]
+k_s = 1.0
+mean = "z-neighbours"
+[mixing]
+D = 0.0005
+""",
+    # x-neighbour means, sparse (event) comminution
+    "x-neighbours": """
+[lattice]
+nz = 9
+nx = 130
+seed = 11
+[time]
+dt = 0.001
+end = 1.0
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 0.05
+beta = 0.2
+[segregation]
+k_s = 1.0
+mean = "x-neighbours"
+[mixing]
+D = 0.0005
+""",
+    # closed comminution (events over eligible cells) through cycles of crushing (row shuffles)
+    "closed-cycles": """
+[lattice]
+nz = 7
+nx = 3000
+seed = 3
+[time]
+dt = 0.01
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 5.0
+beta = 0.3
+[cycles]
+count = 4
+[output]
+snapshots = [0.0, 1.0]
+""",
+}
+
+
+@pytest.fixture(scope="module")
+def serial_outputs(tmp_path_factory):
+    """The serial build's output of each scene, made once."""
+    d = tmp_path_factory.mktemp("serial")
+    out = {}
+    for name, text in SCENES.items():
+        scene = d / f"{name}.toml"
+        scene.write_text("schema = 1\n" + text)
+        ok(serial("run", scene, "-o", d / f"{name}.h5", "-q", "-t", "1"))
+        out[name] = (scene, d / f"{name}.h5")
+    return out
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3])
+@pytest.mark.parametrize("name", list(SCENES))
+def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
+    scene, reference = serial_outputs[name]
+    out = tmp_path / "out.h5"
+    ok(mpirun(ranks, "run", scene, "-o", out, "-q", "-t", "1"))
+    assert_identical(reference, out)  # datasets, attributes and the file's bytes
+
+
+def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path):
+    text = SCENES["open"].replace("end = 0.5", "end = 20.0").replace("checkpoint_every = 0.1",
+                                                                      "checkpoint_every = 0.2")
+    scene = tmp_path / "long.toml"
+    scene.write_text("schema = 1\n" + text)
+    reference = tmp_path / "serial.h5"
+    ok(serial("run", scene, "-o", reference, "-q", "-t", "1"))
+
+    out = tmp_path / "split.h5"
+    ck = tmp_path / "split.h5.run" / "checkpoint.h5"
+    proc = subprocess.Popen(mpirun_args(2, "run", scene, "-o", out, "-q", "-t", "1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=MPI_ENV)
+    t0 = time.monotonic()
+    while not ck.exists() and proc.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.02)
+    assert ck.exists(), "no checkpoint appeared"
+    proc.send_signal(signal.SIGTERM)  # mpirun passes it on; rank 0 checkpoints and the others quit
+    _, err = proc.communicate(timeout=120)
+    assert "checkpoint written" in err, err
+    assert not out.exists() and ck.exists()
+
+    ok(mpirun(3, "resume", out, "-q", "-t", "1"))
+    assert_identical(reference, out)
+
+
+def test_finished_file_of_three_ranks_extends_on_two(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text("schema = 1\n" + SCENES["open"].replace("end = 0.5", "end = 0.25"))
+    a, b = tmp_path / "serial.h5", tmp_path / "split.h5"
+    ok(serial("run", scene, "-o", a, "-q", "-t", "1"))
+    ok(serial("resume", a, "--end", "0.5", "-q", "-t", "1"))
+    ok(mpirun(3, "run", scene, "-o", b, "-q", "-t", "1"))
+    ok(mpirun(2, "resume", b, "--end", "0.5", "-q", "-t", "1"))
+    assert_identical(a, b)
+
+
+def test_too_many_ranks_for_the_rows_is_bad_input(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text("schema = 1\n" + SCENES["open"].replace("nz = 23", "nz = 2"))
+    r = mpirun(3, "run", scene, "-o", tmp_path / "o.h5", "-q")
+    assert r.returncode == 2  # mpirun passes on rank 0's exit code
+    assert grainca_error(r.stderr) == ("lattice.nz = 2 rows cannot be split over 3 MPI ranks "
+                             "(each rank needs at least 1 row); use at most 2 ranks")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]  # nothing written
+
+
+def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
+    # Segregation's c passes 2 late in the run, on one rank's rows: the maximum is agreed,
+    # so every rank stops at the same step and rank 0 reports what the serial build does.
+    scene = tmp_path / "s.toml"
+    scene.write_text("schema = 1\n" + SCENES["open"].replace("dt = 0.001", "dt = 0.004").replace("end = 0.5", "end = 50"))
+    s = serial("run", scene, "-o", tmp_path / "a.h5", "-q", "-t", "1")
+    assert s.returncode == 2 and "segregation: c = rate*dt reaches" in s.stderr
+    r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", "-q", "-t", "1", timeout=120)
+    assert r.returncode == 2
+    assert grainca_error(r.stderr) == one_error_line(s.stderr)
+    assert not (tmp_path / "b.h5").exists()
