@@ -83,7 +83,7 @@ class Collective {
 
     // What a Simulation's public calls announce, so that the other processes make the
     // same call (mpi/ broadcasts it from rank 0; a single process has no one to tell).
-    enum class Op : std::int32_t { setup = 1, step, count, gather, restore, shuffle, counters, quit };
+    enum class Op : std::int32_t { setup = 1, step, count, gather, restore, shuffle, counters, row_means, grading, quit };
     virtual void announce(Op /*op*/, std::int64_t /*arg*/ = 0) {}
     // The whole lattice from the bands (rank 0 gets it), and the bands from it.
     virtual void gather(const Lattice& local, const Band& /*band*/, Lattice& whole) { whole = local; }

@@ -45,18 +45,24 @@ inline std::vector<double> grading_edges(double max_size) {
 // Cells of each row per bin: out[i * nbins + k]. The bin of s is the first upper
 // edge >= s (numpy: searchsorted(edges, s, side="left")); sizes above the top
 // edge cannot occur and would be counted in the last bin.
-inline void grading(const Lattice& s, const std::vector<double>& edges, std::int64_t* out) {
-    const Index nz = s.rows(), nx = s.cols();
+inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<double>& edges, std::int64_t* out) {
     const std::size_t nb = edges.size();
     for (Index i = 0; i < nz; ++i) {
         std::int64_t* h = out + static_cast<std::size_t>(i) * nb;
         std::fill(h, h + nb, 0);
-        const double* row = s.data() + i * nx;
+        const double* row = s + i * nx;
         for (Index j = 0; j < nx; ++j) {
             std::size_t k = static_cast<std::size_t>(std::lower_bound(edges.begin(), edges.end(), row[j]) - edges.begin());
             ++h[std::min(k, nb - 1)];
         }
     }
+}
+inline void grading(const Lattice& s, const std::vector<double>& edges, std::int64_t* out) {
+    grading_rows(s.data(), s.rows(), s.cols(), edges, out);
+}
+// The grading of every row of a simulation (mpi::Distributed has its own: ADL finds it).
+inline void grading_of(const Simulation& sim, const std::vector<double>& edges, std::int64_t* out) {
+    grading(sim.lattice(), edges, out);
 }
 
 // The time series: one record per entry, appended in time order.
@@ -75,7 +81,7 @@ struct Series {
     // when the state is absorbing and no longer changes).
     template <class Sim>
     void record(const Sim& sim, std::int64_t at) {
-        const Lattice& s = sim.lattice();
+        const Index nz = sim.scene().lattice.nz;
         time.push_back(static_cast<double>(at) * sim.scene().time.dt);
         step.push_back(at);
         cycle.push_back(sim.cycles_done());
@@ -85,8 +91,8 @@ struct Series {
         const std::vector<double> m = sim.row_mean();
         mean_size.insert(mean_size.end(), m.begin(), m.end());
         const std::size_t off = grading.size();
-        grading.resize(off + static_cast<std::size_t>(s.rows()) * bins());
-        io::grading(s, edges, grading.data() + off);
+        grading.resize(off + static_cast<std::size_t>(nz) * bins());
+        grading_of(sim, edges, grading.data() + off);
     }
 };
 

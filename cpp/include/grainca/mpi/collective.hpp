@@ -72,7 +72,7 @@ class MpiCollective final : public Collective {
               "a halo exchange");
     }
 
-    void announce(Op op, std::int64_t arg) override {
+    void announce(Op op, std::int64_t arg = 0) override {
         if (rank_ != 0) return;  // the others are waiting in serve(), at receive_command
         Command c{static_cast<std::int64_t>(op), arg};
         send_command(comm_, c);
@@ -97,7 +97,14 @@ class MpiCollective final : public Collective {
               "scattering the lattice");
         refresh_halo(local, b);
     }
+    // Values of the owned rows (per_row each), gathered in row order to rank 0.
+    void gather_rows(const double* own, Index per_row, double* whole) const { gather_rows_of(own, per_row, whole, MPI_DOUBLE); }
+    void gather_rows(const std::int64_t* own, Index per_row, std::int64_t* whole) const {
+        gather_rows_of(own, per_row, whole, MPI_INT64_T);
+    }
+
     void broadcast(std::int64_t* x, int n) override { check(MPI_Bcast(x, n, MPI_INT64_T, 0, comm_), "a broadcast"); }
+    void broadcast(double* x, int n) { check(MPI_Bcast(x, n, MPI_DOUBLE, 0, comm_), "a broadcast"); }
 
     static void send_command(MPI_Comm comm, Command c) {
         std::int64_t v[2] = {c.op, c.arg};
@@ -110,6 +117,15 @@ class MpiCollective final : public Collective {
     }
 
   private:
+    template <class T>
+    void gather_rows_of(const T* own, Index per_row, T* whole, MPI_Datatype type) const {
+        std::vector<int> counts, displs;
+        layout(counts, displs);
+        for (int r = 0; r < size_; ++r) counts[r] *= static_cast<int>(per_row), displs[r] *= static_cast<int>(per_row);
+        check(MPI_Gatherv(own, counts[rank_], type, whole, counts.data(), displs.data(), type, 0, comm_),
+              "gathering a record");
+    }
+
     // Rows my neighbour keeps of mine as its halo (0 if there is none).
     int halo_up(int up) const {
         if (up == MPI_PROC_NULL) return 0;

@@ -2,14 +2,16 @@
 // schedule, every file); the other ranks serve(): each call rank 0 makes that needs
 // them is announced (band.hpp's Collective::announce), and they make the same call on
 // their band at the same point. Rank 0 holds a Distributed, which looks to io::BasicRun
-// like a Simulation of the whole lattice: what it reads of the whole lattice (records,
-// snapshots, checkpoints, the output) is gathered to rank 0 and written there by the
-// same code as without MPI, so the file format is the same (docs/hpc.md).
+// like a Simulation of the whole lattice. A record's row means and gradings are
+// computed by the ranks that hold the rows and gathered to rank 0; snapshots,
+// checkpoints and the output gather the lattice itself. Rank 0 writes every file
+// with the same code as without MPI, so the format is the same (docs/hpc.md).
 // Errors: a scene error is found on rank 0 before anything is announced; an error
 // inside a step (segregation too fast) is judged on agreed values, so every rank
 // meets it at once; rank 0 reports it and the others wait for the next command.
 #pragma once
 
+#include "../io/output.hpp"
 #include "../scene.hpp"
 #include "../simulation.hpp"
 #include "collective.hpp"
@@ -40,6 +42,31 @@ struct Part {
         Lattice local;
         coll->scatter(whole ? *whole : Lattice(), band, local);
         sim.emplace(sc, std::move(local), band, *coll, threads);
+    }
+
+    // The owned rows' means, by the same sum as row_means(), gathered to rank 0.
+    std::vector<double> row_means() const {
+        const Band& b = sim->band();
+        const Lattice& s = sim->lattice();
+        const Index nx = s.cols();
+        std::vector<double> own(static_cast<std::size_t>(b.end - b.first)), whole;
+        for (Index i = b.first; i < b.end; ++i)
+            own[i - b.first] = row_sum(s.data() + (i - b.offset) * nx, nx) / static_cast<double>(nx);
+        if (coll->rank() == 0) whole.resize(static_cast<std::size_t>(b.nz));
+        coll->gather_rows(own.data(), 1, whole.data());
+        return whole;
+    }
+    // The owned rows' gradings over rank 0's `edges`, gathered into rank 0's `out`.
+    void grading(std::vector<double> edges, std::int64_t* out) const {
+        std::int64_t n = static_cast<std::int64_t>(edges.size());
+        coll->broadcast(&n, 1);
+        edges.resize(static_cast<std::size_t>(n));
+        coll->broadcast(edges.data(), static_cast<int>(n));
+        const Band& b = sim->band();
+        const Lattice& s = sim->lattice();
+        std::vector<std::int64_t> own(static_cast<std::size_t>((b.end - b.first) * n));
+        io::grading_rows(s.data() + (b.first - b.offset) * s.cols(), b.end - b.first, s.cols(), edges, own.data());
+        coll->gather_rows(own.data(), n, out);
     }
 };
 
@@ -73,7 +100,14 @@ class Distributed {
         sim().gather_lattice(whole_);
         return whole_;
     }
-    std::vector<double> row_mean() const { return row_means(lattice()); }
+    std::vector<double> row_mean() const {
+        coll().announce(Collective::Op::row_means);
+        return part_->row_means();
+    }
+    void grading(const std::vector<double>& edges, std::int64_t* out) const {
+        coll().announce(Collective::Op::grading);
+        part_->grading(edges, out);
+    }
     Counters counters() const { return sim().total_counters(); }
     Progress progress() const {
         Progress p = sim().progress();
@@ -93,6 +127,7 @@ class Distributed {
 
   private:
     Simulation& sim() const { return *part_->sim; }
+    MpiCollective& coll() const { return *part_->coll; }
     Simulation::Observer inner(const Observer& observe) {
         if (!observe) return {};
         return [this, &observe](const Simulation&) { return observe(*this); };
@@ -129,6 +164,8 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                 case Op::restore: part->sim->receive_state(nullptr, Progress{}); break;
                 case Op::shuffle: part->sim->shuffle(c.arg); break;
                 case Op::counters: part->sim->total_counters(); break;
+                case Op::row_means: part->row_means(); break;
+                case Op::grading: part->grading({}, nullptr); break;
                 case Op::quit: return;
                 default: throw std::logic_error("unknown command " + std::to_string(c.op) + " from rank 0");
             }
@@ -141,6 +178,9 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
         }
     }
 }
+
+// A record's gradings: computed on the bands (io::Series::record finds this by ADL).
+inline void grading_of(const Distributed& d, const std::vector<double>& edges, std::int64_t* out) { d.grading(edges, out); }
 
 // Rank 0: tells the others to return from serve() (on every way out of main).
 struct QuitOnExit {

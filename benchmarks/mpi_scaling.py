@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""Strong and weak scaling of `mpirun -n P grainca run` (docs/hpc.md), in one run.
+
+    python benchmarks/mpi_scaling.py [--ranks 1 2] [--reps 3] [--steps 400]
+                                     [--exe build/mpi/grainca] [--out benchmarks/mpi_results.json]
+
+Strong scaling: one lattice (rows x 10^4, --rows, default 400) on P ranks of one
+thread each. Weak scaling: rows grow with P (--rows-per-rank, default 200). Both run
+the three rules (comminution, segregation, mixing) for --steps steps with records
+every 10 steps' worth of time (so the per-record gather to rank 0 is in the cost), and
+time the whole mpirun, start-up and output included. For comparison the same lattice
+on one rank with P OpenMP threads. Medians of --reps repetitions, with their spread.
+Prints a Markdown table and writes every number to JSON. Nothing asserts on time.
+On a shared or small machine the ranks compete for cores: the method is the point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMPI_MCA_btl="self,vader", OMP_WAIT_POLICY="PASSIVE")
+
+SCENE = """schema = 1
+[lattice]
+nz = {nz}
+nx = {nx}
+seed = 1
+[time]
+dt = 0.0002
+end = {end}
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 1.0
+beta = 0.2
+[segregation]
+k_s = 1.0
+[mixing]
+D = 0.005
+[output]
+every = {every}
+"""
+
+
+def timed(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=ENV, stdin=subprocess.DEVNULL)
+    t = time.perf_counter() - t0
+    if r.returncode != 0:
+        sys.exit(f"mpi_scaling: {' '.join(cmd)} failed:\n{r.stderr}")
+    return t
+
+
+def measure(exe: str, ranks: int, threads: int, nz: int, nx: int, steps: int, reps: int, d: str) -> dict:
+    scene = os.path.join(d, f"s_{nz}.toml")
+    with open(scene, "w") as f:
+        f.write(SCENE.format(nz=nz, nx=nx, end=steps * 0.0002, every=10 * 0.0002))
+    out = os.path.join(d, "o.h5")
+    times = []
+    for _ in range(reps):
+        times.append(timed(["mpirun", "-n", str(ranks), "--oversubscribe", exe, "run", scene, "-o", out,
+                            "-q", "--force", "-t", str(threads)]))
+    med = statistics.median(times)
+    return {"ranks": ranks, "threads": threads, "nz": nz, "nx": nx, "steps": steps, "seconds": times,
+            "median_s": med, "spread_s": max(times) - min(times), "cell_updates_per_s": nz * nx * steps / med}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--rows", type=int, default=400)
+    ap.add_argument("--rows-per-rank", type=int, default=200)
+    ap.add_argument("--nx", type=int, default=10_000)
+    ap.add_argument("--exe", default=os.path.join(REPO, "build", "mpi", "grainca"))
+    ap.add_argument("--out", default=os.path.join(HERE, "mpi_results.json"))
+    a = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for p in a.ranks:
+            rows.append(("strong", measure(a.exe, p, 1, a.rows, a.nx, a.steps, a.reps, d)))
+        for p in a.ranks:
+            rows.append(("weak", measure(a.exe, p, 1, a.rows_per_rank * p, a.nx, a.steps, a.reps, d)))
+        for p in a.ranks:
+            rows.append(("threads", measure(a.exe, 1, p, a.rows, a.nx, a.steps, a.reps, d)))
+    base = {kind: next(r for k, r in rows if k == kind) for kind in ("strong", "weak", "threads")}
+    print(f"# mpirun scaling on {platform.node()} ({os.cpu_count()} cores), {a.steps} steps, medians of {a.reps}\n")
+    print("| kind | ranks x threads | lattice | wall s (spread) | cell-updates/s | speed-up | efficiency |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for kind, r in rows:
+        b = base[kind]
+        workers = r["ranks"] * r["threads"]
+        if kind == "weak":  # same work per rank: efficiency is the time ratio
+            speed = b["median_s"] / r["median_s"] * workers
+        else:
+            speed = b["median_s"] / r["median_s"]
+        r["speedup"], r["efficiency"] = speed, speed / workers
+        print(f"| {kind} | {r['ranks']} x {r['threads']} | {r['nz']} x {r['nx']} | {r['median_s']:.2f} "
+              f"({r['spread_s']:.2f}) | {r['cell_updates_per_s']:.3g} | {speed:.2f} | {speed / workers:.2f} |")
+    with open(a.out, "w") as f:
+        json.dump({"machine": platform.node(), "cores": os.cpu_count(), "steps": a.steps, "reps": a.reps,
+                   "rows": [dict(kind=k, **r) for k, r in rows]}, f, indent=1)
+    print(f"\nwrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
