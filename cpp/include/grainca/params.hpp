@@ -9,6 +9,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace grainca {
@@ -24,6 +25,14 @@ inline std::string show_number(double x) {
 // Bad input: a message that names the parameter and, where one exists, its bound.
 struct SceneError : std::invalid_argument {
     using std::invalid_argument::invalid_argument;
+};
+
+// A key or table the schema does not have. Which keys exist depends only on the
+// shape of a scene, never on its values, so a sweep (sweep.hpp) tells this apart
+// from a bad value: it is a fault of the sweep file, not of one member.
+struct UnknownKeyError : SceneError {
+    UnknownKeyError(const std::string& message, std::string key_) : SceneError(message), key(std::move(key_)) {}
+    std::string key;  // dotted ("lattice.sede"), or the name of an unknown top-level table
 };
 
 // A per-step probability above 1 (literal conversion), or a calibrated

@@ -111,7 +111,7 @@ class Reader {
     // Keys this table does not know.
     void finish() const {
         for (const auto& kv : t_)
-            if (!used_.count(kv.first)) throw SceneError("unknown key " + key(kv.first));
+            if (!used_.count(kv.first)) throw UnknownKeyError("unknown key " + key(kv.first), key(kv.first));
     }
 
   private:
@@ -155,7 +155,7 @@ inline Scene parse_scene(const TomlValue& root_value) {
             if (!kv.second.is_string()) throw SceneError("description must be a string, not " + type_name(kv.second));
             sc.description = kv.second.as_string().str;
         } else if (!tables.count(kv.first)) {
-            throw SceneError("unknown table [" + kv.first + "]");
+            throw UnknownKeyError("unknown table [" + kv.first + "]", kv.first);
         }
     }
 
@@ -289,7 +289,8 @@ inline Scene parse_scene(const TomlValue& root_value) {
     return sc;
 }
 
-inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
+// TOML text -> value; a syntax error becomes one line naming `name` (a file or "scene").
+inline TomlValue parse_toml_text(const std::string& text, const std::string& name) {
     std::istringstream is(text);
     TomlValue v;
     try {
@@ -307,7 +308,11 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
         if (msg.rfind("[error] ", 0) == 0) msg = msg.substr(8);
         throw SceneError(name + ": not valid TOML: " + msg);
     }
-    return parse_scene(v);
+    return v;
+}
+
+inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
+    return parse_scene(parse_toml_text(text, name));
 }
 
 inline std::string read_text_file(const std::string& path) {
