@@ -92,6 +92,7 @@ hid_t native_type() {
     if constexpr (std::is_same_v<T, double>) return H5T_NATIVE_DOUBLE;
     else if constexpr (std::is_same_v<T, std::int64_t>) return H5T_NATIVE_INT64;
     else if constexpr (std::is_same_v<T, std::uint64_t>) return H5T_NATIVE_UINT64;
+    else if constexpr (std::is_same_v<T, std::int8_t>) return H5T_NATIVE_INT8;
     else static_assert(sizeof(T) == 0, "unsupported element type");
 }
 
@@ -156,6 +157,21 @@ Handle write_dataset(hid_t loc, const std::string& name, const std::vector<hsize
     Handle ds(H5Dcreate2(loc, name.c_str(), native_type<T>(), sp, H5P_DEFAULT, dcpl, H5P_DEFAULT), H5Dclose,
               "dataset " + name);
     if (n > 0 && data) check(H5Dwrite(ds, native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, data), "writing " + name);
+    return ds;
+}
+
+// A dataset of UTF-8 strings (variable length: netCDF-4's string type); values
+// holds prod(dims) strings in C order.
+inline Handle write_strings(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims,
+                            const std::vector<std::string>& values) {
+    Handle t = utf8_string_type();
+    Handle sp(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose, "dataspace of " + name);
+    Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "dataset " + name);
+    check(H5Pset_obj_track_times(dcpl, false), "dataset " + name);
+    Handle ds(H5Dcreate2(loc, name.c_str(), t, sp, H5P_DEFAULT, dcpl, H5P_DEFAULT), H5Dclose, "dataset " + name);
+    std::vector<const char*> p;
+    for (const std::string& v : values) p.push_back(v.c_str());
+    if (!p.empty()) check(H5Dwrite(ds, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "writing " + name);
     return ds;
 }
 

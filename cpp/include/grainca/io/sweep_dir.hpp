@@ -1,0 +1,181 @@
+// The directory of a sweep (docs/sweeps.md), one set of files per member:
+//   <name>.toml    the member's scene (canonical; as rendered if the scene is invalid)
+//   <name>.h5      its output, written by a run as `grainca run` writes it
+//   <name>.h5.run/ its run while unfinished (runner.hpp), resumed, never restarted
+//   <name>.error   the last failure of a member that is not complete
+// and index.h5 over all of them (sweep_index.hpp). What a member needs is decided
+// from these files alone, so a sweep may be stopped, rerun, or have its members run
+// by other processes (Python's grainca.sweep) and always picks up where it stands.
+// A file that is in a member's way (another scene's output) is never replaced.
+#pragma once
+
+#include "../sweep.hpp"
+#include "durable.hpp"
+#include "output.hpp"
+#include "runner.hpp"
+
+#include <fstream>
+#include <string>
+
+namespace grainca::io {
+
+inline std::string member_scene_path(const std::string& dir, const SweepMember& m) { return dir + "/" + m.name + ".toml"; }
+inline std::string member_output_path(const std::string& dir, const SweepMember& m) { return dir + "/" + m.name + ".h5"; }
+inline std::string member_error_path(const std::string& dir, const SweepMember& m) { return dir + "/" + m.name + ".error"; }
+inline std::string sweep_index_path(const std::string& dir) { return dir + "/index.h5"; }
+
+enum class MemberState {
+    complete,   // <name>.h5 is a finished run of this member's scene
+    to_run,     // nothing yet: run it
+    to_resume,  // <name>.h5.run/ holds its unfinished run: resume it
+    invalid,    // its scene is not valid (the parser's message)
+    blocked,    // a file in its way: another scene's output or run, an unreadable file
+};
+
+struct MemberStatus {
+    MemberState state;
+    std::string error;  // invalid or blocked: why
+};
+
+// What a member's output says of itself, without reading its data: enough to tell a
+// finished run of a scene from anything else.
+struct RunHead {
+    std::string status, scene_text;
+};
+
+inline RunHead read_run_head(const std::string& path) {
+    using namespace h5;
+    quiet();
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
+    if (!S_ISREG(st.st_mode) || st.st_size == 0) throw FileError(path + ": not a grainca output file");
+#if H5_VERSION_GE(1, 12, 0)
+    const htri_t is = H5Fis_accessible(path.c_str(), H5P_DEFAULT);
+#else
+    const htri_t is = H5Fis_hdf5(path.c_str());
+#endif
+    if (is <= 0) {
+        H5Eclear2(H5E_DEFAULT);
+        throw FileError(path + ": not an HDF5 file");
+    }
+    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
+    Handle f(fid, H5Fclose, path);
+    if (!has_attr(f, "format") || read_attr_string(f, "format", path) != format_name)
+        throw FileError(path + ": an HDF5 file, but not one written by grainca");
+    const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
+    if (fv != format_version)
+        throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca reads");
+    return {read_attr_string(f, "status", path), read_attr_string(f, "scene", path)};
+}
+
+namespace detail {
+
+// "segregation.k_s differs", or time.end when that is all (scene_difference ignores it).
+inline std::string what_differs(const Scene& a, const std::string& other_text, const std::string& where) {
+    Scene b;
+    try {
+        b = parse_scene_text(other_text, where);
+    } catch (const SceneError&) {
+        return "its scene is not valid";
+    }
+    const std::string d = scene_difference(a, b);
+    return (d.empty() ? std::string("time.end") : d) + " differs";
+}
+
+}  // namespace detail
+
+inline MemberStatus member_status(const std::string& dir, const SweepMember& m) {
+    if (!m.valid()) return {MemberState::invalid, m.error};
+    const std::string out = member_output_path(dir, m), run = run_dir_of(out);
+    const std::string move_away = "; move it away to run this member";
+    if (exists(out)) {
+        RunHead head;
+        try {
+            head = read_run_head(out);
+        } catch (const FileError& e) {
+            return {MemberState::blocked, e.what() + move_away};
+        }
+        if (head.status == "complete" && head.scene_text == m.scene_text) return {MemberState::complete, ""};
+        if (head.status != "complete") return {MemberState::blocked, out + " is not a finished run (status " + head.status + ")" + move_away};
+        return {MemberState::blocked, out + " holds another scene (" + detail::what_differs(*m.scene, head.scene_text, out) + ")" + move_away};
+    }
+    if (is_dir(run)) {
+        const std::string scene_path = run + "/scene.toml";
+        std::string text;
+        try {
+            text = read_text_file(scene_path);
+        } catch (const SceneError&) {
+            return {MemberState::blocked, run + "/ is not a grainca run directory (no scene.toml)" + move_away};
+        }
+        if (text != m.scene_text)
+            return {MemberState::blocked, run + "/ is a run of another scene (" + detail::what_differs(*m.scene, text, scene_path) + ")" + move_away};
+        return {MemberState::to_resume, ""};
+    }
+    return {MemberState::to_run, ""};
+}
+
+// Writes the member's scene file unless it already holds that text, so that a rerun
+// changes nothing that is in place.
+inline void write_member_scene(const std::string& dir, const SweepMember& m) {
+    const std::string p = member_scene_path(dir, m);
+    if (exists(p)) {
+        try {
+            if (read_text_file(p) == m.scene_text) return;
+        } catch (const SceneError&) {
+        }
+    }
+    write_text_durably(p, m.scene_text);
+}
+
+// The last failure of a member, kept beside it until it completes (for the index).
+inline void record_member_error(const std::string& dir, const SweepMember& m, std::string message) {
+    for (char& c : message)
+        if (c == '\n' || c == '\r') c = ' ';
+    write_text_durably(member_error_path(dir, m), message + "\n");
+}
+inline void clear_member_error(const std::string& dir, const SweepMember& m) { remove_if_exists(member_error_path(dir, m)); }
+inline std::string read_member_error(const std::string& dir, const SweepMember& m) {
+    std::ifstream f(member_error_path(dir, m));
+    std::string line;
+    if (f) std::getline(f, line);
+    return line;
+}
+
+// A TOML value as JSON (the plan's parameters). Strings use the escapes TOML and
+// JSON share; values JSON cannot hold (nan, inf, dates) become their TOML text.
+inline std::string to_json(const TomlValue& v) {
+    switch (v.type()) {
+        case toml::value_t::boolean:
+        case toml::value_t::integer:
+        case toml::value_t::string: return show_value(v);
+        case toml::value_t::floating:
+            return std::isfinite(v.as_floating()) ? show_value(v) : grainca::detail::quoted(show_value(v));
+        case toml::value_t::array: {
+            std::string s = "[";
+            for (const auto& e : v.as_array()) s += (s.size() > 1 ? ", " : "") + to_json(e);
+            return s + "]";
+        }
+        case toml::value_t::table: {
+            std::string s = "{";
+            for (const auto& kv : v.as_table())
+                s += (s.size() > 1 ? ", " : "") + grainca::detail::quoted(kv.first) + ": " + to_json(kv.second);
+            return s + "}";
+        }
+        default: return grainca::detail::quoted(show_value(v));
+    }
+}
+
+// One line of `grainca sweep --plan`: a JSON object for the member.
+inline std::string plan_line(const std::string& dir, const Sweep& sw, const SweepMember& m, const MemberStatus& st) {
+    using grainca::detail::quoted;
+    std::string s = "{\"name\": " + quoted(m.name) + ", \"scene\": " + quoted(member_scene_path(dir, m)) +
+                    ", \"output\": " + quoted(member_output_path(dir, m)) + ", \"params\": {";
+    for (std::size_t d = 0; d < sw.parameters.size(); ++d)
+        s += (d ? ", " : "") + quoted(sw.parameters[d].key) + ": " + to_json(m.values[d]);
+    s += std::string("}, \"complete\": ") + (st.state == MemberState::complete ? "true" : "false");
+    if (!st.error.empty()) s += ", \"error\": " + quoted(st.error);
+    return s + "}";
+}
+
+}  // namespace grainca::io

@@ -1,0 +1,216 @@
+// DIR/index.h5 (docs/sweeps.md): the whole sweep as one netCDF-compatible dataset
+// along the swept parameters, so that xarray (engine="h5netcdf") opens it as one
+// Dataset. Product mode has one dimension per swept key, named by the dotted key,
+// whose coordinate is its values; zip mode has one dimension `member`, with the keys
+// as coordinates along it. It holds each member's name, status and error and, when
+// the members' records line up, their row means and event counters. It is written
+// from what is in DIR alone (sweep_dir.hpp), so `--index-only` rewrites the same file.
+#pragma once
+
+#include "sweep_dir.hpp"
+
+#include <limits>
+#include <optional>
+
+namespace grainca::io {
+
+constexpr const char* sweep_format_name = "grainca-sweep";
+constexpr std::int64_t sweep_format_version = 1;
+
+// What the index takes from a complete member's output.
+struct MemberSeries {
+    std::vector<double> time, z, mean_size;  // mean_size: records x nz
+    std::vector<std::uint64_t> crushes, segregation_swaps, mixing_swaps;
+};
+
+inline MemberSeries read_member_series(const std::string& path) {
+    using namespace h5;
+    quiet();
+    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file (" + last_error() + ")");
+    Handle f(fid, H5Fclose, path);
+    MemberSeries s;
+    s.time = read_dataset<double>(f, "time", {-1}, path);
+    s.z = read_dataset<double>(f, "z", {-1}, path);
+    const long long nt = static_cast<long long>(s.time.size()), nz = static_cast<long long>(s.z.size());
+    s.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
+    s.crushes = read_dataset<std::uint64_t>(f, "crushes", {nt}, path);
+    s.segregation_swaps = read_dataset<std::uint64_t>(f, "segregation_swaps", {nt}, path);
+    s.mixing_swaps = read_dataset<std::uint64_t>(f, "mixing_swaps", {nt}, path);
+    return s;
+}
+
+namespace detail {
+
+// A swept key's values as a coordinate: int64 if all are integers, float64 if all
+// are numbers, strings if all are strings, else each value's TOML text.
+inline h5::Handle write_parameter(hid_t f, const std::string& key, const std::vector<hsize_t>& dims,
+                                  const std::vector<TomlValue>& values) {
+    bool ints = true, numbers = true, strings = true;
+    for (const auto& v : values) {
+        ints = ints && v.is_integer();
+        numbers = numbers && (v.is_integer() || v.is_floating());
+        strings = strings && v.is_string();
+    }
+    h5::Handle d;
+    if (ints) {
+        std::vector<std::int64_t> x;
+        for (const auto& v : values) x.push_back(v.as_integer());
+        d = h5::write_dataset(f, key, dims, x.data());
+    } else if (numbers) {
+        std::vector<double> x;
+        for (const auto& v : values) x.push_back(v.is_integer() ? static_cast<double>(v.as_integer()) : v.as_floating());
+        d = h5::write_dataset(f, key, dims, x.data());
+    } else {
+        std::vector<std::string> x;
+        for (const auto& v : values) x.push_back(strings ? v.as_string().str : show_value(v));
+        d = h5::write_strings(f, key, dims, x);
+    }
+    h5::attr_string(d, "long_name", "swept scene key " + key + (ints || numbers || strings ? "" : " (values as TOML)"));
+    h5::attr_string(d, "key", key);
+    return d;
+}
+
+}  // namespace detail
+
+// Writes DIR/index.h5 aside (index.h5.part) and renames it into place.
+inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
+    using namespace h5;
+    quiet();
+    const std::size_t n = sw.members.size();
+    std::vector<std::string> names(n), errors(n);
+    std::vector<std::int8_t> status(n, 0);
+    std::vector<std::optional<MemberSeries>> series(n);
+    for (std::size_t k = 0; k < n; ++k) {
+        const SweepMember& m = sw.members[k];
+        names[k] = m.name;
+        const MemberStatus st = member_status(dir, m);
+        if (st.state == MemberState::complete) {
+            try {
+                series[k] = read_member_series(member_output_path(dir, m));
+                status[k] = 1;
+            } catch (const FileError& e) {
+                errors[k] = e.what();
+            }
+        } else {
+            errors[k] = st.error.empty() ? read_member_error(dir, m) : st.error;
+        }
+    }
+    // The series stack only if the complete members share their records' times and rows.
+    const MemberSeries* first = nullptr;
+    bool same_z = true, same_time = true;
+    for (const auto& s : series) {
+        if (!s) continue;
+        if (!first) first = &*s;
+        same_z = same_z && s->z == first->z;
+        same_time = same_time && s->time == first->time;
+    }
+    same_time = first && same_z && same_time;
+    same_z = first && same_z;
+
+    std::vector<hsize_t> pdims;
+    for (std::size_t s : sw.shape()) pdims.push_back(static_cast<hsize_t>(s));
+    const std::string path = sweep_index_path(dir), part = path + ".part";
+    try {
+        Handle f(H5Fcreate(part.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + part);
+        attr_string(f, "format", sweep_format_name);
+        attr_scalar<std::int64_t>(f, "format_version", sweep_format_version);
+        attr_string(f, "grainca_version", version());
+        attr_string(f, "mode", sw.mode == SweepMode::zip ? "zip" : "product");
+        attr_string(f, "sweep", sw.text);
+        attr_string(f, "title", "grainca sweep");
+        attr_string(f, "source", std::string("grainca ") + version());
+
+        // The parameter dimensions, and a way to put a variable on them.
+        std::vector<Handle> scales;
+        std::string coordinates;  // zip: the keys, as the CF "coordinates" attribute lists them
+        if (sw.mode == SweepMode::product) {
+            for (const auto& p : sw.parameters) {
+                Handle d = detail::write_parameter(f, p.key, {static_cast<hsize_t>(p.values.size())}, p.values);
+                make_scale(d, p.key);
+                scales.push_back(std::move(d));
+            }
+        } else {
+            std::vector<std::int64_t> idx(n);
+            for (std::size_t k = 0; k < n; ++k) idx[k] = static_cast<std::int64_t>(k);
+            Handle d = write_dataset(f, "member", {static_cast<hsize_t>(n)}, idx.data());
+            make_scale(d, "member");
+            attr_string(d, "long_name", "member number k (its name is m%04d of k)");
+            for (std::size_t j = 0; j < sw.parameters.size(); ++j) {
+                std::vector<TomlValue> column;
+                for (const auto& m : sw.members) column.push_back(m.values[j]);
+                Handle c = detail::write_parameter(f, sw.parameters[j].key, {static_cast<hsize_t>(n)}, column);
+                attach(c, d, 0, sw.parameters[j].key);
+                coordinates += (coordinates.empty() ? "" : " ") + sw.parameters[j].key;
+            }
+            scales.push_back(std::move(d));
+        }
+        auto on_parameters = [&](hid_t var, const std::string& what, const std::string& long_name) {
+            for (std::size_t i = 0; i < scales.size(); ++i) attach(var, scales[i], static_cast<unsigned>(i), what);
+            if (!coordinates.empty()) attr_string(var, "coordinates", coordinates);
+            attr_string(var, "long_name", long_name);
+        };
+        on_parameters(write_strings(f, "name", pdims, names), "name", "member name: DIR/<name>.toml, DIR/<name>.h5");
+        on_parameters(write_dataset(f, "status", pdims, status.data()), "status", "1: complete; 0: not run or failed");
+        on_parameters(write_strings(f, "error", pdims, errors), "error", "why the member is not complete (empty if none is known)");
+
+        const double nan = std::numeric_limits<double>::quiet_NaN();
+        if (same_z) {
+            const hsize_t nz = first->z.size();
+            Handle dz = write_dataset(f, "z", {nz}, first->z.data());
+            make_scale(dz, "z");
+            attr_string(dz, "long_name", "height of the row centre, (i + 1/2) / nz");
+            attr_string(dz, "units", "H");
+            std::vector<hsize_t> with_z = pdims;
+            with_z.push_back(nz);
+            if (same_time) {
+                const hsize_t nt = first->time.size();
+                Handle dt = write_dataset(f, "time", {nt}, first->time.data());
+                make_scale(dt, "time");
+                attr_string(dt, "long_name", "model time of the record, step * dt");
+                std::vector<hsize_t> with_t = pdims, with_tz = pdims;
+                with_t.push_back(nt);
+                with_tz.push_back(nt);
+                with_tz.push_back(nz);
+                std::vector<double> mean(n * nt * nz, nan);
+                std::vector<std::uint64_t> crushes(n * nt, 0), seg(n * nt, 0), mix(n * nt, 0);
+                for (std::size_t k = 0; k < n; ++k)
+                    if (series[k]) {
+                        std::copy(series[k]->mean_size.begin(), series[k]->mean_size.end(), mean.begin() + k * nt * nz);
+                        std::copy(series[k]->crushes.begin(), series[k]->crushes.end(), crushes.begin() + k * nt);
+                        std::copy(series[k]->segregation_swaps.begin(), series[k]->segregation_swaps.end(), seg.begin() + k * nt);
+                        std::copy(series[k]->mixing_swaps.begin(), series[k]->mixing_swaps.end(), mix.begin() + k * nt);
+                    }
+                auto on_series = [&](hid_t var, const std::string& what, const std::string& long_name, bool rows) {
+                    on_parameters(var, what, long_name);
+                    attach(var, dt, static_cast<unsigned>(pdims.size()), what);
+                    if (rows) attach(var, dz, static_cast<unsigned>(pdims.size() + 1), what);
+                };
+                on_series(write_dataset(f, "mean_size", with_tz, mean.data()), "mean_size",
+                          "row mean grainsize sbar_i(t) (NaN: member not complete)", true);
+                on_series(write_dataset(f, "crushes", with_t, crushes.data()), "crushes", "breakage events so far (0: member not complete)", false);
+                on_series(write_dataset(f, "segregation_swaps", with_t, seg.data()), "segregation_swaps",
+                          "segregation swaps so far (0: member not complete)", false);
+                on_series(write_dataset(f, "mixing_swaps", with_t, mix.data()), "mixing_swaps",
+                          "mixing swaps so far (0: member not complete)", false);
+            } else {
+                // The records differ (another time.end, dt or every): only the end lines up.
+                std::vector<double> last(n * nz, nan);
+                for (std::size_t k = 0; k < n; ++k)
+                    if (series[k])
+                        std::copy(series[k]->mean_size.end() - static_cast<std::ptrdiff_t>(nz), series[k]->mean_size.end(),
+                                  last.begin() + k * nz);
+                Handle d = write_dataset(f, "final_mean_size", with_z, last.data());
+                on_parameters(d, "final_mean_size", "row mean grainsize at the member's last record (NaN: member not complete)");
+                attach(d, dz, static_cast<unsigned>(pdims.size()), "final_mean_size");
+            }
+        }
+        f.close("cannot write " + part);
+        publish(part, path);
+    } catch (...) {
+        std::remove(part.c_str());
+        throw;
+    }
+}
+
+}  // namespace grainca::io
