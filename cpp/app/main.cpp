@@ -2,6 +2,7 @@
 // restart, and no Python in the loop. See `grainca --help`, README.md and docs/output.md.
 #include <grainca/grainca.hpp>
 #include <grainca/io/runner.hpp>
+#include <grainca/io/sweep_index.hpp>
 
 #include <unistd.h>
 
@@ -32,6 +33,7 @@ const char* usage_text = R"(usage:
   grainca resume OUT.h5 [--end T] [--threads N] [--progress] [--checkpoint-interval SECONDS]
   grainca info OUT.h5
   grainca check SCENE.toml
+  grainca sweep SWEEP.toml -o DIR [--threads N] [--progress] [--quiet] [--plan | --index-only]
   grainca --help | --version
 
 Runs a grainca scene (TOML, schema v1) and writes an HDF5 file (docs/output.md).
@@ -45,15 +47,21 @@ commands:
            that was never interrupted.
   info     print the scene, the progress and what the file (or run) holds.
   check    validate SCENE.toml as `run` would and print its canonical form.
+  sweep    run the members of a sweep of scenes (docs/sweeps.md) that are not
+           complete, one after the other, each as run (or resume) would, to
+           DIR/<name>.h5; then write DIR/index.h5 over all of them. A member that
+           fails is reported and the others run.
 
 options:
-  -o, --output OUT.h5        the output file (run)
+  -o, --output OUT.h5        the output file (run); the output directory DIR (sweep)
   -t, --threads N            OpenMP threads (default: all); results do not depend on it
   -p, --progress             a progress line on stderr (default: only on a terminal)
   -q, --quiet                no progress line, even on a terminal
   -f, --force                replace OUT.h5 and discard an unfinished OUT.h5.run/
   --end T                    resume: run to model time T instead of the scene's time.end
   --checkpoint-interval S    also checkpoint every S seconds of wall time (default 600; 0: never)
+  --plan                     sweep: write the member scenes, print one JSON line per member, run nothing
+  --index-only               sweep: only rewrite DIR/index.h5 from what DIR holds
   -h, --help                 this text
   -V, --version              the version
 
@@ -65,6 +73,8 @@ exit codes:
   1  failed while running (I/O error, out of memory); the last checkpoint stands
   2  bad input (command line, scene, or file); nothing was written or changed
   3  interrupted by SIGINT or SIGTERM; a checkpoint was written: grainca resume OUT.h5
+  sweep: 1 if a member failed while running, else 2 if a member's scene is invalid
+  or a file is in its way (the other members ran); 3: rerun the sweep to continue
 )";
 
 // Exit with status 2 and one line.
@@ -359,6 +369,159 @@ int cmd_check(const Args& a) {
     return exit_done;
 }
 
+// ---- grainca sweep (docs/sweeps.md) --------------------------------------------
+
+struct SweepArgs {
+    Args args;
+    bool plan = false, index_only = false;
+};
+
+// The sweep command's own options (--plan, --index-only) taken out, the rest parsed
+// as for every command; nullopt if the command is not sweep.
+std::optional<SweepArgs> sweep_args(int argc, char** argv) {
+    SweepArgs s;
+    std::vector<char*> rest;
+    for (int k = 0; k < argc; ++k) {
+        const std::string v = argv[k];
+        if (v == "--") {
+            rest.insert(rest.end(), argv + k, argv + argc);
+            break;
+        }
+        if (k > 0 && v == "--plan") s.plan = true;
+        else if (k > 0 && v == "--index-only") s.index_only = true;
+        else rest.push_back(argv[k]);
+    }
+    try {
+        s.args = parse_args(static_cast<int>(rest.size()), rest.data());
+    } catch (const Usage&) {
+        return std::nullopt;  // main's own parse reports it
+    }
+    if (s.args.command != "sweep") return std::nullopt;
+    return s;
+}
+
+// Runs the members that are not complete, one after the other, each exactly as
+// `grainca run DIR/<name>.toml -o DIR/<name>.h5` (or `resume`, for an unfinished one)
+// would; reports a failing member and goes on; then writes the index.
+int cmd_sweep(const SweepArgs& s) {
+    namespace io = grainca::io;
+    const Args& a = s.args;
+    if (a.positional.size() != 1) throw Usage("sweep needs one sweep file: grainca sweep SWEEP.toml -o DIR");
+    if (a.output.empty()) throw Usage("sweep needs an output directory: -o DIR");
+    if (a.end) throw Usage("--end is for resume; a sweep runs each member to its scene's time.end");
+    if (a.force) throw Usage("a sweep never replaces a member's output (--force is for run); move the file away");
+    if (s.plan && s.index_only) throw Usage("--plan and --index-only exclude each other");
+    install_signals();
+    const std::string& file = a.positional[0];
+    std::string dir = a.output;
+    while (dir.size() > 1 && dir.back() == '/') dir.pop_back();
+    const grainca::Sweep sw = grainca::load_sweep(file);
+    if (s.index_only) {
+        if (!io::is_dir(dir)) throw Usage(dir + " is not a directory: there is nothing to index");
+        io::write_sweep_index(dir, sw);
+        return exit_done;
+    }
+    if (!io::is_dir(dir)) {
+        if (io::exists(dir)) throw Usage(dir + " exists and is not a directory");
+        if (!io::is_dir(io::parent_dir(dir))) throw Usage("the directory of " + dir + " does not exist");
+        if (::mkdir(dir.c_str(), 0777) != 0 && errno != EEXIST)
+            throw io::IoError("cannot create " + dir + ": " + io::errno_text());
+    }
+    for (const auto& m : sw.members) io::write_member_scene(dir, m);
+    if (s.plan) {
+        for (const auto& m : sw.members) std::cout << io::plan_line(dir, sw, m, io::member_status(dir, m)) << "\n";
+        std::cout << std::flush;
+        return exit_done;
+    }
+
+    const io::DirLock lock(dir);  // one sweep at a time in DIR
+    const bool talk = show_progress(a);
+    bool failed = false, bad = false;
+    std::size_t complete = 0;
+    auto report = [&](const grainca::SweepMember& m, const std::string& msg) {
+        std::cerr << "grainca: member " << m.name << " (" << sw.describe(m) << "): " << one_line(msg) << std::endl;
+    };
+    for (const auto& m : sw.members) {
+        const io::MemberStatus st = io::member_status(dir, m);
+        if (st.state == io::MemberState::complete) {
+            ++complete;
+            continue;
+        }
+        if (st.state == io::MemberState::invalid || st.state == io::MemberState::blocked) {
+            report(m, st.error);
+            bad = true;
+            continue;
+        }
+        if (g_stop) {
+            std::cerr << "grainca: interrupted before member " << m.name << "; continue with: grainca sweep " << file
+                      << " -o " << a.output << std::endl;
+            return exit_interrupted;
+        }
+        const std::string out = io::member_output_path(dir, m);
+        const bool resuming = st.state == io::MemberState::to_resume;
+        // Failures of this member: 2 for bad input (a scene impossible mid-run, a bad
+        // checkpoint, a run another process holds), 1 for the environment (I/O, memory).
+        auto fail_member = [&](const std::string& msg, bool input) {
+            report(m, msg);
+            io::record_member_error(dir, m, msg);
+            (input ? bad : failed) = true;
+        };
+        try {
+            ProgressLine* slot = nullptr;
+            std::optional<io::Run> run;
+            if (resuming) run.emplace(io::Run::resume(out, std::nullopt, options(a, slot)));
+            else run.emplace(io::Run::start(*m.scene, out, options(a, slot)));
+            if (talk) {
+                std::cerr << "grainca: member " << m.name << " (" << sw.describe(m) << "): ";
+                if (resuming)
+                    std::cerr << "resuming at step " << run->simulation().steps() << " (t = "
+                              << grainca::show_number(run->simulation().time()) << ")";
+                else std::cerr << "running";
+                std::cerr << std::endl;
+            }
+            ProgressLine line(talk, run->end_step(), run->cycles());
+            slot = &line;
+            io::RunResult r = io::RunResult::complete;
+            try {
+                r = run->run();
+            } catch (const grainca::SceneError&) {
+                line.end();  // impossible mid-run, as in run: nothing of it is worth resuming
+                try {
+                    io::remove_flat_dir(run->run_dir());
+                } catch (const io::IoError&) {
+                }
+                throw;
+            }
+            line(run->simulation(), true);
+            line.end();
+            if (r == io::RunResult::interrupted) {
+                std::cerr << "grainca: interrupted member " << m.name << " at step " << run->simulation().steps()
+                          << " (t = " << grainca::show_number(run->simulation().time())
+                          << "); checkpoint written; continue with: grainca sweep " << file << " -o " << a.output
+                          << std::endl;
+                return exit_interrupted;
+            }
+            io::clear_member_error(dir, m);
+            ++complete;
+        } catch (const grainca::SceneError& e) {
+            fail_member(e.what(), true);
+        } catch (const io::FileError& e) {
+            fail_member(e.what(), true);
+        } catch (const io::IoError& e) {
+            fail_member(e.what(), false);
+        } catch (const std::bad_alloc&) {
+            fail_member("out of memory", false);
+        } catch (const std::exception& e) {
+            fail_member(e.what(), false);
+        }
+    }
+    io::write_sweep_index(dir, sw);
+    if (talk)
+        std::cerr << "grainca: " << complete << " of " << sw.members.size() << " members complete; index "
+                  << io::sweep_index_path(dir) << std::endl;
+    return failed ? exit_failure : bad ? exit_bad_input : exit_done;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -380,6 +543,7 @@ int main(int argc, char** argv) {
                 return exit_done;
             }
         }
+        if (const auto sweep = sweep_args(argc, argv)) return cmd_sweep(*sweep);
         const Args a = parse_args(argc, argv);
         install_signals();
         if (a.command.empty()) throw Usage("no command (see grainca --help)");
