@@ -9,5 +9,7 @@ from .scene import load_scene, validate_scene
 from .simulation import Simulation
 from .io import Output, open
 from .advise import advise
+from .sweep import SweepWarning, sweep
 
-__all__ = ["Simulation", "Output", "open", "advise", "load_scene", "validate_scene", "__version__", "have_openmp"]
+__all__ = ["Simulation", "Output", "open", "advise", "sweep", "SweepWarning", "load_scene", "validate_scene",
+           "__version__", "have_openmp"]

@@ -3,31 +3,23 @@
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
-import sys
-import sysconfig
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from grainca.executable import find_executable
+
 
 def find_exe() -> str:
-    """The grainca executable: $GRAINCA_EXE, else the one pip installed beside this Python."""
-    env = os.environ.get("GRAINCA_EXE")
-    if env:
-        return env
-    for d in (Path(sys.executable).parent, Path(sysconfig.get_path("scripts"))):
-        p = d / "grainca"
-        if p.is_file() and os.access(p, os.X_OK):
-            return str(p)
-    p = shutil.which("grainca")
-    if p:
-        return p
-    pytest.fail("the grainca executable is not installed (pip install . puts it beside python)")
+    """The grainca executable, found as the package finds it (grainca.executable)."""
+    try:
+        return find_executable()
+    except FileNotFoundError as e:
+        pytest.fail(str(e))
 
 
 EXE = None
