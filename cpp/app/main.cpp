@@ -427,6 +427,8 @@ int cmd_sweep(const SweepArgs& s) {
         if (::mkdir(dir.c_str(), 0777) != 0 && errno != EEXIST)
             throw io::IoError("cannot create " + dir + ": " + io::errno_text());
     }
+    std::optional<io::DirLock> lock;
+    if (!s.plan) lock.emplace(dir);  // one sweep at a time in DIR, before it changes anything there
     for (const auto& m : sw.members) io::write_member_scene(dir, m);
     if (s.plan) {
         for (const auto& m : sw.members) std::cout << io::plan_line(dir, sw, m, io::member_status(dir, m)) << "\n";
@@ -434,7 +436,6 @@ int cmd_sweep(const SweepArgs& s) {
         return exit_done;
     }
 
-    const io::DirLock lock(dir);  // one sweep at a time in DIR
     const bool talk = show_progress(a);
     bool failed = false, bad = false;
     std::size_t complete = 0;

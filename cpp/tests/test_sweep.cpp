@@ -216,6 +216,12 @@ TEST_CASE("values are shown as the shortest TOML that reads back the same") {
     CHECK(show_value(TomlValue(1.0)) == "1.0");
     CHECK(show_value(TomlValue(-1.0)) == "-1.0");
     CHECK(show_value(TomlValue(1e-5)) == "1e-05");
+    CHECK(show_value(TomlValue(1000.0)) == "1000.0");
+    CHECK(show_value(TomlValue(1.5e10)) == "15000000000.0");
+    CHECK(show_value(TomlValue(1e16)) == "1e+16");
+    CHECK(show_value(TomlValue(0.0001)) == "0.0001");
+    CHECK(show_value(TomlValue(0.1 + 0.2)) == "0.30000000000000004");
+    CHECK(show_value(TomlValue(-2.5e-7)) == "-2.5e-07");
     CHECK(show_value(TomlValue(std::int64_t(3))) == "3");
     CHECK(show_value(TomlValue("x-neighbours")) == "\"x-neighbours\"");
     CHECK(show_value(TomlValue(TomlValue::array_type{TomlValue(1.5), TomlValue(std::int64_t(2))})) == "[1.5, 2]");

@@ -54,16 +54,26 @@ constexpr std::size_t sweep_max_members = 1000000;
 
 namespace detail {
 
-// The shortest decimal that reads back as x, and always looks like a float ("1.0").
+// The shortest decimal that reads back as x, written as Python's repr writes it:
+// fixed notation from 1e-4 to 1e16 ("1000.0", "0.001"), else an exponent ("1e-05").
 inline std::string exact_number(double x) {
     if (std::isnan(x)) return "nan";
     if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
-    char buf[40];
-    for (int prec = 1; prec <= 17; ++prec) {
+    char buf[64];
+    int prec = 1;
+    for (; prec <= 17; ++prec) {
         std::snprintf(buf, sizeof buf, "%.*g", prec, x);
         if (std::strtod(buf, nullptr) == x) break;
     }
     std::string s = buf;
+    const auto e = s.find('e');
+    if (e != std::string::npos) {
+        const int exp = std::atoi(s.c_str() + e + 1);
+        if (exp >= -4 && exp < 16) {
+            std::snprintf(buf, sizeof buf, "%.*f", std::max(0, prec - 1 - exp), x);
+            s = buf;
+        }
+    }
     if (s.find_first_of(".e") == std::string::npos) s += ".0";
     return s;
 }
