@@ -1,0 +1,432 @@
+"""Sweeps of scenes (docs/sweeps.md): `grainca sweep`, and grainca.sweep on a process
+pool and on dask.distributed, give member outputs identical, byte for byte, to a
+plain `grainca run` of the member's scene; a bad member fails alone; a rerun runs
+nothing and an interrupted sweep finishes only what is missing; the index is one
+xarray Dataset holding the members' values; bad sweep files are refused in one line."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import grainca
+from _grainca_cli import assert_identical, one_error_line, run, start, wait_for
+
+h5py = pytest.importorskip("h5py")
+xr = pytest.importorskip("xarray")
+pytest.importorskip("h5netcdf")
+
+# All three rules and a snapshot on 20 x 64 cells, 300 steps: milliseconds a member.
+BASE = """
+[lattice]
+nz = 20
+nx = 64
+seed = 1
+[time]
+dt = 0.005
+end = 1.5
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.5
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+snapshots = [0.75]
+"""
+
+# Written seed first: the dimensions come in key order all the same (lattice.seed, segregation.k_s).
+PRODUCT = '[sweep.vary]\n"segregation.k_s" = [0.25, 1.0]\n"lattice.seed" = [1, 2, 3]\n' + BASE
+PRODUCT_MEMBERS = [(seed, ks) for seed in (1, 2, 3) for ks in (0.25, 1.0)]   # row-major: k_s fastest
+
+NEGATIVE_RATE = "segregation.k_s must be >= 0 (got -1)"
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def names(n):
+    return [f"m{k:04d}" for k in range(n)]
+
+
+def stats(d: Path, skip=("index.h5",)):
+    """(inode, mtime) of every file under d: what a run that changes nothing leaves alone."""
+    return {str(p.relative_to(d)): (p.stat().st_ino, p.stat().st_mtime_ns)
+            for p in sorted(d.rglob("*")) if p.name not in skip}
+
+
+def plain_run(scene: Path, out: Path, threads=2) -> Path:
+    out.parent.mkdir(exist_ok=True)
+    r = run("run", scene, "-o", out, "--threads", threads, "--quiet")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+class CountingExecutor(ThreadPoolExecutor):
+    """Any Executor will do; this one also says which members it was given."""
+
+    def __init__(self):
+        super().__init__(max_workers=2)
+        self.submitted = []
+
+    def submit(self, fn, *args, **kwargs):
+        self.submitted.append(args[2])   # run_member(exe, directory, name, threads)
+        return super().submit(fn, *args, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A product sweep run by the executable, and every member run plainly (on another
+    thread count) from its scene file."""
+    d = tmp_path_factory.mktemp("sweep")
+    sweep = write(d / "sweep.toml", PRODUCT)
+    r = run("sweep", sweep, "-o", d / "exe", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+    for n in names(6):
+        plain_run(d / "exe" / f"{n}.toml", d / "plain" / f"{n}.h5")
+    return d
+
+
+def test_members_are_the_product_in_row_major_order_and_equal_plain_runs(reference):
+    exe = reference / "exe"
+    assert sorted(p.name for p in exe.iterdir()) == sorted(
+        ["index.h5"] + [f"{n}.toml" for n in names(6)] + [f"{n}.h5" for n in names(6)])
+    for n, (seed, ks) in zip(names(6), PRODUCT_MEMBERS):
+        sc = grainca.load_scene(exe / f"{n}.toml")
+        assert (sc["lattice"]["seed"], sc["segregation"]["k_s"]) == (seed, ks), n
+        assert sc["lattice"]["nx"] == 64 and sc["mixing"]["D"] == 0.002   # the rest is the base's
+        assert_identical(exe / f"{n}.h5", reference / "plain" / f"{n}.h5")
+
+
+def test_python_sweep_on_a_process_pool_equals_the_executable(reference, tmp_path):
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        res = grainca.sweep(reference / "sweep.toml", tmp_path / "pool", executor=pool)
+    assert res.failed == []
+    assert sorted(res.ran) == names(6)
+    assert [m.name for m in res.members] == names(6)
+    assert [(m.params["lattice.seed"], m.params["segregation.k_s"]) for m in res.members] == PRODUCT_MEMBERS
+    for m in res.members:
+        assert m.status == "complete" and m.error == ""
+        assert m.path == str(tmp_path / "pool" / f"{m.name}.h5")
+        assert_identical(m.path, reference / "exe" / f"{m.name}.h5")
+    # The index too: it is written from the directory alone.
+    assert Path(res.index).read_bytes() == (reference / "exe" / "index.h5").read_bytes()
+
+
+def test_python_sweep_on_dask_equals_the_executable(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        res = grainca.sweep(reference / "sweep.toml", tmp_path / "dask", executor=client.get_executor())
+    assert res.failed == []
+    assert sorted(res.ran) == names(6)
+    for m in res.members:
+        assert_identical(m.path, reference / "exe" / f"{m.name}.h5")
+    xr.testing.assert_identical(res.to_xarray(), xr.open_dataset(reference / "exe" / "index.h5", engine="h5netcdf").load())
+
+
+def test_the_index_is_one_dataset_along_the_swept_keys(reference):
+    exe = reference / "exe"
+    with xr.open_dataset(exe / "index.h5", engine="h5netcdf") as ds:
+        nt = h5py.File(exe / "m0000.h5", "r")["time"].shape[0]
+        assert dict(ds.sizes) == {"lattice.seed": 3, "segregation.k_s": 2, "time": nt, "z": 20}
+        assert ds["lattice.seed"].dtype == np.int64 and list(ds["lattice.seed"].values) == [1, 2, 3]
+        assert list(ds["segregation.k_s"].values) == [0.25, 1.0]
+        assert ds["segregation.k_s"].attrs["key"] == "segregation.k_s"
+        assert ds.mean_size.dims == ("lattice.seed", "segregation.k_s", "time", "z")
+        assert ds.crushes.dims == ("lattice.seed", "segregation.k_s", "time")
+        assert ds.name.values.tolist() == [["m0000", "m0001"], ["m0002", "m0003"], ["m0004", "m0005"]]
+        assert (ds.status.values == 1).all() and ds.status.dtype == np.int8
+        assert (ds.error.values == "").all()
+        assert ds.attrs["format"] == "grainca-sweep" and ds.attrs["format_version"] == 1
+        assert ds.attrs["grainca_version"] == grainca.__version__
+        assert ds.attrs["sweep"] == PRODUCT
+        for n, (seed, ks) in zip(names(6), PRODUCT_MEMBERS):
+            m = ds.sel({"lattice.seed": seed, "segregation.k_s": ks})
+            assert str(m.name.values) == n
+            with h5py.File(exe / f"{n}.h5", "r") as f:
+                assert np.array_equal(ds.time.values, f["time"][:])
+                assert np.array_equal(ds.z.values, f["z"][:])
+                assert m.mean_size.values.tobytes() == f["mean_size"][:].tobytes()
+                for c in ("crushes", "segregation_swaps", "mixing_swaps"):
+                    assert np.array_equal(m[c].values, f[c][:]), c
+        # The seeds differ, so the members do.
+        assert not np.array_equal(ds.mean_size.isel({"lattice.seed": 0}), ds.mean_size.isel({"lattice.seed": 1}))
+
+
+def test_index_only_rewrites_the_same_index(reference, tmp_path):
+    d = tmp_path / "copy"
+    shutil.copytree(reference / "exe", d)
+    (d / "index.h5").unlink()
+    r = run("sweep", reference / "sweep.toml", "-o", d, "--index-only")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert (d / "index.h5").read_bytes() == (reference / "exe" / "index.h5").read_bytes()
+
+
+def test_zip_mode_has_a_member_dimension_and_final_means_when_times_differ(tmp_path):
+    sweep = write(tmp_path / "zip.toml", '[sweep]\nmode = "zip"\n[sweep.vary]\n"time.end" = [0.5, 1.0]\n'
+                  '"segregation.mean" = ["row", "x-neighbours"]\n' + BASE)
+    r = run("sweep", sweep, "-o", tmp_path / "zip", "--quiet")
+    assert r.returncode == 0, r.stderr
+    with xr.open_dataset(tmp_path / "zip" / "index.h5", engine="h5netcdf") as ds:
+        assert dict(ds.sizes) == {"member": 2, "z": 20}
+        assert list(ds.member.values) == [0, 1]
+        assert ds["time.end"].dims == ("member",) and list(ds["time.end"].values) == [0.5, 1.0]
+        assert list(ds["segregation.mean"].values) == ["row", "x-neighbours"]
+        assert {"time.end", "segregation.mean"} <= set(ds.coords)
+        assert "mean_size" not in ds and "time" not in ds     # the records do not line up
+        assert ds.final_mean_size.dims == ("member", "z")
+        for k in range(2):
+            with h5py.File(tmp_path / "zip" / f"m{k:04d}.h5", "r") as f:
+                assert ds.final_mean_size.values[k].tobytes() == f["mean_size"][-1].tobytes()
+                assert f["time"][-1] == [0.5, 1.0][k]
+
+
+def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
+    sweep = write(tmp_path / "bad.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, -1, 1.0]\n' + BASE)
+    d = tmp_path / "exe"
+    r = run("sweep", sweep, "-o", d)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [f"grainca: member m0001 (segregation.k_s = -1): {NEGATIVE_RATE}"]
+    assert (d / "m0000.h5").is_file() and (d / "m0002.h5").is_file()
+    assert not (d / "m0001.h5").exists() and not (d / "m0001.h5.run").exists()
+    # Its scene file is there, as rendered, and `grainca check` says the same.
+    c = run("check", d / "m0001.toml")
+    assert c.returncode == 2 and one_error_line(c.stderr) == NEGATIVE_RATE
+    with xr.open_dataset(d / "index.h5", engine="h5netcdf") as ds:
+        assert list(ds.status.values) == [1, 0, 1]
+        assert list(ds.error.values) == ["", NEGATIVE_RATE, ""]
+        assert np.isnan(ds.mean_size.values[1]).all() and not np.isnan(ds.mean_size.values[[0, 2]]).any()
+        assert (ds.crushes.values[1] == 0).all()
+
+    # From Python, on the default executor (a local process pool).
+    with pytest.warns(grainca.SweepWarning, match=r"member m0001 \(segregation.k_s = -1\): " + NEGATIVE_RATE.replace("(", r"\(").replace(")", r"\)")):
+        res = grainca.sweep(sweep, tmp_path / "py")
+    assert sorted(res.ran) == ["m0000", "m0002"]
+    assert [(m.name, m.status, m.error) for m in res.failed] == [("m0001", "not run", NEGATIVE_RATE)]
+    for n in ("m0000", "m0002"):
+        assert_identical(tmp_path / "py" / f"{n}.h5", d / f"{n}.h5")
+    assert (tmp_path / "py" / "index.h5").read_bytes() == (d / "index.h5").read_bytes()
+
+
+def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_path):
+    # k_s = 1000 passes the parser but not the check against the initial lattice (exit
+    # 2, as in run); a file where m0002's run directory must be made is an I/O failure (1).
+    sweep = write(tmp_path / "s.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + BASE)
+    d = tmp_path / "exe"
+    assert run("sweep", sweep, "-o", d, "--plan").returncode == 0
+    (d / "m0002.h5.run.tmp").write_text("in the way")
+    r = run("sweep", sweep, "-o", d)
+    assert r.returncode == 1
+    lines = r.stderr.splitlines()
+    assert len(lines) == 2, r.stderr
+    assert lines[0].startswith("grainca: member m0001 (segregation.k_s = 1000.0): segregation: c = rate*dt reaches ")
+    assert lines[1].startswith(f"grainca: member m0002 (segregation.k_s = 0.25): cannot create {d}/m0002.h5.run.tmp")
+    too_fast = lines[0].split("): ", 1)[1]
+    assert (d / "m0001.error").read_text() == too_fast + "\n"
+    assert (d / "m0000.h5").is_file() and not (d / "m0001.h5").exists() and not (d / "m0001.h5.run").exists()
+    with xr.open_dataset(d / "index.h5", engine="h5netcdf") as ds:
+        assert list(ds.status.values) == [1, 0, 0]
+        assert ds.error.values[1] == too_fast
+        assert ds.error.values[2].startswith("cannot create ")
+
+    # The way cleared, a rerun runs what failed; m0001 fails again, alone (exit 2 now).
+    (d / "m0002.h5.run.tmp").unlink()
+    r = run("sweep", sweep, "-o", d)
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1
+    assert (d / "m0002.h5").is_file() and not (d / "m0002.error").exists()
+
+    # Python reports the same failure, from the member's own process.
+    with pytest.warns(grainca.SweepWarning, match="member m0001"):
+        res = grainca.sweep(sweep, tmp_path / "py", executor=CountingExecutor())
+    assert [(m.name, m.status, m.error) for m in res.failed] == [("m0001", "failed", too_fast)]
+    assert (tmp_path / "py" / "m0001.error").read_text() == too_fast + "\n"
+    assert (tmp_path / "py" / "index.h5").read_bytes() == (d / "index.h5").read_bytes()
+
+
+def test_a_rerun_of_a_finished_sweep_runs_nothing(reference, tmp_path):
+    d = tmp_path / "again"
+    shutil.copytree(reference / "exe", d, copy_function=shutil.copy2)
+    before = stats(d)
+    r = run("sweep", reference / "sweep.toml", "-o", d, "--progress")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.splitlines() == [f"grainca: 6 of 6 members complete; index {d}/index.h5"]
+    assert stats(d) == before
+    ex = CountingExecutor()
+    with ex:
+        res = grainca.sweep(reference / "sweep.toml", d, executor=ex)
+    assert ex.submitted == [] and res.ran == [] and res.failed == []
+    assert stats(d) == before
+
+
+# Members of about 0.3 s each on one thread, so that a signal lands inside the second.
+SLOW = BASE.replace("nx = 64", "nx = 4000").replace("end = 1.5", "end = 5.0")
+
+
+def test_an_interrupted_sweep_finishes_only_what_is_missing(tmp_path):
+    sweep = write(tmp_path / "slow.toml", '[sweep.vary]\n"lattice.seed" = [1, 2, 3]\n' + SLOW)
+    d = tmp_path / "exe"
+    p = start("sweep", sweep, "-o", d, "--threads", 1, "--quiet")
+    assert wait_for(d / "m0001.h5.run", p), p.communicate()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 3, err
+    assert err.splitlines()[-1].startswith("grainca: interrupted member m0001 at step ")
+    assert err.splitlines()[-1].endswith(f"; checkpoint written; continue with: grainca sweep {sweep} -o {d}")
+    assert (d / "m0000.h5").is_file() and (d / "m0001.h5.run" / "checkpoint.h5").is_file()
+    assert not (d / "m0001.h5").exists() and not (d / "m0002.h5").exists() and not (d / "m0002.h5.run").exists()
+    assert not (d / "index.h5").exists()
+    py = tmp_path / "py"
+    shutil.copytree(d, py, copy_function=shutil.copy2)
+    first = {k: v for k, v in stats(d).items() if k.startswith("m0000")}
+
+    # The executable resumes m0001 (a restart would find its run directory in the way) and runs m0002.
+    r = run("sweep", sweep, "-o", d, "--threads", 1, "--progress")
+    assert r.returncode == 0, r.stderr
+    said = [line for line in r.stderr.splitlines() if line.startswith("grainca: member")]
+    assert len(said) == 2, r.stderr
+    assert said[0].startswith("grainca: member m0001 (lattice.seed = 2): resuming at step ")
+    assert said[1] == "grainca: member m0002 (lattice.seed = 3): running"
+    assert {k: v for k, v in stats(d).items() if k.startswith("m0000")} == first
+    for n in ("m0001", "m0002"):
+        assert_identical(d / f"{n}.h5", plain_run(d / f"{n}.toml", tmp_path / "plain" / f"{n}.h5"))
+
+    # So does grainca.sweep, given the same interrupted directory.
+    first = {k: v for k, v in stats(py).items() if k.startswith("m0000")}
+    ex = CountingExecutor()
+    with ex:
+        res = grainca.sweep(sweep, py, executor=ex)
+    assert sorted(ex.submitted) == ["m0001", "m0002"] and res.failed == []
+    assert {k: v for k, v in stats(py).items() if k.startswith("m0000")} == first
+    for n in ("m0001", "m0002"):
+        assert_identical(py / f"{n}.h5", tmp_path / "plain" / f"{n}.h5")
+    assert not (py / "m0001.h5.run").exists()
+
+
+def test_a_file_in_a_members_way_is_never_replaced(reference, tmp_path):
+    d = tmp_path / "clash"
+    shutil.copytree(reference / "exe", d)
+    shutil.copyfile(d / "m0001.h5", d / "m0000.h5")   # another scene's output where m0000's belongs
+    held = (d / "m0000.h5").read_bytes()
+    msg = f"{d}/m0000.h5 holds another scene (segregation.k_s differs); move it away to run this member"
+    r = run("sweep", reference / "sweep.toml", "-o", d)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [f"grainca: member m0000 (lattice.seed = 1, segregation.k_s = 0.25): {msg}"]
+    assert (d / "m0000.h5").read_bytes() == held
+    with pytest.warns(grainca.SweepWarning, match="m0000"):
+        res = grainca.sweep(reference / "sweep.toml", d, executor=CountingExecutor())
+    assert res.ran == [] and [(m.name, m.error) for m in res.failed] == [("m0000", msg)]
+    assert (d / "m0000.h5").read_bytes() == held
+    with xr.open_dataset(d / "index.h5", engine="h5netcdf") as ds:
+        assert ds.status.values.tolist() == [[0, 1], [1, 1], [1, 1]]
+        assert ds.error.values[0, 0] == msg
+
+
+def test_a_second_sweep_on_a_directory_being_swept_is_refused(tmp_path):
+    import fcntl
+
+    sweep = write(tmp_path / "s.toml", PRODUCT)
+    d = tmp_path / "out"
+    d.mkdir()
+    fd = os.open(d, os.O_RDONLY)   # hold the lock a running sweep holds
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        r = run("sweep", sweep, "-o", d)
+        assert r.returncode == 2
+        assert one_error_line(r.stderr) == f"{d}/ is being run by another grainca process"
+        assert list(d.iterdir()) == []
+        # --plan runs nothing, so it may look while a sweep runs.
+        assert run("sweep", sweep, "-o", d, "--plan").returncode == 0
+    finally:
+        os.close(fd)
+
+
+def test_plan_writes_the_scenes_and_says_what_is_left(tmp_path):
+    sweep = write(tmp_path / "bad.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, -1, 1.0]\n' + BASE)
+    d = tmp_path / "out"
+    r = run("sweep", sweep, "-o", d, "--plan")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    plan = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [p["name"] for p in plan] == names(3)
+    assert [p["params"] for p in plan] == [{"segregation.k_s": 0.5}, {"segregation.k_s": -1}, {"segregation.k_s": 1.0}]
+    assert [p["complete"] for p in plan] == [False] * 3
+    assert ["error" in p for p in plan] == [False, True, False] and plan[1]["error"] == NEGATIVE_RATE
+    assert plan[0]["scene"] == f"{d}/m0000.toml" and plan[0]["output"] == f"{d}/m0000.h5"
+    assert sorted(p.name for p in d.iterdir()) == [f"{n}.toml" for n in names(3)]   # nothing run
+    assert run("sweep", sweep, "-o", d, "--quiet").returncode == 2
+    plan = [json.loads(line) for line in run("sweep", sweep, "-o", d, "--plan").stdout.splitlines()]
+    assert [p["complete"] for p in plan] == [True, False, True]
+
+
+GOOD_VARY = '[sweep.vary]\n"segregation.k_s" = [0.5, 1.0]\n'
+
+BAD_SWEEPS = [
+    ("unknown [sweep] key", "[sweep]\nmodes = \"zip\"\n" + GOOD_VARY + BASE,
+     "unknown key sweep.modes (a [sweep] table holds base, mode and vary)"),
+    ("empty list", '[sweep.vary]\n"segregation.k_s" = []\n' + BASE, 'sweep.vary."segregation.k_s" is an empty list'),
+    ("unequal zip", '[sweep]\nmode = "zip"\n[sweep.vary]\n"segregation.k_s" = [0.5, 1.0]\n"lattice.seed" = [1, 2, 3]\n' + BASE,
+     'sweep.mode = "zip" needs lists of equal length: sweep.vary."lattice.seed" has 3 values, '
+     'sweep.vary."segregation.k_s" has 2'),
+    ("not a scene key", '[sweep.vary]\n"segregation.k_x" = [0.5]\n' + BASE,
+     'sweep.vary."segregation.k_x" is not a scene key (unknown key segregation.k_x)'),
+    ("not a scene table", '[sweep.vary]\n"segregaton.k_s" = [0.5]\n' + BASE,
+     'sweep.vary."segregaton.k_s" is not a scene key (unknown table [segregaton])'),
+    ("not a list", '[sweep.vary]\n"segregation.k_s" = 0.5\n' + BASE,
+     'sweep.vary."segregation.k_s" must be a list of values, not a float'),
+    ("base and inline", '[sweep]\nbase = "base.toml"\n' + GOOD_VARY + BASE,
+     "sweep.base and an inline scene ([comminution], [initial], [lattice], [mixing], [output], [segregation], [time]) "
+     "are both given; keep one"),
+    ("bad mode", '[sweep]\nmode = "grid"\n' + GOOD_VARY + BASE, 'sweep.mode must be one of "product", "zip" (got "grid")'),
+    ("no vary", "[sweep]\n" + BASE, "sweep.vary is missing (it maps scene keys to lists of values)"),
+]
+
+
+@pytest.mark.parametrize("text,message", [c[1:] for c in BAD_SWEEPS], ids=[c[0] for c in BAD_SWEEPS])
+def test_a_bad_sweep_file_exits_2_with_one_line_and_writes_nothing(tmp_path, text, message):
+    sweep = write(tmp_path / "sweep.toml", text)
+    write(tmp_path / "base.toml", BASE)
+    for extra in ((), ("--plan",), ("--index-only",)):
+        r = run("sweep", sweep, "-o", tmp_path / "out", *extra)
+        assert r.returncode == 2, extra
+        assert one_error_line(r.stderr) == message
+        assert r.stdout == ""
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError) as e:
+        grainca.sweep(sweep, tmp_path / "out")
+    assert str(e.value) == message
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_base_can_be_a_scene_file_beside_the_sweep(reference, tmp_path):
+    (tmp_path / "scenes").mkdir()
+    write(tmp_path / "scenes" / "base.toml", BASE)
+    sweep = write(tmp_path / "by_path.toml", '[sweep]\nbase = "scenes/base.toml"\n'
+                  '[sweep.vary]\n"segregation.k_s" = [0.25, 1.0]\n"lattice.seed" = [1, 2, 3]\n')
+    r = run("sweep", sweep, "-o", tmp_path / "out", "--quiet")
+    assert r.returncode == 0, r.stderr
+    for n in names(6):
+        assert (tmp_path / "out" / f"{n}.h5").read_bytes() == (reference / "exe" / f"{n}.h5").read_bytes()
+
+
+def test_the_example_sweep_runs_to_the_end(tmp_path):
+    # The docs' example must keep working: every member valid, and none too fast for its dt.
+    repo = Path(__file__).resolve().parents[2]
+    r = run("sweep", repo / "scenes" / "sweeps" / "example.toml", "-o", tmp_path / "example", "--quiet")
+    assert r.returncode == 0, r.stderr
+    with xr.open_dataset(tmp_path / "example" / "index.h5", engine="h5netcdf") as ds:
+        assert dict(ds.sizes)["mixing.D"] == 2 and dict(ds.sizes)["segregation.k_s"] == 3
+        assert (ds.status.values == 1).all()
