@@ -468,6 +468,7 @@ int cmd_sweep(const SweepArgs& s) {
             (input ? bad : failed) = true;
         };
         try {
+            io::clear_member_error(dir, m);  // tried again now: an earlier failure no longer holds
             ProgressLine* slot = nullptr;
             std::optional<io::Run> run;
             if (resuming) run.emplace(io::Run::resume(out, std::nullopt, options(a, slot)));
@@ -502,7 +503,6 @@ int cmd_sweep(const SweepArgs& s) {
                           << std::endl;
                 return exit_interrupted;
             }
-            io::clear_member_error(dir, m);
             ++complete;
         } catch (const grainca::SceneError& e) {
             fail_member(e.what(), true);

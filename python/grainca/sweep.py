@@ -146,6 +146,8 @@ def sweep(sweep: PathLike, out: PathLike, executor: Optional[Executor] = None,
     plan = [json.loads(line) for line in _grainca(exe, "sweep", sweep, "-o", out, "--plan").stdout.splitlines()]
     todo = [p["name"] for p in plan if not p["complete"] and "error" not in p]
     outcome: Dict[str, Optional[str]] = {}   # name -> None (complete) or the reason it failed
+    for name in todo:   # tried again now: an earlier failure no longer holds
+        _write_error(os.path.join(out, name + ".error"), None)
     if todo:
         if executor is None:
             # spawn: a worker starts clean, whatever threads this process has.

@@ -71,7 +71,7 @@ inline RunHead read_run_head(const std::string& path) {
 
 namespace detail {
 
-// "segregation.k_s differs", or time.end when that is all (scene_difference ignores it).
+// "segregation.k_s differs": the first key at which another file's scene differs.
 inline std::string what_differs(const Scene& a, const std::string& other_text, const std::string& where) {
     Scene b;
     try {
@@ -79,8 +79,10 @@ inline std::string what_differs(const Scene& a, const std::string& other_text, c
     } catch (const SceneError&) {
         return "its scene is not valid";
     }
-    const std::string d = scene_difference(a, b);
-    return (d.empty() ? std::string("time.end") : d) + " differs";
+    const std::string d = scene_difference(a, b);  // ignores time.end, which resume --end may change
+    if (!d.empty()) return d + " differs";
+    if (a.time.end != b.time.end) return "time.end differs";
+    return "its scene text is not this grainca's canonical form";
 }
 
 }  // namespace detail
