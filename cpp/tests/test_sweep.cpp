@@ -109,7 +109,7 @@ mode = "zip"
     CHECK(sw.describe(sw.members[2]) == "lattice.seed = 9, segregation.k_s = 2");
 }
 
-TEST_CASE("a key in a table the base lacks adds the table; unquoted dotted keys count as dotted") {
+TEST_CASE("a key in a table the base lacks adds the table, and an unquoted dotted key is the dotted key") {
     const Sweep sw = expand(R"(
 [sweep.vary]
 mixing.D = [0.001, 0.002]
