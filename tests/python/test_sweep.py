@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
@@ -136,7 +137,8 @@ def test_python_sweep_on_dask_equals_the_executable(reference, tmp_path):
     assert sorted(res.ran) == names(6)
     for m in res.members:
         assert_identical(m.path, reference / "exe" / f"{m.name}.h5")
-    xr.testing.assert_identical(res.to_xarray(), xr.open_dataset(reference / "exe" / "index.h5", engine="h5netcdf").load())
+    with xr.open_dataset(reference / "exe" / "index.h5", engine="h5netcdf") as ds:
+        xr.testing.assert_identical(res.to_xarray(), ds.load())
 
 
 def test_the_index_is_one_dataset_along_the_swept_keys(reference):
@@ -214,7 +216,7 @@ def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
         assert (ds.crushes.values[1] == 0).all()
 
     # From Python, on the default executor (a local process pool).
-    with pytest.warns(grainca.SweepWarning, match=r"member m0001 \(segregation.k_s = -1\): " + NEGATIVE_RATE.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.warns(grainca.SweepWarning, match=re.escape(f"member m0001 (segregation.k_s = -1): {NEGATIVE_RATE}")):
         res = grainca.sweep(sweep, tmp_path / "py")
     assert sorted(res.ran) == ["m0000", "m0002"]
     assert [(m.name, m.status, m.error) for m in res.failed] == [("m0001", "not run", NEGATIVE_RATE)]
@@ -378,7 +380,8 @@ BAD_SWEEPS = [
     ("unknown [sweep] key", "[sweep]\nmodes = \"zip\"\n" + GOOD_VARY + BASE,
      "unknown key sweep.modes (a [sweep] table holds base, mode and vary)"),
     ("empty list", '[sweep.vary]\n"segregation.k_s" = []\n' + BASE, 'sweep.vary."segregation.k_s" is an empty list'),
-    ("unequal zip", '[sweep]\nmode = "zip"\n[sweep.vary]\n"segregation.k_s" = [0.5, 1.0]\n"lattice.seed" = [1, 2, 3]\n' + BASE,
+    ("unequal zip",
+     '[sweep]\nmode = "zip"\n[sweep.vary]\n"segregation.k_s" = [0.5, 1.0]\n"lattice.seed" = [1, 2, 3]\n' + BASE,
      'sweep.mode = "zip" needs lists of equal length: sweep.vary."lattice.seed" has 3 values, '
      'sweep.vary."segregation.k_s" has 2'),
     ("not a scene key", '[sweep.vary]\n"segregation.k_x" = [0.5]\n' + BASE,
@@ -390,7 +393,8 @@ BAD_SWEEPS = [
     ("base and inline", '[sweep]\nbase = "base.toml"\n' + GOOD_VARY + BASE,
      "sweep.base and an inline scene ([comminution], [initial], [lattice], [mixing], [output], [segregation], [time]) "
      "are both given; keep one"),
-    ("bad mode", '[sweep]\nmode = "grid"\n' + GOOD_VARY + BASE, 'sweep.mode must be one of "product", "zip" (got "grid")'),
+    ("bad mode", '[sweep]\nmode = "grid"\n' + GOOD_VARY + BASE,
+     'sweep.mode must be one of "product", "zip" (got "grid")'),
     ("no vary", "[sweep]\n" + BASE, "sweep.vary is missing (it maps scene keys to lists of values)"),
 ]
 
