@@ -130,9 +130,10 @@ def test_every_shipped_scene_is_valid():
     import glob
 
     # scenes/paper/ holds figure files (a base scene plus members), not scenes; each
-    # member's scene is validated by tests/python/test_reproduce.py
+    # member's scene is validated by tests/python/test_reproduce.py. scenes/sweeps/
+    # holds sweep files, run whole by tests/python/test_sweep.py.
     files = [f for f in glob.glob(f"{REPO}/scenes/**/*.toml", recursive=True)
-             if not f.startswith(f"{REPO}/scenes/paper/")]
+             if not f.startswith((f"{REPO}/scenes/paper/", f"{REPO}/scenes/sweeps/"))]
     assert files
     for f in files:
         grainca.load_scene(f)
