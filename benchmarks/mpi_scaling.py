@@ -70,8 +70,10 @@ def measure(exe: str, ranks: int, threads: int, nz: int, nx: int, steps: int, re
         f.write(SCENE.format(nz=nz, nx=nx, end=steps * 0.0002, every=10 * 0.0002))
     out = os.path.join(d, "o.h5")
     times = []
+    # mpirun binds each rank to one core by default (P <= 2): threads need the rank's cores.
+    bind = ["--bind-to", "none"] if threads > 1 else []
     for _ in range(reps):
-        times.append(timed(["mpirun", "-n", str(ranks), "--oversubscribe", exe, "run", scene, "-o", out,
+        times.append(timed(["mpirun", "-n", str(ranks), "--oversubscribe", *bind, exe, "run", scene, "-o", out,
                             "-q", "--force", "-t", str(threads)]))
     med = statistics.median(times)
     return {"ranks": ranks, "threads": threads, "nz": nz, "nx": nx, "steps": steps, "seconds": times,

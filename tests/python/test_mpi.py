@@ -234,3 +234,18 @@ def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
     assert r.returncode == 2
     assert grainca_error(r.stderr) == one_error_line(s.stderr)
     assert not (tmp_path / "b.h5").exists()
+
+
+def test_a_sweep_under_mpirun_splits_each_member_and_writes_the_same_files(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('schema = 1\n[sweep]\nmode = "product"\n[sweep.vary]\n"lattice.seed" = [1, 2]\n'
+                     '"mixing.D" = [0.001, 0.005]\n' + SCENES["open"])
+    a, b = tmp_path / "serial", tmp_path / "split"
+    ok(serial("sweep", sweep, "-o", a, "-q", "-t", "1"))
+    ok(mpirun(3, "sweep", sweep, "-o", b, "-q", "-t", "1"))
+    members = sorted(p.name for p in a.glob("m*.h5"))
+    assert members == ["m0000.h5", "m0001.h5", "m0002.h5", "m0003.h5"]
+    assert sorted(p.name for p in b.glob("m*.h5")) == members
+    for m in members:
+        assert_identical(a / m, b / m)
+    assert (a / "index.h5").read_bytes() == (b / "index.h5").read_bytes()

@@ -45,8 +45,12 @@ inline std::vector<double> grading_edges(double max_size) {
 // Cells of each row per bin: out[i * nbins + k]. The bin of s is the first upper
 // edge >= s (numpy: searchsorted(edges, s, side="left")); sizes above the top
 // edge cannot occur and would be counted in the last bin.
-inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<double>& edges, std::int64_t* out) {
+// Rows in parallel: each row's counts are its own, so the thread count changes no bit.
+inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<double>& edges, std::int64_t* out,
+                         int threads = 1) {
     const std::size_t nb = edges.size();
+    threads = static_cast<double>(nz) * static_cast<double>(nx) >= parallel_min_cells ? threads : 1;
+#pragma omp parallel for schedule(static) num_threads(threads)
     for (Index i = 0; i < nz; ++i) {
         std::int64_t* h = out + static_cast<std::size_t>(i) * nb;
         std::fill(h, h + nb, 0);
@@ -57,12 +61,12 @@ inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<
         }
     }
 }
-inline void grading(const Lattice& s, const std::vector<double>& edges, std::int64_t* out) {
-    grading_rows(s.data(), s.rows(), s.cols(), edges, out);
+inline void grading(const Lattice& s, const std::vector<double>& edges, std::int64_t* out, int threads = 1) {
+    grading_rows(s.data(), s.rows(), s.cols(), edges, out, threads);
 }
 // The grading of every row of a simulation (mpi::Distributed has its own: ADL finds it).
 inline void grading_of(const Simulation& sim, const std::vector<double>& edges, std::int64_t* out) {
-    grading(sim.lattice(), edges, out);
+    grading(sim.lattice(), edges, out, sim.threads());
 }
 
 // The time series: one record per entry, appended in time order.

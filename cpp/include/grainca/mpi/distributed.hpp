@@ -65,7 +65,8 @@ struct Part {
         const Band& b = sim->band();
         const Lattice& s = sim->lattice();
         std::vector<std::int64_t> own(static_cast<std::size_t>((b.end - b.first) * n));
-        io::grading_rows(s.data() + (b.first - b.offset) * s.cols(), b.end - b.first, s.cols(), edges, own.data());
+        io::grading_rows(s.data() + (b.first - b.offset) * s.cols(), b.end - b.first, s.cols(), edges, own.data(),
+                         sim->threads());
         coll->gather_rows(own.data(), n, out);
     }
 };
