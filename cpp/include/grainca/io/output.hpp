@@ -292,9 +292,10 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Lat
     f.close("cannot write " + path);
 }
 
-// Reads and checks a file written by write_run_file; every problem is a FileError
-// naming the file.
-inline RunFile read_run_file(const std::string& path) {
+// Opens a grainca output file for reading, after the checks every reader makes (a
+// regular, non-empty HDF5 file of this format and version); every problem is a
+// FileError naming the file.
+inline h5::Handle open_run_file(const std::string& path) {
     using namespace h5;
     quiet();
     struct stat st;
@@ -313,14 +314,21 @@ inline RunFile read_run_file(const std::string& path) {
     const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);
-
-    RunFile rf;
     if (!has_attr(f, "format") || read_attr_string(f, "format", path) != format_name)
         throw FileError(path + ": an HDF5 file, but not one written by grainca");
     const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
     if (fv != format_version)
         throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca (" + version() +
                         ") reads (it reads " + std::to_string(format_version) + ")");
+    return f;
+}
+
+// Reads and checks a file written by write_run_file; every problem is a FileError
+// naming the file.
+inline RunFile read_run_file(const std::string& path) {
+    using namespace h5;
+    Handle f = open_run_file(path);
+    RunFile rf;
     rf.version = read_attr_string(f, "grainca_version", path);
     rf.status = read_attr_string(f, "status", path);
     if (rf.status != "complete" && rf.status != "checkpoint")

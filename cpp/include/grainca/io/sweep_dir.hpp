@@ -45,27 +45,7 @@ struct RunHead {
 
 inline RunHead read_run_head(const std::string& path) {
     using namespace h5;
-    quiet();
-    struct stat st;
-    if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
-    if (!S_ISREG(st.st_mode) || st.st_size == 0) throw FileError(path + ": not a grainca output file");
-#if H5_VERSION_GE(1, 12, 0)
-    const htri_t is = H5Fis_accessible(path.c_str(), H5P_DEFAULT);
-#else
-    const htri_t is = H5Fis_hdf5(path.c_str());
-#endif
-    if (is <= 0) {
-        H5Eclear2(H5E_DEFAULT);
-        throw FileError(path + ": not an HDF5 file");
-    }
-    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
-    Handle f(fid, H5Fclose, path);
-    if (!has_attr(f, "format") || read_attr_string(f, "format", path) != format_name)
-        throw FileError(path + ": an HDF5 file, but not one written by grainca");
-    const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
-    if (fv != format_version)
-        throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca reads");
+    Handle f = open_run_file(path);
     return {read_attr_string(f, "status", path), read_attr_string(f, "scene", path)};
 }
 
