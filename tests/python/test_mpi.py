@@ -133,6 +133,25 @@ mean = "x-neighbours"
 [mixing]
 D = 0.0005
 """,
+    # a bidisperse start (each rank makes its rows of the column shuffles), segregation and mixing
+    "bidisperse": """
+[lattice]
+nz = 10
+nx = 150
+seed = 5
+[time]
+dt = 0.002
+end = 1.0
+[initial]
+kind = "bidisperse"
+small = 0.5
+large = 1.0
+fraction_small = 0.3
+[segregation]
+k_s = 1.0
+[mixing]
+D = 0.002
+""",
     # closed comminution (events over eligible cells) through cycles of crushing (row shuffles)
     "closed-cycles": """
 [lattice]

@@ -29,11 +29,14 @@ void shuffle_strided(T* a, Index n, Index stride, std::uint64_t seed, std::uint6
     }
 }
 
-inline Lattice initial_lattice(const Scene& sc) {
-    const Index nz = sc.lattice.nz, nx = sc.lattice.nx;
+// Rows [first, end) of the initial lattice: the same bits as those rows of the whole,
+// so each MPI rank can make its own band (a bidisperse column is shuffled whole and
+// the band's rows kept).
+inline Lattice initial_rows(const Scene& sc, Index first, Index end) {
+    const Index nz = sc.lattice.nz, nx = sc.lattice.nx, rows = end - first;
     const std::uint64_t seed = sc.lattice.seed;
     const InitialParams& p = sc.initial;
-    Lattice s(nz, nx);
+    Lattice s(rows, nx);
     switch (p.kind) {
         case InitialKind::powerlaw: {
             // Every row holds the same sizes: compute them once, shuffle each row's copy.
@@ -42,20 +45,30 @@ inline Lattice initial_lattice(const Scene& sc) {
 #pragma omp parallel for schedule(static)
             for (Index j = 0; j < nx; ++j) sizes[j] = std::pow(static_cast<double>(j + 1) / nx, e);
 #pragma omp parallel for schedule(dynamic)
-            for (Index i = 0; i < nz; ++i) {
-                double* row = s.data() + i * nx;
+            for (Index r = 0; r < rows; ++r) {
+                double* row = s.data() + r * nx;
                 std::copy(sizes.begin(), sizes.end(), row);
-                if (p.order == Order::random) shuffle_strided(row, nx, 1, seed, 0, Stream::initial, i);
+                if (p.order == Order::random)
+                    shuffle_strided(row, nx, 1, seed, 0, Stream::initial, static_cast<std::uint64_t>(first + r));
             }
             break;
         }
         case InitialKind::bidisperse:
         case InitialKind::layered: {
             const Index n_small = static_cast<Index>(std::llround(p.fraction_small * nz));
-            for (Index i = 0; i < nz; ++i) s.row(i).setConstant(i < n_small ? p.small : p.large);
-            if (p.kind == InitialKind::bidisperse) {
-#pragma omp parallel for schedule(static)
-                for (Index j = 0; j < nx; ++j) shuffle_strided(s.data() + j, nz, nx, seed, 1, Stream::initial, j);
+            if (p.kind == InitialKind::layered) {
+                for (Index r = 0; r < rows; ++r) s.row(r).setConstant(first + r < n_small ? p.small : p.large);
+                break;
+            }
+#pragma omp parallel
+            {
+                std::vector<double> column(static_cast<std::size_t>(nz));
+#pragma omp for schedule(static)
+                for (Index j = 0; j < nx; ++j) {
+                    for (Index i = 0; i < nz; ++i) column[i] = i < n_small ? p.small : p.large;
+                    shuffle_strided(column.data(), nz, 1, seed, 1, Stream::initial, static_cast<std::uint64_t>(j));
+                    for (Index r = 0; r < rows; ++r) s(r, j) = column[first + r];
+                }
             }
             break;
         }
@@ -64,6 +77,8 @@ inline Lattice initial_lattice(const Scene& sc) {
     }
     return s;
 }
+
+inline Lattice initial_lattice(const Scene& sc) { return initial_rows(sc, 0, sc.lattice.nz); }
 
 inline void check_lattice(const Scene& sc, const Lattice& s) {
     if (s.rows() != sc.lattice.nz || s.cols() != sc.lattice.nx)

@@ -30,17 +30,19 @@ inline void broadcast_text(MPI_Comm comm, std::string& text) {
     check(MPI_Bcast(text.data(), static_cast<int>(n), MPI_CHAR, 0, comm), "sending the scene");
 }
 
-// Every rank's part of setting up: the collective, the band, its rows of `whole`
-// (rank 0's; the others pass none), and the band's Simulation.
+// Every rank's part of setting up: the collective, the band, its rows, and the band's
+// Simulation. The rows are the scene's initial rows, made by each rank for itself
+// (no rank holds the whole lattice), or rank 0's `whole` (an array scene) scattered.
 struct Part {
     std::unique_ptr<MpiCollective> coll;
     std::optional<Simulation> sim;
 
-    Part(MPI_Comm comm, const Scene& sc, const Lattice* whole, int threads)
+    Part(MPI_Comm comm, const Scene& sc, const Lattice* whole, bool scatter, int threads)
         : coll(std::make_unique<MpiCollective>(comm, sc.lattice.nz, sc.lattice.nx, halo_rows(sc))) {
         const Band band = coll->band();
         Lattice local;
-        coll->scatter(whole ? *whole : Lattice(), band, local);
+        if (scatter) coll->scatter(whole ? *whole : Lattice(), band, local);
+        else local = initial_rows(sc, band.offset, band.offset + band.rows);
         sim.emplace(sc, std::move(local), band, *coll, threads);
     }
 
@@ -81,12 +83,14 @@ class Distributed {
         int size = 1;
         MPI_Comm_size(comm_, &size);
         check_split(scene, size);
-        Lattice whole = initial ? std::move(*initial) : initial_lattice(scene);
-        check_lattice(scene, whole);
+        if (initial) check_lattice(scene, *initial);
+        else if (scene.initial.kind == InitialKind::array) initial_lattice(scene);  // its error, before anyone is told
         std::string text = to_toml_text(scene);
         MpiCollective::send_command(comm_, Command{static_cast<std::int64_t>(Collective::Op::setup), threads});
         broadcast_text(comm_, text);
-        part_ = std::make_unique<Part>(comm_, scene, &whole, threads);
+        std::int64_t scatter = initial ? 1 : 0;
+        check(MPI_Bcast(&scatter, 1, MPI_INT64_T, 0, comm_), "sending the scene");
+        part_ = std::make_unique<Part>(comm_, scene, initial ? &*initial : nullptr, scatter != 0, threads);
     }
 
     const Scene& scene() const { return sim().scene(); }
@@ -150,9 +154,11 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                 case Op::setup: {
                     std::string text;
                     broadcast_text(comm, text);
+                    std::int64_t scatter = 0;
+                    check(MPI_Bcast(&scatter, 1, MPI_INT64_T, 0, comm), "receiving the scene");
                     part.reset();
                     part = std::make_unique<Part>(comm, parse_scene_text(text, "the scene from rank 0"), nullptr,
-                                                  static_cast<int>(c.arg));
+                                                  scatter != 0, static_cast<int>(c.arg));
                     break;
                 }
                 case Op::step: part->sim->step(); break;
