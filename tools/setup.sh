@@ -28,7 +28,7 @@ else
 fi
 
 PY=${PYTHON:-python3}
-echo "setup: building and installing the grainca Python package (and its test dependencies)"
+echo "setup: building and installing the grainca Python package (and its test and MPI dependencies)"
 "$PY" -m pip install --quiet --upgrade pip
-"$PY" -m pip install --quiet ".[test]"
+"$PY" -m pip install --quiet ".[test,mpi]"
 echo "setup: done ($("$PY" -c 'import grainca; print("grainca", grainca.__version__, "openmp" if grainca.have_openmp else "serial")'))"

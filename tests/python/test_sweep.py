@@ -141,6 +141,44 @@ def test_python_sweep_on_dask_equals_the_executable(reference, tmp_path):
         xr.testing.assert_identical(res.to_xarray(), ds.load())
 
 
+MPI_POOL_SCRIPT = """
+import sys
+import grainca
+from mpi4py.futures import MPIPoolExecutor
+
+if __name__ == "__main__":
+    with MPIPoolExecutor() as pool:
+        res = grainca.sweep(sys.argv[1], sys.argv[2], executor=pool)
+    print(len(res.members), len(res.failed), " ".join(sorted(res.ran)))
+"""
+
+
+def test_python_sweep_on_mpi4py_futures_equals_the_executable(reference, tmp_path):
+    # mpirun -n 3 python -m mpi4py.futures: rank 0 runs the script, ranks 1-2 are the pool.
+    try:
+        import mpi4py  # noqa: F401
+    except ImportError:
+        if os.environ.get("CI"):
+            pytest.fail("mpi4py is missing (tools/setup.sh installs the [mpi] extra)")
+        pytest.skip("mpi4py is not installed")
+    if not shutil.which("mpirun"):
+        pytest.fail("mpirun is missing (tools/setup.sh installs OpenMPI)")
+    import subprocess
+    import sys
+
+    script = write(tmp_path / "run_sweep.py", MPI_POOL_SCRIPT)
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_btl="self,vader", OMP_WAIT_POLICY="PASSIVE")
+    r = subprocess.run(["mpirun", "-n", "3", "--oversubscribe", sys.executable, "-m", "mpi4py.futures", str(script),
+                        str(reference / "sweep.toml"), str(tmp_path / "mpi")],
+                       capture_output=True, text=True, timeout=300, env=env, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["6", "0", *names(6)]
+    for n in names(6):
+        assert_identical(tmp_path / "mpi" / f"{n}.h5", reference / "exe" / f"{n}.h5")
+    assert (tmp_path / "mpi" / "index.h5").read_bytes() == (reference / "exe" / "index.h5").read_bytes()
+
+
 def test_the_index_is_one_dataset_along_the_swept_keys(reference):
     exe = reference / "exe"
     with xr.open_dataset(exe / "index.h5", engine="h5netcdf") as ds:
