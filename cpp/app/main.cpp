@@ -604,11 +604,12 @@ int main(int argc, char** argv) {
         MPI_Finalize();
         return exit_done;
     }
-    int code = exit_failure;
-    {
-        grainca::mpi::QuitOnExit quit;
-        code = run_main(argc, argv);
-    }
+    const int code = run_main(argc, argv);
+    // A failure while running may have left the others inside a collective call (rank
+    // 0 ran out of memory gathering the lattice, say): abort them rather than risk a
+    // hang. The error is printed and the last checkpoint stands, as without MPI.
+    if (code == exit_failure) MPI_Abort(MPI_COMM_WORLD, exit_failure);
+    grainca::mpi::send_quit();
     MPI_Finalize();
     return code;
 #else

@@ -189,10 +189,9 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
 // A record's gradings: computed on the bands (io::Series::record finds this by ADL).
 inline void grading_of(const Distributed& d, const std::vector<double>& edges, std::int64_t* out) { d.grading(edges, out); }
 
-// Rank 0: tells the others to return from serve() (on every way out of main).
-struct QuitOnExit {
-    MPI_Comm comm = MPI_COMM_WORLD;
-    ~QuitOnExit() { MpiCollective::send_command(comm, Command{static_cast<std::int64_t>(Collective::Op::quit), 0}); }
-};
+// Rank 0: tells the others to return from serve().
+inline void send_quit(MPI_Comm comm = MPI_COMM_WORLD) {
+    MpiCollective::send_command(comm, Command{static_cast<std::int64_t>(Collective::Op::quit), 0});
+}
 
 }  // namespace grainca::mpi
