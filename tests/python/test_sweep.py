@@ -133,6 +133,17 @@ def test_python_sweep_on_dask_equals_the_executable(reference, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         res = grainca.sweep(reference / "sweep.toml", tmp_path / "dask", executor=client.get_executor())
+        # A member that fails while running (c too large for its dt) fails alone there too.
+        bad = write(tmp_path / "bad.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + BASE)
+        with pytest.warns(grainca.SweepWarning, match=re.escape("member m0001 (segregation.k_s = 1000.0): "
+                                                                "segregation: c = rate*dt reaches ")):
+            failing = grainca.sweep(bad, tmp_path / "dask-bad", executor=client.get_executor(pure=False))
+    assert [(m.name, m.status) for m in failing.failed] == [("m0001", "failed")]
+    assert sorted(failing.ran) == ["m0000", "m0001", "m0002"]
+    for n in ("m0000", "m0002"):
+        r = run("run", tmp_path / "dask-bad" / f"{n}.toml", "-o", tmp_path / f"plain-{n}.h5", "-q")
+        assert r.returncode == 0, r.stderr
+        assert_identical(tmp_path / "dask-bad" / f"{n}.h5", tmp_path / f"plain-{n}.h5")
     assert res.failed == []
     assert sorted(res.ran) == names(6)
     for m in res.members:
