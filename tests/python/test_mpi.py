@@ -133,6 +133,52 @@ mean = "x-neighbours"
 [mixing]
 D = 0.0005
 """,
+    # rows long enough that a file's lattice is written and read in 4 blocks of 6 rows
+    # (one HDF5 chunk each), which cross the bands: gathered and scattered block by block
+    "blocks": """
+[lattice]
+nz = 23
+nx = 20000
+seed = 9
+[time]
+dt = 0.001
+end = 0.01
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 1.0
+beta = 0.2
+[segregation]
+k_s = 1.0
+[mixing]
+D = 0.005
+[output]
+every = 0.002
+checkpoint_every = 0.004
+snapshots = [0.0, 0.006]
+""",
+    # rows longer than an HDF5 chunk (2^17 cells): blocks of one row, chunks along x
+    "long-rows": """
+[lattice]
+nz = 4
+nx = 140000
+seed = 2
+[time]
+dt = 0.001
+end = 0.004
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 1.0
+beta = 0.2
+[mixing]
+D = 0.005
+[output]
+every = 0.002
+snapshots = [0.002]
+""",
     # a bidisperse start (each rank makes its rows of the column shuffles), segregation and mixing
     "bidisperse": """
 [lattice]
@@ -221,14 +267,17 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path):
     assert_identical(reference, out)
 
 
-def test_finished_file_of_three_ranks_extends_on_two(tmp_path):
+@pytest.mark.parametrize("name, end, later", [("open", "0.25", "0.5"), ("blocks", "0.005", "0.01")])
+def test_finished_file_of_three_ranks_extends_on_two(tmp_path, name, end, later):
+    # The file's lattice and its snapshots are read back block by block and scattered.
     scene = tmp_path / "s.toml"
-    scene.write_text("schema = 1\n" + SCENES["open"].replace("end = 0.5", "end = 0.25"))
+    text = SCENES[name]
+    scene.write_text("schema = 1\n" + text.replace(f"end = {later}", f"end = {end}"))
     a, b = tmp_path / "serial.h5", tmp_path / "split.h5"
     ok(serial("run", scene, "-o", a, "-q", "-t", "1"))
-    ok(serial("resume", a, "--end", "0.5", "-q", "-t", "1"))
+    ok(serial("resume", a, "--end", later, "-q", "-t", "1"))
     ok(mpirun(3, "run", scene, "-o", b, "-q", "-t", "1"))
-    ok(mpirun(2, "resume", b, "--end", "0.5", "-q", "-t", "1"))
+    ok(mpirun(2, "resume", b, "--end", later, "-q", "-t", "1"))
     assert_identical(a, b)
 
 

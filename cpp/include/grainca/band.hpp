@@ -83,10 +83,12 @@ class Collective {
 
     // What a Simulation's public calls announce, so that the other processes make the
     // same call (mpi/ broadcasts it from rank 0; a single process has no one to tell).
-    enum class Op : std::int32_t { setup = 1, step, count, gather, restore, shuffle, counters, row_means, grading, quit };
+    enum class Op : std::int32_t {
+        setup = 1, step, count, restore, shuffle, counters, row_means, grading,
+        gather_blocks, scatter_blocks, max_size, quit
+    };
     virtual void announce(Op /*op*/, std::int64_t /*arg*/ = 0) {}
-    // The whole lattice from the bands (rank 0 gets it), and the bands from it.
-    virtual void gather(const Lattice& local, const Band& /*band*/, Lattice& whole) { whole = local; }
+    // The bands from rank 0's whole lattice (an array scene; checkpoints go by blocks).
     virtual void scatter(const Lattice& whole, const Band& /*band*/, Lattice& local) { local = whole; }
     // Rank 0's values of `n` integers, everywhere.
     virtual void broadcast(std::int64_t* /*x*/, int /*n*/) {}

@@ -116,11 +116,7 @@ class Simulation {
         return coll_->sum(comminution_->can_break(s_, threads_));
     }
 
-    // The whole lattice, and the counters of all the bands (a collective call when split).
-    void gather_lattice(Lattice& whole) {
-        coll_->announce(Collective::Op::gather);
-        coll_->gather(s_, band_, whole);
-    }
+    // The counters of all the bands (a collective call when split).
     Counters total_counters() {
         coll_->announce(Collective::Op::counters);
         const Counters& c = progress_.counters;
@@ -227,6 +223,17 @@ class Simulation {
         check_lattice(scene_, s);  // before the other processes are told
         coll_->announce(Collective::Op::restore);
         receive_state(&s, p);
+    }
+    // Restores this process's band directly (a split run reads its checkpoint block by
+    // block: mpi/distributed.hpp); `local` holds the band's rows, halos included.
+    void restore_band(Lattice local, const Progress& p) {
+        if (local.rows() != band_.rows || local.cols() != scene_.lattice.nx)
+            throw std::logic_error("a band of " + std::to_string(local.rows()) + " x " + std::to_string(local.cols()) +
+                                   " cells does not fit its scene");
+        s_ = std::move(local);
+        progress_ = p;
+        failed_ = false;
+        if (comminution_) comminution_->invalidate();
     }
     // The restore as the processes other than rank 0 take part in it (no lattice):
     // rank 0's progress and each band's rows; rank 0 keeps the counters.

@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <string>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 namespace grainca::io {
@@ -185,6 +186,30 @@ void write_slab(hid_t ds, hsize_t index, const std::vector<hsize_t>& dims, const
     check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr), "slab of " + name);
     Handle ms(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose, "slab of " + name);
     check(H5Dwrite(ds, native_type<T>(), ms, fs, H5P_DEFAULT, data), "writing " + name);
+}
+
+// Rows [first, first + count) of the last two dimensions (nz x nx) of a 2-D dataset,
+// or of slab `lead` of a 3-D one: a lattice written or read a block at a time.
+inline std::pair<Handle, Handle> row_selection(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count,
+                                               hsize_t nx, const std::string& name) {
+    Handle fs(H5Dget_space(ds), H5Sclose, "dataspace of " + name);
+    hsize_t start[3] = {lead, first, 0}, n[3] = {1, count, nx};
+    const hsize_t* s = rank == 3 ? start : start + 1;
+    const hsize_t* c = rank == 3 ? n : n + 1;
+    check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, s, nullptr, c, nullptr), "rows of " + name);
+    Handle ms(H5Screate_simple(rank, c, nullptr), H5Sclose, "rows of " + name);
+    return {std::move(fs), std::move(ms)};
+}
+inline void write_rows(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count, hsize_t nx, const double* data,
+                       const std::string& name) {
+    auto [fs, ms] = row_selection(ds, rank, lead, first, count, nx, name);
+    check(H5Dwrite(ds, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, data), "writing " + name);
+}
+// False (and the HDF5 error left to last_error()) if the rows cannot be read.
+inline bool read_rows(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count, hsize_t nx, double* data,
+                      const std::string& name) {
+    auto [fs, ms] = row_selection(ds, rank, lead, first, count, nx, name);
+    return H5Dread(ds, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, data) >= 0;
 }
 
 // Makes `scale` a netCDF dimension (named after the dataset) and attaches it to

@@ -177,15 +177,110 @@ h5::Handle series_var(hid_t f, const std::string& name, const std::vector<T>& v,
 
 }  // namespace detail
 
-// Where the snapshots' data come from when a file is written: the caller reads
-// snapshot k into `out` (nz x nx).
-using SnapshotSource = std::function<void(std::size_t k, Lattice& out)>;
+// A lattice is written and read a block of rows at a time, so that a lattice split
+// over processes is never whole in one of them (mpi/distributed.hpp gathers and
+// scatters block by block). RowsOut fills `out` with rows [first, first + count).
+using RowsOut = std::function<void(Index first, Index count, double* out)>;
+
+inline RowsOut rows_of(const Lattice& s) {
+    return [&s](Index first, Index count, double* out) {
+        std::copy(s.data() + first * s.cols(), s.data() + (first + count) * s.cols(), out);
+    };
+}
+// A simulation's rows and largest grainsize (mpi::Distributed has its own: ADL finds them).
+inline RowsOut rows_of(const Simulation& sim) { return rows_of(sim.lattice()); }
+inline double max_size(const Simulation& sim) { return sim.lattice().maxCoeff(); }
+// Restores a simulation from a file read with read_run_file (its lattice kept).
+inline void restore_from(Simulation& sim, const RunFile& rf, const std::string& /*path*/) {
+    sim.restore(rf.lattice, rf.progress);
+}
+
+// The rows of a block: one chunk's, so that every write fills whole chunks.
+inline Index row_block(Index nz, Index nx) {
+    return static_cast<Index>(detail::lattice_chunk(static_cast<hsize_t>(nz), static_cast<hsize_t>(nx), false)[0]);
+}
+
+// Fills a lattice dataset (2-D, or slab `lead` of a 3-D one) block by block, in order.
+inline void write_lattice(hid_t ds, int rank, hsize_t lead, Index nz, Index nx, const RowsOut& rows,
+                          const std::string& name) {
+    const Index block = row_block(nz, nx);
+    std::vector<double> buf(static_cast<std::size_t>(std::min(block, nz) * nx));
+    for (Index first = 0; first < nz; first += block) {
+        const Index count = std::min(block, nz - first);
+        rows(first, count, buf.data());
+        h5::write_rows(ds, rank, lead, static_cast<hsize_t>(first), static_cast<hsize_t>(count),
+                       static_cast<hsize_t>(nx), buf.data(), name);
+    }
+}
+
+// A lattice in a file, read a block of rows at a time: /lattice of a run or snapshot
+// file, or slab k of a finished file's /snapshots. Every block is checked as it is
+// read (HDF5's checksums; sizes finite and > 0): a problem is a FileError naming the file.
+class LatticeReader {
+  public:
+    LatticeReader(h5::Handle file, const std::string& path, const std::string& name, long long slab, Index nz, Index nx)
+        : f_(std::move(file)), path_(path), name_(name), slab_(slab), nz_(nz), nx_(nx) {
+        using namespace h5;
+        const std::string what = path + ": dataset /" + name;
+        if (!has_link(f_, name)) throw FileError(what + " is missing");
+        d_ = Handle(H5Dopen2(f_, name.c_str(), H5P_DEFAULT), H5Dclose, what);
+        Handle sp(H5Dget_space(d_), H5Sclose, what);
+        rank_ = H5Sget_simple_extent_ndims(sp);
+        const int want = slab < 0 ? 2 : 3;
+        if (rank_ != want)
+            throw FileError(what + " has " + std::to_string(rank_) + " dimensions, expected " + std::to_string(want));
+        hsize_t dims[3] = {0, 0, 0};
+        H5Sget_simple_extent_dims(sp, dims, nullptr);
+        const hsize_t* d = slab < 0 ? dims : dims + 1;
+        if (slab >= 0 && static_cast<hsize_t>(slab) >= dims[0])
+            throw FileError(what + " does not hold snapshot " + std::to_string(slab));
+        if (d[0] != static_cast<hsize_t>(nz) || d[1] != static_cast<hsize_t>(nx))
+            throw FileError(what + " is " + std::to_string(d[0]) + " x " + std::to_string(d[1]) +
+                            ", which does not fit the scene");
+        Handle ft(H5Dget_type(d_), H5Tclose, what);
+        if (H5Tget_class(ft) != H5T_FLOAT) throw FileError(what + " has the wrong element type");
+    }
+
+    void read(Index first, Index count, double* out) const {
+        const hsize_t lead = slab_ < 0 ? 0 : static_cast<hsize_t>(slab_);
+        if (!h5::read_rows(d_, rank_, lead, static_cast<hsize_t>(first), static_cast<hsize_t>(count),
+                           static_cast<hsize_t>(nx_), out, name_))
+            throw FileError(path_ + ": dataset /" + name_ + " cannot be read (" + h5::last_error() + ")");
+        for (Index k = 0; k < count * nx_; ++k)
+            if (!(out[k] > 0) || !std::isfinite(out[k]))
+                throw FileError(path_ + ": /" + name_ + " holds a grainsize that is not finite and > 0");
+    }
+    RowsOut rows() const {
+        return [this](Index first, Index count, double* out) { read(first, count, out); };
+    }
+    void read_all(Lattice& out) const {
+        out.resize(nz_, nx_);
+        read(0, nz_, out.data());
+    }
+    // Reads and checks every block without keeping it.
+    void check_all() const {
+        const Index block = row_block(nz_, nx_);
+        std::vector<double> buf(static_cast<std::size_t>(std::min(block, nz_) * nx_));
+        for (Index first = 0; first < nz_; first += block) read(first, std::min(block, nz_ - first), buf.data());
+    }
+    Index rows_per_block() const { return row_block(nz_, nx_); }
+
+  private:
+    h5::Handle f_, d_;
+    std::string path_, name_;
+    long long slab_;
+    Index nz_, nx_;
+    int rank_ = 0;
+};
+
+// Where the snapshots' data come from when a file is written: a reader of snapshot k.
+using SnapshotSource = std::function<LatticeReader(std::size_t k)>;
 
 // Writes `rf` (all but its lattice member) with `lattice` to `path`, created or
 // truncated. A checkpoint lists the snapshots taken so far but leaves their data in
 // the run directory: its /snapshots is unwritten and reads as NaN (the fill value).
 // The caller makes the file durable and puts it in place (durable.hpp).
-inline void write_run_file(const std::string& path, const RunFile& rf, const Lattice& lattice,
+inline void write_run_file(const std::string& path, const RunFile& rf, const RowsOut& lattice,
                            const SnapshotSource& snapshots = {}) {
     using namespace h5;
     quiet();
@@ -254,8 +349,9 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Lat
 
     // The lattice the file ends on: the final state, or the checkpoint's.
     {
-        Handle d = write_dataset(f, "lattice", {nz, nx}, lattice.data(),
-                                 Layout{detail::lattice_chunk(nz, nx, false), true, true, false});
+        Handle d = write_dataset<double>(f, "lattice", {nz, nx}, nullptr,
+                                         Layout{detail::lattice_chunk(nz, nx, false), true, true, false});
+        write_lattice(d, 2, 0, sc.lattice.nz, sc.lattice.nx, lattice, "lattice");
         attach(d, dz, 0, "lattice");
         attach(d, dx, 1, "lattice");
         attr_string(d, "long_name", "grainsize s[i, j] at lattice_time");
@@ -281,13 +377,11 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Lat
         attach(d, dz, 1, "snapshots");
         attach(d, dx, 2, "snapshots");
         attr_string(d, "long_name", "grainsize s[i, j] at snapshot_time");
-        if (ns > 0 && snapshots) {
-            Lattice buf(sc.lattice.nz, sc.lattice.nx);
+        if (ns > 0 && snapshots)
             for (hsize_t k = 0; k < ns; ++k) {
-                snapshots(k, buf);
-                write_slab(d, k, dims, buf.data(), "snapshots");
+                const LatticeReader snap = snapshots(k);
+                write_lattice(d, 3, k, sc.lattice.nz, sc.lattice.nx, snap.rows(), "snapshots");
             }
-        }
     }
     f.close("cannot write " + path);
 }
@@ -325,7 +419,9 @@ inline h5::Handle open_run_file(const std::string& path) {
 
 // Reads and checks a file written by write_run_file; every problem is a FileError
 // naming the file.
-inline RunFile read_run_file(const std::string& path) {
+// With lattice = false, /lattice is read and checked block by block but not kept (a
+// split run restores it block by block: run_lattice()).
+inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     using namespace h5;
     Handle f = open_run_file(path);
     RunFile rf;
@@ -353,11 +449,12 @@ inline RunFile read_run_file(const std::string& path) {
         throw FileError(path + ": negative step, cycle or record counts");
 
     const long long nz = sc.lattice.nz, nx = sc.lattice.nx;
-    const auto lat = read_dataset<double>(f, "lattice", {nz, nx}, path);
-    rf.lattice = Lattice(nz, nx);
-    std::copy(lat.begin(), lat.end(), rf.lattice.data());
-    for (double v : lat)
-        if (!(v > 0) || !std::isfinite(v)) throw FileError(path + ": /lattice holds a grainsize that is not finite and > 0");
+    {
+        Handle again(H5Freopen(f), H5Fclose, path);
+        const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
+        if (lattice) lat.read_all(rf.lattice);
+        else lat.check_all();
+    }
 
     Series& se = rf.series;
     se.time = read_dataset<double>(f, "time", {-1}, path);
@@ -383,29 +480,24 @@ inline RunFile read_run_file(const std::string& path) {
     return rf;
 }
 
+// The lattice of a run file, or snapshot k (0-based) of a finished file, to read by blocks.
+inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) {
+    return LatticeReader(open_run_file(path), path, "lattice", -1, nz, nx);
+}
+inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, Index nz, Index nx) {
+    h5::quiet();
+    h5::Handle f(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, path);
+    return LatticeReader(std::move(f), path, "snapshots", static_cast<long long>(k), nz, nx);
+}
 // Reads snapshot k (0-based) of a finished file into out (nz x nx).
 inline void read_snapshot(const std::string& path, std::size_t k, Lattice& out) {
-    using namespace h5;
-    quiet();
-    Handle f(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, path);
-    Handle d(H5Dopen2(f, "snapshots", H5P_DEFAULT), H5Dclose, path + ": /snapshots");
-    Handle fs(H5Dget_space(d), H5Sclose, path);
-    hsize_t dims[3] = {0, 0, 0};
-    if (H5Sget_simple_extent_ndims(fs) != 3) throw FileError(path + ": /snapshots is not 3-D");
-    H5Sget_simple_extent_dims(fs, dims, nullptr);
-    if (k >= dims[0] || dims[1] != static_cast<hsize_t>(out.rows()) || dims[2] != static_cast<hsize_t>(out.cols()))
-        throw FileError(path + ": /snapshots does not hold snapshot " + std::to_string(k) + " of this lattice");
-    hsize_t start[3] = {k, 0, 0}, count[3] = {1, dims[1], dims[2]};
-    check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, count, nullptr), path);
-    Handle ms(H5Screate_simple(3, count, nullptr), H5Sclose, path);
-    if (H5Dread(d, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, out.data()) < 0)
-        throw FileError(path + ": snapshot " + std::to_string(k) + " cannot be read (" + last_error() + ")");
+    finished_snapshot(path, k, out.rows(), out.cols()).read_all(out);
 }
 
 // One snapshot on its own (a run keeps them beside its checkpoints until it ends):
 // the same layout as a run file's /lattice, with the scene to tie it to its run.
 inline void write_snapshot_file(const std::string& path, const std::string& scene_text, std::int64_t step,
-                                double time, const Lattice& s) {
+                                double time, Index nz, Index nx, const RowsOut& rows) {
     using namespace h5;
     quiet();
     Handle f(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + path);
@@ -414,12 +506,15 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
     attr_string(f, "scene", scene_text);
     attr_scalar<std::int64_t>(f, "step", step);
     attr_scalar<double>(f, "time", time);
-    const hsize_t nz = static_cast<hsize_t>(s.rows()), nx = static_cast<hsize_t>(s.cols());
-    write_dataset(f, "lattice", {nz, nx}, s.data(), Layout{detail::lattice_chunk(nz, nx, false), true, true, false});
+    const hsize_t z = static_cast<hsize_t>(nz), x = static_cast<hsize_t>(nx);
+    Handle d = write_dataset<double>(f, "lattice", {z, x}, nullptr, Layout{detail::lattice_chunk(z, x, false), true, true, false});
+    write_lattice(d, 2, 0, nz, nx, rows, "lattice");
+    d.close("cannot write " + path);
     f.close("cannot write " + path);
 }
 
-inline void read_snapshot_file(const std::string& path, const Scene& sc, std::int64_t step, Lattice& out) {
+// A snapshot file of the run of `sc` at `step`, checked, to read by blocks.
+inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc, std::int64_t step) {
     using namespace h5;
     quiet();
 #if H5_VERSION_GE(1, 12, 0)
@@ -441,8 +536,7 @@ inline void read_snapshot_file(const std::string& path, const Scene& sc, std::in
     if (!diff.empty()) throw FileError(path + " is from another scene (" + diff + " differs)");
     if (read_attr_scalar<std::int64_t>(f, "step", path) != step)
         throw FileError(path + ": holds another step than its run expects");
-    const auto v = read_dataset<double>(f, "lattice", {out.rows(), out.cols()}, path);
-    std::copy(v.begin(), v.end(), out.data());
+    return LatticeReader(std::move(f), path, "lattice", -1, sc.lattice.nz, sc.lattice.nx);
 }
 
 }  // namespace grainca::io

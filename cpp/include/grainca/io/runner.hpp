@@ -100,7 +100,7 @@ class BasicRun {
         RunFile& st = state_;
         st.status = "checkpoint";
         st.progress = sim.progress();
-        write_run_file(tmp, st, sim.lattice());
+        write_run_file(tmp, st, rows_of(sim));
         fsync_path(tmp, false);
         if (exists(ck)) {
             remove_if_exists(prev);
@@ -118,6 +118,9 @@ class BasicRun {
 
   private:
     using Clock = std::chrono::steady_clock;
+    // A Simulation holds the whole lattice; a split one (mpi::Distributed) reads and
+    // writes it a block at a time and never holds it whole.
+    static constexpr bool whole_lattice = std::is_same_v<Sim, Simulation>;
 
     BasicRun(std::string out, BasicRunOptions<Sim> opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
 
@@ -140,20 +143,24 @@ class BasicRun {
     void begin(const Scene& scene, const RunFile* from) {
         state_.scene = scene;
         state_.scene_text = to_toml_text(scene);
-        if (from && scene.initial.kind == InitialKind::array) sim_.emplace(scene, from->lattice, opt_.threads);
-        else sim_.emplace(scene, std::nullopt, opt_.threads);
+        if (from && scene.initial.kind == InitialKind::array) {
+            Lattice l = from->lattice;  // a split run read the file without it
+            if (l.size() == 0) run_lattice(from_path_, scene.lattice.nz, scene.lattice.nx).read_all(l);
+            sim_.emplace(scene, std::move(l), opt_.threads);
+        } else {
+            sim_.emplace(scene, std::nullopt, opt_.threads);
+        }
         const Sim& sim = *sim_;
         end_step_ = scene.time.end ? sim.step_at(*scene.time.end) : INT64_MAX;
         if (from) {
-            sim_->restore(from->lattice, from->progress);
+            restore_from(*sim_, *from, from_path_);
             state_.series = from->series;
             state_.record_every = from->record_every;
             state_.snapshot_time = from->snapshot_time;
             state_.snapshot_step = from->snapshot_step;
             if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
         } else {
-            const Lattice& s = sim.lattice();
-            state_.series.edges = grading_edges(s.maxCoeff());
+            state_.series.edges = grading_edges(max_size(sim));
             if (cycles()) state_.record_every = 0;
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
@@ -177,7 +184,7 @@ class BasicRun {
         for (const std::string& p : {ck, prev}) {
             if (!exists(p)) continue;
             try {
-                RunFile rf = read_run_file(p);
+                RunFile rf = read_run_file(p, whole_lattice);
                 if (rf.status != "checkpoint") throw FileError(p + ": not a checkpoint (status " + rf.status + ")");
                 if (first_error && opt_.warn) opt_.warn(*first_error + "; using " + p + " instead");
                 from_path_ = p;
@@ -211,8 +218,7 @@ class BasicRun {
         check_end(end);
         // Snapshots the checkpoint counts must be there and of this run; later ones are redone.
         const std::size_t keep = state_.snapshot_time.size();
-        Lattice buf(sc.lattice.nz, sc.lattice.nx);
-        for (std::size_t k = 0; k < keep; ++k) read_snapshot_file(snapshot_path(k), sc, state_.snapshot_step[k], buf);
+        for (std::size_t k = 0; k < keep; ++k) open_snapshot_file(snapshot_path(k), sc, state_.snapshot_step[k]).check_all();
         for (const std::string& n : list_dir(dir_)) {
             const bool stale_snapshot = n.size() == 18 && n.rfind("snapshot_", 0) == 0 &&
                                         n.compare(15, 3, ".h5") == 0 &&
@@ -226,7 +232,7 @@ class BasicRun {
 
     void resume_finished(std::optional<double> end) {
         if (!exists(out_)) throw FileError("nothing to resume: neither " + out_ + " nor " + dir_ + "/ exists");
-        RunFile rf = read_run_file(out_);
+        RunFile rf = read_run_file(out_, whole_lattice);
         from_path_ = out_;
         if (rf.status != "complete")
             throw FileError(out_ + " is a checkpoint; resume the output path of its run (the name before .run/)");
@@ -239,13 +245,13 @@ class BasicRun {
         }
         // Carry the finished file's snapshots into a new run directory, then run on.
         remove_flat_dir(dir_ + ".done");
-        Lattice buf(sc.lattice.nz, sc.lattice.nx);
         create_dir_durably(dir_, [&](const std::string& d) {
             write_text_durably(d + "/scene.toml", state_.scene_text);
             for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
-                read_snapshot(out_, k, buf);
+                const LatticeReader snap = finished_snapshot(out_, k, sc.lattice.nz, sc.lattice.nx);
                 const std::string p = d + snapshot_name(k);
-                write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k], buf);
+                write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k],
+                                    sc.lattice.nz, sc.lattice.nx, snap.rows());
                 publish(p + ".tmp", p);
             }
         });
@@ -311,7 +317,8 @@ class BasicRun {
         const std::size_t k = state_.snapshot_time.size();
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
-        write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.lattice());
+        write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
+                            rows_of(sim));
         publish(p + ".tmp", p);
         state_.snapshot_time.push_back(t);
         state_.snapshot_step.push_back(at);
@@ -384,8 +391,8 @@ class BasicRun {
         const std::string part = out_ + ".part";
         const Scene& sc = st.scene;
         try {
-            write_run_file(part, st, sim.lattice(), [&](std::size_t k, Lattice& buf) {
-                read_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k], buf);
+            write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
+                return open_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k]);
             });
             publish(part, out_);
         } catch (...) {

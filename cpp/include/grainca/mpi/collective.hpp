@@ -78,15 +78,6 @@ class MpiCollective final : public Collective {
         send_command(comm_, c);
     }
 
-    void gather(const Lattice& local, const Band& b, Lattice& whole) override {
-        std::vector<int> counts, displs;
-        layout(counts, displs);
-        if (rank_ == 0) whole.resize(nz_, nx_);
-        const double* own = local.data() + (b.first - b.offset) * nx_;
-        check(MPI_Gatherv(own, static_cast<int>(b.end - b.first), row_, rank_ == 0 ? whole.data() : nullptr, counts.data(),
-                          displs.data(), row_, 0, comm_),
-              "gathering the lattice");
-    }
     void scatter(const Lattice& whole, const Band& b, Lattice& local) override {
         std::vector<int> counts, displs;
         layout(counts, displs);
@@ -97,6 +88,25 @@ class MpiCollective final : public Collective {
               "scattering the lattice");
         refresh_halo(local, b);
     }
+    // Rows [first, first + count) of the lattice: gathered from their owners into rank
+    // 0's `block`, or scattered from it to them (into `local`, the band's rows).
+    void gather_block(const Lattice& local, const Band& b, Index first, Index count, double* block) const {
+        std::vector<int> counts, displs;
+        block_layout(first, count, counts, displs);
+        const Index lo = std::max(first, b.first);
+        check(MPI_Gatherv(local.data() + (lo - b.offset) * nx_, counts[rank_], row_, block, counts.data(), displs.data(),
+                          row_, 0, comm_),
+              "gathering the lattice");
+    }
+    void scatter_block(const double* block, const Band& b, Index first, Index count, Lattice& local) const {
+        std::vector<int> counts, displs;
+        block_layout(first, count, counts, displs);
+        const Index lo = std::max(first, b.first);
+        check(MPI_Scatterv(block, counts.data(), displs.data(), row_, local.data() + (lo - b.offset) * nx_, counts[rank_],
+                           row_, 0, comm_),
+              "scattering the lattice");
+    }
+
     // Values of the owned rows (per_row each), gathered in row order to rank 0.
     void gather_rows(const double* own, Index per_row, double* whole) const { gather_rows_of(own, per_row, whole, MPI_DOUBLE); }
     void gather_rows(const std::int64_t* own, Index per_row, std::int64_t* whole) const {
@@ -136,6 +146,17 @@ class MpiCollective final : public Collective {
         if (down == MPI_PROC_NULL) return 0;
         const Band n = band_of_rank(nz_, halo_, down, size_);
         return static_cast<int>(n.offset + n.rows - n.end);
+    }
+    // Each rank's owned rows within [first, first + count), relative to first.
+    void block_layout(Index first, Index count, std::vector<int>& counts, std::vector<int>& displs) const {
+        counts.resize(static_cast<std::size_t>(size_));
+        displs.resize(static_cast<std::size_t>(size_));
+        for (int r = 0; r < size_; ++r) {
+            const Band b = band_of_rank(nz_, halo_, r, size_);
+            const Index lo = std::max(first, b.first), hi = std::min(first + count, b.end);
+            counts[r] = static_cast<int>(std::max<Index>(0, hi - lo));
+            displs[r] = static_cast<int>(std::max<Index>(0, lo - first));
+        }
     }
     void layout(std::vector<int>& counts, std::vector<int>& displs) const {
         counts.resize(static_cast<std::size_t>(size_));

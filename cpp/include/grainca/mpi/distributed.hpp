@@ -2,10 +2,12 @@
 // schedule, every file); the other ranks serve(): each call rank 0 makes that needs
 // them is announced (band.hpp's Collective::announce), and they make the same call on
 // their band at the same point. Rank 0 holds a Distributed, which looks to io::BasicRun
-// like a Simulation of the whole lattice. A record's row means and gradings are
-// computed by the ranks that hold the rows and gathered to rank 0; snapshots,
-// checkpoints and the output gather the lattice itself. Rank 0 writes every file
-// with the same code as without MPI, so the format is the same (docs/hpc.md).
+// like a Simulation of the whole lattice, though no rank ever holds it whole. A
+// record's row means and gradings are computed by the ranks that hold the rows and
+// gathered to rank 0; a file's lattice (snapshot, checkpoint, output) is gathered
+// block by block as rank 0 writes it, and a checkpoint's is scattered block by block
+// as rank 0 reads it. Rank 0 writes every file with the same code as without MPI, so
+// the format is the same (docs/hpc.md).
 // Errors: a scene error is found on rank 0 before anything is announced; an error
 // inside a step (segregation too fast) is judged on agreed values, so every rank
 // meets it at once; rank 0 reports it and the others wait for the next command.
@@ -44,6 +46,51 @@ struct Part {
         if (scatter) coll->scatter(whole ? *whole : Lattice(), band, local);
         else local = initial_rows(sc, band.offset, band.offset + band.rows);
         sim.emplace(sc, std::move(local), band, *coll, threads);
+    }
+
+    // Every block of rows, in order, gathered to rank 0's `to` (the others pass none).
+    void gather_blocks(Index block, const std::function<void(Index, Index, const double*)>& to) const {
+        const Band& b = sim->band();
+        const Index nz = b.nz, nx = sim->lattice().cols();
+        std::vector<double> buf(to ? static_cast<std::size_t>(std::min(block, nz) * nx) : 0);
+        for (Index first = 0; first < nz; first += block) {
+            const Index count = std::min(block, nz - first);
+            coll->gather_block(sim->lattice(), b, first, count, buf.data());
+            if (to) to(first, count, buf.data());
+        }
+    }
+    // Every block of rows, in order, from rank 0's `from`, scattered to their owners.
+    void scatter_blocks(Index block, const std::function<void(Index, Index, double*)>& from, Lattice& local) const {
+        const Band& b = sim->band();
+        const Index nz = b.nz, nx = local.cols();
+        std::vector<double> buf(from ? static_cast<std::size_t>(std::min(block, nz) * nx) : 0);
+        for (Index first = 0; first < nz; first += block) {
+            const Index count = std::min(block, nz - first);
+            if (from) from(first, count, buf.data());
+            coll->scatter_block(buf.data(), b, first, count, local);
+        }
+    }
+
+    // Rank 0's progress and, block by block from rank 0's `lattice`, every band's rows.
+    void restore_by_blocks(const io::LatticeReader* lattice, const Progress& p, Index block) {
+        std::int64_t v[2] = {p.steps, p.cycles_done};
+        coll->broadcast(v, 2);
+        const Band& b = sim->band();
+        Lattice local(b.rows, sim->scene().lattice.nx);
+        std::function<void(Index, Index, double*)> from;
+        if (lattice) from = [lattice](Index first, Index count, double* out) { lattice->read(first, count, out); };
+        scatter_blocks(block, from, local);
+        coll->refresh_halo(local, b);
+        Progress q;
+        q.steps = v[0];
+        q.cycles_done = v[1];
+        if (lattice) q.counters = p.counters;  // rank 0 keeps the counters
+        sim->restore_band(std::move(local), q);
+    }
+    double max_size() const {
+        const Band& b = sim->band();
+        const Lattice& s = sim->lattice();
+        return coll->max(s.middleRows(b.first - b.offset, b.end - b.first).maxCoeff());
     }
 
     // The owned rows' means, by the same sum as row_means(), gathered to rank 0.
@@ -100,10 +147,29 @@ class Distributed {
     std::int64_t cycles_done() const { return sim().cycles_done(); }
     std::int64_t step_at(double t) const { return sim().step_at(t); }
 
-    // The whole lattice, gathered from the bands (a collective call).
-    const Lattice& lattice() const {
-        sim().gather_lattice(whole_);
-        return whole_;
+    // The lattice a block at a time for rank 0's writer: each call gathers its rows.
+    // The writer must take every block in order (io::write_lattice does); the first
+    // call tells the other ranks, which then send block after block.
+    io::RowsOut rows() const {
+        return [this](Index first, Index count, double* out) {
+            if (first == 0) coll().announce(Collective::Op::gather_blocks, count);
+            coll().gather_block(sim().lattice(), sim().band(), first, count, out);
+        };
+    }
+    // Restores a checkpoint's state, its lattice read by blocks (already checked once
+    // by read_run_file, so a failure now is the file changing under the run).
+    void restore(const io::LatticeReader& lattice, const Progress& p) {
+        coll().announce(Collective::Op::scatter_blocks, lattice.rows_per_block());
+        try {
+            part_->restore_by_blocks(&lattice, p, lattice.rows_per_block());
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "grainca: error: %s\n", e.what());
+            MPI_Abort(MPI_COMM_WORLD, 1);  // the other ranks are inside the scatter
+        }
+    }
+    double max_size() const {
+        coll().announce(Collective::Op::max_size);
+        return part_->max_size();
     }
     std::vector<double> row_mean() const {
         coll().announce(Collective::Op::row_means);
@@ -123,7 +189,6 @@ class Distributed {
     bool absorbing() { return sim().absorbing(); }
     bool finished() { return sim().finished(); }
     bool step() { return sim().step(); }
-    void restore(const Lattice& s, const Progress& p) { sim().restore(s, p); }
 
     std::int64_t run_to_step(std::int64_t target, const Observer& observe = {}, double interval = 0.2) {
         return sim().run_to_step(target, inner(observe), interval);
@@ -140,7 +205,6 @@ class Distributed {
 
     MPI_Comm comm_;
     std::unique_ptr<Part> part_;
-    mutable Lattice whole_;
 };
 
 // The other ranks: make rank 0's calls until it says quit.
@@ -163,15 +227,13 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                 }
                 case Op::step: part->sim->step(); break;
                 case Op::count: part->sim->active_cells(); break;
-                case Op::gather: {
-                    Lattice none;
-                    part->sim->gather_lattice(none);
-                    break;
-                }
                 case Op::restore: part->sim->receive_state(nullptr, Progress{}); break;
                 case Op::shuffle: part->sim->shuffle(c.arg); break;
                 case Op::counters: part->sim->total_counters(); break;
                 case Op::row_means: part->row_means(); break;
+                case Op::gather_blocks: part->gather_blocks(c.arg, {}); break;
+                case Op::scatter_blocks: part->restore_by_blocks(nullptr, Progress{}, c.arg); break;
+                case Op::max_size: part->max_size(); break;
                 case Op::grading: part->grading({}, nullptr); break;
                 case Op::quit: return;
                 default: throw std::logic_error("unknown command " + std::to_string(c.op) + " from rank 0");
@@ -186,8 +248,13 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
     }
 }
 
-// A record's gradings: computed on the bands (io::Series::record finds this by ADL).
+// What io::BasicRun and io::Series::record ask of a simulation (found by ADL).
 inline void grading_of(const Distributed& d, const std::vector<double>& edges, std::int64_t* out) { d.grading(edges, out); }
+inline io::RowsOut rows_of(const Distributed& d) { return d.rows(); }
+inline double max_size(const Distributed& d) { return d.max_size(); }
+inline void restore_from(Distributed& d, const io::RunFile& rf, const std::string& path) {
+    d.restore(io::run_lattice(path, rf.scene.lattice.nz, rf.scene.lattice.nx), rf.progress);
+}
 
 // Rank 0: tells the others to return from serve().
 inline void send_quit(MPI_Comm comm = MPI_COMM_WORLD) {
