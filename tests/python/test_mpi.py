@@ -242,7 +242,8 @@ def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
     assert_identical(reference, out)  # datasets, attributes and the file's bytes
 
 
-def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path):
+@pytest.mark.parametrize("damaged", [False, True])
+def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
     text = SCENES["open"].replace("end = 0.5", "end = 20.0").replace("checkpoint_every = 0.1",
                                                                       "checkpoint_every = 0.2")
     scene = tmp_path / "long.toml"
@@ -263,7 +264,14 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path):
     assert "checkpoint written" in err, err
     assert not out.exists() and ck.exists()
 
-    ok(mpirun(3, "resume", out, "-q", "-t", "1"))
+    if damaged:
+        # The newest checkpoint cut short: rank 0 finds it out before the others are
+        # told anything, warns, and resumes from the one before.
+        assert (ck.parent / "checkpoint_prev.h5").exists()
+        ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
+    r = mpirun(3, "resume", out, "-q", "-t", "1")
+    ok(r)
+    assert ("using " + str(ck.parent / "checkpoint_prev.h5") + " instead" in r.stderr) == damaged, r.stderr
     assert_identical(reference, out)
 
 
