@@ -325,3 +325,15 @@ def test_a_sweep_under_mpirun_splits_each_member_and_writes_the_same_files(tmp_p
     for m in members:
         assert_identical(a / m, b / m)
     assert (a / "index.h5").read_bytes() == (b / "index.h5").read_bytes()
+
+
+def test_ranks_with_threads_give_the_same_file(serial_outputs, tmp_path):
+    # Hybrid: 2 ranks of 2 OpenMP threads on a lattice large enough for the threads to
+    # share the loops (each band above 2^16 cells); mpirun must not pin a rank to one core.
+    scene, reference = serial_outputs["blocks"]
+    out = tmp_path / "out.h5"
+    r = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", "--bind-to", "none", mpi_exe(), "run", str(scene),
+                        "-o", str(out), "-q", "-t", "2"], capture_output=True, text=True, timeout=180,
+                       stdin=subprocess.DEVNULL, env=MPI_ENV)
+    ok(r)
+    assert_identical(reference, out)
