@@ -121,6 +121,15 @@ class LognormalFit:
 # ---------------------------------------------------------------------------
 
 
+def _finite_positive(arr, name, what, positive_hint=""):
+    """``arr`` after checking every entry is finite and > 0 (the messages name ``what``)."""
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must contain only finite {what}")
+    if not np.all(arr > 0):
+        raise ValueError(f"{name} must contain only positive {what}{positive_hint}")
+    return arr
+
+
 def _as_cells(cells, name="cells", ndims=(1, 2)):
     """Return ``cells`` as a float64 array after checking it is a usable lattice."""
     arr = np.asarray(cells, dtype=np.float64)
@@ -129,11 +138,7 @@ def _as_cells(cells, name="cells", ndims=(1, 2)):
         raise ValueError(f"{name} must be a {dims} array, got shape {arr.shape}")
     if arr.size == 0:
         raise ValueError(f"{name} must not be empty (shape {arr.shape})")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must contain only finite grainsizes")
-    if not np.all(arr > 0):
-        raise ValueError(f"{name} must contain only positive grainsizes (s > 0)")
-    return arr
+    return _finite_positive(arr, name, "grainsizes", " (s > 0)")
 
 
 def _as_sizes(sizes, name="sizes", allow_scalar=False):
@@ -143,11 +148,7 @@ def _as_sizes(sizes, name="sizes", allow_scalar=False):
         raise ValueError(f"{name} must be a 1-D array, got shape {arr.shape}")
     if arr.size == 0:
         raise ValueError(f"{name} must not be empty")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must contain only finite values")
-    if not np.all(arr > 0):
-        raise ValueError(f"{name} must contain only positive values")
-    return arr
+    return _finite_positive(arr, name, "values")
 
 
 def _as_positive_float(value, name):
