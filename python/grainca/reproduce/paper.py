@@ -326,29 +326,38 @@ def _rms_vs_shocks(r, scene):
     return float(np.sqrt(np.mean(np.square(err))))
 
 
-def plot_fig08(fig, res, path, quick):
+def _row_mean_maps(fig, res, path, quick, overlay, note):
+    """A 2 x 2 panel of sbar(t, z) colour maps, one per member, with `overlay(ax, r,
+    scene)` (the continuum reference) drawn on the last."""
     plt = _pyplot()
     f, axes = plt.subplots(2, 2, figsize=(9, 7), sharex=True, sharey=True, constrained_layout=True)
     for ax, runs in zip(axes.ravel(), fig.members):
         r = res[runs[0].name][0]
         sc = runs[0].scene
-        s_s, s_l, phi0 = _bi_sizes(sc)
+        s_s, s_l, _ = _bi_sizes(sc)
         mesh = _colour_map(ax, r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
         ax.set_title(runs[0].name, fontsize=9)
         if runs is fig.members[-1]:
-            t = np.linspace(0, r["t"][-1], 300)
-            zl, zu = cref.bidisperse_shocks(t, phi0, s_s, s_l, sc["segregation"]["k_s"])
-            ax.plot(t, zl, "k-", lw=1.2)
-            ax.plot(t, zu, "k-", lw=1.2)
+            overlay(ax, r, sc)
     for ax in axes[-1]:
         ax.set_xlabel("t")
     for row in axes:
         row[0].set_ylabel("z / H")
     f.colorbar(mesh, ax=axes, label=r"$\bar s$", shrink=0.8)
-    f.suptitle(fig.title + _tag(quick) + "\nblack: continuum shocks (Rankine-Hugoniot)", fontsize=9)
+    f.suptitle(fig.title + _tag(quick) + "\n" + note, fontsize=9)
     f.savefig(path, dpi=90)
     plt.close(f)
     return path
+
+
+def plot_fig08(fig, res, path, quick):
+    def shocks(ax, r, sc):
+        s_s, s_l, phi0 = _bi_sizes(sc)
+        t = np.linspace(0, r["t"][-1], 300)
+        zl, zu = cref.bidisperse_shocks(t, phi0, s_s, s_l, sc["segregation"]["k_s"])
+        ax.plot(t, zl, "k-", lw=1.2)
+        ax.plot(t, zu, "k-", lw=1.2)
+    return _row_mean_maps(fig, res, path, quick, shocks, "black: continuum shocks (Rankine-Hugoniot)")
 
 
 def rows_fig08(fig, res, quick):
@@ -516,27 +525,11 @@ def _fick(r, scene):
 
 
 def plot_fig12(fig, res, path, quick):
-    plt = _pyplot()
-    f, axes = plt.subplots(2, 2, figsize=(9, 7), sharex=True, sharey=True, constrained_layout=True)
-    for ax, runs in zip(axes.ravel(), fig.members):
-        r = res[runs[0].name][0]
-        sc = runs[0].scene
+    def fick(ax, r, sc):
         s_s, s_l, _ = _bi_sizes(sc)
-        mesh = _colour_map(ax, r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
-        ax.set_title(runs[0].name, fontsize=9)
-        if runs is fig.members[-1]:
-            sbar_fick = s_l - _fick(r, sc) * (s_l - s_s)
-            ax.contour(r["t"], r["z"], sbar_fick.T, levels=np.linspace(s_s, s_l, 9)[1:-1], colors="w",
-                       linewidths=0.8)
-    for ax in axes[-1]:
-        ax.set_xlabel("t")
-    for row in axes:
-        row[0].set_ylabel("z / H")
-    f.colorbar(mesh, ax=axes, label=r"$\bar s$", shrink=0.8)
-    f.suptitle(fig.title + _tag(quick) + "\nwhite contours: Fick's law", fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+        sbar_fick = s_l - _fick(r, sc) * (s_l - s_s)
+        ax.contour(r["t"], r["z"], sbar_fick.T, levels=np.linspace(s_s, s_l, 9)[1:-1], colors="w", linewidths=0.8)
+    return _row_mean_maps(fig, res, path, quick, fick, "white contours: Fick's law")
 
 
 def _mode_D(r, scene):
