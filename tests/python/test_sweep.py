@@ -483,3 +483,10 @@ def test_the_example_sweep_runs_to_the_end(tmp_path):
     with xr.open_dataset(tmp_path / "example" / "index.h5", engine="h5netcdf") as ds:
         assert dict(ds.sizes)["mixing.D"] == 2 and dict(ds.sizes)["segregation.k_s"] == 3
         assert (ds.status.values == 1).all()
+
+
+def test_info_on_an_index_says_what_it_is(reference):
+    r = run("info", reference / "exe" / "index.h5")
+    assert r.returncode == 2
+    assert one_error_line(r.stderr) == (f"{reference / 'exe' / 'index.h5'}: a sweep's index, not a run's output "
+                                        "(open it with xarray; docs/sweeps.md)")

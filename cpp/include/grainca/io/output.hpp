@@ -26,6 +26,9 @@ namespace grainca::io {
 
 constexpr const char* format_name = "grainca";
 constexpr std::int64_t format_version = 1;
+// The other files grainca writes, named so that a reader can say what it was given.
+constexpr const char* snapshot_format_name = "grainca-snapshot";  // a run directory's snapshot
+constexpr const char* sweep_format_name = "grainca-sweep";        // a sweep's index (sweep_index.hpp)
 
 // Log-spaced grading bins: `bins_per_decade` upper edges per decade over `decades`
 // decades below the top edge, a power of ten at or above the largest initial size
@@ -408,8 +411,12 @@ inline h5::Handle open_run_file(const std::string& path) {
     const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);
-    if (!has_attr(f, "format") || read_attr_string(f, "format", path) != format_name)
-        throw FileError(path + ": an HDF5 file, but not one written by grainca");
+    const std::string format = has_attr(f, "format") ? read_attr_string(f, "format", path) : "";
+    if (format == sweep_format_name)
+        throw FileError(path + ": a sweep's index, not a run's output (open it with xarray; docs/sweeps.md)");
+    if (format == snapshot_format_name)
+        throw FileError(path + ": one snapshot of a run in progress, not a run's output");
+    if (format != format_name) throw FileError(path + ": an HDF5 file, but not one written by grainca");
     const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
     if (fv != format_version)
         throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca (" + version() +
@@ -501,7 +508,7 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
     using namespace h5;
     quiet();
     Handle f(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + path);
-    attr_string(f, "format", "grainca-snapshot");
+    attr_string(f, "format", snapshot_format_name);
     attr_scalar<std::int64_t>(f, "format_version", format_version);
     attr_string(f, "scene", scene_text);
     attr_scalar<std::int64_t>(f, "step", step);
@@ -525,7 +532,7 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
     const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);
-    if (read_attr_string(f, "format", path) != "grainca-snapshot") throw FileError(path + ": not a grainca snapshot");
+    if (read_attr_string(f, "format", path) != snapshot_format_name) throw FileError(path + ": not a grainca snapshot");
     Scene other;
     try {
         other = parse_scene_text(read_attr_string(f, "scene", path), path);

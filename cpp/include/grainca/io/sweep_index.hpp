@@ -14,7 +14,6 @@
 
 namespace grainca::io {
 
-constexpr const char* sweep_format_name = "grainca-sweep";
 constexpr std::int64_t sweep_format_version = 1;
 
 // What the index takes from a complete member's output.
