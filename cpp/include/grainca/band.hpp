@@ -84,7 +84,7 @@ class Collective {
     // What a Simulation's public calls announce, so that the other processes make the
     // same call (mpi/ broadcasts it from rank 0; a single process has no one to tell).
     enum class Op : std::int32_t {
-        setup = 1, step, count, restore, shuffle, counters, row_means, grading,
+        setup = 1, step, count, shuffle, counters, row_means, grading,
         gather_blocks, scatter_blocks, max_size, quit
     };
     virtual void announce(Op /*op*/, std::int64_t /*arg*/ = 0) {}

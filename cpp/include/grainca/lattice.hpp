@@ -51,10 +51,16 @@ GRAINCA_KERNEL inline std::uint64_t swap_where(double* __restrict a, double* __r
     return static_cast<std::uint64_t>(count);
 }
 
+// The means of `rows` consecutive rows starting at s, into out: the one place a row
+// mean is computed (segregation's decisions, the records, Python), so all agree.
+inline void row_means(const double* s, Index rows, Index nx, double* out, int threads = 1) {
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (Index i = 0; i < rows; ++i) out[i] = row_sum(s + i * nx, nx) / static_cast<double>(nx);
+}
+
 inline std::vector<double> row_means(const Lattice& s) {
-    const Index nz = s.rows(), nx = s.cols();
-    std::vector<double> m(static_cast<std::size_t>(nz));
-    for (Index i = 0; i < nz; ++i) m[i] = row_sum(s.data() + i * nx, nx) / static_cast<double>(nx);
+    std::vector<double> m(static_cast<std::size_t>(s.rows()));
+    row_means(s.data(), s.rows(), s.cols(), m.data());
     return m;
 }
 

@@ -226,13 +226,8 @@ class Segregation {
 
     void prepare_means(const Lattice& s, int threads) {
         if (mean_ != SegregationMean::row) return;
-        const Index nz = s.rows(), nx = s.cols();
-        row_mean_.resize(static_cast<std::size_t>(nz));
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (Index i = 0; i < nz; ++i) {
-            const double* r = s.data() + i * nx;
-            row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
-        }
+        row_mean_.resize(static_cast<std::size_t>(s.rows()));
+        row_means(s.data(), s.rows(), s.cols(), row_mean_.data(), threads);
     }
 
     SegregationMean mean_;

@@ -220,30 +220,18 @@ class Simulation {
 
     // Restores a state written by a checkpoint of the same scene (the whole lattice).
     void restore(const Lattice& s, const Progress& p) {
-        check_lattice(scene_, s);  // before the other processes are told
-        coll_->announce(Collective::Op::restore);
-        receive_state(&s, p);
+        check_lattice(scene_, s);
+        restore_band(s, p);
     }
-    // Restores this process's band directly (a split run reads its checkpoint block by
-    // block: mpi/distributed.hpp); `local` holds the band's rows, halos included.
-    void restore_band(Lattice local, const Progress& p) {
+    // Restores this process's band: all of the lattice, or (a split run reads its
+    // checkpoint block by block: mpi/distributed.hpp) the band's rows, halos included.
+    // Copied into the lattice's own buffer, which never moves (Python views it).
+    void restore_band(const Lattice& local, const Progress& p) {
         if (local.rows() != band_.rows || local.cols() != scene_.lattice.nx)
             throw std::logic_error("a band of " + std::to_string(local.rows()) + " x " + std::to_string(local.cols()) +
                                    " cells does not fit its scene");
-        s_ = std::move(local);
+        s_ = local;
         progress_ = p;
-        failed_ = false;
-        if (comminution_) comminution_->invalidate();
-    }
-    // The restore as the processes other than rank 0 take part in it (no lattice):
-    // rank 0's progress and each band's rows; rank 0 keeps the counters.
-    void receive_state(const Lattice* whole, const Progress& p) {
-        std::int64_t v[2] = {p.steps, p.cycles_done};
-        coll_->broadcast(v, 2);
-        coll_->scatter(whole ? *whole : Lattice(), band_, s_);
-        progress_.steps = v[0];
-        progress_.cycles_done = v[1];
-        progress_.counters = whole ? p.counters : Counters{};
         failed_ = false;
         if (comminution_) comminution_->invalidate();
     }

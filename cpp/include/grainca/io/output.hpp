@@ -203,17 +203,22 @@ inline Index row_block(Index nz, Index nx) {
     return static_cast<Index>(detail::lattice_chunk(static_cast<hsize_t>(nz), static_cast<hsize_t>(nx), false)[0]);
 }
 
+// f(first, count) for the blocks of `block` rows of an nz-row lattice, in order.
+template <class F>
+void for_each_row_block(Index nz, Index block, F&& f) {
+    for (Index first = 0; first < nz; first += block) f(first, std::min(block, nz - first));
+}
+
 // Fills a lattice dataset (2-D, or slab `lead` of a 3-D one) block by block, in order.
 inline void write_lattice(hid_t ds, int rank, hsize_t lead, Index nz, Index nx, const RowsOut& rows,
                           const std::string& name) {
     const Index block = row_block(nz, nx);
     std::vector<double> buf(static_cast<std::size_t>(std::min(block, nz) * nx));
-    for (Index first = 0; first < nz; first += block) {
-        const Index count = std::min(block, nz - first);
+    for_each_row_block(nz, block, [&](Index first, Index count) {
         rows(first, count, buf.data());
         h5::write_rows(ds, rank, lead, static_cast<hsize_t>(first), static_cast<hsize_t>(count),
                        static_cast<hsize_t>(nx), buf.data(), name);
-    }
+    });
 }
 
 // A lattice in a file, read a block of rows at a time: /lattice of a run or snapshot
@@ -264,7 +269,7 @@ class LatticeReader {
     void check_all() const {
         const Index block = row_block(nz_, nx_);
         std::vector<double> buf(static_cast<std::size_t>(std::min(block, nz_) * nx_));
-        for (Index first = 0; first < nz_; first += block) read(first, std::min(block, nz_ - first), buf.data());
+        for_each_row_block(nz_, block, [&](Index first, Index count) { read(first, count, buf.data()); });
     }
     Index rows_per_block() const { return row_block(nz_, nx_); }
 

@@ -79,13 +79,8 @@ class MpiCollective final : public Collective {
     }
 
     void scatter(const Lattice& whole, const Band& b, Lattice& local) override {
-        std::vector<int> counts, displs;
-        layout(counts, displs);
         local.resize(b.rows, nx_);
-        double* own = local.data() + (b.first - b.offset) * nx_;
-        check(MPI_Scatterv(rank_ == 0 ? whole.data() : nullptr, counts.data(), displs.data(), row_, own,
-                           static_cast<int>(b.end - b.first), row_, 0, comm_),
-              "scattering the lattice");
+        scatter_block(rank_ == 0 ? whole.data() : nullptr, b, 0, nz_, local);
         refresh_halo(local, b);
     }
     // Rows [first, first + count) of the lattice: gathered from their owners into rank
@@ -130,7 +125,7 @@ class MpiCollective final : public Collective {
     template <class T>
     void gather_rows_of(const T* own, Index per_row, T* whole, MPI_Datatype type) const {
         std::vector<int> counts, displs;
-        layout(counts, displs);
+        block_layout(0, nz_, counts, displs);
         for (int r = 0; r < size_; ++r) counts[r] *= static_cast<int>(per_row), displs[r] *= static_cast<int>(per_row);
         check(MPI_Gatherv(own, counts[rank_], type, whole, counts.data(), displs.data(), type, 0, comm_),
               "gathering a record");
@@ -156,15 +151,6 @@ class MpiCollective final : public Collective {
             const Index lo = std::max(first, b.first), hi = std::min(first + count, b.end);
             counts[r] = static_cast<int>(std::max<Index>(0, hi - lo));
             displs[r] = static_cast<int>(std::max<Index>(0, lo - first));
-        }
-    }
-    void layout(std::vector<int>& counts, std::vector<int>& displs) const {
-        counts.resize(static_cast<std::size_t>(size_));
-        displs.resize(static_cast<std::size_t>(size_));
-        for (int r = 0; r < size_; ++r) {
-            const Band b = band_of_rank(nz_, halo_, r, size_);
-            counts[r] = static_cast<int>(b.end - b.first);
-            displs[r] = static_cast<int>(b.first);
         }
     }
 

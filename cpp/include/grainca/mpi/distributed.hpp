@@ -53,22 +53,20 @@ struct Part {
         const Band& b = sim->band();
         const Index nz = b.nz, nx = sim->lattice().cols();
         std::vector<double> buf(to ? static_cast<std::size_t>(std::min(block, nz) * nx) : 0);
-        for (Index first = 0; first < nz; first += block) {
-            const Index count = std::min(block, nz - first);
+        io::for_each_row_block(nz, block, [&](Index first, Index count) {
             coll->gather_block(sim->lattice(), b, first, count, buf.data());
             if (to) to(first, count, buf.data());
-        }
+        });
     }
     // Every block of rows, in order, from rank 0's `from`, scattered to their owners.
     void scatter_blocks(Index block, const std::function<void(Index, Index, double*)>& from, Lattice& local) const {
         const Band& b = sim->band();
         const Index nz = b.nz, nx = local.cols();
         std::vector<double> buf(from ? static_cast<std::size_t>(std::min(block, nz) * nx) : 0);
-        for (Index first = 0; first < nz; first += block) {
-            const Index count = std::min(block, nz - first);
+        io::for_each_row_block(nz, block, [&](Index first, Index count) {
             if (from) from(first, count, buf.data());
             coll->scatter_block(buf.data(), b, first, count, local);
-        }
+        });
     }
 
     // Rank 0's progress and, block by block from rank 0's `lattice`, every band's rows.
@@ -85,7 +83,7 @@ struct Part {
         q.steps = v[0];
         q.cycles_done = v[1];
         if (lattice) q.counters = p.counters;  // rank 0 keeps the counters
-        sim->restore_band(std::move(local), q);
+        sim->restore_band(local, q);
     }
     double max_size() const {
         const Band& b = sim->band();
@@ -93,14 +91,13 @@ struct Part {
         return coll->max(s.middleRows(b.first - b.offset, b.end - b.first).maxCoeff());
     }
 
-    // The owned rows' means, by the same sum as row_means(), gathered to rank 0.
+    // The owned rows' means (row_means(), as everywhere), gathered to rank 0.
     std::vector<double> row_means() const {
         const Band& b = sim->band();
         const Lattice& s = sim->lattice();
         const Index nx = s.cols();
         std::vector<double> own(static_cast<std::size_t>(b.end - b.first)), whole;
-        for (Index i = b.first; i < b.end; ++i)
-            own[i - b.first] = row_sum(s.data() + (i - b.offset) * nx, nx) / static_cast<double>(nx);
+        grainca::row_means(s.data() + (b.first - b.offset) * nx, b.end - b.first, nx, own.data(), sim->threads());
         if (coll->rank() == 0) whole.resize(static_cast<std::size_t>(b.nz));
         coll->gather_rows(own.data(), 1, whole.data());
         return whole;
@@ -227,7 +224,6 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                 }
                 case Op::step: part->sim->step(); break;
                 case Op::count: part->sim->active_cells(); break;
-                case Op::restore: part->sim->receive_state(nullptr, Progress{}); break;
                 case Op::shuffle: part->sim->shuffle(c.arg); break;
                 case Op::counters: part->sim->total_counters(); break;
                 case Op::row_means: part->row_means(); break;
