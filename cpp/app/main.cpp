@@ -278,6 +278,9 @@ int cmd_run(const Args& a) {
     ProgressLine* slot = nullptr;
     std::optional<SimRun> run;
     if (a.force && io::is_dir(dir)) {
+        // --force discards an unfinished run, never a live one: take its lock first
+        // (refused, exit 2, while another grainca runs it) and hold it while removing.
+        const io::DirLock held(dir);
         grainca::Simulation check(scene, std::nullopt, 1);  // a bad scene must not cost the old run
         io::remove_flat_dir(dir);
     }
@@ -304,6 +307,10 @@ int cmd_resume(const Args& a) {
     if (!a.output.empty()) throw Usage("resume writes to the file it resumes; -o is for run");
     const std::string& out = a.positional[0];
     ProgressLine* slot = nullptr;
+    // A finished file resumed to a later --end gets a new run directory; if this
+    // resume is then refused (exit 2), the directory goes and the finished file
+    // stands as it was: a refused resume changes nothing.
+    const bool from_finished = !io::is_dir(io::run_dir_of(out));
     SimRun run = SimRun::resume(out, a.end, options(a, slot));
     if (run.already_complete()) {
         std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
@@ -312,7 +319,23 @@ int cmd_resume(const Args& a) {
     }
     ProgressLine line(show_progress(a), run.end_step(), run.cycles());
     slot = &line;
-    return drive(run, a, line, out);
+    auto roll_back = [&] {
+        line.end();
+        if (!from_finished) return;
+        try {
+            io::remove_flat_dir(run.run_dir());
+        } catch (const io::IoError&) {
+        }
+    };
+    try {
+        return drive(run, a, line, out);
+    } catch (const grainca::SceneError&) {
+        roll_back();
+        throw;
+    } catch (const io::FileError&) {
+        roll_back();
+        throw;
+    }
 }
 
 void describe(std::ostream& os, const std::string& path, const grainca::io::RunFile& rf) {
@@ -544,6 +567,7 @@ int cmd_sweep(const SweepArgs& s) {
 }  // namespace
 
 int run_main(int argc, char** argv) {
+    install_signals();  // first: a SIGTERM from the start on is a checkpoint and exit 3, never death
     std::ios::sync_with_stdio(true);
     grainca::io::h5::quiet();
     try {
@@ -564,7 +588,6 @@ int run_main(int argc, char** argv) {
         }
         if (const auto sweep = sweep_args(argc, argv)) return cmd_sweep(*sweep);
         const Args a = parse_args(argc, argv);
-        install_signals();
         if (a.command.empty()) throw Usage("no command (see grainca --help)");
         if (a.command == "run") return cmd_run(a);
         if (a.command == "resume") return cmd_resume(a);
@@ -592,6 +615,11 @@ int run_main(int argc, char** argv) {
 // They ignore SIGINT and SIGTERM: rank 0 takes the signal, gathers a checkpoint from
 // them, and then tells them to quit.
 int main(int argc, char** argv) {
+    install_signals();
+    // No HDF5 clean-up at exit: every file grainca writes is flushed and closed (or
+    // abandoned, io/hdf5.hpp's WriteFile) before, and the library's own clean-up
+    // crashes on a file whose write failed.
+    H5dont_atexit();
 #ifdef GRAINCA_MPI
     int provided = 0;
     MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided);

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import builtins
 import os
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Union
 
@@ -150,13 +151,19 @@ def _read(p: str) -> Output:
         if fv != FORMAT_VERSION:
             raise ValueError(f"{p}: format_version {fv} is not one this grainca reads ({FORMAT_VERSION})")
         scene_text = _attr(f, "scene", p)
-        try:
-            read = {k: f[k][...] for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z",
-                                            "lattice", "snapshot_time", "snapshot_step", "crushes",
-                                            "segregation_swaps", "mixing_swaps")}
-        except (KeyError, OSError) as e:
-            raise ValueError(f"{p}: not a complete grainca file ({e})") from None
-        return Output(
+        # Files after 0.1.0 carry the scene's CRC-32 (0.1.0 files do not).
+        if "scene_crc32" in f.attrs and int(f.attrs["scene_crc32"]) != zlib.crc32(scene_text.encode()):
+            raise ValueError(f"{p}: attribute scene does not match its checksum scene_crc32 (the file is damaged)")
+        read = {}
+        for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
+                  "snapshot_step", "crushes", "segregation_swaps", "mixing_swaps"):
+            if k not in f:
+                raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
+            try:
+                read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
+            except OSError as e:
+                raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
+        out = Output(
             path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
             scene_text=scene_text, scene=_core.parse_scene(scene_text), seed=int(_attr(f, "seed", p)),
             dt=float(_attr(f, "dt", p)), steps=int(_attr(f, "steps", p)),
@@ -169,6 +176,54 @@ def _read(p: str) -> Output:
             snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
             counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
         )
+    _check_consistency(out)
+    return out
+
+
+def _check_consistency(o: Output) -> None:
+    """The attributes against the data and the series against itself, as the
+    executable checks them (io/output.hpp, check_consistency)."""
+    p, sc = o.path, o.scene
+    nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+
+    def bad(what):
+        raise ValueError(f"{p}: {what} (the file is damaged or was edited)")
+
+    nt, nb = len(o.time), len(o.size)
+    if o.lattice.shape != (nz, nx):
+        bad(f"/lattice is {o.lattice.shape[0]} x {o.lattice.shape[1]}, but the scene has lattice.nz = {nz}, "
+            f"lattice.nx = {nx}")
+    if nt < 1 or nb < 1:
+        bad("the time series or the size bins are empty")
+    per_record = {"step": o.step, "cycle": o.cycle, **o.counters}
+    for k, x in per_record.items():
+        if x.shape != (nt,):
+            bad(f"/{k} does not have one value per record")
+    if o.mean_size.shape != (nt, nz) or o.grading.shape != (nt, nz, nb) or o.z.shape != (nz,):
+        bad("/mean_size, /grading or /z does not fit the scene and the series")
+    if o.snapshot_step.shape != o.snapshot_time.shape:
+        bad("/snapshot_step does not have one value per snapshot")
+    if o.dt != sc["time"]["dt"] or o.seed != sc["lattice"]["seed"]:
+        bad("attribute dt or seed does not match the scene")
+    if o.lattice_time != o.steps * o.dt:
+        bad("attribute lattice_time is not steps * dt")
+    if np.any(o.time != o.step * o.dt) or np.any(o.snapshot_time != o.snapshot_step * o.dt):
+        bad("/time or /snapshot_time is not the step * dt")
+    if any(np.any(x[1:] < x[:-1]) for x in per_record.values()):
+        bad("a step or counter of the series decreases")
+    if np.any(o.grading.sum(axis=2) != nx):
+        bad("/grading does not count lattice.nx cells in every row of every record")
+    last = {"crushes": o.crushes, "segregation_swaps": o.segregation_swaps, "mixing_swaps": o.mixing_swaps}
+    if o.step[-1] >= o.steps:
+        # The lattice is the state of the last record (a state that no longer changes).
+        if any(int(o.counters[k][-1]) != v for k, v in last.items()):
+            bad("the attributes steps and the counters do not match the last record")
+        edges = np.searchsorted(o.size, o.lattice, side="left").clip(max=nb - 1)
+        grading = np.stack([np.bincount(row, minlength=nb) for row in edges])
+        if not np.array_equal(grading, o.grading[-1]):
+            bad("/lattice does not have the grading of the last record of /grading")
+    elif o.status != "checkpoint" or any(int(o.counters[k][-1]) > v for k, v in last.items()):
+        bad("attribute steps is after the last record of a complete file, or a counter is behind it")
 
 
 def scene_difference(a: Dict[str, Any], b: Dict[str, Any], prefix: str = "") -> Optional[str]:

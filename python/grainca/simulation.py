@@ -12,6 +12,15 @@ from . import _core
 from .scene import SceneLike, _plain, load_scene
 
 
+# As the executable's --threads: more is surely a mistake (and 2**70 no C int).
+MAX_THREADS = 4096
+
+
+def _check_threads(n) -> None:
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_THREADS:
+        raise ValueError(f"threads must be a whole number from 1 to {MAX_THREADS} (got {n!r})")
+
+
 class Simulation:
     """A grainca simulation of one scene.
 
@@ -46,8 +55,8 @@ class Simulation:
             lattice = np.asarray(lattice, dtype=np.float64)
             scene = dict(scene)
             scene.setdefault("initial", {"kind": "array"})
-        if threads is not None and (not isinstance(threads, int) or threads < 1):
-            raise ValueError(f"threads must be a positive integer (got {threads!r})")
+        if threads is not None:
+            _check_threads(threads)
         if checkpoint is not None:
             if lattice is not None:
                 raise ValueError("give a lattice or a checkpoint, not both")
@@ -120,8 +129,7 @@ class Simulation:
 
     @threads.setter
     def threads(self, n: int) -> None:
-        if not isinstance(n, int) or n < 1:
-            raise ValueError(f"threads must be a positive integer (got {n!r})")
+        _check_threads(n)
         self._sim.threads = n
 
     @property
@@ -170,8 +178,8 @@ class Simulation:
                 raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
             self._sim.run_to_step(self.steps + int(steps), progress)
         elif until is not None:
-            if not math.isfinite(until):
-                raise ValueError(f"until must be a finite time (got {until!r})")
+            if not math.isfinite(until) or until < 0:
+                raise ValueError(f"until must be a finite time >= 0 (got {until!r})")
             self._sim.run_to_step(max(self.steps, self._sim.step_at(float(until))), progress)
         elif cycles is not None:
             if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 0:

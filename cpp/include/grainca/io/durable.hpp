@@ -58,15 +58,35 @@ inline void publish(const std::string& tmp, const std::string& target) {
     fsync_path(parent_dir(target), true);
 }
 
+// Every write(2) and the close(2) checked: a full disk is an IoError, and the
+// temporary file is removed.
 inline void write_text_durably(const std::string& target, const std::string& text) {
     const std::string tmp = target + ".tmp";
-    {
-        std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-        f << text;
-        f.flush();
-        if (!f) throw IoError("cannot write " + tmp);
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0666);
+    if (fd < 0) throw IoError("cannot create " + tmp + ": " + errno_text());
+    std::size_t done = 0;
+    int err = 0;
+    while (done < text.size()) {
+        const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+            err = n < 0 ? errno : ENOSPC;
+            break;
+        }
+        done += static_cast<std::size_t>(n);
     }
-    publish(tmp, target);
+    if (!err && ::fsync(fd) != 0) err = errno;
+    if (::close(fd) != 0 && !err) err = errno;
+    if (err) {
+        std::remove(tmp.c_str());
+        throw IoError("cannot write " + tmp + ": " + std::strerror(err));
+    }
+    try {
+        publish(tmp, target);
+    } catch (...) {
+        std::remove(tmp.c_str());
+        throw;
+    }
 }
 
 inline void remove_if_exists(const std::string& p) {
@@ -99,8 +119,16 @@ void create_dir_durably(const std::string& target, F&& fill) {
     const std::string tmp = target + ".tmp";
     remove_flat_dir(tmp);
     if (::mkdir(tmp.c_str(), 0777) != 0) throw IoError("cannot create " + tmp + ": " + errno_text());
-    fill(tmp);
-    fsync_path(tmp, true);
+    try {
+        fill(tmp);
+        fsync_path(tmp, true);
+    } catch (...) {
+        try {
+            remove_flat_dir(tmp);  // nothing was created
+        } catch (const IoError&) {
+        }
+        throw;
+    }
     if (std::rename(tmp.c_str(), target.c_str()) != 0)
         throw IoError("cannot rename " + tmp + " to " + target + ": " + errno_text());
     fsync_path(parent_dir(target), true);

@@ -7,7 +7,13 @@
 #include <hdf5.h>
 #include <hdf5_hl.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <cstdint>
+#include <cstdio>
+#include <exception>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -27,6 +33,17 @@ struct IoError : std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
+// CRC-32 (IEEE 802.3, as zlib.crc32) of a text: the check of a string attribute,
+// whose value HDF5 keeps in its global heap, which has no checksum of its own.
+inline std::uint32_t crc32(const std::string& text) {
+    std::uint32_t c = 0xFFFFFFFFu;
+    for (unsigned char b : text) {
+        c ^= b;
+        for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
 namespace h5 {
 
 // The innermost message of HDF5's error stack, i.e. the cause ("truncated file: eof = ...").
@@ -39,6 +56,13 @@ inline std::string last_error() {
     };
     H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, walk, &msg);
     H5Eclear2(H5E_DEFAULT);
+    // A failed write's message holds a whole record (time, buffer, offsets...); its
+    // system error ("No space left on device") is what the reader needs.
+    const auto at = msg.find("error message = '");
+    if (at != std::string::npos) {
+        const auto from = at + 17, to = msg.find('\'', from);
+        msg = msg.substr(0, msg.find(':')) + ": " + msg.substr(from, to == std::string::npos ? std::string::npos : to - from);
+    }
     return msg.empty() ? "HDF5 error" : msg;
 }
 
@@ -68,7 +92,11 @@ class Handle {
     hid_t get() const { return id_; }
     operator hid_t() const { return id_; }
     void reset() {
-        if (id_ >= 0 && close_) close_(id_);
+        // A dataset of a file being written is closed by the file's strong close
+        // (WriteFile), after a checked flush: closing it here would write its cached
+        // chunks with no way to report a failure (and HDF5 1.10 leaves a dataset whose
+        // close failed half-freed, to crash at exit).
+        if (id_ >= 0 && close_ && !(close_ == &H5Dclose && in_file_being_written(id_))) close_(id_);
         id_ = -1;
     }
     // Closes now and reports a failure (a file's close is where HDF5 flushes).
@@ -80,6 +108,17 @@ class Handle {
     }
 
   private:
+    static bool in_file_being_written(hid_t obj) {
+        const hid_t f = H5Iget_file_id(obj);
+        if (f < 0) {
+            H5Eclear2(H5E_DEFAULT);
+            return false;
+        }
+        unsigned intent = 0;
+        const bool rw = H5Fget_intent(f, &intent) >= 0 && (intent & H5F_ACC_RDWR);
+        H5Fclose(f);  // only drops the reference H5Iget_file_id took
+        return rw;
+    }
     hid_t id_ = -1;
     Closer close_ = nullptr;
 };
@@ -93,6 +132,7 @@ hid_t native_type() {
     if constexpr (std::is_same_v<T, double>) return H5T_NATIVE_DOUBLE;
     else if constexpr (std::is_same_v<T, std::int64_t>) return H5T_NATIVE_INT64;
     else if constexpr (std::is_same_v<T, std::uint64_t>) return H5T_NATIVE_UINT64;
+    else if constexpr (std::is_same_v<T, std::uint32_t>) return H5T_NATIVE_UINT32;
     else if constexpr (std::is_same_v<T, std::int8_t>) return H5T_NATIVE_INT8;
     else static_assert(sizeof(T) == 0, "unsupported element type");
 }
@@ -105,6 +145,63 @@ inline Handle utf8_string_type() {
 }
 
 // ---- writing -------------------------------------------------------------
+
+// A file being written, that becomes a file only by commit(): everything HDF5 holds
+// is flushed (checked), then the file is closed (checked). On any failure before that
+// (an exception, a full disk) the file is abandoned: it is removed, and its
+// descriptor is pointed at /dev/null (so that its disk space is freed at once) and
+// left open in the library. Never closed: HDF5 1.10 cannot close a file whose flush
+// failed ("slist already enabled?"), and a failed close leaves the library holding a
+// freed file that crashes it at exit; the executable therefore calls H5dont_atexit().
+// So a failed write never crashes, never leaves a file that looks whole, and never
+// touches the disk again.
+// Format: HDF5 1.10 (superblock v3, object headers v2, checksummed metadata), with
+// up to 64 attributes kept in the object header, so that every attribute value but
+// variable-length strings (in the unchecksummed global heap) is under a checksum.
+class WriteFile {
+  public:
+    explicit WriteFile(const std::string& path) : path_(path) {
+        Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose, "cannot create " + path);
+        check(H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG), "cannot create " + path);
+        check(H5Pset_libver_bounds(fapl, H5F_LIBVER_V110, H5F_LIBVER_V110), "cannot create " + path);
+        Handle fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose, "cannot create " + path);
+        check(H5Pset_attr_phase_change(fcpl, 64, 0), "cannot create " + path);
+        check(H5Pset_obj_track_times(fcpl, false), "cannot create " + path);
+        id_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
+        if (id_ < 0) throw IoError("cannot create " + path + ": " + last_error());
+    }
+    WriteFile(const WriteFile&) = delete;
+    WriteFile& operator=(const WriteFile&) = delete;
+    ~WriteFile() { abandon(); }
+    hid_t get() const { return id_; }
+    operator hid_t() const { return id_; }
+
+    void commit() {
+        if (H5Fflush(id_, H5F_SCOPE_LOCAL) < 0) throw IoError("cannot write " + path_ + ": " + last_error());
+        const hid_t id = id_;
+        id_ = -1;
+        if (H5Fclose(id) < 0) throw IoError("cannot write " + path_ + ": " + last_error());
+    }
+
+    void abandon() noexcept {
+        if (id_ < 0) return;
+        void* handle = nullptr;
+        if (H5Fget_vfd_handle(id_, H5P_DEFAULT, &handle) >= 0 && handle) {
+            const int sink = ::open("/dev/null", O_RDWR);
+            if (sink >= 0) {
+                ::dup2(sink, *static_cast<int*>(handle));
+                ::close(sink);
+            }
+        }
+        H5Eclear2(H5E_DEFAULT);
+        id_ = -1;
+        std::remove(path_.c_str());
+    }
+
+  private:
+    std::string path_;
+    hid_t id_ = -1;
+};
 
 inline void attr_string(hid_t obj, const std::string& name, const std::string& value) {
     Handle t = utf8_string_type();
@@ -122,13 +219,26 @@ void attr_scalar(hid_t obj, const std::string& name, T value) {
     check(H5Awrite(a, native_type<T>(), &value), "attribute " + name);
 }
 
+// Every dataset is chunked and every chunk carries a Fletcher-32 checksum (HDF5's
+// filter, which needs chunks): a damaged byte of data is an error on read, in h5py too.
 struct Layout {
-    std::vector<hsize_t> chunk;  // empty: contiguous
+    std::vector<hsize_t> chunk;  // empty: chunks of up to 2^17 elements (default_chunk)
     bool compress = false;       // deflate (level 4) after byte shuffle
-    bool checksum = false;       // fletcher32 per chunk: corruption is detected on read
+    bool checksum = true;        // fletcher32 per chunk (always on: kept for the call sites)
     bool unlimited_first = false;
     bool nan_fill = false;       // chunks never written read as NaN
 };
+
+// Chunks of at most 2^17 elements, filled from the last dimension (rows stay whole).
+inline std::vector<hsize_t> default_chunk(const std::vector<hsize_t>& dims) {
+    std::vector<hsize_t> c(dims.size(), 1);
+    hsize_t budget = hsize_t(1) << 17;
+    for (std::size_t k = dims.size(); k-- > 0;) {
+        c[k] = std::max<hsize_t>(1, std::min(dims[k], budget));
+        budget = std::max<hsize_t>(1, budget / c[k]);
+    }
+    return c;
+}
 
 // Creates and fills a dataset; data holds prod(dims) elements in C order.
 template <class T>
@@ -136,6 +246,8 @@ Handle write_dataset(hid_t loc, const std::string& name, const std::vector<hsize
                      const Layout& layout = {}) {
     std::vector<hsize_t> maxdims = dims;
     if (layout.unlimited_first) maxdims[0] = H5S_UNLIMITED;
+    for (std::size_t k = 0; k < dims.size(); ++k)
+        if (dims[k] == 0) maxdims[k] = H5S_UNLIMITED;  // a chunk of 1 must fit the dimension
     Handle sp(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), maxdims.data()), H5Sclose,
               "dataspace of " + name);
     Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "dataset " + name);
@@ -143,13 +255,14 @@ Handle write_dataset(hid_t loc, const std::string& name, const std::vector<hsize
     check(H5Pset_obj_track_times(dcpl, false), "dataset " + name);
     hsize_t n = 1;
     for (hsize_t d : dims) n *= d;
-    if (!layout.chunk.empty()) {
-        check(H5Pset_chunk(dcpl, static_cast<int>(layout.chunk.size()), layout.chunk.data()), "chunks of " + name);
+    {
+        const std::vector<hsize_t> chunk = layout.chunk.empty() ? default_chunk(dims) : layout.chunk;
+        check(H5Pset_chunk(dcpl, static_cast<int>(chunk.size()), chunk.data()), "chunks of " + name);
         if (layout.nan_fill) {
             const double nan = std::numeric_limits<double>::quiet_NaN();
             check(H5Pset_fill_value(dcpl, H5T_NATIVE_DOUBLE, &nan), "fill value of " + name);
         }
-        if (layout.checksum) check(H5Pset_fletcher32(dcpl), "checksum of " + name);
+        check(H5Pset_fletcher32(dcpl), "checksum of " + name);
         if (layout.compress) {
             check(H5Pset_shuffle(dcpl), "shuffle of " + name);
             check(H5Pset_deflate(dcpl, 4), "compression of " + name);

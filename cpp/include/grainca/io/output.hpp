@@ -265,11 +265,18 @@ class LatticeReader {
         out.resize(nz_, nx_);
         read(0, nz_, out.data());
     }
-    // Reads and checks every block without keeping it.
-    void check_all() const {
+    // Reads and checks every block without keeping it; f(first, count, rows) sees each.
+    template <class F>
+    void for_each_block(F&& f) const {
         const Index block = row_block(nz_, nx_);
         std::vector<double> buf(static_cast<std::size_t>(std::min(block, nz_) * nx_));
-        for_each_row_block(nz_, block, [&](Index first, Index count) { read(first, count, buf.data()); });
+        for_each_row_block(nz_, block, [&](Index first, Index count) {
+            read(first, count, buf.data());
+            f(first, count, buf.data());
+        });
+    }
+    void check_all() const {
+        for_each_block([](Index, Index, const double*) {});
     }
     Index rows_per_block() const { return row_block(nz_, nx_); }
 
@@ -297,12 +304,13 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     const Series& se = rf.series;
     const hsize_t nt = se.size(), nb = se.bins(), ns = rf.snapshot_time.size();
 
-    Handle f(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + path);
+    WriteFile f(path);
     attr_string(f, "format", format_name);
     attr_scalar<std::int64_t>(f, "format_version", format_version);
     attr_string(f, "grainca_version", version());
     attr_string(f, "status", rf.status);
     attr_string(f, "scene", rf.scene_text);
+    attr_scalar<std::uint32_t>(f, "scene_crc32", crc32(rf.scene_text));
     attr_scalar<std::int64_t>(f, "seed", static_cast<std::int64_t>(sc.lattice.seed));
     attr_scalar<double>(f, "dt", sc.time.dt);
     attr_scalar<std::int64_t>(f, "steps", rf.progress.steps);
@@ -391,7 +399,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
                 write_lattice(d, 3, k, sc.lattice.nz, sc.lattice.nx, snap.rows(), "snapshots");
             }
     }
-    f.close("cannot write " + path);
+    f.commit();
 }
 
 // Opens a grainca output file for reading, after the checks every reader makes (a
@@ -429,6 +437,60 @@ inline h5::Handle open_run_file(const std::string& path) {
     return f;
 }
 
+// The attributes against the data, and the series against itself: what a damaged
+// or edited file cannot keep true. `mean` and `grad` are the row means and grading
+// of /lattice. Every record's grading counts nx cells per row; a record's time is
+// its step * dt; counters never decrease; the lattice's progress (steps, counters)
+// is the last record's when that record is at or after it (a state that no longer
+// changes), else it lies between the last record and the next one due.
+inline void check_consistency(const RunFile& rf, const std::vector<double>& mean, const std::vector<std::int64_t>& grad,
+                              const std::string& path) {
+    const Series& se = rf.series;
+    const Scene& sc = rf.scene;
+    const std::size_t nt = se.size(), nz = static_cast<std::size_t>(sc.lattice.nz), nb = se.bins();
+    auto bad = [&](const std::string& what) { throw FileError(path + ": " + what + " (the file is damaged or was edited)"); };
+    for (std::size_t k = 0; k < nt; ++k) {
+        if (se.time[k] != static_cast<double>(se.step[k]) * sc.time.dt) bad("/time is not /step * dt at record " + std::to_string(k));
+        if (k > 0 && (se.cycle[k] < se.cycle[k - 1] || se.crushes[k] < se.crushes[k - 1] ||
+                      se.segregation_swaps[k] < se.segregation_swaps[k - 1] || se.mixing_swaps[k] < se.mixing_swaps[k - 1]))
+            bad("a counter of the series decreases at record " + std::to_string(k));
+        for (std::size_t i = 0; i < nz; ++i) {
+            std::int64_t cells = 0;
+            for (std::size_t b = 0; b < nb; ++b) cells += se.grading[(k * nz + i) * nb + b];
+            if (cells != sc.lattice.nx) bad("/grading of record " + std::to_string(k) + " does not count lattice.nx cells in row " + std::to_string(i));
+        }
+    }
+    for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
+        if (rf.snapshot_time[k] != static_cast<double>(rf.snapshot_step[k]) * sc.time.dt ||
+            (k > 0 && rf.snapshot_step[k] < rf.snapshot_step[k - 1]))
+            bad("/snapshot_time is not /snapshot_step * dt, or decreases, at snapshot " + std::to_string(k));
+    const Progress& p = rf.progress;
+    const std::size_t last = nt - 1;
+    const Counters& c = p.counters;
+    // A cycle that found nothing to break ends without a step, so a checkpoint taken
+    // then is one cycle ahead of the last record at the same step.
+    const bool cycle_ok = rf.status == "checkpoint"
+                              ? se.cycle[last] <= p.cycles_done && p.cycles_done <= se.cycle[last] + 1
+                              : se.cycle[last] == p.cycles_done || se.step[last] < p.steps;
+    if (!cycle_ok) bad("attribute cycles_done does not match the last record of /cycle");
+    if (se.step[last] >= p.steps) {
+        if (se.crushes[last] != c.crushes ||
+            se.segregation_swaps[last] != c.segregation_swaps || se.mixing_swaps[last] != c.mixing_swaps)
+            bad("the attributes steps and the counters do not match the last record");
+        if (!std::equal(mean.begin(), mean.end(), se.mean_size.begin() + static_cast<std::ptrdiff_t>(last * nz)))
+            bad("/lattice does not have the row means of the last record of /mean_size");
+        if (!std::equal(grad.begin(), grad.end(), se.grading.begin() + static_cast<std::ptrdiff_t>(last * nz * nb)))
+            bad("/lattice does not have the grading of the last record of /grading");
+    } else {
+        if (rf.status != "checkpoint") bad("attribute steps is after the last record of a complete file");
+        if (se.crushes[last] > c.crushes ||
+            se.segregation_swaps[last] > c.segregation_swaps || se.mixing_swaps[last] > c.mixing_swaps)
+            bad("the counter attributes are behind the last record");
+        if (!sc.cycles && rf.record_every > 0 && p.steps >= (se.step[last] / rf.record_every + 1) * rf.record_every)
+            bad("attribute steps is past the record due after the last one");
+    }
+}
+
 // Reads and checks a file written by write_run_file; every problem is a FileError
 // naming the file.
 // With lattice = false, /lattice is read and checked block by block but not kept (a
@@ -461,12 +523,14 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
         throw FileError(path + ": negative step, cycle or record counts");
 
     const long long nz = sc.lattice.nz, nx = sc.lattice.nx;
-    {
-        Handle again(H5Freopen(f), H5Fclose, path);
-        const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
-        if (lattice) lat.read_all(rf.lattice);
-        else lat.check_all();
-    }
+    // Files since 0.1.0 carry the CRC-32 of their scene (0.1.0 files do not: their
+    // scene is checked by its parse and its canonical form only).
+    if (has_attr(f, "scene_crc32") && read_attr_scalar<std::uint32_t>(f, "scene_crc32", path) != crc32(rf.scene_text))
+        throw FileError(path + ": attribute scene does not match its checksum scene_crc32 (the file is damaged)");
+    if (read_attr_scalar<double>(f, "dt", path) != sc.time.dt)
+        throw FileError(path + ": attribute dt does not match the scene's time.dt");
+    if (read_attr_scalar<double>(f, "lattice_time", path) != static_cast<double>(rf.progress.steps) * sc.time.dt)
+        throw FileError(path + ": attribute lattice_time is not steps * dt");
 
     Series& se = rf.series;
     se.time = read_dataset<double>(f, "time", {-1}, path);
@@ -489,6 +553,22 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     const long long ns = static_cast<long long>(rf.snapshot_time.size());
     rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
     if (!has_link(f, "snapshots")) throw FileError(path + ": dataset /snapshots is missing");
+
+    // /lattice, block by block, with its row means and grading (to compare with the
+    // last record below).
+    std::vector<double> mean(static_cast<std::size_t>(nz));
+    std::vector<std::int64_t> grad(static_cast<std::size_t>(nz * nb));
+    {
+        Handle again(H5Freopen(f), H5Fclose, path);
+        const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
+        if (lattice) rf.lattice.resize(nz, nx);
+        lat.for_each_block([&](Index first, Index count, const double* rows) {
+            if (lattice) std::copy(rows, rows + count * nx, rf.lattice.data() + first * nx);
+            row_means(rows, count, nx, mean.data() + first);
+            grading_rows(rows, count, nx, se.edges, grad.data() + first * nb);
+        });
+    }
+    check_consistency(rf, mean, grad, path);
     return rf;
 }
 
@@ -512,17 +592,17 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
                                 double time, Index nz, Index nx, const RowsOut& rows) {
     using namespace h5;
     quiet();
-    Handle f(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + path);
+    WriteFile f(path);
     attr_string(f, "format", snapshot_format_name);
     attr_scalar<std::int64_t>(f, "format_version", format_version);
     attr_string(f, "scene", scene_text);
+    attr_scalar<std::uint32_t>(f, "scene_crc32", crc32(scene_text));
     attr_scalar<std::int64_t>(f, "step", step);
     attr_scalar<double>(f, "time", time);
     const hsize_t z = static_cast<hsize_t>(nz), x = static_cast<hsize_t>(nx);
     Handle d = write_dataset<double>(f, "lattice", {z, x}, nullptr, Layout{detail::lattice_chunk(z, x, false), true, true, false});
     write_lattice(d, 2, 0, nz, nx, rows, "lattice");
-    d.close("cannot write " + path);
-    f.close("cannot write " + path);
+    f.commit();
 }
 
 // A snapshot file of the run of `sc` at `step`, checked, to read by blocks.

@@ -100,8 +100,19 @@ class BasicRun {
         RunFile& st = state_;
         st.status = "checkpoint";
         st.progress = sim.progress();
-        write_run_file(tmp, st, rows_of(sim));
-        fsync_path(tmp, false);
+        try {
+            write_run_file(tmp, st, rows_of(sim));
+            // Read back and checked (checksums, attributes against the data) before it
+            // may replace the previous checkpoint.
+            read_run_file(tmp, false);
+            fsync_path(tmp, false);
+        } catch (const FileError& e) {
+            std::remove(tmp.c_str());
+            throw IoError(std::string("the checkpoint just written does not read back: ") + e.what());
+        } catch (...) {
+            std::remove(tmp.c_str());  // frees the space; the previous checkpoint stands
+            throw;
+        }
         if (exists(ck)) {
             remove_if_exists(prev);
             if (::link(ck.c_str(), prev.c_str()) != 0 && std::rename(ck.c_str(), prev.c_str()) != 0)
@@ -317,9 +328,18 @@ class BasicRun {
         const std::size_t k = state_.snapshot_time.size();
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
-        write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
-                            rows_of(sim));
-        publish(p + ".tmp", p);
+        try {
+            write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
+                                rows_of(sim));
+            open_snapshot_file(p + ".tmp", sim.scene(), at).check_all();
+            publish(p + ".tmp", p);
+        } catch (const FileError& e) {
+            std::remove((p + ".tmp").c_str());
+            throw IoError(std::string("the snapshot just written does not read back: ") + e.what());
+        } catch (...) {
+            std::remove((p + ".tmp").c_str());
+            throw;
+        }
         state_.snapshot_time.push_back(t);
         state_.snapshot_step.push_back(at);
     }
@@ -394,6 +414,13 @@ class BasicRun {
             write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
                 return open_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k]);
             });
+            try {
+                read_run_file(part, false);
+                for (std::size_t k = 0; k < st.snapshot_time.size(); ++k)
+                    finished_snapshot(part, k, sc.lattice.nz, sc.lattice.nx).check_all();
+            } catch (const FileError& e) {
+                throw IoError(std::string("the output just written does not read back: ") + e.what());
+            }
             publish(part, out_);
         } catch (...) {
             std::remove(part.c_str());  // never leave a partial output; the run directory stays

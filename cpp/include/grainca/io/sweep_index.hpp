@@ -111,7 +111,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
     for (std::size_t s : sw.shape()) pdims.push_back(static_cast<hsize_t>(s));
     const std::string path = sweep_index_path(dir), part = path + ".part";
     try {
-        Handle f(H5Fcreate(part.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose, "cannot create " + part);
+        WriteFile f(part);
         attr_string(f, "format", sweep_format_name);
         attr_scalar<std::int64_t>(f, "format_version", sweep_format_version);
         attr_string(f, "grainca_version", version());
@@ -204,7 +204,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 attach(d, dz, static_cast<unsigned>(pdims.size()), "final_mean_size");
             }
         }
-        f.close("cannot write " + part);
+        f.commit();
         publish(part, path);
     } catch (...) {
         std::remove(part.c_str());
