@@ -15,7 +15,10 @@ using namespace grainca;
 namespace {
 
 // Python objects (dict, list, str, int, float, bool) -> TOML, naming the key that fails.
-TomlValue to_toml_value(const py::handle& o, const std::string& key) {
+TomlValue to_toml_value(const py::handle& o, const std::string& key, int depth = 0) {
+    if (depth > scene_max_depth)
+        throw SceneError((key.empty() ? "scene" : key) + ": lists and dicts nested more than " +
+                         std::to_string(scene_max_depth) + " deep; a scene needs two");
     if (py::isinstance<py::bool_>(o)) return TomlValue(o.cast<bool>());
     if (py::isinstance<py::int_>(o)) {
         try {
@@ -31,13 +34,13 @@ TomlValue to_toml_value(const py::handle& o, const std::string& key) {
         for (auto kv : o.cast<py::dict>()) {
             if (!py::isinstance<py::str>(kv.first)) throw SceneError((key.empty() ? "scene" : key) + " has a key that is not a string");
             const std::string k = kv.first.cast<std::string>();
-            t[k] = to_toml_value(kv.second, key.empty() ? k : key + "." + k);
+            t[k] = to_toml_value(kv.second, key.empty() ? k : key + "." + k, depth + 1);
         }
         return TomlValue(t);
     }
     if (py::isinstance<py::list>(o) || py::isinstance<py::tuple>(o)) {
         TomlValue::array_type a;
-        for (auto e : o) a.push_back(to_toml_value(e, key));
+        for (auto e : o) a.push_back(to_toml_value(e, key, depth + 1));
         return TomlValue(a);
     }
     throw SceneError(key + " has a value of type " + std::string(py::str(py::type::handle_of(o).attr("__name__"))) +

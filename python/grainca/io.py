@@ -144,38 +144,45 @@ def _read(p: str) -> Output:
         f = h5py.File(p, "r")
     except OSError as e:
         raise ValueError(f"{p}: not a readable HDF5 file ({e})") from None
-    with f:
-        if f.attrs.get("format") not in (FORMAT, FORMAT.encode()):
-            raise ValueError(f"{p}: an HDF5 file, but not one written by grainca")
-        fv = _attr(f, "format_version", p)
-        if fv != FORMAT_VERSION:
-            raise ValueError(f"{p}: format_version {fv} is not one this grainca reads ({FORMAT_VERSION})")
-        scene_text = _attr(f, "scene", p)
-        # Files after 0.1.0 carry the scene's CRC-32 (0.1.0 files do not).
-        if "scene_crc32" in f.attrs and int(f.attrs["scene_crc32"]) != zlib.crc32(scene_text.encode()):
-            raise ValueError(f"{p}: attribute scene does not match its checksum scene_crc32 (the file is damaged)")
-        read = {}
-        for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
-                  "snapshot_step", "crushes", "segregation_swaps", "mixing_swaps"):
-            if k not in f:
-                raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
-            try:
-                read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
-            except OSError as e:
-                raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
-        out = Output(
-            path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
-            scene_text=scene_text, scene=_core.parse_scene(scene_text), seed=int(_attr(f, "seed", p)),
-            dt=float(_attr(f, "dt", p)), steps=int(_attr(f, "steps", p)),
-            lattice_time=float(_attr(f, "lattice_time", p)), cycles_done=int(_attr(f, "cycles_done", p)),
-            crushes=int(_attr(f, "crushes", p)), segregation_swaps=int(_attr(f, "segregation_swaps", p)),
-            mixing_swaps=int(_attr(f, "mixing_swaps", p)),
-            record_every_steps=int(_attr(f, "record_every_steps", p)),
-            time=read["time"], step=read["step"], cycle=read["cycle"], mean_size=read["mean_size"],
-            grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
-            snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
-            counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
-        )
+    try:
+        with f:
+            return _read_open(f, p)
+    except (KeyError, OSError) as e:  # HDF5's metadata checksums, among others
+        raise ValueError(f"{p}: cannot read its metadata, damaged ({e})") from None
+
+
+def _read_open(f, p: str) -> Output:
+    if f.attrs.get("format") not in (FORMAT, FORMAT.encode()):
+        raise ValueError(f"{p}: an HDF5 file, but not one written by grainca")
+    fv = _attr(f, "format_version", p)
+    if fv != FORMAT_VERSION:
+        raise ValueError(f"{p}: format_version {fv} is not one this grainca reads ({FORMAT_VERSION})")
+    scene_text = _attr(f, "scene", p)
+    # Files after 0.1.0 carry the scene's CRC-32 (0.1.0 files do not).
+    if "scene_crc32" in f.attrs and int(f.attrs["scene_crc32"]) != zlib.crc32(scene_text.encode()):
+        raise ValueError(f"{p}: attribute scene does not match its checksum scene_crc32 (the file is damaged)")
+    read = {}
+    for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
+              "snapshot_step", "crushes", "segregation_swaps", "mixing_swaps"):
+        if k not in f:
+            raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
+        try:
+            read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
+        except OSError as e:
+            raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
+    out = Output(
+        path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
+        scene_text=scene_text, scene=_core.parse_scene(scene_text), seed=int(_attr(f, "seed", p)),
+        dt=float(_attr(f, "dt", p)), steps=int(_attr(f, "steps", p)),
+        lattice_time=float(_attr(f, "lattice_time", p)), cycles_done=int(_attr(f, "cycles_done", p)),
+        crushes=int(_attr(f, "crushes", p)), segregation_swaps=int(_attr(f, "segregation_swaps", p)),
+        mixing_swaps=int(_attr(f, "mixing_swaps", p)),
+        record_every_steps=int(_attr(f, "record_every_steps", p)),
+        time=read["time"], step=read["step"], cycle=read["cycle"], mean_size=read["mean_size"],
+        grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
+        snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
+        counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
+    )
     _check_consistency(out)
     return out
 

@@ -16,14 +16,22 @@ from . import _core
 SceneLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
 
 
-def _plain(obj: Any, key: str = "scene") -> Any:
+# As the C++ parser's scene_max_depth (scene.hpp), which checks again.
+_MAX_DEPTH = 32
+
+
+def _plain(obj: Any, key: str = "scene", depth: int = 0) -> Any:
     """Turn numpy scalars and arrays into the Python types a TOML table holds."""
+    if depth > _MAX_DEPTH:
+        raise ValueError(f"{key}: lists and dicts nested more than {_MAX_DEPTH} deep; a scene needs two")
     if isinstance(obj, Mapping):
-        return {k: _plain(v, f"{key}.{k}" if key != "scene" else str(k)) for k, v in obj.items()}
+        return {k: _plain(v, f"{key}.{k}" if key != "scene" else str(k), depth + 1) for k, v in obj.items()}
     if isinstance(obj, np.ndarray):
+        if obj.ndim > _MAX_DEPTH:
+            raise ValueError(f"{key}: an array of {obj.ndim} dimensions; a scene needs at most one")
         return obj.tolist()
     if isinstance(obj, (list, tuple)):
-        return [_plain(v, key) for v in obj]
+        return [_plain(v, key, depth + 1) for v in obj]
     if isinstance(obj, np.bool_):
         return bool(obj)
     if isinstance(obj, np.integer):
@@ -41,8 +49,9 @@ def load_scene(path: Union[str, "os.PathLike[str]"]) -> dict:
     if there is no such file).
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise FileNotFoundError(f"no scene file {path!r}")
+    # Anything else (a directory, a FIFO, /dev/zero, a file too large) the C++ reader refuses.
     return _core.parse_scene_file(path)
 
 

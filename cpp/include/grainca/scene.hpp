@@ -8,7 +8,15 @@
 
 #include <toml.hpp>
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <iomanip>
 #include <map>
@@ -40,6 +48,40 @@ inline std::string type_name(const TomlValue& v) {
 
 inline std::string show(double x) { return show_number(x); }
 
+// toml11 reads an integer beyond 64 bits as the nearest bound (INT64_MAX or
+// INT64_MIN); the token as written tells the two apart. Sets `written` to it.
+inline bool beyond_64_bits(const TomlValue& v, std::string& written) {
+    const std::int64_t x = v.as_integer();
+    if (x != INT64_MAX && x != INT64_MIN) return false;
+    const toml::detail::region_base* reg = toml::detail::get_region(v);
+    if (!reg || !reg->is_ok()) return false;  // not from TOML text (Python ints are checked there)
+    written = reg->str();
+    std::string t;
+    for (char c : written)
+        if (c != '_') t += c;
+    std::size_t off = 0;
+    const bool neg = !t.empty() && t[0] == '-';
+    if (!t.empty() && (t[0] == '+' || t[0] == '-')) off = 1;
+    int base = 10;
+    if (t.compare(off, 2, "0x") == 0) base = 16;
+    else if (t.compare(off, 2, "0o") == 0) base = 8;
+    else if (t.compare(off, 2, "0b") == 0) base = 2;
+    if (base != 10) off += 2;
+    errno = 0;
+    const unsigned long long m = std::strtoull(t.c_str() + off, nullptr, base);
+    if (errno == ERANGE) return true;
+    return neg ? m > 0x8000000000000000ull : m > 0x7fffffffffffffffull;
+}
+
+// An integer where a number is wanted, refused if it does not fit 64 bits (toml11
+// would clamp it): the value as written, never another one.
+inline double integer_as_number(const TomlValue& v, const std::string& key) {
+    std::string written;
+    if (beyond_64_bits(v, written))
+        throw SceneError(key + " = " + written + " is an integer beyond 64 bits; write it as a float (e.g. 1e23)");
+    return static_cast<double>(v.as_integer());
+}
+
 // Reads one table; remembers which keys were read so that the rest are errors.
 class Reader {
   public:
@@ -59,7 +101,7 @@ class Reader {
         if (!v) return dflt;
         double x;
         if (v->is_floating()) x = v->as_floating();
-        else if (v->is_integer()) x = static_cast<double>(v->as_integer());
+        else if (v->is_integer()) x = integer_as_number(*v, key(k));
         else throw SceneError(key(k) + " must be a number, not " + type_name(*v));
         if (!std::isfinite(x)) throw SceneError(key(k) + " must be finite (got " + show(x) + ")");
         return x;
@@ -76,9 +118,11 @@ class Reader {
         if (!v) return dflt;
         if (!v->is_integer()) throw SceneError(key(k) + " must be an integer, not " + type_name(*v));
         const std::int64_t x = v->as_integer();
-        if (x < lo || x > hi)
+        std::string written;
+        const bool clamped = beyond_64_bits(*v, written);
+        if (clamped || x < lo || x > hi)
             throw SceneError(key(k) + " must be in " + std::to_string(lo) + ".." + std::to_string(hi) +
-                             " (got " + std::to_string(x) + ")");
+                             " (got " + (clamped ? written : std::to_string(x)) + ")");
         return x;
     }
     std::string choice(const std::string& k, const std::string& dflt, const std::set<std::string>& allowed) {
@@ -101,7 +145,7 @@ class Reader {
         for (const auto& e : v->as_array()) {
             double x;
             if (e.is_floating()) x = e.as_floating();
-            else if (e.is_integer()) x = static_cast<double>(e.as_integer());
+            else if (e.is_integer()) x = integer_as_number(e, key(k));
             else throw SceneError(key(k) + " must hold numbers, not " + type_name(e));
             if (!std::isfinite(x)) throw SceneError(key(k) + " must hold finite numbers (got " + show(x) + ")");
             out.push_back(x);
@@ -210,6 +254,9 @@ inline Scene parse_scene(const TomlValue& root_value) {
             sc.initial.fraction_small = r.number_at_least("fraction_small", 0.5, 0.0, false);
             if (sc.initial.fraction_small > 1.0)
                 throw SceneError("initial.fraction_small must be <= 1 (got " + show(sc.initial.fraction_small) + ")");
+            if (sc.initial.small > sc.initial.large)
+                throw SceneError("initial.small must be <= initial.large (got small = " + show(sc.initial.small) +
+                                 ", large = " + show(sc.initial.large) + ")");
         } else {
             sc.initial.kind = InitialKind::array;
         }
@@ -289,8 +336,56 @@ inline Scene parse_scene(const TomlValue& root_value) {
     return sc;
 }
 
+// Bounds on scene text, checked before toml11 sees it (its parser recurses once per
+// level of nesting, so a deep enough value overflows the stack; and it keeps the
+// whole text). A scene nests two levels ([table] and an array in it); a custom
+// shear profile of 2^20 rows is a few MiB.
+constexpr std::size_t scene_max_bytes = std::size_t(64) << 20;
+constexpr int scene_max_depth = 32;
+
+namespace detail {
+// The deepest nesting of arrays and inline tables in TOML text (strings and
+// comments skipped), stopping as soon as it passes `limit`.
+inline int toml_depth(const std::string& t, int limit) {
+    int depth = 0, deepest = 0;
+    for (std::size_t k = 0; k < t.size(); ++k) {
+        const char c = t[k];
+        if (c == '#') {
+            k = t.find('\n', k);
+            if (k == std::string::npos) break;
+        } else if (c == '"' || c == '\'') {
+            const bool multi = t.compare(k, 3, std::string(3, c)) == 0;
+            const std::string close = multi ? std::string(3, c) : std::string(1, c);
+            for (k += close.size(); k < t.size(); ++k) {
+                if (c == '"' && t[k] == '\\') ++k;
+                else if (t.compare(k, close.size(), close) == 0) {
+                    k += close.size() - 1;
+                    break;
+                }
+            }
+        } else if (c == '[' || c == '{') {
+            deepest = std::max(deepest, ++depth);
+            if (deepest > limit) return deepest;
+        } else if (c == ']' || c == '}') {
+            --depth;
+        }
+    }
+    return deepest;
+}
+}  // namespace detail
+
+inline void check_scene_bounds(const std::string& text, const std::string& name) {
+    if (text.size() > scene_max_bytes)
+        throw SceneError(name + ": a scene is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
+                         std::to_string(text.size()) + " bytes)");
+    if (detail::toml_depth(text, scene_max_depth) > scene_max_depth)
+        throw SceneError(name + ": arrays and tables nested more than " + std::to_string(scene_max_depth) +
+                         " deep; a scene needs two");
+}
+
 // TOML text -> value; a syntax error becomes one line naming `name` (a file or "scene").
 inline TomlValue parse_toml_text(const std::string& text, const std::string& name) {
+    check_scene_bounds(text, name);
     std::istringstream is(text);
     TomlValue v;
     try {
@@ -315,12 +410,32 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
     return parse_scene(parse_toml_text(text, name));
 }
 
+// A scene file: a regular file (never a FIFO that blocks, nor /dev/zero that never
+// ends), read to at most scene_max_bytes.
 inline std::string read_text_file(const std::string& path) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw SceneError("cannot read scene file " + path);
-    std::ostringstream os;
-    os << f.rdbuf();
-    return os.str();
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0) throw SceneError("cannot read scene file " + path + ": " + std::strerror(errno));
+    if (!S_ISREG(st.st_mode)) throw SceneError("scene file " + path + " is not a regular file");
+    if (static_cast<std::uintmax_t>(st.st_size) > scene_max_bytes)
+        throw SceneError(path + ": a scene is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
+                         std::to_string(st.st_size) + " bytes)");
+    const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK);  // O_NONBLOCK: never wait on a FIFO put there since
+    if (fd < 0) throw SceneError("cannot read scene file " + path + ": " + std::strerror(errno));
+    std::string text;
+    char buf[65536];
+    while (text.size() <= scene_max_bytes) {
+        const ssize_t n = ::read(fd, buf, sizeof buf);
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) {
+            const int e = errno;
+            ::close(fd);
+            throw SceneError("cannot read scene file " + path + ": " + std::strerror(e));
+        }
+        if (n == 0) break;
+        text.append(buf, static_cast<std::size_t>(n));
+    }
+    ::close(fd);
+    return text;  // parse_toml_text refuses it if it grew past the bound meanwhile
 }
 
 inline Scene load_scene(const std::string& path) { return parse_scene_text(read_text_file(path), path); }

@@ -356,11 +356,13 @@ inline Sweep parse_sweep_text(const std::string& text, const std::string& path) 
 }
 
 inline Sweep load_sweep(const std::string& path) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw SweepError("cannot read sweep file " + path);
-    std::ostringstream os;
-    os << f.rdbuf();
-    return parse_sweep_text(os.str(), path);
+    std::string text;
+    try {
+        text = read_text_file(path);  // a regular file of bounded size, as a scene
+    } catch (const SceneError& e) {
+        throw SweepError(e.what());
+    }
+    return parse_sweep_text(text, path);
 }
 
 }  // namespace grainca

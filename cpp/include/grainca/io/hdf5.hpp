@@ -339,7 +339,9 @@ inline bool has_attr(hid_t obj, const std::string& name) { return H5Aexists(obj,
 
 // Readers throw FileError with `where` (the file) in front: a bad file is bad input.
 inline std::string read_attr_string(hid_t obj, const std::string& name, const std::string& where) {
-    if (!has_attr(obj, name)) throw FileError(where + ": attribute " + name + " is missing");
+    const htri_t e = H5Aexists(obj, name.c_str());
+    if (e < 0) throw FileError(where + ": cannot read attribute " + name + ", damaged (" + last_error() + ")");
+    if (e == 0) throw FileError(where + ": attribute " + name + " is missing");
     Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
     Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
     Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
@@ -355,7 +357,9 @@ inline std::string read_attr_string(hid_t obj, const std::string& name, const st
 
 template <class T>
 T read_attr_scalar(hid_t obj, const std::string& name, const std::string& where) {
-    if (!has_attr(obj, name)) throw FileError(where + ": attribute " + name + " is missing");
+    const htri_t e = H5Aexists(obj, name.c_str());
+    if (e < 0) throw FileError(where + ": cannot read attribute " + name + ", damaged (" + last_error() + ")");
+    if (e == 0) throw FileError(where + ": attribute " + name + " is missing");
     Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
     Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
     Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);

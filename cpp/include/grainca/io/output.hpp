@@ -244,7 +244,8 @@ class LatticeReader {
             throw FileError(what + " does not hold snapshot " + std::to_string(slab));
         if (d[0] != static_cast<hsize_t>(nz) || d[1] != static_cast<hsize_t>(nx))
             throw FileError(what + " is " + std::to_string(d[0]) + " x " + std::to_string(d[1]) +
-                            ", which does not fit the scene");
+                            ", which does not fit the scene (lattice.nz = " + std::to_string(nz) +
+                            ", lattice.nx = " + std::to_string(nx) + ")");
         Handle ft(H5Dget_type(d_), H5Tclose, what);
         if (H5Tget_class(ft) != H5T_FLOAT) throw FileError(what + " has the wrong element type");
     }
@@ -424,7 +425,9 @@ inline h5::Handle open_run_file(const std::string& path) {
     const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);
-    const std::string format = has_attr(f, "format") ? read_attr_string(f, "format", path) : "";
+    const htri_t has_format = H5Aexists(f, "format");
+    if (has_format < 0) throw FileError(path + ": cannot read its attributes, damaged (" + last_error() + ")");
+    const std::string format = has_format ? read_attr_string(f, "format", path) : "";
     if (format == sweep_format_name)
         throw FileError(path + ": a sweep's index, not a run's output (open it with xarray; docs/sweeps.md)");
     if (format == snapshot_format_name)
@@ -504,6 +507,10 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     if (rf.status != "complete" && rf.status != "checkpoint")
         throw FileError(path + ": unknown status \"" + rf.status + "\"");
     rf.scene_text = read_attr_string(f, "scene", path);
+    // Files since 0.1.0 carry the CRC-32 of their scene (0.1.0 files do not: their
+    // scene is checked by its parse and its canonical form only).
+    if (has_attr(f, "scene_crc32") && read_attr_scalar<std::uint32_t>(f, "scene_crc32", path) != crc32(rf.scene_text))
+        throw FileError(path + ": attribute scene does not match its checksum scene_crc32 (the file is damaged)");
     try {
         rf.scene = parse_scene_text(rf.scene_text, path + " (attribute scene)");
     } catch (const SceneError& e) {
@@ -523,10 +530,6 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
         throw FileError(path + ": negative step, cycle or record counts");
 
     const long long nz = sc.lattice.nz, nx = sc.lattice.nx;
-    // Files since 0.1.0 carry the CRC-32 of their scene (0.1.0 files do not: their
-    // scene is checked by its parse and its canonical form only).
-    if (has_attr(f, "scene_crc32") && read_attr_scalar<std::uint32_t>(f, "scene_crc32", path) != crc32(rf.scene_text))
-        throw FileError(path + ": attribute scene does not match its checksum scene_crc32 (the file is damaged)");
     if (read_attr_scalar<double>(f, "dt", path) != sc.time.dt)
         throw FileError(path + ": attribute dt does not match the scene's time.dt");
     if (read_attr_scalar<double>(f, "lattice_time", path) != static_cast<double>(rf.progress.steps) * sc.time.dt)

@@ -176,6 +176,7 @@ class BasicRun {
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
         }
+        warn_series_size();
         std::set<std::int64_t> snaps;
         for (double t : scene.output.snapshots) {
             const std::int64_t n = sim.step_at(t);
@@ -185,6 +186,22 @@ class BasicRun {
         if (scene.output.checkpoint_every)
             checkpoint_every_ = std::max<std::int64_t>(1, sim.step_at(*scene.output.checkpoint_every));
         last_checkpoint_step_ = sim.steps();
+    }
+
+    // The series is kept in memory until the run ends (and then written whole): a
+    // schedule of records that needs more than 1 GiB is most likely a mistake
+    // ([output] every = dt on a long run), so it is said before the run starts.
+    void warn_series_size() const {
+        const Scene& sc = state_.scene;
+        const double records = cycles() ? static_cast<double>(sc.cycles->count) + 2
+                                        : static_cast<double>(end_step_) / static_cast<double>(state_.record_every) + 2;
+        const double bytes = records * (static_cast<double>(sc.lattice.nz) * static_cast<double>(state_.series.bins() + 1) * 8 + 48);
+        if (bytes > 0x1p30 && opt_.warn) {
+            char buf[160];
+            std::snprintf(buf, sizeof buf, "%.0f records of %.3g MB each: the series will take %.3g GB of memory (and of the output)",
+                          records, bytes / records / 1e6, bytes / 1e9);
+            opt_.warn(std::string(cycles() ? "[cycles] count" : "[output] every") + " gives " + buf);
+        }
     }
 
     // Reads a checkpoint, falling back to the previous one; nullopt when the run
