@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import zlib
 
 import numpy as np
 import pytest
@@ -171,7 +172,9 @@ def make_bad(kind, good, d):
     if kind == "scene edited in the file":
         shutil.copyfile(good / "good.h5", bad)
         with h5py.File(bad, "r+") as f:
-            f.attrs["scene"] = f.attrs["scene"].replace("nx = 20", "nx = 21")
+            f.attrs["scene"] = text = f.attrs["scene"].replace("nx = 20", "nx = 21")
+            # Its checksum too (test_reliability.py shows an edit without it refused).
+            f.attrs["scene_crc32"] = np.uint32(zlib.crc32(text.encode()))
         return "/lattice is 6 x 20, which does not fit the scene"
     if kind == "checkpoint from another scene":
         run_dir = d / "bad.h5.run"

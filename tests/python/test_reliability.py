@@ -312,6 +312,12 @@ def test_deeply_nested_values_are_refused(tmp_path):
     r = run("run", deep, "-o", tmp_path / "o.h5")
     assert r.returncode == 2 and "nested more than" in one_error_line(r.stderr), r.stderr
     assert not (tmp_path / "o.h5.run").exists()
+    # Inline tables and dotted keys nest tables just as deep.
+    for name, text in [("inline", "x = " + "{a = " * 100000 + "1" + "}" * 100000),
+                       ("dotted", "a" + ".a" * 100000 + " = 1"), ("header", "[a" + ".a" * 100000 + "]")]:
+        (tmp_path / f"{name}.toml").write_text(text + "\n")
+        r = run("check", tmp_path / f"{name}.toml")
+        assert r.returncode == 2 and "nested more than" in one_error_line(r.stderr), (name, r.stderr)
     code = f"""
 import grainca
 nested = []

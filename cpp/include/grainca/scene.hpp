@@ -344,12 +344,18 @@ constexpr std::size_t scene_max_bytes = std::size_t(64) << 20;
 constexpr int scene_max_depth = 32;
 
 namespace detail {
-// The deepest nesting of arrays and inline tables in TOML text (strings and
-// comments skipped), stopping as soon as it passes `limit`.
+// The deepest nesting of arrays and inline tables in TOML text, or the most parts
+// of a dotted key (a.b.c nests tables too), strings and comments skipped; stops as
+// soon as it passes `limit`.
 inline int toml_depth(const std::string& t, int limit) {
-    int depth = 0, deepest = 0;
+    int depth = 0, deepest = 0, dots = 0;
     for (std::size_t k = 0; k < t.size(); ++k) {
         const char c = t[k];
+        if (c == '.') {
+            if (++dots > limit) return dots;
+            continue;
+        }
+        if (c == '\n' || c == '=' || c == ',' || c == '[' || c == ']' || c == '{' || c == '}') dots = 0;
         if (c == '#') {
             k = t.find('\n', k);
             if (k == std::string::npos) break;
@@ -379,7 +385,7 @@ inline void check_scene_bounds(const std::string& text, const std::string& name)
         throw SceneError(name + ": a scene is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
                          std::to_string(text.size()) + " bytes)");
     if (detail::toml_depth(text, scene_max_depth) > scene_max_depth)
-        throw SceneError(name + ": arrays and tables nested more than " + std::to_string(scene_max_depth) +
+        throw SceneError(name + ": arrays, tables or dotted keys nested more than " + std::to_string(scene_max_depth) +
                          " deep; a scene needs two");
 }
 
@@ -412,15 +418,15 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
 
 // A scene file: a regular file (never a FIFO that blocks, nor /dev/zero that never
 // ends), read to at most scene_max_bytes.
-inline std::string read_text_file(const std::string& path) {
+inline std::string read_text_file(const std::string& path, const std::string& what = "scene") {
     struct stat st;
-    if (::stat(path.c_str(), &st) != 0) throw SceneError("cannot read scene file " + path + ": " + std::strerror(errno));
-    if (!S_ISREG(st.st_mode)) throw SceneError("scene file " + path + " is not a regular file");
+    if (::stat(path.c_str(), &st) != 0) throw SceneError("cannot read " + what + " file " + path);
+    if (!S_ISREG(st.st_mode)) throw SceneError(what + " file " + path + " is not a regular file");
     if (static_cast<std::uintmax_t>(st.st_size) > scene_max_bytes)
-        throw SceneError(path + ": a scene is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
+        throw SceneError(path + ": a " + what + " is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
                          std::to_string(st.st_size) + " bytes)");
     const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK);  // O_NONBLOCK: never wait on a FIFO put there since
-    if (fd < 0) throw SceneError("cannot read scene file " + path + ": " + std::strerror(errno));
+    if (fd < 0) throw SceneError("cannot read " + what + " file " + path + ": " + std::strerror(errno));
     std::string text;
     char buf[65536];
     while (text.size() <= scene_max_bytes) {
@@ -429,7 +435,7 @@ inline std::string read_text_file(const std::string& path) {
         if (n < 0) {
             const int e = errno;
             ::close(fd);
-            throw SceneError("cannot read scene file " + path + ": " + std::strerror(e));
+            throw SceneError("cannot read " + what + " file " + path + ": " + std::strerror(e));
         }
         if (n == 0) break;
         text.append(buf, static_cast<std::size_t>(n));

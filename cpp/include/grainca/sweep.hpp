@@ -358,7 +358,7 @@ inline Sweep parse_sweep_text(const std::string& text, const std::string& path) 
 inline Sweep load_sweep(const std::string& path) {
     std::string text;
     try {
-        text = read_text_file(path);  // a regular file of bounded size, as a scene
+        text = read_text_file(path, "sweep");  // a regular file of bounded size, as a scene
     } catch (const SceneError& e) {
         throw SweepError(e.what());
     }

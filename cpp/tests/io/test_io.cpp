@@ -251,3 +251,43 @@ TEST_CASE("a checkpoint of another scene is refused", "[io][bad]") {
         CHECK(std::string(e.what()).find("lattice.seed") != std::string::npos);
     }
 }
+
+TEST_CASE("a write that fails midway leaves no file and HDF5 fit to write the next", "[io][reliability]") {
+    // A failure while the lattice is written (here the rows' source throws, as a
+    // full disk would make HDF5 fail): the file is abandoned and removed, never left
+    // looking whole; the same path is then written and read back as if nothing happened.
+    TempDir d;
+    const std::string out = d.path + "/out.h5", ck = d.path + "/ck.h5";
+    volatile std::sig_atomic_t stop = 0;
+    gio::Run run = gio::Run::start(parse_scene_text(mixed_scene), out, opts(&stop, 20));
+    REQUIRE(run.run() == gio::RunResult::interrupted);
+    const gio::RunFile rf = gio::read_run_file(gio::run_dir_of(out) + "/checkpoint.h5");
+    const gio::RowsOut failing = [](Index first, Index, double*) {
+        if (first >= 0) throw gio::IoError("the rows cannot be had");
+    };
+    CHECK_THROWS_AS(gio::write_run_file(ck, rf, failing), gio::IoError);
+    CHECK_FALSE(gio::exists(ck));
+    CHECK_THROWS_AS(gio::write_snapshot_file(ck, rf.scene_text, 0, 0.0, 12, 40, failing), gio::IoError);
+    CHECK_FALSE(gio::exists(ck));
+    gio::write_run_file(ck, rf, gio::rows_of(rf.lattice));
+    const gio::RunFile back = gio::read_run_file(ck);
+    CHECK((back.lattice == rf.lattice).all());
+    CHECK(back.series.mean_size == rf.series.mean_size);
+}
+
+TEST_CASE("an attribute that disagrees with the data is refused", "[io][reliability]") {
+    TempDir d;
+    const std::string out = d.path + "/out.h5";
+    REQUIRE(gio::Run::start(parse_scene_text(mixed_scene), out, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    gio::RunFile rf = gio::read_run_file(out);
+    for (int k = 0; k < 3; ++k) {
+        gio::RunFile bad = rf;
+        const std::string p = d.path + "/bad" + std::to_string(k) + ".h5";
+        if (k == 0) bad.progress.steps += 1;
+        if (k == 1) bad.progress.counters.crushes += 1;
+        if (k == 2) bad.series.mean_size.back() *= 1.0000001;
+        gio::write_run_file(p, bad, gio::rows_of(rf.lattice));
+        INFO(k);
+        CHECK_THROWS_AS(gio::read_run_file(p), gio::FileError);
+    }
+}

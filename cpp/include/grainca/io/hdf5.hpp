@@ -148,13 +148,15 @@ inline Handle utf8_string_type() {
 
 // A file being written, that becomes a file only by commit(): everything HDF5 holds
 // is flushed (checked), then the file is closed (checked). On any failure before that
-// (an exception, a full disk) the file is abandoned: it is removed, and its
-// descriptor is pointed at /dev/null (so that its disk space is freed at once) and
-// left open in the library. Never closed: HDF5 1.10 cannot close a file whose flush
-// failed ("slist already enabled?"), and a failed close leaves the library holding a
-// freed file that crashes it at exit; the executable therefore calls H5dont_atexit().
+// (an exception, a full disk) the file is abandoned: truncated to nothing (its disk
+// space is free at once), unlinked, and left open in the library, never to be
+// flushed or closed. HDF5 1.10 cannot close a file whose flush failed ("slist already
+// enabled?"), and a failed close leaves the library holding a freed file that crashes
+// it at exit, so the executable calls H5dont_atexit(). The descriptor stays open so
+// that the inode number is not reused: HDF5 knows open files by (device, inode) and
+// would refuse to create a new file that got it ("already open").
 // So a failed write never crashes, never leaves a file that looks whole, and never
-// touches the disk again.
+// holds disk space.
 // Format: HDF5 1.10 (superblock v3, object headers v2, checksummed metadata), with
 // up to 64 attributes kept in the object header, so that every attribute value but
 // variable-length strings (in the unchecksummed global heap) is under a checksum.
@@ -168,7 +170,11 @@ class WriteFile {
         check(H5Pset_attr_phase_change(fcpl, 64, 0), "cannot create " + path);
         check(H5Pset_obj_track_times(fcpl, false), "cannot create " + path);
         id_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
-        if (id_ < 0) throw IoError("cannot create " + path + ": " + last_error());
+        if (id_ < 0) {
+            const std::string why = last_error();
+            std::remove(path.c_str());  // a temporary name: whatever was made of it is junk
+            throw IoError("cannot create " + path + ": " + why);
+        }
     }
     WriteFile(const WriteFile&) = delete;
     WriteFile& operator=(const WriteFile&) = delete;
@@ -186,13 +192,8 @@ class WriteFile {
     void abandon() noexcept {
         if (id_ < 0) return;
         void* handle = nullptr;
-        if (H5Fget_vfd_handle(id_, H5P_DEFAULT, &handle) >= 0 && handle) {
-            const int sink = ::open("/dev/null", O_RDWR);
-            if (sink >= 0) {
-                ::dup2(sink, *static_cast<int*>(handle));
-                ::close(sink);
-            }
-        }
+        if (H5Fget_vfd_handle(id_, H5P_DEFAULT, &handle) >= 0 && handle)
+            (void)!::ftruncate(*static_cast<int*>(handle), 0);
         H5Eclear2(H5E_DEFAULT);
         id_ = -1;
         std::remove(path_.c_str());

@@ -489,7 +489,9 @@ inline void check_consistency(const RunFile& rf, const std::vector<double>& mean
         if (se.crushes[last] > c.crushes ||
             se.segregation_swaps[last] > c.segregation_swaps || se.mixing_swaps[last] > c.mixing_swaps)
             bad("the counter attributes are behind the last record");
-        if (!sc.cycles && rf.record_every > 0 && p.steps >= (se.step[last] / rf.record_every + 1) * rf.record_every)
+        // (A checkpoint between steps may land on the next record's step before that
+        // record is taken.)
+        if (!sc.cycles && rf.record_every > 0 && p.steps > (se.step[last] / rf.record_every + 1) * rf.record_every)
             bad("attribute steps is past the record due after the last one");
     }
 }
