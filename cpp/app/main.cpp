@@ -567,7 +567,6 @@ int cmd_sweep(const SweepArgs& s) {
 }  // namespace
 
 int run_main(int argc, char** argv) {
-    install_signals();  // first: a SIGTERM from the start on is a checkpoint and exit 3, never death
     std::ios::sync_with_stdio(true);
     grainca::io::h5::quiet();
     try {
@@ -615,7 +614,7 @@ int run_main(int argc, char** argv) {
 // They ignore SIGINT and SIGTERM: rank 0 takes the signal, gathers a checkpoint from
 // them, and then tells them to quit.
 int main(int argc, char** argv) {
-    install_signals();
+    install_signals();  // first: a SIGTERM from here on is a checkpoint and exit 3, never death
     // No HDF5 clean-up at exit: every file grainca writes is flushed and closed (or
     // abandoned, io/hdf5.hpp's WriteFile) before, and the library's own clean-up
     // crashes on a file whose write failed.
