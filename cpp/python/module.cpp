@@ -108,6 +108,7 @@ PYBIND11_MODULE(_core, m) {
     m.attr("__version__") = version();
     m.attr("have_openmp") = have_openmp();
     m.attr("default_threads") = default_threads();
+    m.def("simd_width", [] { return std::string(simd_width_name()); });
 
     py::register_exception<SceneError>(m, "SceneError", PyExc_ValueError);
 

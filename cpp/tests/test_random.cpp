@@ -70,3 +70,32 @@ TEST_CASE("an integer threshold decides exactly as u01(w) < p") {
         }
     }
 }
+
+TEST_CASE("every SIMD width of Philox gives Random123's bits") {
+#ifdef GRAINCA_X86_SIMD
+    const std::uint64_t seed = 0xDEADBEEF12345678ull, step = 0x123456789ull;
+    const std::uint32_t c3 = counter3(step, Stream::segregation, 1);
+    std::uint32_t o8[4][8];
+    simd::philox8_sse2(seed, 40, 9, static_cast<std::uint32_t>(step), c3, o8);
+    for (int l = 0; l < 8; ++l)
+        for (int k = 0; k < 4; ++k) REQUIRE(o8[k][l] == philox(seed, step, Stream::segregation, 1, 9, 40 + l)[k]);
+    if (__builtin_cpu_supports("avx2")) {
+        simd::philox8_avx2(seed, 48, 9, static_cast<std::uint32_t>(step), c3, o8);
+        for (int l = 0; l < 8; ++l)
+            for (int k = 0; k < 4; ++k) REQUIRE(o8[k][l] == philox(seed, step, Stream::segregation, 1, 9, 48 + l)[k]);
+    } else {
+        WARN("this CPU has no AVX2: its Philox path is not checked here");
+    }
+    if (__builtin_cpu_supports("avx512f")) {
+        std::uint32_t o16[4][16];
+        simd::philox16_avx512(seed, 0xFFFFFFF8u, 9, static_cast<std::uint32_t>(step), c3, &o16[0][0], 16);
+        for (int l = 0; l < 16; ++l)  // the first counter word wraps inside this block
+            for (int k = 0; k < 4; ++k)
+                REQUIRE(o16[k][l] == philox(seed, step, Stream::segregation, 1, 9, (0xFFFFFFF8u + l) & 0xFFFFFFFFu)[k]);
+    } else {
+        WARN("this CPU has no AVX-512: its Philox path is not checked here");
+    }
+#else
+    WARN("not x86-64: only the scalar Random123 path exists");
+#endif
+}

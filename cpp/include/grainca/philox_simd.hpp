@@ -2,11 +2,16 @@
 // r123::Philox4x32 (the tests compare them word for word). Random123's C++ API
 // is scalar, and compilers do not vectorise its 32 x 32 -> 64-bit multiplies, so
 // the rounds are written with _mm*_mul_epu32 (even lanes) on the even and odd
-// lanes. AVX2 is used when the CPU has it (checked at run time, so the default
-// build stays portable); SSE2 is the x86-64 baseline. Elsewhere: scalar Random123.
+// lanes. The widest the CPU has is used (checked at run time, so the default build
+// stays portable): AVX-512 (sixteen lanes), AVX2 (eight), SSE2 (the x86-64 baseline).
+// Elsewhere: scalar Random123. GRAINCA_SIMD=sse2|avx2|avx512 in the environment caps
+// the choice, so the tests can show that every path gives the same bits.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <cstring>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define GRAINCA_X86_SIMD 1
@@ -52,6 +57,42 @@ __attribute__((target("avx2"))) inline void philox8_avx2(std::uint64_t seed, std
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(out[3]), x3);
 }
 
+// Sixteen lanes: the same rounds as philox8_avx2, with mask blends for the halves.
+__attribute__((target("avx512f"))) inline void mulhilo16(__m512i m, __m512i x, __m512i& hi, __m512i& lo) {
+    const __m512i even = _mm512_mul_epu32(x, m);
+    const __m512i odd = _mm512_mul_epu32(_mm512_srli_epi64(x, 32), m);
+    lo = _mm512_mask_blend_epi32(0xAAAA, even, _mm512_slli_epi64(odd, 32));
+    hi = _mm512_mask_blend_epi32(0xAAAA, _mm512_srli_epi64(even, 32), odd);
+}
+
+__attribute__((target("avx512f"))) inline void philox16_avx512(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
+                                                               std::uint32_t c2, std::uint32_t c3,
+                                                               std::uint32_t* out, std::size_t stride) {
+    __m512i x0 = _mm512_add_epi32(_mm512_set1_epi32(static_cast<int>(c0)),
+                                  _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15));
+    __m512i x1 = _mm512_set1_epi32(static_cast<int>(c1));
+    __m512i x2 = _mm512_set1_epi32(static_cast<int>(c2));
+    __m512i x3 = _mm512_set1_epi32(static_cast<int>(c3));
+    const __m512i m0 = _mm512_set1_epi32(static_cast<int>(M0)), m1 = _mm512_set1_epi32(static_cast<int>(M1));
+    std::uint32_t k0 = static_cast<std::uint32_t>(seed), k1 = static_cast<std::uint32_t>(seed >> 32);
+    for (int r = 0; r < 10; ++r) {
+        __m512i hi0, lo0, hi1, lo1;
+        mulhilo16(m0, x0, hi0, lo0);
+        mulhilo16(m1, x2, hi1, lo1);
+        x0 = _mm512_xor_si512(_mm512_xor_si512(hi1, x1), _mm512_set1_epi32(static_cast<int>(k0)));
+        x1 = lo1;
+        x2 = _mm512_xor_si512(_mm512_xor_si512(hi0, x3), _mm512_set1_epi32(static_cast<int>(k1)));
+        x3 = lo0;
+        k0 += W0;
+        k1 += W1;
+    }
+    // Word k of lane l goes to out[k * stride + l].
+    _mm512_storeu_si512(out, x0);
+    _mm512_storeu_si512(out + stride, x1);
+    _mm512_storeu_si512(out + 2 * stride, x2);
+    _mm512_storeu_si512(out + 3 * stride, x3);
+}
+
 inline void mulhilo4(__m128i m, __m128i x, __m128i& hi, __m128i& lo) {
     const __m128i even = _mm_mul_epu32(x, m);
     const __m128i odd = _mm_mul_epu32(_mm_srli_epi64(x, 32), m);
@@ -92,9 +133,37 @@ inline void philox8_sse2(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
     }
 }
 
-inline bool have_avx2() {
+enum class Width { sse2 = 0, avx2 = 1, avx512 = 2 };
+
+// The widest path this CPU runs, capped by GRAINCA_SIMD (read once). An unknown
+// value caps nothing: a typo must not silently slow a run down.
+inline Width detect_width() {
     // __builtin_cpu_supports reads libgcc's CPU model, filled once at start-up.
-    return __builtin_cpu_supports("avx2");
+    Width w = __builtin_cpu_supports("avx512f") ? Width::avx512
+              : __builtin_cpu_supports("avx2") ? Width::avx2 : Width::sse2;
+    if (const char* cap = std::getenv("GRAINCA_SIMD")) {
+        Width c = w;
+        if (!std::strcmp(cap, "sse2")) c = Width::sse2;
+        else if (!std::strcmp(cap, "avx2")) c = Width::avx2;
+        if (static_cast<int>(c) < static_cast<int>(w)) w = c;
+    }
+    return w;
+}
+
+inline Width width() {
+    static const Width w = detect_width();
+    return w;
+}
+
+inline bool have_avx2() { return width() >= Width::avx2; }
+inline bool have_avx512() { return width() == Width::avx512; }
+
+inline const char* width_name() {
+    switch (width()) {
+        case Width::avx512: return "avx512";
+        case Width::avx2: return "avx2";
+        default: return "sse2";
+    }
 }
 #endif
 

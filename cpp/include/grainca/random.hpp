@@ -66,7 +66,15 @@ inline void philox_lanes(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
                          std::uint32_t c3, std::uint32_t (&out)[4][L]) {
     static_assert(L % 8 == 0, "lanes come in eights");
 #ifdef GRAINCA_X86_SIMD
-    const bool avx2 = simd::have_avx2();
+    const simd::Width width = simd::width();
+    if constexpr (L % 16 == 0) {
+        if (width == simd::Width::avx512) {
+            for (int g = 0; g < L; g += 16)
+                simd::philox16_avx512(seed, c0 + static_cast<std::uint32_t>(g), c1, c2, c3, &out[0][g], L);
+            return;
+        }
+    }
+    const bool avx2 = width >= simd::Width::avx2;
 #endif
     for (int g = 0; g < L; g += 8) {
         std::uint32_t o[4][8];
@@ -85,6 +93,15 @@ inline void philox_lanes(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
         for (int k = 0; k < 4; ++k)
             for (int l = 0; l < 8; ++l) out[k][g + l] = o[k][l];
     }
+}
+
+// Which Philox path this process runs ("avx512", "avx2", "sse2" or "scalar").
+inline const char* simd_width_name() {
+#ifdef GRAINCA_X86_SIMD
+    return simd::width_name();
+#else
+    return "scalar";
+#endif
 }
 
 // The last three counter words of a stream, shared by every block of one row.
