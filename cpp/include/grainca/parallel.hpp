@@ -6,12 +6,13 @@
 #include <omp.h>
 #endif
 
-// Hot loops are compiled twice, for AVX2 and for the x86-64 baseline, and the CPU
-// picks one at load time (GCC/Clang function multiversioning): a portable build that
-// is fast where AVX2 exists. Both clones compute the same bits (IEEE arithmetic, no
-// contraction, no reassociation). -DGRAINCA_NATIVE builds everything for the host.
+// Hot loops are compiled three times, for AVX-512, AVX2 and the x86-64 baseline, and
+// the CPU picks one at load time (GCC/Clang function multiversioning): a portable
+// build that is fast where the wide units exist. Every clone computes the same bits
+// (IEEE arithmetic, no contraction: -ffp-contract=off, no reassociation).
+// -DGRAINCA_NATIVE builds everything for the host.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(GRAINCA_NATIVE_BUILD) && !defined(__AVX2__)
-#define GRAINCA_KERNEL __attribute__((target_clones("avx2", "default")))
+#define GRAINCA_KERNEL __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define GRAINCA_KERNEL
 #endif
