@@ -104,10 +104,16 @@ def test_a_full_disk_never_loses_a_run(reference, small_disk, tmp_path):
     scene, ref_path, ref = reference
     full = ref_path.stat().st_size
     sizes = sorted({8, 12, 16, 24, 32, 48, 64, 96, 128, 160, 200, 256, 320, 400}
-                   | {int(full / 1024 * f) for f in (0.5, 0.8, 1.0, 1.2, 1.6, 2.4, 3.5)})
-    outcomes = {}
-    for kib in sizes:
-        disk = small_disk(kib)
+                   | {int(full / 1024 * f) for f in (0.5, 0.8, 1.0, 1.2, 1.6, 2.4, 2.6, 2.8, 3.0, 3.2, 3.5)})
+    outcomes, failed_on = {}, set()
+    for kib in ["full"] + sizes:
+        disk = small_disk(16 if kib == "full" else kib)
+        if kib == "full":  # not a byte free: even scene.toml cannot be written
+            fd = os.open(disk / "filler", os.O_WRONLY | os.O_CREAT)
+            with pytest.raises(OSError):
+                while True:
+                    os.write(fd, b"x" * 4096)
+            os.close(fd)
         out = disk / "o.h5"
         r = run("run", scene, "-o", out, "-q")
         outcomes[kib] = r.returncode
@@ -118,7 +124,9 @@ def test_a_full_disk_never_loses_a_run(reference, small_disk, tmp_path):
             assert not (disk / "o.h5.run").exists()
             continue
         assert "No space left on device" in r.stderr, r.stderr
-        assert one_error_line(r.stderr) and not out.exists(), kib
+        msg = one_error_line(r.stderr)
+        assert not out.exists(), kib
+        failed_on.add(next(n for n in ("scene.toml", "checkpoint.h5", "snapshot_", "o.h5.part") if n in msg))
         rundir = disk / "o.h5.run"
         if rundir.exists():
             for p in rundir.iterdir():
@@ -140,8 +148,9 @@ def test_a_full_disk_never_loses_a_run(reference, small_disk, tmp_path):
             r = run("run", scene, "-o", room / "o.h5", "-q")
         assert r.returncode == 0, f"{kib} KiB: {r.stderr}"
         assert_same_data(room / "o.h5", ref)
-    print("exit codes by KiB:", outcomes)
-    assert 1 in outcomes.values() and 0 in outcomes.values(), outcomes
+    # Every write path met the full disk, and the larger disks were enough.
+    assert failed_on == {"scene.toml", "checkpoint.h5", "snapshot_", "o.h5.part"}, (failed_on, outcomes)
+    assert 0 in outcomes.values(), outcomes
 
 
 # ---- damaged bytes ----------------------------------------------------------------
