@@ -461,8 +461,10 @@ def test_a_refused_resume_changes_nothing(tmp_path):
 # ---- smaller cases ----------------------------------------------------------------
 
 def test_sigterm_from_the_first_instant_is_a_checkpoint(tmp_path):
-    """The handler is installed before anything else; a SIGTERM as soon as the
-    process can take it is exit 3 with a resumable run, never death by the signal."""
+    """A SIGTERM as soon as the process catches it (before the scene is even read)
+    is exit 3 with a resumable run. A regression guard, not a fix: this held on
+    b99dc05 too. Before main() runs, while the loader maps grainca's 40 shared
+    libraries (17 to 90 ms on the loaded test machine), a SIGTERM still kills it."""
     (tmp_path / "s.toml").write_text(SCENE)
     p = start("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q")
     status = Path(f"/proc/{p.pid}/status")
