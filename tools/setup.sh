@@ -9,6 +9,7 @@ DEBIAN_PACKAGES=(
   build-essential cmake ninja-build pkg-config
   libeigen3-dev librandom123-dev libtoml11-dev catch2 libhdf5-dev
   openmpi-bin libopenmpi-dev
+  netcdf-bin
 )
 
 if command -v apt-get >/dev/null 2>&1; then

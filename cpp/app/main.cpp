@@ -45,14 +45,16 @@ constexpr bool mpi_build = false;
 volatile std::sig_atomic_t g_stop = 0;
 extern "C" void on_signal(int) { g_stop = 1; }
 
-const char* usage_text = R"(usage:
-  grainca run SCENE.toml -o OUT.h5 [--threads N] [--progress] [--force] [--checkpoint-interval SECONDS]
-  grainca resume OUT.h5 [--end T] [--threads N] [--progress] [--checkpoint-interval SECONDS]
+const char* usage_lines = R"(usage:
+  grainca run SCENE.toml -o OUT.h5 [--threads N] [--progress | --quiet] [--progress-format FMT] [--force] [--checkpoint-interval SECONDS]
+  grainca resume OUT.h5 [--end T] [--threads N] [--progress | --quiet] [--progress-format FMT] [--checkpoint-interval SECONDS]
   grainca info OUT.h5
   grainca check SCENE.toml
-  grainca sweep SWEEP.toml -o DIR [--threads N] [--progress] [--quiet] [--plan | --index-only]
-  grainca --help | --version
+  grainca sweep SWEEP.toml -o DIR [--threads N] [--progress | --quiet] [--plan | --index-only]
+  grainca COMMAND --help | grainca --help | --version
+)";
 
+const char* usage_body = R"(
 Runs a grainca scene (TOML, schema v1) and writes an HDF5 file (docs/output.md).
 
 commands:
@@ -74,12 +76,14 @@ options:
   -t, --threads N            OpenMP threads (default: all); results do not depend on it
   -p, --progress             a progress line on stderr (default: only on a terminal)
   -q, --quiet                no progress line, even on a terminal
+  --progress-format FMT      line (default): one updating line for people; json: one
+                             JSON object per line on stderr, for programs (implies --progress)
   -f, --force                replace OUT.h5 and discard an unfinished OUT.h5.run/
   --end T                    resume: run to model time T instead of the scene's time.end
   --checkpoint-interval S    also checkpoint every S seconds of wall time (default 600; 0: never)
   --plan                     sweep: write the member scenes, print one JSON line per member, run nothing
   --index-only               sweep: only rewrite DIR/index.h5 from what DIR holds
-  -h, --help                 this text
+  -h, --help                 this text (after a command: that command's help)
   -V, --version              the version
 
 checkpoints are written every [output] checkpoint_every of model time, every
@@ -94,6 +98,61 @@ exit codes:
   or a file is in its way (the other members ran); 3: rerun the sweep to continue
 )";
 
+// `grainca COMMAND --help`: the command's usage line, what it does, and the options
+// it takes, cut from the texts above so that each fact is written once.
+std::string command_help(const std::string& command) {
+    static const std::vector<std::pair<std::string, std::vector<std::string>>> takes = {
+        {"run", {"-o,", "-t,", "-p,", "-q,", "--progress-format", "-f,", "--checkpoint-interval", "-h,"}},
+        {"resume", {"--end", "-t,", "-p,", "-q,", "--progress-format", "--checkpoint-interval", "-h,"}},
+        {"info", {"-h,"}},
+        {"check", {"-h,"}},
+        {"sweep", {"-o,", "-t,", "-p,", "-q,", "--plan", "--index-only", "-h,"}},
+    };
+    const std::vector<std::string>* opts = nullptr;
+    for (const auto& t : takes)
+        if (t.first == command) opts = &t.second;
+    if (!opts) return "";
+    auto lines_of = [](const std::string& text) {
+        std::vector<std::string> out;
+        std::istringstream is(text);
+        for (std::string l; std::getline(is, l);) out.push_back(l);
+        return out;
+    };
+    const auto usage = lines_of(usage_lines), body = lines_of(usage_body);
+    std::ostringstream os;
+    for (const auto& l : usage)
+        if (l.rfind("  grainca " + command + " ", 0) == 0) os << "usage:\n" << l << "\n";
+    // The command's paragraph under "commands:": its first line and the indented ones after it.
+    bool in = false;
+    os << "\n";
+    for (const auto& l : body) {
+        if (l.rfind("  " + command + " ", 0) == 0) in = true;
+        else if (in && (l.size() < 11 || l.compare(0, 11, std::string(11, ' ')) != 0)) break;
+        if (in) os << l << "\n";
+    }
+    os << "\noptions:\n";
+    // An option's line and its continuation lines (indented past the option column).
+    bool keep = false;
+    for (const auto& l : body) {
+        const bool option = l.rfind("  -", 0) == 0;
+        const bool continuation = !option && l.size() > 29 && l.compare(0, 29, std::string(29, ' ')) == 0;
+        if (option) {
+            keep = false;
+            for (const auto& o : *opts)
+                if (l.compare(2, o.size(), o) == 0 && (l.size() == 2 + o.size() || l[2 + o.size()] == ' ')) keep = true;
+        } else if (!continuation) keep = false;
+        if (keep && (option || continuation)) os << l << "\n";
+    }
+    if (command == "run" || command == "resume" || command == "sweep") {
+        in = false;
+        for (const auto& l : body) {
+            if (l == "exit codes:") in = true;
+            if (command != "sweep" && l.rfind("  sweep:", 0) == 0) break;  // the sweep's own codes come last
+            if (in) os << (l == "exit codes:" ? "\n" : "") << l << "\n";
+        }
+    }
+    return os.str();
+}
 // Exit with status 2 and one line.
 struct Usage : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -116,6 +175,7 @@ struct Args {
     std::string output;
     int threads = 0;
     bool progress = false, quiet = false, force = false;
+    bool json_progress = false;  // --progress-format json
     std::optional<double> end;
     double checkpoint_seconds = 600;
 };
@@ -149,6 +209,11 @@ Args parse_args(int argc, char** argv) {
             a.threads = static_cast<int>(n);
         } else if (s == "-p" || s == "--progress") a.progress = true;
         else if (s == "-q" || s == "--quiet") a.quiet = true;
+        else if (s == "--progress-format" || s.rfind("--progress-format=", 0) == 0) {
+            const std::string f = s == "--progress-format" ? value(s) : s.substr(std::string("--progress-format=").size());
+            if (f != "line" && f != "json") throw Usage("--progress-format is line or json (got \"" + f + "\")");
+            a.json_progress = f == "json";
+        }
         else if (s == "-f" || s == "--force") a.force = true;
         else if (s == "--end") a.end = parse_number(s, value(s));
         else if (s == "--checkpoint-interval") {
@@ -164,9 +229,14 @@ Args parse_args(int argc, char** argv) {
 }
 
 // One updating line on stderr: step, model time, cell-updates per second, ETA.
+// With --progress-format json, instead one JSON object per line at the same moments,
+// for a program that draws its own progress (grainca.run in Python):
+//   {"step": 120, "end_step": 1000, "time": 0.06, "cycles_done": 0, "cycles": null, "cells": 1000}
+// end_step is null with [cycles]; cycles (the scene's count) is null without.
 class ProgressLine {
   public:
-    ProgressLine(bool on, std::int64_t end_step, bool cycles) : on_(on), end_(end_step), cycles_(cycles) {}
+    ProgressLine(bool on, std::int64_t end_step, bool cycles, bool json = false)
+        : on_(on), end_(end_step), cycles_(cycles), json_(json) {}
     template <class S>
     void operator()(const S& sim, bool last = false) {
         if (!on_) return;
@@ -181,6 +251,19 @@ class ProgressLine {
         const double el = std::chrono::duration<double>(now - t0_).count();
         const double steps = static_cast<double>(sim.steps() - s0_);
         const double cells = static_cast<double>(sim.scene().lattice.nz) * static_cast<double>(sim.scene().lattice.nx);
+        if (json_) {
+            std::ostringstream js;
+            js.precision(17);
+            js << "{\"step\": " << sim.steps() << ", \"end_step\": ";
+            if (!cycles_ && end_ < INT64_MAX) js << end_;
+            else js << "null";
+            js << ", \"time\": " << sim.time() << ", \"cycles_done\": " << sim.cycles_done() << ", \"cycles\": ";
+            if (cycles_) js << sim.scene().cycles->count;
+            else js << "null";
+            js << ", \"cells\": " << static_cast<long long>(cells) << "}\n";
+            std::cerr << js.str() << std::flush;
+            return;
+        }
         std::ostringstream os;
         os << "\rgrainca: step " << sim.steps();
         if (!cycles_ && end_ < INT64_MAX) os << "/" << end_;
@@ -213,7 +296,7 @@ class ProgressLine {
     using Clock = std::chrono::steady_clock;
     bool on_;
     std::int64_t end_;
-    bool cycles_;
+    bool cycles_, json_;
     bool started_ = false, shown_ = false;
     Clock::time_point t0_, next_;
     std::int64_t s0_ = 0;
@@ -229,7 +312,7 @@ void install_signals() {
     sigaction(SIGTERM, &sa, nullptr);
 }
 
-bool show_progress(const Args& a) { return !a.quiet && (a.progress || ::isatty(2)); }
+bool show_progress(const Args& a) { return !a.quiet && (a.progress || a.json_progress || ::isatty(2)); }
 
 int drive(SimRun& run, const Args& a, ProgressLine& line, const std::string& out) {
     using grainca::io::RunResult;
@@ -282,7 +365,7 @@ int cmd_run(const Args& a) {
         io::remove_flat_dir(dir);
     }
     run.emplace(SimRun::start(scene, out, options(a, slot)));
-    ProgressLine line(show_progress(a), run->end_step(), run->cycles());
+    ProgressLine line(show_progress(a), run->end_step(), run->cycles(), a.json_progress);
     slot = &line;
     try {
         return drive(*run, a, line, out);
@@ -310,7 +393,7 @@ int cmd_resume(const Args& a) {
                   << "); give --end T to run it further" << std::endl;
         return exit_done;
     }
-    ProgressLine line(show_progress(a), run.end_step(), run.cycles());
+    ProgressLine line(show_progress(a), run.end_step(), run.cycles(), a.json_progress);
     slot = &line;
     return drive(run, a, line, out);
 }
@@ -429,6 +512,7 @@ int cmd_sweep(const SweepArgs& s) {
     if (a.end) throw Usage("--end is for resume; a sweep runs each member to its scene's time.end");
     if (a.force) throw Usage("a sweep never replaces a member's output (--force is for run); move the file away");
     if (s.plan && s.index_only) throw Usage("--plan and --index-only exclude each other");
+    if (a.json_progress) throw Usage("--progress-format is for run and resume; a sweep shows its own progress line");
     install_signals();
     const std::string& file = a.positional[0];
     std::string dir = a.output;
@@ -551,7 +635,10 @@ int run_main(int argc, char** argv) {
             const std::string s = argv[k];
             if (s == "--") break;
             if (s == "-h" || s == "--help" || (k == 1 && s == "help")) {
-                std::cout << usage_text;
+                const std::string command = k > 1 && argv[1][0] != '-' ? argv[1] : "";
+                const std::string help = command_help(command);
+                if (!command.empty() && help.empty()) throw Usage("unknown command \"" + command + "\" (see grainca --help)");
+                std::cout << (help.empty() ? std::string(usage_lines) + usage_body : help);
                 return exit_done;
             }
             if (s == "-V" || s == "--version") {

@@ -10,6 +10,7 @@ from .simulation import Simulation
 from .io import Output, open
 from .advise import advise
 from .sweep import SweepWarning, sweep
+from .runs import resume, run
 
-__all__ = ["Simulation", "Output", "open", "advise", "sweep", "SweepWarning", "load_scene", "validate_scene",
+__all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "load_scene", "validate_scene",
            "__version__", "have_openmp"]

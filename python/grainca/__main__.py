@@ -1,5 +1,15 @@
-"""python -m grainca SCENE.toml [-o DIR]: run a scene from Python, save its row-mean
-history and final lattice (NumPy .npz) and a figure (.png), and say what it did."""
+"""python -m grainca: run a scene to its output file and draw it, or draw any grainca file.
+
+  python -m grainca SCENE.toml [-o DIR]       run the scene to DIR/NAME.h5 (the file
+                                              `grainca run` writes, bit for bit, with its
+                                              checkpoints) and draw DIR/NAME.png
+  python -m grainca plot FILE [-o DIR]        the standard figures of a grainca file: a
+                                              run's output, an unfinished run, a snapshot
+                                              file or a sweep's index (grainca.figures)
+
+Run again after Ctrl-C (exit code 3) to continue from the checkpoint; a finished file
+of the same scene is not run again, only drawn.
+"""
 
 from __future__ import annotations
 
@@ -8,87 +18,127 @@ import os
 import sys
 import time
 
-import numpy as np
+from . import __version__, _core
 
-from . import Simulation, __version__, figures
-
-
-def _progress_line(sim, start, end_time):
-    def report(steps, t):
-        wall = time.perf_counter() - start
-        nz, nx = sim.lattice.shape
-        rate = steps * nz * nx / wall if wall > 0 else 0.0
-        eta = (end_time - t) / t * wall if t > 0 and end_time else float("nan")
-        sys.stderr.write(f"\r  step {steps:>8d}  t = {t:9.4f}  {rate / 1e6:7.1f} M cell-updates/s  ETA {eta:6.1f} s ")
-        sys.stderr.flush()
-    return report
+EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m grainca", description=__doc__)
+def _error(msg: str, code: int = EXIT_BAD_INPUT) -> int:
+    print(f"grainca: error: {' '.join(str(msg).split())}", file=sys.stderr)
+    return code
+
+
+def _depths(text: str):
+    try:
+        d = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"depths are numbers separated by commas (got {text!r})") from None
+    if not d or any(not 0 <= x <= 1 for x in d):
+        raise argparse.ArgumentTypeError(f"depths are heights z / H in [0, 1] (got {text!r})")
+    return d
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, as the executable's
+        sys.exit(_error(f"{message} (see {self.prog} --help)"))
+
+
+def plot_main(argv) -> int:
+    from . import figures
+
+    p = _Parser(prog="python -m grainca plot", description="The standard figures of a grainca file "
+                "(a run's output, an unfinished run, a snapshot file, a sweep's index) as PNGs.")
+    p.add_argument("file", help="OUT.h5 (finished or unfinished), OUT.h5.run/, a snapshot_NNNNNN.h5 or a sweep's index.h5")
+    p.add_argument("-o", "--out", default=None, help="output folder (default: the file's folder)")
+    p.add_argument("--depths", type=_depths, default=figures.DEPTHS,
+                   help="heights z / H of the grading panels, comma-separated (default: 0.9,0.5,0.1)")
+    p.add_argument("--animate", nargs="?", const="gif", choices=("gif", "mp4"), default=None,
+                   help="also an animation of the snapshots: gif (Pillow; the default) or mp4 (needs ffmpeg)")
+    args = p.parse_args(argv)
+    out_dir = args.out or os.path.dirname(os.path.abspath(args.file.rstrip("/")))
+    try:
+        written = figures.plot(args.file, out_dir, depths=args.depths, animate_to=args.animate)
+    except (ValueError, FileNotFoundError) as e:
+        return _error(e)
+    for w in written:
+        print(f"wrote {w}")
+    return EXIT_DONE
+
+
+def run_main(argv) -> int:
+    from . import figures, io, runs
+    from .scene import load_scene
+
+    p = _Parser(prog="python -m grainca", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scene", help="TOML scene file (docs/scenes.md)")
     p.add_argument("-o", "--out", default="out", help="output folder (default: out)")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: all)")
-    p.add_argument("--records", type=int, default=100,
-                   help="row-mean records over the run when the scene's [output] every is not set")
+    p.add_argument("--force", action="store_true", help="run again even if DIR/NAME.h5 exists (replacing it)")
     p.add_argument("--version", action="version", version=f"grainca {__version__}")
     args = p.parse_args(argv)
 
     try:
-        sim = Simulation(args.scene, threads=args.threads)
+        sc = load_scene(args.scene)
     except (ValueError, FileNotFoundError) as e:
-        print(f"grainca: error: {e}", file=sys.stderr)
-        return 2
-    sc = sim.scene
+        return _error(e)
     name = os.path.splitext(os.path.basename(args.scene))[0]
-    os.makedirs(args.out, exist_ok=True)
-    end = sc["time"].get("end")
+    if not os.path.isdir(args.out):
+        try:
+            os.makedirs(args.out)
+        except OSError as e:
+            return _error(f"cannot create {args.out}: {e.strerror}")
+    data = os.path.join(args.out, name + ".h5")
+    png = os.path.join(args.out, name + ".png")
     rules = [r for r in ("comminution", "segregation", "mixing") if r in sc] or ["none"]
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
-    print(f"grainca {__version__}: {args.scene}: {nz} x {nx} cells, rules: {', '.join(rules)}, "
-          f"dt = {sc['time']['dt']}, threads = {sim.threads}")
 
     start = time.perf_counter()
-    report = _progress_line(sim, start, end) if sys.stderr.isatty() else None
-    times, means = [sim.time], [sim.row_mean()]
-    if "cycles" in sc:
-        for _ in range(sc["cycles"]["count"]):
-            before = sim.cycles_done
-            sim.run(cycles=1, progress=report)
-            times.append(sim.cycles_done), means.append(sim.row_mean())
-            if sim.cycles_done == before:
-                break
-        time_label = "cycle"
-    else:
-        every = sc.get("output", {}).get("every") or end / max(1, args.records)
-        t = 0.0
-        while sim.time < end - 1e-12 and not sim.absorbing():
-            t = min(end, t + every)
-            sim.run(until=t, progress=report)
-            times.append(sim.time), means.append(sim.row_mean())
-        time_label = "t"
+    try:
+        ran = True
+        if os.path.isdir(data + ".run") and not args.force:
+            run_scene = os.path.join(data + ".run", "scene.toml")
+            if os.path.isfile(run_scene) and io.scene_difference(load_scene(run_scene), sc):
+                return _error(f"{data}.run/ holds an unfinished run of another scene "
+                              f"({io.scene_difference(load_scene(run_scene), sc)} differs); --force discards it")
+            print(f"grainca {__version__}: {data}: resuming the unfinished run in {data}.run/")
+            out = runs.resume(data, threads=args.threads)
+        elif os.path.exists(data) and not args.force:
+            out = io.open(data)
+            if out.status != "complete" or out.scene_text != _core.scene_text(sc):
+                diff = io.scene_difference(sc, out.scene) or "time.end"
+                return _error(f"{data} holds another scene ({diff} differs); --force replaces it")
+            print(f"grainca {__version__}: {data} is complete (the same scene); drawing it")
+            ran = False
+        else:
+            print(f"grainca {__version__}: {args.scene}: {nz} x {nx} cells, rules: {', '.join(rules)}, "
+                  f"dt = {sc['time']['dt']} -> {data}")
+            out = runs.run(args.scene, data, threads=args.threads, force=args.force)
+    except ValueError as e:
+        return _error(e)
+    except RuntimeError as e:
+        return _error(e, EXIT_FAILED)
+    except KeyboardInterrupt:
+        print(f"grainca: interrupted; checkpoint written; the same command continues: python -m grainca "
+              f"{args.scene} -o {args.out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     wall = time.perf_counter() - start
-    if report:
-        sys.stderr.write("\n")
-
-    z = (np.arange(nz) + 0.5) / nz
-    data = os.path.join(args.out, name + ".npz")
-    tmp = data + ".part.npz"
-    np.savez_compressed(tmp, time=np.array(times), z=z, mean_size=np.array(means), lattice=sim.lattice,
-                        scene=sim.scene_text)
-    os.replace(tmp, data)
-    png = figures.row_mean_and_gradings(np.array(times), z, np.array(means), sim.lattice,
-                                        os.path.join(args.out, name + ".png"), title=f"{name} ({time_label})")
-    updates = sim.steps * nz * nx
-    print(f"ran {sim.steps} steps to t = {sim.time:g} in {wall:.1f} s "
-          f"({updates / wall / 1e6:.1f} M cell-updates/s): {sim.crushes} crushes, "
-          f"{sim.segregation_swaps} segregation swaps, {sim.mixing_swaps} mixing swaps"
-          + (f", {sim.cycles_done} cycles" if "cycles" in sc else "")
-          + (" (absorbing state reached)" if sim.absorbing() else ""))
-    m = sim.row_mean()
+    figures.overview(out, png)
+    updates = out.steps * nz * nx
+    speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
+    print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {out.crushes} crushes, "
+          f"{out.segregation_swaps} segregation swaps, {out.mixing_swaps} mixing swaps"
+          + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
+    m = out.mean_size[-1]
     print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")
     print(f"wrote {data} and {png}")
-    return 0
+    return EXIT_DONE
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "plot":
+        return plot_main(argv[1:])
+    return run_main(argv)
 
 
 if __name__ == "__main__":

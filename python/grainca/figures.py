@@ -1,51 +1,491 @@
-"""Figures in the paper's layout (matplotlib, no screen needed)."""
+"""The standard figures of grainca files (matplotlib, no screen needed).
+
+``plot(path, out_dir)`` draws every figure a file supports, whatever kind of grainca
+file it is (``python -m grainca plot FILE -o DIR`` calls it):
+
+- a run's output ``OUT.h5``, or an unfinished run (``OUT.h5`` whose ``OUT.h5.run/``
+  exists, or the run directory itself): the row-mean map ``sbar(z, t)``, gradings at
+  chosen depths with their log-normal fits, ``alpha`` against time or cycle when
+  ``N_z = 1``, the event counters, and the snapshots as images;
+- one snapshot file of a run directory: the lattice as an image and its gradings;
+- a sweep's index: one row-mean map per member, on a grid along the swept keys.
+
+Each figure is also a function of an opened file (``grainca.open(path)``) that draws
+into a matplotlib ``Axes`` (or a new figure), so a notebook gets the same pictures:
+``row_mean_map``, ``gradings``, ``alpha_series``, ``counters``, ``snapshots``,
+``animate``. A file that is not grainca's raises ``ValueError``.
+"""
 
 from __future__ import annotations
+
+import math
+import os
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from . import analysis
 
+__all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "snapshots",
+           "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
+
+DEPTHS = (0.9, 0.5, 0.1)   #: default depths z / H of the grading panels, top to bottom
+_STYLES = ("-", "--", "-.", ":")
+COUNTERS = ("crushes", "segregation_swaps", "mixing_swaps")
+
 
 def _pyplot():
     import matplotlib
 
-    matplotlib.use("Agg")
+    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline") and \
+            not os.environ.get("DISPLAY"):
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
 
 
-def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
-    """sbar(z, t) as a colour map beside the final gradings at z = 0.1, 0.5, 0.9.
+def _axes(ax, figsize=(5, 4)):
+    if ax is not None:
+        return ax.figure, ax
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=figsize, constrained_layout=True)
+    return fig, ax
 
-    ``mean_size`` is (len(t), len(z)); ``lattice`` the final (N_z, N_x) state.
-    Writes a PNG to ``path`` and returns it.
-    """
+
+# -- what a file is ------------------------------------------------------------
+
+def kind_of(path) -> str:
+    """What grainca file ``path`` is: ``"output"`` (a run's file, finished or
+    unfinished, or a run directory), ``"snapshot"`` or ``"sweep"``. Raises
+    ``FileNotFoundError`` if there is nothing, ``ValueError`` if it is not a
+    grainca file."""
+    path = os.fspath(path)
+    if path.endswith(".run") and os.path.isdir(path):
+        return "output"
+    if os.path.isdir(path + ".run"):
+        return "output"
+    if os.path.isdir(path):
+        raise ValueError(f"{path}: a directory, not a grainca file (nor a run directory OUT.h5.run)")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no grainca file {path!r}")
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format")
+    except OSError:
+        raise ValueError(f"{path}: not an HDF5 file, so not a grainca file") from None
+    fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
+    kinds = {"grainca": "output", "grainca-snapshot": "snapshot", "grainca-sweep": "sweep"}
+    if fmt not in kinds:
+        raise ValueError(f"{path}: an HDF5 file, but not one written by grainca")
+    return kinds[fmt]
+
+
+def _open_output(path):
+    from . import io
+
+    path = os.fspath(path)
+    if path.endswith(".run") and os.path.isdir(path):
+        path = path[:-len(".run")]
+    return io.open(path)
+
+
+def _snapshot_data(out, k: int) -> np.ndarray:
+    """Snapshot k of an output: from the file, or from its run directory while the
+    run is unfinished (a checkpoint's /snapshots reads as NaN)."""
+    if out.status == "complete":
+        return out.snapshot(k)
+    import h5py
+
+    p = os.path.join(os.path.dirname(out.path), f"snapshot_{k % 1000000:06d}.h5")
+    with h5py.File(p, "r") as f:
+        return f["lattice"][...]
+
+
+def _record_axis(out):
+    """The x axis of a time series: model time, or the cycle with [cycles]; the
+    record number if neither increases strictly (cycles with nothing to break)."""
+    if "cycles" in out.scene:
+        x, label = np.asarray(out.cycle, dtype=float), "cycle"
+    else:
+        x, label = np.asarray(out.time, dtype=float), "t"
+    if x.size > 1 and np.any(np.diff(x) <= 0):
+        return np.arange(x.size, dtype=float), "record"
+    return x, label
+
+
+def _name(out) -> str:
+    """OUT of OUT.h5, also for a checkpoint in OUT.h5.run/."""
+    p = out.path
+    if os.path.basename(p).startswith("checkpoint") and os.path.dirname(p).endswith(".run"):
+        p = os.path.dirname(p)[:-len(".run")]
+    base = os.path.basename(p)
+    return base[:-len(".h5")] if base.endswith(".h5") else base
+
+
+def _title(out) -> str:
+    sc = out.scene
+    what = sc.get("description") or "grainca run"
+    state = "" if out.status == "complete" else f", unfinished (checkpoint at t = {out.lattice_time:g})"
+    return f"{_name(out)}: {what} ({sc['lattice']['nz']} x {sc['lattice']['nx']}{state})"
+
+
+# -- the figures of a run's file -------------------------------------------------
+
+def row_mean_map(out, ax=None, colorbar=True, title=None):
+    """The row means ``sbar(z, t)`` as a colour map: records along x (model time, or
+    the cycle with ``[cycles]``), height ``z / H`` up."""
+    fig, ax = _axes(ax)
+    x, label = _record_axis(out)
+    m = np.asarray(out.mean_size)
+    if x.size == 1:  # one record: a single column
+        x = np.array([x[0] - 0.5, x[0] + 0.5])
+        m = np.repeat(m, 2, axis=0)
+    mesh = ax.pcolormesh(x, out.z, m.T, shading="nearest", cmap="viridis")
+    if colorbar:
+        fig.colorbar(mesh, ax=ax, label=r"$\bar s$")
+    ax.set_xlabel(label)
+    ax.set_ylabel("z / H")
+    ax.set_title(r"row mean $\bar s(z, t)$" if title is None else title)
+    return ax
+
+
+def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title=None):
+    """The gradings ``F(s)`` of the rows at heights ``depths`` (``z / H`` in [0, 1])
+    of the lattice the file ends on (or of ``lattice``), each with its maximum-
+    likelihood log-normal fit (dotted)."""
+    fig, ax = _axes(ax)
+    s = np.asarray(out.lattice if lattice is None else lattice)
+    nz = s.shape[0]
+    lo = max(float(s.min()), 1e-300)
+    hi = float(s.max())
+    sizes = np.logspace(np.log10(lo), np.log10(hi), 200) if hi > lo else np.array([lo / 2, lo, 2 * lo])
+    for k, zz in enumerate(depths):
+        if not 0 <= zz <= 1:
+            raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
+        i = min(nz - 1, int(zz * nz))
+        colour = f"C{k}"
+        ax.semilogx(sizes, analysis.grading(s[i], sizes), _STYLES[k % len(_STYLES)], color=colour,
+                    label=f"z = {(i + 0.5) / nz:.3g}")
+        if np.unique(s[i]).size > 2:
+            fit = analysis.lognormal_fit(s[i])
+            ax.semilogx(sizes, fit.cdf(sizes), ":", color=colour, lw=1)
+    ax.set_xlabel("s")
+    ax.set_ylabel("F(s)")
+    ax.set_ylim(0, 1)
+    ax.set_title("gradings (dotted: log-normal fits)" if title is None else title)
+    ax.legend(loc="upper left")
+    return ax
+
+
+def _alpha_of_grading(edges, F, smin, smax):
+    """alpha = 3 - d ln F / d ln s over the bin edges in [smin, smax] where F > 0:
+    the fit analysis.fractal_dimension makes, at the file's exact F(size[k])."""
+    from scipy import stats
+
+    keep = (edges >= smin) & (edges <= smax) & (F > 0)
+    if np.count_nonzero(keep) < 3 or np.ptp(np.log(F[keep])) == 0:
+        return math.nan
+    return float(3.0 - stats.linregress(np.log(edges[keep]), np.log(F[keep])).slope)
+
+
+def alpha_series(out, ax=None, smin=1e-4, smax=1e-1, title=None):
+    """The fractal dimension ``alpha`` of the grading against time (or cycle), for a
+    lattice of one row (``N_z = 1``: the paper's closed comminution). Each record's
+    ``F(s)`` at the bin edges is exact (docs/output.md), so ``alpha`` is fitted to
+    those in ``[smin, smax]`` (where some cell is that small)."""
+    if out.mean_size.shape[1] != 1:
+        raise ValueError(f"alpha against time is drawn for N_z = 1 (this lattice has N_z = {out.mean_size.shape[1]})")
+    fig, ax = _axes(ax)
+    x, label = _record_axis(out)
+    F = out.cdf()[:, 0, :]
+    alpha = np.array([_alpha_of_grading(out.size, f, smin, smax) for f in F])
+    ax.plot(x, alpha, ".-")
+    ax.set_xlabel(label)
+    ax.set_ylabel(r"$\alpha$")
+    ax.set_title(rf"fractal dimension, fit of F(s) over [{smin:g}, {smax:g}]" if title is None else title)
+    return ax
+
+
+def counters(out, ax=None, title=None):
+    """The event counters so far (crushes, segregation and mixing swaps) against
+    time or cycle, those that are not all zero."""
+    fig, ax = _axes(ax)
+    x, label = _record_axis(out)
+    drawn = 0
+    for k, name in enumerate(COUNTERS):
+        y = np.asarray(out.counters[name], dtype=float)
+        if np.any(y > 0):
+            ax.plot(x, y, _STYLES[k], label=name.replace("_", " "))
+            drawn += 1
+    if drawn:
+        ax.legend(loc="upper left")
+    else:
+        ax.text(0.5, 0.5, "no events", transform=ax.transAxes, ha="center")
+    ax.set_xlabel(label)
+    ax.set_ylabel("events so far")
+    ax.set_title("event counters" if title is None else title)
+    return ax
+
+
+def lattice_image(s, ax=None, vmin=None, vmax=None, colorbar=True, title=None):
+    """A lattice ``(N_z, N_x)`` as an image of ``log10 s``, row 0 at the bottom."""
+    fig, ax = _axes(ax, figsize=(6, 3))
+    ls = np.log10(np.asarray(s))
+    im = ax.imshow(ls, origin="lower", aspect="auto", cmap="magma", interpolation="nearest", vmin=vmin, vmax=vmax,
+                   extent=(0, ls.shape[1], 0, 1))
+    if colorbar:
+        fig.colorbar(im, ax=ax, label=r"$\log_{10} s$")
+    ax.set_xlabel("x (column)")
+    ax.set_ylabel("z / H")
+    if title:
+        ax.set_title(title)
+    return im
+
+
+def _snapshot_limits(out):
+    lo, hi = math.inf, -math.inf
+    for k in range(len(out.snapshot_time)):
+        ls = np.log10(_snapshot_data(out, k))
+        lo, hi = min(lo, float(ls.min())), max(hi, float(ls.max()))
+    return lo, hi
+
+
+def snapshots(out, path=None, columns=3):
+    """Every snapshot as an image of ``log10 s`` on one colour scale; returns the
+    figure (saved to ``path`` if given). Raises ``ValueError`` without snapshots."""
+    n = len(out.snapshot_time)
+    if n == 0:
+        raise ValueError(f"{out.path} holds no snapshots ([output] snapshots in the scene takes them)")
+    plt = _pyplot()
+    cols = min(columns, n)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False, constrained_layout=True)
+    lo, hi = _snapshot_limits(out)
+    im = None
+    for k, ax in enumerate(axes.flat):
+        if k >= n:
+            ax.set_visible(False)
+            continue
+        im = lattice_image(_snapshot_data(out, k), ax=ax, vmin=lo, vmax=hi, colorbar=False,
+                           title=f"t = {out.snapshot_time[k]:g}")
+    fig.colorbar(im, ax=axes, label=r"$\log_{10} s$")
+    fig.suptitle(_title(out))
+    if path is not None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+    return fig
+
+
+def animate(out, path, fps=4):
+    """An animation of the snapshots: a GIF (through Pillow) if ``path`` ends in
+    ``.gif``, an MP4 if it ends in ``.mp4`` (needs ffmpeg). Returns ``path``."""
+    from matplotlib import animation
+
+    n = len(out.snapshot_time)
+    if n == 0:
+        raise ValueError(f"{out.path} holds no snapshots to animate ([output] snapshots in the scene takes them)")
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    elif ext == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            raise ValueError("an MP4 animation needs ffmpeg, which is not installed (a .gif needs only Pillow)")
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        raise ValueError(f"an animation is a .gif or an .mp4 file (got {path})")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3), constrained_layout=True)
+    lo, hi = _snapshot_limits(out)
+    im = lattice_image(_snapshot_data(out, 0), ax=ax, vmin=lo, vmax=hi)
+    title = ax.set_title("")
+
+    def frame(k):
+        im.set_data(np.log10(_snapshot_data(out, k)))
+        title.set_text(f"{_name(out)}: t = {out.snapshot_time[k]:g}")
+        return im, title
+
+    anim = animation.FuncAnimation(fig, frame, frames=n, blit=False)
+    anim.save(os.fspath(path), writer=writer)
+    plt.close(fig)
+    return os.fspath(path)
+
+
+def overview(out, path, depths: Sequence[float] = DEPTHS):
+    """The row-mean map beside the final gradings, in one PNG (what ``python -m
+    grainca SCENE`` draws). Returns ``path``."""
     plt = _pyplot()
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    t = np.asarray(t)
-    mesh = ax0.pcolormesh(t, z, np.asarray(mean_size).T, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax0, label=r"$\bar s$")
-    ax0.set_xlabel("t")
-    ax0.set_ylabel("z / H")
-    ax0.set_title(r"row mean $\bar s(z, t)$")
-    nz = lattice.shape[0]
-    lo = max(float(lattice.min()), 1e-12)
-    sizes = np.logspace(np.log10(lo), np.log10(float(lattice.max())), 200)
-    for zz, colour, style in ((0.9, "C3", "-"), (0.5, "C2", "--"), (0.1, "k", "-.")):
-        i = min(nz - 1, int(zz * nz))
-        ax1.semilogx(sizes, analysis.grading(lattice[i], sizes), style, color=colour, label=f"z = {zz}")
-        if np.unique(lattice[i]).size > 2:
-            fit = analysis.lognormal_fit(lattice[i])
-            ax1.semilogx(sizes, fit.cdf(sizes), ":", color="C0", lw=1)
-    ax1.set_xlabel("s")
-    ax1.set_ylabel("F(s)")
-    ax1.set_ylim(0, 1)
-    ax1.set_title("final gradings (dotted: log-normal fits)")
-    ax1.legend(loc="upper left")
+    row_mean_map(out, ax=ax0)
+    gradings(out, depths, ax=ax1, title="final gradings (dotted: log-normal fits)")
+    fig.suptitle(_title(out))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
+    """sbar(z, t) as a colour map beside the final gradings at z = 0.9, 0.5, 0.1,
+    from arrays (``mean_size`` is (len(t), len(z)), ``lattice`` the final
+    (N_z, N_x) state). Writes a PNG to ``path`` and returns it."""
+    from types import SimpleNamespace
+
+    out = SimpleNamespace(time=np.asarray(t, dtype=float), cycle=np.asarray(t), z=np.asarray(z),
+                          mean_size=np.asarray(mean_size), lattice=np.asarray(lattice), scene={})
+    plt = _pyplot()
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    row_mean_map(out, ax=ax0)
+    gradings(out, DEPTHS, ax=ax1, title="final gradings (dotted: log-normal fits)")
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# -- a sweep's index ---------------------------------------------------------------
+
+def sweep_grid(index, path=None):
+    """One row-mean map per member of a sweep's index: a grid along the swept keys
+    (rows the first key's values, columns the second's) for one or two keys in
+    product mode, else one panel per member. A member that is not complete gets an
+    empty panel with its error. Returns the figure (saved to ``path`` if given)."""
+    import h5py
+
+    plt = _pyplot()
+    with h5py.File(index, "r") as f:
+        text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
+        names, errors = text(f["name"][...]), text(f["error"][...])
+        status = f["status"][...]
+        dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
+        coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
+        dim_names = [os.path.basename(d.name) for d in dim_dsets]
+        mode = f.attrs.get("mode")
+        mode = mode.decode() if isinstance(mode, bytes) else mode
+        mean = f["mean_size"][...] if "mean_size" in f else None
+        final = f["final_mean_size"][...] if "final_mean_size" in f else None
+        t = f["time"][...] if "time" in f and mean is not None else None
+        z = f["z"][...] if "z" in f else None
+        keys = {}
+        if mode == "zip":  # each swept key is a coordinate along `member`
+            for name in f:
+                d = f[name]
+                if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
+                    keys[name] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
+    shape = names.shape
+    members = list(np.ndindex(*shape))
+    grid = mode == "product" and len(shape) in (1, 2)
+    if grid:
+        rows, cols = (1, shape[0]) if len(shape) == 1 else shape
+    else:
+        cols = min(4, len(members))
+        rows = -(-len(members) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False, constrained_layout=True,
+                             sharex=True, sharey=True)
+    finite = [v for v in (mean, final) if v is not None]
+    lo = np.nanmin(finite[0]) if finite and np.isfinite(finite[0]).any() else None
+    hi = np.nanmax(finite[0]) if finite and np.isfinite(finite[0]).any() else None
+    mesh = None
+    for k, idx in enumerate(members):
+        ax = axes[idx] if grid and len(shape) == 2 else axes[0, idx[0]] if grid else axes.flat[k]
+        if mode == "zip":
+            label = ", ".join(f"{key.split('.')[-1]} = {vals[idx[0]]}" for key, vals in keys.items())
+        else:
+            label = ", ".join(f"{dim_names[a].split('.')[-1]} = {coords[a][i]}" for a, i in enumerate(idx))
+        ax.set_title(f"{names[idx]}: {label}", fontsize=8)
+        if not status[idx]:
+            ax.text(0.5, 0.5, "not complete\n" + (errors[idx][:60] or ""), transform=ax.transAxes, ha="center",
+                    va="center", fontsize=7, wrap=True)
+            continue
+        if mean is not None:
+            mesh = ax.pcolormesh(t, z, mean[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi)
+        elif final is not None:
+            ax.plot(final[idx], z)
+    for ax in axes[-1, :]:
+        ax.set_xlabel("t" if mean is not None else r"final $\bar s$")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("z / H")
+    for ax in list(axes.flat)[len(members):]:
+        ax.set_visible(False)
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, label=r"$\bar s$")
+    fig.suptitle(f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}: row means of {len(members)} members")
+    if path is not None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+    return fig
+
+
+# -- every figure of a file ------------------------------------------------------
+
+def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[str] = None) -> List[str]:
+    """Draws the standard figures of the grainca file ``path`` (see the module's
+    docstring) as PNGs in ``out_dir`` (created), named after the file; with
+    ``animate_to`` = ``"gif"`` or ``"mp4"`` also an animation of its snapshots.
+    Returns the paths written. Raises ``ValueError`` if ``path`` is not a grainca
+    file (or has nothing to animate)."""
+    kind = kind_of(path)
+    os.makedirs(out_dir, exist_ok=True)
+    plt = _pyplot()
+    written: List[str] = []
+
+    def save(fig, name):
+        p = os.path.join(out_dir, name)
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        written.append(p)
+
+    base = os.path.basename(os.fspath(path).rstrip("/"))
+    for ext in (".run", ".h5"):
+        if base.endswith(ext):
+            base = base[:-len(ext)]
+    if kind == "sweep":
+        if animate_to:
+            raise ValueError(f"{path}: a sweep's index has no snapshots to animate (animate a member's file)")
+        save(sweep_grid(path), f"{base}_members.png")
+        return written
+    if kind == "snapshot":
+        import h5py
+
+        from . import _core
+
+        with h5py.File(path, "r") as f:
+            s = f["lattice"][...]
+            t = float(f.attrs["time"])
+            sc = _core.parse_scene(f.attrs["scene"].decode() if isinstance(f.attrs["scene"], bytes) else f.attrs["scene"])
+        if animate_to:
+            raise ValueError(f"{path}: one snapshot; animate the run's file instead")
+        fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+        lattice_image(s, ax=ax0, title=f"lattice at t = {t:g}")
+        from types import SimpleNamespace
+
+        gradings(SimpleNamespace(lattice=s), depths, ax=ax1, title=f"gradings at t = {t:g} (dotted: log-normal fits)")
+        fig.suptitle(f"{base}: snapshot of {sc.get('description') or 'a grainca run'}")
+        save(fig, f"{base}.png")
+        return written
+
+    out = _open_output(path)
+    fig, ax = _axes(None, figsize=(6, 4))
+    row_mean_map(out, ax=ax)
+    fig.suptitle(_title(out), fontsize=9)
+    save(fig, f"{base}_row_mean.png")
+    fig, ax = _axes(None, figsize=(6, 4))
+    gradings(out, depths, ax=ax, title=f"gradings at t = {out.lattice_time:g} (dotted: log-normal fits)")
+    fig.suptitle(_title(out), fontsize=9)
+    save(fig, f"{base}_gradings.png")
+    if out.mean_size.shape[1] == 1:
+        fig, ax = _axes(None, figsize=(6, 4))
+        alpha_series(out, ax=ax)
+        fig.suptitle(_title(out), fontsize=9)
+        save(fig, f"{base}_alpha.png")
+    fig, ax = _axes(None, figsize=(6, 4))
+    counters(out, ax=ax)
+    fig.suptitle(_title(out), fontsize=9)
+    save(fig, f"{base}_counters.png")
+    if len(out.snapshot_time):
+        save(snapshots(out), f"{base}_snapshots.png")
+    if animate_to:
+        written.append(animate(out, os.path.join(out_dir, f"{base}.{animate_to}")))
+    return written

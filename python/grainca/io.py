@@ -110,6 +110,26 @@ class Output:
         <= ``size[k]``, ``(time, z, size)``."""
         return np.cumsum(self.grading, axis=2) / float(self.lattice.shape[1])
 
+    def _repr_html_(self) -> str:
+        """A summary table for notebooks."""
+        from ._html import table
+
+        sc = self.scene
+        rules = [r for r in ("comminution", "segregation", "mixing", "cycles") if r in sc] or ["none"]
+        rows = [("file", self.path), ("status", self.status), ("scene", sc.get("description") or ""),
+                ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
+                            f"seed {self.seed}", True),
+                ("rules", ", ".join(rules)),
+                ("progress", f"step {self.steps}, t = {self.lattice_time:g}"
+                             + (f" of {sc['time']['end']:g}" if sc["time"].get("end") is not None else "")
+                             + (f", cycles {self.cycles_done}" if "cycles" in sc else "")),
+                ("records", f"{len(self.time)} (mean_size, grading on {len(self.size)} size bins)"),
+                ("snapshots", ", ".join(f"t = {t:g}" for t in self.snapshot_time) or "none"),
+                ("events", f"{self.crushes} crushes, {self.segregation_swaps} segregation swaps, "
+                           f"{self.mixing_swaps} mixing swaps"),
+                ("written by", f"grainca {self.grainca_version}")]
+        return table("grainca output", rows)
+
     def to_xarray(self):
         """The file as an ``xarray.Dataset`` (loaded into memory), with coordinates."""
         import xarray as xr

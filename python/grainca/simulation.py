@@ -185,6 +185,25 @@ class Simulation:
                 self._sim.run_to_step(self._sim.step_at(sc["time"]["end"]), progress)
         return self
 
+    def _repr_html_(self) -> str:
+        """A summary table for notebooks."""
+        from ._html import table
+
+        sc = self.scene
+        rules = [r for r in ("comminution", "segregation", "mixing", "cycles") if r in sc] or ["none"]
+        m = self.row_mean()
+        rows = [("scene", sc.get("description") or ""),
+                ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
+                            f"seed {sc['lattice']['seed']}", True),
+                ("rules", ", ".join(rules)),
+                ("steps", str(self.steps)),
+                ("time", f"{self.time:g}" + (f" of {sc['time']['end']:g}" if sc["time"].get("end") is not None else "")),
+                ("events", f"{self.crushes} crushes, {self.segregation_swaps} segregation swaps, "
+                           f"{self.mixing_swaps} mixing swaps"),
+                ("row mean size", f"bottom {m[0]:.4g}, top {m[-1]:.4g}"),
+                ("threads", str(self.threads))]
+        return table("grainca.Simulation", rows)
+
     def __repr__(self) -> str:
         sc = self.scene
         rules = [r for r in ("comminution", "segregation", "mixing") if r in sc]

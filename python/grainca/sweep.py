@@ -3,11 +3,13 @@
 The executable does the sweep's logic: ``grainca sweep SWEEP -o OUT --plan`` expands
 the sweep file, writes each member's scene to ``OUT/<name>.toml`` and says which
 members are complete. Each member that is left is one task for any
-``concurrent.futures.Executor`` (a local process pool by default,
-``dask.distributed``'s ``client.get_executor()``, ``mpi4py.futures.MPIPoolExecutor``):
-a module-level function that runs ``grainca run`` (or ``grainca resume``, for an
-unfinished run) as its own process, so a task needs nothing but the executable and
-the shared directory. Then ``grainca sweep SWEEP -o OUT --index-only`` writes
+``concurrent.futures.Executor`` (by default local threads, each waiting on its
+member's process; ``dask.distributed``'s ``client.get_executor()``,
+``mpi4py.futures.MPIPoolExecutor``): a module-level function that runs ``grainca
+run`` (or ``grainca resume``, for an unfinished run) as its own process, so a task
+needs nothing but the executable and the shared directory. The default needs no
+process pool, hence no ``if __name__ == "__main__":`` guard: it works the same in a
+script, a notebook and the REPL. Then ``grainca sweep SWEEP -o OUT --index-only`` writes
 ``OUT/index.h5``. Members run this way give the same bytes as the executable's
 own sweep, or as a plain ``grainca run`` of the member's scene.
 """
@@ -15,11 +17,13 @@ own sweep, or as a plain ``grainca run`` of the member's scene.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
+import signal
 import subprocess
+import sys
+import threading
 import warnings
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple, Union
 
@@ -75,6 +79,13 @@ def run_member(exe: str, directory: str, name: str, threads: int = 1) -> Tuple[s
 
     Returns ``(name, returncode, last line of stderr)``.
     """
+    p = subprocess.run(_member_command(exe, directory, name, threads), stdin=subprocess.DEVNULL,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = p.stderr.strip().splitlines()
+    return name, p.returncode, lines[-1] if lines else ""
+
+
+def _member_command(exe: str, directory: str, name: str, threads: int) -> List[str]:
     if not (os.path.isfile(exe) and os.access(exe, os.X_OK)):
         exe = find_executable()  # a worker on another machine: its own installation
     output = os.path.join(directory, name + ".h5")
@@ -82,10 +93,40 @@ def run_member(exe: str, directory: str, name: str, threads: int = 1) -> Tuple[s
         cmd = [exe, "resume", output]
     else:
         cmd = [exe, "run", os.path.join(directory, name + ".toml"), "-o", output]
-    cmd += ["--quiet", "--threads", str(int(threads))]
-    p = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lines = p.stderr.strip().splitlines()
-    return name, p.returncode, lines[-1] if lines else ""
+    return cmd + ["--quiet", "--threads", str(int(threads))]
+
+
+class _Processes:
+    """The members' processes that the default executor's threads wait on, so that
+    Ctrl-C reaches them (from a notebook only this process gets the signal)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._running = set()
+        self.stopping = False
+
+    def run_member(self, exe: str, directory: str, name: str, threads: int) -> Tuple[str, int, str]:
+        with self._lock:
+            if self.stopping:
+                return name, 3, "grainca: interrupted before it started"
+            p = subprocess.Popen(_member_command(exe, directory, name, threads), stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            self._running.add(p)
+        try:
+            _, err = p.communicate()
+        finally:
+            with self._lock:
+                self._running.discard(p)
+        lines = err.strip().splitlines()
+        return name, p.returncode, lines[-1] if lines else ""
+
+    def interrupt(self) -> None:
+        """SIGINT to every running member: each writes a checkpoint and stops (exit 3)."""
+        with self._lock:
+            self.stopping = True
+            for p in self._running:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
 
 
 def _message(returncode: int, last_line: str) -> str:
@@ -122,14 +163,19 @@ def _write_error(path: str, message: Optional[str]) -> None:
 
 
 def sweep(sweep: PathLike, out: PathLike, executor: Optional[Executor] = None,
-          threads: Optional[int] = None) -> SweepResult:
+          threads: Optional[int] = None, progress: Optional[bool] = None) -> SweepResult:
     """Run a sweep of scenes (docs/sweeps.md) into the directory ``out``.
 
     ``sweep`` is a sweep file. Every member that is not complete yet runs as one
-    task on ``executor`` (any ``concurrent.futures.Executor``; by default a local
-    process pool of ``os.cpu_count()`` workers), each with ``threads`` OpenMP
-    threads (default 1). Complete members are skipped, and a member whose run was
-    interrupted is resumed, so calling this again finishes what is missing.
+    task on ``executor`` (any ``concurrent.futures.Executor``; by default
+    ``os.cpu_count()`` local threads, each waiting on one member's ``grainca run``
+    process: no process pool, so no ``__main__`` guard is needed), each with
+    ``threads`` OpenMP threads (default 1). Complete members are skipped, and a
+    member whose run was interrupted is resumed, so calling this again finishes
+    what is missing. ``progress``: a tqdm bar of the members done (``None``: only
+    on a terminal). Ctrl-C stops it: with the default executor the running members
+    write a checkpoint and stop, and ``KeyboardInterrupt`` is raised; call again
+    to continue.
 
     A member that fails does not stop the others: it is reported with a
     ``SweepWarning`` once all have run, and in the result (``.failed``). A bad sweep
@@ -150,12 +196,13 @@ def sweep(sweep: PathLike, out: PathLike, executor: Optional[Executor] = None,
         _write_error(os.path.join(out, name + ".error"), None)
     if todo:
         if executor is None:
-            # spawn: a worker starts clean, whatever threads this process has.
-            with ProcessPoolExecutor(max_workers=min(len(todo), os.cpu_count() or 1),
-                                     mp_context=multiprocessing.get_context("spawn")) as pool:
-                outcome = _run_all(pool, exe, out, todo, threads)
+            # Threads, not processes: each member is a process of its own already,
+            # and threads need no __main__ guard (a script, a notebook, the REPL).
+            procs = _Processes()
+            with ThreadPoolExecutor(max_workers=min(len(todo), os.cpu_count() or 1)) as pool:
+                outcome = _run_all(pool, exe, out, todo, threads, progress, procs)
         else:
-            outcome = _run_all(executor, exe, out, todo, threads)
+            outcome = _run_all(executor, exe, out, todo, threads, progress)
     for name, error in outcome.items():
         _write_error(os.path.join(out, name + ".error"), error)
     _grainca(exe, "sweep", sweep, "-o", out, "--index-only")
@@ -177,12 +224,19 @@ def sweep(sweep: PathLike, out: PathLike, executor: Optional[Executor] = None,
     return result
 
 
-def _run_all(executor: Executor, exe: str, out: str, names: List[str], threads: int) -> Dict[str, Optional[str]]:
-    futures = {executor.submit(run_member, exe, out, name, threads): name for name in names}
+def _run_all(executor: Executor, exe: str, out: str, names: List[str], threads: int,
+             progress: Optional[bool] = None, procs: Optional[_Processes] = None) -> Dict[str, Optional[str]]:
+    from tqdm import tqdm
+
+    task = procs.run_member if procs is not None else run_member
+    futures = {executor.submit(task, exe, out, name, threads): name for name in names}
     outcome: Dict[str, Optional[str]] = {}
+    bar = tqdm(total=len(names), unit="member", desc=os.path.basename(out), file=sys.stderr,
+               disable=None if progress is None else not progress)
     try:
         for fut in as_completed(futures):
             name = futures[fut]
+            bar.update(1)
             try:
                 _, code, last = fut.result()
             except Exception as e:  # the task itself failed (a worker died): this member only
@@ -192,5 +246,9 @@ def _run_all(executor: Executor, exe: str, out: str, names: List[str], threads: 
     except BaseException:
         for fut in futures:  # Ctrl-C: start nothing more; running members checkpoint on the signal
             fut.cancel()
+        if procs is not None:
+            procs.interrupt()  # from a terminal they have it already; from a notebook only we do
         raise
+    finally:
+        bar.close()
     return outcome

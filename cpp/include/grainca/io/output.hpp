@@ -178,6 +178,16 @@ h5::Handle series_var(hid_t f, const std::string& name, const std::vector<T>& v,
     return d;
 }
 
+// CF attributes of a coordinate variable: its units ("1": the model's quantities are
+// dimensionless, time in the model's time unit, heights in units of the layer depth H,
+// sizes in the initial size scale) and the axis it is (X, Z, T; "" for none). Each
+// coordinate has its long_name already; no standard name fits a model time or a
+// grainsize, so none is given.
+inline void cf_coordinate(hid_t d, const std::string& units, const std::string& axis) {
+    h5::attr_string(d, "units", units);
+    if (!axis.empty()) h5::attr_string(d, "axis", axis);
+}
+
 }  // namespace detail
 
 // A lattice is written and read a block of rows at a time, so that a lattice split
@@ -314,25 +324,32 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     attr_scalar<std::int64_t>(f, "record_every_steps", rf.record_every);
     attr_string(f, "title", sc.description.empty() ? "grainca run" : sc.description);
     attr_string(f, "source", std::string("grainca ") + version());
+    // CF conventions: netCDF tools label the axes from the coordinates' attributes
+    // (cf_coordinate below). Attributes only: no dataset's data depend on them.
+    attr_string(f, "Conventions", "CF-1.8");
 
     // Coordinates.
     std::vector<double> z(nz);
     for (hsize_t i = 0; i < nz; ++i) z[i] = row_centre(static_cast<Index>(i), sc.lattice.nz);
     Handle dz = write_dataset(f, "z", {nz}, z.data());
     make_scale(dz, "z");
-    attr_string(dz, "long_name", "height of the row centre, (i + 1/2) / nz");
-    attr_string(dz, "units", "H");
+    attr_string(dz, "long_name", "height of the row centre over the layer depth H, (i + 1/2) / nz");
+    detail::cf_coordinate(dz, "1", "Z");
+    attr_string(dz, "positive", "up");
     std::vector<std::int64_t> x(nx);
     for (hsize_t j = 0; j < nx; ++j) x[j] = static_cast<std::int64_t>(j);
     Handle dx = write_dataset(f, "x", {nx}, x.data());
     make_scale(dx, "x");
     attr_string(dx, "long_name", "column index j (internal coordinate, periodic)");
+    detail::cf_coordinate(dx, "1", "X");
     Handle dt = write_dataset(f, "time", {nt}, se.time.data(), Layout{{std::max<hsize_t>(nt, 1)}, false, false, true});
     make_scale(dt, "time");
     attr_string(dt, "long_name", "model time of the record, step * dt");
+    detail::cf_coordinate(dt, "1", "T");
     Handle dsz = write_dataset(f, "size", {nb}, se.edges.data());
     make_scale(dsz, "size");
     attr_string(dsz, "long_name", "upper edge of the grading bin; bin k holds sizes in (size[k-1], size[k]], bin 0 (0, size[0]]");
+    detail::cf_coordinate(dsz, "1", "");
 
     // Time series.
     detail::series_var(f, "step", se.step, dt, "", "engine step of the record");
@@ -345,6 +362,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dt, 0, "mean_size");
         attach(d, dz, 1, "mean_size");
         attr_string(d, "long_name", "row mean grainsize sbar_i(t)");
+        attr_string(d, "units", "1");
     }
     {
         Handle d = write_dataset(f, "grading", {nt, nz, nb}, se.grading.data(),
@@ -353,6 +371,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dz, 1, "grading");
         attach(d, dsz, 2, "grading");
         attr_string(d, "long_name", "cells of the row in each size bin; F_i(size[k]) = cumsum(grading)[k] / nx");
+        attr_string(d, "units", "1");
     }
 
     // The lattice the file ends on: the final state, or the checkpoint's.
@@ -363,6 +382,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dz, 0, "lattice");
         attach(d, dx, 1, "lattice");
         attr_string(d, "long_name", "grainsize s[i, j] at lattice_time");
+        attr_string(d, "units", "1");
         attr_scalar<double>(d, "time", static_cast<double>(rf.progress.steps) * sc.time.dt);
     }
 
@@ -371,6 +391,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
                                Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
     make_scale(dst, "snapshot_time");
     attr_string(dst, "long_name", "model time of the snapshot");
+    detail::cf_coordinate(dst, "1", "T");
     {
         Handle d = write_dataset(f, "snapshot_step", {ns}, rf.snapshot_step.data(),
                                  Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
@@ -385,6 +406,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dz, 1, "snapshots");
         attach(d, dx, 2, "snapshots");
         attr_string(d, "long_name", "grainsize s[i, j] at snapshot_time");
+        attr_string(d, "units", "1");
         if (ns > 0 && snapshots)
             for (hsize_t k = 0; k < ns; ++k) {
                 const LatticeReader snap = snapshots(k);

@@ -1,0 +1,184 @@
+"""Runs of a scene to an output file from Python: ``grainca.run`` and ``grainca.resume``.
+
+They drive the ``grainca`` executable (``grainca.executable.find_executable``) as a
+subprocess, so a run started from Python is the program ``grainca run`` is: the same
+writer, the same file, bit for bit, with its checkpoints, its run directory and
+``grainca resume`` (docs/output.md). The executable reports its progress as JSON lines
+(``--progress-format json``), drawn here as a tqdm bar.
+
+Ctrl-C (SIGINT) while a run goes is passed on to the executable, which writes a
+checkpoint and stops (its exit code 3); then ``KeyboardInterrupt`` is raised, as for
+any interrupted Python call, and ``grainca.resume(path)`` (or ``grainca resume
+PATH``) carries on from the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from typing import List, Mapping, Optional, Union
+
+from . import _core
+from .executable import find_executable
+from .scene import SceneLike, _plain
+
+__all__ = ["run", "resume"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+# The executable's exit codes (docs/output.md).
+EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
+
+
+def run(scene: SceneLike, out: PathLike, threads: Optional[int] = None, progress: Optional[bool] = None,
+        force: bool = False, checkpoint_interval: Optional[float] = None):
+    """Run ``scene`` (a TOML file, or a dict of the same structure) to its end and
+    write the output file ``out`` (``.h5``), exactly as ``grainca run SCENE -o OUT``.
+
+    While it runs the state is in ``out + ".run/"``, checkpointed every ``[output]
+    checkpoint_every`` of model time, every ``checkpoint_interval`` seconds of wall
+    time (default 600) and on Ctrl-C. ``threads``: OpenMP threads (default: all;
+    the file does not depend on it). ``progress``: a tqdm bar on stderr (``None``:
+    only on a terminal). ``force`` replaces an existing ``out`` and discards an
+    unfinished run of it.
+
+    Returns the finished file, opened (``grainca.open(out)``). Raises
+    ``ValueError`` for bad input (the scene, an ``out`` that exists; nothing is
+    written), ``RuntimeError`` if the run failed while running (the last
+    checkpoint stands), and ``KeyboardInterrupt`` after Ctrl-C, once the
+    checkpoint is written: ``grainca.resume(out)`` continues.
+    """
+    out = os.fspath(out)
+    tmp = None
+    if isinstance(scene, (str, os.PathLike)):
+        path = os.fspath(scene)
+    elif isinstance(scene, Mapping):
+        # The executable reads scene files: the canonical text of the dict (it is
+        # validated here, with the same messages) in a file of our own.
+        text = _core.scene_text(_plain(scene))
+        fd, tmp = tempfile.mkstemp(prefix="grainca-scene-", suffix=".toml")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        path = tmp
+    else:
+        raise TypeError(f"scene must be a path or a dict, not {type(scene).__name__}")
+    try:
+        cmd = ["run", path, "-o", out] + (["--force"] if force else [])
+        return _drive(cmd + _options(threads, checkpoint_interval), out, progress)
+    finally:
+        if tmp:
+            os.remove(tmp)
+
+
+def resume(out: PathLike, end: Optional[float] = None, threads: Optional[int] = None,
+           progress: Optional[bool] = None, checkpoint_interval: Optional[float] = None):
+    """Continue the run of ``out`` from its last checkpoint (``out + ".run/"``), or
+    run a finished ``out`` on to model time ``end``, exactly as ``grainca resume``:
+    the result is bit-identical to a run that was never interrupted. Arguments,
+    return value and errors as for :func:`run`."""
+    out = os.fspath(out)
+    cmd = ["resume", out] + (["--end", repr(float(end))] if end is not None else [])
+    return _drive(cmd + _options(threads, checkpoint_interval), out, progress)
+
+
+def _options(threads, checkpoint_interval) -> List[str]:
+    opts = []
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive integer (got {threads!r})")
+        opts += ["--threads", str(threads)]
+    if checkpoint_interval is not None:
+        opts += ["--checkpoint-interval", repr(float(checkpoint_interval))]
+    return opts
+
+
+class _Bar:
+    """A tqdm bar fed by the executable's JSON progress lines: steps to time.end,
+    or cycles with [cycles]."""
+
+    def __init__(self, out: str, enabled: Optional[bool]):
+        self.out, self.enabled, self.bar = out, enabled, None
+
+    def update(self, p: dict) -> None:
+        if self.enabled is False:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            cycles = p.get("cycles")
+            total = cycles if cycles is not None else p.get("end_step")
+            # disable=None: quiet when stderr is not a terminal (a log, a pipe, CI).
+            self.bar = tqdm(total=total, unit="cycle" if cycles is not None else "step",
+                            desc=os.path.basename(self.out), disable=None if self.enabled is None else False,
+                            file=sys.stderr, dynamic_ncols=True)
+            self.cycles = cycles is not None
+            self.bar.n = self.bar.last_print_n = self.start = p["cycles_done"] if self.cycles else p["step"]
+        n = p["cycles_done"] if self.cycles else p["step"]
+        self.bar.update(n - self.bar.n)
+        self.bar.set_postfix_str(f"t = {p['time']:.4g}", refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _drive(args: List[str], out: str, progress: Optional[bool]):
+    from . import io
+
+    exe = find_executable()
+    bar, messages = _Bar(out, progress), []
+    with subprocess.Popen([exe, *args, "--progress-format", "json"], stdin=subprocess.DEVNULL,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, bufsize=1) as proc:
+        try:
+            while True:
+                try:
+                    line = proc.stderr.readline()
+                except KeyboardInterrupt:
+                    # Ctrl-C: the executable checkpoints and stops on SIGINT. From a
+                    # terminal it has the signal already (it is in our process group);
+                    # from a notebook or another process, only we have it.
+                    if proc.poll() is None:
+                        proc.send_signal(signal.SIGINT)
+                    continue
+                if not line:
+                    break
+                if line.startswith("{"):
+                    try:
+                        bar.update(json.loads(line))
+                        continue
+                    except (ValueError, KeyError):
+                        pass
+                messages.append(line.rstrip("\n"))
+            code = _wait(proc)
+        finally:
+            bar.close()
+            if proc.poll() is None:  # an exception of our own: do not leave it running unseen
+                proc.send_signal(signal.SIGINT)
+                _wait(proc)
+    last = messages[-1] if messages else ""
+    if code == EXIT_DONE:
+        for m in messages:  # warnings, "already complete"
+            print(m, file=sys.stderr)
+        return io.open(out)
+    if code == EXIT_INTERRUPTED:
+        raise KeyboardInterrupt(f"{out}: interrupted; a checkpoint was written: grainca.resume({out!r}) continues")
+    msg = last[len("grainca: error: "):] if last.startswith("grainca: error: ") else (last or f"exit code {code}")
+    if code == EXIT_BAD_INPUT:
+        raise ValueError(msg)
+    if code < 0:
+        msg = f"the grainca executable was killed by signal {-code}"
+    raise RuntimeError(f"{out}: {msg} (the last checkpoint stands: grainca.resume({out!r}) continues)")
+
+
+def _wait(proc: subprocess.Popen) -> int:
+    """Waits for the executable; a second Ctrl-C meanwhile is passed on, not lost."""
+    while True:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)

@@ -1,0 +1,263 @@
+"""One output format from every front end: `python -m grainca SCENE` and grainca.run
+write the file `grainca run` writes, byte for byte; Ctrl-C in Python is a checkpoint
+and a clean stop that grainca.resume (or the executable) finishes; progress for
+programs (--progress-format json); each command's own --help; the CF attributes that
+netCDF tools read (ncdump, xarray) without a bit of the data changing; _repr_html_."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import grainca
+from _grainca_cli import ENV, assert_identical, one_error_line, run, wait_for
+
+h5py = pytest.importorskip("h5py")
+
+# All three rules and two snapshots on 10 x 64 cells, 100 steps: milliseconds.
+SMALL = """
+description = "front-end test"
+[lattice]
+nz = 10
+nx = 64
+seed = 3
+[time]
+dt = 0.02
+end = 2.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.2
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+snapshots = [0.0, 1.0]
+"""
+
+# Long enough (about a second on one core) to be interrupted mid-run.
+LONG = """
+[lattice]
+nz = 24
+nx = 1500
+seed = 5
+[time]
+dt = 0.01
+end = 6.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.05
+[mixing]
+D = 0.002
+[output]
+every = 0.2
+checkpoint_every = 0.25
+snapshots = [1.0, 3.0, 5.5]
+"""
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
+
+
+def python(*args, timeout=120, cwd=None):
+    return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL, env=ENV, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """SMALL run by the executable: the file every front end must write."""
+    d = tmp_path_factory.mktemp("small")
+    (d / "small.toml").write_text(SMALL)
+    r = run("run", d / "small.toml", "-o", d / "exe.h5", "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
+def test_python_m_grainca_writes_the_executables_file_and_a_figure(small, tmp_path):
+    r = python("-m", "grainca", small / "small.toml", "-o", tmp_path / "out", "--threads", 2)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # not a terminal: no progress bar
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["small.h5", "small.png"]
+    assert_identical(tmp_path / "out" / "small.h5", small / "exe.h5")   # other thread count, same bytes
+    assert (tmp_path / "out" / "small.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"wrote {tmp_path / 'out' / 'small.h5'}" in r.stdout
+    # The same command again: the file is complete, so it is drawn, not run again.
+    before = (tmp_path / "out" / "small.h5").stat().st_mtime_ns
+    r = python("-m", "grainca", small / "small.toml", "-o", tmp_path / "out")
+    assert r.returncode == 0 and "is complete" in r.stdout, r.stdout + r.stderr
+    assert (tmp_path / "out" / "small.h5").stat().st_mtime_ns == before
+    # Another scene under the same name is refused, in one line, and nothing changes.
+    (tmp_path / "small.toml").write_text(SMALL.replace("seed = 3", "seed = 4"))
+    r = python("-m", "grainca", tmp_path / "small.toml", "-o", tmp_path / "out")
+    assert r.returncode == 2 and "lattice.seed differs" in one_error_line(r.stderr)
+    assert (tmp_path / "out" / "small.h5").stat().st_mtime_ns == before
+
+
+def test_python_m_grainca_bad_scene_exits_2_in_one_line(tmp_path):
+    (tmp_path / "bad.toml").write_text(SMALL.replace("k_s = 0.2", "k_s = -1"))
+    r = python("-m", "grainca", tmp_path / "bad.toml", "-o", tmp_path / "out")
+    assert r.returncode == 2 and one_error_line(r.stderr) == "segregation.k_s must be >= 0 (got -1)"
+    assert not (tmp_path / "out" / "bad.h5").exists()
+
+
+def test_grainca_run_of_a_dict_is_the_executables_file(small, tmp_path):
+    scene = grainca.load_scene(small / "small.toml")   # a dict: written to a scene file of its own
+    out = grainca.run(scene, tmp_path / "d.h5", threads=1, progress=False)
+    assert isinstance(out, grainca.Output) and out.status == "complete" and out.path == str(tmp_path / "d.h5")
+    assert_identical(tmp_path / "d.h5", small / "exe.h5")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]   # no run directory, no scene file left
+    # Bad input is a ValueError with the executable's message; nothing is written.
+    with pytest.raises(ValueError, match="exists"):
+        grainca.run(small / "small.toml", tmp_path / "d.h5")
+    with pytest.raises(ValueError, match=r"segregation\.k_s must be >= 0 \(got -1\)"):
+        grainca.run(dict(scene, segregation={"k_s": -1}), tmp_path / "bad.h5")
+    with pytest.raises(ValueError, match="threads"):
+        grainca.run(scene, tmp_path / "t.h5", threads=0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+    # force replaces; resume of a finished file runs it further.
+    grainca.run(small / "small.toml", tmp_path / "d.h5", force=True, progress=False)
+    assert_identical(tmp_path / "d.h5", small / "exe.h5")
+    assert grainca.resume(tmp_path / "d.h5", end=2.5, progress=False).time[-1] == pytest.approx(2.5)
+
+
+INTERRUPTED_SCRIPT = """
+import sys
+import grainca
+try:
+    grainca.run(sys.argv[1], sys.argv[2], threads=1)
+except KeyboardInterrupt as e:
+    print("KeyboardInterrupt:", e)
+    sys.exit(3)
+print("finished")
+"""
+
+
+def test_ctrl_c_in_python_is_a_checkpoint_and_resume_finishes_it(tmp_path):
+    (tmp_path / "long.toml").write_text(LONG)
+    r = run("run", tmp_path / "long.toml", "-o", tmp_path / "full.h5", "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "script.py").write_text(INTERRUPTED_SCRIPT)
+    out = tmp_path / "cut.h5"
+    # The signal goes to the Python process only (as a notebook's interrupt does):
+    # grainca.run must pass it on to the executable.
+    proc = subprocess.Popen([sys.executable, tmp_path / "script.py", tmp_path / "long.toml", out], env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    if not wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc):   # t >= 1: mid-run
+        pytest.fail("the run ended before it could be interrupted: " + proc.communicate()[1])
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 3, stdout + stderr
+    assert "KeyboardInterrupt" in stdout and "grainca.resume(" in stdout
+    assert not out.exists() and (tmp_path / "cut.h5.run" / "checkpoint.h5").exists()
+    assert grainca.open(out).status == "checkpoint"
+    # Resumable from Python (or the executable): the file an uninterrupted run writes.
+    done = grainca.resume(out, threads=2, progress=False)
+    assert done.status == "complete"
+    assert_identical(out, tmp_path / "full.h5")
+
+
+def test_json_progress_lines_for_programs(small, tmp_path):
+    r = run("run", small / "small.toml", "-o", tmp_path / "p.h5", "--progress-format", "json", "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    lines = [json.loads(x) for x in r.stderr.splitlines()]   # every line is one JSON object
+    assert lines and lines[-1] == {"step": 100, "end_step": 100, "time": 2.0, "cycles_done": 0, "cycles": None,
+                                   "cells": 640}
+    assert [x["step"] for x in lines] == sorted(x["step"] for x in lines)
+    assert_identical(tmp_path / "p.h5", small / "exe.h5")
+    r = run("run", small / "small.toml", "-o", tmp_path / "q.h5", "--progress-format", "yaml")
+    assert r.returncode == 2 and "--progress-format is line or json" in one_error_line(r.stderr)
+
+
+def test_a_progress_bar_when_asked(small, tmp_path, capsys):
+    grainca.run(small / "small.toml", tmp_path / "b.h5", threads=1, progress=True)
+    err = capsys.readouterr().err
+    assert "b.h5" in err and "100/100" in err   # tqdm's bar, to the last step
+
+
+def test_each_command_has_its_own_help():
+    r = run("run", "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("usage:\n  grainca run SCENE.toml -o OUT.h5")
+    assert "  grainca resume OUT.h5 [" not in r.stdout and "--plan" not in r.stdout and "--end" not in r.stdout
+    assert "-q, --quiet" in r.stdout and "--progress-format" in r.stdout and "exit codes" in r.stdout
+    r = run("resume", "--help")
+    assert r.returncode == 0 and "--end T" in r.stdout and "--force" not in r.stdout
+    r = run("--help")
+    assert r.returncode == 0
+    usage = r.stdout.split("\n\n")[0]
+    for line in usage.splitlines()[1:]:
+        if line.split()[1] in ("run", "resume", "sweep"):
+            assert "--quiet" in line, line
+    r = run("frobnicate", "--help")
+    assert r.returncode == 2 and "unknown command" in one_error_line(r.stderr)
+
+
+# CF attributes: what a netCDF tool reads to label the axes.
+CF = {"time": ("1", "T"), "snapshot_time": ("1", "T"), "z": ("1", "Z"), "x": ("1", "X"), "size": ("1", None)}
+
+
+def test_cf_attributes_in_ncdump_and_xarray(small):
+    ncdump = shutil.which("ncdump")
+    if ncdump is None:
+        pytest.fail("ncdump is missing (tools/setup.sh installs Debian's netcdf-bin)")
+    r = subprocess.run([ncdump, "-h", str(small / "exe.h5")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    head = r.stdout
+    assert ':Conventions = "CF-1.8"' in head
+    for name, (units, axis) in CF.items():
+        assert f'{name}:units = "{units}"' in head, name
+        assert f"{name}:long_name = " in head, name
+        if axis:
+            assert f'{name}:axis = "{axis}"' in head, name
+    assert 'z:positive = "up"' in head
+    for name in ("mean_size", "grading", "lattice", "snapshots"):
+        assert f'{name}:units = "1"' in head, name
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    with xr.open_dataset(small / "exe.h5", engine="h5netcdf") as ds:
+        assert ds.attrs["Conventions"] == "CF-1.8"
+        for name, (units, axis) in CF.items():
+            assert ds[name].attrs["units"] == units and ds[name].attrs.get("axis") == axis, name
+        assert ds.time.dtype == np.float64      # "1" is not a time unit: not decoded as dates
+
+
+def test_the_attributes_change_no_data_bit():
+    """The 0.1.0 fixture's scene, run now, gives its datasets bit for bit: the new
+    attributes are only attributes."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        r = run("run", FIXTURES / "coupled.toml", "-o", Path(d) / "now.h5", "--threads", 2)
+        assert r.returncode == 0, r.stderr
+        with h5py.File(Path(d) / "now.h5", "r") as new, h5py.File(FIXTURES / "coupled.h5", "r") as old:
+            assert "Conventions" in new.attrs and "Conventions" not in old.attrs   # so the test can tell
+            for k in old:   # (a newer file may hold more datasets; these must be the same)
+                assert new[k].dtype == old[k].dtype and new[k][...].tobytes() == old[k][...].tobytes(), k
+            assert new.attrs["format_version"] == old.attrs["format_version"] == 1
+
+
+def test_html_reprs(small):
+    out = grainca.open(small / "exe.h5")
+    html = out._repr_html_()
+    assert "<table" in html and "front-end test" in html and "10 &times; 64" in html and "complete" in html
+    sim = grainca.Simulation(small / "small.toml", threads=1)
+    sim.run(steps=5)
+    html = sim._repr_html_()
+    assert "<table" in html and "comminution" in html and ">5<" in html
