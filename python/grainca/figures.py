@@ -285,17 +285,9 @@ def animate(out, path, fps=4):
     from matplotlib import animation
 
     n = len(out.snapshot_time)
-    if n == 0:
-        raise ValueError(f"{out.path} holds no snapshots to animate ([output] snapshots in the scene takes them)")
     ext = os.path.splitext(os.fspath(path))[1].lower()
-    if ext == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-    elif ext == ".mp4":
-        if not animation.writers.is_available("ffmpeg"):
-            raise ValueError("an MP4 animation needs ffmpeg, which is not installed (a .gif needs only Pillow)")
-        writer = animation.FFMpegWriter(fps=fps)
-    else:
-        raise ValueError(f"an animation is a .gif or an .mp4 file (got {path})")
+    _check_animation(out, ext.lstrip("."))
+    writer = animation.PillowWriter(fps=fps) if ext == ".gif" else animation.FFMpegWriter(fps=fps)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3), constrained_layout=True)
     lo, hi = _snapshot_limits(out)
@@ -311,6 +303,17 @@ def animate(out, path, fps=4):
     anim.save(os.fspath(path), writer=writer)
     plt.close(fig)
     return os.fspath(path)
+
+
+def _check_animation(out, kind: str) -> None:
+    from matplotlib import animation
+
+    if kind not in ("gif", "mp4"):
+        raise ValueError(f"an animation is a .gif or an .mp4 file (got .{kind})")
+    if len(out.snapshot_time) == 0:
+        raise ValueError(f"{out.path} holds no snapshots to animate ([output] snapshots in the scene takes them)")
+    if kind == "mp4" and not animation.writers.is_available("ffmpeg"):
+        raise ValueError("an MP4 animation needs ffmpeg, which is not installed (a GIF needs only Pillow: --animate gif)")
 
 
 def overview(out, path, depths: Sequence[float] = DEPTHS):
@@ -427,6 +430,14 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
     Returns the paths written. Raises ``ValueError`` if ``path`` is not a grainca
     file (or has nothing to animate)."""
     kind = kind_of(path)
+    if animate_to not in (None, "gif", "mp4"):
+        raise ValueError(f"an animation is gif or mp4 (got {animate_to!r})")
+    if animate_to and kind != "output":
+        raise ValueError(f"{path}: a {'sweep index' if kind == 'sweep' else 'single snapshot'} has no snapshots to "
+                         f"animate (animate a run's file)")
+    out = _open_output(path) if kind == "output" else None
+    if animate_to:  # refused before anything is drawn
+        _check_animation(out, animate_to)
     os.makedirs(out_dir, exist_ok=True)
     plt = _pyplot()
     written: List[str] = []
@@ -442,8 +453,6 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         if base.endswith(ext):
             base = base[:-len(ext)]
     if kind == "sweep":
-        if animate_to:
-            raise ValueError(f"{path}: a sweep's index has no snapshots to animate (animate a member's file)")
         save(sweep_grid(path), f"{base}_members.png")
         return written
     if kind == "snapshot":
@@ -455,8 +464,6 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
             s = f["lattice"][...]
             t = float(f.attrs["time"])
             sc = _core.parse_scene(f.attrs["scene"].decode() if isinstance(f.attrs["scene"], bytes) else f.attrs["scene"])
-        if animate_to:
-            raise ValueError(f"{path}: one snapshot; animate the run's file instead")
         fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
         lattice_image(s, ax=ax0, title=f"lattice at t = {t:g}")
         from types import SimpleNamespace
@@ -466,7 +473,6 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         save(fig, f"{base}.png")
         return written
 
-    out = _open_output(path)
     fig, ax = _axes(None, figsize=(6, 4))
     row_mean_map(out, ax=ax)
     fig.suptitle(_title(out), fontsize=9)
