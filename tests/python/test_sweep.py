@@ -190,6 +190,66 @@ def test_python_sweep_on_mpi4py_futures_equals_the_executable(reference, tmp_pat
     assert (tmp_path / "mpi" / "index.h5").read_bytes() == (reference / "exe" / "index.h5").read_bytes()
 
 
+# As a newcomer writes it: no `if __name__ == "__main__":` guard (a script, a notebook
+# cell, the REPL). A process pool that re-imports the script would break every member.
+UNGUARDED_SCRIPT = """
+import sys
+import grainca
+res = grainca.sweep(sys.argv[1], sys.argv[2])
+print(len(res.members), len(res.failed), " ".join(sorted(res.ran)))
+"""
+
+
+def test_the_default_executor_needs_no_main_guard(reference, tmp_path):
+    import subprocess
+    import sys
+
+    script = write(tmp_path / "unguarded.py", UNGUARDED_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), str(reference / "sweep.toml"), str(tmp_path / "d")],
+                       capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+                       env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["6", "0", *names(6)]
+    assert r.stderr == ""   # not a terminal: no progress bar
+    for n in names(6):
+        assert_identical(tmp_path / "d" / f"{n}.h5", reference / "exe" / f"{n}.h5")
+    assert (tmp_path / "d" / "index.h5").read_bytes() == (reference / "exe" / "index.h5").read_bytes()
+
+
+INTERRUPTED_SWEEP_SCRIPT = """
+import sys
+import grainca
+try:
+    grainca.sweep(sys.argv[1], sys.argv[2])
+except KeyboardInterrupt:
+    print("KeyboardInterrupt")
+    sys.exit(3)
+"""
+
+
+def test_ctrl_c_on_the_default_executor_checkpoints_the_running_members(tmp_path):
+    import subprocess
+    import sys
+
+    sweep = write(tmp_path / "slow.toml", '[sweep.vary]\n"lattice.seed" = [1, 2]\n' + SLOW.replace(
+        "end = 5.0", "end = 20.0"))
+    script = write(tmp_path / "cut.py", INTERRUPTED_SWEEP_SCRIPT)
+    d = tmp_path / "d"
+    # The signal goes to the Python process alone (a notebook's interrupt): the
+    # default executor must pass it on to the members' processes.
+    p = subprocess.Popen([sys.executable, str(script), str(sweep), str(d)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL, start_new_session=True,
+                         env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
+    for n in ("m0000", "m0001"):
+        assert wait_for(d / f"{n}.h5.run", p, timeout=120), p.communicate()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 3 and out.strip() == "KeyboardInterrupt", out + err
+    for n in ("m0000", "m0001"):
+        assert (d / f"{n}.h5.run" / "checkpoint.h5").is_file() and not (d / f"{n}.h5").exists()
+        assert 0 < grainca.open(d / f"{n}.h5").steps < 4000   # stopped mid-run (dt = 0.005, end = 20)
+
+
 def test_the_index_is_one_dataset_along_the_swept_keys(reference):
     exe = reference / "exe"
     with xr.open_dataset(exe / "index.h5", engine="h5netcdf") as ds:
@@ -264,7 +324,7 @@ def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
         assert np.isnan(ds.mean_size.values[1]).all() and not np.isnan(ds.mean_size.values[[0, 2]]).any()
         assert (ds.crushes.values[1] == 0).all()
 
-    # From Python, on the default executor (a local process pool).
+    # From Python, on the default executor (local threads waiting on member processes).
     with pytest.warns(grainca.SweepWarning, match=re.escape(f"member m0001 (segregation.k_s = -1): {NEGATIVE_RATE}")):
         res = grainca.sweep(sweep, tmp_path / "py")
     assert sorted(res.ran) == ["m0000", "m0002"]
