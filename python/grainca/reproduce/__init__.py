@@ -6,7 +6,7 @@ figure and ``report.md``, a table of every number the paper quotes beside
 grainca's measurement (mean +- standard deviation over seeds).
 
 ``--quick`` applies each figure file's ``[quick]`` overrides (smaller lattices,
-shorter runs) so the whole set runs in a few minutes; the full mode is what
+shorter runs) so the whole set runs in well under a minute on two cores; the full mode is what
 docs/paper/ is made from. ``--estimate`` times the first moments of every full-size
 member and prints what the full run would cost, without running it.
 """
@@ -57,34 +57,27 @@ def _fmt_time(s):
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:d}:{s % 60:02d}"
 
 
-class ProgressLine:
-    """One updating stderr line: bar, work fraction, runs done, elapsed, ETA."""
+class ProgressBar:
+    """A tqdm bar over the work (cell-updates) of every run, with the runs done;
+    quiet when stderr is not a terminal (a log, CI)."""
 
-    def __init__(self, total_work, n_tasks, stream=sys.stderr, width=30):
-        self.total, self.n, self.stream, self.width = float(total_work), n_tasks, stream, width
-        self.start = time.perf_counter()
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
-        self._last = 0.0
+    def __init__(self, total_work, n_tasks, stream=sys.stderr):
+        from tqdm import tqdm
+
+        self.n = n_tasks
+        # tqdm's total in millions of cell-updates: the rate it shows is then M cell-updates/s.
+        self.bar = tqdm(total=round(total_work / 1e6, 1), unit="M cell-updates", unit_scale=False,
+                        file=stream, disable=None, dynamic_ncols=True,
+                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} M cell-updates "
+                                   "[{elapsed}<{remaining}, {rate_fmt}{postfix}]")
+        self.bar.set_postfix_str(f"0/{n_tasks} runs", refresh=False)
 
     def update(self, work, done, force=False):
-        now = time.perf_counter()
-        if not force and now - self._last < (0.5 if self.tty else 10.0):
-            return
-        self._last = now
-        frac = min(1.0, work / self.total) if self.total > 0 else 1.0
-        el = now - self.start
-        eta = el * (1 - frac) / frac if frac > 0 else float("nan")
-        fill = int(round(frac * self.width))
-        rate = work / el / 1e6 if el > 0 else 0.0
-        line = (f"[{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:5.1f}%  {done}/{self.n} runs  "
-                f"{rate:6.1f} M cell-updates/s  elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
-        self.stream.write(("\r" + line + " ") if self.tty else (line + "\n"))
-        self.stream.flush()
+        self.bar.set_postfix_str(f"{done}/{self.n} runs", refresh=False)
+        self.bar.update(round(work / 1e6, 1) - self.bar.n)
 
     def close(self):
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.bar.close()
 
 
 def run_figures(figs, jobs=2, threads=1, progress=True):
@@ -99,7 +92,7 @@ def run_figures(figs, jobs=2, threads=1, progress=True):
     order = sorted(range(len(tasks)), key=lambda k: -weights[k])   # longest first
     ctx = mp.get_context("spawn")
     shared = ctx.Array("d", len(tasks), lock=False)
-    bar = ProgressLine(sum(weights), len(tasks)) if progress else None
+    bar = ProgressBar(sum(weights), len(tasks)) if progress else None
     results = {}
     done = 0
     # A process pool that reports a worker that died (BrokenProcessPool) instead of
@@ -120,7 +113,8 @@ def run_figures(figs, jobs=2, threads=1, progress=True):
                 res["seed"] = seed
                 results.setdefault(name, {}).setdefault(member, []).append(res)
                 if "error" in res:
-                    sys.stderr.write(f"\n{name}, {member}, seed {seed}: {res['error']}\n")
+                    (bar.bar.write if bar else print)(f"{name}, {member}, seed {seed}: {res['error']}",
+                                                      file=sys.stderr)
             if bar:
                 work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
                 bar.update(work, done, force=bool(ready) and done == len(tasks))
