@@ -701,7 +701,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test (< 1 minute), not results")
     ap.add_argument("--reps", type=int, default=None, help="repetitions per figure (default 5; 3 with --quick)")
     ap.add_argument("--threads", type=int, default=None, help="'all threads' (default: the CPUs this process may use)")
-    ap.add_argument("--out", default=os.path.join(HERE, "results.json"), help="JSON output (default benchmarks/results.json)")
+    ap.add_argument("--out", default=None, help="JSON output (default benchmarks/results.json; "
+                    "benchmarks/results-quick.json with --quick, so a smoke test never overwrites the full numbers)")
     ap.add_argument("--cycles", type=int, default=None, help="cycles of crushing to measure (default 20)")
     ap.add_argument("--mb", type=float, default=None, help="MB per bandwidth array (default 400; 32 with --quick)")
     ap.add_argument("--native", action="store_true", help="compile limits.cpp with -march=native (match a GRAINCA_NATIVE engine)")
@@ -709,6 +710,8 @@ def main(argv=None):
     ap.add_argument("--include", default=os.path.join(REPO, "cpp", "include"), help="grainca headers for limits.cpp")
     ap.add_argument("--limits-exe", default=None, help="a prebuilt limits binary (cmake -DGRAINCA_BENCHMARKS=ON)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = os.path.join(HERE, "results-quick.json" if args.quick else "results.json")
     if args.reps is not None and args.reps < 1:
         ap.error("--reps must be >= 1")
     cfg = config(args)

@@ -88,3 +88,17 @@ def test_block_runs_as_written(code, tmp_path, out_h5):
         if d.is_dir():
             left = sorted(p.name for p in d.iterdir() if p.name.endswith((".run", ".tmp", ".error")))
             assert left == [], left
+
+
+def test_the_schema_block_of_scenes_md_is_a_valid_scene():
+    import grainca
+
+    try:
+        import tomllib
+    except ImportError:  # Python < 3.11
+        import tomli as tomllib
+    text = (REPO / "docs" / "scenes.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"^```toml[ \t]*\n(.*?)^```", text, re.S | re.M)
+    assert blocks
+    for block in blocks:
+        grainca.validate_scene(tomllib.loads(block))   # ValueError, naming the key, if not

@@ -380,7 +380,7 @@ def rows_fig08(fig, res, quick):
         v = [_segregated_fraction(r, m.scene) for r, m in zip(res[runs[0].name], runs)]
         rows.append(Row(fig.figure, f"fraction of small grains below z = φ0 at the end, {runs[0].name}",
                         "— (complete segregation shown for every N_x)", fmt(v), "—",
-                        "MODEL.md expects N_x ~ 10 to jam with own-row means; the calibrated pair mean un-jams"))
+                        "docs/model.md expects N_x ~ 10 to jam with own-row means; the calibrated pair mean un-jams"))
     runs = fig.members[-1]
     rows += _shock_rows(fig.figure, runs, res, (0.25, 0.5, 0.75), final=True)
     return rows
