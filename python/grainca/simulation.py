@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
@@ -152,19 +153,24 @@ class Simulation:
         return self._sim.step()
 
     def run(self, steps: Optional[int] = None, until: Optional[float] = None, cycles: Optional[int] = None,
-            progress: Optional[Callable[[int, float], None]] = None) -> "Simulation":
+            progress: Union[None, bool, Callable[[int, float], None]] = None) -> "Simulation":
         """Run the simulation.
 
         With ``steps``, take that many steps; with ``until``, run to model time
         ``until``; with ``cycles``, run that many cycles of crushing; with none,
         run the scene to its end (``time.end``, or all its cycles). A run stops
         early at an absorbing state. ``progress(steps, time)`` is called about
-        five times a second. Ctrl-C stops the run between steps and raises
+        five times a second; ``progress=True`` draws a tqdm bar of the steps
+        instead. Ctrl-C stops the run between steps and raises
         ``KeyboardInterrupt``; the simulation stays usable.
         """
         given = [x is not None for x in (steps, until, cycles)]
         if sum(given) > 1:
             raise ValueError("give at most one of steps, until and cycles")
+        if progress is True:
+            return self._run_with_bar(steps, until, cycles)
+        if progress is False:
+            progress = None
         if steps is not None:
             if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
                 raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
@@ -183,6 +189,27 @@ class Simulation:
                 self._sim.run_cycles(sc["cycles"]["count"], progress)
             else:
                 self._sim.run_to_step(self._sim.step_at(sc["time"]["end"]), progress)
+        return self
+
+    def _run_with_bar(self, steps, until, cycles) -> "Simulation":
+        from tqdm import tqdm
+
+        sc = self.scene
+        if steps is not None:
+            total = self.steps + int(steps)
+        elif until is not None:
+            total = max(self.steps, self._sim.step_at(float(until))) if math.isfinite(until) else None
+        elif cycles is None and "cycles" not in sc:
+            total = self._sim.step_at(sc["time"]["end"])
+        else:
+            total = None  # cycles: their steps are not known ahead
+        with tqdm(total=total, initial=self.steps, unit="step", file=sys.stderr) as bar:
+            def report(n, t):
+                bar.update(n - bar.n)
+                bar.set_postfix_str(f"t = {t:.4g}", refresh=False)
+
+            self.run(steps=steps, until=until, cycles=cycles, progress=report)
+            bar.update(self.steps - bar.n)
         return self
 
     def _repr_html_(self) -> str:

@@ -189,6 +189,13 @@ def test_a_progress_bar_when_asked(small, tmp_path, capsys):
     grainca.run(small / "small.toml", tmp_path / "b.h5", threads=1, progress=True)
     err = capsys.readouterr().err
     assert "b.h5" in err and "100/100" in err   # tqdm's bar, to the last step
+    sim = grainca.Simulation(small / "small.toml", threads=1)
+    sim.run(steps=40, progress=True)
+    sim.run(until=1.0, progress=True)
+    err = capsys.readouterr().err
+    assert "40/40" in err and "50/50" in err and sim.steps == 50
+    plain = grainca.Simulation(small / "small.toml", threads=1).run(until=1.0)
+    np.testing.assert_array_equal(sim.lattice, plain.lattice)   # a bar changes nothing
 
 
 def test_each_command_has_its_own_help():
