@@ -115,7 +115,7 @@ def run_main(argv) -> int:
             out = runs.run(args.scene, data, threads=args.threads, force=args.force)
     except ValueError as e:
         return _error(e)
-    except RuntimeError as e:
+    except (RuntimeError, FileNotFoundError) as e:   # a failed run; no executable installed
         return _error(e, EXIT_FAILED)
     except KeyboardInterrupt:
         print(f"grainca: interrupted; checkpoint written; the same command continues: python -m grainca "

@@ -167,6 +167,12 @@ def test_ctrl_c_in_python_is_a_checkpoint_and_resume_finishes_it(tmp_path):
     assert "KeyboardInterrupt" in stdout and "grainca.resume(" in stdout
     assert not out.exists() and (tmp_path / "cut.h5.run" / "checkpoint.h5").exists()
     assert grainca.open(out).status == "checkpoint"
+    # python -m grainca, given the same unfinished run, resumes it (the same command continues).
+    (tmp_path / "dir").mkdir()
+    shutil.copytree(tmp_path / "cut.h5.run", tmp_path / "dir" / "long.h5.run")
+    r = python("-m", "grainca", tmp_path / "long.toml", "-o", tmp_path / "dir", "--threads", 1)
+    assert r.returncode == 0 and "resuming the unfinished run" in r.stdout, r.stdout + r.stderr
+    assert_identical(tmp_path / "dir" / "long.h5", tmp_path / "full.h5")
     # Resumable from Python (or the executable): the file an uninterrupted run writes.
     done = grainca.resume(out, threads=2, progress=False)
     assert done.status == "complete"

@@ -6,7 +6,7 @@ figure and ``report.md``, a table of every number the paper quotes beside
 grainca's measurement (mean +- standard deviation over seeds).
 
 ``--quick`` applies each figure file's ``[quick]`` overrides (smaller lattices,
-shorter runs) so the whole set runs in well under a minute on two cores; the full mode is what
+shorter runs) so the whole set takes about 25 s of CPU time; the full mode is what
 docs/paper/ is made from. ``--estimate`` times the first moments of every full-size
 member and prints what the full run would cost, without running it.
 """
