@@ -116,7 +116,8 @@ class _Bar:
                             desc=os.path.basename(self.out), disable=None if self.enabled is None else False,
                             file=sys.stderr, dynamic_ncols=True)
             self.cycles = cycles is not None
-            self.bar.n = self.bar.last_print_n = self.start = p["cycles_done"] if self.cycles else p["step"]
+            # A resume starts part-way: the bar starts where the run is, not at 0.
+            self.bar.n = self.bar.last_print_n = p["cycles_done"] if self.cycles else p["step"]
         n = p["cycles_done"] if self.cycles else p["step"]
         self.bar.update(n - self.bar.n)
         self.bar.set_postfix_str(f"t = {p['time']:.4g}", refresh=False)
