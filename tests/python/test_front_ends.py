@@ -251,6 +251,17 @@ def test_cf_attributes_in_ncdump_and_xarray(small):
         assert ds.time.dtype == np.float64      # "1" is not a time unit: not decoded as dates
 
 
+def test_cf_attributes_of_a_sweep_index(tmp_path):
+    (tmp_path / "sweep.toml").write_text('[sweep.vary]\n"lattice.seed" = [1, 2]\n' + SMALL.replace(
+        'description = "front-end test"\n', ""))
+    r = run("sweep", tmp_path / "sweep.toml", "-o", tmp_path / "d", "-q")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "d" / "index.h5", "r") as f:
+        assert f.attrs["Conventions"] == "CF-1.8"
+        for name, (units, axis) in (("time", ("1", "T")), ("z", ("1", "Z"))):
+            assert f[name].attrs["units"] == units and f[name].attrs["axis"] == axis, name
+
+
 def test_the_attributes_change_no_data_bit():
     """The 0.1.0 fixture's scene, run now, gives its datasets bit for bit: the new
     attributes are only attributes."""

@@ -119,6 +119,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
         attr_string(f, "sweep", sw.text);
         attr_string(f, "title", "grainca sweep");
         attr_string(f, "source", std::string("grainca ") + version());
+        attr_string(f, "Conventions", "CF-1.8");  // CF attributes on z and time, as in a run's file
 
         // The parameter dimensions, and a way to put a variable on them.
         std::vector<Handle> scales;
@@ -158,8 +159,9 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
             const hsize_t nz = first->z.size();
             Handle dz = write_dataset(f, "z", {nz}, first->z.data());
             make_scale(dz, "z");
-            attr_string(dz, "long_name", "height of the row centre, (i + 1/2) / nz");
-            attr_string(dz, "units", "H");
+            attr_string(dz, "long_name", "height of the row centre over the layer depth H, (i + 1/2) / nz");
+            detail::cf_coordinate(dz, "1", "Z");
+            attr_string(dz, "positive", "up");
             std::vector<hsize_t> with_z = pdims;
             with_z.push_back(nz);
             if (same_time) {
@@ -167,6 +169,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 Handle dt = write_dataset(f, "time", {nt}, first->time.data());
                 make_scale(dt, "time");
                 attr_string(dt, "long_name", "model time of the record, step * dt");
+                detail::cf_coordinate(dt, "1", "T");
                 std::vector<hsize_t> with_t = pdims, with_tz = pdims;
                 with_t.push_back(nt);
                 with_tz.push_back(nt);
