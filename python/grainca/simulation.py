@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
@@ -160,19 +161,24 @@ class Simulation:
         return self._sim.step()
 
     def run(self, steps: Optional[int] = None, until: Optional[float] = None, cycles: Optional[int] = None,
-            progress: Optional[Callable[[int, float], None]] = None) -> "Simulation":
+            progress: Union[None, bool, Callable[[int, float], None]] = None) -> "Simulation":
         """Run the simulation.
 
         With ``steps``, take that many steps; with ``until``, run to model time
         ``until``; with ``cycles``, run that many cycles of crushing; with none,
         run the scene to its end (``time.end``, or all its cycles). A run stops
         early at an absorbing state. ``progress(steps, time)`` is called about
-        five times a second. Ctrl-C stops the run between steps and raises
+        five times a second; ``progress=True`` draws a tqdm bar of the steps
+        instead. Ctrl-C stops the run between steps and raises
         ``KeyboardInterrupt``; the simulation stays usable.
         """
         given = [x is not None for x in (steps, until, cycles)]
         if sum(given) > 1:
             raise ValueError("give at most one of steps, until and cycles")
+        if progress is True:
+            return self._run_with_bar(steps, until, cycles)
+        if progress is False:
+            progress = None
         if steps is not None:
             if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
                 raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
@@ -192,6 +198,46 @@ class Simulation:
             else:
                 self._sim.run_to_step(self._sim.step_at(sc["time"]["end"]), progress)
         return self
+
+    def _run_with_bar(self, steps, until, cycles) -> "Simulation":
+        from tqdm import tqdm
+
+        sc = self.scene
+        if steps is not None:
+            total = self.steps + int(steps)
+        elif until is not None:
+            total = max(self.steps, self._sim.step_at(float(until))) if math.isfinite(until) else None
+        elif cycles is None and "cycles" not in sc:
+            total = self._sim.step_at(sc["time"]["end"])
+        else:
+            total = None  # cycles: their steps are not known ahead
+        with tqdm(total=total, initial=self.steps, unit="step", file=sys.stderr) as bar:
+            def report(n, t):
+                bar.update(n - bar.n)
+                bar.set_postfix_str(f"t = {t:.4g}", refresh=False)
+
+            self.run(steps=steps, until=until, cycles=cycles, progress=report)
+            bar.update(self.steps - bar.n)
+        return self
+
+    def _repr_html_(self) -> str:
+        """A summary table for notebooks."""
+        from ._html import table
+
+        sc = self.scene
+        rules = [r for r in ("comminution", "segregation", "mixing", "cycles") if r in sc] or ["none"]
+        m = self.row_mean()
+        rows = [("scene", sc.get("description") or ""),
+                ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
+                            f"seed {sc['lattice']['seed']}", True),
+                ("rules", ", ".join(rules)),
+                ("steps", str(self.steps)),
+                ("time", f"{self.time:g}" + (f" of {sc['time']['end']:g}" if sc["time"].get("end") is not None else "")),
+                ("events", f"{self.crushes} crushes, {self.segregation_swaps} segregation swaps, "
+                           f"{self.mixing_swaps} mixing swaps"),
+                ("row mean size", f"bottom {m[0]:.4g}, top {m[-1]:.4g}"),
+                ("threads", str(self.threads))]
+        return table("grainca.Simulation", rows)
 
     def __repr__(self) -> str:
         sc = self.scene
