@@ -10,7 +10,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import zlib
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import ENV, exe, one_error_line, run, start, wait_for
+from _grainca_cli import ENV, one_error_line, run, start, wait_for
 
 h5py = pytest.importorskip("h5py")
 
