@@ -1,6 +1,7 @@
 """What a full disk, a damaged byte, a second writer or a hostile scene does
 (docs/output.md, "Reliability"): never a lost or silently changed run, never a
-crash or a hang. Each test here failed on b99dc05 (grainca 0.1.0 before issue 11).
+crash or a hang. Each test here failed on b99dc05 (grainca 0.1.0 before issue 11),
+but for two guards that say so in their docstrings.
 """
 
 from __future__ import annotations
@@ -272,7 +273,8 @@ def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path):
 
 def test_files_of_0_1_0_have_no_checksums_and_still_open():
     """0.1.0 wrote contiguous datasets without Fletcher-32 and no scene_crc32: they
-    are read with the cross-checks only (tests/python/test_fixtures.py resumes them)."""
+    are read with the cross-checks only (tests/python/test_fixtures.py resumes them).
+    A guard (it held on b99dc05 too)."""
     fixture = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0" / "coupled.h5"
     with h5py.File(fixture, "r") as f:
         assert not f["mean_size"].fletcher32 and "scene_crc32" not in f.attrs
