@@ -10,6 +10,7 @@ from .simulation import Simulation
 from .io import Output, open
 from .advise import advise
 from .sweep import SweepWarning, sweep
+from .fitting import FitResult, fit
 
-__all__ = ["Simulation", "Output", "open", "advise", "sweep", "SweepWarning", "load_scene", "validate_scene",
+__all__ = ["Simulation", "Output", "open", "advise", "sweep", "SweepWarning", "fit", "FitResult", "load_scene", "validate_scene",
            "__version__", "have_openmp"]

@@ -1,0 +1,1012 @@
+"""Fitting a scene's coefficients to measured row means and gradings (docs/fitting.md).
+
+    result = grainca.fit("scene.toml", "measured.h5", {"segregation.k_s": (0.2, 5), "mixing.D": (1e-4, 0.05)})
+    result.values, result.uncertainty, result.model, result.scene, result.figure("fit.png")
+    python -m grainca fit scene.toml measured.h5 --param segregation.k_s=0.2:5 --param mixing.D=1e-4:0.05 -o out
+
+The mismatch is a weighted least squares of two blocks, each a mean over its points:
+
+    cost = w_m * mean_{t,z} ((sbar_model - sbar_obs) / <sbar_obs>)^2  +  w_g * mean_{t,z,s} (F_model - F_obs)^2
+
+``<sbar_obs>`` is the mean of all observed row means (so the first block is a relative
+error and both are dimensionless); ``F`` is the cumulative volume grading at the
+observed sizes. Model values at observed heights are interpolated linearly between
+row centres (clamped in the half rows at the walls), at observed times linearly
+between the two engine steps around them. Per-point weights may replace ``w``.
+
+The model is the CA (``grainca.Simulation``, in-process, with fixed seeds) or the
+continuum solver ``grainca.continuum.solve`` where it exists and accepts the scene.
+
+Optimiser. The continuum is deterministic and smooth: scipy's bounded trust-region
+least squares (``least_squares``, trf) in a unit cube per coefficient (logarithmic
+for a positive range of a decade or more), Jacobian by forward differences. The CA's
+cost is not smooth even with fixed seeds: a rule drawn in its event form (swap or
+break probability below 1/32: geometric gaps) gives a fresh realisation for any
+change of its coefficient, and elsewhere a few flipped decisions cascade. So for the
+CA: a Latin-hypercube scan picks the start, then a regression Gauss-Newton in a
+shrinking box: the residual vector is fitted linearly to every run within the box,
+the fit's noise is removed from its curvature (regression dilution would shorten
+every step), and the centre moves to the minimiser of the expected cost.
+
+Uncertainty (standard errors, see docs/fitting.md):
+- ``curvature``: the Gauss-Newton sandwich ``A^-1 J^T V J A^-1`` (``A = J^T J``,
+  ``V`` the residual variance of each block at the estimate, residuals taken as
+  independent): how well the data, with their scatter about the model, fix the
+  coefficients. The only term for the deterministic continuum.
+- ``seeds`` (CA only): the CA fit is repeated with ``bootstrap`` fresh sets of
+  seeds; the estimate is the mean of the fits and this term the standard error of
+  that mean (their standard deviation / sqrt(fits)). It is the error the finite
+  CA's own noise, correlated in z and t, puts on the fit, which the curvature
+  term (independent residuals) does not see.
+The total is their quadrature sum.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from . import _core, analysis
+from .scene import SceneLike, _plain, validate_scene
+
+__all__ = ["fit", "FitResult", "Observation", "as_observation"]
+
+# Tables whose keys are not coefficients of the model: refusing them keeps a fit from
+# changing the grid, the clock or the random streams under the optimiser.
+_NOT_FITTABLE = ("lattice", "time", "output", "cycles", "rates", "shear", "schema", "description")
+_PENALTY = 1e3          # residual of a trial the engine refused (per block, times sqrt(block weight))
+
+
+# --------------------------------------------------------------------------- #
+# Observations
+# --------------------------------------------------------------------------- #
+
+@dataclass
+class Observation:
+    """What a fit compares with: row means and/or cumulative gradings.
+
+    ``mean_size[t, z]`` at ``time`` x ``z``; ``cdf[t, z, k]`` = fraction of the
+    volume (cells) of the material at height ``grading_z[z]`` and time
+    ``grading_time[t]`` with size <= ``size[k]``.
+    """
+    time: Optional[np.ndarray] = None
+    z: Optional[np.ndarray] = None
+    mean_size: Optional[np.ndarray] = None
+    grading_time: Optional[np.ndarray] = None
+    grading_z: Optional[np.ndarray] = None
+    size: Optional[np.ndarray] = None
+    cdf: Optional[np.ndarray] = None
+    source: str = "observations"
+
+    @property
+    def has_mean(self) -> bool:
+        return self.mean_size is not None
+
+    @property
+    def has_grading(self) -> bool:
+        return self.cdf is not None
+
+
+def _array(v, name, ndim, where):
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {name} is not an array of numbers") from None
+    if a.ndim != ndim:
+        raise ValueError(f"{where}: {name} must be {ndim}-D, got shape {a.shape}")
+    if a.size == 0:
+        raise ValueError(f"{where}: {name} is empty")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{where}: {name} holds a NaN or infinite value (at index {tuple(int(i) for i in bad)})")
+    return a
+
+
+def _axis(v, name, where, lo=None, hi=None):
+    a = _array(v, name, 1, where)
+    if a.size > 1 and not np.all(np.diff(a) > 0):
+        raise ValueError(f"{where}: {name} must be strictly increasing")
+    if lo is not None and a[0] < lo:
+        raise ValueError(f"{where}: {name} = {a[0]:g} is below {lo:g}")
+    if hi is not None and a[-1] > hi:
+        raise ValueError(f"{where}: {name} = {a[-1]:g} is above {hi:g}")
+    return a
+
+
+def _informative_sizes(cdf: np.ndarray, size: np.ndarray):
+    """Keep the sizes at which some observed F lies strictly inside (0, 1), and one on each side."""
+    inside = np.any((cdf > 0) & (cdf < 1), axis=(0, 1))
+    if not inside.any():
+        return cdf, size
+    k = np.flatnonzero(inside)
+    lo, hi = max(0, k[0] - 1), min(size.size, k[-1] + 2)
+    return cdf[:, :, lo:hi], size[lo:hi]
+
+
+def as_observation(observed, source: Optional[str] = None) -> Observation:
+    """Read and check observations (see :func:`fit`); ValueError names what is wrong."""
+    from . import io
+
+    if isinstance(observed, Observation):
+        return observed
+    if isinstance(observed, (str, os.PathLike)):
+        path = os.fspath(observed)
+        if path.endswith(".npz"):
+            if not os.path.isfile(path):
+                raise FileNotFoundError(f"no observation file {path!r}")
+            with np.load(path, allow_pickle=False) as f:
+                return as_observation({k: f[k] for k in f.files}, source=path)
+        return as_observation(io.open(path), source=path)
+    if isinstance(observed, io.Output):
+        # gradings at up to 11 records, evenly spaced (a file has ~100; the residual vector stays small)
+        pick = np.unique(np.linspace(0, observed.time.size - 1, min(11, observed.time.size)).round().astype(int))
+        d = {"time": observed.time, "z": observed.z, "mean_size": observed.mean_size,
+             "grading": observed.grading[pick], "grading_time": observed.time[pick], "size": observed.size}
+        if observed.time.size > 1 and not np.all(np.diff(observed.time) > 0):
+            raise ValueError(f"{observed.path}: its records' times repeat (a [cycles] run), which a fit in time "
+                             "cannot use")
+        return as_observation(d, source=source or observed.path)
+    if hasattr(observed, "data_vars") and hasattr(observed, "coords"):   # an xarray Dataset
+        d = {k: observed[k].values for k in list(observed.data_vars) + list(observed.coords)}
+        return as_observation(d, source=source or "xarray Dataset")
+    if not isinstance(observed, Mapping):
+        raise TypeError(f"observed is a grainca file, an .npz file, an xarray Dataset or a dict, "
+                        f"not {type(observed).__name__}")
+    where = source or "observed"
+    known = {"time", "z", "mean_size", "grading", "cdf", "size", "grading_time", "grading_z",
+             "x", "lattice", "scene", "step", "cycle", "snapshot_time", "snapshot_step", "snapshots",
+             "crushes", "segregation_swaps", "mixing_swaps"}
+    unknown = sorted(set(observed) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown entry {unknown[0]!r} (a fit reads time, z, mean_size, and "
+                         f"cdf or grading with size, grading_time, grading_z)")
+    obs = Observation(source=where)
+    if "mean_size" in observed:
+        for k in ("time", "z"):
+            if k not in observed:
+                raise ValueError(f"{where}: mean_size needs {k}")
+        obs.time = _axis(observed["time"], "time", where, lo=0.0)
+        obs.z = _axis(observed["z"], "z", where, lo=0.0, hi=1.0)
+        m = _array(observed["mean_size"], "mean_size", 2, where)
+        if m.shape != (obs.time.size, obs.z.size):
+            raise ValueError(f"{where}: mean_size has shape {m.shape}, not (time, z) = "
+                             f"({obs.time.size}, {obs.z.size})")
+        if not np.all(m > 0):
+            bad = np.argwhere(~(m > 0))[0]
+            raise ValueError(f"{where}: mean_size must be > 0 (a grainsize), got {m[tuple(bad)]:g} at "
+                             f"time = {obs.time[bad[0]]:g}, z = {obs.z[bad[1]]:g}")
+        obs.mean_size = m
+    if "grading" in observed and "cdf" in observed:
+        raise ValueError(f"{where}: give grading (cells per size bin) or cdf (cumulative fractions), not both")
+    if "grading" in observed or "cdf" in observed:
+        name = "grading" if "grading" in observed else "cdf"
+        if "size" not in observed:
+            raise ValueError(f"{where}: {name} needs size (the sizes of its columns)")
+        size = _axis(observed["size"], "size", where)
+        if not size[0] > 0:
+            raise ValueError(f"{where}: size must be > 0 (a grainsize), got {size[0]:g}")
+        gt = observed.get("grading_time", observed.get("time"))
+        gz = observed.get("grading_z", observed.get("z"))
+        if gt is None or gz is None:
+            raise ValueError(f"{where}: {name} needs grading_time and grading_z (or time and z)")
+        obs.grading_time = _axis(gt, "grading_time", where, lo=0.0)
+        obs.grading_z = _axis(gz, "grading_z", where, lo=0.0, hi=1.0)
+        g = _array(observed[name], name, 3, where)
+        shape = (obs.grading_time.size, obs.grading_z.size, size.size)
+        if g.shape != shape:
+            raise ValueError(f"{where}: {name} has shape {g.shape}, not (time, z, size) = {shape}")
+        if name == "grading":
+            if not np.all(g >= 0):
+                raise ValueError(f"{where}: grading (cells per size bin) must be >= 0")
+            total = g.sum(axis=2, keepdims=True)
+            if not np.all(total > 0):
+                raise ValueError(f"{where}: grading has a (time, z) with no cells")
+            cdf = np.cumsum(g, axis=2) / total
+        else:
+            cdf = g
+            if not np.all((cdf >= 0) & (cdf <= 1)):
+                raise ValueError(f"{where}: cdf (cumulative fractions) must lie in [0, 1]")
+            if not np.all(np.diff(cdf, axis=2) >= 0):
+                raise ValueError(f"{where}: cdf must not decrease with size")
+        obs.cdf, obs.size = _informative_sizes(cdf, size)
+    if obs.mean_size is None and obs.cdf is None:
+        raise ValueError(f"{where}: holds neither mean_size nor a grading (cdf or grading with size)")
+    return obs
+
+
+# --------------------------------------------------------------------------- #
+# Parameters
+# --------------------------------------------------------------------------- #
+
+@dataclass(frozen=True)
+class _Param:
+    key: str
+    lo: float
+    hi: float
+    log: bool
+
+    def to_value(self, u):
+        u = min(1.0, max(0.0, float(u)))
+        if self.log:
+            return math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
+        return self.lo + u * (self.hi - self.lo)
+
+    def to_unit(self, v):
+        if self.log:
+            return (math.log(v) - math.log(self.lo)) / (math.log(self.hi) - math.log(self.lo))
+        return (v - self.lo) / (self.hi - self.lo)
+
+    def slope(self, u):
+        """d value / d u at u."""
+        if self.log:
+            return self.to_value(u) * (math.log(self.hi) - math.log(self.lo))
+        return self.hi - self.lo
+
+
+def _set(scene: dict, key: str, value: float) -> dict:
+    out = copy.deepcopy(scene)
+    table, name = key.split(".", 1)
+    out.setdefault(table, {})[name] = float(value)
+    return out
+
+
+def _parse_params(base: dict, params: Mapping[str, Any], log_scale) -> List[_Param]:
+    if not isinstance(params, Mapping) or not params:
+        raise ValueError("params must be a non-empty dict {dotted scene key: (lo, hi)}")
+    out = []
+    for key, bounds in params.items():
+        if not isinstance(key, str) or key.count(".") != 1:
+            raise ValueError(f"parameter {key!r} must be a dotted scene key such as 'segregation.k_s'")
+        table, name = key.split(".")
+        if table in _NOT_FITTABLE:
+            raise ValueError(f"parameter {key}: [{table}] holds no coefficient of the model; fit the rules' "
+                             "coefficients (comminution, segregation, mixing) or initial.*")
+        try:
+            lo, hi = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter {key}: bounds must be a pair of numbers (lo, hi), got {bounds!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"parameter {key}: bounds ({lo:g}, {hi:g}) must be finite")
+        if not lo < hi:
+            raise ValueError(f"parameter {key}: lower bound {lo:g} must be below upper bound {hi:g}")
+        current = base.get(table, {}).get(name)
+        if current is not None and (isinstance(current, bool) or not isinstance(current, (int, float))):
+            raise ValueError(f"parameter {key} is not a number in the scene (it is {current!r})")
+        # The scene validator knows each key's admissible range and rejects unknown keys: ask it at both
+        # ends (the admissible sets are intervals, so the ends decide).
+        for which, v in (("lower", lo), ("upper", hi)):
+            try:
+                canon = validate_scene(_set(base, key, v))
+            except ValueError as e:
+                raise ValueError(f"parameter {key}: {which} bound {v:g} is refused by the scene: {e}") from None
+            got = canon.get(table, {}).get(name)
+            if isinstance(got, bool) or not isinstance(got, float):
+                raise ValueError(f"parameter {key} is not a real-valued scene key (the scene holds {got!r})")
+        log = log_scale.get(key) if isinstance(log_scale, Mapping) else None
+        if log is None:
+            log = lo > 0 and hi / lo >= 10.0
+        elif log and not lo > 0:
+            raise ValueError(f"parameter {key}: a logarithmic scale needs a lower bound > 0 (got {lo:g})")
+        out.append(_Param(key, lo, hi, bool(log)))
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Models
+# --------------------------------------------------------------------------- #
+
+def _interp_weights(x_obs: np.ndarray, x_grid: np.ndarray):
+    """Indices and weights of linear interpolation on x_grid (clamped at its ends)."""
+    if x_grid.size == 1:
+        z = np.zeros(x_obs.size, dtype=int)
+        return z, z, np.zeros(x_obs.size)
+    j = np.clip(np.searchsorted(x_grid, x_obs) - 1, 0, x_grid.size - 2)
+    w = np.clip((x_obs - x_grid[j]) / (x_grid[j + 1] - x_grid[j]), 0.0, 1.0)
+    return j, j + 1, w
+
+
+class _CAModel:
+    """The CA run in-process at fixed seeds; values at the observed points, averaged over seeds."""
+    name = "ca"
+
+    def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, threads: Optional[int]):
+        self.obs, self.use_mean, self.use_grading, self.threads = obs, use_mean, use_grading, threads
+
+    def predict(self, scene: dict, seeds: Sequence[int]):
+        from .simulation import Simulation
+
+        obs = self.obs
+        nz = scene["lattice"]["nz"]
+        dt = float(scene["time"]["dt"])
+        zc = (np.arange(nz) + 0.5) / nz
+        times = []
+        if self.use_mean:
+            times.append(obs.time)
+        if self.use_grading:
+            times.append(obs.grading_time)
+        t_all = np.unique(np.concatenate(times))
+        # steps around each time: run to floor, record, one more step if t is not on the grid
+        pos = t_all / dt
+        lo = np.floor(pos + 1e-9).astype(np.int64)
+        frac = np.where(pos - lo > 1e-9, pos - lo, 0.0)
+        needed = sorted(set(lo.tolist()) | set((lo[frac > 0] + 1).tolist()))
+        gt_set = set(obs.grading_time.tolist()) if self.use_grading else set()
+        need_cdf = set()
+        for t, k, f in zip(t_all, lo, frac):
+            if t in gt_set:
+                need_cdf.add(int(k))
+                if f > 0:
+                    need_cdf.add(int(k) + 1)
+        m_sum = 0.0 if self.use_mean else None
+        g_sum = 0.0 if self.use_grading else None
+        for seed in seeds:
+            sc = copy.deepcopy(scene)
+            sc["lattice"]["seed"] = int(seed)
+            sim = Simulation(sc, threads=self.threads)
+            done = 0
+            means, cdfs = {}, {}
+            for k in needed:
+                if k > done and not sim.absorbing():
+                    sim.run(steps=k - done)
+                done = k
+                means[k] = sim.row_mean().copy()
+                if k in need_cdf:
+                    cdfs[k] = analysis.grading(sim.lattice, obs.size)      # (nz, S)
+
+            def at(t, table):
+                i = int(np.searchsorted(t_all, t))
+                k, f = int(lo[i]), float(frac[i])
+                return table[k] if f == 0 else (1 - f) * table[k] + f * table[k + 1]
+
+            if self.use_mean:
+                j0, j1, w = _interp_weights(obs.z, zc)
+                rows = np.array([at(t, means) for t in obs.time])            # (T, nz)
+                m_sum = m_sum + rows[:, j0] * (1 - w) + rows[:, j1] * w
+            if self.use_grading:
+                j0, j1, w = _interp_weights(obs.grading_z, zc)
+                rows = np.array([at(t, cdfs) for t in obs.grading_time])    # (T, nz, S)
+                g_sum = g_sum + rows[:, j0, :] * (1 - w)[None, :, None] + rows[:, j1, :] * w[None, :, None]
+        n = float(len(seeds))
+        return (m_sum / n if self.use_mean else None), (g_sum / n if self.use_grading else None)
+
+
+def _two_sizes(scene: dict):
+    ini = scene.get("initial", {})
+    if ini.get("kind") in ("bidisperse", "layered"):
+        return float(ini["small"]), float(ini["large"])
+    return None
+
+
+class _ContinuumModel:
+    """grainca.continuum.solve (issue 15's contract): .t, .z, .mean_size (len(times) x N_z)."""
+    name = "continuum"
+
+    def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, solve):
+        self.obs, self.use_mean, self.use_grading, self.solve = obs, use_mean, use_grading, solve
+
+    def predict(self, scene: dict, seeds=None):
+        obs = self.obs
+        times = []
+        if self.use_mean:
+            times.append(obs.time)
+        if self.use_grading:
+            times.append(obs.grading_time)
+        t_all = np.unique(np.concatenate(times))
+        res = self.solve(scene, t_all, form="ca")
+        t = np.asarray(res.t, dtype=float)
+        zc = np.asarray(res.z, dtype=float)
+        m = np.asarray(res.mean_size, dtype=float)
+        if m.shape != (t_all.size, zc.size) or not np.allclose(t, t_all, rtol=1e-9, atol=1e-12):
+            raise RuntimeError("grainca.continuum.solve did not return mean_size at the times asked for")
+        out_m = out_g = None
+        if self.use_mean:
+            j0, j1, w = _interp_weights(obs.z, zc)
+            rows = m[np.searchsorted(t_all, obs.time)]
+            out_m = rows[:, j0] * (1 - w) + rows[:, j1] * w
+        if self.use_grading:
+            # a two-size mixture: F(s) = 0 below the small size, phi from s_small to below s_large, 1 above
+            small, large = _two_sizes(scene)
+            j0, j1, w = _interp_weights(obs.grading_z, zc)
+            rows = m[np.searchsorted(t_all, obs.grading_time)]
+            sbar = rows[:, j0] * (1 - w) + rows[:, j1] * w
+            phi = np.clip((large - sbar) / (large - small), 0.0, 1.0)
+            s = obs.size[None, None, :]
+            out_g = np.where(s < small, 0.0, np.where(s < large, phi[:, :, None], 1.0))
+        return out_m, out_g
+
+
+def _continuum_solve():
+    from . import continuum
+
+    return getattr(continuum, "solve", None)
+
+
+def _regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, smallest: float = 0.01):
+    """Minimise |r(u)|^2 on the unit cube for a noisy residual vector r (the CA's).
+
+    Each iteration evaluates the centre and the 2p points centre +- radius along each
+    axis, fits r ~ a + J (u - centre) by least squares to every point evaluated within
+    the radius (so the noise of single runs averages out), and moves the centre to
+    the minimiser of |a + J d|^2 in the box of that radius (``lsq_linear``). The
+    radius halves when the step stays well inside it. The answer is the last centre,
+    the model's minimiser, not the best single evaluation (which favours lucky noise).
+    Returns (centre, message).
+    """
+    from scipy.optimize import minimize
+
+    u = np.clip(np.asarray(u0, dtype=float), 0.0, 1.0)
+    p = u.size
+    pts: Dict[tuple, np.ndarray] = {}
+
+    def run(v):
+        v = np.clip(v, 0.0, 1.0)
+        key = tuple(np.round(v, 12))
+        if key not in pts:
+            r, _, refused = evaluate(v)
+            pts[key] = None if refused is not None else r
+        return pts[key]
+
+    def step(centre, rad):
+        A, b, n = _local_quadratic(pts, centre, rad)
+        if A is None:
+            return None, n
+        lo = np.maximum(-rad, -centre)
+        hi = np.minimum(rad, 1.0 - centre)
+        res = minimize(lambda d: 0.5 * d @ A @ d + b @ d, np.zeros(p), jac=lambda d: A @ d + b,
+                       method="L-BFGS-B", bounds=list(zip(lo, hi)))
+        return res.x, n
+
+    message = "evaluation budget used"
+    for _ in range(100):
+        if len(pts) + 2 * p + 1 > budget:
+            break
+        run(u)
+        for i in range(p):
+            for sgn in (1.0, -1.0):
+                v = u.copy()
+                v[i] += sgn * radius
+                if 0.0 <= v[i] <= 1.0:
+                    run(v)
+                else:   # at a bound: the mirrored point keeps two points on the axis
+                    v[i] = u[i] - 2 * sgn * radius
+                    if 0.0 <= v[i] <= 1.0:
+                        run(v)
+        d, n = step(u, radius)
+        if d is None:
+            message = "too few admissible evaluations near the centre (the engine refused the others)"
+            break
+        u = np.clip(u + d, 0.0, 1.0)
+        if np.max(np.abs(d)) < 0.5 * radius:
+            radius *= 0.5
+            if radius < smallest:
+                message = f"the trust radius fell below {smallest} of the range"
+                break
+    return u, message
+
+
+
+def _local_regression(pts, centre, rad):
+    """Fit r ~ a + J (u - centre) to the evaluated points within rad of centre (max norm).
+
+    Returns (a, J, M, noise, n): M = (X^T X)^-1 of the design and noise = the variance
+    of each residual component about the fit (the diagonal of Sigma), from its residuals.
+    """
+    near = [(np.array(k), r) for k, r in pts.items() if r is not None
+            and np.max(np.abs(np.array(k) - centre)) <= rad * (1 + 1e-9)]
+    p = centre.size
+    if len(near) < p + 1:
+        return None, None, None, None, len(near)
+    X = np.array([np.concatenate([[1.0], k - centre]) for k, _ in near])
+    R = np.array([r for _, r in near])
+    coef, *_ = np.linalg.lstsq(X, R, rcond=None)
+    M = np.linalg.pinv(X.T @ X)
+    dof = len(near) - p - 1
+    noise = np.sum((R - X @ coef) ** 2, axis=0) / dof if dof > 0 else np.zeros(R.shape[1])
+    return coef[0], coef[1:].T, M, noise, len(near)
+
+
+def _local_quadratic(pts, centre, rad):
+    """The expected cost |a + J d|^2 / 2 as (A, b) of d^T A d / 2 + b^T d, corrected for noise.
+
+    With a and J fitted by regression to noisy residuals, E[J^T J] = J_true^T J_true +
+    tr(Sigma) M_ss and E[J^T a] = J_true^T a_true + tr(Sigma) M_s0 (the coefficients'
+    covariance is M times Sigma): the noise inflates the curvature and would shorten
+    every step (regression dilution). Both terms are removed, and A is kept positive.
+    """
+    a, J, M, noise, n = _local_regression(pts, centre, rad)
+    if a is None:
+        return None, None, n
+    tr = float(np.sum(noise))
+    return _positive(J.T @ J - tr * M[1:, 1:]), J.T @ a - tr * M[1:, 0], n
+
+
+def _positive(A):
+    """A symmetric matrix with its eigenvalues raised to a small positive floor."""
+    w, V = np.linalg.eigh(0.5 * (A + A.T))
+    floor = 1e-9 * max(float(np.max(np.abs(w))), 1e-300)
+    return (V * np.maximum(w, floor)) @ V.T
+
+
+# --------------------------------------------------------------------------- #
+# Result
+# --------------------------------------------------------------------------- #
+
+@dataclass
+class FitResult:
+    """What :func:`fit` found. ``uncertainty`` holds one standard error per key."""
+    values: Dict[str, float]
+    uncertainty: Dict[str, float]
+    interval: Dict[str, Tuple[float, float]]   #: +- 2 standard errors in the fitting coordinate (log or linear)
+    uncertainty_parts: Dict[str, Dict[str, float]]  #: "curvature" and (CA) "seeds" standard errors
+    uncertainty_method: str
+    model: str
+    model_reason: str
+    scene: dict                                 #: the fitted scene, canonical (validated), runnable as is
+    scene_text: str
+    cost: float
+    history: List[dict]
+    observation: Observation
+    prediction: Dict[str, Optional[np.ndarray]]  #: the fitted model at the observed points
+    seeds: List[int]
+    bootstrap_fits: List[dict]                  #: CA: the re-fits with fresh seeds behind the "seeds" term
+    n_evaluations: int
+    wall_time: float
+    message: str
+    notes: List[str] = field(default_factory=list)
+    log_scale: Dict[str, bool] = field(default_factory=dict)
+    bounds: Dict[str, Tuple[float, float]] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        lines = [f"fit with the {self.model} ({self.model_reason}); cost {self.cost:.4g} after "
+                 f"{self.n_evaluations} model evaluations"]
+        for k, v in self.values.items():
+            lo, hi = self.interval[k]
+            parts = ", ".join(f"{n} {p[k]:.2g}" for n, p in self.uncertainty_parts.items())
+            lines.append(f"  {k} = {v:.4g} +- {self.uncertainty[k]:.2g}  (2 se: {lo:.4g} .. {hi:.4g}; {parts})")
+        lines.append(f"uncertainty: {self.uncertainty_method}")
+        lines += [f"note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+    def write_scene(self, path) -> str:
+        """Write the fitted scene as TOML (canonical form) and return the path."""
+        path = os.fspath(path)
+        tmp = path + ".part"
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(self.scene_text)
+        os.replace(tmp, path)
+        return path
+
+    def figure(self, path=None):
+        """Data against the fitted model: row-mean profiles, gradings (if fitted) and the cost history.
+
+        Returns the matplotlib Figure, or with ``path`` writes a PNG there and returns the path.
+        """
+        from .figures import _pyplot
+
+        plt = _pyplot()
+        obs, pred = self.observation, self.prediction
+        panels = (["mean"] if pred.get("mean_size") is not None else []) + \
+                 (["grading"] if pred.get("cdf") is not None else []) + ["history"]
+        fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4), constrained_layout=True)
+        axes = np.atleast_1d(axes)
+        for ax, panel in zip(axes, panels):
+            if panel == "mean":
+                pick = np.unique(np.linspace(0, obs.time.size - 1, min(5, obs.time.size)).round().astype(int))
+                for c, i in enumerate(pick):
+                    col = f"C{c}"
+                    ax.plot(obs.mean_size[i], obs.z, "o", ms=3, color=col, alpha=0.6)
+                    ax.plot(pred["mean_size"][i], obs.z, "-", color=col, label=f"t = {obs.time[i]:.3g}")
+                ax.set_xlabel(r"row mean size $\bar s$")
+                ax.set_ylabel("z / H")
+                ax.set_title("row means: data (dots), fit (lines)")
+                ax.legend(fontsize=8)
+            elif panel == "grading":
+                ti = obs.grading_time.size - 1
+                pick = np.unique(np.linspace(0, obs.grading_z.size - 1, min(3, obs.grading_z.size)).round().astype(int))
+                for c, j in enumerate(pick):
+                    col = f"C{c}"
+                    ax.semilogx(obs.size, obs.cdf[ti, j], "o", ms=3, color=col, alpha=0.6)
+                    ax.semilogx(obs.size, pred["cdf"][ti, j], "-", color=col, label=f"z = {obs.grading_z[j]:.3g}")
+                ax.set_xlabel("s")
+                ax.set_ylabel("F(s)")
+                ax.set_ylim(-0.02, 1.02)
+                ax.set_title(f"gradings at t = {obs.grading_time[ti]:.3g}")
+                ax.legend(fontsize=8)
+            else:
+                costs = np.array([h["cost"] for h in self.history if h["kind"] != "bootstrap"])
+                refused = np.array([h["refused"] is not None for h in self.history if h["kind"] != "bootstrap"])
+                n = np.arange(costs.size)
+                ax.semilogy(n[~refused], costs[~refused], ".", color="C0", label="evaluations")
+                if refused.any():
+                    ax.semilogy(n[refused], np.full(refused.sum(), max(costs[~refused].max(), 1e-300) if (~refused).any()
+                                                   else 1.0), "x", color="C3", label="refused by the engine")
+                ax.axhline(self.cost, color="k", lw=0.8, ls="--", label=f"optimum {self.cost:.3g}")
+                ax.set_xlabel("model evaluation")
+                ax.set_ylabel("cost")
+                ax.set_title("objective history")
+                ax.legend(fontsize=8)
+        fig.suptitle(f"{self.model}: " + ", ".join(f"{k} = {v:.3g} ± {self.uncertainty[k]:.2g}"
+                                                  for k, v in self.values.items()), fontsize=10)
+        if path is None:
+            return fig
+        path = os.fspath(path)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+
+# --------------------------------------------------------------------------- #
+# fit
+# --------------------------------------------------------------------------- #
+
+def _weights(weights, obs: Observation, use_mean: bool, use_grading: bool):
+    out = {"mean_size": 1.0, "grading": 1.0}
+    if weights is None:
+        pass
+    elif isinstance(weights, Mapping):
+        unknown = sorted(set(weights) - set(out))
+        if unknown:
+            raise ValueError(f"weights: unknown entry {unknown[0]!r} (use 'mean_size' and 'grading')")
+        out.update(weights)
+    else:
+        raise ValueError("weights must be a dict {'mean_size': w, 'grading': w} (numbers or per-point arrays)")
+    shapes = {"mean_size": obs.mean_size.shape if use_mean else None,
+              "grading": obs.cdf.shape if use_grading else None}
+    res = {}
+    for k, w in out.items():
+        if shapes[k] is None:
+            continue
+        a = np.broadcast_to(np.asarray(w, dtype=float), shapes[k]) if np.ndim(w) == 0 else np.asarray(w, dtype=float)
+        if a.shape != shapes[k]:
+            raise ValueError(f"weights[{k!r}] has shape {a.shape}, not that of the observations {shapes[k]}")
+        if not np.all(np.isfinite(a)) or not np.all(a >= 0):
+            raise ValueError(f"weights[{k!r}] must be finite and >= 0")
+        if not np.any(a > 0):
+            raise ValueError(f"weights[{k!r}] are all zero")
+        res[k] = a
+    return res
+
+
+def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *, model: str = "auto",
+        seeds: Union[None, int, Sequence[int]] = None, weights=None, use: Optional[Sequence[str]] = None,
+        bootstrap: int = 4, log_scale: Optional[Mapping[str, bool]] = None, start: Optional[Mapping] = None,
+        jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: int = 60, threads: Optional[int] = 1) -> FitResult:
+    """Fit a scene's coefficients to observations.
+
+    scene
+        The base scene (path or dict); the coefficients not fitted, the lattice, the
+        time step and the initial condition are taken from it.
+    observed
+        A grainca output file (read with ``grainca.open``), an ``.npz`` file, an xarray
+        Dataset or a dict with ``time``, ``z`` and ``mean_size(time, z)``, and/or a
+        grading: ``cdf(grading_time, grading_z, size)`` (cumulative fractions) or
+        ``grading`` (cells per bin, the file's layout) with ``size`` (the bins' upper
+        sizes); ``grading_time`` and ``grading_z`` default to ``time`` and ``z``.
+    params
+        ``{dotted scene key: (lo, hi)}``, e.g. ``{"segregation.k_s": (0.2, 5)}``.
+    model
+        ``"auto"`` (the continuum where ``grainca.continuum.solve`` exists and accepts
+        the scene, else the CA), ``"ca"`` or ``"continuum"``.
+    seeds
+        The CA's seeds (the model is the mean over them); default the scene's seed.
+    weights
+        ``{"mean_size": w, "grading": w}``, each a number or an array of the
+        observations' shape (per-point weights). Default 1 and 1.
+    use
+        Which observations to fit: ``"mean_size"``, ``"grading"``. Default: the
+        row means if given, and the gradings if given and comminution is on.
+    bootstrap
+        CA only: sets of fresh seeds for the seed term of the uncertainty (0: none).
+    log_scale
+        ``{key: bool}`` to force the scale of a coefficient; default logarithmic for
+        ``lo > 0`` and ``hi / lo >= 10``.
+    start
+        ``{key: value}`` starting values; default the base scene's value where it lies
+        inside the bounds, else the middle of the range (in the fitting coordinate).
+    scan
+        Points of the space-filling scan that picks the starting point of the local
+        least squares (default 8 per coefficient; 0: start at ``start``).
+    jacobian_step
+        Forward-difference step in the unit coordinate (default 0.05 for the CA,
+        0.01 for the continuum).
+
+    Bad input (unknown keys, bounds outside a key's admissible range, NaNs, sizes
+    <= 0, times past the scene's end, ...) raises ``ValueError`` before any model run.
+    """
+    from scipy.optimize import least_squares, minimize
+
+    t_start = _time.perf_counter()
+    base = validate_scene(scene)
+    if "cycles" in base:
+        raise ValueError("scene: a scene with [cycles] has no time axis to fit along; fit a plain comminution "
+                         "scene with time.end")
+    end = float(base["time"]["end"])
+    obs = as_observation(observed)
+    if model not in ("auto", "ca", "continuum"):
+        raise ValueError(f"model must be 'auto', 'ca' or 'continuum', not {model!r}")
+    for name, t in (("time", obs.time), ("grading_time", obs.grading_time)):
+        if t is not None and t[-1] > end * (1 + 1e-9):
+            raise ValueError(f"{obs.source}: {name} = {t[-1]:g} is past the scene's end, time.end = {end:g}")
+    plist = _parse_params(base, params, log_scale or {})
+    keys = [p.key for p in plist]
+    comminution_on = ("comminution" in base and base["comminution"].get("k_b", 0) > 0) or \
+        any(k.startswith("comminution.") for k in keys)
+    if use is None:
+        use_mean = obs.has_mean
+        use_grading = obs.has_grading and (comminution_on or not obs.has_mean)
+    else:
+        use = [use] if isinstance(use, str) else list(use)
+        bad = sorted(set(use) - {"mean_size", "grading"})
+        if bad or not use:
+            raise ValueError(f"use must name 'mean_size' and/or 'grading', got {use!r}")
+        use_mean, use_grading = "mean_size" in use, "grading" in use
+        if use_mean and not obs.has_mean:
+            raise ValueError(f"{obs.source}: use includes mean_size, but the observations have none")
+        if use_grading and not obs.has_grading:
+            raise ValueError(f"{obs.source}: use includes grading, but the observations have none")
+    w = _weights(weights, obs, use_mean, use_grading)
+    if seeds is None:
+        seeds = [int(base["lattice"]["seed"])]
+    elif isinstance(seeds, (int, np.integer)):
+        seeds = [int(seeds)]
+    else:
+        seeds = [int(s) for s in seeds]
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct integers >= 0, got {seeds!r}")
+    if scan is not None and not (isinstance(scan, (int, np.integer)) and scan >= 0):
+        raise ValueError(f"scan must be an integer >= 0, got {scan!r}")
+    if not (isinstance(bootstrap, (int, np.integer)) and bootstrap >= 0):
+        raise ValueError(f"bootstrap must be an integer >= 0, got {bootstrap!r}")
+    x0 = []
+    for p in plist:
+        table, name = p.key.split(".")
+        v = (start or {}).get(p.key)
+        if v is not None:
+            if not (p.lo <= float(v) <= p.hi):
+                raise ValueError(f"start[{p.key!r}] = {v} is outside the bounds ({p.lo:g}, {p.hi:g})")
+            x0.append(p.to_unit(float(v)))
+            continue
+        cur = base.get(table, {}).get(name)
+        x0.append(p.to_unit(cur) if isinstance(cur, (int, float)) and p.lo < cur < p.hi else 0.5)
+    unknown_start = sorted(set(start or {}) - set(keys))
+    if unknown_start:
+        raise ValueError(f"start: {unknown_start[0]!r} is not one of the fitted parameters")
+
+    # The engine refuses a segregation probability it cannot represent (c > 2 with the calibrated
+    # conversion) on the initial lattice when a simulation is built: check the largest k_s now, so
+    # that a bound the time step cannot reach is named before the fit starts.
+    notes = []
+    hi_scene = base
+    for p in plist:
+        if p.key == "segregation.k_s":
+            hi_scene = _set(base, p.key, p.hi)
+    if hi_scene is not base:
+        from .simulation import Simulation
+        try:
+            Simulation(hi_scene, threads=threads)
+        except ValueError as e:
+            raise ValueError(f"parameter segregation.k_s: upper bound {dict(params)['segregation.k_s'][1]:g} "
+                             f"is refused with this scene's time.dt: {e}") from None
+
+    # choose the model
+    solve = _continuum_solve()
+    reason = ""
+    if model in ("auto", "continuum"):
+        if solve is None:
+            reason = "grainca.continuum has no solve() in this version"
+        elif use_grading and _two_sizes(base) is None:
+            reason = "gradings are fitted and the scene is not a two-size mixture"
+        else:
+            try:
+                trial = [p.to_value(u) for p, u in zip(plist, x0)]
+                sc = base
+                for p, v in zip(plist, trial):
+                    sc = _set(sc, p.key, v)
+                solve(validate_scene(sc), np.array([obs.time[0] if obs.has_mean else obs.grading_time[0]]),
+                      form="ca")
+            except ValueError as e:
+                reason = f"grainca.continuum.solve refuses the scene: {e}"
+        if reason and model == "continuum":
+            raise ValueError(f"model='continuum' is not available: {reason}")
+    if model == "ca" or reason:
+        engine = _CAModel(obs, use_mean, use_grading, threads)
+        model_reason = "asked for" if model == "ca" else f"the CA, since {reason}"
+    else:
+        engine = _ContinuumModel(obs, use_mean, use_grading, solve)
+        model_reason = "asked for" if model == "continuum" else "grainca.continuum.solve accepts the scene"
+    is_ca = engine.name == "ca"
+    h = float(jacobian_step) if jacobian_step is not None else (0.05 if is_ca else 0.01)
+    if not (0 < h < 0.5):
+        raise ValueError(f"jacobian_step must lie in (0, 0.5), got {jacobian_step!r}")
+
+    # residuals
+    scale = float(np.mean(obs.mean_size)) if use_mean else 1.0
+    blocks = []
+    if use_mean:
+        blocks.append(("mean_size", obs.mean_size.ravel(), np.sqrt(w["mean_size"].ravel() / obs.mean_size.size)
+                       / scale))
+    if use_grading:
+        blocks.append(("grading", obs.cdf.ravel(), np.sqrt(w["grading"].ravel() / obs.cdf.size)))
+    n_res = sum(b[1].size for b in blocks)
+    block_of = np.concatenate([np.full(b[1].size, i) for i, b in enumerate(blocks)])
+
+    history: List[dict] = []
+    cache: Dict[tuple, tuple] = {}
+
+    def scene_at(u):
+        sc = base
+        for p, ui in zip(plist, u):
+            sc = _set(sc, p.key, p.to_value(ui))
+        return sc
+
+    def evaluate(u, kind, run_seeds=None):
+        run_seeds = list(run_seeds or seeds)
+        ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
+        if ukey in cache:
+            return cache[ukey]
+        sc = scene_at(u)
+        vals = {p.key: p.to_value(ui) for p, ui in zip(plist, u)}
+        refused = None
+        try:
+            m, g = engine.predict(sc, run_seeds)
+            parts = {"mean_size": m, "grading": g}
+            r = np.concatenate([(parts[name].ravel() - data) * wt for name, data, wt in blocks])
+            pred = {"mean_size": m, "cdf": g}
+        except ValueError as e:
+            # the engine refused the trial (e.g. segregation c > 2 mid-run): a large residual makes the
+            # trust region step back; the note says so
+            refused = str(e)
+            r = np.concatenate([np.full(b[1].size, _PENALTY / math.sqrt(b[1].size)) for b in blocks])
+            pred = None
+        cost = float(r @ r)
+        history.append({"values": vals, "cost": cost, "refused": refused, "kind": kind, "seeds": run_seeds})
+        cache[ukey] = (r, pred, refused)
+        return cache[ukey]
+
+    def jac(u, run_seeds=None):
+        r0 = evaluate(u, "objective" if run_seeds is None else "bootstrap", run_seeds)[0]
+        J = np.zeros((n_res, len(plist)))
+        for i in range(len(plist)):
+            for step in ((h, -h) if u[i] + h <= 1.0 else (-h, h)):
+                v = np.array(u, dtype=float)
+                v[i] = v[i] + step
+                if not 0.0 <= v[i] <= 1.0:
+                    continue
+                r1, _, refused = evaluate(v, "jacobian" if run_seeds is None else "bootstrap", run_seeds)
+                if refused is None:
+                    J[:, i] = (r1 - r0) / step
+                    break
+        return J
+
+    def optimise(u0, run_seeds=None):
+        kind = "objective" if run_seeds is None else "bootstrap"
+        if is_ca:
+            return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, max_evaluations)
+        sol = least_squares(lambda u: evaluate(u, kind, run_seeds)[0], np.array(u0, dtype=float),
+                            jac=lambda u: jac(u, run_seeds), bounds=(0.0, 1.0), method="trf", x_scale=1.0,
+                            xtol=1e-3, ftol=1e-4, gtol=1e-8, max_nfev=max_evaluations)
+        return sol.x, str(sol.message)
+
+    def one_fit(run_seeds=None):
+        """Scan, then the local method; the fit with one set of seeds."""
+        kind = "objective" if run_seeds is None else "bootstrap"
+        r0, _, refused0 = evaluate(np.array(x0), kind, run_seeds)
+        if refused0 is not None:
+            raise ValueError(f"the model refuses the starting point {scene_values(plist, x0)}: {refused0}")
+        # A space-filling scan (Latin hypercube, fixed seed) picks the start: the CA's cost is flat and
+        # noisy far from the optimum, where a local method given a poor start stops early.
+        u_start, c_start = np.array(x0, dtype=float), float(r0 @ r0)
+        n_scan = 8 * len(plist) if scan is None else int(scan)
+        if n_scan > 0:
+            from scipy.stats import qmc
+
+            for u in qmc.LatinHypercube(d=len(plist), seed=0).random(n_scan):
+                r, _, refused = evaluate(u, "scan" if run_seeds is None else "bootstrap", run_seeds)
+                if refused is None and float(r @ r) < c_start:
+                    u_start, c_start = u, float(r @ r)
+        return optimise(u_start, run_seeds)
+
+    u_main, message = one_fit()
+    # CA: the same fit with `bootstrap` fresh sets of seeds. The estimate is the mean of all the fits
+    # (in the fitting coordinate) and their spread / sqrt(count) its error from the CA's own noise.
+    fits = [u_main]
+    re_fits = []
+    if is_ca and bootstrap > 0:
+        top = max(seeds)
+        for k in range(bootstrap):
+            s_k = [top + 1 + k * len(seeds) + j for j in range(len(seeds))]
+            try:
+                u_k, _ = one_fit(s_k)
+            except ValueError as e:
+                notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
+                continue
+            fits.append(u_k)
+            re_fits.append({"seeds": s_k, "values": scene_values(plist, u_k)})
+    u_best = np.mean(np.array(fits), axis=0)
+    r_best, pred_best, refused_best = evaluate(u_best, "objective")
+    if refused_best is not None:
+        u_best = u_main
+        notes.append(f"the mean of the fits was refused by the engine ({refused_best}): the fit with seeds "
+                     f"{seeds} is reported instead")
+        r_best, pred_best, _ = evaluate(u_best, "objective")
+    cost = float(r_best @ r_best)
+
+    # uncertainty: Gauss-Newton sandwich with per-block residual variance
+    if is_ca:
+        # the Jacobian by regression on the points within 2 steps of the estimate (the axial points
+        # +- one step, and those the optimiser left there): single differences are noise-dominated
+        for i in range(len(plist)):
+            for sgn in (1.0, -1.0):
+                v = np.array(u_best, dtype=float)
+                v[i] += sgn * h
+                if 0.0 <= v[i] <= 1.0:
+                    evaluate(v, "jacobian")
+        mine = {k[0]: c[0] if c[2] is None else None for k, c in cache.items() if k[1] == tuple(seeds)}
+        _, J, M, noise, _ = _local_regression(mine, u_best, 2 * h)
+    else:
+        J = jac(u_best)
+        M, noise = np.zeros((len(plist) + 1, len(plist) + 1)), np.zeros(n_res)
+    dof = max(1, n_res - len(plist))
+    var = np.zeros(n_res)
+    for i in range(len(blocks)):
+        sel = block_of == i
+        var[sel] = np.sum(r_best[sel] ** 2) / sel.sum() * n_res / dof
+    # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see _local_quadratic)
+    A = _positive(J.T @ J - float(np.sum(noise)) * M[1:, 1:])
+    A_inv = np.linalg.pinv(A)
+    B = _positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:])
+    cov_curv = A_inv @ B @ A_inv
+    se_u = {"curvature": np.sqrt(np.clip(np.diag(cov_curv), 0, None))}
+    if np.any(np.diag(A) == 0):
+        flat = [p.key for p, a in zip(plist, np.diag(A)) if a == 0]
+        notes.append(f"the cost does not change with {', '.join(flat)} at the estimate (over a step of "
+                     f"{h:g} of the range): it is not determined by these observations")
+        for i, a in enumerate(np.diag(A)):
+            if a == 0:
+                se_u["curvature"][i] = float("inf")
+    if len(fits) > 2:
+        se_u["seeds"] = np.std(np.array(fits), axis=0, ddof=1) / math.sqrt(len(fits))
+    total_u = np.sqrt(sum(v ** 2 for v in se_u.values()))
+    values = {p.key: p.to_value(u) for p, u in zip(plist, u_best)}
+    parts = {name: {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, v)}
+             for name, v in se_u.items()}
+    uncertainty = {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, total_u)}
+    interval = {}
+    for p, u, s in zip(plist, u_best, total_u):
+        lo = p.to_value(u - 2 * s) if math.isfinite(s) else p.lo
+        hi = p.to_value(u + 2 * s) if math.isfinite(s) else p.hi
+        interval[p.key] = (lo, hi)
+    method = ("curvature (Gauss-Newton sandwich, residuals independent, variance per block)"
+              + (f" and seeds (standard error of the mean of {len(fits)} fits with independent seeds), "
+                 f"in quadrature"
+                 if "seeds" in se_u else "")
+              + (": the CA's noise is correlated in z and t, which only the seed term sees" if "seeds" in se_u
+                 else ("; the continuum is deterministic, so the residuals are the data's scatter about it"
+                       if not is_ca else "")))
+    for p, u in zip(plist, u_best):
+        if u <= 1e-6 or u >= 1 - 1e-6:
+            notes.append(f"{p.key} ended on its {'lower' if u <= 0.5 else 'upper'} bound "
+                         f"({p.to_value(u):g}): widen the bounds")
+    n_refused = sum(1 for hh in history if hh["refused"] is not None)
+    if n_refused:
+        first = next(hh for hh in history if hh["refused"] is not None)
+        notes.append(f"{n_refused} trial(s) were refused by the engine and scored as a large cost "
+                     f"(first: {first['refused']}); segregation sub-steps (issue 13) will remove this")
+    fitted = validate_scene(scene_at(u_best))
+    return FitResult(
+        values=values, uncertainty=uncertainty, interval=interval, uncertainty_parts=parts,
+        uncertainty_method=method, model=engine.name, model_reason=model_reason, scene=fitted,
+        scene_text=_core.scene_text(_plain(fitted)), cost=cost, history=history, observation=obs,
+        prediction=pred_best, seeds=list(seeds), bootstrap_fits=re_fits, n_evaluations=len(history),
+        wall_time=_time.perf_counter() - t_start, message=message, notes=notes,
+        log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
+
+
+def scene_values(plist, u) -> dict:
+    return {p.key: p.to_value(ui) for p, ui in zip(plist, u)}
