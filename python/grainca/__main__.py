@@ -25,6 +25,11 @@ def _progress_line(sim, start, end_time):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fit"]:     # python -m grainca fit ...: its own module (docs/fitting.md)
+        from . import fit_cli
+
+        return fit_cli.main(argv[1:])
     p = argparse.ArgumentParser(prog="python -m grainca", description=__doc__)
     p.add_argument("scene", help="TOML scene file (docs/scenes.md)")
     p.add_argument("-o", "--out", default="out", help="output folder (default: out)")

@@ -1,0 +1,92 @@
+"""python -m grainca fit SCENE OBSERVED --param KEY=LO:HI ... [-o DIR]: fit a scene's
+coefficients to observations (docs/fitting.md) and write the fitted scene (TOML), a
+figure of the data against the fitted model (PNG) and the result (JSON)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+from . import __version__
+
+
+def _param(text: str):
+    key, sep, bounds = text.partition("=")
+    lo, sep2, hi = bounds.partition(":")
+    if not sep or not sep2 or not key:
+        raise argparse.ArgumentTypeError(f"--param {text!r}: write KEY=LO:HI, e.g. segregation.k_s=0.2:5")
+    try:
+        return key.strip(), (float(lo), float(hi))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param {text!r}: LO and HI must be numbers") from None
+
+
+def _seeds(text: str):
+    try:
+        return [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: a comma-separated list of integers") from None
+
+
+def _finite(x):
+    return x if isinstance(x, float) and math.isfinite(x) else None
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m grainca fit", description=__doc__)
+    p.add_argument("scene", help="the base TOML scene (docs/scenes.md)")
+    p.add_argument("observed", help="observations: a grainca output file (.h5) or an .npz with time, z, "
+                                    "mean_size (and optionally cdf or grading with size)")
+    p.add_argument("--param", action="append", type=_param, required=True, metavar="KEY=LO:HI",
+                   help="a coefficient to fit and its bounds, e.g. segregation.k_s=0.2:5 (repeat for more)")
+    p.add_argument("-o", "--out", default="out", help="output folder (default: out)")
+    p.add_argument("--model", choices=("auto", "ca", "continuum"), default="auto",
+                   help="auto: the continuum where grainca.continuum.solve accepts the scene, else the CA")
+    p.add_argument("--seeds", type=_seeds, default=None, help="the CA's seeds, e.g. 1,2 (default: the scene's)")
+    p.add_argument("--bootstrap", type=int, default=4, help="CA: fits with fresh seeds for the seed term (default 4)")
+    p.add_argument("--use", default=None, help="mean_size, grading or mean_size,grading (default: see docs)")
+    p.add_argument("--threads", type=int, default=1, help="OpenMP threads of each CA run (default 1)")
+    p.add_argument("--version", action="version", version=f"grainca {__version__}")
+    args = p.parse_args(argv)
+
+    from .fitting import fit
+
+    params = {}
+    for key, bounds in args.param:
+        if key in params:
+            print(f"grainca: error: --param {key} is given twice", file=sys.stderr)
+            return 2
+        params[key] = bounds
+    try:
+        res = fit(args.scene, args.observed, params, model=args.model, seeds=args.seeds, bootstrap=args.bootstrap,
+                  use=args.use.split(",") if args.use else None, threads=args.threads)
+    except (ValueError, FileNotFoundError, TypeError) as e:
+        print(f"grainca: error: {e}", file=sys.stderr)
+        return 2
+    name = os.path.splitext(os.path.basename(args.scene))[0] + "_fit"
+    os.makedirs(args.out, exist_ok=True)
+    toml = res.write_scene(os.path.join(args.out, name + ".toml"))
+    png = res.figure(os.path.join(args.out, name + ".png"))
+    summary = {
+        "scene": os.path.abspath(args.scene), "observed": os.path.abspath(args.observed),
+        "model": res.model, "model_reason": res.model_reason, "values": res.values,
+        "uncertainty": {k: _finite(v) for k, v in res.uncertainty.items()},
+        "uncertainty_parts": {n: {k: _finite(v) for k, v in d.items()} for n, d in res.uncertainty_parts.items()},
+        "interval": res.interval, "uncertainty_method": res.uncertainty_method, "cost": res.cost,
+        "seeds": res.seeds, "bootstrap_fits": res.bootstrap_fits, "evaluations": res.n_evaluations,
+        "wall_time": res.wall_time, "notes": res.notes, "grainca_version": __version__,
+    }
+    js = os.path.join(args.out, name + ".json")
+    with open(js + ".part", "w", encoding="utf-8") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(js + ".part", js)
+    print(res)
+    print(f"wrote {toml}, {png} and {js}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,382 @@
+"""grainca.fit: recovery of known coefficients, the continuum path, bad input, the CLI, the figure."""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import grainca
+from grainca import analysis, fitting
+
+# Segregation + mixing of a bidisperse mixture, small enough for a fit in a few seconds.
+SEG = {
+    "lattice": {"nz": 16, "nx": 100, "seed": 1},
+    "time": {"dt": 0.005, "end": 0.8},
+    "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
+    "segregation": {"k_s": 1.0},
+    "mixing": {"D": 0.05},
+}
+TIMES = np.linspace(0.0, 0.8, 9)
+
+# Closed comminution of one row.
+CRUSH = {
+    "lattice": {"nz": 1, "nx": 1000, "seed": 1},
+    "time": {"dt": 0.05, "end": 2.0},
+    "initial": {"kind": "powerlaw", "alpha": -2.0},
+    "comminution": {"k_b": 1.0, "beta": 0.2},
+}
+SIZES = np.logspace(-6, 0, 19)
+
+
+def synthetic(base, seed, nx, times=TIMES, sizes=None, **coefficients):
+    """Observations made by the CA at another seed and N_x: row means (and gradings) at `times`."""
+    sc = copy.deepcopy(base)
+    sc["lattice"].update(seed=seed, nx=nx)
+    for key, v in coefficients.items():
+        table, name = key.split("__")
+        sc[table][name] = v
+    sim = grainca.Simulation(sc, threads=1)
+    means, cdfs = [], []
+    for t in times:
+        sim.run(until=t)
+        means.append(sim.row_mean().copy())
+        if sizes is not None:
+            cdfs.append(analysis.grading(sim.lattice, sizes))
+    nz = sc["lattice"]["nz"]
+    out = {"time": np.asarray(times, float), "z": (np.arange(nz) + 0.5) / nz, "mean_size": np.array(means)}
+    if sizes is not None:
+        out.update(cdf=np.array(cdfs), size=sizes)
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Recovery
+# --------------------------------------------------------------------------- #
+
+def test_recovers_k_s_and_D_within_the_reported_spread():
+    # Data at N_x = 400 (4 x the model's), seed 11; truth k_s = 1, D = 0.05. If the reported
+    # standard error is calibrated, |error| <= 3 se fails with probability 0.3 % per coefficient
+    # (docs/fitting.md measures the calibration over seeds); the se must also be small enough to
+    # mean something (below 15 % of the value), or the test would pass for any answer.
+    obs = synthetic(SEG, seed=11, nx=400)
+    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
+                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=3)
+    assert res.model == "ca"
+    for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
+        v, se = res.values[key], res.uncertainty[key]
+        assert 0 < se < 0.15 * truth, (key, v, se)
+        assert abs(v - truth) <= 3 * se, (key, v, se)
+        lo, hi = res.interval[key]
+        assert lo < v < hi
+    assert set(res.uncertainty_parts) == {"curvature", "seeds"}
+    assert len(res.bootstrap_fits) == 3
+    # the fitted scene is a valid scene, runnable as it is, holding the fitted values
+    assert res.scene["segregation"]["k_s"] == pytest.approx(res.values["segregation.k_s"])
+    assert grainca.validate_scene(res.scene) == res.scene
+    grainca.Simulation(res.scene).run(steps=3)
+    # the history holds every model run, and the cost at the estimate is below that at the start
+    assert res.n_evaluations == len(res.history)
+    start_cost = res.history[0]["cost"]
+    assert res.cost < start_cost
+
+
+def test_recovers_k_b_and_beta_from_gradings():
+    # Comminution alone: gradings (and the row mean) of one row, data at N_x = 4000. Same
+    # 3-standard-error criterion as above.
+    obs = synthetic(CRUSH, seed=7, nx=4000, times=np.linspace(0, 2, 5), sizes=SIZES)
+    res = grainca.fit(CRUSH, obs, {"comminution.k_b": (0.1, 10.0), "comminution.beta": (0.05, 0.5)}, bootstrap=2)
+    assert res.prediction["cdf"] is not None, "with comminution on, the gradings are fitted"
+    for key, truth in (("comminution.k_b", 1.0), ("comminution.beta", 0.2)):
+        v, se = res.values[key], res.uncertainty[key]
+        assert 0 < se < 0.15 * truth, (key, v, se)
+        assert abs(v - truth) <= 3 * se, (key, v, se)
+
+
+def test_common_random_numbers_make_the_fit_deterministic():
+    obs = synthetic(SEG, seed=11, nx=200, times=TIMES[::2])
+    kw = dict(params={"segregation.k_s": (0.2, 5.0)}, bootstrap=0, scan=4)
+    a = grainca.fit(SEG, obs, **kw)
+    b = grainca.fit(SEG, obs, **kw)
+    assert a.values == b.values and a.cost == b.cost
+    assert "seeds" not in a.uncertainty_parts
+
+
+def test_observations_off_the_model_grid_are_interpolated():
+    # The model's own output, sampled at times between steps and heights between row centres,
+    # is matched to interpolation accuracy at the true coefficient (cost ~ 0) and not elsewhere.
+    sc = copy.deepcopy(SEG)
+    sim = grainca.Simulation(sc, threads=1)
+    times = np.array([0.1025, 0.3, 0.4513])
+    z = np.array([0.04, 0.3, 0.5, 0.77, 0.99])
+    zc = (np.arange(16) + 0.5) / 16
+    rows = []
+    for t in times:
+        k = int(np.floor(t / 0.005 + 1e-9))
+        sim.run(steps=k - sim.steps)
+        lo = sim.row_mean().copy()
+        sim.run(steps=1)
+        hi = sim.row_mean().copy()
+        f = t / 0.005 - k
+        rows.append(np.interp(z, zc, (1 - f) * lo + f * hi))
+    obs = {"time": times, "z": z, "mean_size": np.array(rows)}
+    model = fitting._CAModel(fitting.as_observation(obs), True, False, 1)
+    m, _ = model.predict(grainca.validate_scene(sc), [1])
+    np.testing.assert_allclose(m, obs["mean_size"], rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- #
+# The continuum path (grainca.continuum.solve, when it exists)
+# --------------------------------------------------------------------------- #
+
+def _fake_solve(scene, times, form="ca"):
+    """A deterministic stand-in with solve()'s contract: an error-function profile whose width is
+    sqrt(D / k_s) and whose contrast grows as 1 - exp(-k_s t)."""
+    if scene.get("initial", {}).get("kind") not in ("bidisperse", "layered"):
+        raise ValueError("continuum: only a two-size mixture")
+    nz = scene["lattice"]["nz"]
+    z = (np.arange(nz) + 0.5) / nz
+    k, d = scene["segregation"]["k_s"], scene["mixing"]["D"]
+    t = np.asarray(times, float)
+    from scipy.special import erf
+
+    phi = 0.5 - 0.5 * erf((z[None, :] - 0.5) / np.sqrt(d / k)) * (1 - np.exp(-k * t[:, None]))
+    return SimpleNamespace(t=t, z=z, mean_size=0.5 * phi + 1.0 * (1 - phi))
+
+
+def test_auto_uses_the_continuum_where_solve_accepts_the_scene(monkeypatch):
+    import grainca.continuum as continuum
+
+    monkeypatch.setattr(continuum, "solve", _fake_solve, raising=False)
+    truth = copy.deepcopy(SEG)
+    truth["segregation"]["k_s"], truth["mixing"]["D"] = 1.3, 0.02
+    obs = {"time": TIMES[1:], "z": np.linspace(0.02, 0.98, 25)}
+    m = _fake_solve(grainca.validate_scene(truth), obs["time"]).mean_size
+    zc = (np.arange(16) + 0.5) / 16
+    obs["mean_size"] = np.array([np.interp(obs["z"], zc, row) for row in m])
+    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)})
+    assert res.model == "continuum"
+    assert set(res.uncertainty_parts) == {"curvature"}
+    # exact data of a deterministic model: recovered to the optimiser's tolerance
+    assert res.values["segregation.k_s"] == pytest.approx(1.3, rel=1e-3)
+    assert res.values["mixing.D"] == pytest.approx(0.02, rel=1e-3)
+    # a powerlaw scene is refused by solve: auto falls back to the CA and says why
+    pl = copy.deepcopy(SEG)
+    pl["initial"] = {"kind": "powerlaw", "alpha": -2.0}
+    pl["time"]["dt"] = 0.001
+    obs_pl = {"time": np.array([0.0, 0.05]), "z": zc, "mean_size": np.full((2, 16), 0.75)}
+    r2 = grainca.fit(pl, obs_pl, {"mixing.D": (1e-3, 0.2)}, bootstrap=0, scan=2, max_evaluations=12)
+    assert r2.model == "ca" and "only a two-size mixture" in r2.model_reason
+    with pytest.raises(ValueError, match="model='continuum' is not available.*two-size"):
+        grainca.fit(pl, obs_pl, {"mixing.D": (1e-3, 0.2)}, model="continuum")
+
+
+def test_model_continuum_without_solve_is_refused(monkeypatch):
+    import grainca.continuum as continuum
+
+    monkeypatch.delattr(continuum, "solve", raising=False)
+    obs = synthetic(SEG, seed=2, nx=100, times=TIMES[:3])
+    with pytest.raises(ValueError, match="not available: grainca.continuum has no solve"):
+        grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, model="continuum")
+
+
+# --------------------------------------------------------------------------- #
+# Trials the engine refuses
+# --------------------------------------------------------------------------- #
+
+def test_an_upper_bound_the_time_step_cannot_reach_is_named_before_the_fit():
+    obs = synthetic(SEG, seed=2, nx=100, times=TIMES[:3])
+    with pytest.raises(ValueError, match=r"segregation.k_s: upper bound 50 .*largest admissible time.dt"):
+        grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 50.0)})
+
+
+def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
+    # Issue 13 (sub-steps) will make these admissible; until then a refusal mid-run (c > 2 once
+    # comminution has made s/sbar large) must not end the fit. Stand in for it: the engine refuses
+    # every trial with k_s > 2.
+    real = fitting._CAModel.predict
+
+    def predict(self, scene, seeds):
+        if scene["segregation"]["k_s"] > 2.0:
+            raise ValueError("segregation: c = rate*dt reaches 2.5 > 2 at step 40; the largest admissible "
+                             "time.dt is 0.004")
+        return real(self, scene, seeds)
+
+    monkeypatch.setattr(fitting._CAModel, "predict", predict)
+    obs = synthetic(SEG, seed=11, nx=200, times=TIMES[::2])
+    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, bootstrap=0)
+    refused = [h for h in res.history if h["refused"]]
+    assert refused and all(h["values"]["segregation.k_s"] > 2.0 for h in refused)
+    assert any("refused by the engine" in n and "issue 13" in n for n in res.notes)
+    assert 0.7 < res.values["segregation.k_s"] < 1.4
+
+
+# --------------------------------------------------------------------------- #
+# Bad input: ValueError naming the problem, before any model run
+# --------------------------------------------------------------------------- #
+
+GOOD = {"time": TIMES[:3], "z": (np.arange(16) + 0.5) / 16, "mean_size": np.full((3, 16), 0.75)}
+
+
+def _bad(**changes):
+    d = {k: np.array(v, copy=True) for k, v in GOOD.items()}
+    d.update(changes)
+    return d
+
+
+@pytest.mark.parametrize("params, observed, message", [
+    ({"segregation.kk": (0.1, 1)}, GOOD, r"unknown key segregation.kk"),
+    ({"mixing.D": (-1.0, 1.0)}, GOOD, r"mixing.D: lower bound -1 is refused by the scene: mixing.D must be >= 0"),
+    ({"initial.fraction_small": (0.2, 1.5)}, GOOD, r"initial.fraction_small: upper bound 1.5 is refused"),
+    ({"mixing.D": (0.1, 0.01)}, GOOD, r"lower bound 0.1 must be below upper bound 0.01"),
+    ({"mixing.D": (0.0, float("nan"))}, GOOD, r"must be finite"),
+    ({"lattice.nx": (10, 100)}, GOOD, r"lattice.nx: \[lattice\] holds no coefficient"),
+    ({"segregation.mean": (0, 1)}, GOOD, r"segregation.mean is not a number"),
+    ({"k_s": (0, 1)}, GOOD, r"dotted scene key"),
+    ({}, GOOD, r"non-empty dict"),
+    ({"mixing.D": "0:1"}, GOOD, r"pair of numbers"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.where(np.eye(3, 16) > 0, np.nan, 0.75)),
+     r"mean_size holds a NaN or infinite value \(at index \(0, 0\)\)"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 16), -0.5)), r"mean_size must be > 0.*-0.5"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(time=[0.0, 0.5, 2.0]), r"time = 2 is past the scene's end, time.end = 0.8"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(time=[0.0, 0.5, 0.4]), r"time must be strictly increasing"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(z=np.linspace(0.1, 1.2, 16)), r"z = 1.2 is above 1"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 15), 0.75)), r"mean_size has shape \(3, 15\)"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(sbar=1), r"unknown entry 'sbar'"),
+    ({"mixing.D": (0.001, 0.1)}, {"time": [0.0]}, r"holds neither mean_size nor a grading"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 0.5)), r"cdf needs size"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 1.5), size=[0.5, 1.0]), r"cdf .* must lie in \[0, 1\]"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.tile([0.8, 0.2], (3, 16, 1)), size=[0.5, 1.0]),
+     r"cdf must not decrease with size"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 0.5), size=[-1.0, 1.0]), r"size must be > 0"),
+])
+def test_bad_input_is_refused_by_name_before_any_model_run(monkeypatch, params, observed, message):
+    def no_run(*a, **k):
+        raise AssertionError("a model ran before the input was checked")
+
+    monkeypatch.setattr(fitting._CAModel, "predict", no_run)
+    with pytest.raises(ValueError, match=message):
+        grainca.fit(SEG, observed, params)
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(weights={"mean_size": -1.0}), r"weights\['mean_size'\] must be finite and >= 0"),
+    (dict(weights={"mean_size": np.ones((2, 2))}), r"weights\['mean_size'\] has shape \(2, 2\)"),
+    (dict(weights={"sbar": 1.0}), r"weights: unknown entry 'sbar'"),
+    (dict(seeds=[1, 1]), r"seeds must be distinct integers >= 0"),
+    (dict(model="fv"), r"model must be 'auto', 'ca' or 'continuum'"),
+    (dict(use=["grading"]), r"use includes grading, but the observations have none"),
+    (dict(start={"mixing.D": 5.0}), r"start\['mixing.D'\] = 5.0 is outside the bounds"),
+    (dict(start={"segregation.k_s": 1.0}), r"start: 'segregation.k_s' is not one of the fitted parameters"),
+    (dict(log_scale={"mixing.D": True}, params={"mixing.D": (0.0, 1.0)}),
+     r"mixing.D: a logarithmic scale needs a lower bound > 0"),
+])
+def test_bad_options_are_refused_by_name(monkeypatch, kw, message):
+    monkeypatch.setattr(fitting._CAModel, "predict", lambda *a, **k: pytest.fail("a model ran"))
+    params = kw.pop("params", {"mixing.D": (0.001, 0.1)})
+    with pytest.raises(ValueError, match=message):
+        grainca.fit(SEG, GOOD, params, **kw)
+
+
+def test_a_scene_with_cycles_is_refused():
+    sc = copy.deepcopy(CRUSH)
+    del sc["time"]["end"]
+    sc["cycles"] = {"count": 2}
+    with pytest.raises(ValueError, match=r"\[cycles\] has no time axis"):
+        grainca.fit(sc, GOOD, {"comminution.k_b": (0.1, 10.0)})
+
+
+# --------------------------------------------------------------------------- #
+# Files, the CLI and the figure
+# --------------------------------------------------------------------------- #
+
+@pytest.fixture(scope="module")
+def observed_file(tmp_path_factory):
+    """An output file of the executable: SEG at N_x = 400, seed 11."""
+    from _grainca_cli import run
+
+    pytest.importorskip("h5py")
+    d = tmp_path_factory.mktemp("fit")
+    sc = copy.deepcopy(SEG)
+    sc["lattice"].update(nx=400, seed=11)
+    sc["output"] = {"every": 0.1}
+    path = d / "truth.toml"
+    path.write_text(grainca._core.scene_text(grainca.validate_scene(sc)))
+    out = d / "truth.h5"
+    r = run("run", path, "-o", out)
+    assert r.returncode == 0, r.stderr
+    base = d / "base.toml"
+    base.write_text(grainca._core.scene_text(grainca.validate_scene(SEG)))
+    return base, out
+
+
+def test_an_output_file_is_read_as_observations(observed_file):
+    base, out = observed_file
+    obs = fitting.as_observation(out)
+    f = grainca.open(out)
+    np.testing.assert_array_equal(obs.mean_size, f.mean_size)
+    np.testing.assert_array_equal(obs.z, f.z)
+    assert obs.cdf is not None and obs.cdf.shape[0] <= 11
+    # the cdf at the bins' upper edges is exact: at the last record, between 0.5 and 1 it is phi
+    k = int(np.searchsorted(obs.size, 0.5))
+    phi = (1.0 - f.mean_size[-1]) / 0.5
+    np.testing.assert_allclose(obs.cdf[-1, :, k], phi, atol=1e-12)
+
+
+def test_cli_writes_the_fitted_scene_the_figure_and_the_result(observed_file, tmp_path):
+    from grainca import fit_cli
+
+    base, out = observed_file
+    code = fit_cli.main([str(base), str(out), "--param", "segregation.k_s=0.2:5", "--bootstrap", "2",
+                         "-o", str(tmp_path / "fit")])
+    assert code == 0
+    toml = tmp_path / "fit" / "base_fit.toml"
+    png = tmp_path / "fit" / "base_fit.png"
+    js = json.loads((tmp_path / "fit" / "base_fit.json").read_text())
+    sc = grainca.load_scene(toml)
+    assert sc["segregation"]["k_s"] == pytest.approx(js["values"]["segregation.k_s"])
+    # recovered within 3 reported standard errors (see test_recovers_k_s_and_D_within_the_reported_spread)
+    assert abs(js["values"]["segregation.k_s"] - 1.0) <= 3 * js["uncertainty"]["segregation.k_s"]
+    assert js["model"] == "ca" and js["uncertainty_method"].startswith("curvature")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    grainca.Simulation(sc).run(steps=2)
+
+
+def test_cli_bad_input_is_one_error_line_and_exit_2(observed_file, tmp_path):
+    base, out = observed_file
+    cmd = [sys.executable, "-m", "grainca", "fit", str(base), str(out), "-o", str(tmp_path / "x")]
+    r = subprocess.run(cmd + ["--param", "segregation.k_z=0.2:5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("grainca: error: ") and "segregation.k_z" in lines[0], r.stderr
+    assert not (tmp_path / "x").exists(), "nothing is written for bad input"
+    r = subprocess.run(cmd + ["--param", "segregation.k_s=5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "KEY=LO:HI" in r.stderr
+    r = subprocess.run(cmd + ["--param", "mixing.D=0.001:0.1", "--param", "mixing.D=0.01:0.1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "given twice" in r.stderr
+
+
+def test_the_figure_shows_data_model_and_history(tmp_path):
+    obs = synthetic(CRUSH, seed=7, nx=2000, times=np.linspace(0, 2, 3), sizes=SIZES)
+    res = grainca.fit(CRUSH, obs, {"comminution.k_b": (0.1, 10.0)}, bootstrap=0, scan=3)
+    fig = res.figure()
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles[0].startswith("row means") and titles[1].startswith("gradings") and titles[2] == "objective history"
+    # the row-mean panel holds the data (points) and the model (lines) at each time shown
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == 2 * 3
+    np.testing.assert_allclose(lines[1].get_xdata(), res.prediction["mean_size"][0])
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    p = res.figure(tmp_path / "f.png")
+    with open(p, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    text = str(res)
+    assert "comminution.k_b = " in text and "uncertainty: curvature" in text
