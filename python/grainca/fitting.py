@@ -433,8 +433,8 @@ def _regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, sma
     Each iteration evaluates the centre and the 2p points centre +- radius along each
     axis, fits r ~ a + J (u - centre) by least squares to every point evaluated within
     the radius (so the noise of single runs averages out), and moves the centre to
-    the minimiser of |a + J d|^2 in the box of that radius (``lsq_linear``). The
-    radius halves when the step stays well inside it. The answer is the last centre,
+    the minimiser of the expected cost in the box of that radius (``_local_quadratic``).
+    The radius shrinks every iteration, by 0.8, or by 0.95 when the step reached its edge. The answer is the last centre,
     the model's minimiser, not the best single evaluation (which favours lucky noise).
     Returns (centre, message).
     """
@@ -482,11 +482,13 @@ def _regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, sma
             message = "too few admissible evaluations near the centre (the engine refused the others)"
             break
         u = np.clip(u + d, 0.0, 1.0)
-        if np.max(np.abs(d)) < 0.5 * radius:
-            radius *= 0.5
-            if radius < smallest:
-                message = f"the trust radius fell below {smallest} of the range"
-                break
+        # The radius shrinks every iteration (faster when the step stays inside it): with a noisy cost a
+        # ratio test cannot tell a good step from a lucky one, and a radius kept open lets noise-driven
+        # steps random-walk the centre.
+        radius *= 0.95 if np.max(np.abs(d)) >= 0.99 * radius else 0.8
+        if radius < smallest:
+            message = f"the trust radius fell below {smallest} of the range"
+            break
     return u, message
 
 
@@ -523,13 +525,16 @@ def _local_quadratic(pts, centre, rad):
     if a is None:
         return None, None, n
     tr = float(np.sum(noise))
-    return _positive(J.T @ J - tr * M[1:, 1:]), J.T @ a - tr * M[1:, 0], n
+    noise_level = tr * float(np.max(np.linalg.eigvalsh(M[1:, 1:])))
+    return _positive(J.T @ J - tr * M[1:, 1:], noise_level), J.T @ a - tr * M[1:, 0], n
 
 
-def _positive(A):
-    """A symmetric matrix with its eigenvalues raised to a small positive floor."""
+def _positive(A, noise_level=0.0):
+    """A symmetric matrix with its eigenvalues raised to a floor: the size of the noise term that
+    was removed (a curvature below it is not resolved at the regression's scale, and is taken to be
+    that size), and at least 1e-9 of the largest."""
     w, V = np.linalg.eigh(0.5 * (A + A.T))
-    floor = 1e-9 * max(float(np.max(np.abs(w))), 1e-300)
+    floor = max(noise_level, 1e-9 * max(float(np.max(np.abs(w))), 1e-300))
     return (V * np.maximum(w, floor)) @ V.T
 
 
@@ -676,7 +681,7 @@ def _weights(weights, obs: Observation, use_mean: bool, use_grading: bool):
 def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *, model: str = "auto",
         seeds: Union[None, int, Sequence[int]] = None, weights=None, use: Optional[Sequence[str]] = None,
         bootstrap: int = 4, log_scale: Optional[Mapping[str, bool]] = None, start: Optional[Mapping] = None,
-        jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: int = 60, threads: Optional[int] = 1) -> FitResult:
+        jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: Optional[int] = None, threads: Optional[int] = 1) -> FitResult:
     """Fit a scene's coefficients to observations.
 
     scene
@@ -712,6 +717,8 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     scan
         Points of the space-filling scan that picks the starting point of the local
         least squares (default 8 per coefficient; 0: start at ``start``).
+    max_evaluations
+        Budget of model runs of each local optimisation (default 30 per coefficient + 30).
     jacobian_step
         Forward-difference step in the unit coordinate (default 0.05 for the CA,
         0.01 for the continuum).
@@ -821,6 +828,10 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         engine = _ContinuumModel(obs, use_mean, use_grading, solve)
         model_reason = "asked for" if model == "continuum" else "grainca.continuum.solve accepts the scene"
     is_ca = engine.name == "ca"
+    if max_evaluations is None:
+        max_evaluations = 30 * (len(plist) + 1)
+    elif not (isinstance(max_evaluations, (int, np.integer)) and max_evaluations >= 2 * len(plist) + 2):
+        raise ValueError(f"max_evaluations must be an integer >= {2 * len(plist) + 2}, got {max_evaluations!r}")
     h = float(jacobian_step) if jacobian_step is not None else (0.05 if is_ca else 0.01)
     if not (0 < h < 0.5):
         raise ValueError(f"jacobian_step must lie in (0, 0.5), got {jacobian_step!r}")
@@ -958,10 +969,23 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         sel = block_of == i
         var[sel] = np.sum(r_best[sel] ** 2) / sel.sum() * n_res / dof
     # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see _local_quadratic)
-    A = _positive(J.T @ J - float(np.sum(noise)) * M[1:, 1:])
+    m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if is_ca else 0.0
+    A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
+    A = _positive(A_raw, float(np.sum(noise)) * m_top)
     A_inv = np.linalg.pinv(A)
-    B = _positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:])
+    B = _positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:], float(np.sum(var * noise)) * m_top)
     cov_curv = A_inv @ B @ A_inv
+    if is_ca:
+        w, vec = np.linalg.eigh(0.5 * (A_raw + A_raw.T))
+        for lam, v in zip(w, vec.T):
+            if lam < float(np.sum(noise)) * m_top:
+                # the cost is flat to within the CA's noise over +- 2h along v: no curvature to read, so
+                # the curvature term along v is that distance
+                cov_curv = cov_curv + (2 * h) ** 2 * np.outer(v, v)
+                mix = ", ".join(f"{c:+.2f} {p.key}" for c, p in zip(v, plist) if abs(c) >= 0.1)
+                notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the CA's "
+                             f"noise within {2 * h:g} of the estimate: the curvature term along it is that "
+                             "distance, and the coefficients along it are weakly determined by these observations")
     se_u = {"curvature": np.sqrt(np.clip(np.diag(cov_curv), 0, None))}
     if np.any(np.diag(A) == 0):
         flat = [p.key for p, a in zip(plist, np.diag(A)) if a == 0]

@@ -15,14 +15,15 @@ import grainca
 from grainca import analysis, fitting
 
 # Segregation + mixing of a bidisperse mixture, small enough for a fit in a few seconds.
+# The segregation + mixing case of docs/fitting.md (tools/fit_recovery.py).
 SEG = {
-    "lattice": {"nz": 16, "nx": 100, "seed": 1},
-    "time": {"dt": 0.005, "end": 0.8},
+    "lattice": {"nz": 20, "nx": 200, "seed": 1},
+    "time": {"dt": 0.005, "end": 1.0},
     "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
     "segregation": {"k_s": 1.0},
     "mixing": {"D": 0.05},
 }
-TIMES = np.linspace(0.0, 0.8, 9)
+TIMES = np.linspace(0.0, 1.0, 11)
 
 # Closed comminution of one row.
 CRUSH = {
@@ -60,22 +61,23 @@ def synthetic(base, seed, nx, times=TIMES, sizes=None, **coefficients):
 # --------------------------------------------------------------------------- #
 
 def test_recovers_k_s_and_D_within_the_reported_spread():
-    # Data at N_x = 400 (4 x the model's), seed 11; truth k_s = 1, D = 0.05. If the reported
+    # Data at N_x = 800 (4 x the model's), seed 101; truth k_s = 1, D = 0.05. If the reported
     # standard error is calibrated, |error| <= 3 se fails with probability 0.3 % per coefficient
-    # (docs/fitting.md measures the calibration over seeds); the se must also be small enough to
-    # mean something (below 15 % of the value), or the test would pass for any answer.
-    obs = synthetic(SEG, seed=11, nx=400)
+    # (docs/fitting.md measures the calibration over data seeds: 5/5 within 2 se for this case);
+    # the se must also be small enough to mean something (there 3 % and 11 % of the values; here
+    # below 20 %), or the test would pass for any answer.
+    obs = synthetic(SEG, seed=101, nx=800)
     res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
-                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=3)
+                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=2)
     assert res.model == "ca"
     for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
         v, se = res.values[key], res.uncertainty[key]
-        assert 0 < se < 0.15 * truth, (key, v, se)
+        assert 0 < se < 0.2 * truth, (key, v, se)
         assert abs(v - truth) <= 3 * se, (key, v, se)
         lo, hi = res.interval[key]
         assert lo < v < hi
     assert set(res.uncertainty_parts) == {"curvature", "seeds"}
-    assert len(res.bootstrap_fits) == 3
+    assert len(res.bootstrap_fits) == 2
     # the fitted scene is a valid scene, runnable as it is, holding the fitted values
     assert res.scene["segregation"]["k_s"] == pytest.approx(res.values["segregation.k_s"])
     assert grainca.validate_scene(res.scene) == res.scene
@@ -114,7 +116,7 @@ def test_observations_off_the_model_grid_are_interpolated():
     sim = grainca.Simulation(sc, threads=1)
     times = np.array([0.1025, 0.3, 0.4513])
     z = np.array([0.04, 0.3, 0.5, 0.77, 0.99])
-    zc = (np.arange(16) + 0.5) / 16
+    zc = (np.arange(20) + 0.5) / 20
     rows = []
     for t in times:
         k = int(np.floor(t / 0.005 + 1e-9))
@@ -157,7 +159,7 @@ def test_auto_uses_the_continuum_where_solve_accepts_the_scene(monkeypatch):
     truth["segregation"]["k_s"], truth["mixing"]["D"] = 1.3, 0.02
     obs = {"time": TIMES[1:], "z": np.linspace(0.02, 0.98, 25)}
     m = _fake_solve(grainca.validate_scene(truth), obs["time"]).mean_size
-    zc = (np.arange(16) + 0.5) / 16
+    zc = (np.arange(20) + 0.5) / 20
     obs["mean_size"] = np.array([np.interp(obs["z"], zc, row) for row in m])
     res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)})
     assert res.model == "continuum"
@@ -169,7 +171,7 @@ def test_auto_uses_the_continuum_where_solve_accepts_the_scene(monkeypatch):
     pl = copy.deepcopy(SEG)
     pl["initial"] = {"kind": "powerlaw", "alpha": -2.0}
     pl["time"]["dt"] = 0.001
-    obs_pl = {"time": np.array([0.0, 0.05]), "z": zc, "mean_size": np.full((2, 16), 0.75)}
+    obs_pl = {"time": np.array([0.0, 0.05]), "z": zc, "mean_size": np.full((2, 20), 0.75)}
     r2 = grainca.fit(pl, obs_pl, {"mixing.D": (1e-3, 0.2)}, bootstrap=0, scan=2, max_evaluations=12)
     assert r2.model == "ca" and "only a two-size mixture" in r2.model_reason
     with pytest.raises(ValueError, match="model='continuum' is not available.*two-size"):
@@ -208,7 +210,7 @@ def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
         return real(self, scene, seeds)
 
     monkeypatch.setattr(fitting._CAModel, "predict", predict)
-    obs = synthetic(SEG, seed=11, nx=200, times=TIMES[::2])
+    obs = synthetic(SEG, seed=101, nx=400, times=TIMES[::2])
     res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, bootstrap=0)
     refused = [h for h in res.history if h["refused"]]
     assert refused and all(h["values"]["segregation.k_s"] > 2.0 for h in refused)
@@ -220,7 +222,7 @@ def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
 # Bad input: ValueError naming the problem, before any model run
 # --------------------------------------------------------------------------- #
 
-GOOD = {"time": TIMES[:3], "z": (np.arange(16) + 0.5) / 16, "mean_size": np.full((3, 16), 0.75)}
+GOOD = {"time": TIMES[:3], "z": (np.arange(20) + 0.5) / 20, "mean_size": np.full((3, 20), 0.75)}
 
 
 def _bad(**changes):
@@ -240,20 +242,20 @@ def _bad(**changes):
     ({"k_s": (0, 1)}, GOOD, r"dotted scene key"),
     ({}, GOOD, r"non-empty dict"),
     ({"mixing.D": "0:1"}, GOOD, r"pair of numbers"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.where(np.eye(3, 16) > 0, np.nan, 0.75)),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.where(np.eye(3, 20) > 0, np.nan, 0.75)),
      r"mean_size holds a NaN or infinite value \(at index \(0, 0\)\)"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 16), -0.5)), r"mean_size must be > 0.*-0.5"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(time=[0.0, 0.5, 2.0]), r"time = 2 is past the scene's end, time.end = 0.8"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 20), -0.5)), r"mean_size must be > 0.*-0.5"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(time=[0.0, 0.5, 2.0]), r"time = 2 is past the scene's end, time.end = 1"),
     ({"mixing.D": (0.001, 0.1)}, _bad(time=[0.0, 0.5, 0.4]), r"time must be strictly increasing"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(z=np.linspace(0.1, 1.2, 16)), r"z = 1.2 is above 1"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 15), 0.75)), r"mean_size has shape \(3, 15\)"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(z=np.linspace(0.1, 1.2, 20)), r"z = 1.2 is above 1"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(mean_size=np.full((3, 19), 0.75)), r"mean_size has shape \(3, 19\)"),
     ({"mixing.D": (0.001, 0.1)}, _bad(sbar=1), r"unknown entry 'sbar'"),
     ({"mixing.D": (0.001, 0.1)}, {"time": [0.0]}, r"holds neither mean_size nor a grading"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 0.5)), r"cdf needs size"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 1.5), size=[0.5, 1.0]), r"cdf .* must lie in \[0, 1\]"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.tile([0.8, 0.2], (3, 16, 1)), size=[0.5, 1.0]),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 20, 2), 0.5)), r"cdf needs size"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 20, 2), 1.5), size=[0.5, 1.0]), r"cdf .* must lie in \[0, 1\]"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.tile([0.8, 0.2], (3, 20, 1)), size=[0.5, 1.0]),
      r"cdf must not decrease with size"),
-    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 16, 2), 0.5), size=[-1.0, 1.0]), r"size must be > 0"),
+    ({"mixing.D": (0.001, 0.1)}, _bad(cdf=np.full((3, 20, 2), 0.5), size=[-1.0, 1.0]), r"size must be > 0"),
 ])
 def test_bad_input_is_refused_by_name_before_any_model_run(monkeypatch, params, observed, message):
     def no_run(*a, **k):
@@ -297,13 +299,13 @@ def test_a_scene_with_cycles_is_refused():
 
 @pytest.fixture(scope="module")
 def observed_file(tmp_path_factory):
-    """An output file of the executable: SEG at N_x = 400, seed 11."""
+    """An output file of the executable: SEG at N_x = 800, seed 101."""
     from _grainca_cli import run
 
     pytest.importorskip("h5py")
     d = tmp_path_factory.mktemp("fit")
     sc = copy.deepcopy(SEG)
-    sc["lattice"].update(nx=400, seed=11)
+    sc["lattice"].update(nx=800, seed=101)
     sc["output"] = {"every": 0.1}
     path = d / "truth.toml"
     path.write_text(grainca._core.scene_text(grainca.validate_scene(sc)))

@@ -1,0 +1,204 @@
+"""Measure grainca.fit's recovery of known coefficients (docs/fitting.md).
+
+    python tools/fit_recovery.py                 # every case, 5 data seeds each (a few minutes)
+    python tools/fit_recovery.py --only crush --data-seeds 2
+
+For each case: synthetic observations made by the CA at another seed and 4 x the
+model's N_x, one per data seed; a fit of each from a start away from the truth; then
+the bias and spread of the estimates over data seeds against the standard error the
+fit reports. The worked example fits a reproduction figure's scene
+(scenes/paper/fig14_bi_seg_diffusion.toml, member D = 0.05, quick lattice) from an
+output file the executable wrote at the figure's own N_x = 1000.
+Writes docs/fitting/recovery.json and prints Markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import grainca
+from grainca import analysis
+from grainca.executable import find_executable
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+
+SEG_MIX = {
+    "lattice": {"nz": 20, "nx": 200, "seed": 1},
+    "time": {"dt": 0.005, "end": 1.0},
+    "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
+    "segregation": {"k_s": 1.0},
+    "mixing": {"D": 0.05},
+}
+CRUSH = {
+    "lattice": {"nz": 1, "nx": 2000, "seed": 1},
+    "time": {"dt": 0.05, "end": 3.0},
+    "initial": {"kind": "powerlaw", "alpha": -2.0},
+    "comminution": {"k_b": 1.0, "beta": 0.2},
+}
+ALL_THREE = {
+    "lattice": {"nz": 10, "nx": 200, "seed": 1},
+    "time": {"dt": 0.002, "end": 1.0},
+    "initial": {"kind": "powerlaw", "alpha": -2.0},
+    "comminution": {"k_b": 1.0, "beta": 0.2},
+    "segregation": {"k_s": 0.5},
+    "mixing": {"D": 0.02},
+}
+
+CASES = {
+    # name: (scene with the true values, {key: bounds}, start, times, sizes or None)
+    "segregation+mixing": (SEG_MIX, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
+                           {"segregation.k_s": 2.5, "mixing.D": 0.005}, np.linspace(0, 1, 11), None),
+    "comminution": (CRUSH, {"comminution.k_b": (0.1, 10.0), "comminution.beta": (0.05, 0.5)},
+                    {"comminution.k_b": 3.0, "comminution.beta": 0.4}, np.linspace(0, 3, 7),
+                    np.logspace(-6, 0, 25)),
+    "all three": (ALL_THREE, {"comminution.k_b": (0.1, 10.0), "segregation.k_s": (0.05, 2.0),
+                              "mixing.D": (1e-3, 0.2)},
+                  {"comminution.k_b": 3.0, "segregation.k_s": 0.2, "mixing.D": 0.005}, np.linspace(0, 1, 6),
+                  np.logspace(-5, 0, 21)),
+}
+
+
+def truth_of(scene, params):
+    return {k: scene[k.split(".")[0]][k.split(".")[1]] for k in params}
+
+
+def synthetic(scene, seed, nx, times, sizes):
+    sc = copy.deepcopy(scene)
+    sc["lattice"].update(seed=seed, nx=nx)
+    sim = grainca.Simulation(sc, threads=1)
+    means, cdfs = [], []
+    for t in times:
+        sim.run(until=t)
+        means.append(sim.row_mean().copy())
+        if sizes is not None:
+            cdfs.append(analysis.grading(sim.lattice, sizes))
+    nz = sc["lattice"]["nz"]
+    out = {"time": np.asarray(times, float), "z": (np.arange(nz) + 0.5) / nz, "mean_size": np.array(means)}
+    if sizes is not None:
+        out.update(cdf=np.array(cdfs), size=sizes)
+    return out
+
+
+def summarise(truth, fits):
+    rows = {}
+    for k, v in truth.items():
+        est = np.array([f["values"][k] for f in fits])
+        se = np.array([f["uncertainty"][k] for f in fits])
+        z = (est - v) / se
+        rows[k] = {"truth": v, "mean": float(est.mean()), "bias": float(est.mean() - v),
+                   "sd_over_data_seeds": float(est.std(ddof=1)) if est.size > 1 else None,
+                   "mean_reported_se": float(se.mean()), "within_2se": int(np.sum(np.abs(z) <= 2)),
+                   "max_abs_error_over_se": float(np.max(np.abs(z))), "n": int(est.size)}
+    return rows
+
+
+def run_case(name, data_seeds):
+    scene, params, start, times, sizes = CASES[name]
+    truth = truth_of(scene, params)
+    base = copy.deepcopy(scene)
+    for k, v in start.items():
+        base[k.split(".")[0]][k.split(".")[1]] = v
+    fits = []
+    for s in data_seeds:
+        obs = synthetic(scene, 100 + s, 4 * scene["lattice"]["nx"], times, sizes)
+        t0 = time.perf_counter()
+        res = grainca.fit(base, obs, params)
+        wall = time.perf_counter() - t0
+        print(f"  {name}, data seed {100 + s}: " + ", ".join(
+            f"{k} = {res.values[k]:.4g} +- {res.uncertainty[k]:.2g}" for k in params)
+            + f"; {res.n_evaluations} runs, {wall:.1f} s", flush=True)
+        fits.append({"data_seed": 100 + s, "values": res.values, "uncertainty": res.uncertainty,
+                     "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
+                     "cost": res.cost, "notes": res.notes, "model": res.model})
+    nz, nx = scene["lattice"]["nz"], scene["lattice"]["nx"]
+    steps = int(round(scene["time"]["end"] / scene["time"]["dt"]))
+    return {"scene": scene, "params": {k: list(v) for k, v in params.items()}, "start": start,
+            "times": list(map(float, times)), "gradings": sizes is not None, "model_nx": nx,
+            "data_nx": 4 * nx, "cell_updates_per_run": nz * nx * steps, "fits": fits,
+            "summary": summarise(truth, fits)}
+
+
+def worked_example(tmp):
+    from grainca.reproduce.figfile import load_figure
+
+    fig = load_figure(os.path.join(REPO, "scenes", "paper", "fig14_bi_seg_diffusion.toml"), quick=True)
+    member = next(ms for ms in fig.members if ms[0].name.startswith("D = 0.05"))[0]
+    truth_scene = copy.deepcopy(member.scene)
+    truth_scene["lattice"]["nx"] = 1000          # the figure's own N_x (quick mode uses 100)
+    truth_scene["output"] = {"every": 0.1}
+    path = os.path.join(tmp, "fig14_truth.toml")
+    with open(path, "w") as f:
+        f.write(grainca._core.scene_text(grainca.validate_scene(truth_scene)))
+    out = os.path.join(tmp, "fig14_truth.h5")
+    t0 = time.perf_counter()
+    subprocess.run([find_executable(), "run", path, "-o", out], check=True, capture_output=True)
+    data_wall = time.perf_counter() - t0
+    base = copy.deepcopy(member.scene)
+    base["segregation"]["k_s"], base["mixing"]["D"] = 2.5, 0.005
+    params = {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)}
+    t0 = time.perf_counter()
+    res = grainca.fit(base, out, params)
+    wall = time.perf_counter() - t0
+    png = os.path.join(REPO, "docs", "fitting", "fig14_fit.png")
+    res.figure(png)
+    print(res)
+    return {"member": member.name, "scene": member.scene, "data_nx": 1000, "data_wall": data_wall,
+            "params": {k: list(v) for k, v in params.items()}, "values": res.values,
+            "uncertainty": res.uncertainty, "parts": res.uncertainty_parts, "evaluations": res.n_evaluations,
+            "wall": wall, "notes": res.notes, "model": res.model, "figure": os.path.relpath(png, REPO),
+            "truth": {"segregation.k_s": member.scene["segregation"]["k_s"],
+                      "mixing.D": member.scene["mixing"]["D"]}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", default=None, help="comma-separated cases (segregation+mixing, comminution, "
+                                                 "all three, example)")
+    ap.add_argument("--data-seeds", type=int, default=5)
+    args = ap.parse_args(argv)
+    only = args.only.split(",") if args.only else list(CASES) + ["example"]
+    os.makedirs(os.path.join(REPO, "docs", "fitting"), exist_ok=True)
+    out = os.path.join(REPO, "docs", "fitting", "recovery.json")
+    results = {}
+    if os.path.isfile(out):
+        with open(out) as f:
+            results = json.load(f)
+    for name in only:
+        if name == "example":
+            with tempfile.TemporaryDirectory() as tmp:
+                results["example"] = worked_example(tmp)
+            continue
+        results[name] = run_case(name, list(range(1, args.data_seeds + 1)))
+    results["machine"] = "shared 2-core machine, other engineers' builds running; wall times good to a factor ~2"
+    with open(out + ".part", "w") as f:
+        json.dump(results, f, indent=1, default=float)
+    os.replace(out + ".part", out)
+    for name in CASES:
+        if name not in results:
+            continue
+        r = results[name]
+        print(f"\n### {name} (model N_x = {r['model_nx']}, data N_x = {r['data_nx']})\n")
+        print("| coefficient | truth | mean of fits | bias | sd over data seeds | mean reported se | within 2 se |")
+        print("|---|---|---|---|---|---|---|")
+        for k, s in r["summary"].items():
+            print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
+                  f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} |")
+        walls = [f["wall"] for f in r["fits"]]
+        ev = [f["evaluations"] for f in r["fits"]]
+        print(f"\ncost: {np.mean(ev):.0f} model runs ({r['cell_updates_per_run']:.2g} cell-updates each), "
+              f"{np.mean(walls):.1f} s per fit (min {min(walls):.1f}, max {max(walls):.1f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
