@@ -4,7 +4,8 @@
     python tools/fit_recovery.py --only crush --data-seeds 2
 
 For each case: synthetic observations made by the CA at another seed and 4 x the
-model's N_x, one per data seed; a fit of each from a start away from the truth; then
+model's N_x, one per data seed; a fit of each from a start away from the truth, with
+its own model seeds (1000 x the data seed's index, and the bootstrap's after it); then
 the bias and spread of the estimates over data seeds against the standard error the
 fit reports. The worked example fits a reproduction figure's scene
 (scenes/paper/fig14_bi_seg_diffusion.toml, member D = 0.05, quick lattice) from an
@@ -95,7 +96,8 @@ def summarise(truth, fits):
         est = np.array([f["values"][k] for f in fits])
         se = np.array([f["uncertainty"][k] for f in fits])
         z = (est - v) / se
-        rows[k] = {"truth": v, "mean": float(est.mean()), "bias": float(est.mean() - v),
+        inside = sum(1 for f in fits if f["interval"][k][0] <= v <= f["interval"][k][1])
+        rows[k] = {"truth": v, "within_interval": inside, "mean": float(est.mean()), "bias": float(est.mean() - v),
                    "sd_over_data_seeds": float(est.std(ddof=1)) if est.size > 1 else None,
                    "mean_reported_se": float(se.mean()), "within_2se": int(np.sum(np.abs(z) <= 2)),
                    "max_abs_error_over_se": float(np.max(np.abs(z))), "n": int(est.size)}
@@ -112,12 +114,16 @@ def run_case(name, data_seeds):
     for s in data_seeds:
         obs = synthetic(scene, 100 + s, 4 * scene["lattice"]["nx"], times, sizes)
         t0 = time.perf_counter()
-        res = grainca.fit(base, obs, params)
+        # fresh model seeds per data seed as well: with the same model seeds for every data seed, the
+        # error that the model's own noise puts on the fit would be shared by all of them, and the
+        # spread over data seeds would miss it (a first run of this tool did that)
+        res = grainca.fit(base, obs, params, seeds=[1000 * s])
         wall = time.perf_counter() - t0
         print(f"  {name}, data seed {100 + s}: " + ", ".join(
             f"{k} = {res.values[k]:.4g} +- {res.uncertainty[k]:.2g}" for k in params)
             + f"; {res.n_evaluations} runs, {wall:.1f} s", flush=True)
-        fits.append({"data_seed": 100 + s, "values": res.values, "uncertainty": res.uncertainty,
+        fits.append({"data_seed": 100 + s, "interval": res.interval, "model_seeds": res.seeds + [x for f in res.bootstrap_fits for x in f["seeds"]],
+                     "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values, "uncertainty": res.uncertainty,
                      "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
                      "cost": res.cost, "notes": res.notes, "model": res.model})
     nz, nx = scene["lattice"]["nz"], scene["lattice"]["nx"]
@@ -153,6 +159,7 @@ def worked_example(tmp):
     res.figure(png)
     print(res)
     return {"member": member.name, "scene": member.scene, "data_nx": 1000, "data_wall": data_wall,
+            "interval": res.interval, "method": res.uncertainty_method,
             "params": {k: list(v) for k, v in params.items()}, "values": res.values,
             "uncertainty": res.uncertainty, "parts": res.uncertainty_parts, "evaluations": res.n_evaluations,
             "wall": wall, "notes": res.notes, "model": res.model, "figure": os.path.relpath(png, REPO),
@@ -188,11 +195,12 @@ def main(argv=None) -> int:
             continue
         r = results[name]
         print(f"\n### {name} (model N_x = {r['model_nx']}, data N_x = {r['data_nx']})\n")
-        print("| coefficient | truth | mean of fits | bias | sd over data seeds | mean reported se | within 2 se |")
-        print("|---|---|---|---|---|---|---|")
+        print("| coefficient | truth | mean of fits | bias | sd over data seeds | mean reported se | within 2 se "
+              "| within the 95 % interval |")
+        print("|---|---|---|---|---|---|---|---|")
         for k, s in r["summary"].items():
             print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
-                  f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} |")
+                  f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
         walls = [f["wall"] for f in r["fits"]]
         ev = [f["evaluations"] for f in r["fits"]]
         print(f"\ncost: {np.mean(ev):.0f} model runs ({r['cell_updates_per_run']:.2g} cell-updates each), "

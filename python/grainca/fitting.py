@@ -35,10 +35,16 @@ Uncertainty (standard errors, see docs/fitting.md):
   coefficients. The only term for the deterministic continuum.
 - ``seeds`` (CA only): the CA fit is repeated with ``bootstrap`` fresh sets of
   seeds; the estimate is the mean of the fits and this term the standard error of
-  that mean (their standard deviation / sqrt(fits)). It is the error the finite
-  CA's own noise, correlated in z and t, puts on the fit, which the curvature
-  term (independent residuals) does not see.
-The total is their quadrature sum.
+  that mean (their standard deviation / sqrt(fits)): the error the CA's own noise,
+  correlated in z and t, leaves on it.
+- ``data`` (CA only): the data's scatter moves every fit alike, so averaging fits
+  does not remove it. With the data's scatter taken to be correlated like the CA's
+  noise, its effect is a single fit's spread over seeds times
+  ``sqrt(var_data / var_model)``, both variances measured at the estimate from the
+  seed sets' residuals.
+The total is ``seeds`` in quadrature with the larger of ``curvature`` and ``data``
+(two estimates of the data's effect under different assumptions), or, for the
+continuum, ``curvature``.
 """
 
 from __future__ import annotations
@@ -547,8 +553,8 @@ class FitResult:
     """What :func:`fit` found. ``uncertainty`` holds one standard error per key."""
     values: Dict[str, float]
     uncertainty: Dict[str, float]
-    interval: Dict[str, Tuple[float, float]]   #: +- 2 standard errors in the fitting coordinate (log or linear)
-    uncertainty_parts: Dict[str, Dict[str, float]]  #: "curvature" and (CA) "seeds" standard errors
+    interval: Dict[str, Tuple[float, float]]   #: 95 %: +- q se in the fitting coordinate (q: Student's t over the fits, or 1.96)
+    uncertainty_parts: Dict[str, Dict[str, float]]  #: "curvature", and (CA) "seeds" and "data" standard errors
     uncertainty_method: str
     model: str
     model_reason: str
@@ -573,7 +579,7 @@ class FitResult:
         for k, v in self.values.items():
             lo, hi = self.interval[k]
             parts = ", ".join(f"{n} {p[k]:.2g}" for n, p in self.uncertainty_parts.items())
-            lines.append(f"  {k} = {v:.4g} +- {self.uncertainty[k]:.2g}  (2 se: {lo:.4g} .. {hi:.4g}; {parts})")
+            lines.append(f"  {k} = {v:.4g} +- {self.uncertainty[k]:.2g}  (95 %: {lo:.4g} .. {hi:.4g}; {parts})")
         lines.append(f"uncertainty: {self.uncertainty_method}")
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
@@ -994,25 +1000,54 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         for i, a in enumerate(np.diag(A)):
             if a == 0:
                 se_u["curvature"][i] = float("inf")
+    noise_ratio = None
     if len(fits) > 2:
-        se_u["seeds"] = np.std(np.array(fits), axis=0, ddof=1) / math.sqrt(len(fits))
-    total_u = np.sqrt(sum(v ** 2 for v in se_u.values()))
+        sd_one = np.std(np.array(fits), axis=0, ddof=1)        # the spread of a single fit over seeds
+        se_u["seeds"] = sd_one / math.sqrt(len(fits))
+        # The data's own scatter moves the estimate too, and the mean over fits does not average it away.
+        # Taken to have the CA's correlation structure (as data made by a larger CA, or by a system the
+        # CA models, do), its effect is a single fit's spread times sqrt(rho), rho = var_data / var_model:
+        # at the estimate, E|r_k|^2 = var_model + var_data (+ misfit) over the seed sets k, and the
+        # scatter of the r_k about their mean gives var_model.
+        runs = [evaluate(u_best, "bootstrap" if k else "objective", ss)
+                for k, ss in enumerate([list(seeds)] + [f["seeds"] for f in re_fits])]
+        rs = np.array([r for r, _, refused in runs if refused is None])
+        if len(rs) > 2:
+            var_model = float(np.sum((rs - rs.mean(axis=0)) ** 2)) / (len(rs) - 1)
+            total = float(np.mean(np.sum(rs ** 2, axis=1)))
+            noise_ratio = max(0.0, total - var_model) / var_model if var_model > 0 else float("inf")
+            se_u["data"] = sd_one * math.sqrt(noise_ratio)
+    if "data" in se_u:
+        # the curvature and data terms both estimate the data's effect (independent residuals, or the CA's
+        # correlations): take the larger, with the seeds term in quadrature
+        total_u = np.sqrt(se_u["seeds"] ** 2 + np.maximum(se_u["curvature"], se_u["data"]) ** 2)
+    else:
+        total_u = np.sqrt(sum(v ** 2 for v in se_u.values()))
     values = {p.key: p.to_value(u) for p, u in zip(plist, u_best)}
     parts = {name: {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, v)}
              for name, v in se_u.items()}
     uncertainty = {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, total_u)}
+    # A 95 % interval: with a seed term its scale comes from the spread of len(fits) fits, so Student's t
+    # with len(fits) - 1 degrees of freedom (2.78 for 5 fits), else 1.96.
+    from scipy.stats import t as student_t
+
+    q = float(student_t.ppf(0.975, len(fits) - 1)) if "seeds" in se_u else 1.96
     interval = {}
     for p, u, s in zip(plist, u_best, total_u):
-        lo = p.to_value(u - 2 * s) if math.isfinite(s) else p.lo
-        hi = p.to_value(u + 2 * s) if math.isfinite(s) else p.hi
+        lo = p.to_value(u - q * s) if math.isfinite(s) else p.lo
+        hi = p.to_value(u + q * s) if math.isfinite(s) else p.hi
         interval[p.key] = (lo, hi)
-    method = ("curvature (Gauss-Newton sandwich, residuals independent, variance per block)"
-              + (f" and seeds (standard error of the mean of {len(fits)} fits with independent seeds), "
-                 f"in quadrature"
-                 if "seeds" in se_u else "")
-              + (": the CA's noise is correlated in z and t, which only the seed term sees" if "seeds" in se_u
-                 else ("; the continuum is deterministic, so the residuals are the data's scatter about it"
-                       if not is_ca else "")))
+    if "data" in se_u:
+        method = (f"seeds (standard error of the mean of {len(fits)} fits with independent seeds) in quadrature "
+                  f"with the larger of curvature (Gauss-Newton sandwich, residuals independent) and data (a "
+                  f"single fit's spread over seeds times sqrt(var_data / var_model) = sqrt({noise_ratio:.3g}): the "
+                  f"data's scatter taken to be correlated like the CA's noise)")
+    elif is_ca:
+        method = ("curvature only (Gauss-Newton sandwich, residuals independent): with fewer than 3 fits there "
+                  "is no seed term, and the CA's noise, correlated in z and t, is not in it (use bootstrap >= 2)")
+    else:
+        method = ("curvature (Gauss-Newton sandwich, residuals independent, variance per block): the continuum "
+                  "is deterministic, so the residuals are the data's scatter about it")
     for p, u in zip(plist, u_best):
         if u <= 1e-6 or u >= 1 - 1e-6:
             notes.append(f"{p.key} ended on its {'lower' if u <= 0.5 else 'upper'} bound "

@@ -76,7 +76,10 @@ def test_recovers_k_s_and_D_within_the_reported_spread():
         assert abs(v - truth) <= 3 * se, (key, v, se)
         lo, hi = res.interval[key]
         assert lo < v < hi
-    assert set(res.uncertainty_parts) == {"curvature", "seeds"}
+    assert set(res.uncertainty_parts) == {"curvature", "seeds", "data"}
+    for key in res.values:   # the total is seeds in quadrature with the larger of curvature and data
+        parts = {n: d[key] for n, d in res.uncertainty_parts.items()}
+        assert res.uncertainty[key] == pytest.approx(np.hypot(parts["seeds"], max(parts["curvature"], parts["data"])))
     assert len(res.bootstrap_fits) == 2
     # the fitted scene is a valid scene, runnable as it is, holding the fitted values
     assert res.scene["segregation"]["k_s"] == pytest.approx(res.values["segregation.k_s"])
@@ -344,7 +347,7 @@ def test_cli_writes_the_fitted_scene_the_figure_and_the_result(observed_file, tm
     assert sc["segregation"]["k_s"] == pytest.approx(js["values"]["segregation.k_s"])
     # recovered within 3 reported standard errors (see test_recovers_k_s_and_D_within_the_reported_spread)
     assert abs(js["values"]["segregation.k_s"] - 1.0) <= 3 * js["uncertainty"]["segregation.k_s"]
-    assert js["model"] == "ca" and js["uncertainty_method"].startswith("curvature")
+    assert js["model"] == "ca" and js["uncertainty_method"].startswith("seeds")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     grainca.Simulation(sc).run(steps=2)
 
@@ -381,4 +384,4 @@ def test_the_figure_shows_data_model_and_history(tmp_path):
     with open(p, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     text = str(res)
-    assert "comminution.k_b = " in text and "uncertainty: curvature" in text
+    assert "comminution.k_b = " in text and "uncertainty: curvature only" in text
