@@ -687,7 +687,8 @@ def _weights(weights, obs: Observation, use_mean: bool, use_grading: bool):
 def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *, model: str = "auto",
         seeds: Union[None, int, Sequence[int]] = None, weights=None, use: Optional[Sequence[str]] = None,
         bootstrap: int = 4, log_scale: Optional[Mapping[str, bool]] = None, start: Optional[Mapping] = None,
-        jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: Optional[int] = None, threads: Optional[int] = 1) -> FitResult:
+        jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: Optional[int] = None,
+        threads: Optional[int] = 1) -> FitResult:
     """Fit a scene's coefficients to observations.
 
     scene
@@ -726,8 +727,11 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     max_evaluations
         Budget of model runs of each local optimisation (default 30 per coefficient + 30).
     jacobian_step
-        Forward-difference step in the unit coordinate (default 0.05 for the CA,
-        0.01 for the continuum).
+        In the unit coordinate: the continuum's forward-difference step (default
+        0.01); for the CA (default 0.05) the axial points around the estimate, and
+        half the radius of the regression, from which the curvature term is read.
+    threads
+        OpenMP threads of each CA run (default 1; the result does not depend on it).
 
     Bad input (unknown keys, bounds outside a key's admissible range, NaNs, sizes
     <= 0, times past the scene's end, ...) raises ``ValueError`` before any model run.
