@@ -122,8 +122,10 @@ def run_case(name, data_seeds):
         print(f"  {name}, data seed {100 + s}: " + ", ".join(
             f"{k} = {res.values[k]:.4g} +- {res.uncertainty[k]:.2g}" for k in params)
             + f"; {res.n_evaluations} runs, {wall:.1f} s", flush=True)
-        fits.append({"data_seed": 100 + s, "interval": res.interval, "model_seeds": res.seeds + [x for f in res.bootstrap_fits for x in f["seeds"]],
-                     "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values, "uncertainty": res.uncertainty,
+        fits.append({"data_seed": 100 + s, "interval": res.interval,
+                     "model_seeds": res.seeds + [x for f in res.bootstrap_fits for x in f["seeds"]],
+                     "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values,
+                     "uncertainty": res.uncertainty,
                      "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
                      "cost": res.cost, "notes": res.notes, "model": res.model})
     nz, nx = scene["lattice"]["nz"], scene["lattice"]["nx"]

@@ -440,7 +440,8 @@ def _regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, sma
     axis, fits r ~ a + J (u - centre) by least squares to every point evaluated within
     the radius (so the noise of single runs averages out), and moves the centre to
     the minimiser of the expected cost in the box of that radius (``_local_quadratic``).
-    The radius shrinks every iteration, by 0.8, or by 0.95 when the step reached its edge. The answer is the last centre,
+    The radius shrinks every iteration, by 0.8, or by 0.95 when the step reached its
+    edge. The answer is the last centre,
     the model's minimiser, not the best single evaluation (which favours lucky noise).
     Returns (centre, message).
     """
@@ -553,7 +554,8 @@ class FitResult:
     """What :func:`fit` found. ``uncertainty`` holds one standard error per key."""
     values: Dict[str, float]
     uncertainty: Dict[str, float]
-    interval: Dict[str, Tuple[float, float]]   #: 95 %: +- q se in the fitting coordinate (q: Student's t over the fits, or 1.96)
+    #: 95 %: +- q se in the fitting coordinate (q: Student's t over the fits, or 1.96)
+    interval: Dict[str, Tuple[float, float]]
     uncertainty_parts: Dict[str, Dict[str, float]]  #: "curvature", and (CA) "seeds" and "data" standard errors
     uncertainty_method: str
     model: str
@@ -563,7 +565,8 @@ class FitResult:
     cost: float
     history: List[dict]
     observation: Observation
-    prediction: Dict[str, Optional[np.ndarray]]  #: the fitted model at the observed points
+    prediction: Dict[str, Optional[np.ndarray]]  #: the fitted model at the observed points (mean over seed sets)
+    prediction_seed_sets: int                   #: how many seed sets that mean is over
     seeds: List[int]
     bootstrap_fits: List[dict]                  #: CA: the re-fits with fresh seeds behind the "seeds" term
     n_evaluations: int
@@ -615,7 +618,9 @@ class FitResult:
                     ax.plot(pred["mean_size"][i], obs.z, "-", color=col, label=f"t = {obs.time[i]:.3g}")
                 ax.set_xlabel(r"row mean size $\bar s$")
                 ax.set_ylabel("z / H")
-                ax.set_title("row means: data (dots), fit (lines)")
+                ax.set_title("row means: data (dots), fit (lines)" + (
+                    f"\nfit: mean over {self.prediction_seed_sets} seed sets" if self.prediction_seed_sets > 1 else ""),
+                    fontsize=10)
                 ax.legend(fontsize=8)
             elif panel == "grading":
                 ti = obs.grading_time.size - 1
@@ -635,8 +640,8 @@ class FitResult:
                 n = np.arange(costs.size)
                 ax.semilogy(n[~refused], costs[~refused], ".", color="C0", label="evaluations")
                 if refused.any():
-                    ax.semilogy(n[refused], np.full(refused.sum(), max(costs[~refused].max(), 1e-300) if (~refused).any()
-                                                   else 1.0), "x", color="C3", label="refused by the engine")
+                    top = max(costs[~refused].max(), 1e-300) if (~refused).any() else 1.0
+                    ax.semilogy(n[refused], np.full(refused.sum(), top), "x", color="C3", label="refused by the engine")
                 ax.axhline(self.cost, color="k", lw=0.8, ls="--", label=f"optimum {self.cost:.3g}")
                 ax.set_xlabel("model evaluation")
                 ax.set_ylabel("cost")
@@ -1005,6 +1010,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
             if a == 0:
                 se_u["curvature"][i] = float("inf")
     noise_ratio = None
+    prediction_seed_sets = 1
     if len(fits) > 2:
         sd_one = np.std(np.array(fits), axis=0, ddof=1)        # the spread of a single fit over seeds
         se_u["seeds"] = sd_one / math.sqrt(len(fits))
@@ -1016,6 +1022,12 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         runs = [evaluate(u_best, "bootstrap" if k else "objective", ss)
                 for k, ss in enumerate([list(seeds)] + [f["seeds"] for f in re_fits])]
         rs = np.array([r for r, _, refused in runs if refused is None])
+        preds = [pr for _, pr, refused in runs if refused is None]
+        if len(preds) > 2:
+            # the figure shows the model at the estimate averaged over the seed sets (less noisy than one)
+            pred_best = {k: (np.mean([pr[k] for pr in preds], axis=0) if pred_best[k] is not None else None)
+                         for k in pred_best}
+            prediction_seed_sets = len(preds)
         if len(rs) > 2:
             var_model = float(np.sum((rs - rs.mean(axis=0)) ** 2)) / (len(rs) - 1)
             total = float(np.mean(np.sum(rs ** 2, axis=1)))
@@ -1066,7 +1078,8 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         values=values, uncertainty=uncertainty, interval=interval, uncertainty_parts=parts,
         uncertainty_method=method, model=engine.name, model_reason=model_reason, scene=fitted,
         scene_text=_core.scene_text(_plain(fitted)), cost=cost, history=history, observation=obs,
-        prediction=pred_best, seeds=list(seeds), bootstrap_fits=re_fits, n_evaluations=len(history),
+        prediction=pred_best, prediction_seed_sets=prediction_seed_sets, seeds=list(seeds), bootstrap_fits=re_fits,
+        n_evaluations=len(history),
         wall_time=_time.perf_counter() - t_start, message=message, notes=notes,
         log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
 
