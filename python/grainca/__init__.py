@@ -11,6 +11,7 @@ from .io import Output, open
 from .advise import advise
 from .sweep import SweepWarning, sweep
 from .runs import resume, run
+from .fitting import FitResult, fit
 
-__all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "load_scene", "validate_scene",
+__all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "fit", "FitResult", "load_scene", "validate_scene",
            "__version__", "have_openmp"]

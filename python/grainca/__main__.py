@@ -6,6 +6,9 @@
   python -m grainca plot FILE [-o DIR]        the standard figures of a grainca file: a
                                               run's output, an unfinished run, a snapshot
                                               file or a sweep's index (grainca.figures)
+  python -m grainca fit SCENE OBSERVED --param KEY=LO:HI ... [-o DIR]
+                                              fit the scene's coefficients to observations
+                                              (grainca.fit, docs/fitting.md)
 
 Run again after Ctrl-C (exit code 3) to continue from the checkpoint; a finished file
 of the same scene is not run again, only drawn.
@@ -138,6 +141,10 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "plot":
         return plot_main(argv[1:])
+    if argv and argv[0] == "fit":      # its own module (docs/fitting.md)
+        from . import fit_cli
+
+        return fit_cli.main(argv[1:])
     return run_main(argv)
 
 
