@@ -730,7 +730,8 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         Points of the space-filling scan that picks the starting point of the local
         least squares (default 8 per coefficient; 0: start at ``start``).
     max_evaluations
-        Budget of model runs of each local optimisation (default 30 per coefficient + 30).
+        Budget of model runs of each local optimisation (default 30 per coefficient + 30; for the
+        CA, of each of its two passes).
     jacobian_step
         In the unit coordinate: the continuum's forward-difference step (default
         0.01); for the CA (default 0.05) the axial points around the estimate, and
@@ -913,7 +914,14 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     def optimise(u0, run_seeds=None):
         kind = "objective" if run_seeds is None else "bootstrap"
         if is_ca:
-            return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, max_evaluations)
+            # Two passes: the second restarts from the first's end with the full radius and its own runs.
+            # One pass from a start along the k_s-D valley froze short of the minimum on the side it came
+            # from (the radius shrinks every iteration while the steps along the weakly curved valley are
+            # shortened by the noise floor of the curvature): measured on the segregation + mixing case of
+            # docs/fitting.md from the scan's start, D 16 % low with twice the linearised spread; the
+            # restart's +- radius points bracket the minimum, and both went away (docs/fitting.md).
+            u1, _ = _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, max_evaluations)
+            return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u1, max_evaluations)
         sol = least_squares(lambda u: evaluate(u, kind, run_seeds)[0], np.array(u0, dtype=float),
                             jac=lambda u: jac(u, run_seeds), bounds=(0.0, 1.0), method="trf", x_scale=1.0,
                             xtol=1e-3, ftol=1e-4, gtol=1e-8, max_nfev=max_evaluations)
