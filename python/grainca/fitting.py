@@ -26,7 +26,9 @@ change of its coefficient, and elsewhere a few flipped decisions cascade. So for
 CA: a Latin-hypercube scan picks the start, then a regression Gauss-Newton in a
 shrinking box: the residual vector is fitted linearly to every run within the box,
 the fit's noise is removed from its curvature (regression dilution would shorten
-every step), and the centre moves to the minimiser of the expected cost.
+every step), and the centre moves to the minimiser of the expected cost. It runs
+twice, the second pass from the first's end with the full box again (one pass froze
+short of the minimum along the k_s-D valley: docs/fitting.md, why D came back low).
 
 Uncertainty (standard errors, see docs/fitting.md):
 - ``curvature``: the Gauss-Newton sandwich ``A^-1 J^T V J A^-1`` (``A = J^T J``,
