@@ -175,6 +175,7 @@ class ProgressLine {
             started_ = true;
             t0_ = now;
             s0_ = sim.steps();
+            sub0_ = sim.segregation_substeps();
         }
         if (!last && now < next_) return;
         next_ = now + std::chrono::milliseconds(500);
@@ -186,6 +187,12 @@ class ProgressLine {
         if (!cycles_ && end_ < INT64_MAX) os << "/" << end_;
         os << "  t " << grainca::show_number(sim.time());
         if (cycles_) os << "  cycle " << sim.cycles_done() << "/" << sim.scene().cycles->count;
+        if (steps > 0 && sim.scene().segregation_on()) {
+            // Segregation sub-steps per step since the line started (1: no step was split).
+            char sub[32];
+            std::snprintf(sub, sizeof sub, "%.3g", static_cast<double>(sim.segregation_substeps() - sub0_) / steps);
+            os << "  seg sub-steps " << sub << "/step";
+        }
         if (el > 0 && steps > 0) {
             char rate[32];
             std::snprintf(rate, sizeof rate, "%.3g", steps * cells / el);
@@ -217,6 +224,7 @@ class ProgressLine {
     bool started_ = false, shown_ = false;
     Clock::time_point t0_, next_;
     std::int64_t s0_ = 0;
+    std::uint64_t sub0_ = 0;
     std::size_t width_ = 0;
 };
 
@@ -325,7 +333,13 @@ void describe(std::ostream& os, const std::string& path, const grainca::io::RunF
     if (sc.time.end) os << " of time.end = " << grainca::show_number(*sc.time.end);
     if (sc.cycles) os << ", cycles " << rf.progress.cycles_done << " of " << sc.cycles->count;
     os << "\ncounters: crushes " << rf.progress.counters.crushes << ", segregation swaps "
-       << rf.progress.counters.segregation_swaps << ", mixing swaps " << rf.progress.counters.mixing_swaps << "\n";
+       << rf.progress.counters.segregation_swaps << ", mixing swaps " << rf.progress.counters.mixing_swaps
+       << ", segregation sub-steps " << rf.progress.counters.segregation_substeps;
+    if (sc.segregation_on() && rf.progress.steps > 0)
+        os << " (" << grainca::show_number(static_cast<double>(rf.progress.counters.segregation_substeps) /
+                                           static_cast<double>(rf.progress.steps))
+           << " per step)";
+    os << "\n";
     os << "lattice: " << sc.lattice.nz << " x " << sc.lattice.nx << " (z x x), seed " << sc.lattice.seed << "\n";
     os << "time series: " << se.size() << " records";
     if (se.size()) os << " from t = " << grainca::show_number(se.time.front()) << " to " << grainca::show_number(se.time.back());

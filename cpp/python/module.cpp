@@ -128,7 +128,8 @@ PYBIND11_MODULE(_core, m) {
                             {"mixing", Stream::mixing},
                             {"shuffle", Stream::shuffle},
                             {"comminution_events", Stream::comminution_events},
-                            {"mixing_events", Stream::mixing_events}})
+                            {"mixing_events", Stream::mixing_events},
+                            {"segregation_substep", Stream::segregation_substep}})
         streams[name] = static_cast<std::uint32_t>(id);
     m.attr("streams") = streams;
     m.attr("sparse_below") = sparse_below;
@@ -163,6 +164,8 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("crushes", [](const Simulation& s) { return s.counters().crushes; })
         .def_property_readonly("segregation_swaps", [](const Simulation& s) { return s.counters().segregation_swaps; })
         .def_property_readonly("mixing_swaps", [](const Simulation& s) { return s.counters().mixing_swaps; })
+        .def_property_readonly("segregation_substeps", [](const Simulation& s) { return s.counters().segregation_substeps; })
+        .def_property_readonly("last_substeps", &Simulation::last_substeps)
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })
         .def_property_readonly("scene_text", [](const Simulation& s) { return to_toml_text(s.scene()); })
@@ -182,14 +185,15 @@ PYBIND11_MODULE(_core, m) {
             return run_released(progress, [&](const Simulation::Observer& o) { return s.run_cycles(n, o); });
         }, py::arg("n"), py::arg("progress") = py::none())
         .def("restore", [](Simulation& s, py::array_t<double, py::array::c_style | py::array::forcecast> a,
-                           std::int64_t steps, std::int64_t cycles, std::uint64_t crushes, std::uint64_t seg, std::uint64_t mix) {
+                           std::int64_t steps, std::int64_t cycles, std::uint64_t crushes, std::uint64_t seg, std::uint64_t mix,
+                           std::uint64_t substeps) {
             if (a.ndim() != 2) throw SceneError("lattice must be a 2-D array (N_z, N_x)");
             Lattice l(a.shape(0), a.shape(1));
             std::copy(a.data(), a.data() + a.size(), l.data());
             Progress p;
             p.steps = steps;
             p.cycles_done = cycles;
-            p.counters = {crushes, seg, mix};
+            p.counters = {crushes, seg, mix, substeps};
             s.restore(l, p);
         });
 }

@@ -58,10 +58,66 @@ TEST_CASE("closed comminution stops at the absorbing state") {
     CHECK(!sim.step());
 }
 
-TEST_CASE("segregation too fast for the conversion is refused with the admissible dt") {
-    const std::string fast = "[segregation]\nk_s = 1000.0\n";
+TEST_CASE("segregation too fast for the conversion is refused with the admissible dt in the strict mode") {
+    const std::string fast = "[segregation]\nk_s = 1000.0\nsubsteps = \"off\"\n";
     CHECK_THROWS_WITH(Simulation(scene_with(fast)), Catch::Contains("largest admissible time.dt"));
     CHECK_THROWS_AS(Simulation(scene_with(fast + "[rates]\nconversion = \"literal\"\n")), ProbabilityError);
+}
+
+TEST_CASE("segregation too fast for dt is split into sub-steps of at most c_max") {
+    // k_s = 1000 at dt = 0.002, dz = 1/24: c0 = k_s dt / dz = 48, times the drive s/m - 1.
+    for (const char* conv : {"calibrated", "literal"}) {
+        const Scene sc = scene_with(std::string("[segregation]\nk_s = 1000.0\n[rates]\nconversion = \"") + conv + "\"\n");
+        Simulation sim(sc);
+        Segregation probe(*sc.segregation, shear_rate(sc), sc.dz(), sc.time.dt, sc.conversion);
+        const double c = std::max(probe.max_c(sim.lattice(), 0, 1), probe.max_c(sim.lattice(), 1, 1));
+        REQUIRE(c > 2.0);
+        const Lattice start = sim.lattice();
+        REQUIRE(sim.step());
+        // The first step's k is computed from the initial state: exactly ceil(c / c_max).
+        CHECK(sim.last_substeps() == static_cast<std::uint64_t>(std::ceil(c / default_c_max)));
+        CHECK(sim.counters().segregation_substeps == sim.last_substeps());
+        sim.run();
+        CHECK(sim.counters().segregation_substeps > static_cast<std::uint64_t>(sim.steps()));
+        CHECK((sorted_columns(sim.lattice()) == sorted_columns(start)).all());
+    }
+}
+
+TEST_CASE("a step whose c stays within c_max is not split and keeps its bits") {
+    // Today's step (k = 1) draws from the run seed's segregation stream; the sub-step key
+    // is used only for k > 1. Raising c_max to 2 must not change a scene whose c <= 0.2.
+    const std::string base = "[mixing]\nD = 0.001\n[segregation]\nk_s = 0.1\n";
+    Simulation a(scene_with(base)), b(scene_with(base + "c_max = 2.0\n")),
+        strict(scene_with(base + "substeps = \"off\"\n"));
+    a.run();
+    b.run();
+    strict.run();
+    CHECK(a.counters().segregation_substeps == static_cast<std::uint64_t>(a.steps()));
+    CHECK((a.lattice() == b.lattice()).all());
+    CHECK((a.lattice() == strict.lattice()).all());
+    CHECK(a.counters().segregation_swaps > 0);
+    // ... and a scene that is split gives other bits than with a larger c_max.
+    const std::string fast = "[segregation]\nk_s = 20.0\n";
+    Simulation c(scene_with(fast)), d(scene_with(fast + "c_max = 1.0\n"));
+    c.run();
+    d.run();
+    CHECK(c.counters().segregation_substeps > d.counters().segregation_substeps);
+    CHECK(!(c.lattice() == d.lattice()).all());
+}
+
+TEST_CASE("sub-stepped segregation does not depend on the thread count") {
+    const Scene sc = parse_scene_text("[lattice]\nnz = 64\nnx = 1101\nseed = 5\n[time]\ndt = 0.01\nend = 0.05\n"
+                                      "[initial]\n[comminution]\nk_b = 5.0\n[segregation]\nk_s = 5.0\n[mixing]\n");
+    for (const char* mean : {"row", "x-neighbours"}) {
+        Scene m = sc;
+        m.segregation->mean = std::string(mean) == "row" ? SegregationMean::row : SegregationMean::x_neighbours;
+        Simulation one(m, std::nullopt, 1), two(m, std::nullopt, 2);
+        one.run();
+        two.run();
+        CHECK(one.counters().segregation_substeps > static_cast<std::uint64_t>(one.steps()));
+        CHECK(one.counters().segregation_substeps == two.counters().segregation_substeps);
+        CHECK((one.lattice() == two.lattice()).all());
+    }
 }
 
 TEST_CASE("a supplied lattice must fit the scene and hold sizes > 0") {

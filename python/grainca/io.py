@@ -80,6 +80,7 @@ class Output:
     crushes: int
     segregation_swaps: int
     mixing_swaps: int
+    segregation_substeps: int   #: segregation sub-steps so far (docs/model.md)
     record_every_steps: int     #: 0 for scenes with [cycles] (one record per cycle)
     time: np.ndarray            #: (time,) model time of each record
     step: np.ndarray            #: (time,)
@@ -156,19 +157,38 @@ def _read(p: str) -> Output:
                                             "segregation_swaps", "mixing_swaps")}
         except (KeyError, OSError) as e:
             raise ValueError(f"{p}: not a complete grainca file ({e})") from None
+        scene = _core.parse_scene(scene_text)
+        steps = int(_attr(f, "steps", p))
+        if "segregation_substeps" in f.attrs:
+            substeps = int(_attr(f, "segregation_substeps", p))
+            try:
+                read["segregation_substeps"] = f["segregation_substeps"][...]
+            except (KeyError, OSError) as e:
+                raise ValueError(f"{p}: not a complete grainca file ({e})") from None
+        else:
+            # grainca 0.1.0 never split a step: one sub-step per step with segregation on
+            seg = _segregation_on(scene)
+            substeps = steps if seg else 0
+            read["segregation_substeps"] = read["step"].astype(np.uint64) * np.uint64(seg)
         return Output(
             path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
-            scene_text=scene_text, scene=_core.parse_scene(scene_text), seed=int(_attr(f, "seed", p)),
-            dt=float(_attr(f, "dt", p)), steps=int(_attr(f, "steps", p)),
+            scene_text=scene_text, scene=scene, seed=int(_attr(f, "seed", p)),
+            dt=float(_attr(f, "dt", p)), steps=steps,
             lattice_time=float(_attr(f, "lattice_time", p)), cycles_done=int(_attr(f, "cycles_done", p)),
             crushes=int(_attr(f, "crushes", p)), segregation_swaps=int(_attr(f, "segregation_swaps", p)),
-            mixing_swaps=int(_attr(f, "mixing_swaps", p)),
+            mixing_swaps=int(_attr(f, "mixing_swaps", p)), segregation_substeps=substeps,
             record_every_steps=int(_attr(f, "record_every_steps", p)),
             time=read["time"], step=read["step"], cycle=read["cycle"], mean_size=read["mean_size"],
             grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
             snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
-            counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
+            counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps")},
         )
+
+
+def _segregation_on(scene: Dict[str, Any]) -> bool:
+    """The engine's Scene::segregation_on(): the rule is present, k_s > 0 and N_z > 1."""
+    seg = scene.get("segregation")
+    return bool(seg) and seg["k_s"] > 0 and scene["lattice"]["nz"] > 1
 
 
 def scene_difference(a: Dict[str, Any], b: Dict[str, Any], prefix: str = "") -> Optional[str]:

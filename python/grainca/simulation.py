@@ -65,7 +65,8 @@ class Simulation:
             raise ValueError(f"{f.path} is from another scene ({diff} differs)")
         lattice = f.lattice if mine["initial"]["kind"] == "array" else None
         self._sim = _core.Simulation(mine, lattice, threads or 0)
-        self._sim.restore(f.lattice, f.steps, f.cycles_done, f.crushes, f.segregation_swaps, f.mixing_swaps)
+        self._sim.restore(f.lattice, f.steps, f.cycles_done, f.crushes, f.segregation_swaps, f.mixing_swaps,
+                          f.segregation_substeps)
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, "os.PathLike[str]"], threads: Optional[int] = None) -> "Simulation":
@@ -113,6 +114,17 @@ class Simulation:
     @property
     def mixing_swaps(self) -> int:
         return self._sim.mixing_swaps
+
+    @property
+    def segregation_substeps(self) -> int:
+        """Segregation sub-steps so far: one per step with segregation on, more for a
+        step whose largest pair ``c`` exceeded ``segregation.c_max`` (docs/model.md)."""
+        return self._sim.segregation_substeps
+
+    @property
+    def last_substeps(self) -> int:
+        """The segregation sub-steps of the last step (1 when it was not split)."""
+        return self._sim.last_substeps
 
     @property
     def threads(self) -> int:

@@ -78,9 +78,16 @@ struct ComminutionParams {
     Index neighbourhood = 1;
 };
 
+// Sub-steps (docs/model.md): with substeps = true a step whose largest pair c = r dt
+// exceeds c_max takes k = ceil(c / c_max) segregation sub-steps of dt / k; false is
+// the strict fixed-step mode, which refuses a c beyond what the conversion allows.
+constexpr double default_c_max = 0.2;
+
 struct SegregationParams {
     double k_s = 1.0;
     SegregationMean mean = SegregationMean::row;
+    double c_max = default_c_max;
+    bool substeps = true;
 };
 
 struct MixingParams {

@@ -34,7 +34,15 @@ enum class Stream : std::uint32_t {
     shuffle = 6,               // the permutation of a row between cycles of crushing
     comminution_events = 7,    // sparse form: gaps between candidate breaks in a row
     mixing_events = 8,         // sparse form: gaps between swaps in a pair of rows
+    segregation_substep = 9,   // a step split into k > 1 segregation sub-steps (substep_key)
 };
+
+// The key of sub-step q of a step split into k > 1 segregation sub-steps: words 0-1 of
+// the draw (seed; step q, segregation_substep, half 0, i 0, block 0). The sub-step's
+// pair decisions are then the segregation_substep words of (that key; step, half, i, j),
+// so every sub-step of every step has its own draws, whatever the threads or ranks,
+// and an unsplit step (k = 1) keeps the segregation stream's draws of the run seed.
+inline std::uint64_t substep_key(std::uint64_t seed, std::uint64_t q);
 
 // Below this per-step probability a rule draws the gaps between its events
 // (geometric, from the *_events streams) instead of one uniform per cell: an event
@@ -56,6 +64,11 @@ inline Words philox(std::uint64_t seed, std::uint64_t step, Stream stream,
                                   (static_cast<std::uint32_t>(stream) << 24)}};
     const G::ctr_type r = G()(ctr, key);
     return {r[0], r[1], r[2], r[3]};
+}
+
+inline std::uint64_t substep_key(std::uint64_t seed, std::uint64_t q) {
+    const Words w = philox(seed, q, Stream::segregation_substep, 0, 0, 0);
+    return static_cast<std::uint64_t>(w[0]) | (static_cast<std::uint64_t>(w[1]) << 32);
 }
 
 // Philox4x32-10 on L counters (L a multiple of 8) that differ only in their first

@@ -4,6 +4,7 @@
 // ("comminution.beta") and, where one exists, the admissible bound.
 #pragma once
 
+#include "conversion.hpp"
 #include "params.hpp"
 
 #include <toml.hpp>
@@ -235,6 +236,9 @@ inline Scene parse_scene(const TomlValue& root_value) {
         const std::string m = r.choice("mean", "row", {"row", "x-neighbours", "z-neighbours"});
         s.mean = m == "row" ? SegregationMean::row
                             : m == "x-neighbours" ? SegregationMean::x_neighbours : SegregationMean::z_neighbours;
+        // c_max's upper bound depends on rates.conversion: checked below, once it is read.
+        s.c_max = r.number_at_least("c_max", default_c_max, 0.0, true);
+        s.substeps = r.choice("substeps", "auto", {"auto", "off"}) == "auto";
         r.finish();
         sc.segregation = s;
     }
@@ -278,15 +282,32 @@ inline Scene parse_scene(const TomlValue& root_value) {
     const std::vector<double> g = shear_rate(sc);
     double gmax = 0;
     for (double x : g) gmax = std::max(gmax, std::abs(x));
+    if (sc.segregation && sc.segregation->c_max > segregation_c_limit(sc.conversion))
+        throw SceneError("segregation.c_max must be <= " + show(segregation_c_limit(sc.conversion)) +
+                         (sc.conversion == Conversion::literal ? " with rates.conversion = \"literal\"" : "") +
+                         " (got " + show(sc.segregation->c_max) + ")");
     if (sc.conversion == Conversion::literal) {
         if (sc.comminution_on())
             check_literal("comminution", "k_b*|gdot|*dt", sc.comminution->k_b * gmax * sc.time.dt, sc.time.dt);
         if (sc.mixing_on()) {
-            const double dz = sc.dz();
-            check_literal("mixing", "D*dt/dz^2", sc.mixing->D * sc.time.dt / (dz * dz), sc.time.dt);
+            // p = 1 is refused too: every pair would swap every half-step, a deterministic
+            // walk that is 7.5-59 % wrong (docs/accuracy.md).
+            const double dz = sc.dz(), lam = sc.mixing->D * sc.time.dt / (dz * dz);
+            if (lam >= 1.0)
+                throw ProbabilityError("mixing: with rates.conversion = \"literal\", p = D*dt/dz^2 = " + show(lam) +
+                                       " must be < 1 (p = 1 swaps every pair every half-step); time.dt must be < " +
+                                       show(sc.time.dt / lam));
         }
     }
     return sc;
+}
+
+// Keys (dotted) added to the schema since grainca 0.1.0. A scene written by an older
+// grainca lacks them and means their defaults; anything else a stored scene lacks is
+// an error (io/output.hpp compares a file's scene with its canonical form).
+inline const std::set<std::string>& keys_added_since_0_1_0() {
+    static const std::set<std::string> keys = {"segregation.c_max", "segregation.substeps"};
+    return keys;
 }
 
 // TOML text -> value; a syntax error becomes one line naming `name` (a file or "scene").
@@ -360,7 +381,8 @@ inline TomlValue to_toml(const Scene& sc) {
     if (sc.segregation) {
         const char* m = sc.segregation->mean == SegregationMean::row ? "row"
                         : sc.segregation->mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
-        root["segregation"] = TomlTable{{"k_s", sc.segregation->k_s}, {"mean", m}};
+        root["segregation"] = TomlTable{{"k_s", sc.segregation->k_s}, {"mean", m}, {"c_max", sc.segregation->c_max},
+                                        {"substeps", sc.segregation->substeps ? "auto" : "off"}};
     }
     if (sc.mixing) root["mixing"] = TomlTable{{"D", sc.mixing->D}};
     root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"}};

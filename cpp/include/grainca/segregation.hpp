@@ -11,6 +11,16 @@
 // at the start of the half-step. The calibrated conversion gives both cells of a pair
 // the shared mean m_lo = m_hi = (sbar_lo + sbar_hi) / 2, which removes the O(c) bias of
 // own-row means in a mixture; the literal conversion keeps the paper's m = own sbar.
+// Sub-steps: c grows without bound in long coupled runs (fines at the base make s/sbar
+// of a coarse grain there large), so at the start of the rule in every step the largest
+// c = r dt over the pairs of both half-steps is found on the current state (the same
+// expression the half-steps use, agreed across processes by a maximum); if it exceeds
+// c_max, the step's segregation is k = ceil(c / c_max) sub-steps of both half-steps
+// with dt / k, sub-step q drawing from its own key (random.hpp: substep_key). k = 1
+// keeps the unsplit step's draws and arithmetic, so such a step's bits are unchanged.
+// Should c still pass what the conversion allows inside a sub-step (it would have to
+// grow by 2 / c_max within one step), the decision saturates at p = 1; the strict mode
+// (substeps = "off") never splits and refuses that c instead.
 #pragma once
 
 #include "band.hpp"
@@ -38,53 +48,87 @@ inline ProbabilityError segregation_too_fast(Conversion conv, double c, double d
 class Segregation {
   public:
     Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
-        : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)) {
+        : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
+          substeps_(p.substeps) {
         for (double g : gdot) k_row_.push_back(p.k_s * std::abs(g) / dz);
     }
 
-    // Both half-steps; returns the number of swaps. Throws ProbabilityError if some
-    // pair's c exceeds what the conversion allows (the generic path before its
-    // half-step changes anything, the row-mean path after it: either way the
-    // Simulation then refuses to continue).
+    // The sub-steps a step with largest pair c takes: 1 up to c_max, else ceil(c / c_max).
+    static std::uint64_t substeps_for(double c, double c_max) {
+        if (!(c > c_max)) return 1;
+        const double k = std::ceil(c / c_max);
+        if (!(k <= max_substeps))
+            throw ProbabilityError("segregation: c = rate*dt reaches " + show_number(c) + ", which would need more than " +
+                                   std::to_string(max_substeps) + " sub-steps of time.dt; a smaller time.dt is needed");
+        return static_cast<std::uint64_t>(k);
+    }
+    static constexpr std::uint64_t max_substeps = std::uint64_t(1) << 24;
+
+    struct Result {
+        std::uint64_t swaps = 0;
+        std::uint64_t substeps = 1;  // k
+    };
+
+    // One step of the rule: k sub-steps of both half-steps. Throws ProbabilityError
+    // in the strict mode if some pair's c exceeds what the conversion allows (the
+    // generic path before its half-step changes anything, the row-mean path after it:
+    // either way the Simulation then refuses to continue).
     // Split across processes (band.hpp), each half-step first refreshes the halo rows,
     // and the largest c is agreed before it is judged, so every process throws or none.
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads,
-                        const Band& band, Collective& coll) {
+    Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band, Collective& coll) {
         band_ = band;
-        std::uint64_t swaps = 0;
-        for (std::uint32_t h = 0; h < 2; ++h) {
+        Result res;
+        if (substeps_) {
             coll.refresh_halo(s, band);
-            swaps += mean_ == SegregationMean::row ? row_half_step(s, seed, step, h, threads, coll)
-                                                   : generic_half_step(s, seed, step, h, threads, coll);
+            double c = 0;
+            for (std::uint32_t h = 0; h < 2; ++h) c = std::max(c, local_max_c(s, h, threads));
+            res.substeps = substeps_for(coll.max(c), c_max_);
         }
-        return swaps;
+        const std::uint64_t k = res.substeps;
+        const double dt = k == 1 ? dt_ : dt_ / static_cast<double>(k);
+        for (std::uint64_t q = 0; q < k; ++q) {
+            const Draws d = k == 1 ? Draws{seed, Stream::segregation} : Draws{substep_key(seed, q), Stream::segregation_substep};
+            for (std::uint32_t h = 0; h < 2; ++h) {
+                coll.refresh_halo(s, band);
+                res.swaps += mean_ == SegregationMean::row ? row_half_step(s, d, step, h, dt, threads, coll)
+                                                           : generic_half_step(s, d, step, h, dt, threads, coll);
+            }
+        }
+        return res;
     }
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
+    Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
         return apply(s, seed, step, threads, Band::whole(s.rows()), Collective::single());
     }
 
-    // The largest c = r dt of the pairs of half-step h on this state (no draws).
+    // The largest c = r dt (time.dt, not a sub-step's) of the pairs of half-step h on
+    // this state (no draws).
     double max_c(const Lattice& s, std::uint32_t h, int threads, const Band& band, Collective& coll) {
         band_ = band;
-        prepare_means(s, threads);
-        return coll.max(exact_max_c(s, h, threads));
+        return coll.max(local_max_c(s, h, threads));
     }
     double max_c(const Lattice& s, std::uint32_t h, int threads) {
         return max_c(s, h, threads, Band::whole(s.rows()), Collective::single());
     }
+    bool substeps() const { return substeps_; }
 
   private:
     static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
 
     // Row means: every decision of a pair reads only the pair's two cells and the
     // two row means, so each chunk is decided and swapped in one pass.
-    std::uint64_t row_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
-                                Collective& coll) {
+    // Whose draws a sub-step takes: the run seed's segregation stream, or a sub-step key's.
+    struct Draws {
+        std::uint64_t key;
+        Stream stream;
+    };
+
+    std::uint64_t row_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
+                                int threads, Collective& coll) {
         const Band::Pairs pr = band_.pairs(h);
         const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
         prepare_means(s, threads);
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
-        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
+        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         std::uint64_t swaps = 0;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
@@ -93,7 +137,7 @@ class Segregation {
                 const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
                 double inv_lo, inv_hi;
                 inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
-                const double k_lo = k_row_[g] * dt_, k_hi = k_row_[g + 1] * dt_;
+                const double k_lo = k_row_[g] * dt, k_hi = k_row_[g + 1] * dt;
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
                 double c[4 * L];
@@ -101,16 +145,17 @@ class Segregation {
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(g),
-                              static_cast<std::uint64_t>(j0), w);
+                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
                 std::int64_t mask[4 * L];
-                decide(w, c, mask, n, alpha, beta);
+                decide(w, c, mask, n, alpha, beta, lim);
                 const std::uint64_t m = swap_where(a, b, mask, n);
                 swaps += band_.counts(g) ? m : 0;
             }
         // Found only once the half-step is done: the simulation then refuses to go on.
-        cmax = coll.max(cmax);
-        if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        if (!substeps_) {
+            cmax = coll.max(cmax);
+            if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        }
         return swaps;
     }
 
@@ -133,20 +178,24 @@ class Segregation {
         return top;
     }
 
-    // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal.
+    // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal,
+    // with c at most lim (p = 1 there; a c beyond it is refused in the strict mode).
     GRAINCA_KERNEL static void decide(const std::uint32_t* __restrict w, const double* __restrict c,
-                                      std::int64_t* __restrict mask, Index n, double alpha, double beta) {
-        for (Index j = 0; j < n; ++j) mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * c[j]) < alpha * c[j]);
+                                      std::int64_t* __restrict mask, Index n, double alpha, double beta, double lim) {
+        for (Index j = 0; j < n; ++j) {
+            const double cj = c[j] < lim ? c[j] : lim;
+            mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * cj) < alpha * cj);
+        }
     }
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
     // decision is taken on the start-of-half-step state before any swap is applied.
-    std::uint64_t generic_half_step(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
-                                    Collective& coll) {
+    std::uint64_t generic_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
+                                    int threads, Collective& coll) {
         const Band::Pairs pr = band_.pairs(h);
         const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
         swap_.assign(static_cast<std::size_t>(npairs * nx), 0);  // masks: 0 or -1
-        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
+        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
@@ -155,18 +204,19 @@ class Segregation {
                 double c[4 * L];
                 bool any = false;
                 for (Index j = 0; j < n; ++j) {
-                    c[j] = c_of(s, lo, j0 + j);
+                    c[j] = c_of(s, lo, j0 + j, dt);
                     any |= c[j] > 0;
                     cmax = std::max(cmax, c[j]);
                 }
                 if (!any) continue;
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::segregation, h, static_cast<std::uint64_t>(g),
-                              static_cast<std::uint64_t>(j0), w);
-                decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta);
+                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
+                decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta, lim);
             }
-        cmax = coll.max(cmax);
-        if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        if (!substeps_) {
+            cmax = coll.max(cmax);
+            if (cmax > c_limit_) throw segregation_too_fast(conv_, cmax, dt_, "at step " + std::to_string(step));
+        }
         std::uint64_t swaps = 0;
 #pragma omp parallel for schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k) {
@@ -178,13 +228,31 @@ class Segregation {
         return swaps;
     }
 
-    double exact_max_c(const Lattice& s, std::uint32_t h, int threads) const {
+    // The largest c (with time.dt) of this process's pairs of half-step h: with row
+    // means the half-step's own rate loop, so an unsplit step's c is the very number
+    // its half-step 0 computes.
+    double local_max_c(const Lattice& s, std::uint32_t h, int threads) {
+        prepare_means(s, threads);
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, lo0 = pr.lo0 - band_.offset;
+        const Index nx = s.cols(), npairs = pr.count, off = band_.offset;
         double cmax = 0;
+        if (mean_ == SegregationMean::row) {
+            const Index nchunks = (nx + 4 * L - 1) / (4 * L);
+#pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
+            for (Index k = 0; k < npairs; ++k)
+                for (Index ch = 0; ch < nchunks; ++ch) {
+                    const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                    double inv_lo, inv_hi;
+                    inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+                    const double* a = s.data() + lo * nx + j0;
+                    double c[4 * L];
+                    cmax = std::max(cmax, pair_rates(a, a + nx, c, n, k_row_[g] * dt_, k_row_[g + 1] * dt_, inv_lo, inv_hi));
+                }
+            return cmax;
+        }
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
-            for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, lo0 + 2 * k, j));
+            for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, pr.lo0 - off + 2 * k, j, dt_));
         return cmax;
     }
 
@@ -214,14 +282,14 @@ class Segregation {
     }
 
     // c of the pair whose lower row is local row lo.
-    double c_of(const Lattice& s, Index lo, Index j) const {
+    double c_of(const Lattice& s, Index lo, Index j, double dt) const {
         const Index nx = s.cols(), g = lo + band_.offset;
         const double s_lo = s.data()[lo * nx + j], s_hi = s.data()[(lo + 1) * nx + j];
         if (!(s_lo > s_hi)) return 0;
         double inv_lo, inv_hi;
         inverse_means(own_mean(s, lo, j), own_mean(s, lo + 1, j), inv_lo, inv_hi);
-        return (k_row_[g] * dt_) * std::max(s_lo * inv_lo - 1.0, 0.0) +
-               (k_row_[g + 1] * dt_) * std::max(1.0 - s_hi * inv_hi, 0.0);
+        return (k_row_[g] * dt) * std::max(s_lo * inv_lo - 1.0, 0.0) +
+               (k_row_[g + 1] * dt) * std::max(1.0 - s_hi * inv_hi, 0.0);
     }
 
     void prepare_means(const Lattice& s, int threads) {
@@ -232,7 +300,8 @@ class Segregation {
 
     SegregationMean mean_;
     Conversion conv_;
-    double dt_, c_limit_;
+    double dt_, c_limit_, c_max_;
+    bool substeps_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
     std::vector<double> row_mean_;  // of the local rows
     Band band_;

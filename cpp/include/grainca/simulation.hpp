@@ -26,6 +26,10 @@ struct Counters {
     std::uint64_t crushes = 0;
     std::uint64_t segregation_swaps = 0;
     std::uint64_t mixing_swaps = 0;
+    // Segregation sub-steps taken (segregation.hpp): the steps with segregation on when
+    // none was split, more when some were. A split run counts them on the process that
+    // owns row 0, so the sum over processes is the run's.
+    std::uint64_t segregation_substeps = 0;
 };
 
 // What a checkpoint must hold besides the scene and the lattice.
@@ -77,7 +81,7 @@ class Simulation {
         }
         if (scene_.segregation_on()) {
             segregation_.emplace(*scene_.segregation, g, dz, dt, scene_.conversion);
-            check_segregation_rates();
+            if (!scene_.segregation->substeps) check_segregation_rates();  // strict: refuse as early as possible
         }
         if (scene_.mixing_on()) mixing_.emplace(*scene_.mixing, dz, dt, scene_.conversion);
     }
@@ -101,6 +105,10 @@ class Simulation {
     std::int64_t cycles_done() const { return progress_.cycles_done; }
     const Counters& counters() const { return progress_.counters; }
     const Progress& progress() const { return progress_; }
+    // Segregation sub-steps so far: the run's on the process that owns row 0 (rank 0).
+    std::uint64_t segregation_substeps() const { return progress_.counters.segregation_substeps; }
+    // Segregation sub-steps of the last step (1 if it was not split or has no segregation).
+    std::uint64_t last_substeps() const { return last_substeps_; }
 
     std::vector<double> row_mean() const { return row_means(s_); }
 
@@ -120,7 +128,8 @@ class Simulation {
     Counters total_counters() {
         coll_->announce(Collective::Op::counters);
         const Counters& c = progress_.counters;
-        return Counters{coll_->sum(c.crushes), coll_->sum(c.segregation_swaps), coll_->sum(c.mixing_swaps)};
+        return Counters{coll_->sum(c.crushes), coll_->sum(c.segregation_swaps), coll_->sum(c.mixing_swaps),
+                        coll_->sum(c.segregation_substeps)};
     }
 
     // One step. Returns false, and changes nothing, at an absorbing state.
@@ -136,8 +145,12 @@ class Simulation {
             }
             progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
         }
-        if (segregation_)
-            progress_.counters.segregation_swaps += segregation_->apply(s_, seed, n, threads_, band_, *coll_);
+        if (segregation_) {
+            const Segregation::Result r = segregation_->apply(s_, seed, n, threads_, band_, *coll_);
+            progress_.counters.segregation_swaps += r.swaps;
+            if (band_.first == 0) progress_.counters.segregation_substeps += r.substeps;
+            last_substeps_ = r.substeps;
+        }
         if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_, band_, *coll_);
         ++progress_.steps;
         failed_ = false;
@@ -272,6 +285,7 @@ class Simulation {
     Lattice s_;
     Progress progress_;
     bool failed_ = false;
+    std::uint64_t last_substeps_ = 1;
     std::optional<Comminution> comminution_;
     std::optional<Segregation> segregation_;
     std::optional<Mixing> mixing_;

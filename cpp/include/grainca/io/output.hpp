@@ -77,6 +77,7 @@ struct Series {
     std::vector<double> time;
     std::vector<std::int64_t> step, cycle;
     std::vector<std::uint64_t> crushes, segregation_swaps, mixing_swaps;
+    std::vector<std::uint64_t> segregation_substeps;  // cumulative, as the counters
     std::vector<double> mean_size;       // records x nz
     std::vector<std::int64_t> grading;   // records x nz x bins
     std::vector<double> edges;           // bins (upper edges)
@@ -95,6 +96,7 @@ struct Series {
         crushes.push_back(sim.counters().crushes);
         segregation_swaps.push_back(sim.counters().segregation_swaps);
         mixing_swaps.push_back(sim.counters().mixing_swaps);
+        segregation_substeps.push_back(sim.counters().segregation_substeps);
         const std::vector<double> m = sim.row_mean();
         mean_size.insert(mean_size.end(), m.begin(), m.end());
         const std::size_t off = grading.size();
@@ -124,12 +126,9 @@ inline std::string scene_key(Scene sc) {
     return to_toml_text(sc);
 }
 
-// The first key at which two scenes differ, ignoring time.end ("" if none).
-inline std::string scene_difference(const Scene& a, const Scene& b) {
-    Scene x = a, y = b;
-    x.time.end.reset();
-    y.time.end.reset();
-    const TomlValue ta = to_toml(x), tb = to_toml(y);
+// The first key at which two scene tables differ ("" if none), compared as values
+// (numbers as printed to 17 digits). A key in `may_lack` may be missing from `a`.
+inline std::string toml_difference(const TomlValue& ta, const TomlValue& tb, const std::set<std::string>& may_lack = {}) {
     std::string found;
     std::function<void(const TomlValue&, const TomlValue&, const std::string&)> walk =
         [&](const TomlValue& u, const TomlValue& v, const std::string& key) {
@@ -141,6 +140,7 @@ inline std::string scene_difference(const Scene& a, const Scene& b) {
                 for (const auto& k : keys) {
                     const std::string sub = key.empty() ? k : key + "." + k;
                     auto iu = u.as_table().find(k), iv = v.as_table().find(k);
+                    if (iu == u.as_table().end() && iv != v.as_table().end() && may_lack.count(sub)) continue;
                     if (iu == u.as_table().end() || iv == v.as_table().end()) {
                         found = sub;
                         return;
@@ -156,6 +156,21 @@ inline std::string scene_difference(const Scene& a, const Scene& b) {
         };
     walk(ta, tb, "");
     return found;
+}
+
+// The first key at which two scenes differ, ignoring time.end ("" if none).
+inline std::string scene_difference(const Scene& a, const Scene& b) {
+    Scene x = a, y = b;
+    x.time.end.reset();
+    y.time.end.reset();
+    return toml_difference(to_toml(x), to_toml(y));
+}
+
+// Where a file's scene text departs from the canonical form of the scene it parses to
+// ("" if nowhere). Compared as a structure, not as text, and a key added since the
+// file's version (keys_added_since_0_1_0) may be absent: its default stands in.
+inline std::string non_canonical_key(const std::string& text, const Scene& sc, const std::string& name) {
+    return toml_difference(parse_toml_text(text, name), to_toml(sc), keys_added_since_0_1_0());
 }
 
 namespace detail {
@@ -311,6 +326,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     attr_scalar<std::uint64_t>(f, "crushes", rf.progress.counters.crushes);
     attr_scalar<std::uint64_t>(f, "segregation_swaps", rf.progress.counters.segregation_swaps);
     attr_scalar<std::uint64_t>(f, "mixing_swaps", rf.progress.counters.mixing_swaps);
+    attr_scalar<std::uint64_t>(f, "segregation_substeps", rf.progress.counters.segregation_substeps);
     attr_scalar<std::int64_t>(f, "record_every_steps", rf.record_every);
     attr_string(f, "title", sc.description.empty() ? "grainca run" : sc.description);
     attr_string(f, "source", std::string("grainca ") + version());
@@ -340,6 +356,8 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     detail::series_var(f, "crushes", se.crushes, dt, "", "breakage events so far");
     detail::series_var(f, "segregation_swaps", se.segregation_swaps, dt, "", "segregation swaps so far");
     detail::series_var(f, "mixing_swaps", se.mixing_swaps, dt, "", "mixing swaps so far");
+    detail::series_var(f, "segregation_substeps", se.segregation_substeps, dt, "",
+                       "segregation sub-steps so far (the steps with segregation on, more where a step was split)");
     {
         Handle d = write_dataset(f, "mean_size", {nt, nz}, se.mean_size.data());
         attach(d, dt, 0, "mean_size");
@@ -447,7 +465,10 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     } catch (const SceneError& e) {
         throw FileError(path + ": its scene is not valid: " + e.what());
     }
-    if (to_toml_text(rf.scene) != rf.scene_text) throw FileError(path + ": its scene is not in canonical form");
+    {
+        const std::string key = non_canonical_key(rf.scene_text, rf.scene, path + " (attribute scene)");
+        if (!key.empty()) throw FileError(path + ": its scene is not in canonical form (at " + key + ")");
+    }
     const Scene& sc = rf.scene;
     if (read_attr_scalar<std::int64_t>(f, "seed", path) != static_cast<std::int64_t>(sc.lattice.seed))
         throw FileError(path + ": attribute seed does not match the scene's lattice.seed");
@@ -456,6 +477,11 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     rf.progress.counters.crushes = read_attr_scalar<std::uint64_t>(f, "crushes", path);
     rf.progress.counters.segregation_swaps = read_attr_scalar<std::uint64_t>(f, "segregation_swaps", path);
     rf.progress.counters.mixing_swaps = read_attr_scalar<std::uint64_t>(f, "mixing_swaps", path);
+    // Files of grainca 0.1.0 predate sub-steps: every step with segregation on was one.
+    const bool old_file = !has_attr(f, "segregation_substeps");
+    const auto unsplit = [&](std::int64_t steps) { return sc.segregation_on() ? static_cast<std::uint64_t>(steps) : 0; };
+    rf.progress.counters.segregation_substeps =
+        old_file ? unsplit(rf.progress.steps) : read_attr_scalar<std::uint64_t>(f, "segregation_substeps", path);
     rf.record_every = read_attr_scalar<std::int64_t>(f, "record_every_steps", path);
     if (rf.progress.steps < 0 || rf.progress.cycles_done < 0 || rf.record_every < 0)
         throw FileError(path + ": negative step, cycle or record counts");
@@ -481,6 +507,12 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     se.crushes = read_dataset<std::uint64_t>(f, "crushes", {nt}, path);
     se.segregation_swaps = read_dataset<std::uint64_t>(f, "segregation_swaps", {nt}, path);
     se.mixing_swaps = read_dataset<std::uint64_t>(f, "mixing_swaps", {nt}, path);
+    if (old_file) {
+        if (has_link(f, "segregation_substeps")) throw FileError(path + ": /segregation_substeps without its attribute");
+        for (std::int64_t n : se.step) se.segregation_substeps.push_back(unsplit(n));
+    } else {
+        se.segregation_substeps = read_dataset<std::uint64_t>(f, "segregation_substeps", {nt}, path);
+    }
     se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
     se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
     for (long long k = 1; k < nt; ++k)
