@@ -125,41 +125,74 @@ def _mean(s, i, j, mode, row_means):
     return 0.5 * (s[i - 1, j] + s[i + 1, j])
 
 
-def segregation(s, scene, step):
-    seed = scene["lattice"]["seed"]
-    k_s = scene["segregation"]["k_s"]
-    mode = scene["segregation"]["mean"]
-    dt = scene["time"]["dt"]
+def _pair_c(s, lo, j, mode, row_means, k_s, g, dz, dt, calibrated):
+    """c = r dt of the pair (lo, lo + 1) in column j (0 unless s_lo > s_hi)."""
+    s_lo, s_hi = s[lo, j], s[lo + 1, j]
+    if not s_lo > s_hi:
+        return 0.0
+    m_lo = _mean(s, lo, j, mode, row_means)
+    m_hi = _mean(s, lo + 1, j, mode, row_means)
+    if calibrated:
+        inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi))
+    else:
+        inv_lo, inv_hi = 1.0 / m_lo, 1.0 / m_hi
+    # s/m as s * (1/m), and the rate coefficients times dt, as the engine does
+    return (k_s * abs(g[lo]) / dz * dt) * max(s_lo * inv_lo - 1.0, 0.0) + \
+        (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0)
+
+
+def substeps(s, scene):
+    """k for this step: the largest c (time.dt) over the pairs of both half-steps on the
+    state at the start of the rule, 1 up to segregation.c_max, else ceil(c / c_max)."""
+    p = scene["segregation"]
+    if p["substeps"] == "off":
+        return 1
     nz, nx = s.shape
     dz = 1.0 / nz
     g = shear_rate(scene)
     calibrated = scene["rates"]["conversion"] == "calibrated"
+    row_means = [row_sum(s[i]) / nx for i in range(nz)]
+    c = max((_pair_c(s, lo, j, p["mean"], row_means, p["k_s"], g, dz, scene["time"]["dt"], calibrated)
+             for h in (0, 1) for lo in range(h, nz - 1, 2) for j in range(nx)), default=0.0)
+    return 1 if c <= p["c_max"] else math.ceil(c / p["c_max"])
+
+
+def segregation(s, scene, step):
+    seed = scene["lattice"]["seed"]
+    k_s = scene["segregation"]["k_s"]
+    mode = scene["segregation"]["mean"]
+    nz, nx = s.shape
+    dz = 1.0 / nz
+    g = shear_rate(scene)
+    calibrated = scene["rates"]["conversion"] == "calibrated"
+    limit = 2.0 if calibrated else 1.0
+    k = substeps(s, scene)
+    dt = scene["time"]["dt"] if k == 1 else scene["time"]["dt"] / k
     swaps = 0
-    for h in (0, 1):
-        row_means = [row_sum(s[i]) / nx for i in range(nz)]
-        decide = []
-        for lo in range(h, nz - 1, 2):
-            for j in range(nx):
-                s_lo, s_hi = s[lo, j], s[lo + 1, j]
-                if not s_lo > s_hi:
-                    continue
-                m_lo = _mean(s, lo, j, mode, row_means)
-                m_hi = _mean(s, lo + 1, j, mode, row_means)
-                if calibrated:
-                    inv_lo = inv_hi = 1.0 / (0.5 * (m_lo + m_hi))
-                else:
-                    inv_lo, inv_hi = 1.0 / m_lo, 1.0 / m_hi
-                # s/m as s * (1/m), and the rate coefficients times dt, as the engine does
-                c = (k_s * abs(g[lo]) / dz * dt) * max(s_lo * inv_lo - 1.0, 0.0) + \
-                    (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0)
-                u = u01(word(seed, step, S["segregation"], h, lo, j))
-                # u < 2c/(2+c), taken without the division
-                if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
-                    decide.append((lo, j))
-        for lo, j in decide:
-            s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
-            swaps += 1
-    return swaps
+    for q in range(k):
+        if k == 1:
+            key, stream = seed, S["segregation"]
+        else:
+            # sub-step q's own key: words 0-1 of the run seed's segregation_substep draw (step q)
+            w = _core.philox(seed, q, S["segregation_substep"], 0, 0, 0)
+            key, stream = w[0] | (w[1] << 32), S["segregation_substep"]
+        for h in (0, 1):
+            row_means = [row_sum(s[i]) / nx for i in range(nz)]
+            decide = []
+            for lo in range(h, nz - 1, 2):
+                for j in range(nx):
+                    c = _pair_c(s, lo, j, mode, row_means, k_s, g, dz, dt, calibrated)
+                    if c == 0.0:
+                        continue
+                    c = min(c, limit)  # saturates at p = 1
+                    u = u01(word(key, step, stream, h, lo, j))
+                    # u < 2c/(2+c), taken without the division
+                    if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
+                        decide.append((lo, j))
+            for lo, j in decide:
+                s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
+                swaps += 1
+    return swaps, k
 
 
 def mixing(s, scene, step):
@@ -186,10 +219,13 @@ def mixing(s, scene, step):
 
 
 def step(s, scene, n):
-    """One step of the scene (a canonical dict) on lattice s, in place."""
+    """One step of the scene (a canonical dict) on lattice s, in place; returns the
+    step's segregation sub-steps (1 without segregation)."""
+    k = 1
     if "comminution" in scene and scene["comminution"]["k_b"] > 0:
         comminution(s, scene, n)
     if "segregation" in scene and scene["segregation"]["k_s"] > 0 and s.shape[0] > 1:
-        segregation(s, scene, n)
+        _, k = segregation(s, scene, n)
     if "mixing" in scene and scene["mixing"]["D"] > 0 and s.shape[0] > 1:
         mixing(s, scene, n)
+    return k

@@ -117,31 +117,58 @@ def test_literal_mixing_probability_above_one_is_refused_naming_dt():
 
 def test_literal_segregation_probability_above_one_is_refused_naming_dt():
     with pytest.raises(ValueError, match=r"literal.*> 1.*time\.dt"):
-        grainca.Simulation(seg_scene(50, 100, 1, c=3.0, conversion="literal")).run(until=0.5)
+        grainca.Simulation(seg_scene(50, 100, 1, c=3.0, conversion="literal",
+                                     segregation={"k_s": 1.0, "substeps": "off"})).run(until=0.5)
 
 
-def test_calibrated_segregation_c_above_two_is_refused_naming_dt():
+def test_calibrated_segregation_c_above_two_is_refused_naming_dt_in_the_strict_mode():
     with pytest.raises(ValueError, match=r"> 2.*time\.dt"):
-        grainca.Simulation(seg_scene(50, 100, 1, c=3.0))
+        grainca.Simulation(seg_scene(50, 100, 1, c=3.0, segregation={"k_s": 1.0, "substeps": "off"}))
 
 
-def test_literal_mixing_at_probability_one_is_admitted_but_deterministic_and_wrong():
-    # lam = 1 passes the literal check (p <= 1) but p = 1 swaps every pair every half-step:
-    # no randomness is left and the profile is far from Fick's law (docs/accuracy.md).
-    nz, D = 50, 0.01
-    errs = {}
-    for conversion in ("literal", "calibrated"):
-        sc = {"lattice": {"nz": nz, "nx": 200, "seed": 1}, "time": {"dt": 1.0 / nz ** 2 / D, "end": 1.0},
-              "initial": {"kind": "layered", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
-              "mixing": {"D": D}, "rates": {"conversion": conversion}}
+def _seg_error(c, seeds, **seg):
+    out, substeps = [], []
+    for seed in seeds:
+        sc = seg_scene(100, 1000, seed, c=c)
+        sc["segregation"].update(seg)
         sim = grainca.Simulation(sc, threads=1)
-        sim.run(until=1.0)
-        q = (np.arange(nz * 64) + 0.5) / (nz * 64)
-        phi = C.mixing_exact(q, sim.time, PHI0, D).reshape(nz, 64).mean(axis=1)
-        errs[conversion] = np.mean(np.abs(sim.row_mean() - (phi * S_SMALL + (1 - phi) * S_LARGE)))
-    assert errs["literal"] > 0.1          # measured 0.3 (sbar spans 0.5..1)
-    assert errs["calibrated"] < 0.02      # measured 0.006
-    assert errs["literal"] > 10 * errs["calibrated"]
+        e = []
+        for t in (0.5, 1.0):
+            sim.run(until=t)
+            e.append(np.mean(np.abs(sim.row_mean() - exact_rows(sim.time, 100))))
+        out.append(np.mean(e))
+        substeps.append(sim.segregation_substeps / sim.steps)
+    out = np.array(out)
+    return (out.mean(), out.std(ddof=1) / np.sqrt(out.size)), float(np.mean(substeps))
+
+
+def test_segregation_beyond_its_limit_is_sub_stepped_to_the_small_dt_error():
+    # Requested c = k_s dt/dz = 3 (pair c up to about 2 at the start, more as the rows
+    # sort): refused in the strict mode, sub-stepped by default to pair c <= c_max = 0.2.
+    # Measured (4 seeds, N_z = 100, N_x = 1000): 0.0205 against 0.0180 at c = 0.1 (not
+    # split) and 0.0534 for the strict mode at c = 2; standard errors 0.0002-0.0003.
+    seeds = (1, 2, 3, 4)
+    small = ca_error(100, 1000, seeds)
+    split, per_step = _seg_error(3.0, seeds)
+    strict, strict_per_step = _seg_error(2.0, seeds, substeps="off")
+    assert per_step > 10 and strict_per_step == 1.0
+    assert differ(strict, split) and split[0] < 0.5 * strict[0]
+    # within 20 % of the c = 0.1 error: 14 combined standard errors from the measured 13 %
+    assert split[0] < 1.2 * small[0]
+
+
+def test_literal_mixing_at_probability_one_is_refused_naming_dt():
+    # lam = 1 exactly (p = 1) would swap every pair every half-step: a deterministic walk,
+    # 7.5-59 % wrong (docs/accuracy.md). The check is p < 1.
+    nz, D = 64, 0.015625
+    sc = {"lattice": {"nz": nz, "nx": 200, "seed": 1}, "time": {"dt": 1.0 / nz ** 2 / D, "end": 1.0},
+          "initial": {"kind": "layered", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
+          "mixing": {"D": D}, "rates": {"conversion": "literal"}}
+    assert D * sc["time"]["dt"] * nz ** 2 == 1.0
+    with pytest.raises(ValueError, match=r"p = D\*dt/dz\^2 = 1 must be < 1.*time\.dt must be <"):
+        grainca.Simulation(sc)
+    sc["rates"]["conversion"] = "calibrated"
+    grainca.Simulation(sc).run(steps=1)  # p = 1/2
 
 
 def test_calibrated_mixing_at_large_lambda_is_biased():

@@ -63,6 +63,11 @@ every = 0.1
 snapshots = [0.0, 1.0]
 """
 
+# LONG with segregation too fast for dt (c up to about 10 near the end): the steps are
+# split into sub-steps of at most c_max; 72000 cells, so two threads do share the loops.
+SPLIT = LONG.replace("nz = 24", "nz = 48").replace("k_s = 0.05", "k_s = 1.0").replace("end = 6.0", "end = 3.0") \
+    .replace("snapshots = [1.0, 3.0, 5.5]", "snapshots = [1.0, 2.5]")
+
 CYCLES = """
 [lattice]
 nz = 1
@@ -129,6 +134,7 @@ def test_progress_line(tmp_path):
     assert err.startswith("\rgrainca: step ") and err.endswith("\n") and err.count("\n") == 1
     line = err.rstrip("\n").split("\r")[-1]
     assert line.startswith("grainca: step 100/100  t 2") and "cell-updates/s" in line and "ETA" in line
+    assert "  seg sub-steps 1/step  " in line  # SMALL's c stays below c_max: no step is split
 
 
 def test_xarray_matches_python_simulation_bit_for_bit(tmp_path):
@@ -155,6 +161,7 @@ def test_xarray_matches_python_simulation_bit_for_bit(tmp_path):
             np.testing.assert_array_equal(ds.grading.values[k], counts)
             assert ds.crushes.values[k] == sim.crushes
             assert ds.mixing_swaps.values[k] == sim.mixing_swaps
+            assert ds.segregation_substeps.values[k] == sim.segregation_substeps == n
             if t in ds.snapshot_time.values:
                 assert ds.snapshots.sel(snapshot_time=t).values.tobytes() == sim.lattice.tobytes()
         assert ds.lattice.values.tobytes() == sim.lattice.tobytes()
@@ -187,15 +194,16 @@ def test_grainca_open_and_from_checkpoint(tmp_path):
         grainca.Simulation(other, checkpoint=tmp_path / "out.h5")
 
 
-def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_path):
-    (tmp_path / "scene.toml").write_text(LONG)
-    out = tmp_path / "cut.h5"
+def _kill9_and_resume(tmp_path, text, out):
+    """Runs `text` to `out` on two threads, killed with SIGKILL at random instants after
+    checkpoints and resumed each time; returns the number of kills."""
+    (tmp_path / "scene.toml").write_text(text)
     rng = random.Random(1)
     proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 2)
     kills = 0
     while True:
         # Let it write at least one checkpoint, then kill it at a random instant.
-        if wait_for(out.parent / "cut.h5.run" / "checkpoint.h5", proc) and kills < 4:
+        if wait_for(out.parent / (out.name + ".run") / "checkpoint.h5", proc) and kills < 4:
             time.sleep(rng.uniform(0.0, 0.15))
             if proc.poll() is None:
                 kill9(proc)
@@ -207,9 +215,35 @@ def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_pat
         if proc.returncode == 0:
             break
         pytest.fail(f"exit {proc.returncode}: {err}")
+    return kills
+
+
+def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_path):
+    out = tmp_path / "cut.h5"
+    kills = _kill9_and_resume(tmp_path, LONG, out)
     assert kills >= 2, kills
     assert not (tmp_path / "cut.h5.run").exists() and not (tmp_path / "cut.h5.part").exists()
     assert_identical(long_run / "full.h5", out)
+
+
+def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_path):
+    (tmp_path / "full.toml").write_text(SPLIT)
+    r = run("run", tmp_path / "full.toml", "-o", tmp_path / "full.h5", "--threads", 1)
+    assert r.returncode == 0, r.stderr
+    full = grainca.open(tmp_path / "full.h5")
+    # Steps were split, more and more as the fines collect (the series is cumulative).
+    extra = np.diff(full.counters["segregation_substeps"].astype(np.int64)) - np.diff(full.step)
+    assert full.segregation_substeps > 2 * full.steps and extra[-1] > extra[0] >= 0
+    out = tmp_path / "cut.h5"
+    kills = _kill9_and_resume(tmp_path, SPLIT, out)
+    assert kills >= 2, kills
+    assert_identical(tmp_path / "full.h5", out)
+    # The same scene in strict fixed-step mode is refused part-way, as before sub-steps.
+    (tmp_path / "strict.toml").write_text(SPLIT.replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
+    r = run("run", tmp_path / "strict.toml", "-o", tmp_path / "strict.h5")
+    assert r.returncode == 2 and "segregation: c = rate*dt reaches" in one_error_line(r.stderr)
+    info = run("info", tmp_path / "full.h5")
+    assert f"segregation sub-steps {full.segregation_substeps} (" in info.stdout
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

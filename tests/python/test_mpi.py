@@ -198,6 +198,55 @@ k_s = 1.0
 [mixing]
 D = 0.002
 """,
+    # segregation too fast for dt from the first step (c0 = k_s dt/dz = 0.23): every step
+    # split into k >= 2 sub-steps (1036 in 500 steps), k agreed by a maximum over the ranks
+    "substeps": """
+[lattice]
+nz = 23
+nx = 200
+seed = 7
+[time]
+dt = 0.001
+end = 0.5
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[comminution]
+k_b = 1.0
+beta = 0.2
+[segregation]
+k_s = 10.0
+[mixing]
+D = 0.005
+[output]
+every = 0.05
+checkpoint_every = 0.1
+snapshots = [0.0, 0.25]
+""",
+    # sub-steps with z-neighbour means (two halo rows), literal conversion, a small c_max
+    "substeps-z": """
+[lattice]
+nz = 9
+nx = 130
+seed = 11
+[time]
+dt = 0.002
+end = 0.5
+[initial]
+kind = "powerlaw"
+alpha = -2.0
+[rates]
+conversion = "literal"
+[comminution]
+k_b = 0.5
+beta = 0.2
+[segregation]
+k_s = 5.0
+mean = "z-neighbours"
+c_max = 0.05
+[mixing]
+D = 0.0005
+""",
     # closed comminution (events over eligible cells) through cycles of crushing (row shuffles)
     "closed-cycles": """
 [lattice]
@@ -240,6 +289,10 @@ def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
     out = tmp_path / "out.h5"
     ok(mpirun(ranks, "run", scene, "-o", out, "-q", "-t", "1"))
     assert_identical(reference, out)  # datasets, attributes and the file's bytes
+    if name.startswith("substeps"):
+        h5py = pytest.importorskip("h5py")
+        with h5py.File(reference, "r") as f:  # the steps were split, so this tests sub-steps
+            assert f.attrs["segregation_substeps"] > 2 * f.attrs["steps"]
 
 
 @pytest.mark.parametrize("damaged", [False, True])
@@ -275,7 +328,8 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
     assert_identical(reference, out)
 
 
-@pytest.mark.parametrize("name, end, later", [("open", "0.25", "0.5"), ("blocks", "0.005", "0.01")])
+@pytest.mark.parametrize("name, end, later", [("open", "0.25", "0.5"), ("blocks", "0.005", "0.01"),
+                                              ("substeps", "0.25", "0.5")])
 def test_finished_file_of_three_ranks_extends_on_two(tmp_path, name, end, later):
     # The file's lattice and its snapshots are read back block by block and scattered.
     scene = tmp_path / "s.toml"
@@ -300,10 +354,12 @@ def test_too_many_ranks_for_the_rows_is_bad_input(tmp_path):
 
 
 def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
-    # Segregation's c passes 2 late in the run, on one rank's rows: the maximum is agreed,
-    # so every rank stops at the same step and rank 0 reports what the serial build does.
+    # Strict fixed steps: segregation's c passes 2 late in the run, on one rank's rows: the
+    # maximum is agreed, so every rank stops at the same step and rank 0 reports what the
+    # serial build does.
     scene = tmp_path / "s.toml"
-    scene.write_text("schema = 1\n" + SCENES["open"].replace("dt = 0.001", "dt = 0.004").replace("end = 0.5", "end = 50"))
+    scene.write_text("schema = 1\n" + SCENES["open"].replace("dt = 0.001", "dt = 0.004").replace("end = 0.5", "end = 50")
+                     .replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
     s = serial("run", scene, "-o", tmp_path / "a.h5", "-q", "-t", "1")
     assert s.returncode == 2 and "segregation: c = rate*dt reaches" in s.stderr
     r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", "-q", "-t", "1", timeout=120)

@@ -30,13 +30,26 @@ CASES = {
     "mixing-wide": scene(lattice={"nz": 5, "nx": 133, "seed": 7}, initial=POLY, mixing={"D": 0.02}),
     "mixing-sparse": scene(lattice={"nz": 6, "nx": 300, "seed": 7}, initial=POLY, mixing={"D": 0.02},
                            time={"dt": 0.01, "end": 1.0}),
-    "mixing-p1-literal": scene(lattice={"nz": 8, "nx": 9, "seed": 7}, initial=POLY, mixing={"D": 1.5625},
-                               rates={"conversion": "literal"}),
+    # lam = 0.9: the literal dense path (lam = 1 is refused)
+    "mixing-literal-dense": scene(lattice={"nz": 8, "nx": 9, "seed": 7}, initial=POLY, mixing={"D": 1.40625},
+                                  rates={"conversion": "literal"}),
     "comminution-open-dense": scene(lattice={"nz": 4, "nx": 70, "seed": 3}, comminution={"k_b": 5.0, "beta": 0.3},
                                     mixing={"D": 0.01}),
     "all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
                        segregation={"k_s": 1.0}, mixing={"D": 0.005}, time={"dt": 0.01, "end": 1.0}),
+    # Segregation too fast for dt: steps split into k > 1 sub-steps (SUBSTEPPED asserts it).
+    "substeps-row": scene(lattice={"nz": 9, "nx": 70, "seed": 2}, initial=POLY, segregation={"k_s": 3.0},
+                          time={"dt": 0.02, "end": 1.0}),
+    "substeps-row-literal-cmax": scene(lattice={"nz": 8, "nx": 7, "seed": 3}, initial=BI,
+                                       segregation={"k_s": 2.0, "c_max": 0.05}, rates={"conversion": "literal"},
+                                       time={"dt": 0.01, "end": 1.0}),
+    "substeps-z": scene(lattice={"nz": 6, "nx": 5, "seed": 6}, initial=POLY,
+                        shear={"profile": [1.0, 0.5, -0.2, 0.0, 2.0, 1.0]},
+                        segregation={"k_s": 30.0, "mean": "z-neighbours", "c_max": 0.1}, time={"dt": 0.01, "end": 1.0}),
+    "substeps-all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
+                                segregation={"k_s": 4.0}, mixing={"D": 0.005}, time={"dt": 0.02, "end": 1.0}),
 }
+SUBSTEPPED = {name for name in CASES if name.startswith("substeps")}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -46,9 +59,16 @@ def test_engine_matches_reference_cell_for_cell(name):
     canonical = sim.scene
     s = sim.lattice.copy()
     changed = False
+    split = 0
     for n in range(12):
         assert sim.step(), "no case here reaches an absorbing state"
-        reference.step(s, canonical, n)
+        k = reference.step(s, canonical, n)
         assert np.array_equal(sim.lattice, s), f"{name}: step {n} differs from the reference"
+        assert sim.last_substeps == k, f"{name}: step {n} took {sim.last_substeps} sub-steps, the reference {k}"
+        split += k > 1
         changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
     assert changed, f"{name}: nothing happened in 12 steps, so the comparison proves nothing"
+    if name in SUBSTEPPED:
+        assert split > 0, f"{name}: no step was split, so it does not test sub-steps"
+    else:
+        assert split == 0, f"{name}: a step was split; the unsplit cases keep today's bits"

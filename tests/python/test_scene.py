@@ -51,8 +51,15 @@ BAD = [
     ({"comminution": {"k_b": 200.0}, "rates": {"conversion": "literal"}},
      "comminution: with rates.conversion = \"literal\", p = k_b*|gdot|*dt = 2 > 1; the largest admissible time.dt is 0.005"),
     ({"mixing": {"D": 10.0}, "rates": {"conversion": "literal"}}, "p = D*dt/dz^2 = 6.4 > 1; the largest admissible time.dt is 0.0015625"),
-    ({"segregation": {"k_s": 50.0}, "rates": {"conversion": "literal"}}, "segregation: with rates.conversion = \"literal\""),
-    ({"segregation": {"k_s": 500.0}}, "segregation: c = rate*dt reaches"),
+    # segregation too fast for dt is refused only in the strict mode (otherwise it is sub-stepped)
+    ({"segregation": {"k_s": 50.0, "substeps": "off"}, "rates": {"conversion": "literal"}},
+     "segregation: with rates.conversion = \"literal\""),
+    ({"segregation": {"k_s": 500.0, "substeps": "off"}}, "segregation: c = rate*dt reaches"),
+    ({"segregation": {"c_max": 0.0}}, "segregation.c_max must be > 0"),
+    ({"segregation": {"c_max": 3.0}}, "segregation.c_max must be <= 2 (got 3)"),
+    ({"segregation": {"c_max": 1.5}, "rates": {"conversion": "literal"}},
+     "segregation.c_max must be <= 1 with rates.conversion = \"literal\" (got 1.5)"),
+    ({"segregation": {"substeps": True}}, "segregation.substeps must be a string"),
 ]
 
 

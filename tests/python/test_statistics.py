@@ -82,7 +82,8 @@ def intruder_velocity(c, conversion, size, expected_ratio, M=500, nz=200, seed=5
     n2 = int(0.75 * (nz - 20) / abs(cells_per_step * expected_ratio))
     n1 = max(n2 // 10, 5)
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": 1.0}, "initial": {"kind": "array"},
-          "segregation": {"k_s": k_s, "mean": "x-neighbours"}, "rates": {"conversion": conversion}}
+          # strict fixed steps: this measures the conversion at the requested c, unsplit
+          "segregation": {"k_s": k_s, "mean": "x-neighbours", "substeps": "off"}, "rates": {"conversion": conversion}}
     sim = grainca.Simulation(sc, lattice=lattice)
     sim.run(steps=n1)
     z1 = np.argmax(sim.lattice[:, cols] != 1.0, axis=0)
@@ -121,7 +122,7 @@ def bulk_flux_of_smalls(c0, conversion, nz=100, nx=2000, seed=7, t0=0.1, t1=0.9)
     dz = 1.0 / nz
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c0 * dz, "end": 1.0},
           "initial": {"kind": "bidisperse", "small": 1.0, "large": 2.0, "fraction_small": 0.5},
-          "segregation": {"k_s": 1.0}, "rates": {"conversion": conversion}}
+          "segregation": {"k_s": 1.0, "substeps": "off"}, "rates": {"conversion": conversion}}  # unsplit, as above
     sim = grainca.Simulation(sc)
     below = lambda: (sim.lattice[: nz // 2] == 1.0).sum(axis=0) * dz  # noqa: E731
     sim.run(until=t0)

@@ -293,6 +293,7 @@ inline Scene parse_scene(const TomlValue& root_value) {
             // p = 1 is refused too: every pair would swap every half-step, a deterministic
             // walk that is 7.5-59 % wrong (docs/accuracy.md).
             const double dz = sc.dz(), lam = sc.mixing->D * sc.time.dt / (dz * dz);
+            check_literal("mixing", "D*dt/dz^2", lam, sc.time.dt);
             if (lam >= 1.0)
                 throw ProbabilityError("mixing: with rates.conversion = \"literal\", p = D*dt/dz^2 = " + show(lam) +
                                        " must be < 1 (p = 1 swaps every pair every half-step); time.dt must be < " +

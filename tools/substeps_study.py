@@ -1,0 +1,216 @@
+"""Segregation sub-steps: error against cost on long coupled runs (docs/accuracy.md,
+"Long coupled runs: segregation sub-steps"; docs/model.md, "Sub-steps").
+
+Runs each case of a study (a scene, a list of dt / c_max / strict variants, seeds) with
+the Python engine on one thread, records the row means at fixed times, the gradings
+at three depths at the end, the CPU time (time.process_time: less sensitive than wall
+time to the other jobs on a shared machine; one thread, so it is the run's own work),
+the sub-steps taken, and, at every record, the k each pair of rows would need on its
+own (what a per-band choice of k would cost). Writes one JSON file per study.
+
+    python tools/substeps_study.py coupled   # 50 x 800, all three rules, to t = 15
+    python tools/substeps_study.py fig16     # figure 16's D = 0.005 member, 100 x 1000 to t = 10
+    python tools/substeps_study.py coupled --summary   # print the comparison from the JSON
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import grainca
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "accuracy"
+
+BASE = {
+    "coupled": {
+        "lattice": {"nz": 50, "nx": 800, "seed": 1},
+        "time": {"dt": 0.002, "end": 15.0},
+        "initial": {"kind": "powerlaw", "alpha": -2.0},
+        "comminution": {"k_b": 1.0, "beta": 0.2},
+        "segregation": {"k_s": 1.0},
+        "mixing": {"D": 0.005},
+    },
+    "fig16": {
+        "lattice": {"nz": 100, "nx": 1000, "seed": 1},
+        "time": {"dt": 0.0005, "end": 10.0},
+        "initial": {"kind": "powerlaw", "alpha": -2.0},
+        "comminution": {"k_b": 1.0, "beta": 0.2},
+        "segregation": {"k_s": 1.0},
+        "mixing": {"D": 0.005},
+    },
+}
+# (label, dt, segregation overrides); the first is the fixed small-dt reference.
+VARIANTS = {
+    "coupled": [
+        ("reference dt = 0.0001", 0.0001, {}),
+        ("dt = 0.002, c_max = 0.2", 0.002, {"c_max": 0.2}),
+        ("dt = 0.002, c_max = 0.5", 0.002, {"c_max": 0.5}),
+        ("dt = 0.002, c_max = 1", 0.002, {"c_max": 1.0}),
+        ("dt = 0.002, c_max = 0.1", 0.002, {"c_max": 0.1}),
+    ],
+    "fig16": [
+        ("reference dt = 0.0001", 0.0001, {}),
+        ("dt = 0.0005, c_max = 0.2", 0.0005, {"c_max": 0.2}),
+    ],
+}
+SEEDS = {"coupled": [1, 2, 3], "fig16": [1, 2, 3]}
+RECORD_EVERY = {"coupled": 1.0, "fig16": 1.0}
+DEPTHS = (0.9, 0.5, 0.1)
+EDGES = np.logspace(-12, 0, 12 * 8 + 1)
+
+
+def pair_c(s, scene):
+    """The largest c = r dt of each pair of rows (lo, lo + 1), both half-steps (calibrated,
+    row means, simple shear): the engine's expression."""
+    nz, nx = s.shape
+    k = scene["segregation"]["k_s"] * nz * scene["time"]["dt"]
+    m = s.mean(axis=1)
+    pm = 0.5 * (m[:-1] + m[1:])
+    lo, hi = s[:-1], s[1:]
+    c = k * (np.maximum(lo / pm[:, None] - 1, 0) + np.maximum(1 - hi / pm[:, None], 0))
+    c[~(lo > hi)] = 0
+    return c.max(axis=1)
+
+
+def one_run(study, dt, seg, seed):
+    sc = json.loads(json.dumps(BASE[study]))
+    sc["time"]["dt"] = dt
+    sc["lattice"]["seed"] = seed
+    sc["segregation"].update(seg)
+    c_max = sc["segregation"].get("c_max", 0.2)
+    sim = grainca.Simulation(sc, threads=1)
+    rec = {"t": [], "row_mean": [], "substeps": [], "steps": [], "cpu": [], "band_work": [], "kmax": []}
+    end, every = sc["time"]["end"], RECORD_EVERY[study]
+    cpu = 0.0
+    for n in range(1, int(round(end / every)) + 1):
+        t0 = time.process_time()
+        try:
+            sim.run(until=n * every)
+        except ValueError as e:
+            rec["refused"] = str(e)
+            break
+        cpu += time.process_time() - t0
+        c = pair_c(np.asarray(sim.lattice), sim.scene)
+        k_pair = np.where(c > c_max, np.ceil(c / c_max), 1.0)
+        # Work of a per-band k (each pair of rows its own k) against one k for the lattice.
+        rec["band_work"].append(float(k_pair.mean() / k_pair.max()))
+        rec["kmax"].append(float(k_pair.max()))
+        rec["t"].append(sim.time)
+        rec["row_mean"].append(sim.row_mean().tolist())
+        rec["substeps"].append(sim.segregation_substeps)
+        rec["steps"].append(sim.steps)
+        rec["cpu"].append(cpu)
+    s = np.asarray(sim.lattice)
+    nz = s.shape[0]
+    rec["grading"] = {str(d): (np.searchsorted(np.sort(s[min(nz - 1, int(d * nz))]), EDGES, side="right")
+                               / s.shape[1]).tolist() for d in DEPTHS}
+    return rec
+
+
+def run_study(study, only=None):
+    path = OUT / f"substeps_{study}.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    for label, dt, seg in VARIANTS[study]:
+        if only and only not in label:
+            continue
+        for seed in SEEDS[study]:
+            key = f"{label} | seed {seed}"
+            if key in data:
+                continue
+            t0 = time.time()
+            data[key] = {"label": label, "dt": dt, "seg": seg, "seed": seed, **one_run(study, dt, seg, seed)}
+            r = data[key]
+            print(f"{key}: cpu {r['cpu'][-1] if r['cpu'] else 0:.1f} s, wall {time.time() - t0:.1f} s, "
+                  f"steps {r['steps'][-1] if r['steps'] else 0}, substeps {r['substeps'][-1] if r['substeps'] else 0}"
+                  + (f", REFUSED {r['refused']}" if "refused" in r else ""), flush=True)
+            path.write_text(json.dumps(data))
+    return data
+
+
+def l1_rel(a, b):
+    return float(np.mean(np.abs(np.asarray(a) - np.asarray(b))) / np.mean(np.abs(np.asarray(b))))
+
+
+def ks(a, b):
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+
+
+def summary(study):
+    data = json.loads((OUT / f"substeps_{study}.json").read_text())
+    labels = [v[0] for v in VARIANTS[study]]
+    runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    ref = runs[labels[0]]
+    if len(ref) < 2:
+        print("reference needs two seeds")
+        return
+    # Seed spread of single runs: mean pairwise distance between the reference's seeds.
+    def pairwise(rs, f):
+        return [f(a, b) for i, a in enumerate(rs) for b in rs[i + 1:]]
+    times = ref[0]["t"]
+    rows = []
+    for lab in labels:
+        rs = runs[lab]
+        if not rs:
+            print(f"{lab}: no finished run ({[r.get('refused') for r in data.values() if r['label'] == lab]})")
+            continue
+        # Row-mean profile: the seed-mean of this variant against the reference's seed-mean,
+        # at each record time, averaged over the times; the single-run spread for scale.
+        d_prof, s_prof = [], []
+        for k in range(len(times)):
+            mean_v = np.mean([r["row_mean"][k] for r in rs], axis=0)
+            mean_r = np.mean([r["row_mean"][k] for r in ref], axis=0)
+            d_prof.append(l1_rel(mean_v, mean_r))
+            s_prof.append(np.mean(pairwise(ref, lambda a, b: l1_rel(a["row_mean"][k], b["row_mean"][k]))))
+        d_end = d_prof[-1]
+        s_end = s_prof[-1]
+        g = {d: ks(np.mean([r["grading"][d] for r in rs], axis=0), np.mean([r["grading"][d] for r in ref], axis=0))
+             for d in map(str, DEPTHS)}
+        gs = {d: float(np.mean(pairwise(ref, lambda a, b: ks(a["grading"][d], b["grading"][d])))) for d in map(str, DEPTHS)}
+        cpu = np.mean([r["cpu"][-1] for r in rs])
+        sub = np.mean([r["substeps"][-1] / r["steps"][-1] for r in rs])
+        band = np.mean([np.mean(r["band_work"]) for r in rs])
+        rows.append((lab, len(rs), np.mean(d_prof), np.mean(s_prof), d_end, s_end, g, gs, cpu, sub, band,
+                     np.mean([r["steps"][-1] for r in rs])))
+    cpu_ref = rows[0][8]
+    print(f"study {study}: {len(ref)} reference seeds; distances of seed means to the reference's seed mean;"
+          " 'spread' = mean distance between two single reference runs (seeds)")
+    print("| run | seeds | row-mean L1 (all records) | spread | at the end | spread | grading KS z = 0.9 / 0.5 / 0.1 | spread |"
+          " CPU s | CPU / reference | seg sub-steps per step |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows:
+        print(f"| {lab} | {n} | {dp:.4f} | {sp:.4f} | {de:.4f} | {se:.4f} | "
+              f"{' / '.join(f'{g[d]:.3f}' for d in map(str, DEPTHS))} | {' / '.join(f'{gs[d]:.3f}' for d in map(str, DEPTHS))} | "
+              f"{cpu:.0f} | {cpu / cpu_ref:.3f} | {sub:.2f} |")
+    print()
+    for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows[1:]:
+        # An adaptive global dt takes as many full steps as the sub-stepped run takes
+        # segregation sub-steps; its cost at the reference's CPU per full step (estimate).
+        per_step_ref = cpu_ref / rows[0][11]
+        print(f"{lab}: per-band k would do {band:.2f} of the lattice-wide k's segregation work (mean over records); "
+              f"adaptive global dt: about {sub * steps * per_step_ref:.0f} CPU s (estimate: {sub * steps:.0f} full steps "
+              f"at the reference's {per_step_ref * 1e3:.2f} ms per step) against {cpu:.0f} s measured")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("study", choices=sorted(BASE))
+    ap.add_argument("--summary", action="store_true")
+    ap.add_argument("--only", help="run only the variants whose label contains this")
+    a = ap.parse_args(argv)
+    if a.summary:
+        summary(a.study)
+    else:
+        run_study(a.study, a.only)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
