@@ -140,22 +140,22 @@ def ca_dt(problem, nz, c):
     return min(limits)
 
 
-def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated"):
+def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated", substeps="auto"):
     p = PROBLEMS[problem]
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
           "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
           "rates": {"conversion": conversion}}
     if p["k_s"]:
-        sc["segregation"] = {"k_s": p["k_s"], "mean": "row"}
+        sc["segregation"] = {"k_s": p["k_s"], "mean": "row", "substeps": substeps}
     if p["D"]:
         sc["mixing"] = {"D": p["D"]}
     return sc
 
 
-def ca_run(problem, nz, nx, dt, seed, n_ref, threads, times=TIMES, conversion="calibrated"):
+def ca_run(problem, nz, nx, dt, seed, n_ref, threads, times=TIMES, conversion="calibrated", substeps="auto"):
     """Errors at each time and the wall time of the whole solve; None if the engine refuses."""
     try:
-        sim = grainca.Simulation(ca_scene(problem, nz, nx, dt, seed, conversion), threads=threads)
+        sim = grainca.Simulation(ca_scene(problem, nz, nx, dt, seed, conversion, substeps), threads=threads)
         errors, wall = [], 0.0
         for t in times:
             t0 = time.perf_counter()
@@ -164,7 +164,8 @@ def ca_run(problem, nz, nx, dt, seed, n_ref, threads, times=TIMES, conversion="c
             errors.append(l1(sim.row_mean(), reference(problem, sim.time, nz, n_ref)))
     except ValueError as e:
         return {"refused": str(e)}
-    return {"errors": errors, "wall": wall, "steps": sim.steps, "cell_updates": sim.steps * nz * nx}
+    return {"errors": errors, "wall": wall, "steps": sim.steps, "cell_updates": sim.steps * nz * nx,
+            "substeps": sim.segregation_substeps}
 
 
 def summarise(runs):
@@ -255,8 +256,14 @@ def orders(results, cfg):
 # Stability map
 # --------------------------------------------------------------------------- #
 
-def stability(cfg, threads):
+def stability(cfg, threads, old=None):
+    """The stability map. With `old` (an earlier map), only the CA maps whose engine rules
+    changed with segregation sub-steps are run again (segregation, literal mixing); the FV
+    maps, calibrated mixing and small N_x (c = 0.1: no step is split) are kept."""
     t_map = 1.0
+    if old is not None:
+        return {**old, "ca": {**old["ca"], **ca_maps(cfg, threads, t_map, ("segregation-calibrated",
+                "segregation-strict", "segregation-literal", "mixing-literal"))}}
     norm = reference_norm("segregation", cfg["n_ref"])
     fv = []
     for scheme in SCHEMES:
@@ -285,26 +292,8 @@ def stability(cfg, threads):
                 rec["rel_error"] = l1(sbar_of_phi(phi), reference("mixing", t_map, n, cfg["n_ref"])) / norm_mix
             fv_diff.append(rec)
 
-    def ca_map(problem, coeffs, conversion, nx=1000):
-        out = []
-        nrm = norm if problem == "segregation" else norm_mix
-        for c in coeffs:
-            for nz in cfg["map_nz"]:
-                runs = [ca_run(problem, nz, nx, ca_dt(problem, nz, c), s, cfg["n_ref"], threads,
-                               times=(t_map,), conversion=conversion) for s in cfg["map_seeds"]]
-                rec = {"c": c, "nz": nz, "nx": nx, "conversion": conversion}
-                bad = [r for r in runs if "refused" in r]
-                if bad:
-                    rec["refused"] = bad[0]["refused"]
-                else:
-                    rec["rel_error"] = float(np.mean([r["errors"][0] for r in runs])) / nrm
-                out.append(rec)
-        return out
-
-    ca = {"segregation-calibrated": ca_map("segregation", cfg["map_c"], "calibrated"),
-          "segregation-literal": ca_map("segregation", cfg["map_c"], "literal"),
-          "mixing-calibrated": ca_map("mixing", cfg["map_lam"], "calibrated"),
-          "mixing-literal": ca_map("mixing", cfg["map_lam"], "literal")}
+    ca = ca_maps(cfg, threads, t_map, ("segregation-calibrated", "segregation-strict", "segregation-literal",
+                                       "mixing-calibrated", "mixing-literal"))
     small = []
     for nx in cfg["map_nx"]:
         for nz in cfg["map_nz"]:
@@ -315,6 +304,37 @@ def stability(cfg, threads):
                           "rel_error_sd": float(e.std(ddof=1)) if e.size > 1 else 0.0})
     ca["small-nx"] = small
     return {"t": t_map, "fv": fv, "fv_diffusion": fv_diff, "ca": ca}
+
+
+def ca_maps(cfg, threads, t_map, keys):
+    """The CA panels of the stability map: relative error at t_map against the requested
+    c = k_s dt/dz (segregation; calibrated and literal sub-step to pair c <= c_max, the
+    strict mode keeps fixed steps and is refused beyond its limit) or lam = D dt/dz^2."""
+    norm = {"segregation": reference_norm("segregation", cfg["n_ref"]), "mixing": reference_norm("mixing", cfg["n_ref"])}
+    how = {"segregation-calibrated": ("segregation", "map_c", "calibrated", "auto"),
+           "segregation-strict": ("segregation", "map_c", "calibrated", "off"),
+           "segregation-literal": ("segregation", "map_c", "literal", "auto"),
+           "mixing-calibrated": ("mixing", "map_lam", "calibrated", "auto"),
+           "mixing-literal": ("mixing", "map_lam", "literal", "auto")}
+    out = {}
+    for key in keys:
+        problem, coeffs, conversion, substeps = how[key]
+        recs = []
+        for c in cfg[coeffs]:
+            for nz in cfg["map_nz"]:
+                nx = 1000
+                runs = [ca_run(problem, nz, nx, ca_dt(problem, nz, c), s, cfg["n_ref"], threads, times=(t_map,),
+                               conversion=conversion, substeps=substeps) for s in cfg["map_seeds"]]
+                rec = {"c": c, "nz": nz, "nx": nx, "conversion": conversion, "substeps": substeps}
+                bad = [r for r in runs if "refused" in r]
+                if bad:
+                    rec["refused"] = bad[0]["refused"]
+                else:
+                    rec["rel_error"] = float(np.mean([r["errors"][0] for r in runs])) / norm[problem]
+                    rec["substeps_per_step"] = float(np.mean([r["substeps"] / r["steps"] for r in runs]))
+                recs.append(rec)
+        out[key] = recs
+    return out
 
 
 # --------------------------------------------------------------------------- #
@@ -394,7 +414,7 @@ def figures(results, stab, label):
     plt.close(fig)
 
     # stability map
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
+    fig, axes = plt.subplots(2, 5, figsize=(20, 7.5))
     cmap = plt.get_cmap("viridis")
     norm = matplotlib.colors.LogNorm(1e-3, 1e-1)
 
@@ -428,10 +448,15 @@ def figures(results, stab, label):
               f"{scheme}, segregation t = 1 (limit {C.STABILITY_LIMITS[scheme]:g})", "CFL number")
     panel(axes[0, 3], stab["fv_diffusion"], "diffusion_number", "n", "FV diffusion, mixing t = 1 (limit 0.5)",
           "D dt/dz^2")
-    for k, key in enumerate(["segregation-calibrated", "segregation-literal", "mixing-calibrated",
-                             "mixing-literal"]):
-        xl = "c = k_s dt/dz" if key.startswith("seg") else "lam = D dt/dz^2"
-        panel(axes[1, k], stab["ca"][key], "c", "nz", f"CA {key}, N_x = 1000, t = 1", xl)
+    axes[0, 4].axis("off")
+    titles = {"segregation-calibrated": "CA segregation, calibrated (sub-steps)",
+              "segregation-strict": "CA segregation, calibrated, strict fixed dt",
+              "segregation-literal": "CA segregation, literal (sub-steps)"}
+    keys = [k for k in ["segregation-calibrated", "segregation-strict", "segregation-literal", "mixing-calibrated",
+                        "mixing-literal"] if k in stab["ca"]]
+    for k, key in enumerate(keys):
+        xl = "requested c = k_s dt/dz (dt = c dz / k_s)" if key.startswith("seg") else "lam = D dt/dz^2"
+        panel(axes[1, k], stab["ca"][key], "c", "nz", f"{titles.get(key, 'CA ' + key)}, N_x = 1000, t = 1", xl)
     fig.suptitle("relative L1 error of sbar at t = 1 (bold: within 1 %)" + label, fontsize=10)
     fig.tight_layout()
     fig.savefig(os.path.join(OUT, "stability.png"), dpi=110)
@@ -525,7 +550,25 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
     ap.add_argument("--from-results", action="store_true",
                     help="redraw the figures and docs/accuracy.md from docs/accuracy/results.json, no runs")
+    ap.add_argument("--stability-only", action="store_true",
+                    help="run again only the CA panels of the stability map that segregation sub-steps changed, "
+                         "keep the rest of docs/accuracy/results.json, redraw")
     args = ap.parse_args(argv)
+    if args.stability_only:
+        path = os.path.join(OUT, "results.json")
+        with open(path) as f:
+            data = json.load(f)
+        cfg = QUICK if args.quick else FULL
+        start = time.perf_counter()
+        data["stability"] = stability(cfg, args.threads, old=data["stability"])
+        data["stability_generated"] = (f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                                       f"{'QUICK' if args.quick else 'full'}, load average at start {os.getloadavg()[0]:.1f}")
+        print(f"[{time.perf_counter() - start:6.0f} s] stability map done", file=sys.stderr, flush=True)
+        if not args.quick:
+            with open(path, "w") as f:
+                json.dump(data, f, indent=1)
+        figures(data["results"], data["stability"], " (QUICK run)" if args.quick or data["quick"] else "")
+        return
     if args.from_results:
         with open(os.path.join(OUT, "results.json")) as f:
             data = json.load(f)

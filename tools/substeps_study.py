@@ -61,7 +61,7 @@ VARIANTS = {
         ("dt = 0.0005, c_max = 0.2", 0.0005, {"c_max": 0.2}),
     ],
 }
-SEEDS = {"coupled": [1, 2, 3], "fig16": [1, 2, 3]}
+SEEDS = {"coupled": [1, 2, 3, 4, 5, 6, 7, 8], "fig16": [1, 2, 3]}
 RECORD_EVERY = {"coupled": 1.0, "fig16": 1.0}
 DEPTHS = (0.9, 0.5, 0.1)
 EDGES = np.logspace(-12, 0, 12 * 8 + 1)
@@ -180,15 +180,28 @@ def summary(study):
         rows.append((lab, len(rs), np.mean(d_prof), np.mean(s_prof), d_end, s_end, g, gs, cpu, sub, band,
                      np.mean([r["steps"][-1] for r in rs])))
     cpu_ref = rows[0][8]
-    print(f"study {study}: {len(ref)} reference seeds; distances of seed means to the reference's seed mean;"
-          " 'spread' = mean distance between two single reference runs (seeds)")
-    print("| run | seeds | row-mean L1 (all records) | spread | at the end | spread | grading KS z = 0.9 / 0.5 / 0.1 | spread |"
-          " CPU s | CPU / reference | seg sub-steps per step |")
+    n_ref = len(ref)
+    print(f"study {study}: {n_ref} reference seeds. Distances between this run's seed mean and the reference's; "
+          "'noise' = the distance two seed means of these sizes have by chance alone: the mean distance between two "
+          "single reference runs times sqrt((1/n + 1/n_ref) / 2)")
+    print("| run | seeds | row-mean L1 (mean over records) | noise | at the end | noise | grading KS at z = 0.9 / 0.5 / 0.1 |"
+          " noise | CPU s | CPU / reference | seg sub-steps per step |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows:
-        print(f"| {lab} | {n} | {dp:.4f} | {sp:.4f} | {de:.4f} | {se:.4f} | "
-              f"{' / '.join(f'{g[d]:.3f}' for d in map(str, DEPTHS))} | {' / '.join(f'{gs[d]:.3f}' for d in map(str, DEPTHS))} | "
-              f"{cpu:.0f} | {cpu / cpu_ref:.3f} | {sub:.2f} |")
+        f = math.sqrt((1 / n + 1 / n_ref) / 2)
+        print(f"| {lab} | {n} | {dp:.4f} | {sp * f:.4f} | {de:.4f} | {se * f:.4f} | "
+              f"{' / '.join(f'{g[d]:.3f}' for d in map(str, DEPTHS))} | {' / '.join(f'{gs[d] * f:.3f}' for d in map(str, DEPTHS))} | "
+              f"{cpu:.1f} | {cpu / cpu_ref:.3f} | {sub:.2f} |")
+    print()
+    # CPU = a steps + b sub-steps, least squares over the runs at the study's dt (not the reference)
+    pts = [(r["steps"][-1], r["substeps"][-1], r["cpu"][-1]) for lab in labels[1:] for r in runs[lab]]
+    if len(pts) >= 2:
+        A = np.array([[p[0], p[1]] for p in pts], float)
+        (a, b), *_ = np.linalg.lstsq(A, np.array([p[2] for p in pts]), rcond=None)
+        print(f"cost fit over {len(pts)} runs: CPU = {a * 1e3:.3f} ms per step + {b * 1e3:.3f} ms per segregation sub-step")
+        for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows[1:]:
+            print(f"{lab}: a per-band k would cost about {a * steps + b * band * sub * steps:.1f} CPU s "
+                  f"(its segregation work {band:.2f} of the lattice-wide k's) against {cpu:.1f} s measured")
     print()
     for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows[1:]:
         # An adaptive global dt takes as many full steps as the sub-stepped run takes
@@ -199,13 +212,59 @@ def summary(study):
               f"at the reference's {per_step_ref * 1e3:.2f} ms per step) against {cpu:.0f} s measured")
 
 
+def plot(study):
+    """docs/accuracy/substeps_STUDY.png: the row-mean profile at the end and the gradings at
+    three depths, seed mean of each variant against the reference's seed mean +- sd."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = json.loads((OUT / f"substeps_{study}.json").read_text())
+    labels = [v[0] for v in VARIANTS[study]]
+    runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    fig, axes = plt.subplots(1, 1 + len(DEPTHS), figsize=(4.2 * (1 + len(DEPTHS)), 3.8))
+    nz = len(runs[labels[0]][0]["row_mean"][-1])
+    z = (np.arange(nz) + 0.5) / nz
+    for k, lab in enumerate(labels):
+        rs = runs[lab]
+        if not rs:
+            continue
+        prof = np.array([r["row_mean"][-1] for r in rs])
+        kw = dict(color="black", lw=2) if k == 0 else dict(lw=1)
+        axes[0].semilogx(prof.mean(axis=0), z, label=f"{lab} ({len(rs)} seeds)", **kw)
+        if k == 0:
+            axes[0].fill_betweenx(z, prof.mean(axis=0) - prof.std(axis=0, ddof=1),
+                                  prof.mean(axis=0) + prof.std(axis=0, ddof=1), color="0.8")
+        for a, d in zip(axes[1:], map(str, DEPTHS)):
+            g = np.array([r["grading"][d] for r in rs])
+            a.semilogx(EDGES, g.mean(axis=0), **kw)
+            if k == 0:
+                a.fill_between(EDGES, g.mean(axis=0) - g.std(axis=0, ddof=1), g.mean(axis=0) + g.std(axis=0, ddof=1),
+                               color="0.8")
+            a.set_title(f"grading at z = {d}, t = {rs[0]['t'][-1]:g}", fontsize=9)
+            a.set_xlabel("s", fontsize=8)
+            a.set_ylabel("F(s)", fontsize=8)
+            a.set_xlim(1e-6, 1)
+    axes[0].set_xlabel("row mean s", fontsize=8)
+    axes[0].set_ylabel("z", fontsize=8)
+    axes[0].set_title(f"row means at t = {runs[labels[0]][0]['t'][-1]:g} (grey: reference +- 1 sd over seeds)",
+                      fontsize=9)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / f"substeps_{study}.png", dpi=100)
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("study", choices=sorted(BASE))
     ap.add_argument("--summary", action="store_true")
+    ap.add_argument("--plot", action="store_true", help="draw docs/accuracy/substeps_STUDY.png from the JSON")
     ap.add_argument("--only", help="run only the variants whose label contains this")
     a = ap.parse_args(argv)
-    if a.summary:
+    if a.plot:
+        plot(a.study)
+    elif a.summary:
         summary(a.study)
     else:
         run_study(a.study, a.only)

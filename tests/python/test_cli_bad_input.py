@@ -68,7 +68,11 @@ BAD_SCENES = [
      "comminution: with rates.conversion = \"literal\", p = k_b*|gdot|*dt = 1.5 > 1; the largest admissible time.dt"),
     ("probability above 1 (literal, mixing)",
      edit("D = 0.001", "D = 1.0") + '[rates]\nconversion = "literal"\n', "mixing: with rates.conversion = \"literal\""),
-    ("segregation too fast for dt", edit("[mixing]\nD = 0.001", "[segregation]\nk_s = 50"), "segregation"),
+    ("segregation too fast for dt (strict)", edit("[mixing]\nD = 0.001", "[segregation]\nk_s = 50\nsubsteps = \"off\""),
+     "segregation"),
+    ("c_max out of range", edit("[mixing]\nD = 0.001", "[segregation]\nc_max = 2.5"), "segregation.c_max must be <= 2"),
+    ("probability one (literal, mixing)", edit("D = 0.001", "D = 0.5555555555555555") + '[rates]\nconversion = "literal"\n',
+     "p = D*dt/dz^2 = 1 must be < 1"),
     ("cycles with mixing", GOOD + "[cycles]\ncount = 3\n", "[cycles] is for closed systems"),
     ("array without lattice", edit('kind = "powerlaw"', 'kind = "array"'), "initial.kind = \"array\" needs a lattice"),
     ("shear profile length", GOOD + "[shear]\nprofile = [1.0, 2.0]\n", "shear.profile must hold lattice.nz = 6"),
@@ -237,8 +241,8 @@ def test_run_over_existing_run_directory_is_refused(good_file, tmp_path):
 
 
 def test_segregation_too_fast_mid_run_leaves_nothing(tmp_path):
-    # Crushing makes some cells ever smaller than their row mean, until segregation's
-    # c = rate*dt passes 2 partway through the run: bad input found late.
+    # Strict fixed steps: crushing makes some cells ever smaller than their row mean, until
+    # segregation's c = rate*dt passes 2 partway through the run: bad input found late.
     text = """
 [lattice]
 nz = 16
@@ -254,9 +258,15 @@ beta = 0.5
 [segregation]
 k_s = 0.5
 """
-    (tmp_path / "s.toml").write_text(text)
+    (tmp_path / "s.toml").write_text(text + 'substeps = "off"\n')
     before = tree(tmp_path)
     r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
     assert r.returncode == 2, r.stderr
     assert "segregation" in one_error_line(r.stderr)
     assert tree(tmp_path) == before
+    # By default the same run splits those steps into sub-steps and finishes.
+    (tmp_path / "s.toml").write_text(text)
+    r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
+    assert r.returncode == 0, r.stderr
+    out = grainca.open(tmp_path / "out.h5")
+    assert out.time[-1] == 200.0 and out.segregation_substeps > out.steps

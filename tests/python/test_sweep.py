@@ -47,6 +47,10 @@ every = 0.1
 snapshots = [0.75]
 """
 
+# Strict fixed steps, so that a member with k_s = 1000 is refused (by default it would
+# be split into sub-steps and run).
+STRICT = BASE.replace("k_s = 0.5\n", "k_s = 0.5\nsubsteps = \"off\"\n")
+
 # Written seed first: the dimensions come in key order all the same (lattice.seed, segregation.k_s).
 PRODUCT = '[sweep.vary]\n"segregation.k_s" = [0.25, 1.0]\n"lattice.seed" = [1, 2, 3]\n' + BASE
 PRODUCT_MEMBERS = [(seed, ks) for seed in (1, 2, 3) for ks in (0.25, 1.0)]   # row-major: k_s fastest
@@ -134,7 +138,7 @@ def test_python_sweep_on_dask_equals_the_executable(reference, tmp_path):
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         res = grainca.sweep(reference / "sweep.toml", tmp_path / "dask", executor=client.get_executor())
         # A member that fails while running (c too large for its dt) fails alone there too.
-        bad = write(tmp_path / "bad.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + BASE)
+        bad = write(tmp_path / "bad.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + STRICT)
         with pytest.warns(grainca.SweepWarning, match=re.escape("member m0001 (segregation.k_s = 1000.0): "
                                                                 "segregation: c = rate*dt reaches ")):
             failing = grainca.sweep(bad, tmp_path / "dask-bad", executor=client.get_executor(pure=False))
@@ -277,7 +281,7 @@ def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
 def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_path):
     # k_s = 1000 passes the parser but not the check against the initial lattice (exit
     # 2, as in run); a file where m0002's run directory must be made is an I/O failure (1).
-    sweep = write(tmp_path / "s.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + BASE)
+    sweep = write(tmp_path / "s.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + STRICT)
     d = tmp_path / "exe"
     assert run("sweep", sweep, "-o", d, "--plan").returncode == 0
     (d / "m0002.h5.run.tmp").write_text("in the way")
