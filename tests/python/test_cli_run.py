@@ -244,6 +244,13 @@ def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_pa
     assert r.returncode == 2 and "segregation: c = rate*dt reaches" in one_error_line(r.stderr)
     info = run("info", tmp_path / "full.h5")
     assert f"segregation sub-steps {full.segregation_substeps} (" in info.stdout
+    # Python carries the finished file on, bit for bit and sub-step for sub-step.
+    sim = grainca.Simulation.from_checkpoint(tmp_path / "full.h5", threads=2)
+    assert sim.segregation_substeps == full.segregation_substeps
+    sim.run(until=3.3)
+    ref = grainca.Simulation(tmp_path / "full.toml", threads=1).run(until=3.3)
+    assert sim.lattice.tobytes() == ref.lattice.tobytes()
+    assert (sim.segregation_substeps, sim.segregation_swaps) == (ref.segregation_substeps, ref.segregation_swaps)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

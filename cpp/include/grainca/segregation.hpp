@@ -18,6 +18,9 @@
 // c_max, the step's segregation is k = ceil(c / c_max) sub-steps of both half-steps
 // with dt / k, sub-step q drawing from its own key (random.hpp: substep_key). k = 1
 // keeps the unsplit step's draws and arithmetic, so such a step's bits are unchanged.
+// With row means a cheap bound comes first: the same expression with the lower row's
+// largest and the upper row's smallest size, which is >= every pair's c (each operation
+// is monotone, rounding included); only when it exceeds c_max is the exact c computed.
 // Should c still pass what the conversion allows inside a sub-step (it would have to
 // grow by 2 / c_max within one step), the decision saturates at p = 1; the strict mode
 // (substeps = "off") never splits and refuses that c instead.
@@ -78,11 +81,21 @@ class Segregation {
     Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band, Collective& coll) {
         band_ = band;
         Result res;
+        bool means_current = false;  // row_mean_ holds this state's row means
         if (substeps_) {
             coll.refresh_halo(s, band);
             double c = 0;
-            for (std::uint32_t h = 0; h < 2; ++h) c = std::max(c, local_max_c(s, h, threads));
-            res.substeps = substeps_for(coll.max(c), c_max_);
+            if (mean_ == SegregationMean::row) {
+                row_stats(s, threads);
+                means_current = true;
+                c = coll.max(row_bound());
+            }
+            if (mean_ != SegregationMean::row || c > c_max_) {
+                double exact = 0;
+                for (std::uint32_t h = 0; h < 2; ++h) exact = std::max(exact, local_max_c(s, h, threads, means_current));
+                c = coll.max(exact);
+            }
+            res.substeps = substeps_for(c, c_max_);
         }
         const std::uint64_t k = res.substeps;
         const double dt = k == 1 ? dt_ : dt_ / static_cast<double>(k);
@@ -90,8 +103,9 @@ class Segregation {
             const Draws d = k == 1 ? Draws{seed, Stream::segregation} : Draws{substep_key(seed, q), Stream::segregation_substep};
             for (std::uint32_t h = 0; h < 2; ++h) {
                 coll.refresh_halo(s, band);
-                res.swaps += mean_ == SegregationMean::row ? row_half_step(s, d, step, h, dt, threads, coll)
+                res.swaps += mean_ == SegregationMean::row ? row_half_step(s, d, step, h, dt, threads, coll, means_current)
                                                            : generic_half_step(s, d, step, h, dt, threads, coll);
+                means_current = false;
             }
         }
         return res;
@@ -123,10 +137,10 @@ class Segregation {
     };
 
     std::uint64_t row_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
-                                int threads, Collective& coll) {
+                                int threads, Collective& coll, bool means_current) {
         const Band::Pairs pr = band_.pairs(h);
         const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
-        prepare_means(s, threads);
+        if (!means_current) prepare_means(s, threads);
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         std::uint64_t swaps = 0;
@@ -231,8 +245,8 @@ class Segregation {
     // The largest c (with time.dt) of this process's pairs of half-step h: with row
     // means the half-step's own rate loop, so an unsplit step's c is the very number
     // its half-step 0 computes.
-    double local_max_c(const Lattice& s, std::uint32_t h, int threads) {
-        prepare_means(s, threads);
+    double local_max_c(const Lattice& s, std::uint32_t h, int threads, bool means_current = false) {
+        if (!means_current) prepare_means(s, threads);
         const Band::Pairs pr = band_.pairs(h);
         const Index nx = s.cols(), npairs = pr.count, off = band_.offset;
         double cmax = 0;
@@ -292,6 +306,57 @@ class Segregation {
                (k_row_[g + 1] * dt) * std::max(1.0 - s_hi * inv_hi, 0.0);
     }
 
+    // Row means (as prepare_means, bit for bit) and each row's largest and smallest size.
+    void row_stats(const Lattice& s, int threads) {
+        const Index rows = s.rows(), nx = s.cols();
+        row_mean_.resize(static_cast<std::size_t>(rows));
+        row_max_.resize(static_cast<std::size_t>(rows));
+        row_min_.resize(static_cast<std::size_t>(rows));
+#pragma omp parallel for schedule(static) num_threads(threads)
+        for (Index i = 0; i < rows; ++i) {
+            const double* r = s.data() + i * nx;
+            row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
+            row_range(r, nx, row_max_[i], row_min_[i]);
+        }
+    }
+    GRAINCA_KERNEL static void row_range(const double* __restrict r, Index nx, double& top, double& bottom) {
+        double hi[8], lo[8];
+        for (int k = 0; k < 8; ++k) hi[k] = lo[k] = r[0];
+        Index j = 0;
+        for (; j + 8 <= nx; j += 8)
+            for (int k = 0; k < 8; ++k) {
+                hi[k] = r[j + k] > hi[k] ? r[j + k] : hi[k];
+                lo[k] = r[j + k] < lo[k] ? r[j + k] : lo[k];
+            }
+        for (; j < nx; ++j) {
+            hi[0] = r[j] > hi[0] ? r[j] : hi[0];
+            lo[0] = r[j] < lo[0] ? r[j] : lo[0];
+        }
+        top = hi[0];
+        bottom = lo[0];
+        for (int k = 1; k < 8; ++k) {
+            top = hi[k] > top ? hi[k] : top;
+            bottom = lo[k] < bottom ? lo[k] : bottom;
+        }
+    }
+    // An upper bound of every pair's c (time.dt) over both half-steps, from row_stats.
+    double row_bound() const {
+        const Index off = band_.offset;
+        double bound = 0;
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            const Band::Pairs pr = band_.pairs(h);
+            for (Index k = 0; k < pr.count; ++k) {
+                const Index g = pr.lo0 + 2 * k, lo = g - off;
+                double inv_lo, inv_hi;
+                inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+                const double rise = row_max_[lo] * inv_lo - 1.0, sink = 1.0 - row_min_[lo + 1] * inv_hi;
+                const double b = (k_row_[g] * dt_) * (rise > 0.0 ? rise : 0.0) + (k_row_[g + 1] * dt_) * (sink > 0.0 ? sink : 0.0);
+                bound = b > bound ? b : bound;
+            }
+        }
+        return bound;
+    }
+
     void prepare_means(const Lattice& s, int threads) {
         if (mean_ != SegregationMean::row) return;
         row_mean_.resize(static_cast<std::size_t>(s.rows()));
@@ -304,6 +369,7 @@ class Segregation {
     bool substeps_;
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
     std::vector<double> row_mean_;  // of the local rows
+    std::vector<double> row_max_, row_min_;  // of the local rows (the bound on c)
     Band band_;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
