@@ -75,7 +75,8 @@ class Segregation {
     // One step of the rule: k sub-steps of both half-steps. Throws ProbabilityError
     // in the strict mode if some pair's c exceeds what the conversion allows (the
     // generic path before its half-step changes anything, the row-mean path after it:
-    // either way the Simulation then refuses to continue).
+    // either way the Simulation then refuses to continue), and in the default mode
+    // only if k would pass max_substeps (c > 2^24 c_max), before anything changes.
     // Split across processes (band.hpp), each half-step first refreshes the halo rows,
     // and the largest c is agreed before it is judged, so every process throws or none.
     Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band, Collective& coll) {
