@@ -55,6 +55,8 @@ VARIANTS = {
         ("dt = 0.002, c_max = 0.5", 0.002, {"c_max": 0.5}),
         ("dt = 0.002, c_max = 1", 0.002, {"c_max": 1.0}),
         ("dt = 0.002, c_max = 0.1", 0.002, {"c_max": 0.1}),
+        # control: comminution and mixing at a 4 times smaller dt, segregation's c_max the same
+        ("dt = 0.0005, c_max = 0.2", 0.0005, {"c_max": 0.2}),
     ],
     "fig16": [
         ("reference dt = 0.0001", 0.0001, {}),
