@@ -231,7 +231,8 @@ Args parse_args(int argc, char** argv) {
 // One updating line on stderr: step, model time, cell-updates per second, ETA.
 // With --progress-format json, instead one JSON object per line at the same moments,
 // for a program that draws its own progress (grainca.run in Python):
-//   {"step": 120, "end_step": 1000, "time": 0.06, "cycles_done": 0, "cycles": null, "cells": 1000}
+//   {"step": 120, "end_step": 1000, "time": 0.06, "cycles_done": 0, "cycles": null, "cells": 1000,
+//    "segregation_substeps": 240}   (cumulative, docs/model.md "Sub-steps")
 // end_step is null with [cycles]; cycles (the scene's count) is null without.
 class ProgressLine {
   public:
@@ -261,7 +262,8 @@ class ProgressLine {
             js << ", \"time\": " << sim.time() << ", \"cycles_done\": " << sim.cycles_done() << ", \"cycles\": ";
             if (cycles_) js << sim.scene().cycles->count;
             else js << "null";
-            js << ", \"cells\": " << static_cast<long long>(cells) << "}\n";
+            js << ", \"cells\": " << static_cast<long long>(cells)
+               << ", \"segregation_substeps\": " << sim.segregation_substeps() << "}\n";
             std::cerr << js.str() << std::flush;
             return;
         }

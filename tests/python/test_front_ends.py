@@ -183,8 +183,9 @@ def test_json_progress_lines_for_programs(small, tmp_path):
     r = run("run", small / "small.toml", "-o", tmp_path / "p.h5", "--progress-format", "json", "--threads", 1)
     assert r.returncode == 0, r.stderr
     lines = [json.loads(x) for x in r.stderr.splitlines()]   # every line is one JSON object
+    substeps = grainca.open(tmp_path / "p.h5").segregation_substeps
     assert lines and lines[-1] == {"step": 100, "end_step": 100, "time": 2.0, "cycles_done": 0, "cycles": None,
-                                   "cells": 640}
+                                   "cells": 640, "segregation_substeps": substeps}
     assert [x["step"] for x in lines] == sorted(x["step"] for x in lines)
     assert_identical(tmp_path / "p.h5", small / "exe.h5")
     r = run("run", small / "small.toml", "-o", tmp_path / "q.h5", "--progress-format", "yaml")
