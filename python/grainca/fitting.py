@@ -167,7 +167,7 @@ def as_observation(observed, source: Optional[str] = None) -> Observation:
     where = source or "observed"
     known = {"time", "z", "mean_size", "grading", "cdf", "size", "grading_time", "grading_z",
              "x", "lattice", "scene", "step", "cycle", "snapshot_time", "snapshot_step", "snapshots",
-             "crushes", "segregation_swaps", "mixing_swaps"}
+             "crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps"}
     unknown = sorted(set(observed) - known)
     if unknown:
         raise ValueError(f"{where}: unknown entry {unknown[0]!r} (a fit reads time, z, mean_size, and "
@@ -800,9 +800,10 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     if unknown_start:
         raise ValueError(f"start: {unknown_start[0]!r} is not one of the fitted parameters")
 
-    # The engine refuses a segregation probability it cannot represent (c > 2 with the calibrated
-    # conversion) on the initial lattice when a simulation is built: check the largest k_s now, so
-    # that a bound the time step cannot reach is named before the fit starts.
+    # In the strict mode (segregation.substeps = "off"; by default the engine splits such steps
+    # into sub-steps) the engine refuses a segregation probability it cannot represent (c > 2
+    # with the calibrated conversion) on the initial lattice when a simulation is built: check
+    # the largest k_s now, so that a bound the time step cannot reach is named before the fit starts.
     notes = []
     hi_scene = base
     for p in plist:

@@ -195,9 +195,13 @@ def test_model_continuum_without_solve_is_refused(monkeypatch):
 # --------------------------------------------------------------------------- #
 
 def test_an_upper_bound_the_time_step_cannot_reach_is_named_before_the_fit():
-    obs = synthetic(SEG, seed=2, nx=100, times=TIMES[:3])
+    # Strict fixed steps: by default the engine would split the steps of a large k_s into
+    # sub-steps (docs/model.md) instead of refusing it.
+    strict = copy.deepcopy(SEG)
+    strict["segregation"]["substeps"] = "off"
+    obs = synthetic(strict, seed=2, nx=100, times=TIMES[:3])
     with pytest.raises(ValueError, match=r"segregation.k_s: upper bound 50 .*largest admissible time.dt"):
-        grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 50.0)})
+        grainca.fit(strict, obs, {"segregation.k_s": (0.2, 50.0)})
 
 
 def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
