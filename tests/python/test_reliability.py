@@ -437,6 +437,7 @@ k_b = 50
 beta = 0.3
 [segregation]
 k_s = 0.4
+substeps = "off"   # the strict mode: refuse when c outgrows dt instead of sub-stepping
 [rates]
 conversion = "literal"
 """
@@ -449,8 +450,6 @@ def test_a_refused_resume_changes_nothing(tmp_path):
     assert r.returncode == 0, r.stderr
     before = out.read_bytes()
     r = run("resume", out, "--end", "5", "-q")
-    if r.returncode == 0:
-        pytest.skip("this scene no longer becomes impossible partway: nothing to refuse")
     assert r.returncode == 2 and "segregation" in one_error_line(r.stderr), r.stderr
     assert out.read_bytes() == before and not (tmp_path / "d.h5.run").exists()
     r = run("resume", out, "-q")

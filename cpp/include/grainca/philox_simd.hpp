@@ -58,6 +58,11 @@ __attribute__((target("avx2"))) inline void philox8_avx2(std::uint64_t seed, std
 }
 
 // Sixteen lanes: the same rounds as philox8_avx2, with mask blends for the halves.
+// GCC 12's avx512fintrin.h seeds results with an uninitialised _mm512_undefined_*
+// and then warns about it (a false positive inside the intrinsics).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 __attribute__((target("avx512f"))) inline void mulhilo16(__m512i m, __m512i x, __m512i& hi, __m512i& lo) {
     const __m512i even = _mm512_mul_epu32(x, m);
     const __m512i odd = _mm512_mul_epu32(_mm512_srli_epi64(x, 32), m);
@@ -92,6 +97,7 @@ __attribute__((target("avx512f"))) inline void philox16_avx512(std::uint64_t see
     _mm512_storeu_si512(out + 2 * stride, x2);
     _mm512_storeu_si512(out + 3 * stride, x3);
 }
+#pragma GCC diagnostic pop
 
 inline void mulhilo4(__m128i m, __m128i x, __m128i& hi, __m128i& lo) {
     const __m128i even = _mm_mul_epu32(x, m);
