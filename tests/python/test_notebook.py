@@ -1,4 +1,4 @@
-"""The notebook in examples/ runs from top to bottom (set-up, a run, the figures)."""
+"""The notebook in examples/ runs from top to bottom (set-up, a run, the figures, a fit)."""
 
 from __future__ import annotations
 
@@ -25,4 +25,5 @@ def test_the_getting_started_notebook_runs(tmp_path):
     assert any("grainca.Simulation" in h for h in html) and any("grainca output" in h for h in html)
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3   # the figures were drawn
     assert (tmp_path / "notebook.h5").is_file() and (tmp_path / "notebook.gif").is_file()
+    assert (tmp_path / "measured.h5").is_file()   # the fit read a file of the executable
     assert (tmp_path / "notebook.gif").read_bytes()[:6] == b"GIF89a"
