@@ -1,9 +1,9 @@
 #pragma once
 
 #define GRAINCA_VERSION_MAJOR 0
-#define GRAINCA_VERSION_MINOR 1
+#define GRAINCA_VERSION_MINOR 2
 #define GRAINCA_VERSION_PATCH 0
 
 namespace grainca {
-inline const char* version() { return "0.1.0"; }
+inline const char* version() { return "0.2.0"; }
 }  // namespace grainca
