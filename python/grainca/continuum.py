@@ -651,3 +651,12 @@ def finite_volume(scheme: str, N: int, t_end: float, phi0: float, D: float = 0.0
             if allow_unstable and not np.all(np.isfinite(phi)):
                 break
     return z, phi
+
+
+# --------------------------------------------------------------------------- #
+# The paper's continuum model for any expressible scene (continuum_solver.py)
+# --------------------------------------------------------------------------- #
+
+from .continuum_solver import FORMS, ContinuumResult, engine_size_edges, expressible, solve  # noqa: E402
+
+__all__ += ["solve", "ContinuumResult", "FORMS", "expressible", "engine_size_edges"]

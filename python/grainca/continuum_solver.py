@@ -1,0 +1,557 @@
+"""The paper's equivalent continuum model, solved for any scene it can express.
+
+    grainca.continuum.solve(scene, times, form="ca" | "paper", ...)
+
+State: ``phi[i, k]``, the volume fraction of row ``i`` held by size class ``k``
+(``sum_k phi[i, k] = 1``: a row is ``N_x`` cells of equal volume, and so is a
+row of the continuum). Every mechanism is written as an exchange of volume
+between two rows (segregation, mixing) or between two classes of one row
+(comminution), so every row keeps its volume to rounding, whatever the step.
+
+Segregation across the face between rows ``lo`` and ``hi = lo + 1``: a grain of
+class ``a`` below one of class ``b < a`` swaps with rate ``R(a, b) = A(a) + B(b)``
+(docs/continuum.md, section 9):
+
+- ``form="ca"``: the CA's own rule (docs/model.md),
+  ``A(a) = (k_s |gdot_lo| / dz) max(a/m_lo - 1, 0)``, ``B(b) = (k_s |gdot_hi| / dz) max(1 - b/m_hi, 0)``,
+  with the pair's shared mean ``m_lo = m_hi = (sbar_lo + sbar_hi)/2`` (calibrated) or own-row means (literal);
+- ``form="paper"``: ``A(a) = k_s |gdot| a / (m dz)``, ``B(b) = -k_s |gdot| b / (m dz)``, the only
+  pairwise rate whose mean field is the paper's flux ``phi (s/sbar - 1)`` for every grading.
+
+Since the rate is a sum of a term in ``a`` and a term in ``b``, the exchange of all
+pairs costs cumulative sums over the classes: O(N_z K) per step.
+
+Mixing: each class diffuses with ``D`` (backward Euler, one tridiagonal solve for all
+classes). Comminution (log-spaced classes only): class ``k`` breaks at
+``b = k_b |gdot_i|`` times the probability that its two neighbours, drawn
+independently from the row's grading, make it eligible; fragments ``U s'`` with
+``U`` uniform (``P(s | s') = 1/s'``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+from scipy.linalg import solve_banded
+
+__all__ = ["solve", "ContinuumResult", "FORMS", "engine_size_edges", "expressible"]
+
+FORMS = ("ca", "paper")
+#: the largest number of distinct initial sizes kept as exact point classes (no comminution)
+MAX_POINT_CLASSES = 64
+
+
+# --------------------------------------------------------------------------- #
+# What the continuum can express
+# --------------------------------------------------------------------------- #
+
+def _rules(sc: Mapping[str, Any]) -> dict:
+    return {"comminution": "comminution" in sc and sc["comminution"].get("k_b", 0) > 0,
+            "segregation": "segregation" in sc and sc["segregation"].get("k_s", 0) > 0,
+            "mixing": "mixing" in sc and sc["mixing"].get("D", 0) > 0}
+
+
+def _why_not(sc: Mapping[str, Any]) -> Optional[str]:
+    """None if the continuum can express the (canonical) scene, else the reason, naming the key."""
+    rules = _rules(sc)
+    if "cycles" in sc:
+        return ("[cycles]: cycles of crushing reshuffle neighbours along x, and the continuum's internal "
+                "coordinate s keeps no neighbours to reshuffle (the paper's own point)")
+    kind = sc["initial"]["kind"]
+    if kind == "array":
+        return "initial.kind = \"array\": a lattice of individual cells has no continuum grading to start from"
+    if rules["segregation"] and sc["segregation"].get("mean", "row") != "row":
+        return (f"segregation.mean = {sc['segregation']['mean']!r}: a neighbour mean depends on which cell sits "
+                "next to which, which the continuum does not know (only 'row' is expressible)")
+    if rules["comminution"]:
+        n = sc["comminution"].get("neighbourhood", 1)
+        if n != 1:
+            return (f"comminution.neighbourhood = {n}: the eligibility of the continuum is derived for the two "
+                    "nearest neighbours (neighbourhood = 1) only")
+        if kind == "powerlaw" and sc["initial"].get("order", "random") == "sorted":
+            return ("initial.order = \"sorted\" with comminution: sorted neighbours are alike, and the "
+                    "continuum's eligibility assumes neighbours drawn independently from the row's grading")
+    return None
+
+
+def expressible(scene) -> Optional[str]:
+    """None if ``solve`` can run ``scene``, else the reason it cannot (a sentence naming the key)."""
+    from .scene import validate_scene
+    return _why_not(validate_scene(scene))
+
+
+# --------------------------------------------------------------------------- #
+# Size classes and the initial grading
+# --------------------------------------------------------------------------- #
+
+@dataclass(frozen=True)
+class _Classes:
+    sizes: np.ndarray                 # (K,) the size each class stands for, ascending
+    edges: Optional[np.ndarray]       # (K + 1,) log-spaced edges, or None for exact point sizes
+    h: float = 0.0                    # log width of a class (log grid)
+
+
+def _log_classes(s_top: float, s_floor: float, per_decade: float) -> _Classes:
+    """Log-spaced classes whose top class has mean s_top and whose bottom edge is <= s_floor.
+
+    A class holds its volume spread uniformly in ln s over [e_k, e_k+1]; the size it
+    stands for is that density's mean, the logarithmic mean (e_k+1 - e_k)/h.
+    """
+    h = math.log(10.0) / per_decade
+    top_edge = s_top * h / (1.0 - math.exp(-h))
+    K = max(2, int(math.ceil(math.log(top_edge / s_floor) / h - 1e-9)))
+    edges = top_edge * np.exp(-h * (K - np.arange(K + 1)))
+    edges[-1] = top_edge
+    return _Classes(sizes=(edges[1:] - edges[:-1]) / h, edges=edges, h=h)
+
+
+def _place(values: np.ndarray, weights: np.ndarray, cl: _Classes) -> np.ndarray:
+    """Volume fractions per class of point sizes, each split between the two classes
+    whose sizes bracket it so that volume and mean size are both kept exactly."""
+    s = cl.sizes
+    out = np.zeros(s.size)
+    if cl.edges is None:
+        idx = np.searchsorted(s, values)
+        np.add.at(out, idx, weights)
+        return out
+    k = np.clip(np.searchsorted(s, values, side="right") - 1, 0, s.size - 2)
+    frac = np.clip((s[k + 1] - values) / (s[k + 1] - s[k]), 0.0, 1.0)
+    np.add.at(out, k, weights * frac)
+    np.add.at(out, k + 1, weights * (1.0 - frac))
+    return out
+
+
+def _initial_values(sc: Mapping[str, Any]):
+    """The engine's initial sizes as (values, weights) of one row, plus the layered split.
+
+    powerlaw: the N_x sizes F^(1/(3 - alpha)), F = k/N_x, every row the same (initial.hpp);
+    bidisperse: each column holds round(phi N_z) smalls in random order, so every row's
+    expected small fraction is round(phi N_z)/N_z; layered: the same cells, smalls in the
+    bottom round(phi N_z) rows.
+    """
+    ini = sc["initial"]
+    nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    if ini["kind"] == "powerlaw":
+        v = (np.arange(1, nx + 1) / nx) ** (1.0 / (3.0 - ini["alpha"]))
+        return v, np.full(nx, 1.0 / nx), None
+    n_small = int(round(ini["fraction_small"] * nz))   # std::llround: half away from zero
+    if ini["fraction_small"] * nz - math.floor(ini["fraction_small"] * nz) == 0.5:
+        n_small = int(math.floor(ini["fraction_small"] * nz)) + 1
+    f = n_small / nz
+    v = np.array([ini["small"], ini["large"]], dtype=float)
+    return v, np.array([f, 1.0 - f]), (n_small / nz if ini["kind"] == "layered" else None)
+
+
+def engine_size_edges(max_size: float) -> np.ndarray:
+    """The engine's grading bins (docs/output.md): 8 per decade over 12 decades below
+    the power of ten at or above the largest initial size."""
+    top = math.ceil(math.log10(max_size))
+    return 10.0 ** (top - 12 + np.arange(97) / 8.0)
+
+
+# --------------------------------------------------------------------------- #
+# The result
+# --------------------------------------------------------------------------- #
+
+@dataclass
+class ContinuumResult:
+    """What ``solve`` returns. ``phi[t, i, k]`` is the volume fraction of row ``i`` in class ``k``."""
+    t: np.ndarray                 #: (T,) the requested times
+    z: np.ndarray                 #: (N_z,) row centres
+    mean_size: np.ndarray         #: (T, N_z) row mean size sbar = sum_k phi s_k
+    phi: np.ndarray               #: (T, N_z, K) volume fraction per size class
+    sizes: np.ndarray             #: (K,) the size each class stands for
+    edges: Optional[np.ndarray]   #: (K + 1,) class edges (log grid), None for exact point classes
+    scene: dict                   #: the canonical scene solved
+    form: str
+    info: dict = field(default_factory=dict)   #: steps taken, what limited them
+
+    def cdf(self, s) -> np.ndarray:
+        """F(s): the volume fraction of each row with size <= s, ``(T, N_z, len(s))``.
+
+        Exact for the solver's representation: point classes are steps; a log class
+        holds its volume uniformly in ln s between its edges.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        cum = np.concatenate([np.zeros(self.phi.shape[:2] + (1,)), np.cumsum(self.phi, axis=2)], axis=2)
+        if self.edges is None:
+            n = np.searchsorted(self.sizes, s, side="right")
+            return cum[..., n]
+        u = np.log(self.edges)
+        pos = (np.log(s) - u[0]) / (u[1] - u[0])
+        n = np.clip(np.floor(pos).astype(int), 0, self.sizes.size - 1)
+        w = np.clip(pos - n, 0.0, 1.0)
+        F = cum[..., n] + w * self.phi[..., n]
+        F = np.where(pos < 0, 0.0, F)
+        return np.where(pos >= self.sizes.size, 1.0, F)
+
+    def grading(self, size_edges=None) -> np.ndarray:
+        """Volume fraction of each row in the bins of ``size_edges`` (default: the engine's
+        bins, docs/output.md: bin 0 is (0, edge_0], bin k is (edge_k-1, edge_k]), ``(T, N_z, bins)``."""
+        edges = self.size_edges() if size_edges is None else np.asarray(size_edges, dtype=float)
+        F = self.cdf(edges)
+        return np.diff(np.concatenate([np.zeros(F.shape[:2] + (1,)), F], axis=2), axis=2)
+
+    def size_edges(self) -> np.ndarray:
+        """The engine's grading bins for this scene's largest initial size."""
+        v, _, _ = _initial_values(self.scene)
+        return engine_size_edges(float(np.max(v)))
+
+    def to_xarray(self):
+        """An xarray Dataset: mean_size(time, z), phi(time, z, size_class), grading(time, z, size)."""
+        import xarray as xr
+        edges = self.size_edges()
+        ds = xr.Dataset(
+            {"mean_size": (("time", "z"), self.mean_size),
+             "phi": (("time", "z", "size_class"), self.phi),
+             "grading": (("time", "z", "size"), self.grading(edges))},
+            coords={"time": self.t, "z": self.z, "size": edges, "size_class": self.sizes},
+            attrs={"model": "continuum", "form": self.form, "scene": _scene_text(self.scene)})
+        ds["grading"].attrs["meaning"] = "volume fraction of the row in each engine size bin"
+        return ds
+
+    def write(self, path) -> str:
+        """Write the result in the engine's output layout (docs/output.md, docs/continuum.md)."""
+        from .continuum_io import write_result
+        return write_result(self, path)
+
+
+def _scene_text(sc) -> str:
+    from . import _core
+    try:
+        return _core.scene_text(sc)
+    except Exception:   # pragma: no cover
+        return repr(sc)
+
+
+# --------------------------------------------------------------------------- #
+# The mechanisms
+# --------------------------------------------------------------------------- #
+
+def _excl_cumsum(x):
+    """sum over classes strictly below k, along the last axis."""
+    c = np.cumsum(x, axis=-1)
+    return np.concatenate([np.zeros(x.shape[:-1] + (1,)), c[..., :-1]], axis=-1)
+
+
+def _excl_rcumsum(x):
+    """sum over classes strictly above k, along the last axis."""
+    c = np.cumsum(x[..., ::-1], axis=-1)[..., ::-1]
+    return np.concatenate([c[..., 1:], np.zeros(x.shape[:-1] + (1,))], axis=-1)
+
+
+class _Segregation:
+    """The pairwise exchange across every face; rhs(phi) -> (dphi/dt, loss rate per cell)."""
+
+    def __init__(self, sizes, g, g_face, k_s, dz, form, own_means, literal_dt, dz_ratio):
+        self.s, self.g, self.gf, self.k_s, self.dz = sizes, g, g_face, k_s, dz
+        self.form, self.own = form, own_means
+        self.literal_dt = literal_dt     # None, or the scene's dt for the literal conversion
+        self.dz_ratio = dz_ratio         # continuum dz / scene dz (the CA's c lives on the scene's rows)
+        K = sizes.size
+        self.below = np.tril(np.ones((K, K), dtype=bool), -1)   # [a, b]: b < a
+
+    def rates(self, phi):
+        m = phi @ self.s
+        s = self.s
+        if self.form == "paper":
+            coef = self.k_s * self.gf / (self.dz * 0.5 * (m[:-1] + m[1:]))
+            A = coef[:, None] * s[None, :]
+            return A, -A
+        if self.own:
+            ml, mh = m[:-1], m[1:]
+        else:
+            ml = mh = 0.5 * (m[:-1] + m[1:])
+        A = (self.k_s * self.g[:-1] / self.dz)[:, None] * np.maximum(s[None, :] / ml[:, None] - 1.0, 0.0)
+        B = (self.k_s * self.g[1:] / self.dz)[:, None] * np.maximum(1.0 - s[None, :] / mh[:, None], 0.0)
+        return A, B
+
+    def rhs(self, phi):
+        P, Q = phi[:-1], phi[1:]
+        A, B = self.rates(phi)
+        if self.literal_dt is None:
+            up = A * _excl_cumsum(Q) + _excl_cumsum(B * Q)            # per unit P_a: partners b < a above
+            down = _excl_rcumsum(A * P) + B * _excl_rcumsum(P)       # per unit Q_b: partners a > b below
+        else:
+            # literal conversion: the brick-wall's effective rate 2p/((2 - p) dt) with p = c = R dt
+            # is not a sum of a term in a and one in b: all pairs, O(K^2) per face
+            R = np.where(self.below[None], A[:, :, None] + B[:, None, :], 0.0)
+            c = R * self.dz_ratio * self.literal_dt
+            if np.any(c > 1.0):
+                raise ValueError("a segregation pair probability exceeds 1 with the literal conversion: reduce "
+                                 "time.dt (the engine refuses the same scene)")
+            R = R * 2.0 / (2.0 - c)
+            up = np.einsum("fab,fb->fa", R, Q)
+            down = np.einsum("fab,fa->fb", R, P)
+        U, D = P * up, Q * down
+        d = np.zeros_like(phi)
+        d[:-1] += D - U
+        d[1:] += U - D
+        loss = np.zeros_like(phi)
+        loss[:-1] += up
+        loss[1:] += down
+        return d, loss
+
+
+class _Comminution:
+    """Breakage on log-spaced classes: death b P_elig(s) phi, fragments U s'."""
+
+    def __init__(self, cl: _Classes, b_row, beta, quad=4, eps=1e-4):
+        self.cl, self.b, self.beta = cl, b_row, beta
+        e, h = cl.edges, cl.h
+        K = cl.sizes.size
+        # fragments of a class-k grain (its size log-uniform on [e_k, e_k+1]) land in a class
+        # j < k in proportion to (e_j+1 - e_j) * mean(1/s') = dE_j c_k; the rest, 1 - e_k c_k,
+        # stays in k. Class 0 is the floor: what breaks there stays there.
+        self.c = (1.0 / e[:-1] - 1.0 / e[1:]) / h
+        self.stay_loss = e[:-1] * self.c
+        self.gain_w = np.diff(e)
+        self.gain_w[0] = e[1]            # class 0 also takes the fragments below the floor
+        self.stay_loss[0] = 0.0
+        mu = math.log((math.exp(h) - 1.0) / h)   # ln(class mean / lower edge)
+        self.terms = [self._terms(mu + math.log(2.0 * (1.0 + beta)), quad, eps, h, K)]
+        self.terms.append(self._terms(mu + math.log(2.0 * (1.0 - beta)), quad, eps, h, K) if beta < 1 else None)
+
+    @staticmethod
+    def _terms(c, Q, eps, h, K):
+        """Gather pattern for G_m = P(x + y <= v_m), ln v_m = u_m + c, on the uniform log grid.
+
+        G(v) = int f(x) F(v - x) dx; with x = v e^a, F(v - x) = F at ln v + ln(1 - e^a), a fixed
+        offset from u_m for each sub-point of class m + d: the same pattern for every m.
+        Classes with x < eps v are lumped with F(v - x) ~ F(v).
+        """
+        d_lo = int(math.floor((math.log(eps) + c) / h))
+        d_hi = int(math.ceil(c / h)) + 1
+        ds, ns, ws = [], [], []
+        for d in range(d_lo, d_hi + 1):
+            for q in range(Q):
+                a = d * h + (q + 0.5) * h / Q - c
+                if a >= -1e-12:
+                    continue
+                tau = (c + math.log(-math.expm1(a))) / h
+                n = math.floor(tau)
+                ds.append(d), ns.append(n), ws.append(tau - n)
+        tau_c = c / h
+        return dict(d=np.array(ds), n=np.array(ns), w=np.array(ws), Q=Q, d_lo=d_lo,
+                    n_c=math.floor(tau_c), w_c=tau_c - math.floor(tau_c), K=K)
+
+    @staticmethod
+    def _G(phi, T):
+        nz, K = phi.shape
+        pad = K + 8 + int(max(np.max(np.abs(T["d"])), np.max(np.abs(T["n"])), abs(T["d_lo"]), abs(T["n_c"])))
+        ph = np.zeros((nz, K + 2 * pad))
+        ph[:, pad:pad + K] = phi
+        Fc = np.zeros((nz, K + 2 * pad))
+        Fc[:, pad:pad + K] = _excl_cumsum(phi)
+        Fc[:, pad + K:] = 1.0
+        m = np.arange(K) + pad
+        xs = ph[:, m[None, :] + T["d"][:, None]]                        # (nz, terms, K)
+        idx = m[None, :] + T["n"][:, None]
+        Fy = Fc[:, idx] + T["w"][None, :, None] * ph[:, idx]
+        G = np.einsum("itk,itk->ik", xs, Fy) / T["Q"]
+        Fv = Fc[:, m + T["n_c"]] + T["w_c"] * ph[:, m + T["n_c"]]
+        return G + Fc[:, m + T["d_lo"]] * Fv
+
+    def eligible(self, phi):
+        """P(|s_k - (x + y)/2| <= beta s_k) with x, y independent draws from the row's grading."""
+        up = self._G(phi, self.terms[0])
+        lo = self._G(phi, self.terms[1]) if self.terms[1] is not None else 0.0
+        return np.clip(up - lo, 0.0, 1.0)
+
+    def rhs(self, phi):
+        death = self.b[:, None] * self.eligible(phi) * phi
+        d = self.gain_w[None, :] * _excl_rcumsum(self.c[None, :] * death) - self.stay_loss[None, :] * death
+        return d
+
+
+def _diffuse(phi, lam):
+    """Backward Euler step of phi_t = D phi_zz (lam = D dt/dz^2), no flux through the walls.
+
+    (I - lam L) phi_new = phi: L's columns sum to zero, so each class keeps its volume, and
+    L 1 = 0, so each row's total stays 1; the matrix is an M-matrix, so phi stays >= 0.
+    """
+    nz = phi.shape[0]
+    if nz == 1 or lam == 0:
+        return phi
+    ab = np.zeros((3, nz))
+    ab[0, 1:] = -lam
+    ab[2, :-1] = -lam
+    ab[1, :] = 1.0 + 2.0 * lam
+    ab[1, 0] = ab[1, -1] = 1.0 + lam
+    return solve_banded((1, 1), ab, phi)
+
+
+# --------------------------------------------------------------------------- #
+# solve
+# --------------------------------------------------------------------------- #
+
+def _shear(profile, z, nz_scene, nz):
+    if isinstance(profile, str):
+        if profile == "simple":
+            return np.ones_like(z)
+        return np.sqrt(np.clip(1.0 - z, 0.0, None))
+    g = np.abs(np.asarray(profile, dtype=float))
+    if nz != nz_scene:
+        raise ValueError(f"nz = {nz}: a shear profile given as {nz_scene} numbers is defined on the scene's "
+                         f"{nz_scene} rows only (solve with nz = {nz_scene})")
+    return g
+
+
+def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] = None,
+          classes_per_decade: float = 10.0, s_floor: float = 1e-20, dt: Optional[float] = None,
+          cfl: float = 0.5, quad: int = 4) -> ContinuumResult:
+    """Solve the continuum model of ``scene`` and return the state at ``times``.
+
+    ``scene``: a path or dict (validated as ``grainca.Simulation`` would); ``times``: increasing
+    times >= 0. ``form``: ``"ca"`` (the mean field of the CA's own rules, with the scene's
+    rate conversion) or ``"paper"`` (the paper's equation as written). Resolution: ``nz`` rows
+    (default the scene's ``N_z``), ``classes_per_decade`` log-spaced size classes down to
+    ``s_floor`` times the largest initial size when comminution is on (without it the
+    distinct initial sizes are the classes, binned on the same log grid when there are more
+    than 64), ``dt`` the splitting step (default: ``0.05 / (k_b max|gdot|)`` with comminution,
+    ``dz^2/D`` with mixing, else the gap to the next time), ``cfl`` the fraction of the largest
+    explicit segregation step (every Euler stage positive at ``cfl <= 1``), ``quad``
+    sub-points per class in the eligibility integral. Raises ``ValueError`` for what the
+    continuum cannot express (``[cycles]``, neighbour means, array starts; see ``expressible``).
+    """
+    from .scene import validate_scene
+    sc = validate_scene(scene)
+    if form not in FORMS:
+        raise ValueError(f"form = {form!r} must be one of {FORMS}")
+    why = _why_not(sc)
+    if why:
+        raise ValueError(f"the continuum cannot express this scene: {why}")
+    times = np.asarray(times, dtype=float).ravel()
+    if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0) or np.any(np.diff(times) < 0):
+        raise ValueError("times must be a non-empty sequence of finite, non-decreasing times >= 0")
+    if not (classes_per_decade > 0 and math.isfinite(classes_per_decade)):
+        raise ValueError(f"classes_per_decade = {classes_per_decade} must be finite and > 0")
+    if not (0 < cfl <= 1):
+        raise ValueError(f"cfl = {cfl} must lie in (0, 1] (above 1 an explicit stage can make phi negative)")
+    if dt is not None and not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt = {dt} must be finite and > 0")
+
+    rules = _rules(sc)
+    nz_scene = sc["lattice"]["nz"]
+    nz = nz_scene if nz is None else int(nz)
+    if nz < 1:
+        raise ValueError(f"nz = {nz} must be >= 1")
+    dz = 1.0 / nz
+    z = (np.arange(nz) + 0.5) * dz
+    g = _shear(sc["shear"]["profile"], z, nz_scene, nz)
+    prof = sc["shear"]["profile"]
+    if isinstance(prof, str):
+        g_face = _shear(prof, np.arange(1, nz) * dz, nz_scene, nz) if nz > 1 else np.zeros(0)
+    else:
+        g_face = 0.5 * (g[:-1] + g[1:])
+    literal = sc["rates"]["conversion"] == "literal" and form == "ca"
+    dt_scene = sc["time"]["dt"]
+
+    # size classes and the start
+    values, weights, layered_at = _initial_values(sc)
+    if rules["comminution"]:
+        cl = _log_classes(float(values.max()), s_floor * float(values.max()), classes_per_decade)
+    else:
+        distinct = np.unique(values)
+        if distinct.size <= MAX_POINT_CLASSES:
+            cl = _Classes(sizes=distinct, edges=None)
+        else:
+            cl = _log_classes(float(values.max()), float(values.min()) * 0.999, classes_per_decade)
+    row = _place(values, weights, cl)
+    phi = np.tile(row, (nz, 1))
+    if layered_at is not None:
+        # smalls fill z < layered_at: each row's small fraction is its cell average of that step
+        small = np.clip((layered_at - np.arange(nz) * dz) / dz, 0.0, 1.0)
+        pure_small = _place(values[:1], np.ones(1), cl)
+        pure_large = _place(values[1:], np.ones(1), cl)
+        phi = small[:, None] * pure_small[None, :] + (1.0 - small)[:, None] * pure_large[None, :]
+
+    seg = None
+    if rules["segregation"] and nz > 1:
+        seg = _Segregation(cl.sizes, g, g_face, sc["segregation"]["k_s"], dz, form, own_means=literal,
+                           literal_dt=dt_scene if literal else None, dz_ratio=dz * nz_scene)
+    com = None
+    if rules["comminution"]:
+        b = sc["comminution"]["k_b"] * g
+        if literal:
+            if np.any(b * dt_scene >= 1):
+                raise ValueError("comminution: k_b |gdot| time.dt >= 1 with the literal conversion")
+            b = -np.log1p(-b * dt_scene) / dt_scene
+        com = _Comminution(cl, b, sc["comminution"]["beta"], quad=quad)
+    D = sc["mixing"]["D"] if rules["mixing"] else 0.0
+    if literal and D > 0:
+        lam_scene = D * dt_scene * nz_scene ** 2
+        if lam_scene >= 1:
+            raise ValueError("mixing: D time.dt / dz^2 >= 1 with the literal conversion")
+        D = D / (1.0 - lam_scene)
+
+    if dt is None:
+        limits = []
+        if com is not None:
+            limits.append(0.05 / max(1e-300, float(np.max(com.b))))
+        if D > 0 and nz > 1:
+            limits.append(dz * dz / D)
+        dt_split = min(limits) if limits else math.inf
+    else:
+        dt_split = float(dt)
+
+    info = {"split_steps": 0, "segregation_substeps": 0, "retries": 0, "dt_split": dt_split,
+            "classes": int(cl.sizes.size), "nz": nz}
+
+    def seg_advance(phi, span):
+        t_left = span
+        while t_left > 1e-15 * max(1.0, span):
+            d1, loss = seg.rhs(phi)
+            rate = float(np.max(loss))
+            h = t_left if rate <= 0 else min(t_left, cfl / rate)
+            while True:
+                p1 = phi + h * d1
+                d2, _ = seg.rhs(p1) if np.all(p1 >= -1e-13) else (None, None)
+                if d2 is not None:
+                    p2 = 0.5 * (phi + p1 + h * d2)     # SSP-RK2 (Heun): a convex mix of Euler steps
+                    if np.all(p2 >= -1e-13):
+                        break
+                h *= 0.5
+                info["retries"] += 1
+            phi = np.maximum(p2, 0.0)
+            t_left -= h
+            info["segregation_substeps"] += 1
+        return phi
+
+    def com_advance(phi, span):
+        t_left = span
+        while t_left > 1e-15 * max(1.0, span):
+            h = t_left
+            rate = float(np.max(com.b))
+            if rate > 0:
+                h = min(h, cfl / rate)
+            d1 = com.rhs(phi)
+            p1 = phi + h * d1
+            p2 = 0.5 * (phi + p1 + h * com.rhs(p1))
+            phi = np.maximum(p2, 0.0)
+            t_left -= h
+        return phi
+
+    out = np.empty((times.size, nz, cl.sizes.size))
+    t = 0.0
+    for n, T in enumerate(times):
+        while T - t > 1e-12 * max(1.0, T):
+            span = min(dt_split, T - t)
+            if com is not None:
+                phi = com_advance(phi, span)
+            if seg is not None:
+                phi = seg_advance(phi, span)
+            if D > 0 and nz > 1:
+                phi = _diffuse(phi, D * span / (dz * dz))
+            t += span
+            info["split_steps"] += 1
+        out[n] = phi
+    info["limit"] = ("comminution (k_b dt = 0.05)" if dt is None and com is not None else
+                     "mixing (D dt/dz^2 = 1)" if dt is None and D > 0 else
+                     "given" if dt is not None else "segregation CFL only")
+    return ContinuumResult(t=times, z=z, mean_size=out @ cl.sizes, phi=out, sizes=cl.sizes, edges=cl.edges,
+                           scene=sc, form=form, info=info)
