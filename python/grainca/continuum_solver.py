@@ -174,7 +174,8 @@ class ContinuumResult:
         """F(s): the volume fraction of each row with size <= s, ``(T, N_z, len(s))``.
 
         Exact for the solver's representation: point classes are steps; a log class
-        holds its volume uniformly in ln s between its edges.
+        holds its volume uniformly in ln s between its edges (F = 1 from the largest
+        initial size up).
         """
         s = np.atleast_1d(np.asarray(s, dtype=float))
         cum = np.concatenate([np.zeros(self.phi.shape[:2] + (1,)), np.cumsum(self.phi, axis=2)], axis=2)
@@ -187,7 +188,9 @@ class ContinuumResult:
         w = np.clip(pos - n, 0.0, 1.0)
         F = cum[..., n] + w * self.phi[..., n]
         F = np.where(pos < 0, 0.0, F)
-        return np.where(pos >= self.sizes.size, 1.0, F)
+        # sizes never grow: nothing lies above the largest initial size, although the top
+        # class's log-uniform density reaches a little beyond it (its mean is that size)
+        return np.where((pos >= self.sizes.size) | (s >= self.sizes[-1] * (1 - 1e-12)), 1.0, F)
 
     def grading(self, size_edges=None) -> np.ndarray:
         """Volume fraction of each row in the bins of ``size_edges`` (default: the engine's
