@@ -317,6 +317,247 @@ def stability(cfg, threads):
     return {"t": t_map, "fv": fv, "fv_diffusion": fv_diff, "ca": ca}
 
 
+
+# --------------------------------------------------------------------------- #
+# Polydisperse and comminution problems (grainca.continuum.solve against the CA)
+# --------------------------------------------------------------------------- #
+
+# Each is a scene; the reference is the converged continuum mean field (form="ca", fine in
+# z and s) where the CA converges on it (polydisperse segregation, docs/continuum.md
+# section 10), and a much larger CA run where it does not (comminution: the continuum
+# forgets neighbours and keeps crushing, so only the CA can be the reference).
+EXTRA = {
+    "polydisperse-segregation": {"reference": "continuum", "nz0": 50,
+                                 "rules": {"segregation": {"k_s": 1.0}}},
+    "polydisperse-segregation-mixing": {"reference": "continuum", "nz0": 50,
+                                        "rules": {"segregation": {"k_s": 1.0}, "mixing": {"D": 0.01}}},
+    "comminution": {"reference": "ca", "nz0": 1,
+                    "rules": {"comminution": {"k_b": 1.0, "beta": 0.2}}},
+    "comminution-coupled": {"reference": "ca", "nz0": 40,
+                            "rules": {"comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0},
+                                      "mixing": {"D": 0.005}}},
+}
+EXTRA_FULL = dict(
+    seeds=(1, 2, 3), ref_nz=800, ref_cpd=40, max_cells=300_000,
+    poly_nz=(20, 50, 100, 200), poly_nx=(10, 30, 100, 300, 1000, 3000), poly_c=(0.05, 0.2, 0.5, 1.0),
+    cont_cpd=(10, 20, 40), closed_cpd=(5, 10, 20),
+    closed_ref=(10**6, 0.0125, (101, 102)), closed_nx=(100, 1000, 10**4, 10**5), closed_dt=(0.2, 0.1, 0.025),
+    coupled_ref=(80, 2000, 0.00025, (101, 102)), coupled_nz=(20, 40, 80), coupled_nx=(100, 300, 1000),
+    coupled_dt=(0.002, 0.001, 0.00025), coupled_base_dt=0.0005, coupled_cpd=(5, 10),
+)
+EXTRA_QUICK = dict(
+    seeds=(1, 2), ref_nz=200, ref_cpd=20, max_cells=40_000,
+    poly_nz=(20, 50), poly_nx=(10, 100, 1000), poly_c=(0.5,),
+    cont_cpd=(10, 20), closed_cpd=(5,),
+    closed_ref=(10**5, 0.025, (101,)), closed_nx=(100, 10**4), closed_dt=(0.1,),
+    coupled_ref=(40, 400, 0.0005, (101,)), coupled_nz=(20, 40), coupled_nx=(100,),
+    coupled_dt=(0.001,), coupled_base_dt=0.0005, coupled_cpd=(5,),
+)
+
+
+def extra_scene(problem, nz, nx, dt, seed):
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
+          "initial": {"kind": "powerlaw", "alpha": -2.0}}
+    sc.update(json.loads(json.dumps(EXTRA[problem]["rules"])))
+    return sc
+
+
+def _blocks(fine, nz):
+    fine = np.asarray(fine)
+    if fine.shape[-1] % nz:
+        raise ValueError(f"N_z = {nz} must divide the reference's {fine.shape[-1]} rows")
+    return fine.reshape(fine.shape[:-1] + (nz, fine.shape[-1] // nz)).mean(axis=-1)
+
+
+def extra_reference(problem, cfg, threads):
+    """Row means (times x rows) of the reference, and how it was made."""
+    p = EXTRA[problem]
+    if p["reference"] == "continuum":
+        t0 = time.perf_counter()
+        r = C.solve(extra_scene(problem, p["nz0"], 1000, 0.001, 1), TIMES, form="ca", nz=cfg["ref_nz"],
+                    classes_per_decade=cfg["ref_cpd"])
+        return r.mean_size, {"kind": "continuum form='ca'", "nz": cfg["ref_nz"], "cpd": cfg["ref_cpd"],
+                             "wall": time.perf_counter() - t0}
+    if problem == "comminution":
+        nz, (nx, dt, seeds) = 1, cfg["closed_ref"]
+    else:
+        nz, nx, dt, seeds = cfg["coupled_ref"]
+    runs = []
+    for seed in seeds:
+        sim = grainca.Simulation(extra_scene(problem, nz, nx, dt, seed), threads=threads)
+        m = []
+        for t in TIMES:
+            if not sim.absorbing():
+                sim.run(until=t)
+            m.append(sim.row_mean().copy())
+        runs.append(np.array(m))
+    return np.mean(runs, axis=0), {"kind": "CA", "nz": nz, "nx": nx, "dt": dt, "seeds": list(seeds),
+                                   "seed_l1": l1(runs[0], runs[-1]) if len(runs) > 1 else None}
+
+
+def extra_ca_point(problem, nz, nx, dt, ref, cfg, threads, c=None):
+    runs = []
+    for seed in cfg["seeds"]:
+        try:
+            sim = grainca.Simulation(extra_scene(problem, nz, nx, dt, seed), threads=threads)
+            errors, wall = [], 0.0
+            for k, t in enumerate(TIMES):
+                t0 = time.perf_counter()
+                if not sim.absorbing():
+                    sim.run(until=t)
+                wall += time.perf_counter() - t0
+                errors.append(l1(sim.row_mean(), _blocks(ref[k], nz)))
+        except ValueError as e:
+            return {"method": "ca", "nz": nz, "nx": nx, "dt": dt, "c": c, "refused": str(e)}
+        runs.append({"errors": errors, "wall": wall, "steps": sim.steps, "cell_updates": sim.steps * nz * nx})
+    return {"method": "ca", "nz": nz, "nx": nx, "dt": dt, "c": c, "conversion": "calibrated", **summarise(runs)}
+
+
+def extra_continuum_point(problem, form, nz, cpd, ref, scene=None):
+    sc = scene or extra_scene(problem, EXTRA[problem]["nz0"], 1000, 0.001, 1)
+    t0 = time.perf_counter()
+    r = C.solve(sc, TIMES, form=form, nz=nz, classes_per_decade=cpd)
+    wall = time.perf_counter() - t0
+    errors = [l1(r.mean_size[k], _blocks(ref[k], nz) if ref[k].size != nz else ref[k]) for k in range(len(TIMES))]
+    return {"method": f"continuum-{form}", "form": form, "n": nz, "cpd": cpd, "error": float(np.mean(errors)),
+            "error_sd": 0.0, "error_t": errors, "wall": wall, "classes": r.info["classes"]}
+
+
+def run_extra(cfg, threads, start):
+    results = {}
+    for problem, p in EXTRA.items():
+        ref, how = extra_reference(problem, cfg, threads)
+        res = {"fv": [], "ca_grid": [], "ca_dt": [], "continuum": [], "reference": how,
+               "norm": float(np.mean(ref))}
+        if problem.startswith("polydisperse"):
+            for nz in cfg["poly_nz"]:
+                for nx in cfg["poly_nx"]:
+                    if nz * nx <= cfg["max_cells"] or nx == min(cfg["poly_nx"]):
+                        res["ca_grid"].append(extra_ca_point(problem, nz, nx, 0.1 / nz, ref, cfg, threads, c=0.1))
+            for c in cfg["poly_c"]:
+                res["ca_dt"].append(extra_ca_point(problem, 100 if 100 in cfg["poly_nz"] else cfg["poly_nz"][-1],
+                                                   1000 if 100 in cfg["poly_nz"] else 100,
+                                                   c / (100 if 100 in cfg["poly_nz"] else cfg["poly_nz"][-1]),
+                                                   ref, cfg, threads, c=c))
+            for form in C.FORMS:
+                for nz in cfg["poly_nz"]:
+                    for cpd in cfg["cont_cpd"]:
+                        res["continuum"].append(extra_continuum_point(problem, form, nz, cpd, ref))
+        elif problem == "comminution":
+            for nx in cfg["closed_nx"]:
+                res["ca_grid"].append(extra_ca_point(problem, 1, nx, 0.05, ref, cfg, threads))
+            for dt in cfg["closed_dt"]:
+                res["ca_dt"].append(extra_ca_point(problem, 1, cfg["closed_nx"][-1], dt, ref, cfg, threads))
+            for form in C.FORMS:
+                for cpd in cfg["closed_cpd"]:
+                    res["continuum"].append(extra_continuum_point(problem, form, 1, cpd, ref))
+        else:
+            dt0 = cfg["coupled_base_dt"]
+            for nz in cfg["coupled_nz"]:
+                for nx in cfg["coupled_nx"]:
+                    if nz * nx <= cfg["max_cells"]:
+                        res["ca_grid"].append(extra_ca_point(problem, nz, nx, dt0, ref, cfg, threads))
+            for dt in cfg["coupled_dt"]:
+                res["ca_dt"].append(extra_ca_point(problem, 40, cfg["coupled_nx"][-1], dt, ref, cfg, threads))
+            for form in C.FORMS:
+                for nz in cfg["coupled_nz"]:
+                    for cpd in cfg["coupled_cpd"]:
+                        res["continuum"].append(extra_continuum_point(problem, form, nz, cpd, ref))
+        results[problem] = res
+        print(f"[{time.perf_counter() - start:6.0f} s] {problem} done", file=sys.stderr, flush=True)
+    return results
+
+
+def continuum_on_bidisperse(cfg_old):
+    """solve() on the three bidisperse problems, against their own references (Pareto charts)."""
+    out = {}
+    for problem, p in PROBLEMS.items():
+        rows = []
+        sc = ca_scene(problem, 100, 1000, 0.001, 1)
+        for form in C.FORMS:
+            for n in (25, 50, 100, 200, 400):
+                t0 = time.perf_counter()
+                r = C.solve(sc, TIMES, form=form, nz=n)
+                wall = time.perf_counter() - t0
+                errors = [l1(r.mean_size[k], reference(problem, t, n, cfg_old["n_ref"])) for k, t in enumerate(TIMES)]
+                rows.append({"method": f"continuum-{form}", "form": form, "n": n, "cpd": None,
+                             "error": float(np.mean(errors)), "error_sd": 0.0, "error_t": errors, "wall": wall})
+        out[problem] = rows
+    return out
+
+
+def extra_figures(results, label):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    os.makedirs(OUT, exist_ok=True)
+    for problem in EXTRA:
+        res = results[problem]
+        fig, ax = plt.subplots(figsize=(6.4, 4.6))
+        pts = []
+        for form, colour in (("ca", "tab:purple"), ("paper", "tab:brown")):
+            rows = sorted((r for r in res["continuum"] if r["form"] == form), key=lambda r: (r["n"], r["cpd"]))
+            ax.loglog([max(r["wall"], 1e-5) for r in rows], [r["error"] for r in rows], "o", color=colour, ms=4,
+                      label=f"continuum form='{form}' (N = {rows[0]['n']}..{rows[-1]['n']}, "
+                            f"{rows[0]['cpd']:g}..{rows[-1]['cpd']:g} classes/decade)")
+            pts += [(max(r["wall"], 1e-5), r["error"]) for r in rows]
+        ca = [r for r in res["ca_grid"] if "error" in r]
+        for nz in sorted({r["nz"] for r in ca}):
+            row = sorted((r for r in ca if r["nz"] == nz), key=lambda r: r["nx"])
+            ax.errorbar([r["wall"] for r in row], [r["error"] for r in row], yerr=[r["error_sd"] for r in row],
+                        fmt="s:", ms=3, color="tab:red", alpha=0.35 + 0.65 * nz / max(r["nz"] for r in ca),
+                        label=f"CA N_z = {nz}, N_x = {row[0]['nx']}..{row[-1]['nx']}")
+        pts += [(r["wall"], r["error"]) for r in ca + [r for r in res["ca_dt"] if "error" in r]]
+        front = pareto_front(pts)
+        ax.loglog(*zip(*front), "k-", lw=2, alpha=0.3, label="Pareto front")
+        ref = res["reference"]
+        ax.set_title(f"{problem}{label}\nreference: {ref['kind']}"
+                     + (f" N_z = {ref['nz']}, N_x = {ref.get('nx')}" if ref["kind"] == "CA" else f" N = {ref['nz']}"),
+                     fontsize=9)
+        ax.set_xlabel("wall time of the solve to t = 2 [s] (one core, shared machine)")
+        ax.set_ylabel("L1 error of sbar, mean over t = 0.5, 1, 2")
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(os.path.join(OUT, f"pareto_{problem}.png"), dpi=110)
+        plt.close(fig)
+
+
+def extra_markdown(data):
+    res = data.get("results_extra")
+    if not res:
+        return ""
+    out = ["", "Polydisperse and comminution problems (`--extra`, run "
+           f"{data.get('generated_extra', '?')}): error of the cheapest run of each method within a relative "
+           "error (wall time of the solve to t = 2, s); the reference is named per problem.", "",
+           "| problem | reference | tolerance | continuum 'ca' | continuum 'paper' | CA |", "|---|---|---|---|---|---|"]
+    for p, r in res.items():
+        ref = r["reference"]
+        refs = f"{ref['kind']} " + (f"{ref['nz']}x{ref['nx']}, dt={ref['dt']:g}" if ref["kind"] == "CA" else f"N={ref['nz']}")
+        for tol in (0.03, 0.01, 0.003):
+            cells = []
+            for m in ("continuum-ca", "continuum-paper", "ca"):
+                pts = [x for x in (r["continuum"] if m != "ca" else r["ca_grid"] + r["ca_dt"])
+                       if "error" in x and x["method"] == m and (x["error"] + 2 * x["error_sd"]) / r["norm"] <= tol]
+                if not pts:
+                    cells.append("none")
+                    continue
+                b = min(pts, key=lambda x: x["wall"])
+                lab = (f"N={b['n']}, {b['cpd']:g}/dec" if m != "ca" else f"{b['nz']}x{b['nx']}, dt={b['dt']:g}")
+                cells.append(f"{lab}: {b['wall']:.3g} s")
+            out.append(f"| {p} | {refs} | {tol:.1%} | " + " | ".join(cells) + " |")
+    out += ["", "Smallest error each method reached (relative, mean + 2 sd for the CA):", "",
+            "| problem | continuum 'ca' | continuum 'paper' | CA |", "|---|---|---|---|"]
+    for p, r in res.items():
+        cells = []
+        for m in ("continuum-ca", "continuum-paper", "ca"):
+            pts = [x for x in (r["continuum"] if m != "ca" else r["ca_grid"] + r["ca_dt"]) if "error" in x and x["method"] == m]
+            b = min(pts, key=lambda x: x["error"] + 2 * x["error_sd"])
+            lab = (f"N={b['n']}, {b['cpd']:g}/dec" if m != "ca" else f"{b['nz']}x{b['nx']}, dt={b['dt']:g}")
+            cells.append(f"{(b['error'] + 2 * b['error_sd']) / r['norm']:.2%} ({lab}, {b['wall']:.3g} s)")
+        out.append(f"| {p} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 # --------------------------------------------------------------------------- #
 # Figures
 # --------------------------------------------------------------------------- #
@@ -346,6 +587,12 @@ def figures(results, stab, label):
             ax.loglog([max(r["wall"], 1e-5) for r in pts], [r["error"] for r in pts], "o-", color=colours[scheme],
                       label=f"{scheme} (N = {pts[0]['n']}..{pts[-1]['n']})", ms=4)
             allpts += [(max(r["wall"], 1e-5), r["error"]) for r in pts]
+        for form, colour in (("ca", "tab:purple"), ("paper", "tab:brown")):
+            pts = sorted((r for r in res.get("continuum", []) if r["form"] == form), key=lambda r: r["n"])
+            if pts:
+                ax.loglog([max(r["wall"], 1e-5) for r in pts], [r["error"] for r in pts], "^--", color=colour, ms=4,
+                          label=f"continuum.solve form='{form}' (N = {pts[0]['n']}..{pts[-1]['n']})")
+                allpts += [(max(r["wall"], 1e-5), r["error"]) for r in pts]
         ca = [r for r in res["ca_grid"] + res["ca_dt"] if "error" in r]
         for nz in sorted({r["nz"] for r in ca}):
             row = sorted((r for r in res["ca_grid"] if r["nz"] == nz and "error" in r), key=lambda r: r["nx"])
@@ -504,7 +751,7 @@ def markdown(data):
                 lab = f"N={b['n']}" if m != "ca" else f"{b['nz']}x{b['nx']}, c={b['c']:g}"
                 cells.append(f"{lab}: {b['wall']:.3g} s")
             out.append(f"| {p} | {tol:.1%} | " + " | ".join(cells) + " |")
-    return "\n".join(out)
+    return "\n".join(out) + extra_markdown(data)
 
 
 def write_doc(data):
@@ -525,11 +772,38 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
     ap.add_argument("--from-results", action="store_true",
                     help="redraw the figures and docs/accuracy.md from docs/accuracy/results.json, no runs")
+    ap.add_argument("--extra", action="store_true",
+                    help="only the polydisperse and comminution problems and solve() on the bidisperse ones, "
+                         "merged into the existing results.json (the bidisperse CA runs are kept as they are)")
     args = ap.parse_args(argv)
+    if args.extra:
+        with open(os.path.join(OUT, "results.json")) as f:
+            data = json.load(f)
+        start = time.perf_counter()
+        old_cfg = QUICK if data["quick"] else FULL
+        for problem, rows in continuum_on_bidisperse(old_cfg).items():
+            data["results"][problem]["continuum"] = rows
+        data["results_extra"] = run_extra(EXTRA_QUICK if args.quick else EXTRA_FULL, args.threads, start)
+        data["generated_extra"] = (time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+                                   + (" QUICK" if args.quick else "") + f", load average {os.getloadavg()[0]:.1f}")
+        data["quick_extra"] = bool(args.quick)
+        path = os.path.join(OUT, "results_quick_extra.json" if args.quick else "results.json")
+        with open(path, "w") as f:
+            json.dump(data, f, indent=1)
+        extra_figures(data["results_extra"], " (QUICK run)" if args.quick else "")
+        if not args.quick:
+            shutil.copyfile(path, PACKAGE_DATA)
+            figures(data["results"], data["stability"], "")
+            write_doc(data)
+        print(extra_markdown(data))
+        print(f"total {time.perf_counter() - start:.0f} s")
+        return
     if args.from_results:
         with open(os.path.join(OUT, "results.json")) as f:
             data = json.load(f)
         figures(data["results"], data["stability"], " (QUICK run)" if data["quick"] else "")
+        if data.get("results_extra"):
+            extra_figures(data["results_extra"], "")
         write_doc(data)
         print(table(data["results"], data["orders"]))
         return

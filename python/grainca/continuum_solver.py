@@ -338,32 +338,50 @@ class _Comminution:
                 tau = (c + math.log(-math.expm1(a))) / h
                 n = math.floor(tau)
                 ds.append(d), ns.append(n), ws.append(tau - n)
+        # sub-points of one class that read F at the same class merge: sum their weights
+        pairs = {}
+        for d, n, w in zip(ds, ns, ws):
+            cnt, wsum = pairs.get((d, n), (0, 0.0))
+            pairs[(d, n)] = (cnt + 1, wsum + w)
         tau_c = c / h
-        return dict(d=np.array(ds), n=np.array(ns), w=np.array(ws), Q=Q, d_lo=d_lo,
-                    n_c=math.floor(tau_c), w_c=tau_c - math.floor(tau_c), K=K)
+        return dict(pairs=[(d, n, cnt / Q, wsum / Q) for (d, n), (cnt, wsum) in sorted(pairs.items())],
+                    d_lo=d_lo, n_c=math.floor(tau_c), w_c=tau_c - math.floor(tau_c))
 
     @staticmethod
     def _G(phi, T):
+        """G_m for every row and class: a sum over the merged (d, n) pairs of products of
+        shifted copies of phi and of its cumulative sum (slices of padded arrays, no gathers)."""
         nz, K = phi.shape
-        pad = K + 8 + int(max(np.max(np.abs(T["d"])), np.max(np.abs(T["n"])), abs(T["d_lo"]), abs(T["n_c"])))
+        offs = [abs(d) for d, _, _, _ in T["pairs"]] + [abs(n) for _, n, _, _ in T["pairs"]]
+        pad = 2 + max(offs + [abs(T["d_lo"]), abs(T["n_c"])])
         ph = np.zeros((nz, K + 2 * pad))
         ph[:, pad:pad + K] = phi
         Fc = np.zeros((nz, K + 2 * pad))
         Fc[:, pad:pad + K] = _excl_cumsum(phi)
         Fc[:, pad + K:] = 1.0
-        m = np.arange(K) + pad
-        xs = ph[:, m[None, :] + T["d"][:, None]]                        # (nz, terms, K)
-        idx = m[None, :] + T["n"][:, None]
-        Fy = Fc[:, idx] + T["w"][None, :, None] * ph[:, idx]
-        G = np.einsum("itk,itk->ik", xs, Fy) / T["Q"]
-        Fv = Fc[:, m + T["n_c"]] + T["w_c"] * ph[:, m + T["n_c"]]
-        return G + Fc[:, m + T["d_lo"]] * Fv
+        G = np.zeros((nz, K))
+        for d, n, cnt, wsum in T["pairs"]:
+            G += ph[:, pad + d:pad + d + K] * (cnt * Fc[:, pad + n:pad + n + K] + wsum * ph[:, pad + n:pad + n + K])
+        n_c, w_c, d_lo = T["n_c"], T["w_c"], T["d_lo"]
+        Fv = Fc[:, pad + n_c:pad + n_c + K] + w_c * ph[:, pad + n_c:pad + n_c + K]
+        return G + Fc[:, pad + d_lo:pad + d_lo + K] * Fv
 
     def eligible(self, phi):
-        """P(|s_k - (x + y)/2| <= beta s_k) with x, y independent draws from the row's grading."""
-        up = self._G(phi, self.terms[0])
-        lo = self._G(phi, self.terms[1]) if self.terms[1] is not None else 0.0
-        return np.clip(up - lo, 0.0, 1.0)
+        """P(|s_k - (x + y)/2| <= beta s_k) with x, y independent draws from the row's grading.
+
+        Only the classes from the lowest one holding volume up are computed: below it there is
+        nothing to break, and G there needs no mass from below.
+        """
+        occupied = np.flatnonzero(phi.max(axis=0) > 0)
+        out = np.zeros_like(phi)
+        if occupied.size == 0:
+            return out
+        k0 = int(occupied[0])
+        sub = phi[:, k0:]
+        up = self._G(sub, self.terms[0])
+        lo = self._G(sub, self.terms[1]) if self.terms[1] is not None else 0.0
+        out[:, k0:] = np.clip(up - lo, 0.0, 1.0)
+        return out
 
     def rhs(self, phi):
         death = self.b[:, None] * self.eligible(phi) * phi
@@ -405,17 +423,17 @@ def _shear(profile, z, nz_scene, nz):
 
 
 def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] = None,
-          classes_per_decade: float = 10.0, s_floor: float = 1e-20, dt: Optional[float] = None,
+          classes_per_decade: Optional[float] = None, s_floor: float = 1e-20, dt: Optional[float] = None,
           cfl: float = 0.5, quad: int = 4) -> ContinuumResult:
     """Solve the continuum model of ``scene`` and return the state at ``times``.
 
     ``scene``: a path or dict (validated as ``grainca.Simulation`` would); ``times``: increasing
     times >= 0. ``form``: ``"ca"`` (the mean field of the CA's own rules, with the scene's
     rate conversion) or ``"paper"`` (the paper's equation as written). Resolution: ``nz`` rows
-    (default the scene's ``N_z``), ``classes_per_decade`` log-spaced size classes down to
-    ``s_floor`` times the largest initial size when comminution is on (without it the
-    distinct initial sizes are the classes, binned on the same log grid when there are more
-    than 64), ``dt`` the splitting step (default: ``0.05 / (k_b max|gdot|)`` with comminution,
+    (default the scene's ``N_z``), ``classes_per_decade`` log-spaced size classes (default 10)
+    down to ``s_floor`` times the largest initial size when comminution is on (without it the
+    distinct initial sizes are the classes, binned on the same log grid, default 40 per decade,
+    when there are more than 64), ``dt`` the splitting step (default: ``0.05 / (k_b max|gdot|)`` with comminution,
     ``dz^2/D`` with mixing, else the gap to the next time), ``cfl`` the fraction of the largest
     explicit segregation step (every Euler stage positive at ``cfl <= 1``), ``quad``
     sub-points per class in the eligibility integral. Raises ``ValueError`` for what the
@@ -431,6 +449,9 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     times = np.asarray(times, dtype=float).ravel()
     if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0) or np.any(np.diff(times) < 0):
         raise ValueError("times must be a non-empty sequence of finite, non-decreasing times >= 0")
+    if classes_per_decade is None:
+        # comminution: 10 per decade over ~20 decades; without it a few decades at most
+        classes_per_decade = 10.0 if _rules(sc)["comminution"] else 40.0
     if not (classes_per_decade > 0 and math.isfinite(classes_per_decade)):
         raise ValueError(f"classes_per_decade = {classes_per_decade} must be finite and > 0")
     if not (0 < cfl <= 1):
