@@ -4,6 +4,7 @@ history and final lattice (NumPy .npz) and a figure (.png), and say what it did.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -31,8 +32,14 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: all)")
     p.add_argument("--records", type=int, default=100,
                    help="row-mean records over the run when the scene's [output] every is not set")
+    p.add_argument("--model", choices=("ca", "continuum"), default="ca",
+                   help="ca (the engine) or continuum (grainca.continuum.solve, docs/continuum.md); "
+                        "the continuum writes OUT/NAME.h5 in the engine's layout")
+    p.add_argument("--form", choices=("ca", "paper"), default="ca", help="the continuum's closure (--model continuum)")
     p.add_argument("--version", action="version", version=f"grainca {__version__}")
     args = p.parse_args(argv)
+    if args.model == "continuum":
+        return _continuum(args)
 
     try:
         sim = Simulation(args.scene, threads=args.threads)
@@ -88,6 +95,32 @@ def main(argv=None) -> int:
     m = sim.row_mean()
     print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")
     print(f"wrote {data} and {png}")
+    return 0
+
+
+def _continuum(args) -> int:
+    from . import continuum, load_scene
+    try:
+        sc = load_scene(args.scene)
+        end = sc["time"].get("end")
+        if end is None:
+            raise ValueError("the continuum cannot express this scene: [cycles] has no end time")
+        every = sc.get("output", {}).get("every") or end / max(1, args.records)
+        n = int(math.floor(end / every + 1e-9))
+        times = np.unique(np.concatenate([[0.0], np.arange(1, n + 1) * every, [end]]))
+        start = time.perf_counter()
+        res = continuum.solve(sc, times[times <= end], form=args.form)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"grainca: error: {e}", file=sys.stderr)
+        return 2
+    name = os.path.splitext(os.path.basename(args.scene))[0]
+    os.makedirs(args.out, exist_ok=True)
+    path = res.write(os.path.join(args.out, name + ".h5"))
+    m = res.mean_size[-1]
+    print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
+          f"{res.sizes.size} size classes, to t = {res.t[-1]:g} in {time.perf_counter() - start:.2f} s")
+    print(f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}")
+    print(f"wrote {path}")
     return 0
 
 

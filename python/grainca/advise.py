@@ -7,27 +7,25 @@ The advice comes from the convergence study of ``tools/accuracy.py``
 (docs/accuracy.md), shipped as ``grainca/data/accuracy.json``. ``tolerance`` is
 a relative L1 error of the row-mean size, ``integral |sbar - sbar_ref| dz /
 integral sbar_ref dz``, averaged over t = 0.5, 1, 2 of the reference problem
-that matches the scene's rules (segregation, segregation + mixing, mixing).
+that matches the scene's rules and start: bidisperse segregation, segregation +
+mixing, mixing (reference: the exact or converged continuum solution);
+polydisperse segregation with and without mixing (reference: the converged
+continuum mean field, which the CA approaches); closed comminution and
+comminution with segregation and mixing (reference: a much larger CA run).
 
 The rule (docs/accuracy.md, "The rule advise uses"):
 
-1. The continuum solver (``grainca.continuum.finite_volume``) is admissible
-   when the scene is a two-size mixture (``bidisperse`` or ``layered``), has no
-   comminution, shear ``simple`` or ``inclined``, and the segregation rule, if
-   on, uses the row mean (the continuum equation is that rule's mean-field
-   limit). Otherwise only the CA can run the scene.
+1. The continuum (``grainca.continuum.solve``) is admissible for every scene it can
+   express (``grainca.continuum.expressible``); the bidisperse finite-volume schemes
+   (``finite_volume``) only for two-size mixtures without comminution in simple or
+   inclined shear.
 2. Among the measured runs of the admissible models on the matching reference
    problem, take the cheapest (wall time) whose measured error (mean over seeds
    plus two seed standard deviations, for the CA) is within the tolerance.
-3. If none is, extrapolate the most accurate measured run of each admissible
-   model with its measured order (FV: in N; CA: the large-N_x floor in N_z) and
-   say so: the advice is then an estimate, not a measurement.
-4. With comminution on, the CA is the only model; its N_x is the smallest
-   measured N_x meeting the tolerance on the matching segregation/mixing
-   problem, at the measured N_z nearest the scene's if any N_x meets it
-   there, else at any N_z (comminution alone: no measurement applies, the
-   scene's own resolution is kept). Run time is scaled from the measured cost per
-   cell-update, which does not include comminution.
+3. If none is, on the bidisperse problems extrapolate the most accurate measured
+   run of each admissible model with its measured order (FV: in N; CA: the
+   large-N_x floor in N_z); elsewhere return the most accurate measured run. Either
+   way ``measured=False``: the advice is then an estimate.
 
 Wall times are those of the study (one thread, a shared two-core machine) scaled
 linearly to the scene's end time: an estimate within a factor of about two.
@@ -83,13 +81,17 @@ def _rules(sc: Mapping[str, Any]) -> dict:
             "mixing": "mixing" in sc and sc["mixing"].get("D", 0) > 0}
 
 
-def _problem(rules: dict) -> Optional[str]:
+def _problem(sc: Mapping[str, Any], rules: dict) -> Optional[str]:
+    """The measured reference problem that matches the scene's rules and start."""
+    if rules["comminution"]:
+        return "comminution-coupled" if (rules["segregation"] or rules["mixing"]) else "comminution"
+    poly = sc.get("initial", {}).get("kind") == "powerlaw"
     if rules["segregation"] and rules["mixing"]:
-        return "segregation-mixing"
+        return "polydisperse-segregation-mixing" if poly else "segregation-mixing"
     if rules["segregation"]:
-        return "segregation"
+        return "polydisperse-segregation" if poly else "segregation"
     if rules["mixing"]:
-        return "mixing"
+        return "mixing"       # size-blind: the layered bimixture measures it for any start
     return None
 
 
@@ -97,18 +99,25 @@ def _end_time(sc: Mapping[str, Any]) -> float:
     return float(sc.get("time", {}).get("end", _STUDY_END))
 
 
-def _continuum_admissible(sc: Mapping[str, Any], rules: dict) -> tuple:
+def _fv_admissible(sc: Mapping[str, Any], rules: dict) -> tuple:
+    """The bidisperse finite-volume schemes: two sizes, no comminution, simple or inclined shear."""
     if rules["comminution"]:
-        return False, "comminution is on, and the continuum solver has no comminution"
+        return False, "comminution is on"
     kind = sc.get("initial", {}).get("kind")
     if kind not in ("bidisperse", "layered"):
-        return False, f"initial.kind = {kind!r} is not a two-size mixture, the continuum solver's only case"
+        return False, f"initial.kind = {kind!r} is not a two-size mixture"
     profile = sc.get("shear", {}).get("profile", "simple")
     if profile not in ("simple", "inclined"):
-        return False, "a user shear profile (the study measured simple shear only)"
+        return False, "a user shear profile"
     if rules["segregation"] and sc["segregation"].get("mean", "row") != "row":
-        return False, "segregation.mean is not 'row', of which the continuum equation is the limit"
+        return False, "segregation.mean is not 'row'"
     return True, ""
+
+
+def _results(data: dict, problem: str) -> Optional[dict]:
+    if problem in data.get("results", {}):
+        return data["results"][problem]
+    return data.get("results_extra", {}).get(problem)
 
 
 def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = None) -> Advice:
@@ -119,103 +128,99 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
     """
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be a finite number > 0 (got {tolerance!r})")
+    from .continuum_solver import _why_not
     sc = validate_scene(scene)
     data = data or load_accuracy_data()
     rules = _rules(sc)
-    problem = _problem(rules)
+    problem = _problem(sc, rules)
     end = _end_time(sc)
     scale = end / _STUDY_END
     nz_scene, nx_scene = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    res = _results(data, problem) if problem else None
 
-    if problem is None:
-        # comminution alone (or nothing): no reference problem measures it
+    if res is None:
         cost = _median_cost_per_update(data)
         dt = float(sc["time"]["dt"])
         steps = math.ceil(end / dt)
+        why = ("no rule is on" if problem is None else
+               f"the shipped study has no '{problem}' problem (rerun tools/accuracy.py --extra)")
         return Advice("ca", {"nz": nz_scene, "nx": nx_scene, "dt": dt}, None, cost * nz_scene * nx_scene * steps,
-                      "comminution alone: only the CA models it and no reference problem measures its error; "
-                      "the scene's own resolution is kept and the run time is the measured segregation cost "
-                      "per cell-update times the scene's cell-updates", measured=False)
+                      f"{why}: the scene's own resolution is kept and the run time is the measured cost per "
+                      "cell-update times the scene's cell-updates", measured=False)
 
-    res = data["results"][problem]
     norm = res["norm"]
-    ok_continuum, why_not = _continuum_admissible(sc, rules)
+    why_not = _why_not(sc)
+    ok_continuum = why_not is None
+    ok_fv, _ = _fv_admissible(sc, rules)
     candidates = []
-    if ok_continuum:
+    if ok_fv:
         for r in res["fv"]:
             candidates.append(("continuum", {"scheme": r["method"], "N": r["n"], "cfl": r["cfl"]},
                                r["error"] / norm, r["wall"] * scale))
+    if ok_continuum:
+        for r in res.get("continuum", []):
+            resol = {"solver": "continuum.solve", "form": r["form"], "nz": r["n"]}
+            if r.get("cpd") is not None:
+                resol["classes_per_decade"] = r["cpd"]
+            candidates.append(("continuum", resol, r["error"] / norm, r["wall"] * scale))
     for r in res["ca_grid"] + res["ca_dt"]:
         if "error" not in r:
             continue
         err = (r["error"] + 2 * r["error_sd"]) / norm
         candidates.append(("ca", {"nz": r["nz"], "nx": r["nx"], "dt": r["dt"]}, err, r["wall"] * scale))
 
+    ref = res.get("reference", {"kind": "the exact or converged continuum solution"})
+    ref_s = ref["kind"] + (f" at {ref['nz']} x {ref['nx']}, dt = {ref['dt']:g}" if ref["kind"] == "CA" else "")
     meeting = [c for c in candidates if c[2] <= tolerance]
-    if rules["comminution"]:
-        meeting = [c for c in meeting if c[0] == "ca"]
-        # keep the scene's N_z where the study measured it (the nearest measured N_z), else any N_z
-        nzs = sorted({c[1]["nz"] for c in candidates if c[0] == "ca"})
-        nz_near = min(nzs, key=lambda n: (abs(math.log(n / nz_scene)), n)) if nzs else None
-        at_nz = [c for c in meeting if c[1]["nz"] == nz_near]
-        ca_ok = sorted(at_nz or meeting, key=lambda c: (c[1]["nx"], c[3]))
-        if ca_ok:
-            m, resol, err, wall = ca_ok[0]
-            where = (f"at N_z = {nz_near}, the measured N_z nearest the scene's {nz_scene}" if at_nz
-                     else f"no N_x meets it at N_z = {nz_near}, the measured N_z nearest the scene's, so N_z = "
-                          f"{resol['nz']}")
-            return Advice(m, resol, err, wall,
-                          f"comminution is on, so only the CA can run this scene; {where}, N_x = {resol['nx']} "
-                          f"is the smallest measured N_x whose error on the '{problem}' reference problem "
-                          f"(mean + 2 sd over seeds) is within {tolerance:.2%}; dt gives pair probabilities "
-                          f"c ~ 0.1 for these sizes (check the scene's own largest s/sbar); the wall time "
-                          f"excludes the cost of comminution", alternatives=ca_ok[1:6])
-    elif meeting:
+    if meeting:
         best = min(meeting, key=lambda c: c[3])
         m, resol, err, wall = best
         others = sorted(meeting, key=lambda c: c[3])[1:6]
-        if m == "continuum":
-            why = (f"the continuum solver ({resol['scheme']}, N = {resol['N']}) is the cheapest measured run "
-                   f"within {tolerance:.2%} on the '{problem}' reference problem")
-        else:
-            why = (f"the CA at N_z = {resol['nz']}, N_x = {resol['nx']} is the cheapest measured run within "
-                   f"{tolerance:.2%} on the '{problem}' reference problem"
-                   + ("" if ok_continuum else f" (no continuum: {why_not})"))
+        what = ", ".join(f"{k} = {v}" for k, v in resol.items())
+        why = (f"the {'continuum' if m == 'continuum' else 'CA'} ({what}) is the cheapest measured run within "
+               f"{tolerance:.2%} on the '{problem}' reference problem (reference: {ref_s})"
+               + ("" if ok_continuum else f"; no continuum: {why_not}"))
+        if m == "ca" and rules["comminution"]:
+            why += "; dt as measured: check the scene's own largest s/sbar (docs/model.md)"
         return Advice(m, resol, err, wall, why, alternatives=others)
 
-    # Nothing measured meets the tolerance: extrapolate with the measured orders.
-    ords = data["orders"][problem]
+    # Nothing measured meets the tolerance.
     guesses = []
-    if ok_continuum and not rules["comminution"]:
-        for scheme in ("godunov", "lax-wendroff", "muscl"):
-            pts = [r for r in res["fv"] if r["method"] == scheme]
-            if not pts or ords[scheme] <= 0.1:
-                continue
-            r = min(pts, key=lambda r: r["error"])
-            factor = (r["error"] / norm / tolerance) ** (1.0 / ords[scheme])
-            n = int(math.ceil(r["n"] * factor))
-            power = 3 if rules["mixing"] else 2   # steps ~ 1/dz (advective) or 1/dz^2 (diffusive)
-            guesses.append(("continuum", {"scheme": scheme, "N": n, "cfl": r["cfl"]}, tolerance,
-                            r["wall"] * scale * factor ** power))
-    order = ords.get("ca_floor_nz_fine", 0.0)
-    ca = [r for r in res["ca_grid"] if "error" in r]
-    r = min(ca, key=lambda r: r["error"])
-    if order > 0.05:
-        factor = ((r["error"] + 2 * r["error_sd"]) / norm / tolerance) ** (1.0 / order)
-        nz = int(math.ceil(r["nz"] * factor))
-        # steps ~ N_z (segregation) or N_z^2 (mixing), cells ~ N_z N_x, and N_x grows with N_z to stay off the noise
-        wall = r["wall"] * scale * factor ** (2 + (2 if rules["mixing"] else 1))
-        guesses.append(("ca", {"nz": nz, "nx": r["nx"] * int(math.ceil(factor)), "dt": r["dt"] / factor},
-                        tolerance, wall))
-    if not guesses:
-        raise ValueError(f"no measured run meets tolerance {tolerance} and the orders give no extrapolation")
-    m, resol, err, wall = min(guesses, key=lambda c: c[3])
+    if problem in data.get("orders", {}) and not rules["comminution"]:
+        ords = data["orders"][problem]
+        if ok_fv:
+            for scheme in ("godunov", "lax-wendroff", "muscl"):
+                pts = [r for r in res["fv"] if r["method"] == scheme]
+                if not pts or ords[scheme] <= 0.1:
+                    continue
+                r = min(pts, key=lambda r: r["error"])
+                factor = (r["error"] / norm / tolerance) ** (1.0 / ords[scheme])
+                n = int(math.ceil(r["n"] * factor))
+                power = 3 if rules["mixing"] else 2   # steps ~ 1/dz (advective) or 1/dz^2 (diffusive)
+                guesses.append(("continuum", {"scheme": scheme, "N": n, "cfl": r["cfl"]}, tolerance,
+                                r["wall"] * scale * factor ** power))
+        order = ords.get("ca_floor_nz_fine", 0.0)
+        ca = [r for r in res["ca_grid"] if "error" in r]
+        r = min(ca, key=lambda r: r["error"])
+        if order > 0.05:
+            factor = ((r["error"] + 2 * r["error_sd"]) / norm / tolerance) ** (1.0 / order)
+            nz = int(math.ceil(r["nz"] * factor))
+            wall = r["wall"] * scale * factor ** (2 + (2 if rules["mixing"] else 1))
+            guesses.append(("ca", {"nz": nz, "nx": r["nx"] * int(math.ceil(factor)), "dt": r["dt"] / factor},
+                            tolerance, wall))
+    if guesses:
+        m, resol, err, wall = min(guesses, key=lambda c: c[3])
+        return Advice(m, resol, err, wall,
+                      f"no measured run meets {tolerance:.2%} on the '{problem}' problem; extrapolated from the "
+                      "most accurate measured run with the measured order ("
+                      + ("CA floor in N_z" if m == "ca" else f"{resol['scheme']} in N") + ")",
+                      measured=False, alternatives=guesses)
+    # no order to extrapolate with (the polydisperse and comminution problems): the most accurate measured run
+    m, resol, err, wall = min(candidates, key=lambda c: (c[2], c[3]))
     return Advice(m, resol, err, wall,
-                  f"no measured run meets {tolerance:.2%} on the '{problem}' problem; extrapolated from the most "
-                  f"accurate measured run with the measured order ("
-                  + ("CA floor in N_z" if m == "ca" else f"{resol['scheme']} in N") + ")"
-                  + ("; comminution is on, so the CA" if rules["comminution"] else ""),
-                  measured=False, alternatives=guesses)
+                  f"no measured run meets {tolerance:.2%} on the '{problem}' problem (reference: {ref_s}); this is "
+                  f"the most accurate measured run, and nothing measured says how far beyond it to go",
+                  measured=False, alternatives=sorted(candidates, key=lambda c: c[2])[1:6])
 
 
 def _median_cost_per_update(data: dict) -> float:

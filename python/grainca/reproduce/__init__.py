@@ -23,7 +23,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from .figfile import figure_files, load_figure
-from .runners import RUNNERS, cost
+from .runners import CONTINUUM_FIGURES, CONTINUUM_SUFFIX, RUNNERS, continuum_cost, cost, run_continuum
 
 __all__ = ["main", "run_figures"]
 
@@ -43,7 +43,11 @@ def _work(args):
 
     t0 = time.perf_counter()
     try:
-        res = RUNNERS[kind](scene, record, report=report, threads=threads)
+        if kind.startswith("continuum:"):
+            _, mirror, quick = kind.split(":")
+            res = run_continuum(scene, record, mirror=mirror, quick=quick == "quick")
+        else:
+            res = RUNNERS[kind](scene, record, report=report, threads=threads)
     except Exception as e:  # one failed member must not lose the others' hours of work
         res = {"error": f"{type(e).__name__}: {e}"}
     res["wall_total"] = time.perf_counter() - t0
@@ -87,15 +91,27 @@ class ProgressLine:
             self.stream.flush()
 
 
-def run_figures(figs, jobs=2, threads=1, progress=True):
-    """Run every member and seed of ``figs``; return {figure: {member name: [result per seed]}}."""
+def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
+    """Run every member and seed of ``figs``; return {figure: {member name: [result per seed]}}.
+
+    Figures in ``CONTINUUM_FIGURES`` also get, per member, one continuum solve of its first
+    seed's scene (deterministic), stored under ``member name + CONTINUUM_SUFFIX``; in quick
+    mode only the first and last members, at 5 classes per decade.
+    """
     tasks, where = [], []
     for fig in figs:
         for runs in fig.members:
             for m in runs:
                 tasks.append((fig.kind, m.scene, fig.record, threads))
                 where.append((fig.figure, m.name, m.seed))
-    weights = [cost(t[1], t[0]) for t in tasks]
+        mirror = CONTINUUM_FIGURES.get(fig.figure.split("_")[0])
+        if mirror:
+            members = fig.members if not quick else [fig.members[0], fig.members[-1]][:len(fig.members)]
+            for runs in {id(r): r for r in members}.values():
+                tasks.append((f"continuum:{mirror}:{'quick' if quick else 'full'}", runs[0].scene, fig.record,
+                              threads))
+                where.append((fig.figure, runs[0].name + CONTINUUM_SUFFIX, 0))
+    weights = [continuum_cost(t[1]) if t[0].startswith("continuum:") else cost(t[1], t[0]) for t in tasks]
     order = sorted(range(len(tasks)), key=lambda k: -weights[k])   # longest first
     ctx = mp.get_context("spawn")
     shared = ctx.Array("d", len(tasks), lock=False)
@@ -242,7 +258,7 @@ def main(argv=None) -> int:
         print(f"grainca.reproduce: {len(figs)} figures, {n_runs} runs, {args.jobs} processes"
               f"{' (quick)' if args.quick else ''} -> {out}", file=sys.stderr)
         try:
-            results = run_figures(figs, jobs=args.jobs, threads=args.threads)
+            results = run_figures(figs, jobs=args.jobs, threads=args.threads, quick=args.quick)
         except BrokenProcessPool as e:
             print(f"grainca.reproduce: error: a worker process died ({e}); can it import grainca?", file=sys.stderr)
             return 1

@@ -73,6 +73,7 @@ def run_comminution(scene, record, report=None, threads=1):
     ts = _times(end, float(record.get("alpha_every", end / 20)), snaps)
     cb = _progress(sim, report)
     out_t, out_alpha, gradings, snap_t = [0.0], [alpha_or_nan(sim.lattice[0])], [], []
+    out_mean = [float(np.mean(sim.lattice[0]))]
     absorbed_at = float("nan")
     if 0.0 in snaps:
         gradings.append(analysis.grading(sim.lattice[0], PLOT_SIZES))
@@ -85,10 +86,11 @@ def run_comminution(scene, record, report=None, threads=1):
                 absorbed_at = sim.time
         out_t.append(t)
         out_alpha.append(alpha_or_nan(sim.lattice[0]))
+        out_mean.append(float(np.mean(sim.lattice[0])))
         if any(abs(t - s) < 1e-9 for s in snaps):
             gradings.append(analysis.grading(sim.lattice[0], PLOT_SIZES))
             snap_t.append(t)
-    return dict(t=np.array(out_t), alpha=np.array(out_alpha), snap_t=np.array(snap_t),
+    return dict(t=np.array(out_t), alpha=np.array(out_alpha), mean_t=np.array(out_mean), snap_t=np.array(snap_t),
                 gradings=np.array(gradings), sizes=PLOT_SIZES, absorbed_at=absorbed_at,
                 steps=sim.steps, cells=sim.lattice.size, wall=_time.perf_counter() - start)
 
@@ -186,3 +188,59 @@ def run_column(scene, record, report=None, threads=1):
 
 
 RUNNERS = dict(comminution=run_comminution, boxcount=run_boxcount, cycles=run_cycles, column=run_column)
+
+
+# ---------------------------------------------------------------------------
+# The continuum member (docs/continuum.md): one deterministic solve per member
+# ---------------------------------------------------------------------------
+
+#: figures whose members get a continuum beside the CA, and the CA runner they mirror
+CONTINUUM_FIGURES = {"fig03": "comminution", "fig10": "column", "fig13": "column", "fig15": "column",
+                     "fig16": "column"}
+CONTINUUM_SUFFIX = " · continuum"
+
+
+def continuum_cost(scene):
+    """Progress-bar weight: a solve costs about as much as 10^4 cell-updates per row and time."""
+    return scene["lattice"]["nz"] * 10**4 * scene["time"]["end"]
+
+
+def _cdf_alpha(F, sizes):
+    keep = F > 0
+    if np.count_nonzero(keep) < 3:
+        return float("nan")
+    return float(3.0 - np.polyfit(np.log(sizes[keep]), np.log(F[keep]), 1)[0])
+
+
+def run_continuum(scene, record, report=None, threads=1, mirror="column", quick=False):
+    """grainca.continuum.solve of the member's scene (form "ca", the CA's mean field), reduced
+    like the CA member: row means over time, gradings at the recorded depths, alpha of the
+    pooled grading at the recorded times."""
+    from .. import continuum
+
+    end = scene["time"]["end"]
+    fit_sizes = analysis.log_sizes(FIT["smin"], FIT["smax"], FIT["n"])
+    # quick: a coarser size grid and split step where comminution makes the solve costly
+    # (without comminution the default 40 classes per decade cost nothing)
+    opts = dict(classes_per_decade=5.0, dt=0.1) if quick and "comminution" in scene else {}
+    start = _time.perf_counter()
+    if mirror == "comminution":
+        snaps = [float(t) for t in record.get("snapshots", [0.0, end])]
+        ts = [0.0] + _times(end, float(record.get("alpha_every", end / 20)), snaps)
+        r = continuum.solve(scene, ts, form="ca", **opts)
+        F = r.cdf(fit_sizes)[:, 0, :]
+        keep = [k for k, t in enumerate(ts) if any(abs(t - s) < 1e-9 for s in snaps)]
+        return dict(t=np.array(ts), alpha=np.array([_cdf_alpha(f, fit_sizes) for f in F]),
+                    mean=r.mean_size[:, 0], snap_t=np.array(ts)[keep], gradings=r.cdf(PLOT_SIZES)[keep, 0, :],
+                    sizes=PLOT_SIZES, wall=_time.perf_counter() - start, steps=0, cells=0)
+    nz = scene["lattice"]["nz"]
+    depths = [float(z) for z in record.get("depths", [0.9, 0.5, 0.1])]
+    rows = [min(nz - 1, int(z * nz)) for z in depths]
+    alpha_times = [float(t) for t in record.get("alpha_times", [])]
+    ts = [0.0] + _times(end, float(record.get("every", end / 100)), alpha_times)
+    r = continuum.solve(scene, ts, form="ca", **opts)
+    pooled = r.cdf(fit_sizes).mean(axis=1)       # rows of equal volume: the whole column's grading
+    alpha = [_cdf_alpha(pooled[ts.index(t)], fit_sizes) for t in alpha_times if t in ts]
+    return dict(t=np.array(ts), sbar=r.mean_size, z=r.z, depths=np.array(depths), rows=np.array(rows),
+                final_gradings=r.cdf(PLOT_SIZES)[-1][rows], sizes=PLOT_SIZES, alpha_t=np.array(alpha_times),
+                alpha=np.array(alpha), wall=_time.perf_counter() - start, steps=0, cells=0)

@@ -1,0 +1,99 @@
+"""Write a continuum solution in the engine's output layout (docs/output.md, docs/continuum.md s. 11).
+
+The file has every dataset and attribute ``grainca.open`` reads, with dimension scales so
+xarray (h5netcdf) opens it with coordinates. What a continuum has no counterpart for:
+
+- ``grading`` holds the *expected* cells per bin, ``N_x`` times the volume fraction
+  (float64), so ``Output.cdf()`` is the continuum's F at the bin edges;
+- ``lattice`` and ``snapshots`` have the engine's shapes but no cells: they read as NaN
+  (an unwritten dataset with a NaN fill value, which costs no space);
+- ``step`` is ``round(time / dt)`` of the scene's dt and the event counters are zero.
+
+Attributes ``model = "continuum"`` and ``form`` say what wrote it. The file is written
+aside and renamed into place, so a failed write leaves no half file.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import __version__
+from .io import FORMAT, FORMAT_VERSION
+
+
+def _scale(f, name, data, long_name, **attrs):
+    d = f.create_dataset(name, data=data)
+    d.make_scale(name)
+    d.attrs["long_name"] = long_name
+    for k, v in attrs.items():
+        d.attrs[k] = v
+    return d
+
+
+def write_result(result, path) -> str:
+    import h5py
+
+    path = os.fspath(path)
+    sc = result.scene
+    nx = int(sc["lattice"]["nx"])
+    nz = result.z.size
+    if nz != sc["lattice"]["nz"]:
+        raise ValueError(f"the result has {nz} rows but the scene {sc['lattice']['nz']}: the output layout "
+                         "is the scene's rows (solve with nz = None)")
+    dt = float(sc["time"]["dt"])
+    edges = result.size_edges()
+    grading = result.grading(edges) * nx
+    steps = np.rint(result.t / dt).astype(np.int64)
+    from .continuum_solver import _scene_text
+    text = _scene_text(sc)
+    tmp = path + ".part"
+    try:
+        with h5py.File(tmp, "w") as f:
+            a = f.attrs
+            a["format"], a["format_version"] = FORMAT, FORMAT_VERSION
+            a["grainca_version"], a["status"], a["scene"] = __version__, "complete", text
+            a["seed"], a["dt"] = int(sc["lattice"]["seed"]), dt
+            a["steps"], a["lattice_time"], a["cycles_done"] = int(steps[-1]), float(result.t[-1]), 0
+            a["crushes"] = a["segregation_swaps"] = a["mixing_swaps"] = np.uint64(0)
+            a["record_every_steps"] = int(steps[1] - steps[0]) if steps.size > 1 else 0
+            a["title"] = sc.get("description", "")
+            a["source"] = f"grainca {__version__} continuum ({result.form})"
+            a["model"], a["form"] = "continuum", result.form
+            t = _scale(f, "time", result.t, "model time of the record")
+            zs = _scale(f, "z", result.z, "height of the row centre, (i + 1/2) / nz", units="H")
+            xs = _scale(f, "x", np.arange(nx, dtype=np.int64), "column index j (a continuum has no columns)")
+            ss = _scale(f, "size", edges, "upper edge of the grading bin; bin k holds sizes in "
+                                          "(size[k-1], size[k]], bin 0 (0, size[0]]")
+            st = _scale(f, "snapshot_time", np.zeros(0), "model time of the snapshot")
+            for name, data, dims, long_name in (
+                    ("step", steps, (t,), "round(time / dt) of the scene's dt"),
+                    ("cycle", np.zeros(steps.size, np.int64), (t,), "cycles of crushing completed"),
+                    ("crushes", np.zeros(steps.size, np.uint64), (t,), "breakage events (none: a continuum)"),
+                    ("segregation_swaps", np.zeros(steps.size, np.uint64), (t,), "none: a continuum"),
+                    ("mixing_swaps", np.zeros(steps.size, np.uint64), (t,), "none: a continuum"),
+                    ("mean_size", result.mean_size, (t, zs), "row mean grainsize sbar_i(t)"),
+                    ("grading", grading, (t, zs, ss), "expected cells of the row in each size bin (nx times "
+                                                      "the volume fraction); F_i(size[k]) = cumsum(grading)[k] / nx"),
+                    ("snapshot_step", np.zeros(0, np.int64), (st,), "engine step of the snapshot")):
+                d = f.create_dataset(name, data=data)
+                d.attrs["long_name"] = long_name
+                for k, dim in enumerate(dims):
+                    d.dims[k].attach_scale(dim)
+            lat = f.create_dataset("lattice", shape=(nz, nx), dtype="f8", fillvalue=np.nan,
+                                   chunks=(1, min(nx, 1 << 16)))
+            lat.attrs["long_name"] = "no cells in a continuum: NaN"
+            lat.attrs["time"] = float(result.t[-1])
+            lat.dims[0].attach_scale(zs), lat.dims[1].attach_scale(xs)
+            snap = f.create_dataset("snapshots", shape=(0, nz, nx), dtype="f8", fillvalue=np.nan,
+                                    chunks=(1, 1, min(nx, 1 << 16)), maxshape=(None, nz, nx))
+            snap.attrs["long_name"] = "no cells in a continuum"
+            for k, dim in enumerate((st, zs, xs)):
+                snap.dims[k].attach_scale(dim)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
