@@ -223,3 +223,41 @@ def test_array_start_sorted_order_and_bad_arguments_are_refused():
     C.solve(user, [0.1])                            # a user profile on the scene's rows is fine
     with pytest.raises(ValueError, match="nz"):
         C.solve(user, [0.1], nz=8)
+
+
+# -- output -------------------------------------------------------------------------
+
+def test_write_gives_the_engine_layout_that_grainca_open_and_xarray_read(tmp_path):
+    import grainca
+    sc = powerlaw(nz=6, nx=300, segregation={"k_s": 1.0}, comminution={"k_b": 1.0, "beta": 0.2})
+    r = C.solve(sc, [0.0, 0.25, 0.5], classes_per_decade=5)
+    path = r.write(tmp_path / "c.h5")
+    out = grainca.open(path)
+    assert np.array_equal(out.time, r.t) and np.array_equal(out.mean_size, r.mean_size)
+    assert np.array_equal(out.z, r.z) and out.grading.shape == (3, 6, 97)
+    # the engine's bins, and cdf() is the continuum's F at their upper edges
+    assert np.array_equal(out.size, C.engine_size_edges(1.0))
+    assert np.allclose(out.cdf(), r.cdf(out.size), atol=1e-12)
+    assert out.lattice.shape == (6, 300) and np.all(np.isnan(out.lattice))
+    assert out.scene == r.scene and list(out.step) == [0, 250, 500]
+    ds = out.to_xarray()
+    assert ds.attrs["model"] == "continuum" and set(ds.mean_size.dims) == {"time", "z"}
+    assert float(ds.mean_size.sel(time=0.5).isel(z=0)) == r.mean_size[-1, 0]
+    assert not (tmp_path / "c.h5.part").exists()
+
+
+def test_python_m_grainca_model_continuum_writes_the_file(tmp_path, capsys):
+    import grainca
+    from grainca.__main__ import main
+    scene = tmp_path / "s.toml"
+    scene.write_text('[lattice]\nnz = 8\nnx = 100\nseed = 1\n[time]\ndt = 0.01\nend = 0.5\n'
+                     '[initial]\nkind = "powerlaw"\nalpha = -2.0\n[segregation]\nk_s = 1.0\n'
+                     '[output]\nevery = 0.1\n')
+    assert main([str(scene), "--model", "continuum", "-o", str(tmp_path / "out")]) == 0
+    out = grainca.open(tmp_path / "out" / "s.h5")
+    assert np.allclose(out.time, [0, 0.1, 0.2, 0.3, 0.4, 0.5]) and out.mean_size.shape == (6, 8)
+    bad = tmp_path / "b.toml"
+    bad.write_text(scene.read_text().replace("k_s = 1.0", 'k_s = 1.0\nmean = "x-neighbours"'))
+    assert main([str(bad), "--model", "continuum", "-o", str(tmp_path / "out2")]) == 2
+    assert "segregation.mean" in capsys.readouterr().err
+    assert not (tmp_path / "out2" / "b.h5").exists()
