@@ -43,6 +43,8 @@ __all__ = ["solve", "ContinuumResult", "FORMS", "engine_size_edges", "expressibl
 FORMS = ("ca", "paper")
 #: the largest number of distinct initial sizes kept as exact point classes (no comminution)
 MAX_POINT_CLASSES = 64
+#: volume fraction above which a class sets the explicit segregation step (smaller ones are capped)
+SIGNIFICANT = 1e-9
 
 
 # --------------------------------------------------------------------------- #
@@ -273,7 +275,9 @@ class _Segregation:
         B = (self.k_s * self.g[1:] / self.dz)[:, None] * np.maximum(1.0 - s[None, :] / mh[:, None], 0.0)
         return A, B
 
-    def rhs(self, phi):
+    def rhs(self, phi, h=None):
+        """(dphi/dt, loss rate per cell). With a sub-step ``h``, no class leaves a row at more
+        than 1/(2h) through one face (see ``_cap``)."""
         P, Q = phi[:-1], phi[1:]
         A, B = self.rates(phi)
         if self.literal_dt is None:
@@ -291,6 +295,8 @@ class _Segregation:
             up = np.einsum("fab,fb->fa", R, Q)
             down = np.einsum("fab,fa->fb", R, P)
         U, D = P * up, Q * down
+        if h is not None:
+            U, D, up, down = self._cap(P, Q, up, down, 0.5 / h)
         d = np.zeros_like(phi)
         d[:-1] += D - U
         d[1:] += U - D
@@ -298,6 +304,27 @@ class _Segregation:
         loss[:-1] += up
         loss[1:] += down
         return d, loss
+
+    @staticmethod
+    def _cap(P, Q, up, down, cap):
+        """Limit each class's rate through a face to ``cap`` and rebalance the face.
+
+        The step is chosen for the classes that hold volume (solve: phi > 1e-9); a class
+        with almost none can have a far larger rate (one coarse grain's worth of volume in a
+        row of fines, whose mean is tiny). Capping its rate keeps it >= 0 without a step
+        made for it; scaling the other direction's fluxes of that face by one common factor
+        then keeps the volume moved up equal to the volume moved down, so every row keeps
+        its volume exactly. Without a capped class nothing changes.
+        """
+        if not (np.any(up > cap) or np.any(down > cap)):
+            return P * up, Q * down, up, down
+        up_c, down_c = np.minimum(up, cap), np.minimum(down, cap)
+        U, D = P * up_c, Q * down_c
+        tu, td = U.sum(axis=1), D.sum(axis=1)
+        T = np.minimum(tu, td)
+        fu = np.divide(T, tu, out=np.zeros_like(T), where=tu > 0)
+        fd = np.divide(T, td, out=np.zeros_like(T), where=td > 0)
+        return U * fu[:, None], D * fd[:, None], up_c * fu[:, None], down_c * fd[:, None]
 
 
 class _Comminution:
@@ -529,12 +556,14 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     def seg_advance(phi, span):
         t_left = span
         while t_left > 1e-15 * max(1.0, span):
-            d1, loss = seg.rhs(phi)
-            rate = float(np.max(loss))
+            _, loss = seg.rhs(phi)
+            # the step is set by the classes that hold volume; the rest are capped (_cap)
+            rate = float(np.max(np.where(phi > SIGNIFICANT, loss, 0.0)))
             h = t_left if rate <= 0 else min(t_left, cfl / rate)
             while True:
+                d1, _ = seg.rhs(phi, h)
                 p1 = phi + h * d1
-                d2, _ = seg.rhs(p1) if np.all(p1 >= -1e-13) else (None, None)
+                d2, _ = seg.rhs(p1, h) if np.all(p1 >= -1e-13) else (None, None)
                 if d2 is not None:
                     p2 = 0.5 * (phi + p1 + h * d2)     # SSP-RK2 (Heun): a convex mix of Euler steps
                     if np.all(p2 >= -1e-13):
