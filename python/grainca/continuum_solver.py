@@ -278,6 +278,17 @@ class _Segregation:
     def rhs(self, phi, h=None):
         """(dphi/dt, loss rate per cell). With a sub-step ``h``, no class leaves a row at more
         than 1/(2h) through one face (see ``_cap``)."""
+        return self.assemble(self.coefficients(phi), h)
+
+    def loss(self, co):
+        P, Q, up, down = co
+        loss = np.zeros((P.shape[0] + 1, P.shape[1]))
+        loss[:-1] += up
+        loss[1:] += down
+        return loss
+
+    def coefficients(self, phi):
+        """(P, Q, up, down): the rates per unit volume at which each class leaves through each face."""
         P, Q = phi[:-1], phi[1:]
         A, B = self.rates(phi)
         if self.literal_dt is None:
@@ -294,16 +305,17 @@ class _Segregation:
             R = R * 2.0 / (2.0 - c)
             up = np.einsum("fab,fb->fa", R, Q)
             down = np.einsum("fab,fa->fb", R, P)
+        return P, Q, up, down
+
+    def assemble(self, co, h=None):
+        P, Q, up, down = co
         U, D = P * up, Q * down
         if h is not None:
             U, D, up, down = self._cap(P, Q, up, down, 0.5 / h)
-        d = np.zeros_like(phi)
+        d = np.zeros((P.shape[0] + 1, P.shape[1]))
         d[:-1] += D - U
         d[1:] += U - D
-        loss = np.zeros_like(phi)
-        loss[:-1] += up
-        loss[1:] += down
-        return d, loss
+        return d, self.loss((P, Q, up, down))
 
     @staticmethod
     def _cap(P, Q, up, down, cap):
@@ -556,12 +568,12 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     def seg_advance(phi, span):
         t_left = span
         while t_left > 1e-15 * max(1.0, span):
-            _, loss = seg.rhs(phi)
+            co = seg.coefficients(phi)
             # the step is set by the classes that hold volume; the rest are capped (_cap)
-            rate = float(np.max(np.where(phi > SIGNIFICANT, loss, 0.0)))
+            rate = float(np.max(np.where(phi > SIGNIFICANT, seg.loss(co), 0.0)))
             h = t_left if rate <= 0 else min(t_left, cfl / rate)
             while True:
-                d1, _ = seg.rhs(phi, h)
+                d1, _ = seg.assemble(co, h)
                 p1 = phi + h * d1
                 d2, _ = seg.rhs(p1, h) if np.all(p1 >= -1e-13) else (None, None)
                 if d2 is not None:
