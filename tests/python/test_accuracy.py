@@ -254,3 +254,49 @@ def test_the_shipped_study_has_the_orders_docs_accuracy_states():
     assert 0.25 <= o["segregation"]["ca_floor_nz_fine"] <= 0.45      # the floor's order in N_z
     floor = [f[2] for f in o["segregation"]["ca_floor"]]
     assert all(a > b for a, b in zip(floor, floor[1:]))               # it falls with every N_z step
+
+
+# -- advise on polydisperse and comminution scenes (tools/accuracy.py --extra) ------
+
+def powerlaw_scene(nz=100, **extra):
+    sc = {"lattice": {"nz": nz, "nx": 1000, "seed": 1}, "time": {"dt": 0.001, "end": 2.0},
+          "initial": {"kind": "powerlaw", "alpha": -2.0}}
+    sc.update(extra)
+    return sc
+
+
+def test_advise_sends_a_polydisperse_segregation_scene_to_the_continuum_at_tight_tolerances():
+    a = grainca.advise(powerlaw_scene(segregation={"k_s": 1.0}), tolerance=0.005)
+    assert a.model == "continuum" and a.resolution["solver"] == "continuum.solve", a
+    assert a.estimated_error <= 0.005 and a.measured
+    # the same scene with a neighbour mean cannot be expressed: only the CA is considered
+    b = grainca.advise(powerlaw_scene(segregation={"k_s": 1.0, "mean": "x-neighbours"}), tolerance=0.03)
+    assert b.model == "ca" and "no continuum" in b.reason and "segregation.mean" in b.reason
+
+
+def test_advise_weighs_the_continuum_on_comminution_scenes_by_its_measured_error():
+    sc = powerlaw_scene(nz=40, segregation={"k_s": 1.0}, mixing={"D": 0.005}, comminution={"k_b": 1.0, "beta": 0.2})
+    from grainca.advise import load_accuracy_data
+    res = load_accuracy_data()["results_extra"]["comminution-coupled"]
+    best_continuum = min(r["error"] for r in res["continuum"]) / res["norm"]
+    # the study measured the continuum here: its error is the mean field's, not its resolution's
+    assert best_continuum > 0.015
+    a = grainca.advise(sc, tolerance=0.03)
+    assert a.model == "ca" and a.estimated_error <= 0.03
+    # at a tolerance the continuum meets it is a candidate (it may or may not be the cheapest)
+    loose = grainca.advise(sc, tolerance=0.1)
+    assert loose.model == "continuum" or any(c[0] == "continuum" for c in loose.alternatives), loose
+
+
+def test_the_shipped_study_measures_the_cas_own_convergence_on_comminution():
+    from grainca.advise import load_accuracy_data
+    data = load_accuracy_data()
+    assert not data.get("quick_extra", True)
+    ex = data["results_extra"]
+    closed = {r["nx"]: r["error"] for r in ex["comminution"]["ca_grid"] if "error" in r}
+    assert closed[100] > closed[1000] > closed[10000]            # N_x at N_z = 1
+    grid = {(r["nz"], r["nx"]): r["error"] for r in ex["comminution-coupled"]["ca_grid"] if "error" in r}
+    assert grid[(20, 1000)] > grid[(40, 1000)] > grid[(80, 1000)]  # N_z
+    assert grid[(80, 100)] > grid[(80, 300)] > grid[(80, 1000)]    # N_x
+    dts = [r for r in ex["comminution-coupled"]["ca_dt"] if "error" in r]
+    assert len(dts) >= 2                                           # dt was varied (flat: docs/accuracy.md)
