@@ -920,7 +920,10 @@ def rows_continuum(fig, res, quick):
                             else "—", "agrees within twice the CA's own seed-to-seed difference plus 1 % of s̄"))
             if len(c.get("alpha", [])) and len(ca[0].get("alpha", [])):
                 for k, t in enumerate(c["alpha_t"]):
-                    v = [r["alpha"][k] for r in ca]
+                    ks = [list(np.round(r["alpha_t"], 9)).index(round(t, 9)) for r in ca if t in np.round(r["alpha_t"], 9)]
+                    if len(ks) != len(ca):
+                        continue
+                    v = [r["alpha"][j] for r, j in zip(ca, ks)]
                     rows.append(Row(fig.figure, f"α at t = {t:g}, {name}: CA against the continuum",
                                     "— (the paper has no continuum α)", f"CA {fmt(v)}; continuum {c['alpha'][k]:.3f}",
                                     "—", "α of the pooled grading over s = 1e-4 .. 1e-1"))

@@ -240,7 +240,8 @@ def run_continuum(scene, record, report=None, threads=1, mirror="column", quick=
     ts = [0.0] + _times(end, float(record.get("every", end / 100)), alpha_times)
     r = continuum.solve(scene, ts, form="ca", **opts)
     pooled = r.cdf(fit_sizes).mean(axis=1)       # rows of equal volume: the whole column's grading
-    alpha = [_cdf_alpha(pooled[ts.index(t)], fit_sizes) for t in alpha_times if t in ts]
+    alpha_t = [t for t in alpha_times if t in ts]       # as the CA's: the recorded times up to the end
+    alpha = [_cdf_alpha(pooled[ts.index(t)], fit_sizes) for t in alpha_t]
     return dict(t=np.array(ts), sbar=r.mean_size, z=r.z, depths=np.array(depths), rows=np.array(rows),
-                final_gradings=r.cdf(PLOT_SIZES)[-1][rows], sizes=PLOT_SIZES, alpha_t=np.array(alpha_times),
+                final_gradings=r.cdf(PLOT_SIZES)[-1][rows], sizes=PLOT_SIZES, alpha_t=np.array(alpha_t),
                 alpha=np.array(alpha), wall=_time.perf_counter() - start, steps=0, cells=0)
