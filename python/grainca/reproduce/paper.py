@@ -917,7 +917,10 @@ def rows_continuum(fig, res, quick):
                             "'captures segregation and mixing'", f"{d:.4f} (CA seed 1 vs seed {ca[-1].get('seed')}: "
                             f"{spread:.4f}; s̄ of the column {np.mean(cam):.3f})",
                             ("agrees" if d <= 2 * spread + 0.01 * np.mean(cam) else "differs") if np.isfinite(spread)
-                            else "—", "agrees within twice the CA's own seed-to-seed difference plus 1 % of s̄"))
+                            else "—", "agrees within twice the CA's own seed-to-seed difference plus 1 % of s̄"
+                            + ("; --quick: the continuum at 5 classes per decade with comminution (about 6 % "
+                               "of s̄ coarser than at 10, docs/accuracy.md)" if quick and "comminution" in runs[0].scene
+                               else "")))
             if len(c.get("alpha", [])) and len(ca[0].get("alpha", [])):
                 for k, t in enumerate(c["alpha_t"]):
                     ks = [list(np.round(r["alpha_t"], 9)).index(round(t, 9)) for r in ca if t in np.round(r["alpha_t"], 9)]
@@ -975,7 +978,7 @@ EXPLANATIONS = {
              "difference is the binomial noise of N_x cells.",
     "fig13": "The paper does not give the initial grading, β, the range of D or the time step; ours are in the "
              "figure file. The value at the largest D depends on how long the run lasts against the time scale "
-             "of crushing in a well-mixed row.",
+             "of crushing in a well-mixed row. Continuum rows: the continuum (form 'ca') redraws every grain's neighbours at every instant, so it keeps crushing where the CA's crushed neighbourhoods slow or stop it; it agrees where something reshuffles neighbours fast (strong mixing; docs/continuum.md, section 12).",
     "fig14": "The CA interface cannot be thinner than about one row (dz), and moving grains one row per swap "
              "adds a numerical diffusivity of order |w| dz / 2 to D; at small D both widen the interface beyond "
              "the continuum's.",
@@ -984,10 +987,10 @@ EXPLANATIONS = {
              "of cells in a row), so a small lattice gives large p and a large one small p for the same shape. "
              "Under our rules crushing does not stop: segregation makes x-neighbours alike, which is exactly the "
              "crushing condition, so the mean size keeps falling (the drift rows) and a 'steady-state time' "
-             "mostly measures the length of the run. Our (k_b, k_s) cases are not the paper's (it gives none).",
+             "mostly measures the length of the run. Our (k_b, k_s) cases are not the paper's (it gives none). Continuum rows: the continuum (form 'ca') redraws every grain's neighbours at every instant, so it keeps crushing where the CA's crushed neighbourhoods slow or stop it; it agrees where something reshuffles neighbours fast (strong mixing; docs/continuum.md, section 12).",
     "fig16": "As figure 15 for the fits. Where the bottom-row row differs: mixing brings coarse grains back "
              "into the bottom rows, which raises their mean size; the paper's finer bottom layer with mixing may "
-             "rest on a different time, β or lattice, none of which it gives.",
+             "rest on a different time, β or lattice, none of which it gives. Continuum rows: the continuum (form 'ca') redraws every grain's neighbours at every instant, so it keeps crushing where the CA's crushed neighbourhoods slow or stop it; it agrees where something reshuffles neighbours fast (strong mixing; docs/continuum.md, section 12).",
 }
 
 
