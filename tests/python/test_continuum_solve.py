@@ -261,3 +261,21 @@ def test_python_m_grainca_model_continuum_writes_the_file(tmp_path, capsys):
     assert main([str(bad), "--model", "continuum", "-o", str(tmp_path / "out2")]) == 2
     assert "segregation.mean" in capsys.readouterr().err
     assert not (tmp_path / "out2" / "b.h5").exists()
+
+
+def test_literal_conversion_runs_the_brick_walls_effective_rates_and_refuses_p_above_one():
+    # literal: the effective pair rate 2R/(2 - R dt) > R, so segregation runs ahead of the
+    # calibrated rule (docs/model.md); rows still keep their volume; the paper form ignores it
+    sc = powerlaw(nz=20, segregation={"k_s": 1.0}, mixing={"D": 0.005}, comminution={"k_b": 1.0, "beta": 0.2})
+    sc["time"]["dt"] = 0.02
+    cal = C.solve(sc, [0.3], classes_per_decade=5)
+    sc["rates"] = {"conversion": "literal"}
+    lit = C.solve(sc, [0.3], classes_per_decade=5)
+    assert lit.mean_size[0, 0] < cal.mean_size[0, 0] - 0.02          # measured 0.482 against 0.540
+    assert np.max(np.abs(lit.phi.sum(axis=2) - 1)) < 1e-12
+    paper_cal = C.solve({**sc, "rates": {"conversion": "calibrated"}}, [0.3], form="paper", classes_per_decade=5)
+    paper_lit = C.solve(sc, [0.3], form="paper", classes_per_decade=5)
+    assert np.array_equal(paper_cal.mean_size, paper_lit.mean_size)
+    sc["time"]["dt"] = 0.2
+    with pytest.raises(ValueError, match="time.dt"):
+        C.solve(sc, [0.3])
