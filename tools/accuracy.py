@@ -775,7 +775,38 @@ def main(argv=None):
     ap.add_argument("--extra", action="store_true",
                     help="only the polydisperse and comminution problems and solve() on the bidisperse ones, "
                          "merged into the existing results.json (the bidisperse CA runs are kept as they are)")
+    ap.add_argument("--extra-continuum", default=None, metavar="PROBLEMS",
+                    help="re-measure only continuum.solve on these --extra problems (comma-separated), "
+                         "recomputing their reference, and replace those points in results.json")
     args = ap.parse_args(argv)
+    if args.extra_continuum:
+        with open(os.path.join(OUT, "results.json")) as f:
+            data = json.load(f)
+        cfg = EXTRA_FULL
+        start = time.perf_counter()
+        for problem in args.extra_continuum.split(","):
+            ref, _ = extra_reference(problem, cfg, args.threads)
+            res = data["results_extra"][problem]
+            rows = []
+            for form in C.FORMS:
+                if problem.startswith("polydisperse"):
+                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["poly_nz"]
+                             for cpd in cfg["cont_cpd"]]
+                elif problem == "comminution":
+                    rows += [extra_continuum_point(problem, form, 1, cpd, ref) for cpd in cfg["closed_cpd"]]
+                else:
+                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["coupled_nz"]
+                             for cpd in cfg["coupled_cpd"]]
+            res["continuum"] = rows
+            res["continuum_remeasured"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+            print(f"[{time.perf_counter() - start:6.0f} s] {problem}: continuum re-measured", file=sys.stderr)
+        with open(os.path.join(OUT, "results.json"), "w") as f:
+            json.dump(data, f, indent=1)
+        shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
+        extra_figures(data["results_extra"], "")
+        write_doc(data)
+        print(extra_markdown(data))
+        return
     if args.extra:
         with open(os.path.join(OUT, "results.json")) as f:
             data = json.load(f)

@@ -259,6 +259,19 @@ class _Segregation:
         self.dz_ratio = dz_ratio         # continuum dz / scene dz (the CA's c lives on the scene's rows)
         K = sizes.size
         self.below = np.tril(np.ones((K, K), dtype=bool), -1)   # [a, b]: b < a
+        self._views = {}
+
+    def above(self, k0):
+        """The same exchange restricted to classes k0 and up: exact when no row holds anything
+        below k0 (an exchange only moves what is there), and cheaper while comminution has
+        not yet reached the lower classes."""
+        if k0 == 0:
+            return self
+        if k0 not in self._views:
+            v = _Segregation(self.s[k0:], self.g, self.gf, self.k_s, self.dz, self.form, self.own,
+                             self.literal_dt, self.dz_ratio)
+            self._views[k0] = v
+        return self._views[k0]
 
     def rates(self, phi):
         m = phi @ self.s
@@ -565,17 +578,21 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     info = {"split_steps": 0, "segregation_substeps": 0, "retries": 0, "dt_split": dt_split,
             "classes": int(cl.sizes.size), "nz": nz}
 
-    def seg_advance(phi, span):
+    def seg_advance(phi_all, span):
+        occupied = np.flatnonzero(phi_all.max(axis=0) > 0)
+        k0 = int(occupied[0]) if occupied.size else 0
+        ex = seg.above(k0)
+        phi = phi_all[:, k0:]
         t_left = span
         while t_left > 1e-15 * max(1.0, span):
-            co = seg.coefficients(phi)
+            co = ex.coefficients(phi)
             # the step is set by the classes that hold volume; the rest are capped (_cap)
-            rate = float(np.max(np.where(phi > SIGNIFICANT, seg.loss(co), 0.0)))
+            rate = float(np.max(np.where(phi > SIGNIFICANT, ex.loss(co), 0.0)))
             h = t_left if rate <= 0 else min(t_left, cfl / rate)
             while True:
-                d1, _ = seg.assemble(co, h)
+                d1, _ = ex.assemble(co, h)
                 p1 = phi + h * d1
-                d2, _ = seg.rhs(p1, h) if np.all(p1 >= -1e-13) else (None, None)
+                d2, _ = ex.rhs(p1, h) if np.all(p1 >= -1e-13) else (None, None)
                 if d2 is not None:
                     p2 = 0.5 * (phi + p1 + h * d2)     # SSP-RK2 (Heun): a convex mix of Euler steps
                     if np.all(p2 >= -1e-13):
@@ -585,7 +602,9 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
             phi = np.maximum(p2, 0.0)
             t_left -= h
             info["segregation_substeps"] += 1
-        return phi
+        out = phi_all.copy()
+        out[:, k0:] = phi
+        return out
 
     def com_advance(phi, span):
         t_left = span
