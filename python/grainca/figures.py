@@ -158,6 +158,8 @@ def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title
     likelihood log-normal fit (dotted)."""
     fig, ax = _axes(ax)
     s = np.asarray(out.lattice if lattice is None else lattice)
+    if lattice is None and s.size and np.all(np.isnan(s)) and hasattr(out, "cdf"):
+        return _continuum_gradings(out, depths, ax, title)
     nz = s.shape[0]
     lo = max(float(s.min()), 1e-300)
     hi = float(s.max())
@@ -176,6 +178,24 @@ def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title
     ax.set_ylabel("F(s)")
     ax.set_ylim(0, 1)
     ax.set_title("gradings (dotted: log-normal fits)" if title is None else title)
+    ax.legend(loc="upper left")
+    return ax
+
+
+def _continuum_gradings(out, depths, ax, title):
+    """A continuum file (docs/continuum.md, section 11) has no cells: its final F is the
+    grading record at the bin edges (no log-normal fit: there is no sample to fit)."""
+    F = out.cdf()[-1]
+    nz = F.shape[0]
+    for k, zz in enumerate(depths):
+        if not 0 <= zz <= 1:
+            raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
+        i = min(nz - 1, int(zz * nz))
+        ax.semilogx(out.size, F[i], _STYLES[k % len(_STYLES)], color=f"C{k}", label=f"z = {(i + 0.5) / nz:.3g}")
+    ax.set_xlabel("s")
+    ax.set_ylabel("F(s)")
+    ax.set_ylim(0, 1)
+    ax.set_title("gradings (continuum: from the grading record)" if title is None else title)
     ax.legend(loc="upper left")
     return ax
 

@@ -283,9 +283,16 @@ def test_advise_weighs_the_continuum_on_comminution_scenes_by_its_measured_error
     assert best_continuum > 0.015
     a = grainca.advise(sc, tolerance=0.03)
     assert a.model == "ca" and a.estimated_error <= 0.03
-    # at a tolerance the continuum meets it is a candidate (it may or may not be the cheapest)
-    loose = grainca.advise(sc, tolerance=0.1)
-    assert loose.model == "continuum" or any(c[0] == "continuum" for c in loose.alternatives), loose
+    # it is a candidate: made the cheapest (a copy of the study with its times cut), it wins
+    import copy
+    data = copy.deepcopy(load_accuracy_data())
+    for r in data["results_extra"]["comminution-coupled"]["continuum"]:
+        r["wall"] = 1e-6
+    loose = grainca.advise(sc, tolerance=0.1, data=data)
+    assert loose.model == "continuum" and loose.resolution["solver"] == "continuum.solve", loose
+    # and not for a scene it cannot express, however cheap
+    sc["segregation"]["mean"] = "x-neighbours"
+    assert grainca.advise(sc, tolerance=0.1, data=data).model == "ca"
 
 
 def test_the_shipped_study_measures_the_cas_own_convergence_on_comminution():
