@@ -100,8 +100,19 @@ class BasicRun {
         RunFile& st = state_;
         st.status = "checkpoint";
         st.progress = sim.progress();
-        write_run_file(tmp, st, rows_of(sim));
-        fsync_path(tmp, false);
+        try {
+            write_run_file(tmp, st, rows_of(sim));
+            // Read back and checked (checksums, attributes against the data) before it
+            // may replace the previous checkpoint.
+            read_run_file(tmp, false);
+            fsync_path(tmp, false);
+        } catch (const FileError& e) {
+            std::remove(tmp.c_str());
+            throw IoError(std::string("the checkpoint just written does not read back: ") + e.what());
+        } catch (...) {
+            std::remove(tmp.c_str());  // frees the space; the previous checkpoint stands
+            throw;
+        }
         if (exists(ck)) {
             remove_if_exists(prev);
             if (::link(ck.c_str(), prev.c_str()) != 0 && std::rename(ck.c_str(), prev.c_str()) != 0)
@@ -165,6 +176,7 @@ class BasicRun {
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
         }
+        warn_series_size();
         std::set<std::int64_t> snaps;
         for (double t : scene.output.snapshots) {
             const std::int64_t n = sim.step_at(t);
@@ -174,6 +186,22 @@ class BasicRun {
         if (scene.output.checkpoint_every)
             checkpoint_every_ = std::max<std::int64_t>(1, sim.step_at(*scene.output.checkpoint_every));
         last_checkpoint_step_ = sim.steps();
+    }
+
+    // The series is kept in memory until the run ends (and then written whole): a
+    // schedule of records that needs more than 1 GiB is most likely a mistake
+    // ([output] every = dt on a long run), so it is said before the run starts.
+    void warn_series_size() const {
+        const Scene& sc = state_.scene;
+        const double records = cycles() ? static_cast<double>(sc.cycles->count) + 2
+                                        : static_cast<double>(end_step_) / static_cast<double>(state_.record_every) + 2;
+        const double bytes = records * (static_cast<double>(sc.lattice.nz) * static_cast<double>(state_.series.bins() + 1) * 8 + 48);
+        if (bytes > 0x1p30 && opt_.warn) {
+            char buf[160];
+            std::snprintf(buf, sizeof buf, "%.0f records of %.3g MB each: the series will take %.3g GB of memory (and of the output)",
+                          records, bytes / records / 1e6, bytes / 1e9);
+            opt_.warn(std::string(cycles() ? "[cycles] count" : "[output] every") + " gives " + buf);
+        }
     }
 
     // Reads a checkpoint, falling back to the previous one; nullopt when the run
@@ -317,9 +345,18 @@ class BasicRun {
         const std::size_t k = state_.snapshot_time.size();
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
-        write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
-                            rows_of(sim));
-        publish(p + ".tmp", p);
+        try {
+            write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
+                                rows_of(sim));
+            open_snapshot_file(p + ".tmp", sim.scene(), at).check_all();
+            publish(p + ".tmp", p);
+        } catch (const FileError& e) {
+            std::remove((p + ".tmp").c_str());
+            throw IoError(std::string("the snapshot just written does not read back: ") + e.what());
+        } catch (...) {
+            std::remove((p + ".tmp").c_str());
+            throw;
+        }
         state_.snapshot_time.push_back(t);
         state_.snapshot_step.push_back(at);
     }
@@ -394,6 +431,13 @@ class BasicRun {
             write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
                 return open_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k]);
             });
+            try {
+                read_run_file(part, false);
+                for (std::size_t k = 0; k < st.snapshot_time.size(); ++k)
+                    finished_snapshot(part, k, sc.lattice.nz, sc.lattice.nx).check_all();
+            } catch (const FileError& e) {
+                throw IoError(std::string("the output just written does not read back: ") + e.what());
+            }
             publish(part, out_);
         } catch (...) {
             std::remove(part.c_str());  // never leave a partial output; the run directory stays
