@@ -67,8 +67,9 @@ def test_recovers_k_s_and_D_within_the_reported_spread():
     # the se must also be small enough to mean something (there 3 % and 11 % of the values; here
     # below 20 %), or the test would pass for any answer.
     obs = synthetic(SEG, seed=101, nx=800)
+    # model="ca": this tests the CA's fit; "auto" picks grainca.continuum.solve for this scene
     res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
-                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=2)
+                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=2, model="ca")
     assert res.model == "ca"
     for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
         v, se = res.values[key], res.uncertainty[key]
@@ -214,7 +215,7 @@ def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
 
     monkeypatch.setattr(fitting._CAModel, "predict", predict)
     obs = synthetic(SEG, seed=101, nx=400, times=TIMES[::2])
-    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, bootstrap=0)
+    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, bootstrap=0, model="ca")
     refused = [h for h in res.history if h["refused"]]
     assert refused and all(h["values"]["segregation.k_s"] > 2.0 for h in refused)
     assert any("refused by the engine" in n and "issue 13" in n for n in res.notes)
@@ -338,7 +339,7 @@ def test_cli_writes_the_fitted_scene_the_figure_and_the_result(observed_file, tm
 
     base, out = observed_file
     code = fit_cli.main([str(base), str(out), "--param", "segregation.k_s=0.2:5", "--bootstrap", "2",
-                         "-o", str(tmp_path / "fit")])
+                         "--model", "ca", "-o", str(tmp_path / "fit")])
     assert code == 0
     toml = tmp_path / "fit" / "base_fit.toml"
     png = tmp_path / "fit" / "base_fit.png"
