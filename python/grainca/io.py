@@ -203,13 +203,16 @@ def _read_open(f, p: str) -> Output:
         snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
         counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps")},
     )
-    _check_consistency(out)
+    _check_consistency(out, continuum=f.attrs.get("model") in ("continuum", b"continuum"))
     return out
 
 
-def _check_consistency(o: Output) -> None:
+def _check_consistency(o: Output, continuum: bool = False) -> None:
     """The attributes against the data and the series against itself, as the
-    executable checks them (io/output.hpp, check_consistency)."""
+    executable checks them (io/output.hpp, check_consistency). A continuum file
+    (docs/continuum.md, section 11) has no cells: its /grading holds expected cells
+    (float64) and its /lattice is NaN, so those two checks become: every row's grading
+    sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for."""
     p, sc = o.path, o.scene
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
 
@@ -232,6 +235,11 @@ def _check_consistency(o: Output) -> None:
         bad("/snapshot_step does not have one value per snapshot")
     if o.dt != sc["time"]["dt"] or o.seed != sc["lattice"]["seed"]:
         bad("attribute dt or seed does not match the scene")
+    if continuum:
+        if not np.allclose(o.grading.sum(axis=2), nx, rtol=1e-9, atol=0) or not np.all(np.isnan(o.lattice)):
+            bad("a continuum file's /grading does not hold lattice.nx expected cells per row, or its /lattice "
+                "is not NaN")
+        return
     if o.lattice_time != o.steps * o.dt:
         bad("attribute lattice_time is not steps * dt")
     if np.any(o.time != o.step * o.dt) or np.any(o.snapshot_time != o.snapshot_step * o.dt):
