@@ -11,12 +11,14 @@
                                               (grainca.fit, docs/fitting.md)
 
 Run again after Ctrl-C (exit code 3) to continue from the checkpoint; a finished file
-of the same scene is not run again, only drawn.
+of the same scene is not run again, only drawn. ``--model continuum`` solves the scene
+with grainca.continuum.solve instead and writes the same layout (docs/continuum.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -77,8 +79,14 @@ def run_main(argv) -> int:
     p.add_argument("-o", "--out", default="out", help="output folder (default: out)")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: all)")
     p.add_argument("--force", action="store_true", help="run again even if DIR/NAME.h5 exists (replacing it)")
+    p.add_argument("--model", choices=("ca", "continuum"), default="ca",
+                   help="ca (the engine, default) or continuum (grainca.continuum.solve, docs/continuum.md): "
+                        "the same file layout, solved in Python")
+    p.add_argument("--form", choices=("ca", "paper"), default="ca", help="the continuum's closure (--model continuum)")
     p.add_argument("--version", action="version", version=f"grainca {__version__}")
     args = p.parse_args(argv)
+    if args.model == "continuum":
+        return _continuum(args)
 
     try:
         sc = load_scene(args.scene)
@@ -133,6 +141,44 @@ def run_main(argv) -> int:
           + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
     m = out.mean_size[-1]
     print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")
+    print(f"wrote {data} and {png}")
+    return EXIT_DONE
+
+
+def _continuum(args) -> int:
+    """--model continuum: solve at the records the engine would take and write DIR/NAME.h5."""
+    from . import continuum, figures, io
+    from .scene import load_scene
+
+    try:
+        sc = load_scene(args.scene)
+        why = continuum.expressible(sc)
+        if why:
+            raise ValueError(f"the continuum cannot express this scene: {why}")
+        dt, end = sc["time"]["dt"], sc["time"]["end"]
+        end_steps = max(1, round(end / dt)) if abs(end / dt - round(end / dt)) < 1e-9 else math.ceil(end / dt)
+        every = sc.get("output", {}).get("every")
+        step = max(1, round(every / dt)) if every else max(1, end_steps // 100)   # docs/output.md, Records
+        steps = sorted(set(list(range(0, end_steps, step)) + [end_steps]))
+        name = os.path.splitext(os.path.basename(args.scene))[0]
+        data = os.path.join(args.out, name + ".h5")
+        if os.path.exists(data) and not args.force:
+            raise ValueError(f"{data} exists; --force replaces it")
+        os.makedirs(args.out, exist_ok=True)
+        start = time.perf_counter()
+        res = continuum.solve(sc, [k * dt for k in steps], form=args.form)
+    except (ValueError, FileNotFoundError) as e:
+        return _error(e)
+    except OSError as e:
+        return _error(f"cannot create {args.out}: {e.strerror}")
+    wall = time.perf_counter() - start
+    res.write(data)
+    png = os.path.join(args.out, name + ".png")
+    figures.overview(io.open(data), png)
+    m = res.mean_size[-1]
+    print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
+          f"{res.sizes.size} size classes, t = {res.t[-1]:g} in {wall:.2f} s")
+    print(f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}")
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 
