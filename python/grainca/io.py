@@ -172,6 +172,25 @@ def _read(p: str) -> Output:
         raise ValueError(f"{p}: cannot read its metadata, damaged ({e})") from None
 
 
+def strings_crc32(f) -> int:
+    """CRC-32 over "path\\0name\\0value\\0" of every variable-length string attribute of
+    the root ("/") and of the objects linked from it, sorted by (path, name): the same
+    number io/hdf5.hpp's strings_crc32 writes."""
+    import h5py
+
+    items = []
+    objects = [("/", f)] + [(name, f[name]) for name in f]
+    for path, obj in objects:
+        for name in obj.attrs:
+            t = obj.attrs.get_id(name).get_type()
+            if isinstance(t, h5py.h5t.TypeStringID) and t.is_variable_str():
+                value = obj.attrs[name]
+                value = value.encode() if isinstance(value, str) else bytes(value)
+                items.append((path.encode() + b"\0" + name.encode(), value))
+    items.sort()
+    return zlib.crc32(b"".join(k + b"\0" + v + b"\0" for k, v in items))
+
+
 def _read_open(f, p: str) -> Output:
     if f.attrs.get("format") not in (FORMAT, FORMAT.encode()):
         raise ValueError(f"{p}: an HDF5 file, but not one written by grainca")
@@ -182,6 +201,10 @@ def _read_open(f, p: str) -> Output:
     # Files after 0.1.0 carry the scene's CRC-32 (0.1.0 files do not).
     if "scene_crc32" in f.attrs and int(f.attrs["scene_crc32"]) != zlib.crc32(scene_text.encode()):
         raise ValueError(f"{p}: attribute scene does not match its checksum scene_crc32 (the file is damaged)")
+    # Files since 0.2.0 also carry the CRC-32 of all their variable-length string
+    # attributes (io/hdf5.hpp, strings_crc32), which HDF5 keeps without a checksum.
+    if "strings_crc32" in f.attrs and int(f.attrs["strings_crc32"]) != strings_crc32(f):
+        raise ValueError(f"{p}: its string attributes do not match their checksum strings_crc32 (the file is damaged)")
     read = {}
     for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
               "snapshot_step", "crushes", "segregation_swaps", "mixing_swaps"):

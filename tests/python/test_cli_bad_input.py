@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import grainca
+import grainca.io as grainca_io
 from _grainca_cli import one_error_line, run, tree
 
 h5py = pytest.importorskip("h5py")
@@ -146,6 +147,8 @@ def as_checkpoint(src, dst):
     shutil.copyfile(src, dst)
     with h5py.File(dst, "r+") as f:
         f.attrs["status"] = "checkpoint"
+        if "strings_crc32" in f.attrs:  # an honest edit keeps the string checksum true
+            f.attrs["strings_crc32"] = np.uint32(grainca_io.strings_crc32(f))
 
 
 def make_bad(kind, good, d):
@@ -179,6 +182,7 @@ def make_bad(kind, good, d):
             f.attrs["scene"] = text = f.attrs["scene"].replace("nx = 20", "nx = 21")
             # Its checksum too (test_reliability.py shows an edit without it refused).
             f.attrs["scene_crc32"] = np.uint32(zlib.crc32(text.encode()))
+            f.attrs["strings_crc32"] = np.uint32(grainca_io.strings_crc32(f))
         return "/lattice is 6 x 20, which does not fit the scene"
     if kind == "checkpoint from another scene":
         run_dir = d / "bad.h5.run"

@@ -213,7 +213,7 @@ def test_a_flipped_byte_in_an_attribute_is_refused(reference, tmp_path):
     k = raw.index(b"k_s = 0.050000000000000003")
     p = tmp_path / "scene.h5"
     p.write_bytes(raw[:k + 10] + b"6" + raw[k + 11:])
-    refused(p, "scene_crc32")
+    refused(p, "checksum")   # scene_crc32 or strings_crc32, whichever a reader checks first
     # The name of the root attribute "lattice_time" in the root's object header.
     k = raw.index(b"lattice_time")
     p = tmp_path / "header.h5"
@@ -222,6 +222,14 @@ def test_a_flipped_byte_in_an_attribute_is_refused(reference, tmp_path):
     assert r.returncode == 2 and "checksum" in one_error_line(r.stderr), r.stderr
     with pytest.raises(ValueError):
         grainca.open(p)
+    # Any other string attribute (global heap too): one letter of a dataset's long_name.
+    with h5py.File(ref_path, "r") as f:
+        name = f["mean_size"].attrs["long_name"].encode()
+    assert raw.count(name) == 1
+    k = raw.index(name)
+    p = tmp_path / "long_name.h5"
+    p.write_bytes(raw[:k] + bytes([raw[k] ^ 0x20]) + raw[k + 1:])
+    refused(p, "strings_crc32")
 
 
 def test_a_scene_that_does_not_fit_its_lattice_is_refused(reference, tmp_path):
@@ -232,6 +240,7 @@ def test_a_scene_that_does_not_fit_its_lattice_is_refused(reference, tmp_path):
         text = f.attrs["scene"].replace("nx = 400", "nx = 401")
         f.attrs["scene"] = text
         f.attrs["scene_crc32"] = np.uint32(zlib.crc32(text.encode()))
+        f.attrs["strings_crc32"] = np.uint32(grainca.io.strings_crc32(f))
     refused(p, "nx")
 
 

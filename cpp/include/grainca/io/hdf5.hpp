@@ -356,6 +356,58 @@ inline std::string read_attr_string(hid_t obj, const std::string& name, const st
     return s;
 }
 
+// CRC-32 of every variable-length string attribute of the root and of the objects
+// linked from it (HDF5 keeps those values in its global heap, which has no checksum,
+// while numbers and fixed-length strings sit in checksummed object headers): over
+// "path\0name\0value\0" for each, sorted by (path, name), the root's path "/".
+// grainca's files are flat, so these are all of their attributes.
+inline std::uint32_t strings_crc32(hid_t file, const std::string& where) {
+    std::vector<std::pair<std::string, std::string>> items;  // ("path\0name", value)
+    auto collect = [&](hid_t obj, const std::string& path) {
+        std::vector<std::string> names;
+        auto on_attr = [](hid_t, const char* name, const H5A_info_t*, void* data) -> herr_t {
+            static_cast<std::vector<std::string>*>(data)->emplace_back(name);
+            return 0;
+        };
+        hsize_t idx = 0;
+        if (H5Aiterate2(obj, H5_INDEX_NAME, H5_ITER_INC, &idx, on_attr, &names) < 0)
+            throw FileError(where + ": cannot list the attributes of " + path + ", damaged (" + last_error() + ")");
+        for (const std::string& n : names) {
+            Handle a(H5Aopen(obj, n.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + n);
+            Handle t(H5Aget_type(a), H5Tclose, where + ": attribute " + n);
+            if (H5Tget_class(t) != H5T_STRING || H5Tis_variable_str(t) <= 0) continue;
+            items.emplace_back(path + std::string(1, '\0') + n, read_attr_string(obj, n, where));
+        }
+    };
+    collect(file, "/");
+    H5G_info_t gi;
+    if (H5Gget_info(file, &gi) < 0) throw FileError(where + ": cannot list its objects, damaged (" + last_error() + ")");
+    for (hsize_t k = 0; k < gi.nlinks; ++k) {
+        const ssize_t len = H5Lget_name_by_idx(file, ".", H5_INDEX_NAME, H5_ITER_INC, k, nullptr, 0, H5P_DEFAULT);
+        if (len < 0) throw FileError(where + ": cannot list its objects, damaged (" + last_error() + ")");
+        std::string name(static_cast<std::size_t>(len), '\0');
+        H5Lget_name_by_idx(file, ".", H5_INDEX_NAME, H5_ITER_INC, k, &name[0], static_cast<std::size_t>(len) + 1,
+                           H5P_DEFAULT);
+        Handle o(H5Oopen(file, name.c_str(), H5P_DEFAULT), H5Oclose, where + ": object " + name);
+        collect(o, name);
+    }
+    std::sort(items.begin(), items.end());
+    std::string all;
+    for (const auto& it : items) all += it.first + std::string(1, '\0') + it.second + std::string(1, '\0');
+    return crc32(all);
+}
+
+// A file that carries strings_crc32 (written since 0.2.0) must match it.
+inline void check_strings_crc32(hid_t file, const std::string& where) {
+    if (!has_attr(file, "strings_crc32")) return;
+    std::uint32_t want = 0;
+    Handle a(H5Aopen(file, "strings_crc32", H5P_DEFAULT), H5Aclose, where + ": attribute strings_crc32");
+    if (H5Aread(a, H5T_NATIVE_UINT32, &want) < 0)
+        throw FileError(where + ": cannot read attribute strings_crc32 (" + last_error() + ")");
+    if (strings_crc32(file, where) != want)
+        throw FileError(where + ": its string attributes do not match their checksum strings_crc32 (the file is damaged)");
+}
+
 template <class T>
 T read_attr_scalar(hid_t obj, const std::string& name, const std::string& where) {
     const htri_t e = H5Aexists(obj, name.c_str());

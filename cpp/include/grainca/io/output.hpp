@@ -440,6 +440,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
                 write_lattice(d, 3, k, sc.lattice.nz, sc.lattice.nx, snap.rows(), "snapshots");
             }
     }
+    attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
     f.commit();
 }
 
@@ -473,6 +474,7 @@ inline h5::Handle open_run_file(const std::string& path) {
     if (format == snapshot_format_name)
         throw FileError(path + ": one snapshot of a run in progress, not a run's output");
     if (format != format_name) throw FileError(path + ": an HDF5 file, but not one written by grainca");
+    check_strings_crc32(f, path);
     const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
     if (fv != format_version)
         throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca (" + version() +
@@ -664,6 +666,7 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
     const hsize_t z = static_cast<hsize_t>(nz), x = static_cast<hsize_t>(nx);
     Handle d = write_dataset<double>(f, "lattice", {z, x}, nullptr, Layout{detail::lattice_chunk(z, x, false), true, true, false});
     write_lattice(d, 2, 0, nz, nx, rows, "lattice");
+    attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
     f.commit();
 }
 
@@ -680,6 +683,7 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
     if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
     Handle f(fid, H5Fclose, path);
     if (read_attr_string(f, "format", path) != snapshot_format_name) throw FileError(path + ": not a grainca snapshot");
+    check_strings_crc32(f, path);
     Scene other;
     try {
         other = parse_scene_text(read_attr_string(f, "scene", path), path);
