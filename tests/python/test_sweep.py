@@ -235,8 +235,10 @@ def test_ctrl_c_on_the_default_executor_checkpoints_the_running_members(tmp_path
     import subprocess
     import sys
 
+    # Checkpoints every 10 steps, so a member that has written one has taken steps: the
+    # signal is sent only then (under load a member may start slowly).
     sweep = write(tmp_path / "slow.toml", '[sweep.vary]\n"lattice.seed" = [1, 2]\n' + SLOW.replace(
-        "end = 5.0", "end = 20.0"))
+        "end = 5.0", "end = 20.0").replace("every = 0.1\n", "every = 0.1\ncheckpoint_every = 0.05\n"))
     script = write(tmp_path / "cut.py", INTERRUPTED_SWEEP_SCRIPT)
     d = tmp_path / "d"
     # The signal goes to the Python process alone (a notebook's interrupt): the
@@ -245,7 +247,7 @@ def test_ctrl_c_on_the_default_executor_checkpoints_the_running_members(tmp_path
                          stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL, start_new_session=True,
                          env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
     for n in ("m0000", "m0001"):
-        assert wait_for(d / f"{n}.h5.run", p, timeout=120), p.communicate()
+        assert wait_for(d / f"{n}.h5.run" / "checkpoint.h5", p, timeout=120), p.communicate()
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 3 and out.strip() == "KeyboardInterrupt", out + err
