@@ -164,20 +164,31 @@ def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title
     lo = max(float(s.min()), 1e-300)
     hi = float(s.max())
     sizes = np.logspace(np.log10(lo), np.log10(hi), 200) if hi > lo else np.array([lo / 2, lo, 2 * lo])
-    for k, zz in enumerate(depths):
-        if not 0 <= zz <= 1:
-            raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
-        i = min(nz - 1, int(zz * nz))
+    for k, i in enumerate(_rows_at(depths, nz)):
         colour = f"C{k}"
         ax.semilogx(sizes, analysis.grading(s[i], sizes), _STYLES[k % len(_STYLES)], color=colour,
                     label=f"z = {(i + 0.5) / nz:.3g}")
         if np.unique(s[i]).size > 2:
             fit = analysis.lognormal_fit(s[i])
             ax.semilogx(sizes, fit.cdf(sizes), ":", color=colour, lw=1)
+    return _grading_axes(ax, "gradings (dotted: log-normal fits)" if title is None else title)
+
+
+def _rows_at(depths, nz):
+    """The row holding each height of ``depths`` (z / H in [0, 1])."""
+    rows = []
+    for zz in depths:
+        if not 0 <= zz <= 1:
+            raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
+        rows.append(min(nz - 1, int(zz * nz)))
+    return rows
+
+
+def _grading_axes(ax, title):
     ax.set_xlabel("s")
     ax.set_ylabel("F(s)")
     ax.set_ylim(0, 1)
-    ax.set_title("gradings (dotted: log-normal fits)" if title is None else title)
+    ax.set_title(title)
     ax.legend(loc="upper left")
     return ax
 
@@ -187,17 +198,9 @@ def _continuum_gradings(out, depths, ax, title):
     grading record at the bin edges (no log-normal fit: there is no sample to fit)."""
     F = out.cdf()[-1]
     nz = F.shape[0]
-    for k, zz in enumerate(depths):
-        if not 0 <= zz <= 1:
-            raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
-        i = min(nz - 1, int(zz * nz))
+    for k, i in enumerate(_rows_at(depths, nz)):
         ax.semilogx(out.size, F[i], _STYLES[k % len(_STYLES)], color=f"C{k}", label=f"z = {(i + 0.5) / nz:.3g}")
-    ax.set_xlabel("s")
-    ax.set_ylabel("F(s)")
-    ax.set_ylim(0, 1)
-    ax.set_title("gradings (continuum: from the grading record)" if title is None else title)
-    ax.legend(loc="upper left")
-    return ax
+    return _grading_axes(ax, "gradings (continuum: from the grading record)" if title is None else title)
 
 
 def _alpha_of_grading(edges, F, smin, smax):

@@ -319,6 +319,16 @@ def _interp_weights(x_obs: np.ndarray, x_grid: np.ndarray):
     return j, j + 1, w
 
 
+def _model_times(obs: Observation, use_mean: bool, use_grading: bool) -> np.ndarray:
+    """Every time at which the model is compared with the observations, sorted."""
+    times = []
+    if use_mean:
+        times.append(obs.time)
+    if use_grading:
+        times.append(obs.grading_time)
+    return np.unique(np.concatenate(times))
+
+
 class _CAModel:
     """The CA run in-process at fixed seeds; values at the observed points, averaged over seeds."""
     name = "ca"
@@ -333,12 +343,7 @@ class _CAModel:
         nz = scene["lattice"]["nz"]
         dt = float(scene["time"]["dt"])
         zc = (np.arange(nz) + 0.5) / nz
-        times = []
-        if self.use_mean:
-            times.append(obs.time)
-        if self.use_grading:
-            times.append(obs.grading_time)
-        t_all = np.unique(np.concatenate(times))
+        t_all = _model_times(obs, self.use_mean, self.use_grading)
         # steps around each time: run to floor, record, one more step if t is not on the grid
         pos = t_all / dt
         lo = np.floor(pos + 1e-9).astype(np.int64)
@@ -400,12 +405,7 @@ class _ContinuumModel:
 
     def predict(self, scene: dict, seeds=None):
         obs = self.obs
-        times = []
-        if self.use_mean:
-            times.append(obs.time)
-        if self.use_grading:
-            times.append(obs.grading_time)
-        t_all = np.unique(np.concatenate(times))
+        t_all = _model_times(obs, self.use_mean, self.use_grading)
         res = self.solve(scene, t_all, form="ca")
         t = np.asarray(res.t, dtype=float)
         zc = np.asarray(res.z, dtype=float)

@@ -32,6 +32,30 @@ def exe() -> str:
     return EXE
 
 
+# All three rules and two snapshots on 10 x 64 cells, 100 steps: milliseconds.
+SMALL = """
+[lattice]
+nz = 10
+nx = 64
+seed = 3
+[time]
+dt = 0.02
+end = 2.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.2
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+snapshots = [0.0, 1.0]
+"""
+
+
 # OpenMP threads that spin while they wait make a busy shared machine crawl; the
 # results do not depend on it.
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import assert_identical, exe, kill9, one_error_line, run, start, wait_for
+from _grainca_cli import SMALL, assert_identical, exe, kill9, one_error_line, run, start, wait_for
 
 h5py = pytest.importorskip("h5py")
 
@@ -41,27 +41,6 @@ checkpoint_every = 0.25
 snapshots = [1.0, 3.0, 5.5]
 """
 
-SMALL = """
-[lattice]
-nz = 10
-nx = 64
-seed = 3
-[time]
-dt = 0.02
-end = 2.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.2
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-snapshots = [0.0, 1.0]
-"""
 
 # LONG with segregation too fast for dt (c up to about 10 near the end): the steps are
 # split into sub-steps of at most c_max; 72000 cells, so two threads do share the loops.

@@ -19,33 +19,13 @@ import numpy as np
 import pytest
 
 import grainca
+import _grainca_cli as cli
 from _grainca_cli import ENV, assert_identical, one_error_line, run, wait_for
 
 h5py = pytest.importorskip("h5py")
 
 # All three rules and two snapshots on 10 x 64 cells, 100 steps: milliseconds.
-SMALL = """
-description = "front-end test"
-[lattice]
-nz = 10
-nx = 64
-seed = 3
-[time]
-dt = 0.02
-end = 2.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.2
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-snapshots = [0.0, 1.0]
-"""
+SMALL = 'description = "front-end test"\n' + cli.SMALL
 
 # Long enough (about a second on one core) to be interrupted mid-run.
 LONG = """

@@ -15,34 +15,14 @@ import pytest
 
 import grainca
 from grainca import analysis, figures
+import _grainca_cli as cli
 from _grainca_cli import ENV, one_error_line, run
 
 h5py = pytest.importorskip("h5py")
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
 
-SMALL = """
-description = "plot test"
-[lattice]
-nz = 10
-nx = 64
-seed = 3
-[time]
-dt = 0.02
-end = 2.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.2
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-snapshots = [0.0, 1.0, 2.0]
-"""
+SMALL = 'description = "plot test"\n' + cli.SMALL.replace("snapshots = [0.0, 1.0]", "snapshots = [0.0, 1.0, 2.0]")
 
 # One row (N_z = 1), closed comminution: the alpha figure.
 ONE_ROW = """
