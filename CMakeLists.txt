@@ -72,9 +72,11 @@ if(GRAINCA_APP OR GRAINCA_TESTS)
 endif()
 
 if(GRAINCA_APP)
+  # The command line's parser (header-only; Debian: libcli11-dev).
+  find_package(CLI11 2.1 CONFIG REQUIRED)
   add_executable(grainca_app cpp/app/main.cpp)
   set_target_properties(grainca_app PROPERTIES OUTPUT_NAME grainca)
-  target_link_libraries(grainca_app PRIVATE grainca_io)
+  target_link_libraries(grainca_app PRIVATE grainca_io CLI11::CLI11)
   target_compile_options(grainca_app PRIVATE ${GRAINCA_WARNINGS})
   if(GRAINCA_MPI)
     find_package(MPI REQUIRED COMPONENTS CXX)

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 DEBIAN_PACKAGES=(
   build-essential cmake ninja-build pkg-config
-  libeigen3-dev librandom123-dev libtoml11-dev catch2 libhdf5-dev
+  libeigen3-dev librandom123-dev libtoml11-dev catch2 libhdf5-dev libcli11-dev
   openmpi-bin libopenmpi-dev
   netcdf-bin
 )

@@ -1,0 +1,112 @@
+// The one path that takes a run to its end, for `run`, `resume` and each member of a
+// `sweep`: the signals that stop it at a checkpoint, the run's options, its progress,
+// the message after an interruption, and what is undone when the input turns out bad
+// part-way through.
+#pragma once
+
+#include "command_line.hpp"
+#include "exit_codes.hpp"
+#include "progress_line.hpp"
+
+#include <grainca/grainca.hpp>
+#include <grainca/io/runner.hpp>
+#ifdef GRAINCA_MPI
+#include <grainca/mpi/distributed.hpp>
+#endif
+
+#include <csignal>
+#include <iostream>
+#include <optional>
+#include <string>
+
+namespace grainca::app {
+
+// What the commands drive: with MPI, rank 0's view of a lattice split over the ranks.
+#ifdef GRAINCA_MPI
+using Sim = grainca::mpi::Distributed;
+#else
+using Sim = grainca::Simulation;
+#endif
+using SimRun = grainca::io::BasicRun<Sim>;
+
+inline volatile std::sig_atomic_t g_stop = 0;
+extern "C" inline void on_signal(int) { g_stop = 1; }
+
+// SIGINT and SIGTERM only set a flag: the run checkpoints at its next step and ends
+// with exit 3.
+inline void install_signals() {
+    struct sigaction sa {};
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESTART;  // the handler only sets a flag; let I/O carry on
+    sigaction(SIGINT, &sa, nullptr);
+    sigaction(SIGTERM, &sa, nullptr);
+}
+
+// A run's progress line exists only once the run knows its end (after start or
+// resume), but the run reports to it from its options, given before: this holds it.
+struct Progress {
+    std::optional<ProgressLine> line;
+    void operator()(const Sim& s) {
+        if (line) (*line)(s);
+    }
+};
+
+inline grainca::io::BasicRunOptions<Sim> run_options(const Options& a, Progress& progress) {
+    grainca::io::BasicRunOptions<Sim> opt;
+    opt.threads = a.threads;
+    opt.stop = &g_stop;
+    opt.checkpoint_seconds = a.checkpoint_seconds;
+    opt.progress = [&progress](const Sim& s) { progress(s); };
+    opt.warn = [](const std::string& w) { std::cerr << "grainca: warning: " << one_line(w) << std::endl; };
+    return opt;
+}
+
+struct RunToEnd {
+    std::string what;           // who is interrupted in the message: "" or "member m0001 "
+    std::string continue_with;  // the command that carries on after an interruption
+    // The command made the run directory: a scene that turns out impossible
+    // mid-run (segregation too fast for dt, say) or a bad file then removes it,
+    // so that a refused command changes nothing. One it found stays as it was.
+    bool created_run_dir = false;
+};
+
+// Runs to the end (exit_done) or to an interruption, after which a checkpoint is
+// written (exit_interrupted); anything else is thrown, for failure_of to judge.
+inline int run_to_end(SimRun& run, Progress& progress, const Options& a, const RunToEnd& how) {
+    namespace io = grainca::io;
+    progress.line.emplace(a.show_progress(), run.end_step(), run.cycles(), a.json_progress);
+    ProgressLine& line = *progress.line;
+    auto undo = [&] {
+        line.end();
+        if (!how.created_run_dir) return;
+        try {
+            io::remove_flat_dir(run.run_dir());
+        } catch (const io::IoError&) {
+        }
+    };
+    io::RunResult r = io::RunResult::complete;
+    try {
+        r = run.run();
+    } catch (const grainca::SceneError&) {
+        undo();
+        throw;
+    } catch (const io::FileError&) {
+        undo();
+        throw;
+    } catch (...) {
+        line.end();  // the error's line starts a line of its own
+        throw;
+    }
+    line(run.simulation(), true);
+    line.end();
+    if (r == io::RunResult::interrupted) {
+        std::cerr << "grainca: interrupted " << how.what << "at step " << run.simulation().steps() << " (t = "
+                  << grainca::show_number(run.simulation().time())
+                  << "); checkpoint written; continue with: " << how.continue_with << std::endl;
+        return exit_interrupted;
+    }
+    return exit_done;
+}
+
+}  // namespace grainca::app
