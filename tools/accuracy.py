@@ -8,9 +8,10 @@ sbar(z, t) against the reference, averaged over the cells of each row, and the
 wall time of the solve (time.perf_counter around the solve only), as the CA's
 N_x, N_z and dt vary and as each finite-volume scheme's grid varies. Then it
 maps where each method stays bounded and within 1 % of the reference. It writes
-docs/accuracy/*.png and docs/accuracy/results.json, copies the results to
-python/grainca/data/accuracy.json (what grainca.advise reads; full runs only),
-rewrites the generated section of docs/accuracy.md and prints a table.
+docs/accuracy/*.png and the results, in one place: python/grainca/data/accuracy.json,
+the package data grainca.advise reads (full runs only; a quick run writes
+docs/accuracy/results_quick.json, never shipped), rewrites the generated section of
+docs/accuracy.md and prints a table.
 
 Reference problems (sizes 0.5 / 1, k_s = 1, simple shear, t in TIMES):
   segregation         phi0 = 0.5 homogeneous start, no diffusion; exact shock solution
@@ -25,7 +26,6 @@ import json
 import math
 import os
 import platform
-import shutil
 import sys
 import time
 
@@ -36,7 +36,9 @@ from grainca import continuum as C
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 OUT = os.path.join(ROOT, "docs", "accuracy")
-PACKAGE_DATA = os.path.join(ROOT, "python", "grainca", "data", "accuracy.json")
+# The one copy of the study's results: package data, so advise has it after pip install.
+RESULTS = os.path.join(ROOT, "python", "grainca", "data", "accuracy.json")
+QUICK_RESULTS = os.path.join(OUT, "results_quick.json")
 
 S_SMALL, S_LARGE, PHI0, K_S, D_MIX = 0.5, 1.0, 0.5, 1.0, 0.01
 TIMES = (0.5, 1.0, 2.0)
@@ -796,19 +798,19 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="a small sweep (< 2 min), for checking the tool")
     ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
     ap.add_argument("--from-results", action="store_true",
-                    help="redraw the figures and docs/accuracy.md from docs/accuracy/results.json, no runs")
+                    help="redraw the figures and docs/accuracy.md from the results (python/grainca/data/accuracy.json), no runs")
     ap.add_argument("--extra", action="store_true",
                     help="only the polydisperse and comminution problems and solve() on the bidisperse ones, "
-                         "merged into the existing results.json (the bidisperse CA runs are kept as they are)")
+                         "merged into the existing results (the bidisperse CA runs are kept as they are)")
     ap.add_argument("--extra-continuum", default=None, metavar="PROBLEMS",
                     help="re-measure only continuum.solve on these --extra problems (comma-separated), "
-                         "recomputing their reference, and replace those points in results.json")
+                         "recomputing their reference, and replace those points in the results")
     ap.add_argument("--stability-only", action="store_true",
                     help="run again only the CA panels of the stability map that segregation sub-steps changed, "
-                         "keep the rest of docs/accuracy/results.json, redraw")
+                         "keep the rest of the results, redraw")
     args = ap.parse_args(argv)
     if args.extra_continuum:
-        with open(os.path.join(OUT, "results.json")) as f:
+        with open(RESULTS) as f:
             data = json.load(f)
         cfg = EXTRA_FULL
         start = time.perf_counter()
@@ -828,15 +830,14 @@ def main(argv=None):
             res["continuum"] = rows
             res["continuum_remeasured"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             print(f"[{time.perf_counter() - start:6.0f} s] {problem}: continuum re-measured", file=sys.stderr)
-        with open(os.path.join(OUT, "results.json"), "w") as f:
+        with open(RESULTS, "w") as f:
             json.dump(data, f, indent=1)
-        shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
         extra_figures(data["results_extra"], "")
         write_doc(data)
         print(extra_markdown(data))
         return
     if args.extra:
-        with open(os.path.join(OUT, "results.json")) as f:
+        with open(RESULTS) as f:
             data = json.load(f)
         start = time.perf_counter()
         old_cfg = QUICK if data["quick"] else FULL
@@ -846,19 +847,18 @@ def main(argv=None):
         data["generated_extra"] = (time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
                                    + (" QUICK" if args.quick else "") + f", load average {os.getloadavg()[0]:.1f}")
         data["quick_extra"] = bool(args.quick)
-        path = os.path.join(OUT, "results_quick_extra.json" if args.quick else "results.json")
+        path = os.path.join(OUT, "results_quick_extra.json") if args.quick else RESULTS
         with open(path, "w") as f:
             json.dump(data, f, indent=1)
         extra_figures(data["results_extra"], " (QUICK run)" if args.quick else "")
         if not args.quick:
-            shutil.copyfile(path, PACKAGE_DATA)
             figures(data["results"], data["stability"], "")
             write_doc(data)
         print(extra_markdown(data))
         print(f"total {time.perf_counter() - start:.0f} s")
         return
     if args.stability_only:
-        path = os.path.join(OUT, "results.json")
+        path = RESULTS
         with open(path) as f:
             data = json.load(f)
         cfg = QUICK if args.quick else FULL
@@ -873,7 +873,7 @@ def main(argv=None):
         figures(data["results"], data["stability"], " (QUICK run)" if args.quick or data["quick"] else "")
         return
     if args.from_results:
-        with open(os.path.join(OUT, "results.json")) as f:
+        with open(RESULTS) as f:
             data = json.load(f)
         figures(data["results"], data["stability"], " (QUICK run)" if data["quick"] else "")
         if data.get("results_extra"):
@@ -921,15 +921,12 @@ def main(argv=None):
             "results": results, "orders": ords, "stability": stab}
     os.makedirs(OUT, exist_ok=True)
     figures(results, stab, label)
-    with open(os.path.join(OUT, "results.json"), "w") as f:
+    with open(QUICK_RESULTS if args.quick else RESULTS, "w") as f:   # advise must never ship a quick sweep
         json.dump(data, f, indent=1)
-    if not args.quick:   # advise must never ship a quick sweep
-        os.makedirs(os.path.dirname(PACKAGE_DATA), exist_ok=True)
-        shutil.copyfile(os.path.join(OUT, "results.json"), PACKAGE_DATA)
     write_doc(data)
     print(table(results, ords))
-    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png, results.json"
-          + ("" if args.quick else f" and {PACKAGE_DATA}"))
+    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png and "
+          f"{QUICK_RESULTS if args.quick else RESULTS}")
 
 
 if __name__ == "__main__":

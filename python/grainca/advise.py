@@ -234,7 +234,8 @@ def main(argv=None) -> int:
     ap.add_argument("scene", help="a TOML scene file")
     ap.add_argument("--tolerance", type=float, default=0.01,
                     help="relative L1 error of the row-mean size (default 0.01 = 1 %%)")
-    ap.add_argument("--data", help="results.json of tools/accuracy.py (default: the copy in the package)")
+    ap.add_argument("--data", help="a results file of tools/accuracy.py (default: the package's, "
+                                   "grainca/data/accuracy.json, which it writes)")
     args = ap.parse_args(argv)
     try:
         a = advise(args.scene, args.tolerance, load_accuracy_data(args.data) if args.data else None)
