@@ -1,7 +1,7 @@
 """A slow, plain NumPy/Python implementation of one grainca step, fed the same
 counter-based draws as the engine (through ``grainca._core.philox``), so that the
 C++ kernels can be checked cell for cell on small lattices. Written from
-MODEL.md, not from the C++: where the two disagree, one of them is wrong."""
+docs/model.md, not from the C++: where the two disagree, one of them is wrong."""
 
 import math
 

@@ -265,7 +265,7 @@ def test_inverted_layer_shocks_follow_rankine_hugoniot_through_the_fan(phi0):
 
 
 def test_inverted_layers_are_not_a_steady_state_of_the_entropy_solution():
-    # the frozen CA state (MODEL.md) is a weak solution -- F(0) = F(1) = 0, no jump
+    # the frozen CA state (docs/model.md, "Known failure: frozen layers") is a weak solution -- F(0) = F(1) = 0, no jump
     # speed -- but characteristics leave it (f'(0) < 0 < f'(1)); the Godunov flux
     # at the 0 | 1 face is f(phi_m) != 0, so the schemes open it as the exact solution does
     z = np.linspace(0.0, 1.0, 201)

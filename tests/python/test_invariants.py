@@ -115,7 +115,7 @@ def test_closed_comminution_stops_at_its_absorbing_state():
 
 
 def test_pure_layers_with_own_row_means_stay_frozen():
-    # The rule's known failure (MODEL.md): a row of one size has s = sbar and no drive,
+    # The rule's known failure (docs/model.md, "Known failure: frozen layers"): a row of one size has s = sbar and no drive,
     # so small above large never moves with the paper's own-row means (literal).
     nz, nx = 20, 50
     lat = np.where(np.arange(nz)[:, None] >= nz // 2, 0.5, 1.0) * np.ones((1, nx))

@@ -37,18 +37,40 @@ MPI_ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CO
                OMPI_MCA_btl="self,vader", OMPI_MCA_rmaps_base_oversubscribe="1", OMP_WAIT_POLICY="PASSIVE")
 
 
-def mpirun_args(ranks: int, *args) -> list[str]:
-    return ["mpirun", "-n", str(ranks), "--oversubscribe", mpi_exe(), *map(str, args)]
+def _run(cmd: list, timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL, env=MPI_ENV)
 
 
-def mpirun(ranks: int, *args, timeout=180) -> subprocess.CompletedProcess:
-    return subprocess.run(mpirun_args(ranks, *args), capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL, env=MPI_ENV)
+def mpirun_args(ranks: int, *args, bind: bool = True) -> list[str]:
+    """``bind=False``: ranks not pinned to a core each, so that a rank's threads can spread."""
+    return ["mpirun", "-n", str(ranks), "--oversubscribe", *([] if bind else ["--bind-to", "none"]), mpi_exe(),
+            *map(str, args)]
+
+
+def mpirun(ranks: int, *args, timeout=180, bind: bool = True) -> subprocess.CompletedProcess:
+    return _run(mpirun_args(ranks, *args, bind=bind), timeout)
 
 
 def serial(*args, timeout=180) -> subprocess.CompletedProcess:
-    return subprocess.run([exe(), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL, env=MPI_ENV)
+    return _run([exe(), *map(str, args)], timeout)
+
+
+# Quiet, on one thread: the ranks are the parallelism under test.
+QUIET = ("-q", "-t", "1")
+
+
+def vary(text: str, *edits: tuple) -> str:
+    """``text`` with each (old, new) replaced; each ``old`` must be there, so that an edit
+    can never silently leave the scene as it was."""
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+def write_scene(path: Path, text: str) -> Path:
+    path.write_text("schema = 1\n" + text)
+    return path
 
 
 def grainca_error(stderr: str) -> str:
@@ -109,27 +131,6 @@ beta = 0.2
 [segregation]
 k_s = 1.0
 mean = "z-neighbours"
-[mixing]
-D = 0.0005
-""",
-    # x-neighbour means, sparse (event) comminution
-    "x-neighbours": """
-[lattice]
-nz = 9
-nx = 130
-seed = 11
-[time]
-dt = 0.001
-end = 1.0
-[initial]
-kind = "powerlaw"
-alpha = -2.0
-[comminution]
-k_b = 0.05
-beta = 0.2
-[segregation]
-k_s = 1.0
-mean = "x-neighbours"
 [mixing]
 D = 0.0005
 """,
@@ -198,55 +199,6 @@ k_s = 1.0
 [mixing]
 D = 0.002
 """,
-    # segregation too fast for dt from the first step (c0 = k_s dt/dz = 0.23): every step
-    # split into k >= 2 sub-steps (1036 in 500 steps), k agreed by a maximum over the ranks
-    "substeps": """
-[lattice]
-nz = 23
-nx = 200
-seed = 7
-[time]
-dt = 0.001
-end = 0.5
-[initial]
-kind = "powerlaw"
-alpha = -2.0
-[comminution]
-k_b = 1.0
-beta = 0.2
-[segregation]
-k_s = 10.0
-[mixing]
-D = 0.005
-[output]
-every = 0.05
-checkpoint_every = 0.1
-snapshots = [0.0, 0.25]
-""",
-    # sub-steps with z-neighbour means (two halo rows), literal conversion, a small c_max
-    "substeps-z": """
-[lattice]
-nz = 9
-nx = 130
-seed = 11
-[time]
-dt = 0.002
-end = 0.5
-[initial]
-kind = "powerlaw"
-alpha = -2.0
-[rates]
-conversion = "literal"
-[comminution]
-k_b = 0.5
-beta = 0.2
-[segregation]
-k_s = 5.0
-mean = "z-neighbours"
-c_max = 0.05
-[mixing]
-D = 0.0005
-""",
     # closed comminution (events over eligible cells) through cycles of crushing (row shuffles)
     "closed-cycles": """
 [lattice]
@@ -267,6 +219,16 @@ count = 4
 snapshots = [0.0, 1.0]
 """,
 }
+# x-neighbour means, sparse (event) comminution
+SCENES["x-neighbours"] = vary(SCENES["z-neighbours"], ("dt = 0.0002", "dt = 0.001"),
+                              ('[rates]\nconversion = "literal"\n', ""), ("k_b = 0.5", "k_b = 0.05"),
+                              ('mean = "z-neighbours"', 'mean = "x-neighbours"'))
+# segregation too fast for dt from the first step (c0 = k_s dt/dz = 0.23): every step
+# split into k >= 2 sub-steps (1036 in 500 steps), k agreed by a maximum over the ranks
+SCENES["substeps"] = vary(SCENES["open"], ("k_s = 1.0", "k_s = 10.0"))
+# sub-steps with z-neighbour means (two halo rows), literal conversion, a small c_max
+SCENES["substeps-z"] = vary(SCENES["z-neighbours"], ("dt = 0.0002", "dt = 0.002"), ("end = 1.0", "end = 0.5"),
+                            ("k_s = 1.0", "k_s = 5.0"), ('mean = "z-neighbours"', 'mean = "z-neighbours"\nc_max = 0.05'))
 
 
 @pytest.fixture(scope="module")
@@ -275,9 +237,8 @@ def serial_outputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("serial")
     out = {}
     for name, text in SCENES.items():
-        scene = d / f"{name}.toml"
-        scene.write_text("schema = 1\n" + text)
-        ok(serial("run", scene, "-o", d / f"{name}.h5", "-q", "-t", "1"))
+        scene = write_scene(d / f"{name}.toml", text)
+        ok(serial("run", scene, "-o", d / f"{name}.h5", *QUIET))
         out[name] = (scene, d / f"{name}.h5")
     return out
 
@@ -287,7 +248,7 @@ def serial_outputs(tmp_path_factory):
 def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
     scene, reference = serial_outputs[name]
     out = tmp_path / "out.h5"
-    ok(mpirun(ranks, "run", scene, "-o", out, "-q", "-t", "1"))
+    ok(mpirun(ranks, "run", scene, "-o", out, *QUIET))
     assert_identical(reference, out)  # datasets, attributes and the file's bytes
     if name.startswith("substeps"):
         h5py = pytest.importorskip("h5py")
@@ -297,16 +258,14 @@ def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
 
 @pytest.mark.parametrize("damaged", [False, True])
 def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
-    text = SCENES["open"].replace("end = 0.5", "end = 20.0").replace("checkpoint_every = 0.1",
-                                                                      "checkpoint_every = 0.2")
-    scene = tmp_path / "long.toml"
-    scene.write_text("schema = 1\n" + text)
+    scene = write_scene(tmp_path / "long.toml", vary(SCENES["open"], ("end = 0.5", "end = 20.0"),
+                                                     ("checkpoint_every = 0.1", "checkpoint_every = 0.2")))
     reference = tmp_path / "serial.h5"
-    ok(serial("run", scene, "-o", reference, "-q", "-t", "1"))
+    ok(serial("run", scene, "-o", reference, *QUIET))
 
     out = tmp_path / "split.h5"
     ck = tmp_path / "split.h5.run" / "checkpoint.h5"
-    proc = subprocess.Popen(mpirun_args(2, "run", scene, "-o", out, "-q", "-t", "1"), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(mpirun_args(2, "run", scene, "-o", out, *QUIET), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=MPI_ENV)
     t0 = time.monotonic()
     while not ck.exists() and proc.poll() is None and time.monotonic() - t0 < 60:
@@ -322,7 +281,7 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
         # told anything, warns, and resumes from the one before.
         assert (ck.parent / "checkpoint_prev.h5").exists()
         ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
-    r = mpirun(3, "resume", out, "-q", "-t", "1")
+    r = mpirun(3, "resume", out, *QUIET)
     ok(r)
     assert ("using " + str(ck.parent / "checkpoint_prev.h5") + " instead" in r.stderr) == damaged, r.stderr
     assert_identical(reference, out)
@@ -332,20 +291,17 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
                                               ("substeps", "0.25", "0.5")])
 def test_finished_file_of_three_ranks_extends_on_two(tmp_path, name, end, later):
     # The file's lattice and its snapshots are read back block by block and scattered.
-    scene = tmp_path / "s.toml"
-    text = SCENES[name]
-    scene.write_text("schema = 1\n" + text.replace(f"end = {later}", f"end = {end}"))
+    scene = write_scene(tmp_path / "s.toml", vary(SCENES[name], (f"end = {later}", f"end = {end}")))
     a, b = tmp_path / "serial.h5", tmp_path / "split.h5"
-    ok(serial("run", scene, "-o", a, "-q", "-t", "1"))
-    ok(serial("resume", a, "--end", later, "-q", "-t", "1"))
-    ok(mpirun(3, "run", scene, "-o", b, "-q", "-t", "1"))
-    ok(mpirun(2, "resume", b, "--end", later, "-q", "-t", "1"))
+    ok(serial("run", scene, "-o", a, *QUIET))
+    ok(serial("resume", a, "--end", later, *QUIET))
+    ok(mpirun(3, "run", scene, "-o", b, *QUIET))
+    ok(mpirun(2, "resume", b, "--end", later, *QUIET))
     assert_identical(a, b)
 
 
 def test_too_many_ranks_for_the_rows_is_bad_input(tmp_path):
-    scene = tmp_path / "s.toml"
-    scene.write_text("schema = 1\n" + SCENES["open"].replace("nz = 23", "nz = 2"))
+    scene = write_scene(tmp_path / "s.toml", vary(SCENES["open"], ("nz = 23", "nz = 2")))
     r = mpirun(3, "run", scene, "-o", tmp_path / "o.h5", "-q")
     assert r.returncode == 2  # mpirun passes on rank 0's exit code
     assert grainca_error(r.stderr) == ("lattice.nz = 2 rows cannot be split over 3 MPI ranks "
@@ -357,24 +313,22 @@ def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
     # Strict fixed steps: segregation's c passes 2 late in the run, on one rank's rows: the
     # maximum is agreed, so every rank stops at the same step and rank 0 reports what the
     # serial build does.
-    scene = tmp_path / "s.toml"
-    scene.write_text("schema = 1\n" + SCENES["open"].replace("dt = 0.001", "dt = 0.004").replace("end = 0.5", "end = 50")
-                     .replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
-    s = serial("run", scene, "-o", tmp_path / "a.h5", "-q", "-t", "1")
+    scene = write_scene(tmp_path / "s.toml", vary(SCENES["open"], ("dt = 0.001", "dt = 0.004"), ("end = 0.5", "end = 50"),
+                                                  ("k_s = 1.0", 'k_s = 1.0\nsubsteps = "off"')))
+    s = serial("run", scene, "-o", tmp_path / "a.h5", *QUIET)
     assert s.returncode == 2 and "segregation: c = rate*dt reaches" in s.stderr
-    r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", "-q", "-t", "1", timeout=120)
+    r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", *QUIET, timeout=120)
     assert r.returncode == 2
     assert grainca_error(r.stderr) == one_error_line(s.stderr)
     assert not (tmp_path / "b.h5").exists()
 
 
 def test_a_sweep_under_mpirun_splits_each_member_and_writes_the_same_files(tmp_path):
-    sweep = tmp_path / "sweep.toml"
-    sweep.write_text('schema = 1\n[sweep]\nmode = "product"\n[sweep.vary]\n"lattice.seed" = [1, 2]\n'
-                     '"mixing.D" = [0.001, 0.005]\n' + SCENES["open"])
+    sweep = write_scene(tmp_path / "sweep.toml", '[sweep]\nmode = "product"\n[sweep.vary]\n"lattice.seed" = [1, 2]\n'
+                        '"mixing.D" = [0.001, 0.005]\n' + SCENES["open"])
     a, b = tmp_path / "serial", tmp_path / "split"
-    ok(serial("sweep", sweep, "-o", a, "-q", "-t", "1"))
-    ok(mpirun(3, "sweep", sweep, "-o", b, "-q", "-t", "1"))
+    ok(serial("sweep", sweep, "-o", a, *QUIET))
+    ok(mpirun(3, "sweep", sweep, "-o", b, *QUIET))
     members = sorted(p.name for p in a.glob("m*.h5"))
     assert members == ["m0000.h5", "m0001.h5", "m0002.h5", "m0003.h5"]
     assert sorted(p.name for p in b.glob("m*.h5")) == members
@@ -388,8 +342,5 @@ def test_ranks_with_threads_give_the_same_file(serial_outputs, tmp_path):
     # share the loops (each band above 2^16 cells); mpirun must not pin a rank to one core.
     scene, reference = serial_outputs["blocks"]
     out = tmp_path / "out.h5"
-    r = subprocess.run(["mpirun", "-n", "2", "--oversubscribe", "--bind-to", "none", mpi_exe(), "run", str(scene),
-                        "-o", str(out), "-q", "-t", "2"], capture_output=True, text=True, timeout=180,
-                       stdin=subprocess.DEVNULL, env=MPI_ENV)
-    ok(r)
+    ok(mpirun(2, "run", scene, "-o", out, "-q", "-t", "2", bind=False))
     assert_identical(reference, out)

@@ -1,12 +1,15 @@
-"""The engine against a plain Python implementation of MODEL.md fed the same
+"""The engine against a plain Python implementation of docs/model.md fed the same
 draws: every cell, every step, exactly (np.array_equal on float64)."""
+
+import os
+import re
 
 import numpy as np
 import pytest
 
 import grainca
 import reference
-from conftest import scene
+from conftest import REPO, scene
 
 POLY = {"kind": "powerlaw", "alpha": -2.0}
 BI = {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5}
@@ -49,25 +52,52 @@ CASES = {
     "substeps-all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
                                 segregation={"k_s": 4.0}, mixing={"D": 0.005}, time={"dt": 0.02, "end": 1.0}),
 }
-SUBSTEPPED = {name for name in CASES if name.startswith("substeps")}
+
+# Lattices below this many cells run on one thread whatever is asked (Simulation::set_threads),
+# so the small cases above run on one; these are as large as that and run on two, which
+# split each rule's rows and blocks between them. The reference takes about a second a
+# step at this size, so they run 3 steps.
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+def _parallel_min_cells() -> int:
+    with open(os.path.join(REPO, "cpp", "include", "grainca", "parallel.hpp")) as f:
+        return 2 ** int(re.search(r"parallel_min_cells = 1 << (\d+);", f.read()).group(1))
+
+
+PARALLEL_MIN_CELLS = _parallel_min_cells()
+WIDE = {"nz": 16, "nx": PARALLEL_MIN_CELLS // 16}
+THREADED = {
+    "threaded-all-three": scene(lattice={**WIDE, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
+                                segregation={"k_s": 1.0}, mixing={"D": 0.005}, time={"dt": 0.002, "end": 1.0}),
+    "threaded-substeps-z-literal": scene(lattice={**WIDE, "seed": 6}, initial=POLY,
+                                         segregation={"k_s": 5.0, "mean": "z-neighbours", "c_max": 0.1},
+                                         mixing={"D": 0.02}, rates={"conversion": "literal"},
+                                         time={"dt": 0.002, "end": 1.0}),
+    "threaded-x-neighbours-n2": scene(lattice={**WIDE, "seed": 9}, shear={"profile": "inclined"},
+                                      comminution={"k_b": 20.0, "beta": 0.4, "neighbourhood": 2},
+                                      segregation={"k_s": 1.0, "mean": "x-neighbours"}, time={"dt": 0.002, "end": 1.0}),
+}
+SUBSTEPPED = {name for name in {**CASES, **THREADED} if "substeps" in name}
+
+
+@pytest.mark.parametrize("name", sorted(CASES) + sorted(THREADED))
 def test_engine_matches_reference_cell_for_cell(name):
-    sc = CASES[name]
-    sim = grainca.Simulation(sc, threads=2)
+    threaded = name in THREADED
+    sc = (THREADED if threaded else CASES)[name]
+    sim = grainca.Simulation(sc, threads=2 if threaded else 1)
+    assert (sim.lattice.size >= PARALLEL_MIN_CELLS) == threaded, name
     canonical = sim.scene
     s = sim.lattice.copy()
     changed = False
     split = 0
-    for n in range(12):
+    for n in range(3 if threaded else 12):
         assert sim.step(), "no case here reaches an absorbing state"
         k = reference.step(s, canonical, n)
         assert np.array_equal(sim.lattice, s), f"{name}: step {n} differs from the reference"
         assert sim.last_substeps == k, f"{name}: step {n} took {sim.last_substeps} sub-steps, the reference {k}"
         split += k > 1
         changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
-    assert changed, f"{name}: nothing happened in 12 steps, so the comparison proves nothing"
+    assert changed, f"{name}: nothing happened, so the comparison proves nothing"
     if name in SUBSTEPPED:
         assert split > 0, f"{name}: no step was split, so it does not test sub-steps"
     else:

@@ -1,4 +1,4 @@
-"""Statistical checks of the calibrated conversions (MODEL.md) with fixed seeds.
+"""Statistical checks of the calibrated conversions (docs/model.md) with fixed seeds.
 
 How the tolerances are set: each estimate is a mean over independent units
 (columns, or tagged cells in distinct columns), so its standard error `se` is
@@ -55,7 +55,7 @@ def test_mixing_calibrated_diffusivity_equals_D_within_2_percent(lam, n1, n2):
 
 
 def test_mixing_literal_diffusivity_shows_the_persistent_walk_bias():
-    # literal p = lam = 0.2: D_eff / D = 1 / (1 - p) = 1.25 (MODEL.md)
+    # literal p = lam = 0.2: D_eff / D = 1 / (1 - p) = 1.25 (docs/model.md, "Mixing: the persistent walk")
     ratio, se = measured_diffusivity(0.2, "literal", 100, 600, nx=3000)
     assert se <= 0.02 / 4
     assert abs(ratio / 1.25 - 1.0) < 0.02
@@ -155,7 +155,7 @@ def test_bulk_flux_literal_own_row_means_is_biased():
 # -- closed comminution ------------------------------------------------------
 
 def test_closed_comminution_reaches_alpha_199_over_three_seeds():
-    # MODEL.md / paper: N_z = 1, N_x = 1e6, alpha_i = -2, beta = 0.05, k_b = 1, dt = 0.05.
+    # The paper (figure 3, scenes/paper/fig03_break.toml): N_z = 1, N_x = 1e6, alpha_i = -2, beta = 0.05, k_b = 1, dt = 0.05.
     # One seed at 1e6 scatters by about 0.017 (measured over seeds 1-3), so the mean of
     # three has se ~ 0.01 and the band 1.99 +- 0.03 is three of those.
     alphas = []
