@@ -20,7 +20,7 @@ from __future__ import annotations
 import functools
 import math
 from types import MappingProxyType
-from typing import Callable, NamedTuple, Union
+from typing import Callable, NamedTuple, Optional, Union
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -468,20 +468,27 @@ def _mixing_terms(D: float, t: float, tol: float) -> int:
         n = max(n + 1, int(n * 1.2))
 
 
-def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12) -> np.ndarray:
+def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12,
+                 dz: Optional[float] = None) -> np.ndarray:
     """Fick's law from the layered start (phi = 1 below z = phi0, 0 above), no-flux walls.
 
     phi = phi0 + sum_n 2 sin(n pi phi0)/(n pi) cos(n pi z) exp(-D n^2 pi^2 t), summed
     until the tail is bounded by ``tol``. At t = 0 the start itself is returned.
+    With ``dz``, the average over [z - dz/2, z + dz/2] (what a row of height dz
+    holds): each mode is multiplied by sinc(n dz / 2) = sin(n pi dz/2) / (n pi dz/2).
     """
     _check_phi0(phi0)
     if not (D >= 0 and math.isfinite(D)):
         raise ValueError(f"D={D} must be finite and >= 0")
     if not t >= 0:
         raise ValueError(f"t={t} must be >= 0")
+    if dz is not None and not (dz > 0 and math.isfinite(dz)):
+        raise ValueError(f"dz={dz} must be finite and > 0")
     z = np.asarray(z, dtype=float)
     if t == 0 or D == 0:
-        return np.where(z <= phi0, 1.0, 0.0)
+        if dz is None:
+            return np.where(z <= phi0, 1.0, 0.0)
+        return np.clip((phi0 - z) / dz + 0.5, 0.0, 1.0)
     n_terms = _mixing_terms(D, t, tol)
     out = np.full(z.shape, float(phi0))
     zf = z.ravel()
@@ -490,6 +497,8 @@ def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12) -> np.n
     for start in range(1, n_terms + 1, block):
         n = np.arange(start, min(n_terms, start + block - 1) + 1, dtype=float)
         amp = 2.0 * np.sin(n * math.pi * phi0) / (n * math.pi) * np.exp(-D * (n * math.pi) ** 2 * t)
+        if dz is not None:
+            amp = amp * np.sinc(n * dz / 2)
         out += (amp[:, None] * np.cos(np.outer(n, math.pi * zf))).sum(axis=0).reshape(z.shape)
     return out
 

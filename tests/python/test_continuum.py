@@ -451,3 +451,21 @@ def test_l1_error_is_the_integral_of_the_difference():
     assert cont.l1_error(z, z, z) == 0.0
     with pytest.raises(ValueError):
         cont.l1_error(z, z[:-1], z[:-1])
+
+
+def test_mixing_row_averages_are_the_mean_over_each_row():
+    # What a CA row of height dz holds: the series averaged over the row. Checked against
+    # the mean of 400 evenly spaced points inside each row (midpoint rule: the error is
+    # below (dz / 400)^2 / 24 * max|phi''|, and max|phi''| < 1 / (D t) = 2000 at t = 0.05,
+    # so below 1.3e-6).
+    dz = 1 / 20
+    z = (np.arange(20) + 0.5) * dz
+    sub = (np.arange(400) + 0.5) / 400 - 0.5
+    for t in (0.05, 1.0):
+        fine = cont.mixing_exact((z[:, None] + sub[None, :] * dz).ravel(), t, 0.3, 0.01).reshape(20, 400)
+        assert np.allclose(cont.mixing_exact(z, t, 0.3, 0.01, dz=dz), fine.mean(axis=1), rtol=0, atol=1.3e-6)
+    # at t = 0 the layered start: full rows below phi0 = 0.33, the row across it partly
+    start = cont.mixing_exact(z, 0.0, 0.33, 0.01, dz=dz)
+    assert np.array_equal(start[:6], np.ones(6)) and start[6] == pytest.approx(0.6) and not start[7:].any()
+    with pytest.raises(ValueError, match="dz"):
+        cont.mixing_exact(z, 1.0, 0.3, 0.01, dz=0.0)

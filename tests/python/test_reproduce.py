@@ -1,4 +1,4 @@
-"""The paper reproduction: figure files, continuum references, and the --quick run.
+"""The paper reproduction: figure files, their modules, and the --quick run.
 
 The --quick run is the CI check of the whole chain (scenes -> runs -> figures ->
 report): it must write one PNG per figure file and a report whose every row has a
@@ -8,14 +8,11 @@ measured value. It takes a few minutes on two cores.
 import os
 import re
 
-import numpy as np
 import pytest
 
 from conftest import REPO
-from scipy import integrate
 
 reproduce = pytest.importorskip("grainca.reproduce")
-from grainca.reproduce import continuum_ref as cref  # noqa: E402
 from grainca.reproduce.figfile import figure_files, load_figure  # noqa: E402
 
 SCENES = os.path.join(REPO, "scenes", "paper")
@@ -42,31 +39,21 @@ def test_a_bad_override_names_the_file_and_the_key(tmp_path):
         load_figure(str(bad))
 
 
-def test_rankine_hugoniot_shocks_conserve_mass_and_meet_at_phi0():
-    for phi0 in (0.2, 0.5, 0.8):
-        tm = cref.bidisperse_meeting_time(phi0, 0.5, 1.0, 1.0)
-        z = (np.arange(20000) + 0.5) / 20000
-        for t in (0.1 * tm, 0.5 * tm, 0.9 * tm, 2 * tm):
-            mass = cref.bidisperse_profile(z, t, phi0, 0.5, 1.0, 1.0).mean()
-            assert mass == pytest.approx(phi0, abs=1e-4)
-        zl, zu = cref.bidisperse_shocks(tm, phi0, 0.5, 1.0, 1.0)
-        assert zl == pytest.approx(phi0) and zu == pytest.approx(phi0)
-
-
-def test_steady_diffusive_profile_has_the_mass_and_zero_flux():
-    z = np.linspace(0, 1, 2001)
-    for D in (0.01, 0.05):
-        phi = cref.bidisperse_steady_with_diffusion(z, 0.5, 0.5, 1.0, 1.0, D)
-        assert integrate.trapezoid(phi, z) == pytest.approx(0.5, abs=1e-3)
-        flux = cref.small_flux(phi, 0.5, 1.0, 1.0) - D * np.gradient(phi, z)
-        assert np.max(np.abs(flux)) < 2e-3
-
-
-def test_fick_series_starts_layered_and_ends_mixed():
-    z = (np.arange(100) + 0.5) / 100
-    phi0 = cref.fick_layered(z, 0.0, 0.01, dz=0.01)
-    assert np.allclose(phi0[z < 0.45], 1, atol=0.02) and np.allclose(phi0[z > 0.55], 0, atol=0.02)
-    assert np.allclose(cref.fick_layered(z, 1e3, 0.01), 0.5, atol=1e-6)
+def test_a_figure_is_tied_to_its_module_when_its_file_loads(tmp_path):
+    # Its plot, rows and explanation are found (and checked) before anything runs, not
+    # looked up by name once every run has finished.
+    with open(os.path.join(SCENES, "fig08_averaging.toml")) as f:
+        text = f.read()
+    fig = load_figure(os.path.join(SCENES, "fig08_averaging.toml"))
+    assert fig.code.key == "fig08" and fig.code.kind == "column" and fig.code.explanation
+    unknown = tmp_path / "fig99.toml"
+    unknown.write_text(text.replace('figure = "fig08_averaging"', 'figure = "fig99_new"', 1))
+    with pytest.raises(ValueError, match=r"fig99\.toml: figure 'fig99_new' has no module .*paper/fig99\.py"):
+        load_figure(str(unknown))
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text(text.replace('kind = "column"', 'kind = "boxcount"', 1))
+    with pytest.raises(ValueError, match=r"wrong\.toml: kind = 'boxcount', but figure fig08's plot and rows read"):
+        load_figure(str(wrong))
 
 
 def test_quick_reproduction_fills_every_report_row(tmp_path):
@@ -81,6 +68,7 @@ def test_quick_reproduction_fills_every_report_row(tmp_path):
     assert len(rows) >= 40
     for name in names:
         assert any(r.startswith(f"| {name} |") for r in rows), f"no report row for {name}"
+    verdicts = {}
     for row in rows:
         cells = [c.strip() for c in re.split(r"(?<!\\)\|", row)[1:-1]]
         assert len(cells) == 6, row
@@ -88,6 +76,24 @@ def test_quick_reproduction_fills_every_report_row(tmp_path):
         assert measured and "nan" not in measured.lower(), f"row without a measured value: {row}"
         assert "run failed" not in measured, row
         assert cells[4] in ("agrees", "differs", "—"), row
+        verdicts.setdefault(cells[0], []).append(cells[4])
+    # A report can be complete and still say nothing but "differs". The seeds are fixed, so
+    # these verdicts are those of the engine's bits (quick mode, measured: 62 rows agree,
+    # 27 differ): every figure has a row that agrees; the figures measured against exact
+    # references (figure 9: the Rankine-Hugoniot shocks, figure 12: Fick's law) agree in
+    # every row; and agreement is the rule, not the exception.
+    for name in names:
+        assert "agrees" in verdicts[name], f"{name}: no row agrees with the paper"
+    for name in names:
+        if name.startswith(("fig09", "fig12")):
+            assert "differs" not in verdicts[name], f"{name}: a row differs from an exact reference"
+    flat = [v for vs in verdicts.values() for v in vs]
+    assert flat.count("agrees") > 2 * flat.count("differs"), (flat.count("agrees"), flat.count("differs"))
+    # Every figure that differs says why, from its own module.
+    why = text.split("## Where grainca differs, and why we think it does", 1)[1].split("## Figures", 1)[0]
+    for name, vs in verdicts.items():
+        if "differs" in vs:
+            assert f"- **{name}**: " in why and "(no explanation recorded)" not in why, name
 
 
 def test_a_worker_that_cannot_import_grainca_ends_the_run_instead_of_hanging(tmp_path, monkeypatch):

@@ -23,7 +23,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from .figfile import figure_files, load_figure
-from .runners import CONTINUUM_FIGURES, CONTINUUM_SUFFIX, RUNNERS, continuum_cost, cost, run_continuum
+from .runners import CONTINUUM_SUFFIX, RUNNERS, continuum_cost, cost, run_continuum
 
 __all__ = ["main", "run_figures"]
 
@@ -87,9 +87,9 @@ class ProgressBar:
 def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     """Run every member and seed of ``figs``; return {figure: {member name: [result per seed]}}.
 
-    Figures in ``CONTINUUM_FIGURES`` also get, per member, one continuum solve of its first
-    seed's scene (deterministic), stored under ``member name + CONTINUUM_SUFFIX``; in quick
-    mode only the first and last members, at 5 classes per decade.
+    Figures whose module registers a ``continuum`` also get, per member, one continuum solve
+    of its first seed's scene (deterministic), stored under ``member name + CONTINUUM_SUFFIX``;
+    in quick mode only the first and last members, at 5 classes per decade.
     """
     tasks, where = [], []
     for fig in figs:
@@ -97,7 +97,7 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
             for m in runs:
                 tasks.append((fig.kind, m.scene, fig.record, threads))
                 where.append((fig.figure, m.name, m.seed))
-        mirror = CONTINUUM_FIGURES.get(fig.figure.split("_")[0])
+        mirror = fig.code.continuum
         if mirror:
             members = fig.members if not quick else [fig.members[0], fig.members[-1]][:len(fig.members)]
             for runs in {id(r): r for r in members}.values():

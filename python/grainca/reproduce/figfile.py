@@ -51,6 +51,7 @@ class Figure:
     title: str
     seeds: list
     record: dict
+    code: object = None   # its module's plot, rows and explanation (paper.FigureCode)
     members: list = field(default_factory=list)   # one list of Member (one per seed) per member name
 
     @property
@@ -85,8 +86,10 @@ def load_figure(path: str, quick: bool = False) -> Figure:
     seeds = [int(s) for s in doc.get("seeds", [1, 2, 3])]
     if len(seeds) < 1:
         raise ValueError(f"{where}: seeds must not be empty")
+    from .paper import code_for   # here, not at the top: the figure modules import the runners
+
     fig = Figure(path=path, figure=doc["figure"], kind=doc["kind"], title=doc.get("title", doc["figure"]),
-                 seeds=seeds, record=dict(doc.get("record", {})))
+                 seeds=seeds, record=dict(doc.get("record", {})), code=code_for(doc["figure"], doc["kind"], where))
     for k, m in enumerate(doc["member"]):
         m = dict(m)
         name = m.pop("name", f"member {k}")

@@ -194,9 +194,6 @@ RUNNERS = dict(comminution=run_comminution, boxcount=run_boxcount, cycles=run_cy
 # The continuum member (docs/continuum.md): one deterministic solve per member
 # ---------------------------------------------------------------------------
 
-#: figures whose members get a continuum beside the CA, and the CA runner they mirror
-CONTINUUM_FIGURES = {"fig03": "comminution", "fig10": "column", "fig13": "column", "fig15": "column",
-                     "fig16": "column"}
 CONTINUUM_SUFFIX = " · continuum"
 
 
