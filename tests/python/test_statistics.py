@@ -14,6 +14,9 @@ import pytest
 import grainca
 from grainca import analysis
 
+# Three minutes on two cores: `pytest -m "not validate"` leaves them out of a quick check.
+pytestmark = pytest.mark.validate
+
 
 def _columns_estimate(values):
     values = np.asarray(values, float)
