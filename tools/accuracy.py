@@ -884,11 +884,11 @@ def main(argv=None):
     cfg = QUICK if args.quick else FULL
     start = time.perf_counter()
     results = {}
-    from tqdm import tqdm   # a bar on a terminal, quiet in a log
+    from grainca._progress import Bar   # a bar on a terminal, quiet in a log
 
-    bar = tqdm(total=len(PROBLEMS) + 1, unit="problem", file=sys.stderr, disable=None)
+    bar = Bar(len(PROBLEMS) + 1, "problem")
     for problem in PROBLEMS:
-        bar.set_description(problem)
+        bar.describe(problem)
         res = {"fv": [], "ca_grid": [], "ca_dt": [], "norm": reference_norm(problem, cfg["n_ref"])}
         for scheme in SCHEMES:
             for n in cfg["fv_n"]:
@@ -904,11 +904,11 @@ def main(argv=None):
             if c != 0.1:
                 res["ca_dt"].append(ca_point(problem, nz, nx, c, cfg, args.threads))
         results[problem] = res
-        bar.update(1)
+        bar.to(bar.n + 1)
     ords = orders(results, cfg)
-    bar.set_description("stability map")
+    bar.describe("stability map")
     stab = stability(cfg, args.threads)
-    bar.update(1)
+    bar.to(bar.n + 1)
     bar.close()
     label = " (QUICK run)" if args.quick else ""
     data = {"quick": bool(args.quick), "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

@@ -4,7 +4,7 @@ They drive the ``grainca`` executable (``grainca.executable.find_executable``) a
 subprocess, so a run started from Python is the program ``grainca run`` is: the same
 writer, the same file, bit for bit, with its checkpoints, its run directory and
 ``grainca resume`` (docs/output.md). The executable reports its progress as JSON lines
-(``--progress-format json``), drawn here as a tqdm bar.
+(``--progress-format json``), drawn here as the front ends' one bar (_progress.py).
 
 Ctrl-C (SIGINT) while a run goes is passed on to the executable, which writes a
 checkpoint and stops (its exit code 3); then ``KeyboardInterrupt`` is raised, as for
@@ -23,6 +23,7 @@ import tempfile
 from typing import List, Mapping, Optional, Union
 
 from . import _core
+from ._progress import ExecutableProgress
 from .executable import find_executable
 from .scene import SceneLike, _plain
 
@@ -96,42 +97,11 @@ def _options(threads, checkpoint_interval) -> List[str]:
     return opts
 
 
-class _Bar:
-    """A tqdm bar fed by the executable's JSON progress lines: steps to time.end,
-    or cycles with [cycles]."""
-
-    def __init__(self, out: str, enabled: Optional[bool]):
-        self.out, self.enabled, self.bar = out, enabled, None
-
-    def update(self, p: dict) -> None:
-        if self.enabled is False:
-            return
-        if self.bar is None:
-            from tqdm import tqdm
-
-            cycles = p.get("cycles")
-            total = cycles if cycles is not None else p.get("end_step")
-            # disable=None: quiet when stderr is not a terminal (a log, a pipe, CI).
-            self.bar = tqdm(total=total, unit="cycle" if cycles is not None else "step",
-                            desc=os.path.basename(self.out), disable=None if self.enabled is None else False,
-                            file=sys.stderr, dynamic_ncols=True)
-            self.cycles = cycles is not None
-            # A resume starts part-way: the bar starts where the run is, not at 0.
-            self.bar.n = self.bar.last_print_n = p["cycles_done"] if self.cycles else p["step"]
-        n = p["cycles_done"] if self.cycles else p["step"]
-        self.bar.update(n - self.bar.n)
-        self.bar.set_postfix_str(f"t = {p['time']:.4g}", refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def _drive(args: List[str], out: str, progress: Optional[bool]):
     from . import io
 
     exe = find_executable()
-    bar, messages = _Bar(out, progress), []
+    bar, messages = ExecutableProgress(out, progress), []
     with subprocess.Popen([exe, *args, "--progress-format", "json"], stdin=subprocess.DEVNULL,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, bufsize=1) as proc:
         try:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
@@ -212,7 +211,7 @@ class Simulation:
         return self
 
     def _run_with_bar(self, steps, until, cycles) -> "Simulation":
-        from tqdm import tqdm
+        from ._progress import Bar
 
         sc = self.scene
         if steps is not None:
@@ -223,13 +222,9 @@ class Simulation:
             total = self._sim.step_at(sc["time"]["end"])
         else:
             total = None  # cycles: their steps are not known ahead
-        with tqdm(total=total, initial=self.steps, unit="step", file=sys.stderr) as bar:
-            def report(n, t):
-                bar.update(n - bar.n)
-                bar.set_postfix_str(f"t = {t:.4g}", refresh=False)
-
-            self.run(steps=steps, until=until, cycles=cycles, progress=report)
-            bar.update(self.steps - bar.n)
+        with Bar(total, "step", initial=self.steps, enabled=True) as bar:
+            self.run(steps=steps, until=until, cycles=cycles, progress=lambda n, t: bar.to(n, f"t = {t:.4g}"))
+            bar.to(self.steps)
         return self
 
     def _repr_html_(self) -> str:

@@ -20,7 +20,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import warnings
 from concurrent.futures import Executor, ThreadPoolExecutor, as_completed
@@ -226,17 +225,16 @@ def sweep(sweep: PathLike, out: PathLike, executor: Optional[Executor] = None,
 
 def _run_all(executor: Executor, exe: str, out: str, names: List[str], threads: int,
              progress: Optional[bool] = None, procs: Optional[_Processes] = None) -> Dict[str, Optional[str]]:
-    from tqdm import tqdm
+    from ._progress import Bar
 
     task = procs.run_member if procs is not None else run_member
     futures = {executor.submit(task, exe, out, name, threads): name for name in names}
     outcome: Dict[str, Optional[str]] = {}
-    bar = tqdm(total=len(names), unit="member", desc=os.path.basename(out), file=sys.stderr,
-               disable=None if progress is None else not progress)
+    bar = Bar(len(names), "member", desc=os.path.basename(out), enabled=progress)
     try:
         for fut in as_completed(futures):
             name = futures[fut]
-            bar.update(1)
+            bar.to(bar.n + 1)
             try:
                 _, code, last = fut.result()
             except Exception as e:  # the task itself failed (a worker died): this member only

@@ -22,6 +22,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
+from .._progress import Bar
 from .figfile import figure_files, load_figure
 from .runners import CONTINUUM_SUFFIX, RUNNERS, continuum_cost, cost, run_continuum
 
@@ -61,29 +62,6 @@ def _fmt_time(s):
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:d}:{s % 60:02d}"
 
 
-class ProgressBar:
-    """A tqdm bar over the work (cell-updates) of every run, with the runs done;
-    quiet when stderr is not a terminal (a log, CI)."""
-
-    def __init__(self, total_work, n_tasks, stream=sys.stderr):
-        from tqdm import tqdm
-
-        self.n = n_tasks
-        # tqdm's total in millions of cell-updates: the rate it shows is then M cell-updates/s.
-        self.bar = tqdm(total=round(total_work / 1e6, 1), unit="M cell-updates", unit_scale=False,
-                        file=stream, disable=None, dynamic_ncols=True,
-                        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} M cell-updates "
-                                   "[{elapsed}<{remaining}, {rate_fmt}{postfix}]")
-        self.bar.set_postfix_str(f"0/{n_tasks} runs", refresh=False)
-
-    def update(self, work, done, force=False):
-        self.bar.set_postfix_str(f"{done}/{self.n} runs", refresh=False)
-        self.bar.update(round(work / 1e6, 1) - self.bar.n)
-
-    def close(self):
-        self.bar.close()
-
-
 def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     """Run every member and seed of ``figs``; return {figure: {member name: [result per seed]}}.
 
@@ -108,7 +86,8 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     order = sorted(range(len(tasks)), key=lambda k: -weights[k])   # longest first
     ctx = mp.get_context("spawn")
     shared = ctx.Array("d", len(tasks), lock=False)
-    bar = ProgressBar(sum(weights), len(tasks)) if progress else None
+    # The work in millions of cell-updates: the rate the bar shows is then M cell-updates/s.
+    bar = Bar(round(sum(weights) / 1e6, 1), "M cell-updates") if progress else None
     results = {}
     done = 0
     # A process pool that reports a worker that died (BrokenProcessPool) instead of
@@ -129,11 +108,11 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
                 res["seed"] = seed
                 results.setdefault(name, {}).setdefault(member, []).append(res)
                 if "error" in res:
-                    (bar.bar.write if bar else print)(f"{name}, {member}, seed {seed}: {res['error']}",
-                                                      file=sys.stderr)
+                    message = f"{name}, {member}, seed {seed}: {res['error']}"
+                    bar.write(message) if bar else print(message, file=sys.stderr)
             if bar:
                 work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
-                bar.update(work, done, force=bool(ready) and done == len(tasks))
+                bar.to(round(work / 1e6, 1), f"{done}/{len(tasks)} runs")
     if bar:
         bar.close()
     # seeds in file order, whatever order they finished in
