@@ -102,3 +102,21 @@ def test_the_schema_block_of_scenes_md_is_a_valid_scene():
     assert blocks
     for block in blocks:
         grainca.validate_scene(tomllib.loads(block))   # ValueError, naming the key, if not
+
+
+def test_the_architecture_map_names_every_source_file():
+    # ARCHITECTURE.md's map is the newcomer's index: a source file, tool, benchmark or
+    # page it does not name is one they cannot find. Figure modules are named as figNN.py.
+    text = (REPO / "ARCHITECTURE.md").read_text(encoding="utf-8")
+    roots = ["cpp/include", "cpp/app", "cpp/python", "python/grainca", "tools", "benchmarks", "docs"]
+    missing = []
+    for root in roots:
+        for p in sorted((REPO / root).rglob("*")):
+            if p.suffix not in (".hpp", ".cpp", ".py", ".sh", ".md") or p.name in ("__init__.py", "__main__.py"):
+                continue
+            if "paper" in p.relative_to(REPO).parts[:2] or any(part.startswith((".", "build")) for part in p.parts):
+                continue   # docs/paper/: the reproduction's output
+            name = "figNN.py" if re.fullmatch(r"fig\d\d\.py", p.name) else p.name
+            if name not in text:
+                missing.append(str(p.relative_to(REPO)))
+    assert not missing, f"ARCHITECTURE.md's map does not name {missing}"
