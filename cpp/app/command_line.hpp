@@ -74,6 +74,7 @@ class CommandLine {
         });
         // A scene file named like a command is the scene, not a second command.
         app_.require_subcommand(0, 1);
+        app_.allow_extras();  // an option before the command: parse() says where it goes
         app_.footer(checkpoints_help + "\n" + exit_codes_help(true));
         define_commands();
     }
@@ -100,6 +101,12 @@ class CommandLine {
         if (chosen.empty()) throw Usage("no command (see grainca --help)");
         const CLI::App& c = *chosen.front();
         o_.command = c.get_name();
+        for (const std::string& w : app_.remaining()) {  // an option before the command
+            const std::string name = w.substr(0, w.find('='));
+            if (c.get_option_no_throw(name))
+                throw Usage(name + " goes after the command: grainca " + c.get_name() + " ... " + name + see(&c));
+            throw Usage("unknown option " + name + see(&c));
+        }
         check(c);
         return std::nullopt;
     }
@@ -273,10 +280,13 @@ class CommandLine {
             if (name.size() < 2 || name[0] != '-' || std::isdigit(static_cast<unsigned char>(name[1])) || name[1] == '.' ||
                 c.get_option_no_throw(name))  // an option's name after "--" is a file's
                 throw Usage(c.get_name() + " takes " + what_file(c) + ", not also \"" + w + "\"" + see(&c));
-            std::string owners;
+            std::vector<std::string> owners;
             for (const CLI::App* s : commands())
-                if (s != &c && s->get_option_no_throw(name)) owners += (owners.empty() ? "" : " and ") + s->get_name();
-            if (!owners.empty()) throw Usage(name + " is for " + owners + ", not " + c.get_name() + see(&c));
+                if (s != &c && s->get_option_no_throw(name)) owners.push_back(s->get_name());
+            std::string list;
+            for (std::size_t k = 0; k < owners.size(); ++k)
+                list += (k == 0 ? "" : k + 1 == owners.size() ? " and " : ", ") + owners[k];
+            if (!owners.empty()) throw Usage(name + " is for " + list + ", not " + c.get_name() + see(&c));
             throw Usage("unknown option " + name + see(&c));
         }
         for (const Need& n : needs_)

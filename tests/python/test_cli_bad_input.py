@@ -118,6 +118,17 @@ def test_good_scene_is_good_on_both_sides(tmp_path):
     (("resume", "OUT", "--end", "nan"), "--end needs a finite number"),
     (("resume", "OUT"), "nothing to resume"),
     (("info", "OUT"), "no such file"),
+    # each command takes its own options, and says whose an option of another one is
+    (("resume", "OUT", "-o", "OUT"), "-o is for run and sweep, not resume (see grainca resume --help)"),
+    (("check", "GOOD", "--threads", "2"), "--threads is for run, resume and sweep, not check"),
+    (("sweep", "GOOD", "-o", "OUT", "--force"), "--force is for run, not sweep"),
+    (("-q", "run", "GOOD", "-o", "OUT"), "-q goes after the command: grainca run ... -q"),
+    (("run", "GOOD", "GOOD", "-o", "OUT"), "run takes one scene file, not also"),
+    (("sweep", "GOOD", "-o", "OUT", "--plan", "--index-only"), "--plan excludes --index-only"),
+    (("run", "GOOD", "-o", "OUT", "--progress-format", "yaml"), "--progress-format is line or json"),
+    (("run", "GOOD", "-o", "OUT", "--checkpoint-interval", "-1"), "--checkpoint-interval must be >= 0"),
+    (("run", "GOOD", "-o", "OUT", "--threads"), "--threads"),
+    ((), "no command"),
 ])
 def test_bad_command_lines(tmp_path, args, expect):
     (tmp_path / "good.toml").write_text(GOOD)
