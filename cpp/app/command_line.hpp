@@ -10,10 +10,11 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
-#include <map>
+#include <iostream>
 #include <memory>
 #include <optional>
 #include <sstream>
