@@ -435,6 +435,79 @@ def _continuum_solve():
     return getattr(continuum, "solve", None)
 
 
+def _continuum_check(ca, scene, seeds, blocks, r_best, pred_best, J, A_inv, plist, u_best, scale, notes):
+    """The continuum's difference from the CA at the continuum's fitted values, and its effect on the estimate.
+
+    With residuals r(u) = (model(u) - data) w, the continuum's estimate u_C solves J^T r_C = 0. Writing the
+    CA's residual at u_C as r_C + delta (delta = (CA - continuum) w at u_C) and linearising both models alike
+    about u_C, the CA's own estimate is u_C - shift with
+
+        shift = (J^T J)^-1 J^T delta,
+
+    one Gauss-Newton step of the CA from the continuum's answer. ``delta`` is measured with one CA run per seed;
+    the spread of the per-seed shifts gives the shift's standard error. Returns None (with a note) if the
+    engine refuses the run.
+    """
+    shifts, means, grads, deltas = [], [], [], []
+    for s in seeds:
+        try:
+            m, g = ca.predict(scene, [s])
+        except ValueError as e:
+            notes.append(f"the CA check of the continuum's answer was refused by the engine: {e}")
+            return None
+        parts = {"mean_size": m, "grading": g}
+        r_ca = np.concatenate([(parts[name].ravel() - data) * wt for name, data, wt in blocks])
+        deltas.append(r_ca - r_best)
+        shifts.append(A_inv @ (J.T @ deltas[-1]))
+        means.append(m)
+        grads.append(g)
+    shifts = np.array(shifts)
+    n = len(seeds)
+    sd_one = shifts.std(axis=0, ddof=1) if n > 1 else np.full(shifts.shape[1], np.inf)
+    shift_se = sd_one / math.sqrt(n)
+    # The data's scatter, if correlated like the CA's noise (data made by a CA, or by a system it models), moves
+    # the estimate by more than the curvature term (independent residuals) says, as in the CA's own "data" term:
+    # one CA realisation's noise moves it by sd_one, the data's by sd_one sqrt(var_data / var_model), with
+    # var_model = E|delta_k - mean delta|^2 and var_data = |r_C + mean delta|^2 (the data against the CA's mean,
+    # less the mean's own noise var_model / n).
+    data_term, ratio = None, None
+    if n > 2:
+        D = np.array(deltas)
+        dbar = D.mean(axis=0)
+        var_model = float(np.sum((D - dbar) ** 2)) / (n - 1)
+        var_data = max(0.0, float(np.sum((r_best + dbar) ** 2)) - var_model / n)
+        if var_model > 0:
+            ratio = var_data / var_model
+            data_term = sd_one * math.sqrt(ratio)
+    # The relative L1 difference of the row means (advise's metric), from the mean over the check's seeds; its
+    # own CA noise inflates it by about sqrt(2/pi) sd_k / sqrt(n) per point, reported alongside.
+    first = blocks[0][0]
+    if first == "mean_size":
+        vals, cont = np.array(means), pred_best["mean_size"]
+    else:
+        vals, cont, scale = np.array(grads), pred_best["cdf"], 1.0
+    vals, cont = vals.reshape(n, -1), np.asarray(cont).ravel()
+    diff = float(np.mean(np.abs(vals.mean(axis=0) - cont))) / scale
+    noise = (float(np.mean(vals.std(axis=0, ddof=1))) * math.sqrt(2 / math.pi) / math.sqrt(n) / scale
+             if n > 1 else float("nan"))
+    return {"seeds": list(seeds), "shift_unit": shifts.mean(axis=0), "shift_unit_se": shift_se,
+            "relative_l1": diff, "relative_l1_noise": noise, "metric": first, "u_best": np.array(u_best),
+            "data_unit": data_term, "noise_ratio": ratio}
+
+
+def _public_check(mc, plist):
+    """The check in the coefficients' own units (what FitResult.model_check holds)."""
+    if mc is None:
+        return None
+    u, d, se = mc["u_best"], mc["shift_unit"], mc["shift_unit_se"]
+    return {"seeds": mc["seeds"], "relative_l1": mc["relative_l1"], "relative_l1_noise": mc["relative_l1_noise"],
+            "metric": mc["metric"],
+            "shift": {p.key: p.to_value(ui) - p.to_value(ui - di) for p, ui, di in zip(plist, u, d)},
+            "shift_se": {p.key: abs(p.slope(ui)) * float(si) for p, ui, si in zip(plist, u, se)},
+            "ca_equivalent": {p.key: p.to_value(ui - di) for p, ui, di in zip(plist, u, d)},
+            "shift_unit": [float(x) for x in d], "shift_unit_se": [float(x) for x in se]}
+
+
 def _regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, smallest: float = 0.01):
     """Minimise |r(u)|^2 on the unit cube for a noisy residual vector r (the CA's).
 
@@ -575,6 +648,8 @@ class FitResult:
     wall_time: float
     message: str
     notes: List[str] = field(default_factory=list)
+    #: the continuum's check against the CA at its fitted values (see _continuum_check), or None
+    model_check: Optional[dict] = None
     log_scale: Dict[str, bool] = field(default_factory=dict)
     bounds: Dict[str, Tuple[float, float]] = field(default_factory=dict)
 
@@ -586,6 +661,12 @@ class FitResult:
             parts = ", ".join(f"{n} {p[k]:.2g}" for n, p in self.uncertainty_parts.items())
             lines.append(f"  {k} = {v:.4g} +- {self.uncertainty[k]:.2g}  (95 %: {lo:.4g} .. {hi:.4g}; {parts})")
         lines.append(f"uncertainty: {self.uncertainty_method}")
+        mc = self.model_check
+        if mc is not None:
+            lines.append(f"continuum against the CA at the continuum's fitted values ({len(mc['seeds'])} CA runs): "
+                         f"relative L1 of the row means {mc['relative_l1']:.2%} (of which about "
+                         f"{mc['relative_l1_noise']:.2%} is the check's own CA noise); the CA would give about "
+                         + ", ".join(f"{k} = {v:.4g}" for k, v in mc["ca_equivalent"].items()))
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
@@ -695,7 +776,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         seeds: Union[None, int, Sequence[int]] = None, weights=None, use: Optional[Sequence[str]] = None,
         bootstrap: int = 4, log_scale: Optional[Mapping[str, bool]] = None, start: Optional[Mapping] = None,
         jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: Optional[int] = None,
-        threads: Optional[int] = 1) -> FitResult:
+        threads: Optional[int] = 1, tolerance: Optional[float] = None, check_seeds: int = 8) -> FitResult:
     """Fit a scene's coefficients to observations.
 
     scene
@@ -710,8 +791,21 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     params
         ``{dotted scene key: (lo, hi)}``, e.g. ``{"segregation.k_s": (0.2, 5)}``.
     model
-        ``"auto"`` (the continuum where ``grainca.continuum.solve`` exists and accepts
-        the scene, else the CA), ``"ca"`` or ``"continuum"``.
+        ``"auto"``, ``"ca"`` or ``"continuum"``. ``"auto"`` chooses as ``grainca.advise``
+        does, the cheaper model whose measured error is within the tolerance: it fits the
+        continuum (where ``grainca.continuum.solve`` accepts the scene), measures the
+        continuum's difference from the CA at the fitted values (``check_seeds`` CA runs),
+        and keeps the continuum only if that difference is within ``tolerance`` or, by
+        default, moves no coefficient by more than its standard error from the data's
+        scatter; otherwise it fits the CA.
+    tolerance
+        For ``"auto"``: the relative L1 error of the row-mean size (advise's metric)
+        the continuum must meet against the CA. Default: the tolerance implied by the
+        data's noise (see above).
+    check_seeds
+        CA runs of the continuum's check (default 8; ``"auto"`` needs >= 2). For a
+        continuum fit the shift the check measures enters the uncertainty as its
+        ``model`` term; 0 omits the check (and the term) for ``model="continuum"``.
     seeds
         The CA's seeds (the model is the mean over them); default the scene's seed.
     weights
@@ -788,6 +882,17 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         raise ValueError(f"scan must be an integer >= 0, got {scan!r}")
     if not (isinstance(bootstrap, (int, np.integer)) and bootstrap >= 0):
         raise ValueError(f"bootstrap must be an integer >= 0, got {bootstrap!r}")
+    if tolerance is not None and not (isinstance(tolerance, (int, float, np.floating)) and not isinstance(
+            tolerance, bool) and math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"tolerance must be a finite number > 0 (a relative L1 error of sbar), got {tolerance!r}")
+    if not (isinstance(check_seeds, (int, np.integer)) and not isinstance(check_seeds, bool) and check_seeds >= 0):
+        raise ValueError(f"check_seeds must be an integer >= 0, got {check_seeds!r}")
+    if model == "auto" and check_seeds < 2:
+        raise ValueError(f"model='auto' chooses by a CA check of the continuum's answer over check_seeds >= 2 "
+                         f"runs (got {check_seeds}); ask for model='ca' or model='continuum' instead")
+    if tolerance is not None and model != "auto":
+        raise ValueError(f"tolerance chooses the model of model='auto'; with model={model!r} it has no effect")
+    check_seeds_list = (list(seeds) + [max(seeds) + 1 + k for k in range(check_seeds)])[:check_seeds]
     x0 = []
     for p in plist:
         table, name = p.key.split(".")
@@ -840,259 +945,337 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                 reason = f"grainca.continuum.solve refuses the scene: {e}"
         if reason and model == "continuum":
             raise ValueError(f"model='continuum' is not available: {reason}")
-    if model == "ca" or reason:
-        engine = _CAModel(obs, use_mean, use_grading, threads)
-        model_reason = "asked for" if model == "ca" else f"the CA, since {reason}"
-    else:
-        engine = _ContinuumModel(obs, use_mean, use_grading, solve)
-        model_reason = "asked for" if model == "continuum" else "grainca.continuum.solve accepts the scene"
-    is_ca = engine.name == "ca"
     if max_evaluations is None:
-        max_evaluations = 30 * (len(plist) + 1)
-    elif not (isinstance(max_evaluations, (int, np.integer)) and max_evaluations >= 2 * len(plist) + 2):
+        budget = 30 * (len(plist) + 1)
+    elif isinstance(max_evaluations, (int, np.integer)) and max_evaluations >= 2 * len(plist) + 2:
+        budget = int(max_evaluations)
+    else:
         raise ValueError(f"max_evaluations must be an integer >= {2 * len(plist) + 2}, got {max_evaluations!r}")
-    h = float(jacobian_step) if jacobian_step is not None else (0.05 if is_ca else 0.01)
-    if not (0 < h < 0.5):
-        raise ValueError(f"jacobian_step must lie in (0, 0.5), got {jacobian_step!r}")
 
-    # residuals
-    scale = float(np.mean(obs.mean_size)) if use_mean else 1.0
-    blocks = []
-    if use_mean:
-        blocks.append(("mean_size", obs.mean_size.ravel(), np.sqrt(w["mean_size"].ravel() / obs.mean_size.size)
-                       / scale))
-    if use_grading:
-        blocks.append(("grading", obs.cdf.ravel(), np.sqrt(w["grading"].ravel() / obs.cdf.size)))
-    n_res = sum(b[1].size for b in blocks)
-    block_of = np.concatenate([np.full(b[1].size, i) for i, b in enumerate(blocks)])
+    def run_fit(engine, model_reason, notes):
+        """The fit with one model (the CA or the continuum); returns the FitResult."""
+        is_ca = engine.name == "ca"
+        h = float(jacobian_step) if jacobian_step is not None else (0.05 if is_ca else 0.01)
+        if not (0 < h < 0.5):
+            raise ValueError(f"jacobian_step must lie in (0, 0.5), got {jacobian_step!r}")
 
-    history: List[dict] = []
-    cache: Dict[tuple, tuple] = {}
+        # residuals
+        scale = float(np.mean(obs.mean_size)) if use_mean else 1.0
+        blocks = []
+        if use_mean:
+            blocks.append(("mean_size", obs.mean_size.ravel(), np.sqrt(w["mean_size"].ravel() / obs.mean_size.size)
+                           / scale))
+        if use_grading:
+            blocks.append(("grading", obs.cdf.ravel(), np.sqrt(w["grading"].ravel() / obs.cdf.size)))
+        n_res = sum(b[1].size for b in blocks)
+        block_of = np.concatenate([np.full(b[1].size, i) for i, b in enumerate(blocks)])
 
-    def scene_at(u):
-        sc = base
-        for p, ui in zip(plist, u):
-            sc = _set(sc, p.key, p.to_value(ui))
-        return sc
+        history: List[dict] = []
+        cache: Dict[tuple, tuple] = {}
 
-    def evaluate(u, kind, run_seeds=None):
-        run_seeds = list(run_seeds or seeds)
-        ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
-        if ukey in cache:
-            return cache[ukey]
-        sc = scene_at(u)
-        vals = {p.key: p.to_value(ui) for p, ui in zip(plist, u)}
-        refused = None
-        try:
-            m, g = engine.predict(sc, run_seeds)
-            parts = {"mean_size": m, "grading": g}
-            r = np.concatenate([(parts[name].ravel() - data) * wt for name, data, wt in blocks])
-            pred = {"mean_size": m, "cdf": g}
-        except ValueError as e:
-            # the engine refused the trial (e.g. segregation c > 2 mid-run): a large residual makes the
-            # trust region step back; the note says so
-            refused = str(e)
-            r = np.concatenate([np.full(b[1].size, _PENALTY / math.sqrt(b[1].size)) for b in blocks])
-            pred = None
-        cost = float(r @ r)
-        history.append({"values": vals, "cost": cost, "refused": refused, "kind": kind, "seeds": run_seeds})
-        cache[ukey] = (r, pred, refused)
-        return cache[ukey]
+        def scene_at(u):
+            sc = base
+            for p, ui in zip(plist, u):
+                sc = _set(sc, p.key, p.to_value(ui))
+            return sc
 
-    def jac(u, run_seeds=None):
-        r0 = evaluate(u, "objective" if run_seeds is None else "bootstrap", run_seeds)[0]
-        J = np.zeros((n_res, len(plist)))
-        for i in range(len(plist)):
-            for step in ((h, -h) if u[i] + h <= 1.0 else (-h, h)):
-                v = np.array(u, dtype=float)
-                v[i] = v[i] + step
-                if not 0.0 <= v[i] <= 1.0:
-                    continue
-                r1, _, refused = evaluate(v, "jacobian" if run_seeds is None else "bootstrap", run_seeds)
-                if refused is None:
-                    J[:, i] = (r1 - r0) / step
-                    break
-        return J
-
-    def optimise(u0, run_seeds=None):
-        kind = "objective" if run_seeds is None else "bootstrap"
-        if is_ca:
-            # Two passes: the second restarts from the first's end with the full radius and its own runs.
-            # One pass from a start along the k_s-D valley froze short of the minimum on the side it came
-            # from (the radius shrinks every iteration while the steps along the weakly curved valley are
-            # shortened by the noise floor of the curvature): measured on the segregation + mixing case of
-            # docs/fitting.md from the scan's start, D 16 % low with twice the linearised spread; the
-            # restart's +- radius points bracket the minimum, and both went away (docs/fitting.md).
-            u1, _ = _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, max_evaluations)
-            return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u1, max_evaluations)
-        sol = least_squares(lambda u: evaluate(u, kind, run_seeds)[0], np.array(u0, dtype=float),
-                            jac=lambda u: jac(u, run_seeds), bounds=(0.0, 1.0), method="trf", x_scale=1.0,
-                            xtol=1e-3, ftol=1e-4, gtol=1e-8, max_nfev=max_evaluations)
-        return sol.x, str(sol.message)
-
-    def one_fit(run_seeds=None):
-        """Scan, then the local method; the fit with one set of seeds."""
-        kind = "objective" if run_seeds is None else "bootstrap"
-        r0, _, refused0 = evaluate(np.array(x0), kind, run_seeds)
-        if refused0 is not None:
-            raise ValueError(f"the model refuses the starting point {scene_values(plist, x0)}: {refused0}")
-        # A space-filling scan (Latin hypercube, fixed seed) picks the start: the CA's cost is flat and
-        # noisy far from the optimum, where a local method given a poor start stops early.
-        u_start, c_start = np.array(x0, dtype=float), float(r0 @ r0)
-        n_scan = 8 * len(plist) if scan is None else int(scan)
-        if n_scan > 0:
-            from scipy.stats import qmc
-
-            for u in qmc.LatinHypercube(d=len(plist), seed=0).random(n_scan):
-                r, _, refused = evaluate(u, "scan" if run_seeds is None else "bootstrap", run_seeds)
-                if refused is None and float(r @ r) < c_start:
-                    u_start, c_start = u, float(r @ r)
-        return optimise(u_start, run_seeds)
-
-    u_main, message = one_fit()
-    # CA: the same fit with `bootstrap` fresh sets of seeds. The estimate is the mean of all the fits
-    # (in the fitting coordinate) and their spread / sqrt(count) its error from the CA's own noise.
-    fits = [u_main]
-    re_fits = []
-    if is_ca and bootstrap > 0:
-        top = max(seeds)
-        for k in range(bootstrap):
-            s_k = [top + 1 + k * len(seeds) + j for j in range(len(seeds))]
+        def evaluate(u, kind, run_seeds=None):
+            run_seeds = list(run_seeds or seeds)
+            ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
+            if ukey in cache:
+                return cache[ukey]
+            sc = scene_at(u)
+            vals = {p.key: p.to_value(ui) for p, ui in zip(plist, u)}
+            refused = None
             try:
-                u_k, _ = one_fit(s_k)
+                m, g = engine.predict(sc, run_seeds)
+                parts = {"mean_size": m, "grading": g}
+                r = np.concatenate([(parts[name].ravel() - data) * wt for name, data, wt in blocks])
+                pred = {"mean_size": m, "cdf": g}
             except ValueError as e:
-                notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
-                continue
-            fits.append(u_k)
-            re_fits.append({"seeds": s_k, "values": scene_values(plist, u_k)})
-    u_best = np.mean(np.array(fits), axis=0)
-    r_best, pred_best, refused_best = evaluate(u_best, "objective")
-    if refused_best is not None:
-        u_best = u_main
-        notes.append(f"the mean of the fits was refused by the engine ({refused_best}): the fit with seeds "
-                     f"{seeds} is reported instead")
-        r_best, pred_best, _ = evaluate(u_best, "objective")
-    cost = float(r_best @ r_best)
+                # the engine refused the trial (e.g. segregation c > 2 mid-run): a large residual makes the
+                # trust region step back; the note says so
+                refused = str(e)
+                r = np.concatenate([np.full(b[1].size, _PENALTY / math.sqrt(b[1].size)) for b in blocks])
+                pred = None
+            cost = float(r @ r)
+            history.append({"values": vals, "cost": cost, "refused": refused, "kind": kind, "seeds": run_seeds})
+            cache[ukey] = (r, pred, refused)
+            return cache[ukey]
 
-    # uncertainty: Gauss-Newton sandwich with per-block residual variance
-    if is_ca:
-        # the Jacobian by regression on the points within 2 steps of the estimate (the axial points
-        # +- one step, and those the optimiser left there): single differences are noise-dominated
-        for i in range(len(plist)):
-            for sgn in (1.0, -1.0):
-                v = np.array(u_best, dtype=float)
-                v[i] += sgn * h
-                if 0.0 <= v[i] <= 1.0:
-                    evaluate(v, "jacobian")
-        mine = {k[0]: c[0] if c[2] is None else None for k, c in cache.items() if k[1] == tuple(seeds)}
-        _, J, M, noise, _ = _local_regression(mine, u_best, 2 * h)
-    else:
-        J = jac(u_best)
-        M, noise = np.zeros((len(plist) + 1, len(plist) + 1)), np.zeros(n_res)
-    dof = max(1, n_res - len(plist))
-    var = np.zeros(n_res)
-    for i in range(len(blocks)):
-        sel = block_of == i
-        var[sel] = np.sum(r_best[sel] ** 2) / sel.sum() * n_res / dof
-    # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see _local_quadratic)
-    m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if is_ca else 0.0
-    A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
-    A = _positive(A_raw, float(np.sum(noise)) * m_top)
-    A_inv = np.linalg.pinv(A)
-    B = _positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:], float(np.sum(var * noise)) * m_top)
-    cov_curv = A_inv @ B @ A_inv
-    if is_ca:
-        w, vec = np.linalg.eigh(0.5 * (A_raw + A_raw.T))
-        for lam, v in zip(w, vec.T):
-            if lam < float(np.sum(noise)) * m_top:
-                # the cost is flat to within the CA's noise over +- 2h along v: no curvature to read, so
-                # the curvature term along v is that distance
-                cov_curv = cov_curv + (2 * h) ** 2 * np.outer(v, v)
-                mix = ", ".join(f"{c:+.2f} {p.key}" for c, p in zip(v, plist) if abs(c) >= 0.1)
-                notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the CA's "
-                             f"noise within {2 * h:g} of the estimate: the curvature term along it is that "
-                             "distance, and the coefficients along it are weakly determined by these observations")
-    se_u = {"curvature": np.sqrt(np.clip(np.diag(cov_curv), 0, None))}
-    if np.any(np.diag(A) == 0):
-        flat = [p.key for p, a in zip(plist, np.diag(A)) if a == 0]
-        notes.append(f"the cost does not change with {', '.join(flat)} at the estimate (over a step of "
-                     f"{h:g} of the range): it is not determined by these observations")
-        for i, a in enumerate(np.diag(A)):
-            if a == 0:
-                se_u["curvature"][i] = float("inf")
-    noise_ratio = None
-    prediction_seed_sets = 1
-    if len(fits) > 2:
-        sd_one = np.std(np.array(fits), axis=0, ddof=1)        # the spread of a single fit over seeds
-        se_u["seeds"] = sd_one / math.sqrt(len(fits))
-        # The data's own scatter moves the estimate too, and the mean over fits does not average it away.
-        # Taken to have the CA's correlation structure (as data made by a larger CA, or by a system the
-        # CA models, do), its effect is a single fit's spread times sqrt(rho), rho = var_data / var_model:
-        # at the estimate, E|r_k|^2 = var_model + var_data (+ misfit) over the seed sets k, and the
-        # scatter of the r_k about their mean gives var_model.
-        runs = [evaluate(u_best, "bootstrap" if k else "objective", ss)
-                for k, ss in enumerate([list(seeds)] + [f["seeds"] for f in re_fits])]
-        rs = np.array([r for r, _, refused in runs if refused is None])
-        preds = [pr for _, pr, refused in runs if refused is None]
-        if len(preds) > 2:
-            # the figure shows the model at the estimate averaged over the seed sets (less noisy than one)
-            pred_best = {k: (np.mean([pr[k] for pr in preds], axis=0) if pred_best[k] is not None else None)
-                         for k in pred_best}
-            prediction_seed_sets = len(preds)
-        if len(rs) > 2:
-            var_model = float(np.sum((rs - rs.mean(axis=0)) ** 2)) / (len(rs) - 1)
-            total = float(np.mean(np.sum(rs ** 2, axis=1)))
-            noise_ratio = max(0.0, total - var_model) / var_model if var_model > 0 else float("inf")
-            se_u["data"] = sd_one * math.sqrt(noise_ratio)
-    if "data" in se_u:
-        # the curvature and data terms both estimate the data's effect (independent residuals, or the CA's
-        # correlations): take the larger, with the seeds term in quadrature
-        total_u = np.sqrt(se_u["seeds"] ** 2 + np.maximum(se_u["curvature"], se_u["data"]) ** 2)
-    else:
-        total_u = np.sqrt(sum(v ** 2 for v in se_u.values()))
-    values = {p.key: p.to_value(u) for p, u in zip(plist, u_best)}
-    parts = {name: {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, v)}
-             for name, v in se_u.items()}
-    uncertainty = {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, total_u)}
-    # A 95 % interval: with a seed term its scale comes from the spread of len(fits) fits, so Student's t
-    # with len(fits) - 1 degrees of freedom (2.78 for 5 fits), else 1.96.
-    from scipy.stats import t as student_t
+        def jac(u, run_seeds=None):
+            r0 = evaluate(u, "objective" if run_seeds is None else "bootstrap", run_seeds)[0]
+            J = np.zeros((n_res, len(plist)))
+            for i in range(len(plist)):
+                for step in ((h, -h) if u[i] + h <= 1.0 else (-h, h)):
+                    v = np.array(u, dtype=float)
+                    v[i] = v[i] + step
+                    if not 0.0 <= v[i] <= 1.0:
+                        continue
+                    r1, _, refused = evaluate(v, "jacobian" if run_seeds is None else "bootstrap", run_seeds)
+                    if refused is None:
+                        J[:, i] = (r1 - r0) / step
+                        break
+            return J
 
-    q = float(student_t.ppf(0.975, len(fits) - 1)) if "seeds" in se_u else 1.96
-    interval = {}
-    for p, u, s in zip(plist, u_best, total_u):
-        lo = p.to_value(u - q * s) if math.isfinite(s) else p.lo
-        hi = p.to_value(u + q * s) if math.isfinite(s) else p.hi
-        interval[p.key] = (lo, hi)
-    if "data" in se_u:
-        method = (f"seeds (standard error of the mean of {len(fits)} fits with independent seeds) in quadrature "
-                  f"with the larger of curvature (Gauss-Newton sandwich, residuals independent) and data (a "
-                  f"single fit's spread over seeds times sqrt(var_data / var_model) = sqrt({noise_ratio:.3g}): the "
-                  f"data's scatter taken to be correlated like the CA's noise)")
-    elif is_ca:
-        method = ("curvature only (Gauss-Newton sandwich, residuals independent): with fewer than 3 fits there "
-                  "is no seed term, and the CA's noise, correlated in z and t, is not in it (use bootstrap >= 2)")
+        def optimise(u0, run_seeds=None):
+            kind = "objective" if run_seeds is None else "bootstrap"
+            if is_ca:
+                # Two passes: the second restarts from the first's end with the full radius and its own runs.
+                # One pass from a start along the k_s-D valley froze short of the minimum on the side it came
+                # from (the radius shrinks every iteration while the steps along the weakly curved valley are
+                # shortened by the noise floor of the curvature): measured on the segregation + mixing case of
+                # docs/fitting.md from the scan's start, D 16 % low with twice the linearised spread; the
+                # restart's +- radius points bracket the minimum, and both went away (docs/fitting.md).
+                u1, _ = _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, budget)
+                return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u1, budget)
+            sol = least_squares(lambda u: evaluate(u, kind, run_seeds)[0], np.array(u0, dtype=float),
+                                jac=lambda u: jac(u, run_seeds), bounds=(0.0, 1.0), method="trf", x_scale=1.0,
+                                xtol=1e-3, ftol=1e-4, gtol=1e-8, max_nfev=budget)
+            return sol.x, str(sol.message)
+
+        def one_fit(run_seeds=None):
+            """Scan, then the local method; the fit with one set of seeds."""
+            kind = "objective" if run_seeds is None else "bootstrap"
+            r0, _, refused0 = evaluate(np.array(x0), kind, run_seeds)
+            if refused0 is not None:
+                raise ValueError(f"the model refuses the starting point {scene_values(plist, x0)}: {refused0}")
+            # A space-filling scan (Latin hypercube, fixed seed) picks the start: the CA's cost is flat and
+            # noisy far from the optimum, where a local method given a poor start stops early.
+            u_start, c_start = np.array(x0, dtype=float), float(r0 @ r0)
+            n_scan = 8 * len(plist) if scan is None else int(scan)
+            if n_scan > 0:
+                from scipy.stats import qmc
+
+                for u in qmc.LatinHypercube(d=len(plist), seed=0).random(n_scan):
+                    r, _, refused = evaluate(u, "scan" if run_seeds is None else "bootstrap", run_seeds)
+                    if refused is None and float(r @ r) < c_start:
+                        u_start, c_start = u, float(r @ r)
+            return optimise(u_start, run_seeds)
+
+        u_main, message = one_fit()
+        # CA: the same fit with `bootstrap` fresh sets of seeds. The estimate is the mean of all the fits
+        # (in the fitting coordinate) and their spread / sqrt(count) its error from the CA's own noise.
+        fits = [u_main]
+        re_fits = []
+        if is_ca and bootstrap > 0:
+            top = max(seeds)
+            for k in range(bootstrap):
+                s_k = [top + 1 + k * len(seeds) + j for j in range(len(seeds))]
+                try:
+                    u_k, _ = one_fit(s_k)
+                except ValueError as e:
+                    notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
+                    continue
+                fits.append(u_k)
+                re_fits.append({"seeds": s_k, "values": scene_values(plist, u_k)})
+        u_best = np.mean(np.array(fits), axis=0)
+        r_best, pred_best, refused_best = evaluate(u_best, "objective")
+        if refused_best is not None:
+            u_best = u_main
+            notes.append(f"the mean of the fits was refused by the engine ({refused_best}): the fit with seeds "
+                         f"{seeds} is reported instead")
+            r_best, pred_best, _ = evaluate(u_best, "objective")
+        cost = float(r_best @ r_best)
+
+        # uncertainty: Gauss-Newton sandwich with per-block residual variance
+        if is_ca:
+            # the Jacobian by regression on the points within 2 steps of the estimate (the axial points
+            # +- one step, and those the optimiser left there): single differences are noise-dominated
+            for i in range(len(plist)):
+                for sgn in (1.0, -1.0):
+                    v = np.array(u_best, dtype=float)
+                    v[i] += sgn * h
+                    if 0.0 <= v[i] <= 1.0:
+                        evaluate(v, "jacobian")
+            mine = {k[0]: c[0] if c[2] is None else None for k, c in cache.items() if k[1] == tuple(seeds)}
+            _, J, M, noise, _ = _local_regression(mine, u_best, 2 * h)
+        else:
+            J = jac(u_best)
+            M, noise = np.zeros((len(plist) + 1, len(plist) + 1)), np.zeros(n_res)
+        dof = max(1, n_res - len(plist))
+        var = np.zeros(n_res)
+        for i in range(len(blocks)):
+            sel = block_of == i
+            var[sel] = np.sum(r_best[sel] ** 2) / sel.sum() * n_res / dof
+        # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see _local_quadratic)
+        m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if is_ca else 0.0
+        A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
+        A = _positive(A_raw, float(np.sum(noise)) * m_top)
+        A_inv = np.linalg.pinv(A)
+        B = _positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:], float(np.sum(var * noise)) * m_top)
+        cov_curv = A_inv @ B @ A_inv
+        if is_ca:
+            eig, vec = np.linalg.eigh(0.5 * (A_raw + A_raw.T))
+            for lam, v in zip(eig, vec.T):
+                if lam < float(np.sum(noise)) * m_top:
+                    # The cost is flat to within the CA's noise over +- 2h along v: no curvature to read, and
+                    # nothing says where along v, inside the bounds, the optimum is. The curvature term along v
+                    # is therefore the distance from the estimate to the farther end of the bounds' chord
+                    # through it, so that the interval of a coefficient along v spans its bounds ("not
+                    # determined") rather than reporting the +- 2h the fit happened to probe. (With +- 2h, the
+                    # all-three case of docs/fitting.md reported D = 0.0056 +- 0.0064 for a truth of 0.02.)
+                    ends = [((1.0 - ui) / vi if vi > 0 else -ui / vi, -ui / vi if vi > 0 else (1.0 - ui) / vi)
+                            for ui, vi in zip(u_best, v) if abs(vi) > 1e-12]
+                    t_hi = min(e[0] for e in ends)
+                    t_lo = max(e[1] for e in ends)
+                    reach = max(t_hi, -t_lo, 2 * h)
+                    cov_curv = cov_curv + reach ** 2 * np.outer(v, v)
+                    mix = ", ".join(f"{c:+.2f} {p.key}" for c, p in zip(v, plist) if abs(c) >= 0.1)
+                    notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the CA's "
+                                 f"noise within {2 * h:g} of the estimate: these observations do not determine it, "
+                                 f"and its curvature term reaches the bounds ({reach:.2g} of the range along it)")
+        se_u = {"curvature": np.sqrt(np.clip(np.diag(cov_curv), 0, None))}
+        if np.any(np.diag(A) == 0):
+            flat = [p.key for p, a in zip(plist, np.diag(A)) if a == 0]
+            notes.append(f"the cost does not change with {', '.join(flat)} at the estimate (over a step of "
+                         f"{h:g} of the range): it is not determined by these observations")
+            for i, a in enumerate(np.diag(A)):
+                if a == 0:
+                    se_u["curvature"][i] = float("inf")
+        noise_ratio = None
+        prediction_seed_sets = 1
+        if len(fits) > 2:
+            sd_one = np.std(np.array(fits), axis=0, ddof=1)        # the spread of a single fit over seeds
+            se_u["seeds"] = sd_one / math.sqrt(len(fits))
+            # The data's own scatter moves the estimate too, and the mean over fits does not average it away.
+            # Taken to have the CA's correlation structure (as data made by a larger CA, or by a system the
+            # CA models, do), its effect is a single fit's spread times sqrt(rho), rho = var_data / var_model:
+            # at the estimate, E|r_k|^2 = var_model + var_data (+ misfit) over the seed sets k, and the
+            # scatter of the r_k about their mean gives var_model.
+            runs = [evaluate(u_best, "bootstrap" if k else "objective", ss)
+                    for k, ss in enumerate([list(seeds)] + [f["seeds"] for f in re_fits])]
+            rs = np.array([r for r, _, refused in runs if refused is None])
+            preds = [pr for _, pr, refused in runs if refused is None]
+            if len(preds) > 2:
+                # the figure shows the model at the estimate averaged over the seed sets (less noisy than one)
+                pred_best = {k: (np.mean([pr[k] for pr in preds], axis=0) if pred_best[k] is not None else None)
+                             for k in pred_best}
+                prediction_seed_sets = len(preds)
+            if len(rs) > 2:
+                var_model = float(np.sum((rs - rs.mean(axis=0)) ** 2)) / (len(rs) - 1)
+                total = float(np.mean(np.sum(rs ** 2, axis=1)))
+                noise_ratio = max(0.0, total - var_model) / var_model if var_model > 0 else float("inf")
+                se_u["data"] = sd_one * math.sqrt(noise_ratio)
+        model_check = None
+        if not is_ca and check_seeds > 0:
+            model_check = _continuum_check(
+                _CAModel(obs, use_mean, use_grading, threads), scene_at(u_best), check_seeds_list, blocks, r_best,
+                pred_best, J, A_inv, plist, u_best, scale, notes)
+            if model_check is not None:
+                # The continuum is deterministic, so its curvature term sees only the data's scatter about it;
+                # the difference between the continuum and the CA (what the data are compared with when they are
+                # a CA run or a system the CA models) moves the estimate by the shift measured here, which is
+                # not noise and does not shrink with more data: it enters in quadrature with its own se.
+                se_u["model"] = np.sqrt(model_check["shift_unit"] ** 2 + model_check["shift_unit_se"] ** 2)
+                if model_check["data_unit"] is not None:
+                    se_u["data"] = model_check["data_unit"]
+        if "data" in se_u:
+            # the curvature and data terms both estimate the data's effect (independent residuals, or the CA's
+            # correlations): take the larger, with the seeds term (CA) or the model term (continuum) in quadrature
+            other = se_u["seeds"] if is_ca else se_u["model"]
+            total_u = np.sqrt(other ** 2 + np.maximum(se_u["curvature"], se_u["data"]) ** 2)
+        else:
+            total_u = np.sqrt(sum(v ** 2 for v in se_u.values()))
+        values = {p.key: p.to_value(u) for p, u in zip(plist, u_best)}
+        parts = {name: {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, v)}
+                 for name, v in se_u.items()}
+        uncertainty = {p.key: abs(p.slope(u)) * float(s) for p, u, s in zip(plist, u_best, total_u)}
+        # A 95 % interval: with a seed term its scale comes from the spread of len(fits) fits, so Student's t
+        # with len(fits) - 1 degrees of freedom (2.78 for 5 fits), else 1.96.
+        from scipy.stats import t as student_t
+
+        q = float(student_t.ppf(0.975, len(fits) - 1)) if "seeds" in se_u else 1.96
+        interval = {}
+        for p, u, s in zip(plist, u_best, total_u):
+            lo = p.to_value(u - q * s) if math.isfinite(s) else p.lo
+            hi = p.to_value(u + q * s) if math.isfinite(s) else p.hi
+            interval[p.key] = (lo, hi)
+        if "data" in se_u and not is_ca:
+            method = (f"model (the shift of the estimate that the continuum's difference from the CA at the fitted "
+                      f"values causes, measured with {len(model_check['seeds'])} CA runs, with its standard error) "
+                      f"in quadrature with the larger of curvature (Gauss-Newton sandwich, residuals independent) "
+                      f"and data (one CA realisation's effect on the estimate times sqrt(var_data / var_model) = "
+                      f"sqrt({model_check['noise_ratio']:.3g}): the data's scatter taken to be correlated like the "
+                      f"CA's noise)")
+        elif "data" in se_u:
+            method = (f"seeds (standard error of the mean of {len(fits)} fits with independent seeds) in quadrature "
+                      f"with the larger of curvature (Gauss-Newton sandwich, residuals independent) and data (a "
+                      f"single fit's spread over seeds times sqrt(var_data / var_model) = sqrt({noise_ratio:.3g}): the "
+                      f"data's scatter taken to be correlated like the CA's noise)")
+        elif is_ca:
+            method = ("curvature only (Gauss-Newton sandwich, residuals independent): with fewer than 3 fits there "
+                      "is no seed term, and the CA's noise, correlated in z and t, is not in it (use bootstrap >= 2)")
+        elif "model" in se_u:
+            method = (f"curvature (Gauss-Newton sandwich, residuals independent, variance per block: the data's "
+                      f"scatter about the deterministic continuum) in quadrature with model (the shift of the "
+                      f"estimate that the continuum's difference from the CA at the fitted values causes, measured "
+                      f"with {len(model_check['seeds'])} CA runs, with its standard error)")
+        else:
+            method = ("curvature only (Gauss-Newton sandwich, residuals independent, variance per block): the "
+                      "continuum is deterministic, so the residuals are the data's scatter about it; the continuum's "
+                      "difference from the CA is NOT in it (check_seeds = 0)")
+            notes.append("the uncertainty omits the continuum's difference from the CA (check_seeds = 0): on CA-made "
+                         "data it can be several times the reported standard error (docs/fitting.md)")
+        for p, u in zip(plist, u_best):
+            if u <= 1e-6 or u >= 1 - 1e-6:
+                notes.append(f"{p.key} ended on its {'lower' if u <= 0.5 else 'upper'} bound "
+                             f"({p.to_value(u):g}): widen the bounds")
+        n_refused = sum(1 for hh in history if hh["refused"] is not None)
+        if n_refused:
+            first = next(hh for hh in history if hh["refused"] is not None)
+            notes.append(f"{n_refused} trial(s) were refused by the engine and scored as a large cost "
+                         f"(first: {first['refused']}); segregation sub-steps (issue 13) will remove this")
+        fitted = validate_scene(scene_at(u_best))
+        return FitResult(
+            values=values, uncertainty=uncertainty, interval=interval, uncertainty_parts=parts,
+            uncertainty_method=method, model=engine.name, model_reason=model_reason, scene=fitted,
+            scene_text=_core.scene_text(_plain(fitted)), cost=cost, history=history, observation=obs,
+            prediction=pred_best, prediction_seed_sets=prediction_seed_sets, seeds=list(seeds), bootstrap_fits=re_fits,
+            n_evaluations=len(history), model_check=_public_check(model_check, plist),
+            wall_time=_time.perf_counter() - t_start, message=message, notes=notes,
+            log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
+    if model == "ca" or reason:
+        return run_fit(_CAModel(obs, use_mean, use_grading, threads),
+                       "asked for" if model == "ca" else f"the CA, since {reason}", notes)
+    res_c = run_fit(_ContinuumModel(obs, use_mean, use_grading, solve),
+                    "asked for" if model == "continuum" else "", list(notes))
+    if model == "continuum":
+        return res_c
+    # model="auto": advise's rule (docs/accuracy.md), the cheaper admissible model whose measured error is within
+    # the tolerance. The continuum is the cheaper; its error is measured on this scene at its fitted values against
+    # the CA (advise's table measures both against the exact continuum, which neither CA-made data nor the CA at
+    # the scene's N_z are).
+    mc = res_c.model_check
+    if mc is None:
+        ok, why = False, "the CA check of the continuum's answer was refused by the engine"
     else:
-        method = ("curvature (Gauss-Newton sandwich, residuals independent, variance per block): the continuum "
-                  "is deterministic, so the residuals are the data's scatter about it")
-    for p, u in zip(plist, u_best):
-        if u <= 1e-6 or u >= 1 - 1e-6:
-            notes.append(f"{p.key} ended on its {'lower' if u <= 0.5 else 'upper'} bound "
-                         f"({p.to_value(u):g}): widen the bounds")
-    n_refused = sum(1 for hh in history if hh["refused"] is not None)
-    if n_refused:
-        first = next(hh for hh in history if hh["refused"] is not None)
-        notes.append(f"{n_refused} trial(s) were refused by the engine and scored as a large cost "
-                     f"(first: {first['refused']}); segregation sub-steps (issue 13) will remove this")
-    fitted = validate_scene(scene_at(u_best))
-    return FitResult(
-        values=values, uncertainty=uncertainty, interval=interval, uncertainty_parts=parts,
-        uncertainty_method=method, model=engine.name, model_reason=model_reason, scene=fitted,
-        scene_text=_core.scene_text(_plain(fitted)), cost=cost, history=history, observation=obs,
-        prediction=pred_best, prediction_seed_sets=prediction_seed_sets, seeds=list(seeds), bootstrap_fits=re_fits,
-        n_evaluations=len(history),
-        wall_time=_time.perf_counter() - t_start, message=message, notes=notes,
-        log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
+        eps = mc["relative_l1"]
+        # the standard error from the data's scatter: the larger of the curvature and data terms, as in the total
+        pp = res_c.uncertainty_parts
+        curv = np.array([max(pp["curvature"][p.key], pp.get("data", pp["curvature"])[p.key])
+                         / abs(p.slope(p.to_unit(res_c.values[p.key]))) for p in plist])
+        # the shift counted at its upper 2-se bound, as advise counts the CA's error at mean + 2 sd
+        worst = (np.abs(mc["shift_unit"]) + 2 * np.array(mc["shift_unit_se"])) / np.maximum(curv, 1e-300)
+        implied = eps / float(np.max(worst)) if np.max(worst) > 0 else float("inf")
+        if tolerance is not None:
+            tol, source = float(tolerance), "the requested tolerance"
+        else:
+            tol, source = implied, ("the tolerance implied by the data's noise (the difference at which the "
+                                    "continuum would move a coefficient by one standard error of its fit)")
+        ok = eps <= tol
+        why = (f"the continuum's measured difference from the CA at its fitted values, relative L1 of the row "
+               f"means {eps:.2%} ({len(mc['seeds'])} CA runs), is {'within' if ok else 'above'} {source}, "
+               f"{tol:.2%}")
+    if ok:
+        res_c.model_reason = f"the continuum, since {why}"
+        return res_c
+    res = run_fit(_CAModel(obs, use_mean, use_grading, threads), f"the CA, since {why}", notes)
+    res.model_check = mc
+    if mc is not None:
+        res.notes.append("the continuum's fit (not used): " + ", ".join(
+            f"{k} = {v:.4g} +- {res_c.uncertainty[k]:.2g}" for k, v in res_c.values.items()))
+    return res
 
 
 def scene_values(plist, u) -> dict:

@@ -155,23 +155,85 @@ def _fake_solve(scene, times, form="ca"):
     return SimpleNamespace(t=t, z=z, mean_size=0.5 * phi + 1.0 * (1 - phi))
 
 
-def test_auto_uses_the_continuum_where_solve_accepts_the_scene(monkeypatch):
-    import grainca.continuum as continuum
+def _fake_ca(monkeypatch, k_s_factor=1.0, noise=0.0):
+    """Stand in for the CA: the stand-in continuum at k_s_factor * k_s, plus independent noise per seed."""
+    def predict(self, scene, seeds):
+        sc = copy.deepcopy(scene)
+        sc["segregation"]["k_s"] *= k_s_factor
+        m, _ = fitting._ContinuumModel(self.obs, True, False, _fake_solve).predict(sc)
+        return np.mean([m + np.random.default_rng(s).normal(0.0, noise, m.shape) for s in seeds], axis=0), None
 
-    monkeypatch.setattr(continuum, "solve", _fake_solve, raising=False)
+    monkeypatch.setattr(fitting._CAModel, "predict", predict)
+
+
+def _fake_data(k_s, D, noise, seed=5):
     truth = copy.deepcopy(SEG)
-    truth["segregation"]["k_s"], truth["mixing"]["D"] = 1.3, 0.02
+    truth["segregation"]["k_s"], truth["mixing"]["D"] = k_s, D
     obs = {"time": TIMES[1:], "z": np.linspace(0.02, 0.98, 25)}
     m = _fake_solve(grainca.validate_scene(truth), obs["time"]).mean_size
     zc = (np.arange(20) + 0.5) / 20
     obs["mean_size"] = np.array([np.interp(obs["z"], zc, row) for row in m])
-    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)})
-    assert res.model == "continuum"
-    assert set(res.uncertainty_parts) == {"curvature"}
-    # exact data of a deterministic model: recovered to the optimiser's tolerance
+    obs["mean_size"] += np.random.default_rng(seed).normal(0.0, noise, obs["mean_size"].shape)
+    return obs
+
+
+PARAMS = {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)}
+
+
+def test_auto_keeps_the_continuum_where_it_matches_the_ca_within_the_data_noise(monkeypatch):
+    import grainca.continuum as continuum
+
+    monkeypatch.setattr(continuum, "solve", _fake_solve, raising=False)
+    # the "CA" is the continuum plus noise 5 times smaller than the data's: no model difference
+    _fake_ca(monkeypatch, 1.0, noise=0.002)
+    res = grainca.fit(SEG, _fake_data(1.3, 0.02, noise=0.01), PARAMS)
+    assert res.model == "continuum" and "within the tolerance implied by the data's noise" in res.model_reason
+    assert {"curvature", "model", "data"} <= set(res.uncertainty_parts)
+    # the data's noise is independent here: the truth within 3 reported se (0.3 % chance of failing if calibrated)
+    for key, truth in (("segregation.k_s", 1.3), ("mixing.D", 0.02)):
+        assert abs(res.values[key] - truth) <= 3 * res.uncertainty[key], (key, res.values[key], res.uncertainty[key])
+        assert res.uncertainty[key] < 0.1 * truth
+    assert len(res.model_check["seeds"]) == 8
+    # exact data of the deterministic model: recovered to the optimiser's tolerance
+    res = grainca.fit(SEG, _fake_data(1.3, 0.02, noise=0.0), PARAMS, model="continuum", check_seeds=0)
     assert res.values["segregation.k_s"] == pytest.approx(1.3, rel=1e-3)
     assert res.values["mixing.D"] == pytest.approx(0.02, rel=1e-3)
-    # a powerlaw scene is refused by solve: auto falls back to the CA and says why
+    assert set(res.uncertainty_parts) == {"curvature"} and any("omits" in n for n in res.notes)
+
+
+def test_auto_fits_the_ca_where_the_continuum_differs_from_it_by_more_than_the_noise(monkeypatch):
+    import grainca.continuum as continuum
+
+    monkeypatch.setattr(continuum, "solve", _fake_solve, raising=False)
+    # The "CA" behaves as the continuum at 1.1 k_s, and the data are that CA at k_s = 1.3: the continuum's fit
+    # lands near 1.43 (8+ standard errors from the truth), the CA's at 1.3.
+    _fake_ca(monkeypatch, 1.1, noise=0.001)
+    obs = _fake_data(1.3 * 1.1, 0.02, noise=0.002)
+    cont = grainca.fit(SEG, obs, PARAMS, model="continuum")
+    k = cont.values["segregation.k_s"]
+    assert abs(k - 1.43) < 0.03
+    # the CA check measures the shift: one Gauss-Newton step of the CA from the continuum's answer lands on the
+    # CA's estimate to linearisation accuracy (a 10 % change of k_s: 2 %), and the model term holds it
+    assert cont.model_check["ca_equivalent"]["segregation.k_s"] == pytest.approx(1.3, rel=0.02)
+    shift = cont.model_check["shift"]["segregation.k_s"]
+    assert cont.uncertainty_parts["model"]["segregation.k_s"] >= abs(shift) > 0.1
+    assert abs(k - 1.3) <= 2 * cont.uncertainty["segregation.k_s"]
+    assert cont.uncertainty_parts["curvature"]["segregation.k_s"] < 0.1 * abs(k - 1.3)
+    res = grainca.fit(SEG, obs, PARAMS, bootstrap=2)
+    assert res.model == "ca" and "above the tolerance implied by the data's noise" in res.model_reason
+    assert res.model_check is not None and any("continuum's fit (not used)" in n for n in res.notes)
+    assert abs(res.values["segregation.k_s"] - 1.3) <= 3 * res.uncertainty["segregation.k_s"]
+    # a requested tolerance above the measured difference keeps the continuum
+    loose = grainca.fit(SEG, obs, PARAMS, tolerance=0.5)
+    assert loose.model == "continuum" and "within the requested tolerance, 50.00%" in loose.model_reason
+    assert loose.values == cont.values
+
+
+def test_auto_falls_back_to_the_ca_where_solve_refuses_the_scene(monkeypatch):
+    import grainca.continuum as continuum
+
+    monkeypatch.setattr(continuum, "solve", _fake_solve, raising=False)
+    zc = (np.arange(20) + 0.5) / 20
     pl = copy.deepcopy(SEG)
     pl["initial"] = {"kind": "powerlaw", "alpha": -2.0}
     pl["time"]["dt"] = 0.001
@@ -180,6 +242,19 @@ def test_auto_uses_the_continuum_where_solve_accepts_the_scene(monkeypatch):
     assert r2.model == "ca" and "only a two-size mixture" in r2.model_reason
     with pytest.raises(ValueError, match="model='continuum' is not available.*two-size"):
         grainca.fit(pl, obs_pl, {"mixing.D": (1e-3, 0.2)}, model="continuum")
+
+
+def test_a_direction_the_observations_do_not_fix_gets_an_interval_to_its_bounds():
+    # Over t <= 0.3, D between 1e-6 and 1e-5 moves no grain measurably (diffusion length 0.002 H, a 25th of a
+    # row): the cost is flat in D within the CA's noise, and the fit must say so, not report a small se.
+    obs = synthetic(SEG, seed=101, nx=400, times=TIMES[:4])
+    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-6, 1e-5)}, model="ca",
+                      bootstrap=0, scan=4, max_evaluations=24)
+    lo, hi = res.interval["mixing.D"]
+    assert lo == pytest.approx(1e-6) and hi == pytest.approx(1e-5)
+    assert any("do not determine it" in n and "mixing.D" in n for n in res.notes)
+    # k_s is still determined
+    assert res.uncertainty["segregation.k_s"] < 0.2
 
 
 def test_model_continuum_without_solve_is_refused(monkeypatch):
@@ -283,6 +358,10 @@ def test_bad_input_is_refused_by_name_before_any_model_run(monkeypatch, params, 
     (dict(use=["grading"]), r"use includes grading, but the observations have none"),
     (dict(start={"mixing.D": 5.0}), r"start\['mixing.D'\] = 5.0 is outside the bounds"),
     (dict(start={"segregation.k_s": 1.0}), r"start: 'segregation.k_s' is not one of the fitted parameters"),
+    (dict(tolerance=-0.01), r"tolerance must be a finite number > 0"),
+    (dict(tolerance=0.01, model="ca"), r"tolerance chooses the model of model='auto'"),
+    (dict(check_seeds=1), r"model='auto' chooses by a CA check .* check_seeds >= 2"),
+    (dict(check_seeds=-1, model="continuum"), r"check_seeds must be an integer >= 0"),
     (dict(log_scale={"mixing.D": True}, params={"mixing.D": (0.0, 1.0)}),
      r"mixing.D: a logarithmic scale needs a lower bound > 0"),
 ])
