@@ -55,6 +55,17 @@ ALL_THREE = {
     "mixing": {"D": 0.02},
 }
 
+# All three rules where D is resolvable: twice the rows and a diffusion length over the run of about six
+# of them (the N_z = 10 case above has two, and its D is not determined by its observations).
+ALL_THREE_20 = {
+    "lattice": {"nz": 20, "nx": 200, "seed": 1},
+    "time": {"dt": 0.002, "end": 1.0},
+    "initial": {"kind": "powerlaw", "alpha": -2.0},
+    "comminution": {"k_b": 1.0, "beta": 0.2},
+    "segregation": {"k_s": 0.5},
+    "mixing": {"D": 0.05},
+}
+
 CASES = {
     # name: (scene with the true values, {key: bounds}, start, times, sizes or None)
     "segregation+mixing": (SEG_MIX, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
@@ -66,6 +77,10 @@ CASES = {
                               "mixing.D": (1e-3, 0.2)},
                   {"comminution.k_b": 3.0, "segregation.k_s": 0.2, "mixing.D": 0.005}, np.linspace(0, 1, 6),
                   np.logspace(-5, 0, 21)),
+    "all three, N_z = 20": (ALL_THREE_20, {"comminution.k_b": (0.1, 10.0), "segregation.k_s": (0.05, 2.0),
+                                           "mixing.D": (1e-3, 0.2)},
+                            {"comminution.k_b": 3.0, "segregation.k_s": 0.2, "mixing.D": 0.005},
+                            np.linspace(0, 1, 11), np.logspace(-5, 0, 21)),
 }
 
 
@@ -110,7 +125,7 @@ def run_case(name, data_seeds):
     base = copy.deepcopy(scene)
     for k, v in start.items():
         base[k.split(".")[0]][k.split(".")[1]] = v
-    fits = []
+    fits, continuum_fits = [], []
     for s in data_seeds:
         obs = synthetic(scene, 100 + s, 4 * scene["lattice"]["nx"], times, sizes)
         t0 = time.perf_counter()
@@ -127,13 +142,27 @@ def run_case(name, data_seeds):
                      "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values,
                      "uncertainty": res.uncertainty,
                      "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
-                     "cost": res.cost, "notes": res.notes, "model": res.model})
+                     "cost": res.cost, "notes": res.notes, "model": res.model, "model_reason": res.model_reason,
+                     "model_check": res.model_check})
+        if grainca.continuum.expressible(base) is None and sizes is None:
+            # the continuum's own fit of the same data (what "auto" weighed), with its model term
+            t0 = time.perf_counter()
+            rc = grainca.fit(base, obs, params, model="continuum", seeds=[1000 * s])
+            print(f"    continuum: " + ", ".join(f"{k} = {rc.values[k]:.4g} +- {rc.uncertainty[k]:.2g}" for k in params)
+                  + f" ({', '.join(f'{n} {d[k]:.2g}' for n, d in rc.uncertainty_parts.items() for k in list(params)[:1])}"
+                  f" for {list(params)[0]}); {rc.n_evaluations} runs, {time.perf_counter() - t0:.2f} s", flush=True)
+            continuum_fits.append({"data_seed": 100 + s, "interval": rc.interval, "values": rc.values,
+                                   "uncertainty": rc.uncertainty, "parts": rc.uncertainty_parts,
+                                   "evaluations": rc.n_evaluations, "wall": time.perf_counter() - t0,
+                                   "model_check": rc.model_check})
     nz, nx = scene["lattice"]["nz"], scene["lattice"]["nx"]
     steps = int(round(scene["time"]["end"] / scene["time"]["dt"]))
     return {"scene": scene, "params": {k: list(v) for k, v in params.items()}, "start": start,
             "times": list(map(float, times)), "gradings": sizes is not None, "model_nx": nx,
             "data_nx": 4 * nx, "cell_updates_per_run": nz * nx * steps, "fits": fits,
-            "summary": summarise(truth, fits)}
+            "summary": summarise(truth, fits),
+            "continuum_fits": continuum_fits,
+            "continuum_summary": summarise(truth, continuum_fits) if continuum_fits else None}
 
 
 def worked_example(tmp):
@@ -157,6 +186,10 @@ def worked_example(tmp):
     t0 = time.perf_counter()
     res = grainca.fit(base, out, params)
     wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rc = grainca.fit(base, out, params, model="continuum")
+    wall_c = time.perf_counter() - t0
+    print(rc)
     png = os.path.join(REPO, "docs", "fitting", "fig14_fit.png")
     res.figure(png)
     print(res)
@@ -164,7 +197,10 @@ def worked_example(tmp):
             "interval": res.interval, "method": res.uncertainty_method,
             "params": {k: list(v) for k, v in params.items()}, "values": res.values,
             "uncertainty": res.uncertainty, "parts": res.uncertainty_parts, "evaluations": res.n_evaluations,
-            "wall": wall, "notes": res.notes, "model": res.model, "figure": os.path.relpath(png, REPO),
+            "wall": wall, "notes": res.notes, "model": res.model, "model_reason": res.model_reason,
+            "model_check": res.model_check, "figure": os.path.relpath(png, REPO),
+            "continuum": {"values": rc.values, "uncertainty": rc.uncertainty, "parts": rc.uncertainty_parts,
+                          "interval": rc.interval, "evaluations": rc.n_evaluations, "wall": wall_c},
             "truth": {"segregation.k_s": member.scene["segregation"]["k_s"],
                       "mixing.D": member.scene["mixing"]["D"]}}
 
@@ -203,6 +239,12 @@ def main(argv=None) -> int:
         for k, s in r["summary"].items():
             print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
                   f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+        if r.get("continuum_summary"):
+            print("\ncontinuum (model='continuum', with its model term):\n")
+            for k, s in r["continuum_summary"].items():
+                print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
+                      f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+        print("\nmodels chosen by auto: " + ", ".join(f["model"] for f in r["fits"]))
         walls = [f["wall"] for f in r["fits"]]
         ev = [f["evaluations"] for f in r["fits"]]
         print(f"\ncost: {np.mean(ev):.0f} model runs ({r['cell_updates_per_run']:.2g} cell-updates each), "

@@ -44,7 +44,13 @@ def main(argv=None) -> int:
                    help="a coefficient to fit and its bounds, e.g. segregation.k_s=0.2:5 (repeat for more)")
     p.add_argument("-o", "--out", default="out", help="output folder (default: out)")
     p.add_argument("--model", choices=("auto", "ca", "continuum"), default="auto",
-                   help="auto: the continuum where grainca.continuum.solve accepts the scene, else the CA")
+                   help="auto: the continuum only where its measured difference from the CA at its fitted values "
+                        "is within the tolerance, else the CA (docs/fitting.md)")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="auto: the relative L1 error of sbar the continuum must meet against the CA (default: "
+                        "the tolerance implied by the data's noise)")
+    p.add_argument("--check-seeds", type=int, default=8,
+                   help="CA runs of the continuum's check (default 8; 0 with --model continuum omits it)")
     p.add_argument("--seeds", type=_seeds, default=None, help="the CA's seeds, e.g. 1,2 (default: the scene's)")
     p.add_argument("--bootstrap", type=int, default=4, help="CA: fits with fresh seeds for the seed term (default 4)")
     p.add_argument("--use", default=None, help="mean_size, grading or mean_size,grading (default: see docs)")
@@ -62,7 +68,8 @@ def main(argv=None) -> int:
         params[key] = bounds
     try:
         res = fit(args.scene, args.observed, params, model=args.model, seeds=args.seeds, bootstrap=args.bootstrap,
-                  use=args.use.split(",") if args.use else None, threads=args.threads)
+                  use=args.use.split(",") if args.use else None, threads=args.threads, tolerance=args.tolerance,
+                  check_seeds=args.check_seeds)
     except (ValueError, FileNotFoundError, TypeError) as e:
         print(f"grainca: error: {e}", file=sys.stderr)
         return 2
@@ -78,6 +85,11 @@ def main(argv=None) -> int:
         "interval": res.interval, "uncertainty_method": res.uncertainty_method, "cost": res.cost,
         "seeds": res.seeds, "bootstrap_fits": res.bootstrap_fits, "evaluations": res.n_evaluations,
         "wall_time": res.wall_time, "notes": res.notes, "grainca_version": __version__,
+        "model_check": None if res.model_check is None else {
+            k: ({kk: _finite(float(vv)) for kk, vv in v.items()} if isinstance(v, dict) else
+                [_finite(float(x)) for x in v] if k.startswith("shift_unit") else
+                _finite(float(v)) if isinstance(v, float) else v)
+            for k, v in res.model_check.items()},
     }
     js = os.path.join(args.out, name + ".json")
     with open(js + ".part", "w", encoding="utf-8") as f:

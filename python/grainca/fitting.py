@@ -15,7 +15,12 @@ row centres (clamped in the half rows at the walls), at observed times linearly
 between the two engine steps around them. Per-point weights may replace ``w``.
 
 The model is the CA (``grainca.Simulation``, in-process, with fixed seeds) or the
-continuum solver ``grainca.continuum.solve`` where it exists and accepts the scene.
+continuum solver ``grainca.continuum.solve`` where it accepts the scene. ``model="auto"``
+chooses as ``grainca.advise`` does, the cheaper model whose measured error is within the
+tolerance: it fits the continuum, runs the CA at the continuum's fitted values
+(``check_seeds`` seeds) and keeps the continuum only if their difference is within the
+requested tolerance or, by default, moves no coefficient by more than the standard error
+the data's scatter leaves on it; else it fits the CA.
 
 Optimiser. The continuum is deterministic and smooth: scipy's bounded trust-region
 least squares (``least_squares``, trf) in a unit cube per coefficient (logarithmic
@@ -44,9 +49,13 @@ Uncertainty (standard errors, see docs/fitting.md):
   noise, its effect is a single fit's spread over seeds times
   ``sqrt(var_data / var_model)``, both variances measured at the estimate from the
   seed sets' residuals.
-The total is ``seeds`` in quadrature with the larger of ``curvature`` and ``data``
-(two estimates of the data's effect under different assumptions), or, for the
-continuum, ``curvature``.
+- ``model`` (continuum only): the shift of the estimate that the continuum's difference
+  from the CA at the fitted values causes, ``(J^T J)^-1 J^T delta`` (one Gauss-Newton step
+  of the CA from the continuum's answer), with its standard error over the check's runs;
+  and its ``data`` term: one CA realisation's effect times ``sqrt(var_data / var_model)``.
+The total is ``seeds`` (CA) or ``model`` (continuum) in quadrature with the larger of
+``curvature`` and ``data`` (two estimates of the data's effect under different assumptions).
+A CA direction not resolved above the noise gets a curvature term that reaches the bounds.
 """
 
 from __future__ import annotations

@@ -67,10 +67,12 @@ def test_recovers_k_s_and_D_within_the_reported_spread():
     # the se must also be small enough to mean something (there 3 % and 11 % of the values; here
     # below 20 %), or the test would pass for any answer.
     obs = synthetic(SEG, seed=101, nx=800)
-    # model="ca": this tests the CA's fit; "auto" picks grainca.continuum.solve for this scene
-    res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
-                      start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=2, model="ca")
-    assert res.model == "ca"
+    params = {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)}
+    # "auto" weighs the continuum first: its difference from the CA moves k_s by several of its noise standard
+    # errors here (docs/fitting.md), so it must fit the CA, and say why
+    res = grainca.fit(SEG, obs, params, start={"segregation.k_s": 2.5, "mixing.D": 0.005}, bootstrap=2)
+    assert res.model == "ca" and "above the tolerance implied by the data's noise" in res.model_reason
+    assert res.model_check is not None
     for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
         v, se = res.values[key], res.uncertainty[key]
         assert 0 < se < 0.2 * truth, (key, v, se)
@@ -90,6 +92,15 @@ def test_recovers_k_s_and_D_within_the_reported_spread():
     assert res.n_evaluations == len(res.history)
     start_cost = res.history[0]["cost"]
     assert res.cost < start_cost
+    # the continuum's own fit of these data: its reported uncertainty holds its difference from the CA (without
+    # it, k_s = 1.145 +- 0.017 on the docs' example: 8 se off), so the same 3-se criterion applies
+    cont = grainca.fit(SEG, obs, params, model="continuum")
+    assert {"curvature", "model", "data"} == set(cont.uncertainty_parts)
+    for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
+        v, se = cont.values[key], cont.uncertainty[key]
+        assert abs(v - truth) <= 3 * se, (key, v, se)
+        assert se < 0.2 * truth
+    assert cont.uncertainty_parts["model"]["segregation.k_s"] > cont.uncertainty_parts["curvature"]["segregation.k_s"]
 
 
 def test_recovers_k_b_and_beta_from_gradings():
@@ -434,6 +445,13 @@ def test_cli_writes_the_fitted_scene_the_figure_and_the_result(observed_file, tm
     assert js["model"] == "ca" and js["uncertainty_method"].startswith("seeds")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     grainca.Simulation(sc).run(steps=2)
+    # the continuum from the command line: its check against the CA is in the result
+    code = fit_cli.main([str(base), str(out), "--param", "segregation.k_s=0.2:5", "--model", "continuum",
+                         "--check-seeds", "4", "-o", str(tmp_path / "fitc")])
+    assert code == 0
+    js = json.loads((tmp_path / "fitc" / "base_fit.json").read_text())
+    assert js["model"] == "continuum" and len(js["model_check"]["seeds"]) == 4
+    assert js["uncertainty_parts"]["model"]["segregation.k_s"] > 0
 
 
 def test_cli_bad_input_is_one_error_line_and_exit_2(observed_file, tmp_path):
