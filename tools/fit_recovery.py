@@ -105,12 +105,18 @@ def synthetic(scene, seed, nx, times, sizes):
     return out
 
 
-def summarise(truth, fits):
+def summarise(truth, fits, params=None):
     rows = {}
     for k, v in truth.items():
         est = np.array([f["values"][k] for f in fits])
         se = np.array([f["uncertainty"][k] for f in fits])
-        z = (est - v) / se
+        lo, hi = (params or {}).get(k, (0.0, 1.0))
+        if lo > 0 and hi / lo >= 10:
+            # a log-scaled key: its se is the fitting coordinate's (ln) times the slope, so the error is
+            # measured in ln too (a linear (est - v) / se is no test near a bound or for a wide se)
+            z = (np.log(est) - np.log(v)) / (se / est)
+        else:
+            z = (est - v) / se
         inside = sum(1 for f in fits if f["interval"][k][0] <= v <= f["interval"][k][1])
         rows[k] = {"truth": v, "within_interval": inside, "mean": float(est.mean()), "bias": float(est.mean() - v),
                    "sd_over_data_seeds": float(est.std(ddof=1)) if est.size > 1 else None,
@@ -160,9 +166,9 @@ def run_case(name, data_seeds):
     return {"scene": scene, "params": {k: list(v) for k, v in params.items()}, "start": start,
             "times": list(map(float, times)), "gradings": sizes is not None, "model_nx": nx,
             "data_nx": 4 * nx, "cell_updates_per_run": nz * nx * steps, "fits": fits,
-            "summary": summarise(truth, fits),
+            "summary": summarise(truth, fits, params),
             "continuum_fits": continuum_fits,
-            "continuum_summary": summarise(truth, continuum_fits) if continuum_fits else None}
+            "continuum_summary": summarise(truth, continuum_fits, params) if continuum_fits else None}
 
 
 def worked_example(tmp):
@@ -210,10 +216,12 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated cases (segregation+mixing, comminution, "
                                                  "all three, example)")
     ap.add_argument("--data-seeds", type=int, default=5)
+    ap.add_argument("--json", default=None, help="results file (default docs/fitting/recovery.json; cases already "
+                                                 "in it and not re-run are kept)")
     args = ap.parse_args(argv)
     only = args.only.split(",") if args.only else list(CASES) + ["example"]
     os.makedirs(os.path.join(REPO, "docs", "fitting"), exist_ok=True)
-    out = os.path.join(REPO, "docs", "fitting", "recovery.json")
+    out = args.json or os.path.join(REPO, "docs", "fitting", "recovery.json")
     results = {}
     if os.path.isfile(out):
         with open(out) as f:

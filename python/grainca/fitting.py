@@ -77,6 +77,7 @@ __all__ = ["fit", "FitResult", "Observation", "as_observation"]
 # Tables whose keys are not coefficients of the model: refusing them keeps a fit from
 # changing the grid, the clock or the random streams under the optimiser.
 _NOT_FITTABLE = ("lattice", "time", "output", "cycles", "rates", "shear", "schema", "description")
+_PASSES = 2            # regression Gauss-Newton passes of a CA fit (docs/fitting.md: why D came back low; 4 did not reach the all-three N_z = 20 optimum either)
 _PENALTY = 1e3          # residual of a trial the engine refused (per block, times sqrt(block weight))
 
 
@@ -1036,8 +1037,10 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                 # shortened by the noise floor of the curvature): measured on the segregation + mixing case of
                 # docs/fitting.md from the scan's start, D 16 % low with twice the linearised spread; the
                 # restart's +- radius points bracket the minimum, and both went away (docs/fitting.md).
-                u1, _ = _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u0, budget)
-                return _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u1, budget)
+                u1, msg = u0, ""
+                for _ in range(_PASSES):
+                    u1, msg = _regression_gauss_newton(lambda u: evaluate(u, kind, run_seeds), u1, budget)
+                return u1, msg
             sol = least_squares(lambda u: evaluate(u, kind, run_seeds)[0], np.array(u0, dtype=float),
                                 jac=lambda u: jac(u, run_seeds), bounds=(0.0, 1.0), method="trf", x_scale=1.0,
                                 xtol=1e-3, ftol=1e-4, gtol=1e-8, max_nfev=budget)
@@ -1118,22 +1121,61 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
             eig, vec = np.linalg.eigh(0.5 * (A_raw + A_raw.T))
             for lam, v in zip(eig, vec.T):
                 if lam < float(np.sum(noise)) * m_top:
-                    # The cost is flat to within the CA's noise over +- 2h along v: no curvature to read, and
-                    # nothing says where along v, inside the bounds, the optimum is. The curvature term along v
-                    # is therefore the distance from the estimate to the farther end of the bounds' chord
-                    # through it, so that the interval of a coefficient along v spans its bounds ("not
-                    # determined") rather than reporting the +- 2h the fit happened to probe. (With +- 2h, the
-                    # all-three case of docs/fitting.md reported D = 0.0056 +- 0.0064 for a truth of 0.02.)
+                    # The cost is flat to within the CA's noise over +- 2h along v: no curvature to read there.
+                    # Look further along v (a profile): at scales T = 4h, 8h, ... up to the bounds' chord through
+                    # the estimate, regress the residual vector on the distance t along v over the runs at
+                    # t = 0, +-2h, +-T/2, +-T, and take the first scale at which the slope is resolved above the
+                    # noise (the same test); its se along v, (b^T V b) / (b^T b)^2 with b the noise-corrected
+                    # slope, but at least 2h, is the curvature term along v. If no scale resolves it, nothing
+                    # says where along v, inside the bounds, the optimum is: the term is the distance to the
+                    # farther end of the chord, and the interval of a coefficient along v spans its bounds.
+                    # (With +- 2h alone, the all-three case of docs/fitting.md reported D = 0.0056 +- 0.0064 for
+                    # a truth of 0.02; with the chord alone, k_b, which lies a little along that direction,
+                    # got +- 0.9 where the gradings fix it to +- 0.1.)
                     ends = [((1.0 - ui) / vi if vi > 0 else -ui / vi, -ui / vi if vi > 0 else (1.0 - ui) / vi)
                             for ui, vi in zip(u_best, v) if abs(vi) > 1e-12]
                     t_hi = min(e[0] for e in ends)
                     t_lo = max(e[1] for e in ends)
-                    reach = max(t_hi, -t_lo, 2 * h)
+                    chord = max(t_hi, -t_lo, 2 * h)
+                    reach, scale_found = chord, None
+                    probes = {0.0: r_best}
+                    T = 4 * h
+                    while True:
+                        for t in (2 * h, -2 * h, T / 2, -T / 2, T, -T):
+                            t = min(max(t, t_lo), t_hi)
+                            if t not in probes:
+                                r_t, _, refused_t = evaluate(np.clip(u_best + t * v, 0.0, 1.0), "profile")
+                                if refused_t is None:
+                                    probes[t] = r_t
+                        ts = np.array(sorted(probes))
+                        if ts.size >= 4:
+                            X = np.column_stack([np.ones(ts.size), ts])
+                            R = np.array([probes[t] for t in ts])
+                            coef, *_ = np.linalg.lstsq(X, R, rcond=None)
+                            M1 = np.linalg.pinv(X.T @ X)
+                            nse = np.sum((R - X @ coef) ** 2, axis=0) / max(1, ts.size - 2)
+                            b_v = coef[1]
+                            lam_v = float(b_v @ b_v) - float(np.sum(nse)) * M1[1, 1]
+                            if lam_v > float(np.sum(nse)) * M1[1, 1]:
+                                reach = min(chord, max(2 * h, math.sqrt(float(np.sum(var * b_v ** 2))) / lam_v))
+                                scale_found = T
+                                break
+                        if T >= chord:
+                            break
+                        T = min(2 * T, chord)
                     cov_curv = cov_curv + reach ** 2 * np.outer(v, v)
                     mix = ", ".join(f"{c:+.2f} {p.key}" for c, p in zip(v, plist) if abs(c) >= 0.1)
-                    notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the CA's "
-                                 f"noise within {2 * h:g} of the estimate: these observations do not determine it, "
-                                 f"and its curvature term reaches the bounds ({reach:.2g} of the range along it)")
+                    if scale_found is None:
+                        notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the "
+                                     f"CA's noise within {2 * h:g} of the estimate nor, along it, out to the bounds: "
+                                     f"these observations do not determine it, and its curvature term reaches the "
+                                     f"bounds ({reach:.2g} of the range along it)")
+                    else:
+                        notes.append(f"the combination ({mix}) of the fitting coordinates is not resolved above the "
+                                     f"CA's noise within {2 * h:g} of the estimate; along it the cost rises above the "
+                                     f"noise within {scale_found:.2g} of the range, and its curvature term is the "
+                                     f"standard error read there ({reach:.2g} of the range along it): it is weakly "
+                                     "determined by these observations")
         se_u = {"curvature": np.sqrt(np.clip(np.diag(cov_curv), 0, None))}
         if np.any(np.diag(A) == 0):
             flat = [p.key for p, a in zip(plist, np.diag(A)) if a == 0]

@@ -263,9 +263,9 @@ def test_a_direction_the_observations_do_not_fix_gets_an_interval_to_its_bounds(
                       bootstrap=0, scan=4, max_evaluations=24)
     lo, hi = res.interval["mixing.D"]
     assert lo == pytest.approx(1e-6) and hi == pytest.approx(1e-5)
-    assert any("do not determine it" in n and "mixing.D" in n for n in res.notes)
+    assert any("not resolved above the CA's noise" in n and "mixing.D" in n for n in res.notes), res.notes
     # k_s is still determined
-    assert res.uncertainty["segregation.k_s"] < 0.2
+    assert res.uncertainty["segregation.k_s"] < 0.2, str(res)
 
 
 def test_model_continuum_without_solve_is_refused(monkeypatch):
