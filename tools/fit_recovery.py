@@ -77,7 +77,7 @@ CASES = {
                               "mixing.D": (1e-3, 0.2)},
                   {"comminution.k_b": 3.0, "segregation.k_s": 0.2, "mixing.D": 0.005}, np.linspace(0, 1, 6),
                   np.logspace(-5, 0, 21)),
-    "all three, N_z = 20": (ALL_THREE_20, {"comminution.k_b": (0.1, 10.0), "segregation.k_s": (0.05, 2.0),
+    "all three at N_z = 20": (ALL_THREE_20, {"comminution.k_b": (0.1, 10.0), "segregation.k_s": (0.05, 2.0),
                                            "mixing.D": (1e-3, 0.2)},
                             {"comminution.k_b": 3.0, "segregation.k_s": 0.2, "mixing.D": 0.005},
                             np.linspace(0, 1, 11), np.logspace(-5, 0, 21)),
