@@ -272,7 +272,7 @@ class ProgressLine {
         if (!cycles_ && end_ < INT64_MAX) os << "/" << end_;
         os << "  t " << grainca::show_number(sim.time());
         if (cycles_) os << "  cycle " << sim.cycles_done() << "/" << sim.scene().cycles->count;
-        if (steps > 0 && sim.scene().segregation_on()) {
+        if (steps > 0 && sim.scene().template on<grainca::Segregation>()) {
             // Segregation sub-steps per step since the line started (1: no step was split).
             char sub[32];
             std::snprintf(sub, sizeof sub, "%.3g", static_cast<double>(sim.segregation_substeps() - sub0_) / steps);
@@ -440,13 +440,14 @@ void describe(std::ostream& os, const std::string& path, const grainca::io::RunF
     os << "progress: step " << rf.progress.steps << ", t = " << grainca::show_number(rf.progress.steps * sc.time.dt);
     if (sc.time.end) os << " of time.end = " << grainca::show_number(*sc.time.end);
     if (sc.cycles) os << ", cycles " << rf.progress.cycles_done << " of " << sc.cycles->count;
-    os << "\ncounters: crushes " << rf.progress.counters.crushes << ", segregation swaps "
-       << rf.progress.counters.segregation_swaps << ", mixing swaps " << rf.progress.counters.mixing_swaps
-       << ", segregation sub-steps " << rf.progress.counters.segregation_substeps;
-    if (sc.segregation_on() && rf.progress.steps > 0)
-        os << " (" << grainca::show_number(static_cast<double>(rf.progress.counters.segregation_substeps) /
-                                           static_cast<double>(rf.progress.steps))
-           << " per step)";
+    os << "\ncounters: ";
+    for (std::size_t k = 0; k < grainca::rule_registry().counters().size(); ++k) {
+        const grainca::CounterRef& c = grainca::rule_registry().counters()[k];
+        os << (k ? ", " : "") << c.spec.words << " " << rf.progress.counters[k];
+        if (c.spec.per_step && grainca::rule_registry().rules()[c.rule].on(sc) && rf.progress.steps > 0)
+            os << " (" << grainca::show_number(static_cast<double>(rf.progress.counters[k]) / static_cast<double>(rf.progress.steps))
+               << " per step)";
+    }
     os << "\n";
     os << "lattice: " << sc.lattice.nz << " x " << sc.lattice.nx << " (z x x), seed " << sc.lattice.seed << "\n";
     os << "time series: " << se.size() << " records";

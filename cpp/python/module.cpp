@@ -1,6 +1,8 @@
 // grainca._core: the C++ engine as seen from Python. Registration only; names,
 // keyword arguments and documentation belong to python/grainca/.
 #include <grainca/grainca.hpp>
+#include <grainca/io/format.hpp>
+#include <grainca/io/scene_compare.hpp>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -125,17 +127,40 @@ PYBIND11_MODULE(_core, m) {
         return py::make_tuple(w[0], w[1], w[2], w[3]);
     });
     py::dict streams;
-    for (auto [name, id] : {std::pair{"initial", Stream::initial},
-                            {"comminution_break", Stream::comminution_break},
-                            {"comminution_fragment", Stream::comminution_fragment},
-                            {"segregation", Stream::segregation},
-                            {"mixing", Stream::mixing},
-                            {"shuffle", Stream::shuffle},
-                            {"comminution_events", Stream::comminution_events},
-                            {"mixing_events", Stream::mixing_events},
-                            {"segregation_substep", Stream::segregation_substep}})
-        streams[name] = static_cast<std::uint32_t>(id);
+    for (const StreamSpec& s : rule_registry().streams()) streams[py::str(s.name)] = static_cast<std::uint32_t>(s.id);
     m.attr("streams") = streams;
+
+    // The rule registry (rule.hpp): the rules' tables in step order, and every counter.
+    py::list rules, counters;
+    for (const RuleEntry& r : rule_registry().rules()) rules.append(py::str(r.table));
+    for (const CounterRef& c : rule_registry().counters()) {
+        py::dict d;
+        d["name"] = c.spec.name;
+        d["long_name"] = c.spec.long_name;
+        d["words"] = c.spec.words;
+        d["per_step"] = c.spec.per_step;
+        d["rule"] = rule_registry().rules()[c.rule].table;
+        counters.append(d);
+    }
+    m.attr("rules") = py::tuple(rules);
+    m.attr("counters") = py::tuple(counters);
+    // A counter's value in a file written before it existed (None: such a file is refused).
+    m.def("counter_if_absent", [](const std::string& name, const py::object& scene, std::int64_t steps) -> py::object {
+        const CounterSpec& c = rule_registry().counters()[rule_registry().counter_index(name)].spec;
+        if (!c.if_absent) return py::none();
+        return py::int_(c.if_absent(scene_from(scene), steps));
+    });
+
+    // The file formats (io/format.hpp) and scene comparison (io/scene_compare.hpp).
+    m.attr("format_name") = io::format_name;
+    m.attr("format_version") = io::format_version;
+    m.attr("snapshot_format_name") = io::snapshot_format_name;
+    m.attr("sweep_format_name") = io::sweep_format_name;
+    m.def("snapshot_file_name", &io::snapshot_file_name);
+    m.def("snapshot_file_index", &io::snapshot_file_index);
+    m.def("scene_difference", [](const py::object& a, const py::object& b) {
+        return io::scene_difference(scene_from(a), scene_from(b));
+    });
     m.attr("sparse_below") = sparse_below;
 
     py::class_<Simulation>(m, "Simulation")
@@ -165,10 +190,12 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("time", &Simulation::time)
         .def_property_readonly("steps", &Simulation::steps)
         .def_property_readonly("cycles_done", &Simulation::cycles_done)
-        .def_property_readonly("crushes", [](const Simulation& s) { return s.counters().crushes; })
-        .def_property_readonly("segregation_swaps", [](const Simulation& s) { return s.counters().segregation_swaps; })
-        .def_property_readonly("mixing_swaps", [](const Simulation& s) { return s.counters().mixing_swaps; })
-        .def_property_readonly("segregation_substeps", [](const Simulation& s) { return s.counters().segregation_substeps; })
+        .def_property_readonly("counters", [](const Simulation& s) {
+            py::dict d;
+            for (std::size_t k = 0; k < s.counters().size(); ++k)
+                d[py::str(rule_registry().counters()[k].spec.name)] = s.counters()[k];
+            return d;
+        })
         .def_property_readonly("last_substeps", &Simulation::last_substeps)
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })
@@ -189,15 +216,14 @@ PYBIND11_MODULE(_core, m) {
             return run_released(progress, [&](const Simulation::Observer& o) { return s.run_cycles(n, o); });
         }, py::arg("n"), py::arg("progress") = py::none())
         .def("restore", [](Simulation& s, py::array_t<double, py::array::c_style | py::array::forcecast> a,
-                           std::int64_t steps, std::int64_t cycles, std::uint64_t crushes, std::uint64_t seg, std::uint64_t mix,
-                           std::uint64_t substeps) {
+                           std::int64_t steps, std::int64_t cycles, const std::map<std::string, std::uint64_t>& counters) {
             if (a.ndim() != 2) throw SceneError("lattice must be a 2-D array (N_z, N_x)");
             Lattice l(a.shape(0), a.shape(1));
             std::copy(a.data(), a.data() + a.size(), l.data());
             Progress p;
             p.steps = steps;
             p.cycles_done = cycles;
-            p.counters = {crushes, seg, mix, substeps};
+            for (const auto& [name, value] : counters) p.counters[rule_registry().counter_index(name)] = value;
             s.restore(l, p);
         });
 }

@@ -1,6 +1,7 @@
 // Bands (band.hpp): how a lattice is split over P processes. Exact: every row owned
 // once, every pair of a half-step decided by a holder of both its rows and counted once.
 #include <grainca/band.hpp>
+#include <grainca/rules.hpp>
 
 #include <catch2/catch.hpp>
 

@@ -24,7 +24,7 @@ TEST_CASE("segregation and mixing permute each column") {
         Simulation sim(scene_with(std::string("[segregation]\nmean = \"") + mean + "\"\n[mixing]\nD = 0.01\n"));
         const Lattice start = sim.lattice();
         sim.run();
-        CHECK(sim.counters().segregation_swaps > 0);
+        CHECK(sim.counters()["segregation_swaps"] > 0);
         CHECK(!(sim.lattice() == start).all());
         CHECK((sorted_columns(sim.lattice()) == sorted_columns(start)).all());
     }
@@ -38,8 +38,8 @@ TEST_CASE("the thread count does not change a bit") {
     one.run();
     two.run();
     CHECK((one.lattice() == two.lattice()).all());
-    CHECK(one.counters().crushes == two.counters().crushes);
-    CHECK(one.counters().crushes > 0);
+    CHECK(one.counters()["crushes"] == two.counters()["crushes"]);
+    CHECK(one.counters()["crushes"] > 0);
 }
 
 TEST_CASE("a scene with no rules changes nothing") {
@@ -69,16 +69,16 @@ TEST_CASE("segregation too fast for dt is split into sub-steps of at most c_max"
     for (const char* conv : {"calibrated", "literal"}) {
         const Scene sc = scene_with(std::string("[segregation]\nk_s = 1000.0\n[rates]\nconversion = \"") + conv + "\"\n");
         Simulation sim(sc);
-        Segregation probe(*sc.segregation, shear_rate(sc), sc.dz(), sc.time.dt, sc.conversion);
+        Segregation probe(*sc.params<Segregation>(), shear_rate(sc), sc.dz(), sc.time.dt, sc.conversion);
         const double c = std::max(probe.max_c(sim.lattice(), 0, 1), probe.max_c(sim.lattice(), 1, 1));
         REQUIRE(c > 2.0);
         const Lattice start = sim.lattice();
         REQUIRE(sim.step());
         // The first step's k is computed from the initial state: exactly ceil(c / c_max).
         CHECK(sim.last_substeps() == static_cast<std::uint64_t>(std::ceil(c / default_c_max)));
-        CHECK(sim.counters().segregation_substeps == sim.last_substeps());
+        CHECK(sim.counters()["segregation_substeps"] == sim.last_substeps());
         sim.run();
-        CHECK(sim.counters().segregation_substeps > static_cast<std::uint64_t>(sim.steps()));
+        CHECK(sim.counters()["segregation_substeps"] > static_cast<std::uint64_t>(sim.steps()));
         CHECK((sorted_columns(sim.lattice()) == sorted_columns(start)).all());
     }
 }
@@ -92,16 +92,16 @@ TEST_CASE("a step whose c stays within c_max is not split and keeps its bits") {
     a.run();
     b.run();
     strict.run();
-    CHECK(a.counters().segregation_substeps == static_cast<std::uint64_t>(a.steps()));
+    CHECK(a.counters()["segregation_substeps"] == static_cast<std::uint64_t>(a.steps()));
     CHECK((a.lattice() == b.lattice()).all());
     CHECK((a.lattice() == strict.lattice()).all());
-    CHECK(a.counters().segregation_swaps > 0);
+    CHECK(a.counters()["segregation_swaps"] > 0);
     // ... and a scene that is split gives other bits than with a larger c_max.
     const std::string fast = "[segregation]\nk_s = 20.0\n";
     Simulation c(scene_with(fast)), d(scene_with(fast + "c_max = 1.0\n"));
     c.run();
     d.run();
-    CHECK(c.counters().segregation_substeps > d.counters().segregation_substeps);
+    CHECK(c.counters()["segregation_substeps"] > d.counters()["segregation_substeps"]);
     CHECK(!(c.lattice() == d.lattice()).all());
 }
 
@@ -110,12 +110,12 @@ TEST_CASE("sub-stepped segregation does not depend on the thread count") {
                                       "[initial]\n[comminution]\nk_b = 5.0\n[segregation]\nk_s = 5.0\n[mixing]\n");
     for (const char* mean : {"row", "x-neighbours"}) {
         Scene m = sc;
-        m.segregation->mean = std::string(mean) == "row" ? SegregationMean::row : SegregationMean::x_neighbours;
+        m.params<Segregation>()->mean = std::string(mean) == "row" ? SegregationMean::row : SegregationMean::x_neighbours;
         Simulation one(m, std::nullopt, 1), two(m, std::nullopt, 2);
         one.run();
         two.run();
-        CHECK(one.counters().segregation_substeps > static_cast<std::uint64_t>(one.steps()));
-        CHECK(one.counters().segregation_substeps == two.counters().segregation_substeps);
+        CHECK(one.counters()["segregation_substeps"] > static_cast<std::uint64_t>(one.steps()));
+        CHECK(one.counters()["segregation_substeps"] == two.counters()["segregation_substeps"]);
         CHECK((one.lattice() == two.lattice()).all());
     }
 }

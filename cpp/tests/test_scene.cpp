@@ -22,8 +22,8 @@ TEST_CASE("a minimal scene gets its defaults") {
     CHECK(sc.lattice.seed == 1);
     CHECK(sc.conversion == Conversion::calibrated);
     CHECK(sc.initial.alpha == -2.0);
-    CHECK(!sc.comminution);
-    CHECK(!sc.segregation_on());
+    CHECK(!sc.has("comminution"));
+    CHECK(!sc.on<Segregation>());
     CHECK(sc.shear.profile == ShearProfile::simple);
 }
 
@@ -31,7 +31,7 @@ TEST_CASE("the canonical text parses back to the same canonical text") {
     const Scene sc = parse_scene_text(base + "[comminution]\nbeta = 0.1\n[mixing]\nD = 0.003\n[shear]\nprofile = \"inclined\"\n");
     const std::string text = to_toml_text(sc);
     CHECK(to_toml_text(parse_scene_text(text)) == text);
-    CHECK(parse_scene_text(text).mixing->D == 0.003);
+    CHECK(parse_scene_text(text).params<Mixing>()->D == 0.003);
 }
 
 static std::string error_of(const std::string& text) {

@@ -81,7 +81,7 @@ TEST_CASE("product: one dimension per key, sorted by key, the last varying faste
         REQUIRE(m.valid());
         CHECK(m.index == std::vector<std::size_t>{k / 2, k % 2});
         CHECK(m.scene->lattice.seed == static_cast<std::uint64_t>(seeds[k]));
-        CHECK(m.scene->segregation->k_s == ks[k]);
+        CHECK(m.scene->params<Segregation>()->k_s == ks[k]);
         CHECK(m.scene_text == to_toml_text(*m.scene));
         // Everything else is the base's.
         CHECK(m.scene->lattice.nx == 8);
@@ -103,9 +103,9 @@ mode = "zip"
     REQUIRE(sw.members.size() == 3);
     CHECK(sw.members[2].index == std::vector<std::size_t>{2});
     CHECK(sw.members[0].scene->lattice.seed == 7);
-    CHECK(sw.members[0].scene->segregation->k_s == 0.25);
+    CHECK(sw.members[0].scene->params<Segregation>()->k_s == 0.25);
     CHECK(sw.members[2].scene->lattice.seed == 9);
-    CHECK(sw.members[2].scene->segregation->k_s == 2.0);  // an integer where a float is expected
+    CHECK(sw.members[2].scene->params<Segregation>()->k_s == 2.0);  // an integer where a float is expected
     CHECK(sw.describe(sw.members[2]) == "lattice.seed = 9, segregation.k_s = 2");
 }
 
@@ -117,7 +117,7 @@ mixing.D = [0.001, 0.002]
     REQUIRE(sw.parameters.size() == 1);
     CHECK(sw.parameters[0].key == "mixing.D");
     REQUIRE(sw.members.size() == 2);
-    CHECK(sw.members[1].scene->mixing->D == 0.002);
+    CHECK(sw.members[1].scene->params<Mixing>()->D == 0.002);
 }
 
 TEST_CASE("a member whose values make a bad scene is invalid alone, with the parser's message") {
@@ -143,7 +143,7 @@ TEST_CASE("the base from a file, relative to the sweep file") {
     const Sweep sw = load_sweep(sweep);
     REQUIRE(sw.members.size() == 2);
     CHECK(sw.members[1].scene->lattice.seed == 5);
-    CHECK(sw.members[1].scene->segregation->k_s == 1.0);
+    CHECK(sw.members[1].scene->params<Segregation>()->k_s == 1.0);
     CHECK(sw.text.find("scenes/base.toml") != std::string::npos);
 
     const std::string both = d.write("both.toml", "[sweep]\nbase = \"scenes/base.toml\"\n[sweep.vary]\n\"lattice.seed\" = [4]\n" + base);

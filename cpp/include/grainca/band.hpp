@@ -41,12 +41,7 @@ struct Band {
     bool counts(Index lo) const { return lo >= first; }
 };
 
-// -- splitting a lattice into P bands (used by mpi/) ------------------------------
-// Halo rows a scene needs on each side of a band.
-inline Index halo_rows(const Scene& sc) {
-    return sc.segregation && sc.segregation->mean == SegregationMean::z_neighbours ? 2 : 1;
-}
-
+// -- splitting a lattice into P bands (used by mpi/; halo_rows is in rules.hpp) ----
 inline Band band_of_rank(Index nz, Index halo, int rank, int size) {
     Band b;
     b.nz = nz;
@@ -55,19 +50,6 @@ inline Band band_of_rank(Index nz, Index halo, int rank, int size) {
     b.offset = std::max<Index>(0, b.first - halo);
     b.rows = std::min(nz, b.end + halo) - b.offset;
     return b;
-}
-
-// Every rank must own at least `halo` rows, so that its halo comes from its nearest
-// neighbours alone.
-inline void check_split(const Scene& sc, int size) {
-    const Index nz = sc.lattice.nz, halo = halo_rows(sc);
-    if (nz / size < halo)
-        throw SceneError("lattice.nz = " + std::to_string(nz) + " rows cannot be split over " + std::to_string(size) +
-                         " MPI ranks (each rank needs at least " + std::to_string(halo) + (halo > 1 ? " rows" : " row") +
-                         (halo > 1 ? " with z-neighbour means" : "") + "); use at most " +
-                         std::to_string(std::max<Index>(1, nz / halo)) + " ranks");
-    if (sc.lattice.nx > std::numeric_limits<int>::max())
-        throw SceneError("lattice.nx = " + std::to_string(sc.lattice.nx) + " is too long a row for MPI messages");
 }
 
 // The reductions and exchanges a step needs when the lattice is split. One process

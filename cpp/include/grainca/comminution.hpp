@@ -1,7 +1,7 @@
 // Comminution (paper, closed systems).
 //   sbar[i,j] = mean(s[i,j-n..j-1], s[i,j+1..j+n])            (periodic in j)
 //   eligible  : |s[i,j] - sbar[i,j]| <= beta s[i,j]            (state at the start of the step)
-//   an eligible cell breaks with probability p_i = P(k_b |gdot_i| dt)   (conversion.hpp)
+//   an eligible cell breaks with probability p_i = P(k_b |gdot_i| dt)   (breakage_probability below)
 //   and then s[i,j] <- U s[i,j],  U ~ Uniform(0, 1), never 0.
 // Eligibility is judged for the whole lattice before any cell breaks (a synchronous
 // update), so the result cannot depend on the order cells are visited.
@@ -18,13 +18,15 @@
 //   break can change the eligibility only of cells within n of it, so a step costs
 //   its events and a walk over the block counts rather than the whole lattice.
 // In both event forms U comes from words 2-3 of the event's draw.
+// What the rule remembers (the eligibility, the closed system's counts) is tied to the
+// lattice version it describes (rule.hpp), so a shuffle or a restore needs no call.
 #pragma once
 
 #include "band.hpp"
-#include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
 #include "random.hpp"
+#include "rule.hpp"
 
 #include <algorithm>
 #include <cstdint>
@@ -34,10 +36,57 @@
 
 namespace grainca {
 
-class Comminution {
+struct ComminutionParams {
+    double k_b = 1.0;
+    double beta = 0.2;
+    Index neighbourhood = 1;
+};
+
+// The survival of an eligible cell decays at rate b = k_b |gdot|: calibrated
+// p = 1 - exp(-b dt), literal p = b dt.
+inline double breakage_probability(double b_dt, Conversion c) {
+    return c == Conversion::calibrated ? -std::expm1(-b_dt) : b_dt;
+}
+
+class Comminution : public Rule {
   public:
-    Comminution(const ComminutionParams& p, const std::vector<double>& gdot, double dt, Conversion conv, bool closed)
-        : beta_(p.beta), n_(p.neighbourhood), closed_(closed) {
+    static constexpr const char* table = "comminution";
+    static constexpr int order = 10;
+    using Params = ComminutionParams;
+    static Params parse(detail::Reader& r, const Scene& sc) {
+        Params c;
+        c.k_b = r.number_at_least("k_b", 1.0, 0.0, false);
+        c.beta = r.number_at_least("beta", 0.2, 0.0, false);
+        c.neighbourhood = r.integer("neighbourhood", 1, 1, 1 << 20);
+        if (sc.lattice.nx < 2 * c.neighbourhood + 1)
+            throw SceneError("comminution.neighbourhood = " + std::to_string(c.neighbourhood) +
+                             " needs lattice.nx >= " + std::to_string(2 * c.neighbourhood + 1) + " (got " +
+                             std::to_string(sc.lattice.nx) + ")");
+        return c;
+    }
+    static TomlTable print(const Params& p) {
+        return TomlTable{{"k_b", p.k_b}, {"beta", p.beta}, {"neighbourhood", p.neighbourhood}};
+    }
+    static bool on(const Params& p, const Scene&) { return p.k_b > 0; }
+    static void check(const Params& p, const Scene& sc) {
+        if (sc.conversion != Conversion::literal || !on(p, sc)) return;
+        double gmax = 0;
+        for (double x : shear_rate(sc)) gmax = std::max(gmax, std::abs(x));
+        check_literal("comminution", "k_b*|gdot|*dt", p.k_b * gmax * sc.time.dt, sc.time.dt);
+    }
+    static std::vector<StreamSpec> streams() {
+        return {{"comminution_break", Stream::comminution_break},
+                {"comminution_fragment", Stream::comminution_fragment},
+                {"comminution_events", Stream::comminution_events}};
+    }
+    static std::vector<CounterSpec> counters() { return {{"crushes", "breakage events so far", "crushes"}}; }
+    // Alone, the rule reaches a state in which no cell can break.
+    static constexpr bool can_stop = true;
+
+    // closed: comminution alone (nothing else changes the lattice between its steps).
+    Comminution(const ComminutionParams& p, const std::vector<double>& gdot, double dt, Conversion conv, bool closed,
+                const Band& band)
+        : beta_(p.beta), n_(p.neighbourhood), closed_(closed), band_(band) {
         for (double g : gdot) {
             const double prob = breakage_probability(p.k_b * std::abs(g) * dt, conv);
             p_row_.push_back(prob);
@@ -45,25 +94,20 @@ class Comminution {
             sparse_.push_back(!closed && prob < sparse_below);
         }
     }
+    Comminution(const Params& p, const RuleSetup& s)
+        : Comminution(p, s.gdot, s.scene.time.dt, s.scene.conversion, s.alone, s.band) {}
 
-    // Split across processes, the rule works on the owned rows of the band; a row's
-    // draws and probability are those of its global index.
-    void use_band(const Band& band) {
-        band_ = band;
-        invalidate();
-    }
-
-    // Cells of the owned rows that can break now: eligible, in a row whose breakage
-    // probability is not zero.
-    std::uint64_t can_break(const Lattice& s, int threads) {
-        const Band b = band_of(s);
+    // Cells of the owned rows that can break now (lattice at `version`): eligible, in
+    // a row whose breakage probability is not zero.
+    std::uint64_t active(const Lattice& s, int threads, std::uint64_t version) override {
+        const Band& b = band_;
         if (closed_) {
-            if (!counts_ready_) count_eligible(s, threads);
+            if (counts_at_ != version) count_eligible(s, threads, version);
             std::uint64_t n = 0;
             for (Index g = b.first; g < b.end; ++g) n += p_row_[g] > 0 ? row_count_[g - b.offset] : 0;
             return n;
         }
-        mark_all(s, threads);
+        mark_all(s, threads, version);
         std::uint64_t n = 0;
         const Index nx = s.cols();
 #pragma omp parallel for schedule(static) reduction(+ : n) num_threads(threads)
@@ -78,37 +122,10 @@ class Comminution {
         return n;
     }
 
-    // One step of the rule; returns the number of breaks. The lattice must not have
-    // changed since can_break() unless invalidate() was called.
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
-        if (closed_) return apply_closed(s, seed, step, threads);
-        const Band b = band_of(s);
-        const Index nz = s.rows(), nx = s.cols();
-        if (eligible_.size() != static_cast<std::size_t>(nz * nx) || !marked_) mark_all(s, threads);
-        marked_ = false;
-        std::uint64_t breaks = 0;
-#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
-        for (Index i = b.first - b.offset; i < b.end - b.offset; ++i) {
-            const Index g = i + b.offset;
-            if (!(p_row_[g] > 0)) continue;
-            double* row = s.data() + i * nx;
-            const std::uint8_t* e = eligible_.data() + i * nx;
-            if (sparse_[g]) {
-                for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),
-                               [&](std::int64_t j, const Words& w) {
-                                   if (!e[j]) return;
-                                   row[j] = fragment(row[j], w[2], w[3]);
-                                   ++breaks;
-                               });
-                continue;
-            }
-            for (Index j0 = 0; j0 < nx; j0 += 4 * L) breaks += dense_chunk(row, e, g, j0, std::min<Index>(4 * L, nx - j0), seed, step);
-        }
-        return breaks;
+    void apply(StepContext& c, std::uint64_t* counts) override {
+        counts[0] += closed_ ? apply_closed(c.s, c.seed, c.step, c.threads, c.version)
+                             : apply_open(c.s, c.seed, c.step, c.threads, c.version);
     }
-
-    // The lattice changed under the rule's feet (a shuffle, a restore).
-    void invalidate() { counts_ready_ = false, marked_ = false; }
 
     bool is_eligible(const double* row, Index nx, Index j) const {
         // nx >= 2n + 1 (checked with the scene), so one wrap at most each way.
@@ -170,8 +187,8 @@ class Comminution {
     }
 
     // Eligibility of the owned rows (halo rows are never broken here).
-    void mark_all(const Lattice& s, int threads) {
-        const Band b = band_of(s);
+    void mark_all(const Lattice& s, int threads, std::uint64_t version) {
+        const Band& b = band_;
         const Index nz = s.rows(), nx = s.cols(), i0 = b.first - b.offset, i1 = b.end - b.offset;
         eligible_.resize(static_cast<std::size_t>(nz * nx));
         if (i1 - i0 >= 2 * threads) {
@@ -195,13 +212,13 @@ class Comminution {
                 }
             }
         }
-        marked_ = true;
+        marked_at_ = version;
     }
 
     // -- closed systems: counts of eligible cells per block of 64 --------------
-    void count_eligible(const Lattice& s, int threads) {
-        mark_all(s, threads);
-        const Band b = band_of(s);
+    void count_eligible(const Lattice& s, int threads, std::uint64_t version) {
+        mark_all(s, threads, version);
+        const Band& b = band_;
         const Index nz = s.rows(), nx = s.cols(), nb = (nx + 63) / 64;
         block_count_.assign(static_cast<std::size_t>(nz * nb), 0);
         row_count_.assign(static_cast<std::size_t>(nz), 0);
@@ -213,7 +230,7 @@ class Comminution {
             for (Index b = 0; b < nb; ++b) total += cnt[b];
             row_count_[i] = total;
         }
-        counts_ready_ = true;
+        counts_at_ = version;
     }
 
     // The r-th (from 0) eligible cell of the block starting at j0: eight bytes at a
@@ -231,10 +248,38 @@ class Comminution {
             if (e[j] && r-- == 0) return j;
     }
 
-    std::uint64_t apply_closed(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
-        const Band b = band_of(s);
+    // One step of an open system: breaks on the eligibility of the start-of-step state.
+    std::uint64_t apply_open(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, std::uint64_t version) {
+        const Band& b = band_;
+        const Index nz = s.rows(), nx = s.cols();
+        if (eligible_.size() != static_cast<std::size_t>(nz * nx) || marked_at_ != version) mark_all(s, threads, version);
+        std::uint64_t breaks = 0;
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
+        for (Index i = b.first - b.offset; i < b.end - b.offset; ++i) {
+            const Index g = i + b.offset;
+            if (!(p_row_[g] > 0)) continue;
+            double* row = s.data() + i * nx;
+            const std::uint8_t* e = eligible_.data() + i * nx;
+            if (sparse_[g]) {
+                for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),
+                               [&](std::int64_t j, const Words& w) {
+                                   if (!e[j]) return;
+                                   row[j] = fragment(row[j], w[2], w[3]);
+                                   ++breaks;
+                               });
+                continue;
+            }
+            for (Index j0 = 0; j0 < nx; j0 += 4 * L) breaks += dense_chunk(row, e, g, j0, std::min<Index>(4 * L, nx - j0), seed, step);
+        }
+        return breaks;
+    }
+
+    // One step of a closed system; the counts it keeps then describe the lattice it
+    // leaves (version + 1).
+    std::uint64_t apply_closed(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, std::uint64_t version) {
+        const Band& b = band_;
         const Index nx = s.cols(), nb = (nx + 63) / 64, i0 = b.first - b.offset, i1 = b.end - b.offset;
-        if (!counts_ready_) count_eligible(s, threads);
+        if (counts_at_ != version) count_eligible(s, threads, version);
         std::uint64_t breaks = 0;
 #pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads) if (i1 - i0 > 1)
         for (Index i = i0; i < i1; ++i) {
@@ -268,10 +313,9 @@ class Comminution {
                     e[jj] = now;
                 }
         }
+        counts_at_ = version + 1;
         return breaks;
     }
-
-    Band band_of(const Lattice& s) const { return band_.nz ? band_ : Band::whole(s.rows()); }
 
     double beta_;
     Index n_;
@@ -280,11 +324,12 @@ class Comminution {
     std::vector<std::uint64_t> threshold_;
     std::vector<bool> sparse_;
     std::vector<std::uint8_t> eligible_;  // one byte per cell
-    bool marked_ = false;                 // eligible_ describes the current lattice
+    static constexpr std::uint64_t never = ~std::uint64_t(0);
+    std::uint64_t marked_at_ = never;      // the lattice version eligible_ describes
     std::vector<std::uint32_t> block_count_;  // closed systems: eligible cells per block of 64
     std::vector<std::uint64_t> row_count_;    // closed systems: eligible cells per row
-    bool counts_ready_ = false;
-    Band band_;  // unset (nz = 0): the lattice is whole
+    std::uint64_t counts_at_ = never;     // the lattice version the counts describe
+    Band band_;
 };
 
 }  // namespace grainca

@@ -3,7 +3,8 @@
 #pragma once
 
 #include "comminution.hpp"
-#include "conversion.hpp"
+#include "rule.hpp"
+#include "rules.hpp"
 #include "cycles.hpp"
 #include "initial.hpp"
 #include "lattice.hpp"

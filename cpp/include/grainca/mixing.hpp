@@ -2,7 +2,7 @@
 // with diffusivity D (H^2 per unit time; the paper's frequency D / dz^2).
 // Brick-wall form as for segregation: half-step h = 0 pairs rows (2k, 2k+1), h = 1
 // pairs (2k+1, 2k+2); each pair swaps with probability p(lam), lam = D dt / dz^2
-// (conversion.hpp). A pair's decision reads nothing but its own draw, so the swaps of
+// (mixing_probability below). A pair's decision reads nothing but its own draw, so the swaps of
 // a half-step are applied as they are drawn.
 // Dense form (p >= sparse_below): cell j of pair-row lo swaps when its word of the
 // `mixing` stream is below word_threshold(p). Sparse form: the swaps of a pair-row are
@@ -10,22 +10,62 @@
 #pragma once
 
 #include "band.hpp"
-#include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
 #include "random.hpp"
+#include "rule.hpp"
 
 #include <algorithm>
 #include <cstdint>
 
 namespace grainca {
 
-class Mixing {
+struct MixingParams {
+    double D = 0.01;
+};
+
+// Calibrated: a tagged cell is a persistent walk with diffusivity p/(1-p) dz^2/dt, so
+// with lam = D dt / dz^2, p = lam / (1 + lam). Literal: p = lam (lam < 1).
+inline double mixing_probability(double lam, Conversion c) {
+    return c == Conversion::calibrated ? lam / (1.0 + lam) : lam;
+}
+
+class Mixing : public Rule {
   public:
+    static constexpr const char* table = "mixing";
+    static constexpr int order = 30;
+    using Params = MixingParams;
+    static Params parse(detail::Reader& r, const Scene&) {
+        Params m;
+        m.D = r.number_at_least("D", 0.01, 0.0, false);
+        return m;
+    }
+    static TomlTable print(const Params& p) { return TomlTable{{"D", p.D}}; }
+    static bool on(const Params& p, const Scene& sc) { return p.D > 0 && sc.lattice.nz > 1; }
+    static void check(const Params& p, const Scene& sc) {
+        if (sc.conversion != Conversion::literal || !on(p, sc)) return;
+        // p = 1 is refused too: every pair would swap every half-step, a deterministic
+        // walk that is 7.5-59 % wrong (docs/accuracy.md).
+        const double dz = sc.dz(), lam = p.D * sc.time.dt / (dz * dz);
+        check_literal("mixing", "D*dt/dz^2", lam, sc.time.dt);
+        if (lam >= 1.0)
+            throw ProbabilityError("mixing: with rates.conversion = \"literal\", p = D*dt/dz^2 = " + show_number(lam) +
+                                   " must be < 1 (p = 1 swaps every pair every half-step); time.dt must be < " +
+                                   show_number(sc.time.dt / lam));
+    }
+    static std::vector<StreamSpec> streams() {
+        return {{"mixing", Stream::mixing}, {"mixing_events", Stream::mixing_events}};
+    }
+    static std::vector<CounterSpec> counters() { return {{"mixing_swaps", "mixing swaps so far", "mixing swaps"}}; }
+
     Mixing(const MixingParams& p, double dz, double dt, Conversion conv)
         : p_(mixing_probability(p.D * dt / (dz * dz), conv)), threshold_(word_threshold(p_)),
           sparse_(p_ < sparse_below) {}
+    Mixing(const MixingParams& p, const RuleSetup& s) : Mixing(p, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {}
 
+    void apply(StepContext& c, std::uint64_t* counts) override {
+        counts[0] += apply(c.s, c.seed, c.step, c.threads, c.band, c.coll);
+    }
     std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band,
                         Collective& coll) const {
         std::uint64_t swaps = 0;

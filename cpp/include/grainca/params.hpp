@@ -4,7 +4,9 @@
 
 #include "lattice.hpp"
 
+#include <any>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
@@ -42,7 +44,6 @@ struct ProbabilityError : SceneError {
 };
 
 enum class Conversion { calibrated, literal };
-enum class SegregationMean { row, x_neighbours, z_neighbours };
 enum class ShearProfile { simple, inclined, custom };
 enum class InitialKind { powerlaw, bidisperse, layered, array };
 enum class Order { random, sorted };
@@ -72,28 +73,6 @@ struct InitialParams {
     double fraction_small = 0.5;
 };
 
-struct ComminutionParams {
-    double k_b = 1.0;
-    double beta = 0.2;
-    Index neighbourhood = 1;
-};
-
-// Sub-steps (docs/model.md): with substeps = true a step whose largest pair c = r dt
-// exceeds c_max takes k = ceil(c / c_max) segregation sub-steps of dt / k; false is
-// the strict fixed-step mode, which refuses a c beyond what the conversion allows.
-constexpr double default_c_max = 0.2;
-
-struct SegregationParams {
-    double k_s = 1.0;
-    SegregationMean mean = SegregationMean::row;
-    double c_max = default_c_max;
-    bool substeps = true;
-};
-
-struct MixingParams {
-    double D = 0.01;
-};
-
 struct CyclesParams {
     std::int64_t count = 500;
 };
@@ -110,18 +89,32 @@ struct Scene {
     TimeParams time;
     ShearParams shear;
     InitialParams initial;
-    std::optional<ComminutionParams> comminution;  // absent: the rule is off
-    std::optional<SegregationParams> segregation;
-    std::optional<MixingParams> mixing;
+    // Each rule's parameters (rule.hpp), by its table name; absent: the rule is off.
+    std::map<std::string, std::any> rules;
     Conversion conversion = Conversion::calibrated;
     std::optional<CyclesParams> cycles;
     OutputParams output;
 
     double dz() const { return 1.0 / static_cast<double>(lattice.nz); }
-    // A rule that is present but whose coefficient is zero is as good as absent.
-    bool comminution_on() const { return comminution && comminution->k_b > 0; }
-    bool segregation_on() const { return segregation && segregation->k_s > 0 && lattice.nz > 1; }
-    bool mixing_on() const { return mixing && mixing->D > 0 && lattice.nz > 1; }
+    bool has(const std::string& table) const { return rules.count(table) != 0; }
+    // Rule R's parameters (nullptr: the scene has no such table), to read or to change.
+    template <class R>
+    const typename R::Params* params() const {
+        auto it = rules.find(R::table);
+        return it == rules.end() ? nullptr : std::any_cast<typename R::Params>(&it->second);
+    }
+    template <class R>
+    typename R::Params* params() {
+        auto it = rules.find(R::table);
+        return it == rules.end() ? nullptr : std::any_cast<typename R::Params>(&it->second);
+    }
+    // A rule that is present but cannot change anything (a zero coefficient, or one
+    // row for a rule between rows) is as good as absent.
+    template <class R>
+    bool on() const {
+        const typename R::Params* p = params<R>();
+        return p && R::on(*p, *this);
+    }
 };
 
 // gdot_i for every row.

@@ -4,10 +4,8 @@
 // ("comminution.beta") and, where one exists, the admissible bound.
 #pragma once
 
-#include "conversion.hpp"
-#include "params.hpp"
-
-#include <toml.hpp>
+#include "rules.hpp"
+#include "toml_reader.hpp"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -27,170 +25,15 @@
 
 namespace grainca {
 
-// std::map keeps keys sorted, so errors and the canonical text are deterministic.
-using TomlValue = toml::basic_value<toml::discard_comments, std::map, std::vector>;
-using TomlTable = TomlValue::table_type;
-
 constexpr std::int64_t scene_schema_version = 1;
-
-namespace detail {
-
-inline std::string type_name(const TomlValue& v) {
-    switch (v.type()) {
-        case toml::value_t::boolean: return "a boolean";
-        case toml::value_t::integer: return "an integer";
-        case toml::value_t::floating: return "a float";
-        case toml::value_t::string: return "a string";
-        case toml::value_t::array: return "an array";
-        case toml::value_t::table: return "a table";
-        default: return "a date or time";
-    }
-}
-
-inline std::string show(double x) { return show_number(x); }
-
-// toml11 reads an integer beyond 64 bits as the nearest bound (INT64_MAX or
-// INT64_MIN); the token as written tells the two apart. Sets `written` to it.
-inline bool beyond_64_bits(const TomlValue& v, std::string& written) {
-    const std::int64_t x = v.as_integer();
-    if (x != INT64_MAX && x != INT64_MIN) return false;
-    const toml::detail::region_base* reg = toml::detail::get_region(v);
-    if (!reg || !reg->is_ok()) return false;  // not from TOML text (Python ints are checked there)
-    written = reg->str();
-    std::string t;
-    for (char c : written)
-        if (c != '_') t += c;
-    std::size_t off = 0;
-    const bool neg = !t.empty() && t[0] == '-';
-    if (!t.empty() && (t[0] == '+' || t[0] == '-')) off = 1;
-    int base = 10;
-    if (t.compare(off, 2, "0x") == 0) base = 16;
-    else if (t.compare(off, 2, "0o") == 0) base = 8;
-    else if (t.compare(off, 2, "0b") == 0) base = 2;
-    if (base != 10) off += 2;
-    errno = 0;
-    const unsigned long long m = std::strtoull(t.c_str() + off, nullptr, base);
-    if (errno == ERANGE) return true;
-    return neg ? m > 0x8000000000000000ull : m > 0x7fffffffffffffffull;
-}
-
-// An integer where a number is wanted, refused if it does not fit 64 bits (toml11
-// would clamp it): the value as written, never another one.
-inline double integer_as_number(const TomlValue& v, const std::string& key) {
-    std::string written;
-    if (beyond_64_bits(v, written))
-        throw SceneError(key + " = " + written + " is an integer beyond 64 bits; write it as a float (e.g. 1e23)");
-    return static_cast<double>(v.as_integer());
-}
-
-// Reads one table; remembers which keys were read so that the rest are errors.
-class Reader {
-  public:
-    Reader(const TomlTable& t, std::string name) : t_(t), name_(std::move(name)) {}
-
-    std::string key(const std::string& k) const { return name_ + "." + k; }
-    bool has(const std::string& k) const { return t_.count(k) != 0; }
-
-    const TomlValue* get(const std::string& k) {
-        used_.insert(k);
-        auto it = t_.find(k);
-        return it == t_.end() ? nullptr : &it->second;
-    }
-
-    double number(const std::string& k, double dflt) {
-        const TomlValue* v = get(k);
-        if (!v) return dflt;
-        double x;
-        if (v->is_floating()) x = v->as_floating();
-        else if (v->is_integer()) x = integer_as_number(*v, key(k));
-        else throw SceneError(key(k) + " must be a number, not " + type_name(*v));
-        if (!std::isfinite(x)) throw SceneError(key(k) + " must be finite (got " + show(x) + ")");
-        return x;
-    }
-    double number_at_least(const std::string& k, double dflt, double lo, bool strict) {
-        const double x = number(k, dflt);
-        if (strict ? !(x > lo) : !(x >= lo))
-            throw SceneError(key(k) + " must be " + (strict ? "> " : ">= ") + show(lo) +
-                             " (got " + show(x) + ")");
-        return x;
-    }
-    std::int64_t integer(const std::string& k, std::int64_t dflt, std::int64_t lo, std::int64_t hi) {
-        const TomlValue* v = get(k);
-        if (!v) return dflt;
-        if (!v->is_integer()) throw SceneError(key(k) + " must be an integer, not " + type_name(*v));
-        const std::int64_t x = v->as_integer();
-        std::string written;
-        const bool clamped = beyond_64_bits(*v, written);
-        if (clamped || x < lo || x > hi)
-            throw SceneError(key(k) + " must be in " + std::to_string(lo) + ".." + std::to_string(hi) +
-                             " (got " + (clamped ? written : std::to_string(x)) + ")");
-        return x;
-    }
-    std::string choice(const std::string& k, const std::string& dflt, const std::set<std::string>& allowed) {
-        const TomlValue* v = get(k);
-        if (!v) return dflt;
-        if (!v->is_string()) throw SceneError(key(k) + " must be a string, not " + type_name(*v));
-        const std::string s = v->as_string().str;
-        if (!allowed.count(s)) {
-            std::string list;
-            for (const auto& a : allowed) list += (list.empty() ? "\"" : ", \"") + a + "\"";
-            throw SceneError(key(k) + " must be one of " + list + " (got \"" + s + "\")");
-        }
-        return s;
-    }
-    std::vector<double> numbers(const std::string& k) {
-        const TomlValue* v = get(k);
-        std::vector<double> out;
-        if (!v) return out;
-        if (!v->is_array()) throw SceneError(key(k) + " must be an array of numbers, not " + type_name(*v));
-        for (const auto& e : v->as_array()) {
-            double x;
-            if (e.is_floating()) x = e.as_floating();
-            else if (e.is_integer()) x = integer_as_number(e, key(k));
-            else throw SceneError(key(k) + " must hold numbers, not " + type_name(e));
-            if (!std::isfinite(x)) throw SceneError(key(k) + " must hold finite numbers (got " + show(x) + ")");
-            out.push_back(x);
-        }
-        return out;
-    }
-    // Keys this table does not know.
-    void finish() const {
-        for (const auto& kv : t_)
-            if (!used_.count(kv.first)) throw UnknownKeyError("unknown key " + key(kv.first), key(kv.first));
-    }
-
-  private:
-    const TomlTable& t_;
-    std::string name_;
-    std::set<std::string> used_;
-};
-
-inline const TomlTable* table(const TomlTable& root, const std::string& name, bool required) {
-    auto it = root.find(name);
-    if (it == root.end()) {
-        if (required) throw SceneError("missing table [" + name + "]");
-        return nullptr;
-    }
-    if (!it->second.is_table()) throw SceneError(name + " must be a table, not " + type_name(it->second));
-    return &it->second.as_table();
-}
-
-}  // namespace detail
-
-// The largest dt at which the literal conversion keeps a probability p = rate * dt <= 1.
-inline void check_literal(const std::string& rule, const std::string& formula, double c, double dt) {
-    if (c > 1.0)
-        throw ProbabilityError(rule + ": with rates.conversion = \"literal\", p = " + formula + " = " +
-                               detail::show(c) + " > 1; the largest admissible time.dt is " +
-                               detail::show(dt / c));
-}
 
 inline Scene parse_scene(const TomlValue& root_value) {
     using namespace detail;
     if (!root_value.is_table()) throw SceneError("a scene must be a table");
     const TomlTable& root = root_value.as_table();
-    static const std::set<std::string> tables = {"lattice", "time", "shear", "initial", "comminution",
-                                                 "segregation", "mixing", "rates", "cycles", "output"};
+    const std::vector<RuleEntry>& rules = rule_registry().rules();
+    std::set<std::string> tables = {"lattice", "time", "shear", "initial", "rates", "cycles", "output"};
+    for (const RuleEntry& e : rules) tables.insert(e.table);
     Scene sc;
     for (const auto& kv : root) {
         if (kv.first == "schema") {
@@ -263,39 +106,13 @@ inline Scene parse_scene(const TomlValue& root_value) {
         }
         r.finish();
     }
-    if (const TomlTable* t = table(root, "comminution", false)) {
-        Reader r(*t, "comminution");
-        ComminutionParams c;
-        c.k_b = r.number_at_least("k_b", 1.0, 0.0, false);
-        c.beta = r.number_at_least("beta", 0.2, 0.0, false);
-        c.neighbourhood = r.integer("neighbourhood", 1, 1, 1 << 20);
-        r.finish();
-        if (sc.lattice.nx < 2 * c.neighbourhood + 1)
-            throw SceneError("comminution.neighbourhood = " + std::to_string(c.neighbourhood) +
-                             " needs lattice.nx >= " + std::to_string(2 * c.neighbourhood + 1) + " (got " +
-                             std::to_string(sc.lattice.nx) + ")");
-        sc.comminution = c;
-    }
-    if (const TomlTable* t = table(root, "segregation", false)) {
-        Reader r(*t, "segregation");
-        SegregationParams s;
-        s.k_s = r.number_at_least("k_s", 1.0, 0.0, false);
-        const std::string m = r.choice("mean", "row", {"row", "x-neighbours", "z-neighbours"});
-        s.mean = m == "row" ? SegregationMean::row
-                            : m == "x-neighbours" ? SegregationMean::x_neighbours : SegregationMean::z_neighbours;
-        // c_max's upper bound depends on rates.conversion: checked below, once it is read.
-        s.c_max = r.number_at_least("c_max", default_c_max, 0.0, true);
-        s.substeps = r.choice("substeps", "auto", {"auto", "off"}) == "auto";
-        r.finish();
-        sc.segregation = s;
-    }
-    if (const TomlTable* t = table(root, "mixing", false)) {
-        Reader r(*t, "mixing");
-        MixingParams m;
-        m.D = r.number_at_least("D", 0.01, 0.0, false);
-        r.finish();
-        sc.mixing = m;
-    }
+    for (const RuleEntry& e : rules)
+        if (const TomlTable* t = table(root, e.table, false)) {
+            Reader r(*t, e.table);
+            std::any p = e.parse(r, sc);
+            r.finish();
+            sc.rules[e.table] = std::move(p);
+        }
     if (const TomlTable* t = table(root, "rates", false)) {
         Reader r(*t, "rates");
         sc.conversion = r.choice("conversion", "calibrated", {"calibrated", "literal"}) == "literal"
@@ -307,9 +124,19 @@ inline Scene parse_scene(const TomlValue& root_value) {
         CyclesParams c;
         c.count = r.integer("count", 500, 1, std::int64_t(1) << 32);
         r.finish();
-        if (!sc.comminution) throw SceneError("[cycles] needs a [comminution] table: cycles of crushing crush");
-        if (sc.segregation || sc.mixing)
-            throw SceneError("[cycles] is for closed systems: remove [segregation] and [mixing]");
+        // Cycles run a closed system to the state it no longer changes: every rule in the
+        // scene must be one that can stop (rule.hpp), and one must be there.
+        const auto tables_of = [&](bool can_stop, bool present_only) {
+            std::string list;
+            for (const RuleEntry& e : rules)
+                if (e.can_stop == can_stop && (!present_only || sc.has(e.table)))
+                    list += (list.empty() ? "[" : " and [") + e.table + "]";
+            return list;
+        };
+        if (tables_of(true, true).empty())
+            throw SceneError("[cycles] needs a " + tables_of(true, false) + " table: cycles of crushing crush");
+        if (!tables_of(false, true).empty())
+            throw SceneError("[cycles] is for closed systems: remove " + tables_of(false, false));
         sc.cycles = c;
     }
     if (const TomlTable* t = table(root, "output", false)) {
@@ -324,29 +151,9 @@ inline Scene parse_scene(const TomlValue& root_value) {
         r.finish();
     }
 
-    // Probabilities that do not depend on the lattice. Segregation's depend on
-    // the sizes, so the simulation checks them against its lattice.
-    const std::vector<double> g = shear_rate(sc);
-    double gmax = 0;
-    for (double x : g) gmax = std::max(gmax, std::abs(x));
-    if (sc.segregation && sc.segregation->c_max > segregation_c_limit(sc.conversion))
-        throw SceneError("segregation.c_max must be <= " + show(segregation_c_limit(sc.conversion)) +
-                         (sc.conversion == Conversion::literal ? " with rates.conversion = \"literal\"" : "") +
-                         " (got " + show(sc.segregation->c_max) + ")");
-    if (sc.conversion == Conversion::literal) {
-        if (sc.comminution_on())
-            check_literal("comminution", "k_b*|gdot|*dt", sc.comminution->k_b * gmax * sc.time.dt, sc.time.dt);
-        if (sc.mixing_on()) {
-            // p = 1 is refused too: every pair would swap every half-step, a deterministic
-            // walk that is 7.5-59 % wrong (docs/accuracy.md).
-            const double dz = sc.dz(), lam = sc.mixing->D * sc.time.dt / (dz * dz);
-            check_literal("mixing", "D*dt/dz^2", lam, sc.time.dt);
-            if (lam >= 1.0)
-                throw ProbabilityError("mixing: with rates.conversion = \"literal\", p = D*dt/dz^2 = " + show(lam) +
-                                       " must be < 1 (p = 1 swaps every pair every half-step); time.dt must be < " +
-                                       show(sc.time.dt / lam));
-        }
-    }
+    // Each rule's checks of the whole scene: probabilities that do not depend on the
+    // lattice (segregation's depend on the sizes: the simulation checks them).
+    for (const RuleEntry& e : rules) e.check(sc);
     return sc;
 }
 
@@ -406,8 +213,9 @@ inline void check_scene_bounds(const std::string& text, const std::string& name)
 // Keys (dotted) added to the schema since grainca 0.1.0. A scene written by an older
 // grainca lacks them and means their defaults; anything else a stored scene lacks is
 // an error (io/output.hpp compares a file's scene with its canonical form).
-inline const std::set<std::string>& keys_added_since_0_1_0() {
-    static const std::set<std::string> keys = {"segregation.c_max", "segregation.substeps"};
+inline std::set<std::string> keys_added_since_0_1_0() {
+    std::set<std::string> keys;
+    for (const RuleEntry& e : rule_registry().rules()) keys.insert(e.keys_added_since_0_1_0.begin(), e.keys_added_since_0_1_0.end());
     return keys;
 }
 
@@ -497,16 +305,10 @@ inline TomlValue to_toml(const Scene& sc) {
             break;
         case InitialKind::array: root["initial"] = TomlTable{{"kind", "array"}}; break;
     }
-    if (sc.comminution)
-        root["comminution"] = TomlTable{{"k_b", sc.comminution->k_b}, {"beta", sc.comminution->beta},
-                                        {"neighbourhood", sc.comminution->neighbourhood}};
-    if (sc.segregation) {
-        const char* m = sc.segregation->mean == SegregationMean::row ? "row"
-                        : sc.segregation->mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
-        root["segregation"] = TomlTable{{"k_s", sc.segregation->k_s}, {"mean", m}, {"c_max", sc.segregation->c_max},
-                                        {"substeps", sc.segregation->substeps ? "auto" : "off"}};
+    for (const RuleEntry& e : rule_registry().rules()) {
+        auto it = sc.rules.find(e.table);
+        if (it != sc.rules.end()) root[e.table] = e.print(it->second);
     }
-    if (sc.mixing) root["mixing"] = TomlTable{{"D", sc.mixing->D}};
     root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"}};
     if (sc.cycles) root["cycles"] = TomlTable{{"count", sc.cycles->count}};
     TomlTable out;

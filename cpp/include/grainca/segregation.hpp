@@ -3,7 +3,7 @@
 // Brick-wall form: half-step h = 0 pairs rows (2k, 2k+1), h = 1 pairs (2k+1, 2k+2).
 // A pair (lo, hi) in column j with s_lo > s_hi swaps with rate
 //     r = (k_s / dz) ( |gdot_lo| max(s_lo / m_lo - 1, 0) + |gdot_hi| max(1 - s_hi / m_hi, 0) )
-// and probability p(c), c = r dt (conversion.hpp); a pair with s_lo <= s_hi never swaps.
+// and probability p(c), c = r dt (segregation_probability below); a pair with s_lo <= s_hi never swaps.
 // In the code s/m is s * (1/m), and a calibrated decision u < 2c/(2+c) is taken as
 // u (2 + c) < 2c (no division); the reference implementation does the same.
 // sbar is the row mean, the mean of the x-neighbours (s[i,j-1] + s[i,j+1]) / 2, or of
@@ -27,10 +27,10 @@
 #pragma once
 
 #include "band.hpp"
-#include "conversion.hpp"
 #include "lattice.hpp"
 #include "parallel.hpp"
 #include "random.hpp"
+#include "rule.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -38,6 +38,28 @@
 #include <vector>
 
 namespace grainca {
+
+enum class SegregationMean { row, x_neighbours, z_neighbours };
+
+// Sub-steps (docs/model.md): with substeps = true a step whose largest pair c = r dt
+// exceeds c_max takes k = ceil(c / c_max) segregation sub-steps of dt / k; false is
+// the strict fixed-step mode, which refuses a c beyond what the conversion allows.
+constexpr double default_c_max = 0.2;
+
+struct SegregationParams {
+    double k_s = 1.0;
+    SegregationMean mean = SegregationMean::row;
+    double c_max = default_c_max;
+    bool substeps = true;
+};
+
+// A dilute intruder on the brick-wall pairing moves 2p/(2-p) dz per step, so with
+// c = rate dt: calibrated p = 2c / (2 + c) (c <= 2), literal p = c (c <= 1).
+inline double segregation_probability(double c, Conversion conv) {
+    return conv == Conversion::calibrated ? 2.0 * c / (2.0 + c) : c;
+}
+// The largest c each conversion can represent as a probability.
+inline double segregation_c_limit(Conversion conv) { return conv == Conversion::calibrated ? 2.0 : 1.0; }
 
 // c beyond what the conversion can represent: name the parameter and its bound.
 inline ProbabilityError segregation_too_fast(Conversion conv, double c, double dt, const std::string& where) {
@@ -48,8 +70,75 @@ inline ProbabilityError segregation_too_fast(Conversion conv, double c, double d
                             "; the largest admissible time.dt is " + show_number(dt * limit / c));
 }
 
-class Segregation {
+class Segregation : public Rule {
   public:
+    static constexpr const char* table = "segregation";
+    static constexpr int order = 20;
+    using Params = SegregationParams;
+    static Params parse(detail::Reader& r, const Scene&) {
+        Params s;
+        s.k_s = r.number_at_least("k_s", 1.0, 0.0, false);
+        const std::string m = r.choice("mean", "row", {"row", "x-neighbours", "z-neighbours"});
+        s.mean = m == "row" ? SegregationMean::row
+                            : m == "x-neighbours" ? SegregationMean::x_neighbours : SegregationMean::z_neighbours;
+        // c_max's upper bound depends on rates.conversion: checked in check(), once it is read.
+        s.c_max = r.number_at_least("c_max", default_c_max, 0.0, true);
+        s.substeps = r.choice("substeps", "auto", {"auto", "off"}) == "auto";
+        return s;
+    }
+    static TomlTable print(const Params& p) {
+        const char* m = p.mean == SegregationMean::row ? "row"
+                        : p.mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
+        return TomlTable{{"k_s", p.k_s}, {"mean", m}, {"c_max", p.c_max}, {"substeps", p.substeps ? "auto" : "off"}};
+    }
+    static bool on(const Params& p, const Scene& sc) { return p.k_s > 0 && sc.lattice.nz > 1; }
+    // The probabilities depend on the sizes: the simulation checks them on its lattice (start()).
+    static void check(const Params& p, const Scene& sc) {
+        if (p.c_max > segregation_c_limit(sc.conversion))
+            throw SceneError("segregation.c_max must be <= " + show_number(segregation_c_limit(sc.conversion)) +
+                             (sc.conversion == Conversion::literal ? " with rates.conversion = \"literal\"" : "") +
+                             " (got " + show_number(p.c_max) + ")");
+    }
+    static Index halo(const Params& p) { return p.mean == SegregationMean::z_neighbours ? 2 : 1; }
+    static std::set<std::string> keys_added_since_0_1_0() { return {"segregation.c_max", "segregation.substeps"}; }
+    static std::vector<StreamSpec> streams() {
+        return {{"segregation", Stream::segregation}, {"segregation_substep", Stream::segregation_substep}};
+    }
+    static std::vector<CounterSpec> counters() {
+        // grainca 0.1.0 predates sub-steps: every step with segregation on was one.
+        auto unsplit = [](const Scene& sc, std::int64_t steps) {
+            return sc.on<Segregation>() ? static_cast<std::uint64_t>(steps) : 0;
+        };
+        return {{"segregation_swaps", "segregation swaps so far", "segregation swaps"},
+                {"segregation_substeps",
+                 "segregation sub-steps so far (the steps with segregation on, more where a step was split)",
+                 "segregation sub-steps", true, unsplit}};
+    }
+
+    Segregation(const Params& p, const RuleSetup& s)
+        : Segregation(p, s.gdot, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {
+        band_ = s.band;
+    }
+
+    // counts: swaps, then sub-steps (on the process that owns row 0).
+    void apply(StepContext& c, std::uint64_t* counts) override {
+        const Result r = apply(c.s, c.seed, c.step, c.threads, c.band, c.coll);
+        counts[0] += r.swaps;
+        if (c.band.first == 0) counts[1] += r.substeps;
+        last_substeps_ = r.substeps;
+    }
+    // The strict mode refuses as early as possible: a c beyond the conversion on the initial lattice.
+    void start(StepContext& c) override {
+        if (substeps_) return;
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            c.coll.refresh_halo(c.s, c.band);
+            const double cm = max_c(c.s, h, c.threads, c.band, c.coll);
+            if (cm > c_limit_) throw segregation_too_fast(conv_, cm, dt_, "on the initial lattice");
+        }
+    }
+    // Sub-steps of the last step.
+    std::uint64_t last_substeps() const { return last_substeps_; }
+
     Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
         : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
           substeps_(p.substeps) {
@@ -372,6 +461,7 @@ class Segregation {
     std::vector<double> row_mean_;  // of the local rows
     std::vector<double> row_max_, row_min_;  // of the local rows (the bound on c)
     Band band_;
+    std::uint64_t last_substeps_ = 1;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
 

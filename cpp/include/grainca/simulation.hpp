@@ -1,6 +1,7 @@
 // One simulation: a scene, its lattice, and the rules the scene switches on.
-// A step is comminution, then segregation (two half-steps), then mixing (two
-// half-steps); a rule the scene leaves out is never constructed and costs nothing.
+// A step applies the registry's rules (rules.hpp) in their order: comminution, then
+// segregation (two half-steps), then mixing (two half-steps); a rule the scene leaves
+// out is never constructed and costs nothing.
 // Everything a step reads is here or in the scene: there is no global state.
 // Split across processes (band.hpp, mpi/), each process holds a Simulation of its
 // band; the public calls that need the others announce themselves through the
@@ -8,28 +9,31 @@
 #pragma once
 
 #include "band.hpp"
-#include "comminution.hpp"
 #include "cycles.hpp"
 #include "initial.hpp"
-#include "mixing.hpp"
 #include "params.hpp"
-#include "segregation.hpp"
+#include "rules.hpp"
 
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <memory>
 #include <optional>
+#include <vector>
 
 namespace grainca {
 
+// The event counters of every rule of the registry (rule_registry().counters()), in
+// its order; a rule that is off keeps its counters at 0. Segregation's sub-steps are
+// counted on the process that owns row 0, so the sum over processes is the run's.
 struct Counters {
-    std::uint64_t crushes = 0;
-    std::uint64_t segregation_swaps = 0;
-    std::uint64_t mixing_swaps = 0;
-    // Segregation sub-steps taken (segregation.hpp): the steps with segregation on when
-    // none was split, more when some were. A split run counts them on the process that
-    // owns row 0, so the sum over processes is the run's.
-    std::uint64_t segregation_substeps = 0;
+    std::vector<std::uint64_t> values = std::vector<std::uint64_t>(rule_registry().counters().size(), 0);
+
+    std::size_t size() const { return values.size(); }
+    std::uint64_t& operator[](std::size_t k) { return values[k]; }
+    std::uint64_t operator[](std::size_t k) const { return values[k]; }
+    std::uint64_t operator[](const std::string& name) const { return values[rule_registry().counter_index(name)]; }
+    bool operator==(const Counters& o) const { return values == o.values; }
 };
 
 // What a checkpoint must hold besides the scene and the lattice.
@@ -71,19 +75,31 @@ class Simulation {
     }
 
   private:
+    // The rules the scene switches on, in the registry's order, each with the places of
+    // its counters among all counters.
     void build_rules() {
         const std::vector<double> g = shear_rate(scene_);
-        const double dt = scene_.time.dt, dz = scene_.dz();
-        if (scene_.comminution_on()) {
-            comminution_.emplace(*scene_.comminution, g, dt, scene_.conversion,
-                                 /*closed=*/!scene_.segregation_on() && !scene_.mixing_on());
-            comminution_->use_band(band_);
+        const RuleRegistry& reg = rule_registry();
+        std::vector<std::size_t> on;
+        for (std::size_t r = 0; r < reg.rules().size(); ++r)
+            if (reg.rules()[r].on(scene_)) on.push_back(r);
+        closed_ = !on.empty();
+        for (std::size_t r : on) {
+            const RuleEntry& e = reg.rules()[r];
+            closed_ = closed_ && e.can_stop;
+            can_stop_ = can_stop_ || e.can_stop;
+            Active a;
+            a.rule = e.make(RuleSetup{scene_, g, band_, on.size() == 1});
+            a.can_stop = e.can_stop;
+            a.counter.assign(e.counters.size(), 0);
+            for (std::size_t k = 0; k < reg.counters().size(); ++k)
+                if (reg.counters()[k].rule == r) a.counter[reg.counters()[k].local] = k;
+            rules_.push_back(std::move(a));
         }
-        if (scene_.segregation_on()) {
-            segregation_.emplace(*scene_.segregation, g, dz, dt, scene_.conversion);
-            if (!scene_.segregation->substeps) check_segregation_rates();  // strict: refuse as early as possible
+        for (Active& a : rules_) {
+            StepContext c = context(0);
+            a.rule->start(c);
         }
-        if (scene_.mixing_on()) mixing_.emplace(*scene_.mixing, dz, dt, scene_.conversion);
     }
 
   public:
@@ -106,30 +122,42 @@ class Simulation {
     const Counters& counters() const { return progress_.counters; }
     const Progress& progress() const { return progress_; }
     // Segregation sub-steps so far: the run's on the process that owns row 0 (rank 0).
-    std::uint64_t segregation_substeps() const { return progress_.counters.segregation_substeps; }
+    std::uint64_t segregation_substeps() const { return progress_.counters["segregation_substeps"]; }
     // Segregation sub-steps of the last step (1 if it was not split or has no segregation).
-    std::uint64_t last_substeps() const { return last_substeps_; }
+    std::uint64_t last_substeps() const {
+        const Segregation* s = rule<Segregation>();
+        return s ? s->last_substeps() : 1;
+    }
+    // The rule R of this simulation (nullptr: the scene does not switch it on).
+    template <class R>
+    const R* rule() const {
+        for (const Active& a : rules_)
+            if (const R* r = dynamic_cast<const R*>(a.rule.get())) return r;
+        return nullptr;
+    }
 
     std::vector<double> row_mean() const { return row_means(s_); }
 
-    // Only comminution moves and no cell can break: nothing will ever change again.
+    // Every rule on can stop (comminution alone) and none can change a cell: nothing
+    // will ever change again.
     bool absorbing() {
-        if (!comminution_ || segregation_ || mixing_) return false;
+        if (!closed_) return false;
         return active_cells() == 0;
     }
-    // Cells that could break now (0 when comminution is off).
+    // Cells that could change now, for the rules on that can stop (comminution's
+    // breakable cells; 0 when none is on).
     std::uint64_t active_cells() {
-        if (!comminution_) return 0;
+        if (!can_stop_) return 0;
         coll_->announce(Collective::Op::count);
-        return coll_->sum(comminution_->can_break(s_, threads_));
+        return coll_->sum(local_active());
     }
 
     // The counters of all the bands (a collective call when split).
     Counters total_counters() {
         coll_->announce(Collective::Op::counters);
-        const Counters& c = progress_.counters;
-        return Counters{coll_->sum(c.crushes), coll_->sum(c.segregation_swaps), coll_->sum(c.mixing_swaps),
-                        coll_->sum(c.segregation_substeps)};
+        Counters c = progress_.counters;
+        for (std::size_t k = 0; k < c.size(); ++k) c[k] = coll_->sum(c[k]);
+        return c;
     }
 
     // One step. Returns false, and changes nothing, at an absorbing state.
@@ -137,21 +165,17 @@ class Simulation {
         guard();
         coll_->announce(Collective::Op::step);
         failed_ = true;  // cleared on success: an exception mid-step leaves the state unusable
-        const std::uint64_t seed = scene_.lattice.seed, n = static_cast<std::uint64_t>(progress_.steps);
-        if (comminution_) {
-            if (!segregation_ && !mixing_ && coll_->sum(comminution_->can_break(s_, threads_)) == 0) {
-                failed_ = false;
-                return false;
-            }
-            progress_.counters.crushes += comminution_->apply(s_, seed, n, threads_);
+        if (closed_ && coll_->sum(local_active()) == 0) {
+            failed_ = false;
+            return false;
         }
-        if (segregation_) {
-            const Segregation::Result r = segregation_->apply(s_, seed, n, threads_, band_, *coll_);
-            progress_.counters.segregation_swaps += r.swaps;
-            if (band_.first == 0) progress_.counters.segregation_substeps += r.substeps;
-            last_substeps_ = r.substeps;
+        for (Active& a : rules_) {
+            std::uint64_t counts[max_counters] = {};
+            StepContext c = context(static_cast<std::uint64_t>(progress_.steps));
+            a.rule->apply(c, counts);
+            ++version_;
+            for (std::size_t k = 0; k < a.counter.size(); ++k) progress_.counters[a.counter[k]] += counts[k];
         }
-        if (mixing_) progress_.counters.mixing_swaps += mixing_->apply(s_, seed, n, threads_, band_, *coll_);
         ++progress_.steps;
         failed_ = false;
         return true;
@@ -162,7 +186,7 @@ class Simulation {
     std::int64_t run_to_step(std::int64_t target_steps, const Observer& observe = {}, double interval = 0.2) {
         guard();
         const std::int64_t start = progress_.steps;
-        if (!comminution_ && !segregation_ && !mixing_) {
+        if (rules_.empty()) {
             progress_.steps = std::max(progress_.steps, target_steps);  // nothing to draw, nothing to change
         } else {
             Clock clock(interval);
@@ -224,11 +248,11 @@ class Simulation {
 
     // The shuffle of every row after cycle `cycle` of crushing.
     void shuffle(std::int64_t cycle) {
-        if (!comminution_) throw std::logic_error("cycles of crushing need comminution");
+        if (!closed_) throw std::logic_error("cycles of crushing need a closed system");
         coll_->announce(Collective::Op::shuffle, cycle);
         shuffle_rows(s_, scene_.lattice.seed, static_cast<std::uint64_t>(cycle), threads_, band_);
         progress_.cycles_done = cycle;
-        comminution_->invalidate();
+        ++version_;
     }
 
     // Restores a state written by a checkpoint of the same scene (the whole lattice).
@@ -246,7 +270,7 @@ class Simulation {
         s_ = local;
         progress_ = p;
         failed_ = false;
-        if (comminution_) comminution_->invalidate();
+        ++version_;
     }
 
   private:
@@ -268,14 +292,22 @@ class Simulation {
         if (failed_) throw std::logic_error("this simulation stopped in the middle of a step after an error and cannot continue");
     }
 
-    void check_segregation_rates() {
-        for (std::uint32_t h = 0; h < 2; ++h) {
-            coll_->refresh_halo(s_, band_);
-            const double c = segregation_->max_c(s_, h, threads_, band_, *coll_);
-            if (c > segregation_c_limit(scene_.conversion))
-                throw segregation_too_fast(scene_.conversion, c, scene_.time.dt, "on the initial lattice");
-        }
+    StepContext context(std::uint64_t step) {
+        return StepContext{s_, scene_.lattice.seed, step, threads_, band_, *coll_, version_};
     }
+    std::uint64_t local_active() {
+        std::uint64_t n = 0;
+        for (Active& a : rules_)
+            if (a.can_stop) n += a.rule->active(s_, threads_, version_);
+        return n;
+    }
+
+    static constexpr std::size_t max_counters = RuleRegistry::max_counters_per_rule;
+    struct Active {
+        std::unique_ptr<Rule> rule;
+        bool can_stop = false;
+        std::vector<std::size_t> counter;  // its counters' places in Counters
+    };
 
     Scene scene_;
     Band band_;
@@ -285,10 +317,10 @@ class Simulation {
     Lattice s_;
     Progress progress_;
     bool failed_ = false;
-    std::uint64_t last_substeps_ = 1;
-    std::optional<Comminution> comminution_;
-    std::optional<Segregation> segregation_;
-    std::optional<Mixing> mixing_;
+    std::vector<Active> rules_;
+    bool closed_ = false;        // every rule on can stop, and one is on
+    bool can_stop_ = false;      // some rule on can stop
+    std::uint64_t version_ = 0;  // of the lattice: bumped by every change (rule.hpp)
 };
 
 }  // namespace grainca

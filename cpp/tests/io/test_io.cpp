@@ -87,9 +87,8 @@ void same_files(const std::string& a, const std::string& b) {
     CHECK(x.scene_text == y.scene_text);
     CHECK(x.progress.steps == y.progress.steps);
     CHECK(x.progress.cycles_done == y.progress.cycles_done);
-    CHECK(x.progress.counters.crushes == y.progress.counters.crushes);
-    CHECK(x.progress.counters.segregation_swaps == y.progress.counters.segregation_swaps);
-    CHECK(x.progress.counters.mixing_swaps == y.progress.counters.mixing_swaps);
+    CHECK(x.progress.counters == y.progress.counters);
+    CHECK(x.series.counters == y.series.counters);
     CHECK((x.lattice == y.lattice).all());
     CHECK(x.series.time == y.series.time);
     CHECK(x.series.step == y.series.step);
@@ -284,7 +283,7 @@ TEST_CASE("an attribute that disagrees with the data is refused", "[io][reliabil
         gio::RunFile bad = rf;
         const std::string p = d.path + "/bad" + std::to_string(k) + ".h5";
         if (k == 0) bad.progress.steps += 1;
-        if (k == 1) bad.progress.counters.crushes += 1;
+        if (k == 1) bad.progress.counters[rule_registry().counter_index("crushes")] += 1;
         if (k == 2) bad.series.mean_size.back() *= 1.0000001;
         gio::write_run_file(p, bad, gio::rows_of(rf.lattice));
         INFO(k);

@@ -7,6 +7,8 @@
 #include <hdf5.h>
 #include <hdf5_hl.h>
 
+#include "errors.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -22,16 +24,6 @@
 #include <vector>
 
 namespace grainca::io {
-
-// A file that cannot be read as what it claims to be: bad input (exit code 2).
-struct FileError : std::runtime_error {
-    using std::runtime_error::runtime_error;
-};
-
-// A failure to write or to sync: the environment, not the input (exit code 1).
-struct IoError : std::runtime_error {
-    using std::runtime_error::runtime_error;
-};
 
 // CRC-32 (IEEE 802.3, as zlib.crc32) of a text: the check of a string attribute,
 // whose value HDF5 keeps in its global heap, which has no checksum of its own.

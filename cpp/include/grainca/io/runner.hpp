@@ -248,10 +248,8 @@ class BasicRun {
         const std::size_t keep = state_.snapshot_time.size();
         for (std::size_t k = 0; k < keep; ++k) open_snapshot_file(snapshot_path(k), sc, state_.snapshot_step[k]).check_all();
         for (const std::string& n : list_dir(dir_)) {
-            const bool stale_snapshot = n.size() == 18 && n.rfind("snapshot_", 0) == 0 &&
-                                        n.compare(15, 3, ".h5") == 0 &&
-                                        n.find_first_not_of("0123456789", 9) == 15 &&
-                                        std::stoul(n.substr(9, 6)) >= keep;
+            const std::optional<std::size_t> snap = snapshot_file_index(n);
+            const bool stale_snapshot = snap && *snap >= keep;
             const bool tmp = n.size() > 4 && n.compare(n.size() - 4, 4, ".tmp") == 0;
             if (stale_snapshot || tmp) remove_if_exists(dir_ + "/" + n);
         }
@@ -277,7 +275,7 @@ class BasicRun {
             write_text_durably(d + "/scene.toml", state_.scene_text);
             for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
                 const LatticeReader snap = finished_snapshot(out_, k, sc.lattice.nz, sc.lattice.nx);
-                const std::string p = d + snapshot_name(k);
+                const std::string p = d + "/" + snapshot_file_name(k);
                 write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k],
                                     sc.lattice.nz, sc.lattice.nx, snap.rows());
                 publish(p + ".tmp", p);
@@ -310,12 +308,7 @@ class BasicRun {
                              show_number(static_cast<double>(std::max(sim.steps(), last)) * sim.scene().time.dt) + ")");
     }
 
-    static std::string snapshot_name(std::size_t k) {
-        char buf[48];
-        std::snprintf(buf, sizeof buf, "/snapshot_%06zu.h5", k % 1000000);
-        return buf;
-    }
-    std::string snapshot_path(std::size_t k) const { return dir_ + snapshot_name(k); }
+    std::string snapshot_path(std::size_t k) const { return dir_ + "/" + snapshot_file_name(k); }
 
     // The next record after the last one (step 0 first): every record_every steps, and the end.
     std::int64_t next_record_step() const {

@@ -19,8 +19,18 @@ constexpr std::int64_t sweep_format_version = 1;
 // What the index takes from a complete member's output.
 struct MemberSeries {
     std::vector<double> time, z, mean_size;  // mean_size: records x nz
-    std::vector<std::uint64_t> crushes, segregation_swaps, mixing_swaps;
+    // The per-event counters of the registry (rule_registry().counters()), records each.
+    std::vector<std::vector<std::uint64_t>> counters;
 };
+
+// The counters an index holds: the per-event ones (the per-step sub-steps are a
+// property of each member's steps, not of the sweep).
+inline std::vector<CounterRef> index_counters() {
+    std::vector<CounterRef> c;
+    for (const CounterRef& r : rule_registry().counters())
+        if (!r.spec.per_step) c.push_back(r);
+    return c;
+}
 
 inline MemberSeries read_member_series(const std::string& path) {
     using namespace h5;
@@ -33,9 +43,7 @@ inline MemberSeries read_member_series(const std::string& path) {
     s.z = read_dataset<double>(f, "z", {-1}, path);
     const long long nt = static_cast<long long>(s.time.size()), nz = static_cast<long long>(s.z.size());
     s.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
-    s.crushes = read_dataset<std::uint64_t>(f, "crushes", {nt}, path);
-    s.segregation_swaps = read_dataset<std::uint64_t>(f, "segregation_swaps", {nt}, path);
-    s.mixing_swaps = read_dataset<std::uint64_t>(f, "mixing_swaps", {nt}, path);
+    for (const CounterRef& c : index_counters()) s.counters.push_back(read_dataset<std::uint64_t>(f, c.spec.name, {nt}, path));
     return s;
 }
 
@@ -175,13 +183,13 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 with_tz.push_back(nt);
                 with_tz.push_back(nz);
                 std::vector<double> mean(n * nt * nz, nan);
-                std::vector<std::uint64_t> crushes(n * nt, 0), seg(n * nt, 0), mix(n * nt, 0);
+                const std::vector<CounterRef> counters = index_counters();
+                std::vector<std::vector<std::uint64_t>> count(counters.size(), std::vector<std::uint64_t>(n * nt, 0));
                 for (std::size_t k = 0; k < n; ++k)
                     if (series[k]) {
                         std::copy(series[k]->mean_size.begin(), series[k]->mean_size.end(), mean.begin() + k * nt * nz);
-                        std::copy(series[k]->crushes.begin(), series[k]->crushes.end(), crushes.begin() + k * nt);
-                        std::copy(series[k]->segregation_swaps.begin(), series[k]->segregation_swaps.end(), seg.begin() + k * nt);
-                        std::copy(series[k]->mixing_swaps.begin(), series[k]->mixing_swaps.end(), mix.begin() + k * nt);
+                        for (std::size_t c = 0; c < counters.size(); ++c)
+                            std::copy(series[k]->counters[c].begin(), series[k]->counters[c].end(), count[c].begin() + k * nt);
                     }
                 auto on_series = [&](hid_t var, const std::string& what, const std::string& long_name, bool rows) {
                     on_parameters(var, what, long_name);
@@ -190,11 +198,9 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 };
                 on_series(write_dataset(f, "mean_size", with_tz, mean.data()), "mean_size",
                           "row mean grainsize sbar_i(t) (NaN: member not complete)", true);
-                on_series(write_dataset(f, "crushes", with_t, crushes.data()), "crushes", "breakage events so far (0: member not complete)", false);
-                on_series(write_dataset(f, "segregation_swaps", with_t, seg.data()), "segregation_swaps",
-                          "segregation swaps so far (0: member not complete)", false);
-                on_series(write_dataset(f, "mixing_swaps", with_t, mix.data()), "mixing_swaps",
-                          "mixing swaps so far (0: member not complete)", false);
+                for (std::size_t c = 0; c < counters.size(); ++c)
+                    on_series(write_dataset(f, counters[c].spec.name, with_t, count[c].data()), counters[c].spec.name,
+                              counters[c].spec.long_name + " (0: member not complete)", false);
             } else {
                 // The records differ (another time.end, dt or every): only the end lines up.
                 std::vector<double> last(n * nz, nan);

@@ -1,0 +1,69 @@
+// The checks of a run file's content against itself (attributes, series, lattice).
+// No HDF5: grainca._core exposes them to grainca.io, so both readers check alike.
+#pragma once
+
+#include "../scene.hpp"
+#include "errors.hpp"
+#include "series.hpp"
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+namespace grainca::io {
+
+// The attributes against the data, and the series against itself: what a damaged
+// or edited file cannot keep true. `mean` and `grad` are the row means and grading
+// of /lattice. Every record's grading counts nx cells per row; a record's time is
+// its step * dt; counters never decrease; the lattice's progress (steps, counters)
+// is the last record's when that record is at or after it (a state that no longer
+// changes), else it lies between the last record and the next one due.
+inline void check_consistency(const RunFile& rf, const std::vector<double>& mean, const std::vector<std::int64_t>& grad,
+                              const std::string& path) {
+    const Series& se = rf.series;
+    const Scene& sc = rf.scene;
+    const std::size_t nt = se.size(), nz = static_cast<std::size_t>(sc.lattice.nz), nb = se.bins();
+    auto bad = [&](const std::string& what) { throw FileError(path + ": " + what + " (the file is damaged or was edited)"); };
+    for (std::size_t k = 0; k < nt; ++k) {
+        if (se.time[k] != static_cast<double>(se.step[k]) * sc.time.dt) bad("/time is not /step * dt at record " + std::to_string(k));
+        bool decreases = k > 0 && se.cycle[k] < se.cycle[k - 1];
+        for (const auto& x : se.counters) decreases = decreases || (k > 0 && x[k] < x[k - 1]);
+        if (decreases) bad("a counter of the series decreases at record " + std::to_string(k));
+        for (std::size_t i = 0; i < nz; ++i) {
+            std::int64_t cells = 0;
+            for (std::size_t b = 0; b < nb; ++b) cells += se.grading[(k * nz + i) * nb + b];
+            if (cells != sc.lattice.nx) bad("/grading of record " + std::to_string(k) + " does not count lattice.nx cells in row " + std::to_string(i));
+        }
+    }
+    for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
+        if (rf.snapshot_time[k] != static_cast<double>(rf.snapshot_step[k]) * sc.time.dt ||
+            (k > 0 && rf.snapshot_step[k] < rf.snapshot_step[k - 1]))
+            bad("/snapshot_time is not /snapshot_step * dt, or decreases, at snapshot " + std::to_string(k));
+    const Progress& p = rf.progress;
+    const std::size_t last = nt - 1;
+    const Counters& c = p.counters;
+    // A cycle that found nothing to break ends without a step, so a checkpoint taken
+    // then is one cycle ahead of the last record at the same step.
+    const bool cycle_ok = rf.status == "checkpoint"
+                              ? se.cycle[last] <= p.cycles_done && p.cycles_done <= se.cycle[last] + 1
+                              : se.cycle[last] == p.cycles_done || se.step[last] < p.steps;
+    if (!cycle_ok) bad("attribute cycles_done does not match the last record of /cycle");
+    if (se.step[last] >= p.steps) {
+        for (std::size_t k = 0; k < c.size(); ++k)
+            if (se.counters[k][last] != c[k]) bad("the attributes steps and the counters do not match the last record");
+        if (!std::equal(mean.begin(), mean.end(), se.mean_size.begin() + static_cast<std::ptrdiff_t>(last * nz)))
+            bad("/lattice does not have the row means of the last record of /mean_size");
+        if (!std::equal(grad.begin(), grad.end(), se.grading.begin() + static_cast<std::ptrdiff_t>(last * nz * nb)))
+            bad("/lattice does not have the grading of the last record of /grading");
+    } else {
+        if (rf.status != "checkpoint") bad("attribute steps is after the last record of a complete file");
+        for (std::size_t k = 0; k < c.size(); ++k)
+            if (se.counters[k][last] > c[k]) bad("the counter attributes are behind the last record");
+        // (A checkpoint between steps may land on the next record's step before that
+        // record is taken.)
+        if (!sc.cycles && rf.record_every > 0 && p.steps > (se.step[last] / rf.record_every + 1) * rf.record_every)
+            bad("attribute steps is past the record due after the last one");
+    }
+}
+
+}  // namespace grainca::io

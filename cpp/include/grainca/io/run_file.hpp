@@ -1,0 +1,375 @@
+// The output file (docs/output.md): one HDF5 layout for a finished run and for a
+// checkpoint. Both hold the scene, the lattice with the engine's Progress, and the
+// time series so far; a finished file adds the snapshots. Every dimension is a
+// netCDF dimension scale, so xarray (engine="h5netcdf") opens it with coordinates.
+// Also a run directory's snapshot files.
+#pragma once
+
+#include "../scene.hpp"
+#include "../simulation.hpp"
+#include "../version.hpp"
+#include "blocks.hpp"
+#include "consistency.hpp"
+#include "format.hpp"
+#include "grading.hpp"
+#include "hdf5.hpp"
+#include "scene_compare.hpp"
+#include "series.hpp"
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fcntl.h>
+#include <string>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <vector>
+
+namespace grainca::io {
+
+namespace detail {
+
+template <class T>
+h5::Handle series_var(hid_t f, const std::string& name, const std::vector<T>& v, hid_t time_scale,
+                      const std::string& units, const std::string& long_name) {
+    h5::Handle d = h5::write_dataset(f, name, {static_cast<hsize_t>(v.size())}, v.data());
+    h5::attach(d, time_scale, 0, name);
+    if (!units.empty()) h5::attr_string(d, "units", units);
+    h5::attr_string(d, "long_name", long_name);
+    return d;
+}
+
+// CF attributes of a coordinate variable: its units ("1": the model's quantities are
+// dimensionless, time in the model's time unit, heights in units of the layer depth H,
+// sizes in the initial size scale) and the axis it is (X, Z, T; "" for none). Each
+// coordinate has its long_name already; no standard name fits a model time or a
+// grainsize, so none is given.
+inline void cf_coordinate(hid_t d, const std::string& units, const std::string& axis) {
+    h5::attr_string(d, "units", units);
+    if (!axis.empty()) h5::attr_string(d, "axis", axis);
+}
+
+}  // namespace detail
+
+// Writes `rf` (all but its lattice member) with `lattice` to `path`, created or
+// truncated. A checkpoint lists the snapshots taken so far but leaves their data in
+// the run directory: its /snapshots is unwritten and reads as NaN (the fill value).
+// The caller makes the file durable and puts it in place (durable.hpp).
+inline void write_run_file(const std::string& path, const RunFile& rf, const RowsOut& lattice,
+                           const SnapshotSource& snapshots = {}) {
+    using namespace h5;
+    quiet();
+    const Scene& sc = rf.scene;
+    const hsize_t nz = static_cast<hsize_t>(sc.lattice.nz), nx = static_cast<hsize_t>(sc.lattice.nx);
+    const Series& se = rf.series;
+    const hsize_t nt = se.size(), nb = se.bins(), ns = rf.snapshot_time.size();
+
+    WriteFile f(path);
+    attr_string(f, "format", format_name);
+    attr_scalar<std::int64_t>(f, "format_version", format_version);
+    attr_string(f, "grainca_version", version());
+    attr_string(f, "status", rf.status);
+    attr_string(f, "scene", rf.scene_text);
+    attr_scalar<std::uint32_t>(f, "scene_crc32", crc32(rf.scene_text));
+    attr_scalar<std::int64_t>(f, "seed", static_cast<std::int64_t>(sc.lattice.seed));
+    attr_scalar<double>(f, "dt", sc.time.dt);
+    attr_scalar<std::int64_t>(f, "steps", rf.progress.steps);
+    attr_scalar<double>(f, "lattice_time", static_cast<double>(rf.progress.steps) * sc.time.dt);
+    attr_scalar<std::int64_t>(f, "cycles_done", rf.progress.cycles_done);
+    const auto& counters = rule_registry().counters();
+    for (std::size_t k = 0; k < counters.size(); ++k)
+        attr_scalar<std::uint64_t>(f, counters[k].spec.name, rf.progress.counters[k]);
+    attr_scalar<std::int64_t>(f, "record_every_steps", rf.record_every);
+    attr_string(f, "title", sc.description.empty() ? "grainca run" : sc.description);
+    attr_string(f, "source", std::string("grainca ") + version());
+    // CF conventions: netCDF tools label the axes from the coordinates' attributes
+    // (cf_coordinate below). Attributes only: no dataset's data depend on them.
+    attr_string(f, "Conventions", "CF-1.8");
+
+    // Coordinates.
+    std::vector<double> z(nz);
+    for (hsize_t i = 0; i < nz; ++i) z[i] = row_centre(static_cast<Index>(i), sc.lattice.nz);
+    Handle dz = write_dataset(f, "z", {nz}, z.data());
+    make_scale(dz, "z");
+    attr_string(dz, "long_name", "height of the row centre over the layer depth H, (i + 1/2) / nz");
+    detail::cf_coordinate(dz, "1", "Z");
+    attr_string(dz, "positive", "up");
+    std::vector<std::int64_t> x(nx);
+    for (hsize_t j = 0; j < nx; ++j) x[j] = static_cast<std::int64_t>(j);
+    Handle dx = write_dataset(f, "x", {nx}, x.data());
+    make_scale(dx, "x");
+    attr_string(dx, "long_name", "column index j (internal coordinate, periodic)");
+    detail::cf_coordinate(dx, "1", "X");
+    Handle dt = write_dataset(f, "time", {nt}, se.time.data(), Layout{{std::max<hsize_t>(nt, 1)}, false, false, true});
+    make_scale(dt, "time");
+    attr_string(dt, "long_name", "model time of the record, step * dt");
+    detail::cf_coordinate(dt, "1", "T");
+    Handle dsz = write_dataset(f, "size", {nb}, se.edges.data());
+    make_scale(dsz, "size");
+    attr_string(dsz, "long_name", "upper edge of the grading bin; bin k holds sizes in (size[k-1], size[k]], bin 0 (0, size[0]]");
+    detail::cf_coordinate(dsz, "1", "");
+
+    // Time series.
+    detail::series_var(f, "step", se.step, dt, "", "engine step of the record");
+    detail::series_var(f, "cycle", se.cycle, dt, "", "cycles of crushing completed");
+    for (std::size_t k = 0; k < counters.size(); ++k)
+        detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "", counters[k].spec.long_name);
+    {
+        Handle d = write_dataset(f, "mean_size", {nt, nz}, se.mean_size.data());
+        attach(d, dt, 0, "mean_size");
+        attach(d, dz, 1, "mean_size");
+        attr_string(d, "long_name", "row mean grainsize sbar_i(t)");
+        attr_string(d, "units", "1");
+    }
+    {
+        Handle d = write_dataset(f, "grading", {nt, nz, nb}, se.grading.data(),
+                                 Layout{{1, std::max<hsize_t>(1, std::min<hsize_t>(nz, (1 << 17) / nb)), nb}, true, false, true});
+        attach(d, dt, 0, "grading");
+        attach(d, dz, 1, "grading");
+        attach(d, dsz, 2, "grading");
+        attr_string(d, "long_name", "cells of the row in each size bin; F_i(size[k]) = cumsum(grading)[k] / nx");
+        attr_string(d, "units", "1");
+    }
+
+    // The lattice the file ends on: the final state, or the checkpoint's.
+    {
+        Handle d = write_dataset<double>(f, "lattice", {nz, nx}, nullptr,
+                                         Layout{detail::lattice_chunk(nz, nx, false), true, true, false});
+        write_lattice(d, 2, 0, sc.lattice.nz, sc.lattice.nx, lattice, "lattice");
+        attach(d, dz, 0, "lattice");
+        attach(d, dx, 1, "lattice");
+        attr_string(d, "long_name", "grainsize s[i, j] at lattice_time");
+        attr_string(d, "units", "1");
+        attr_scalar<double>(d, "time", static_cast<double>(rf.progress.steps) * sc.time.dt);
+    }
+
+    // Snapshots.
+    Handle dst = write_dataset(f, "snapshot_time", {ns}, rf.snapshot_time.data(),
+                               Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
+    make_scale(dst, "snapshot_time");
+    attr_string(dst, "long_name", "model time of the snapshot");
+    detail::cf_coordinate(dst, "1", "T");
+    {
+        Handle d = write_dataset(f, "snapshot_step", {ns}, rf.snapshot_step.data(),
+                                 Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
+        attach(d, dst, 0, "snapshot_step");
+        attr_string(d, "long_name", "engine step of the snapshot");
+    }
+    {
+        std::vector<hsize_t> dims{ns, nz, nx};
+        Handle d = write_dataset<double>(f, "snapshots", dims, nullptr,
+                                         Layout{detail::lattice_chunk(nz, nx, true), true, true, true, true});
+        attach(d, dst, 0, "snapshots");
+        attach(d, dz, 1, "snapshots");
+        attach(d, dx, 2, "snapshots");
+        attr_string(d, "long_name", "grainsize s[i, j] at snapshot_time");
+        attr_string(d, "units", "1");
+        if (ns > 0 && snapshots)
+            for (hsize_t k = 0; k < ns; ++k) {
+                const LatticeReader snap = snapshots(k);
+                write_lattice(d, 3, k, sc.lattice.nz, sc.lattice.nx, snap.rows(), "snapshots");
+            }
+    }
+    attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
+    f.commit();
+}
+
+// Opens a grainca output file for reading, after the checks every reader makes (a
+// regular, non-empty HDF5 file of this format and version); every problem is a
+// FileError naming the file.
+inline h5::Handle open_run_file(const std::string& path) {
+    using namespace h5;
+    quiet();
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
+    if (!S_ISREG(st.st_mode)) throw FileError(path + ": not a regular file");
+    if (st.st_size == 0) throw FileError(path + ": empty file, not a grainca output file");
+#if H5_VERSION_GE(1, 12, 0)
+    const htri_t is = H5Fis_accessible(path.c_str(), H5P_DEFAULT);
+#else
+    const htri_t is = H5Fis_hdf5(path.c_str());
+#endif
+    if (is <= 0) {
+        H5Eclear2(H5E_DEFAULT);
+        throw FileError(path + ": not an HDF5 file");
+    }
+    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
+    Handle f(fid, H5Fclose, path);
+    const htri_t has_format = H5Aexists(f, "format");
+    if (has_format < 0) throw FileError(path + ": cannot read its attributes, damaged (" + last_error() + ")");
+    const std::string format = has_format ? read_attr_string(f, "format", path) : "";
+    if (format == sweep_format_name)
+        throw FileError(path + ": a sweep's index, not a run's output (open it with xarray; docs/sweeps.md)");
+    if (format == snapshot_format_name)
+        throw FileError(path + ": one snapshot of a run in progress, not a run's output");
+    if (format != format_name) throw FileError(path + ": an HDF5 file, but not one written by grainca");
+    check_strings_crc32(f, path);
+    const auto fv = read_attr_scalar<std::int64_t>(f, "format_version", path);
+    if (fv != format_version)
+        throw FileError(path + ": format_version " + std::to_string(fv) + " is not one this grainca (" + version() +
+                        ") reads (it reads " + std::to_string(format_version) + ")");
+    return f;
+}
+
+// Reads and checks a file written by write_run_file; every problem is a FileError
+// naming the file.
+// With lattice = false, /lattice is read and checked block by block but not kept (a
+// split run restores it block by block: run_lattice()).
+inline RunFile read_run_file(const std::string& path, bool lattice = true) {
+    using namespace h5;
+    Handle f = open_run_file(path);
+    RunFile rf;
+    rf.version = read_attr_string(f, "grainca_version", path);
+    rf.status = read_attr_string(f, "status", path);
+    if (rf.status != "complete" && rf.status != "checkpoint")
+        throw FileError(path + ": unknown status \"" + rf.status + "\"");
+    rf.scene_text = read_attr_string(f, "scene", path);
+    // Files since 0.1.0 carry the CRC-32 of their scene (0.1.0 files do not: their
+    // scene is checked by its parse and its canonical form only).
+    if (has_attr(f, "scene_crc32") && read_attr_scalar<std::uint32_t>(f, "scene_crc32", path) != crc32(rf.scene_text))
+        throw FileError(path + ": attribute scene does not match its checksum scene_crc32 (the file is damaged)");
+    try {
+        rf.scene = parse_scene_text(rf.scene_text, path + " (attribute scene)");
+    } catch (const SceneError& e) {
+        throw FileError(path + ": its scene is not valid: " + e.what());
+    }
+    {
+        const std::string key = non_canonical_key(rf.scene_text, rf.scene, path + " (attribute scene)");
+        if (!key.empty()) throw FileError(path + ": its scene is not in canonical form (at " + key + ")");
+    }
+    const Scene& sc = rf.scene;
+    if (read_attr_scalar<std::int64_t>(f, "seed", path) != static_cast<std::int64_t>(sc.lattice.seed))
+        throw FileError(path + ": attribute seed does not match the scene's lattice.seed");
+    rf.progress.steps = read_attr_scalar<std::int64_t>(f, "steps", path);
+    rf.progress.cycles_done = read_attr_scalar<std::int64_t>(f, "cycles_done", path);
+    // A counter newer than the file (segregation_substeps in grainca 0.1.0's) takes the
+    // value its rule gives such a file (CounterSpec::if_absent); any other is required.
+    const auto& counters = rule_registry().counters();
+    std::vector<bool> absent(counters.size(), false);
+    for (std::size_t k = 0; k < counters.size(); ++k) {
+        const CounterSpec& spec = counters[k].spec;
+        absent[k] = spec.if_absent && !has_attr(f, spec.name);
+        rf.progress.counters[k] = absent[k] ? spec.if_absent(sc, rf.progress.steps)
+                                            : read_attr_scalar<std::uint64_t>(f, spec.name, path);
+    }
+    rf.record_every = read_attr_scalar<std::int64_t>(f, "record_every_steps", path);
+    if (rf.progress.steps < 0 || rf.progress.cycles_done < 0 || rf.record_every < 0)
+        throw FileError(path + ": negative step, cycle or record counts");
+
+    const long long nz = sc.lattice.nz, nx = sc.lattice.nx;
+    if (read_attr_scalar<double>(f, "dt", path) != sc.time.dt)
+        throw FileError(path + ": attribute dt does not match the scene's time.dt");
+    if (read_attr_scalar<double>(f, "lattice_time", path) != static_cast<double>(rf.progress.steps) * sc.time.dt)
+        throw FileError(path + ": attribute lattice_time is not steps * dt");
+
+    Series& se = rf.series;
+    se.time = read_dataset<double>(f, "time", {-1}, path);
+    const long long nt = static_cast<long long>(se.time.size());
+    if (nt < 1) throw FileError(path + ": the time series is empty");
+    se.edges = read_dataset<double>(f, "size", {-1}, path);
+    const long long nb = static_cast<long long>(se.edges.size());
+    if (nb < 1 || !std::is_sorted(se.edges.begin(), se.edges.end()))
+        throw FileError(path + ": /size must hold increasing bin edges");
+    se.step = read_dataset<std::int64_t>(f, "step", {nt}, path);
+    se.cycle = read_dataset<std::int64_t>(f, "cycle", {nt}, path);
+    for (std::size_t k = 0; k < counters.size(); ++k) {
+        const CounterSpec& spec = counters[k].spec;
+        if (!absent[k]) {
+            se.counters[k] = read_dataset<std::uint64_t>(f, spec.name, {nt}, path);
+            continue;
+        }
+        if (has_link(f, spec.name)) throw FileError(path + ": /" + spec.name + " without its attribute");
+        for (std::int64_t n : se.step) se.counters[k].push_back(spec.if_absent(sc, n));
+    }
+    se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
+    se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
+    for (long long k = 1; k < nt; ++k)
+        if (se.step[k] < se.step[k - 1]) throw FileError(path + ": /step decreases");
+    rf.snapshot_time = read_dataset<double>(f, "snapshot_time", {-1}, path);
+    const long long ns = static_cast<long long>(rf.snapshot_time.size());
+    rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
+    if (!has_link(f, "snapshots")) throw FileError(path + ": dataset /snapshots is missing");
+
+    // /lattice, block by block, with its row means and grading (to compare with the
+    // last record below).
+    std::vector<double> mean(static_cast<std::size_t>(nz));
+    std::vector<std::int64_t> grad(static_cast<std::size_t>(nz * nb));
+    {
+        Handle again(H5Freopen(f), H5Fclose, path);
+        const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
+        if (lattice) rf.lattice.resize(nz, nx);
+        lat.for_each_block([&](Index first, Index count, const double* rows) {
+            if (lattice) std::copy(rows, rows + count * nx, rf.lattice.data() + first * nx);
+            row_means(rows, count, nx, mean.data() + first);
+            grading_rows(rows, count, nx, se.edges, grad.data() + first * nb);
+        });
+    }
+    check_consistency(rf, mean, grad, path);
+    return rf;
+}
+
+// The lattice of a run file, or snapshot k (0-based) of a finished file, to read by blocks.
+inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) {
+    return LatticeReader(open_run_file(path), path, "lattice", -1, nz, nx);
+}
+inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, Index nz, Index nx) {
+    h5::quiet();
+    h5::Handle f(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, path);
+    return LatticeReader(std::move(f), path, "snapshots", static_cast<long long>(k), nz, nx);
+}
+// Reads snapshot k (0-based) of a finished file into out (nz x nx).
+inline void read_snapshot(const std::string& path, std::size_t k, Lattice& out) {
+    finished_snapshot(path, k, out.rows(), out.cols()).read_all(out);
+}
+
+// One snapshot on its own (a run keeps them beside its checkpoints until it ends):
+// the same layout as a run file's /lattice, with the scene to tie it to its run.
+inline void write_snapshot_file(const std::string& path, const std::string& scene_text, std::int64_t step,
+                                double time, Index nz, Index nx, const RowsOut& rows) {
+    using namespace h5;
+    quiet();
+    WriteFile f(path);
+    attr_string(f, "format", snapshot_format_name);
+    attr_scalar<std::int64_t>(f, "format_version", format_version);
+    attr_string(f, "scene", scene_text);
+    attr_scalar<std::uint32_t>(f, "scene_crc32", crc32(scene_text));
+    attr_scalar<std::int64_t>(f, "step", step);
+    attr_scalar<double>(f, "time", time);
+    const hsize_t z = static_cast<hsize_t>(nz), x = static_cast<hsize_t>(nx);
+    Handle d = write_dataset<double>(f, "lattice", {z, x}, nullptr, Layout{detail::lattice_chunk(z, x, false), true, true, false});
+    write_lattice(d, 2, 0, nz, nx, rows, "lattice");
+    attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
+    f.commit();
+}
+
+// A snapshot file of the run of `sc` at `step`, checked, to read by blocks.
+inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc, std::int64_t step) {
+    using namespace h5;
+    quiet();
+#if H5_VERSION_GE(1, 12, 0)
+    if (H5Fis_accessible(path.c_str(), H5P_DEFAULT) <= 0) throw FileError(path + ": missing or not an HDF5 file");
+#else
+    if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError(path + ": missing or not an HDF5 file");
+#endif
+    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
+    Handle f(fid, H5Fclose, path);
+    if (read_attr_string(f, "format", path) != snapshot_format_name) throw FileError(path + ": not a grainca snapshot");
+    check_strings_crc32(f, path);
+    Scene other;
+    try {
+        other = parse_scene_text(read_attr_string(f, "scene", path), path);
+    } catch (const SceneError& e) {
+        throw FileError(path + ": its scene is not valid: " + e.what());
+    }
+    const std::string diff = scene_difference(sc, other);
+    if (!diff.empty()) throw FileError(path + " is from another scene (" + diff + " differs)");
+    if (read_attr_scalar<std::int64_t>(f, "step", path) != step)
+        throw FileError(path + ": holds another step than its run expects");
+    return LatticeReader(std::move(f), path, "lattice", -1, sc.lattice.nz, sc.lattice.nx);
+}
+
+}  // namespace grainca::io

@@ -1,0 +1,208 @@
+// What a rule is, and the one table of rules (the registry) that everything else
+// iterates over: the scene parser and printer, Simulation, the split over MPI ranks,
+// the output file, the sweep index, the bindings and the executable's messages.
+// A rule is one header: a class R deriving from Rule that declares
+//   table, order                 its scene table, and where a step applies it (ascending)
+//   Params, parse, print         its parameters: read and checked from its table (Reader),
+//                                and written back in canonical form
+//   on(params, scene)            whether it can change anything (else it is never built)
+//   check(params, scene)         checks once the whole scene is read (the conversion's bounds)
+//   streams()                    its random streams (random.hpp: ids never change meaning)
+//   counters()                   its event counters (file attribute and series, Python property)
+//   halo(params)                 the halo rows a band needs on each side (band.hpp)
+//   R(params, RuleSetup)         construction for one scene and band
+//   apply(StepContext&, counts)  one step: adds its events to counts[0 .. counters().size())
+// and one registration line: register_rule<R>() (rules.hpp lists the shipped rules;
+// a test adds its own). SPPARKS registers applications and HOOMD-blue its random
+// streams in the same spirit.
+// State a rule keeps between steps (comminution's eligibility) is its own business:
+// each StepContext carries the lattice's version, which every change bumps, so a rule
+// knows when what it remembers no longer describes the lattice.
+#pragma once
+
+#include "band.hpp"
+#include "lattice.hpp"
+#include "params.hpp"
+#include "random.hpp"
+#include "toml_reader.hpp"
+
+#include <algorithm>
+#include <any>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace grainca {
+
+struct CounterSpec {
+    using IfAbsent = std::function<std::uint64_t(const Scene&, std::int64_t steps)>;
+    CounterSpec(std::string name_, std::string long_name_, std::string words_, bool per_step_ = false,
+                IfAbsent if_absent_ = {})
+        : name(std::move(name_)), long_name(std::move(long_name_)), words(std::move(words_)), per_step(per_step_),
+          if_absent(std::move(if_absent_)) {}
+
+    std::string name;       // the file's attribute and series, the Python property
+    std::string long_name;  // the series' long_name
+    std::string words;      // how a message says it: "segregation swaps"
+    // Counted once per step, by the process that owns row 0 (a sum over processes is
+    // the run's), rather than per event by the process that owns it. Files list the
+    // per-event counters of all rules first, then the per-step ones.
+    bool per_step = false;
+    // The value in a file written before the counter existed (from its scene and steps),
+    // also for every record (with that record's steps); unset: such a file is refused.
+    IfAbsent if_absent;
+};
+
+struct StreamSpec {
+    std::string name;
+    Stream id;
+};
+
+// What a rule is built from.
+struct RuleSetup {
+    const Scene& scene;
+    const std::vector<double>& gdot;  // shear_rate(scene)
+    const Band& band;                 // the rows this process holds
+    bool alone;                       // no other rule is on: nothing else changes the lattice
+};
+
+// What one step of a rule sees.
+struct StepContext {
+    Lattice& s;
+    std::uint64_t seed;
+    std::uint64_t step;
+    int threads;
+    const Band& band;
+    Collective& coll;
+    // Bumped by every change to the lattice (each rule's apply, a shuffle, a restore);
+    // a rule's apply leaves the lattice at version + 1.
+    std::uint64_t version;
+};
+
+class Rule {
+  public:
+    virtual ~Rule() = default;
+    virtual void apply(StepContext& ctx, std::uint64_t* counts) = 0;
+    // Once, on the simulation's initial lattice (a collective call when split).
+    virtual void start(StepContext& /*ctx*/) {}
+    // A rule that can reach a state it no longer changes (cycles of crushing wait for
+    // it) says so and counts, in active(), the cells of the owned rows it could change.
+    static constexpr bool can_stop = false;
+    virtual std::uint64_t active(const Lattice& /*s*/, int /*threads*/, std::uint64_t /*version*/) { return 1; }
+
+    // Defaults of the declarations above.
+    static Index halo(const std::any& /*params*/) { return 1; }
+    static std::set<std::string> keys_added_since_0_1_0() { return {}; }
+    template <class P>
+    static void check(const P& /*params*/, const Scene& /*scene*/) {}
+};
+
+// One row of the registry: a rule's declarations, type-erased.
+struct RuleEntry {
+    std::string table;
+    int order = 0;
+    bool can_stop = false;
+    std::vector<StreamSpec> streams;
+    std::vector<CounterSpec> counters;
+    std::set<std::string> keys_added_since_0_1_0;  // dotted; older files mean their defaults
+    std::function<std::any(detail::Reader&, const Scene&)> parse;
+    std::function<TomlTable(const std::any&)> print;
+    std::function<bool(const Scene&)> on;
+    std::function<void(const Scene&)> check;
+    std::function<Index(const Scene&)> halo;  // for a scene that has the table
+    std::function<std::unique_ptr<Rule>(const RuleSetup&)> make;
+};
+
+// A counter of the registry, with the rule it belongs to.
+struct CounterRef {
+    CounterSpec spec;
+    std::size_t rule;    // index in RuleRegistry::rules()
+    std::size_t local;   // index among its rule's counters
+};
+
+class RuleRegistry {
+  public:
+    static constexpr std::size_t max_counters_per_rule = 8;
+    template <class R>
+    void add() {
+        if (sealed_) throw std::logic_error(std::string("rule ") + R::table + " registered after the rules were first used");
+        RuleEntry e;
+        e.table = R::table;
+        e.order = R::order;
+        e.can_stop = R::can_stop;
+        e.streams = R::streams();
+        e.counters = R::counters();
+        if (e.counters.size() > max_counters_per_rule) throw std::logic_error(e.table + " has too many counters");
+        e.keys_added_since_0_1_0 = R::keys_added_since_0_1_0();
+        using P = typename R::Params;
+        e.parse = [](detail::Reader& r, const Scene& sc) { return std::any(R::parse(r, sc)); };
+        e.print = [](const std::any& p) { return R::print(std::any_cast<const P&>(p)); };
+        e.on = [](const Scene& sc) { return sc.template on<R>(); };
+        e.check = [](const Scene& sc) {
+            if (const P* p = sc.template params<R>()) R::check(*p, sc);
+        };
+        e.halo = [](const Scene& sc) { return R::halo(*sc.template params<R>()); };
+        e.make = [](const RuleSetup& s) -> std::unique_ptr<Rule> {
+            return std::make_unique<R>(*s.scene.template params<R>(), s);
+        };
+        for (const RuleEntry& o : rules_) {
+            if (o.table == e.table) throw std::logic_error("two rules with table " + e.table);
+            for (const StreamSpec& a : o.streams)
+                for (const StreamSpec& b : e.streams)
+                    if (a.id == b.id || a.name == b.name)
+                        throw std::logic_error("rules " + o.table + " and " + e.table + " share a stream");
+            for (const CounterSpec& a : o.counters)
+                for (const CounterSpec& b : e.counters)
+                    if (a.name == b.name) throw std::logic_error("rules " + o.table + " and " + e.table + " share counter " + a.name);
+        }
+        rules_.insert(std::upper_bound(rules_.begin(), rules_.end(), e,
+                                       [](const RuleEntry& a, const RuleEntry& b) { return a.order < b.order; }),
+                      std::move(e));
+    }
+
+    // The rules in the order a step applies them. The first use seals the registry.
+    const std::vector<RuleEntry>& rules() const {
+        seal();
+        return rules_;
+    }
+    // Every counter: the per-event counters of the rules in order, then the per-step ones.
+    const std::vector<CounterRef>& counters() const {
+        seal();
+        return counters_;
+    }
+    std::size_t counter_index(const std::string& name) const {
+        const auto& c = counters();
+        for (std::size_t k = 0; k < c.size(); ++k)
+            if (c[k].spec.name == name) return k;
+        throw std::logic_error("no counter " + name);
+    }
+    // The streams that no rule owns, then every rule's.
+    std::vector<StreamSpec> streams() const {
+        std::vector<StreamSpec> s = {{"initial", Stream::initial}, {"shuffle", Stream::shuffle}};
+        for (const RuleEntry& r : rules())
+            for (const StreamSpec& x : r.streams) s.push_back(x);
+        return s;
+    }
+
+  private:
+    void seal() const {
+        if (sealed_) return;
+        sealed_ = true;
+        for (int per_step = 0; per_step < 2; ++per_step)
+            for (std::size_t r = 0; r < rules_.size(); ++r)
+                for (std::size_t k = 0; k < rules_[r].counters.size(); ++k)
+                    if (rules_[r].counters[k].per_step == static_cast<bool>(per_step))
+                        counters_.push_back(CounterRef{rules_[r].counters[k], r, k});
+    }
+
+    std::vector<RuleEntry> rules_;
+    mutable std::vector<CounterRef> counters_;
+    mutable bool sealed_ = false;
+};
+
+}  // namespace grainca
