@@ -100,7 +100,7 @@ def run_main(argv) -> int:
             return _error(f"cannot create {args.out}: {e.strerror}")
     data = os.path.join(args.out, name + ".h5")
     png = os.path.join(args.out, name + ".png")
-    rules = [r for r in ("comminution", "segregation", "mixing") if r in sc] or ["none"]
+    rules = [r for r in _core.rules if r in sc] or ["none"]
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
 
     start = time.perf_counter()
@@ -136,8 +136,7 @@ def run_main(argv) -> int:
     figures.overview(out, png)
     updates = out.steps * nz * nx
     speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
-    print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {out.crushes} crushes, "
-          f"{out.segregation_swaps} segregation swaps, {out.mixing_swaps} mixing swaps"
+    print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {io.events(out.totals)}"
           + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
     m = out.mean_size[-1]
     print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")

@@ -19,8 +19,8 @@ import os
 
 import numpy as np
 
-from . import __version__
-from .io import FORMAT, FORMAT_VERSION
+from . import __version__, _core
+from .io import COUNTERS, FORMAT, FORMAT_VERSION
 
 
 def _scale(f, name, data, long_name, **attrs):
@@ -56,7 +56,11 @@ def write_result(result, path) -> str:
             a["grainca_version"], a["status"], a["scene"] = __version__, "complete", text
             a["seed"], a["dt"] = int(sc["lattice"]["seed"]), dt
             a["steps"], a["lattice_time"], a["cycles_done"] = int(steps[-1]), float(result.t[-1]), 0
-            a["crushes"] = a["segregation_swaps"] = a["mixing_swaps"] = np.uint64(0)
+            # No events in a continuum: every counter a reader requires is 0 (the others, as
+            # segregation_substeps, take the value their rule gives a file without them).
+            required = [c for c in COUNTERS if _core.counter_if_absent(c["name"], sc, 0) is None]
+            for c in required:
+                a[c["name"]] = np.uint64(0)
             a["record_every_steps"] = int(steps[1] - steps[0]) if steps.size > 1 else 0
             a["title"] = sc.get("description", "")
             a["source"] = f"grainca {__version__} continuum ({result.form})"
@@ -70,9 +74,8 @@ def write_result(result, path) -> str:
             for name, data, dims, long_name in (
                     ("step", steps, (t,), "round(time / dt) of the scene's dt"),
                     ("cycle", np.zeros(steps.size, np.int64), (t,), "cycles of crushing completed"),
-                    ("crushes", np.zeros(steps.size, np.uint64), (t,), "breakage events (none: a continuum)"),
-                    ("segregation_swaps", np.zeros(steps.size, np.uint64), (t,), "none: a continuum"),
-                    ("mixing_swaps", np.zeros(steps.size, np.uint64), (t,), "none: a continuum"),
+                    *((c["name"], np.zeros(steps.size, np.uint64), (t,), c["long_name"] + " (none: a continuum)")
+                      for c in required),
                     ("mean_size", result.mean_size, (t, zs), "row mean grainsize sbar_i(t)"),
                     ("grading", grading, (t, zs, ss), "expected cells of the row in each size bin (nx times "
                                                       "the volume fraction); F_i(size[k]) = cumsum(grading)[k] / nx"),

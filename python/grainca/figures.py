@@ -24,14 +24,14 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from . import analysis
+from . import _core, analysis
 
 __all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "snapshots",
            "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
 
 DEPTHS = (0.9, 0.5, 0.1)   #: default depths z / H of the grading panels, top to bottom
 _STYLES = ("-", "--", "-.", ":")
-COUNTERS = ("crushes", "segregation_swaps", "mixing_swaps")
+COUNTERS = tuple(c["name"] for c in _core.counters if not c["per_step"])  # the rules' event counters
 
 
 def _pyplot():
@@ -77,7 +77,7 @@ def kind_of(path) -> str:
     except OSError:
         raise ValueError(f"{path}: not an HDF5 file, so not a grainca file") from None
     fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
-    kinds = {"grainca": "output", "grainca-snapshot": "snapshot", "grainca-sweep": "sweep"}
+    kinds = {_core.format_name: "output", _core.snapshot_format_name: "snapshot", _core.sweep_format_name: "sweep"}
     if fmt not in kinds:
         raise ValueError(f"{path}: an HDF5 file, but not one written by grainca")
     return kinds[fmt]
@@ -99,7 +99,7 @@ def _snapshot_data(out, k: int) -> np.ndarray:
         return out.snapshot(k)
     import h5py
 
-    p = os.path.join(os.path.dirname(out.path), f"snapshot_{k % 1000000:06d}.h5")
+    p = os.path.join(os.path.dirname(out.path), _core.snapshot_file_name(k))
     with h5py.File(p, "r") as f:
         return f["lattice"][...]
 

@@ -169,7 +169,7 @@ def as_observation(observed, source: Optional[str] = None) -> Observation:
     where = source or "observed"
     known = {"time", "z", "mean_size", "grading", "cdf", "size", "grading_time", "grading_z",
              "x", "lattice", "scene", "step", "cycle", "snapshot_time", "snapshot_step", "snapshots",
-             "crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps"}
+             *(c["name"] for c in _core.counters)}
     unknown = sorted(set(observed) - known)
     if unknown:
         raise ValueError(f"{where}: unknown entry {unknown[0]!r} (a fit reads time, z, mean_size, and "

@@ -21,8 +21,13 @@ from . import _core
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-FORMAT = "grainca"
-FORMAT_VERSION = 1
+# The file format and the event counters come from the engine (io/format.hpp and the
+# rule registry, rule.hpp), so that the readers and the writer cannot disagree.
+FORMAT = _core.format_name
+FORMAT_VERSION = _core.format_version
+#: The event counters of every rule, in the file's order: dicts with name, long_name,
+#: words (as messages say it), per_step and rule (its scene table).
+COUNTERS = _core.counters
 
 
 def _h5py():
@@ -78,10 +83,7 @@ class Output:
     steps: int                  #: engine steps of the lattice
     lattice_time: float
     cycles_done: int
-    crushes: int
-    segregation_swaps: int
-    mixing_swaps: int
-    segregation_substeps: int   #: segregation sub-steps so far (docs/model.md)
+    totals: Dict[str, int]      #: every counter of the lattice's state, by name (COUNTERS)
     record_every_steps: int     #: 0 for scenes with [cycles] (one record per cycle)
     time: np.ndarray            #: (time,) model time of each record
     step: np.ndarray            #: (time,)
@@ -93,7 +95,14 @@ class Output:
     lattice: np.ndarray         #: (z, x) at lattice_time
     snapshot_time: np.ndarray   #: (snapshot_time,)
     snapshot_step: np.ndarray   #: (snapshot_time,)
-    counters: Dict[str, np.ndarray] = field(default_factory=dict)  #: crushes etc. per record
+    counters: Dict[str, np.ndarray] = field(default_factory=dict)  #: every counter per record, by name
+
+    def __getattr__(self, name: str):
+        # out.crushes, out.segregation_swaps, ...: the counters of the registry
+        totals = self.__dict__.get("totals")
+        if totals is not None and name in totals:
+            return totals[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def snapshot(self, k: int) -> np.ndarray:
         """Snapshot ``k`` (``(z, x)``), read from the file. In a checkpoint the
@@ -117,7 +126,7 @@ class Output:
         from ._html import table
 
         sc = self.scene
-        rules = [r for r in ("comminution", "segregation", "mixing", "cycles") if r in sc] or ["none"]
+        rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
         rows = [("file", self.path), ("status", self.status), ("scene", sc.get("description") or ""),
                 ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
                             f"seed {self.seed}", True),
@@ -127,8 +136,7 @@ class Output:
                              + (f", cycles {self.cycles_done}" if "cycles" in sc else "")),
                 ("records", f"{len(self.time)} (mean_size, grading on {len(self.size)} size bins)"),
                 ("snapshots", ", ".join(f"t = {t:g}" for t in self.snapshot_time) or "none"),
-                ("events", f"{self.crushes} crushes, {self.segregation_swaps} segregation swaps, "
-                           f"{self.mixing_swaps} mixing swaps"),
+                ("events", events(self.totals)),
                 ("written by", f"grainca {self.grainca_version}")]
         return table("grainca output", rows)
 
@@ -205,42 +213,41 @@ def _read_open(f, p: str) -> Output:
     # attributes (io/hdf5.hpp, strings_crc32), which HDF5 keeps without a checksum.
     if "strings_crc32" in f.attrs and int(f.attrs["strings_crc32"]) != strings_crc32(f):
         raise ValueError(f"{p}: its string attributes do not match their checksum strings_crc32 (the file is damaged)")
+    scene = _core.parse_scene(scene_text)
+    steps = int(_attr(f, "steps", p))
+    # A counter newer than the file (segregation_substeps in grainca 0.1.0's) takes the
+    # value its rule gives such a file; any other is required (as io/run_file.hpp reads).
+    absent = {c["name"]: _core.counter_if_absent(c["name"], scene, 0) is not None and c["name"] not in f.attrs
+              for c in COUNTERS}
     read = {}
     for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
-              "snapshot_step", "crushes", "segregation_swaps", "mixing_swaps"):
+              "snapshot_step", *(c["name"] for c in COUNTERS if not absent[c["name"]])):
         if k not in f:
             raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
         try:
             read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
         except OSError as e:
             raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
-    scene = _core.parse_scene(scene_text)
-    steps = int(_attr(f, "steps", p))
-    if "segregation_substeps" in f.attrs:
-        substeps = int(_attr(f, "segregation_substeps", p))
-        if "segregation_substeps" not in f:
-            raise ValueError(f"{p}: not a complete grainca file (dataset /segregation_substeps is missing)")
-        try:
-            read["segregation_substeps"] = f["segregation_substeps"][...]
-        except OSError as e:
-            raise ValueError(f"{p}: dataset /segregation_substeps cannot be read, damaged ({e})") from None
-    else:
-        # grainca 0.1.0 never split a step: one sub-step per step with segregation on
-        seg = _segregation_on(scene)
-        substeps = steps if seg else 0
-        read["segregation_substeps"] = read["step"].astype(np.uint64) * np.uint64(seg)
+    totals = {}
+    for c in COUNTERS:
+        name = c["name"]
+        if absent[name]:
+            if name in f:
+                raise ValueError(f"{p}: /{name} without its attribute (the file is damaged or was edited)")
+            totals[name] = _core.counter_if_absent(name, scene, steps)
+            read[name] = np.array([_core.counter_if_absent(name, scene, int(n)) for n in read["step"]], np.uint64)
+        else:
+            totals[name] = int(_attr(f, name, p))
     out = Output(
         path=p, status=_attr(f, "status", p), grainca_version=_attr(f, "grainca_version", p),
         scene_text=scene_text, scene=scene, seed=int(_attr(f, "seed", p)),
         dt=float(_attr(f, "dt", p)), steps=steps,
         lattice_time=float(_attr(f, "lattice_time", p)), cycles_done=int(_attr(f, "cycles_done", p)),
-        crushes=int(_attr(f, "crushes", p)), segregation_swaps=int(_attr(f, "segregation_swaps", p)),
-        mixing_swaps=int(_attr(f, "mixing_swaps", p)), segregation_substeps=substeps,
-        record_every_steps=int(_attr(f, "record_every_steps", p)),
+        totals=totals, record_every_steps=int(_attr(f, "record_every_steps", p)),
         time=read["time"], step=read["step"], cycle=read["cycle"], mean_size=read["mean_size"],
         grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
         snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
-        counters={k: read[k] for k in ("crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps")},
+        counters={c["name"]: read[c["name"]] for c in COUNTERS},
     )
     _check_consistency(out, continuum=f.attrs.get("model") in ("continuum", b"continuum"))
     return out
@@ -287,8 +294,7 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
         bad("a step or counter of the series decreases")
     if np.any(o.grading.sum(axis=2) != nx):
         bad("/grading does not count lattice.nx cells in every row of every record")
-    last = {"crushes": o.crushes, "segregation_swaps": o.segregation_swaps, "mixing_swaps": o.mixing_swaps,
-            "segregation_substeps": o.segregation_substeps}
+    last = o.totals
     if o.step[-1] >= o.steps:
         # The lattice is the state of the last record (a state that no longer changes).
         if any(int(o.counters[k][-1]) != v for k, v in last.items()):
@@ -301,26 +307,12 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
         bad("attribute steps is after the last record of a complete file, or a counter is behind it")
 
 
-def _segregation_on(scene: Dict[str, Any]) -> bool:
-    """The engine's Scene::segregation_on(): the rule is present, k_s > 0 and N_z > 1."""
-    seg = scene.get("segregation")
-    return bool(seg) and seg["k_s"] > 0 and scene["lattice"]["nz"] > 1
+def events(totals: Dict[str, int]) -> str:
+    """The per-event counters as a message says them: "12 crushes, 3 segregation swaps, ..."."""
+    return ", ".join(f"{totals[c['name']]} {c['words']}" for c in COUNTERS if not c["per_step"])
 
 
-def scene_difference(a: Dict[str, Any], b: Dict[str, Any], prefix: str = "") -> Optional[str]:
-    """The first key at which two canonical scene dicts differ, ignoring time.end."""
-    keys = sorted(set(a) | set(b))
-    for k in keys:
-        key = f"{prefix}.{k}" if prefix else k
-        if key == "time.end":
-            continue
-        if k not in a or k not in b:
-            return key
-        u, v = a[k], b[k]
-        if isinstance(u, dict) and isinstance(v, dict):
-            d = scene_difference(u, v, key)
-            if d:
-                return d
-        elif u != v:
-            return key
-    return None
+def scene_difference(a: Dict[str, Any], b: Dict[str, Any]) -> Optional[str]:
+    """The first key at which two scenes differ, ignoring time.end (None if none): the
+    engine's io::scene_difference, which the executable's resume uses too."""
+    return _core.scene_difference(a, b) or None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Callable, Mapping, Optional, Union
+from typing import Callable, Dict, Mapping, Optional, Union
 
 import numpy as np
 
@@ -75,8 +75,7 @@ class Simulation:
             raise ValueError(f"{f.path} is from another scene ({diff} differs)")
         lattice = f.lattice if mine["initial"]["kind"] == "array" else None
         self._sim = _core.Simulation(mine, lattice, threads or 0)
-        self._sim.restore(f.lattice, f.steps, f.cycles_done, f.crushes, f.segregation_swaps, f.mixing_swaps,
-                          f.segregation_substeps)
+        self._sim.restore(f.lattice, f.steps, f.cycles_done, f.totals)
 
     @classmethod
     def from_checkpoint(cls, path: Union[str, "os.PathLike[str]"], threads: Optional[int] = None) -> "Simulation":
@@ -113,23 +112,12 @@ class Simulation:
         return self._sim.cycles_done
 
     @property
-    def crushes(self) -> int:
-        """Breakage events so far."""
-        return self._sim.crushes
-
-    @property
-    def segregation_swaps(self) -> int:
-        return self._sim.segregation_swaps
-
-    @property
-    def mixing_swaps(self) -> int:
-        return self._sim.mixing_swaps
-
-    @property
-    def segregation_substeps(self) -> int:
-        """Segregation sub-steps so far: one per step with segregation on, more for a
-        step whose largest pair ``c`` exceeded ``segregation.c_max`` (docs/model.md)."""
-        return self._sim.segregation_substeps
+    def counters(self) -> Dict[str, int]:
+        """Every event counter so far, by name: the rules' counters (``grainca.io.COUNTERS``).
+        Each is also a property: ``crushes``, ``segregation_swaps``, ``mixing_swaps``, and
+        ``segregation_substeps`` (one per step with segregation on, more for a step whose
+        largest pair ``c`` exceeded ``segregation.c_max``; docs/model.md)."""
+        return self._sim.counters
 
     @property
     def last_substeps(self) -> int:
@@ -234,10 +222,11 @@ class Simulation:
 
     def _repr_html_(self) -> str:
         """A summary table for notebooks."""
+        from . import io
         from ._html import table
 
         sc = self.scene
-        rules = [r for r in ("comminution", "segregation", "mixing", "cycles") if r in sc] or ["none"]
+        rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
         m = self.row_mean()
         rows = [("scene", sc.get("description") or ""),
                 ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
@@ -245,14 +234,30 @@ class Simulation:
                 ("rules", ", ".join(rules)),
                 ("steps", str(self.steps)),
                 ("time", f"{self.time:g}" + (f" of {sc['time']['end']:g}" if sc["time"].get("end") is not None else "")),
-                ("events", f"{self.crushes} crushes, {self.segregation_swaps} segregation swaps, "
-                           f"{self.mixing_swaps} mixing swaps"),
+                ("events", io.events(self.counters)),
                 ("row mean size", f"bottom {m[0]:.4g}, top {m[-1]:.4g}"),
                 ("threads", str(self.threads))]
         return table("grainca.Simulation", rows)
 
     def __repr__(self) -> str:
         sc = self.scene
-        rules = [r for r in ("comminution", "segregation", "mixing") if r in sc]
+        rules = [r for r in _core.rules if r in sc]
         return (f"<grainca.Simulation {sc['lattice']['nz']}x{sc['lattice']['nx']} "
                 f"rules={'+'.join(rules) or 'none'} t={self.time:g} steps={self.steps}>")
+
+
+def _counter_property(counter: dict) -> property:
+    name = counter["name"]
+
+    def get(self) -> int:
+        return self._sim.counters[name]
+
+    get.__name__ = name
+    get.__doc__ = counter["long_name"][:1].upper() + counter["long_name"][1:] + "."
+    return property(get)
+
+
+# One property per counter of the rule registry: sim.crushes, sim.segregation_swaps, ...
+for _c in _core.counters:
+    setattr(Simulation, _c["name"], _counter_property(_c))
+del _c
