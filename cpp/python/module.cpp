@@ -1,6 +1,7 @@
 // grainca._core: the C++ engine as seen from Python. Registration only; names,
 // keyword arguments and documentation belong to python/grainca/.
 #include <grainca/grainca.hpp>
+#include <grainca/io/consistency.hpp>
 #include <grainca/io/format.hpp>
 #include <grainca/io/scene_compare.hpp>
 
@@ -67,6 +68,14 @@ py::object to_python(const TomlValue& v) {
         }
         default: return py::none();
     }
+}
+
+template <class T>
+using Array = py::array_t<T, py::array::c_style | py::array::forcecast>;
+
+template <class T>
+std::vector<T> vec(const Array<T>& a) {
+    return std::vector<T>(a.data(), a.data() + a.size());
 }
 
 Scene scene_from(const py::object& o) {
@@ -158,6 +167,58 @@ PYBIND11_MODULE(_core, m) {
     m.attr("sweep_format_name") = io::sweep_format_name;
     m.def("snapshot_file_name", &io::snapshot_file_name);
     m.def("snapshot_file_index", &io::snapshot_file_index);
+    py::register_exception<io::FileError>(m, "FileError", PyExc_ValueError);
+    // A file's content against itself (io/consistency.hpp), as the executable checks it;
+    // the arrays are the file's, their shapes already checked by the caller.
+    m.def("check_consistency", [](const std::string& path, const std::string& scene_text, const std::string& status,
+                                  std::int64_t steps, std::int64_t cycles_done, std::int64_t record_every,
+                                  const std::map<std::string, std::uint64_t>& totals, const Array<double>& time,
+                                  const Array<std::int64_t>& step, const Array<std::int64_t>& cycle,
+                                  const std::map<std::string, Array<std::uint64_t>>& counters, const Array<double>& mean_size,
+                                  const Array<std::int64_t>& grading, const Array<double>& size,
+                                  const Array<double>& snapshot_time, const Array<std::int64_t>& snapshot_step,
+                                  const Array<double>& lattice) {
+        io::RunFile rf;
+        rf.scene_text = scene_text;
+        rf.scene = parse_scene_text(scene_text, path + " (attribute scene)");
+        rf.status = status;
+        rf.progress.steps = steps;
+        rf.progress.cycles_done = cycles_done;
+        rf.record_every = record_every;
+        io::Series& se = rf.series;
+        se.time = vec(time);
+        se.step = vec(step);
+        se.cycle = vec(cycle);
+        se.mean_size = vec(mean_size);
+        se.grading = vec(grading);
+        se.edges = vec(size);
+        const auto& all = rule_registry().counters();
+        for (std::size_t k = 0; k < all.size(); ++k) {
+            const std::string& name = all[k].spec.name;
+            if (!totals.count(name) || !counters.count(name)) throw io::FileError(path + ": counter " + name + " is missing");
+            rf.progress.counters[k] = totals.at(name);
+            se.counters[k] = vec(counters.at(name));
+            if (se.counters[k].size() != se.time.size()) throw io::FileError(path + ": /" + name + " does not have one value per record");
+        }
+        rf.snapshot_time = vec(snapshot_time);
+        rf.snapshot_step = vec(snapshot_step);
+        const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
+        if (lattice.ndim() != 2 || lattice.shape(0) != nz || lattice.shape(1) != nx || se.edges.empty() ||
+            se.step.size() != se.time.size() || se.cycle.size() != se.time.size() ||
+            se.mean_size.size() != se.time.size() * static_cast<std::size_t>(nz) ||
+            se.grading.size() != se.time.size() * static_cast<std::size_t>(nz) * se.edges.size() ||
+            rf.snapshot_step.size() != rf.snapshot_time.size())
+            throw io::FileError(path + ": its datasets do not fit the scene and the series");
+        std::vector<double> mean(static_cast<std::size_t>(nz));
+        std::vector<std::int64_t> grad(static_cast<std::size_t>(nz) * se.edges.size());
+        row_means(lattice.data(), nz, nx, mean.data());
+        io::grading_rows(lattice.data(), nz, nx, se.edges, grad.data());
+        py::gil_scoped_release release;
+        io::check_consistency(rf, mean, grad, path);
+    }, py::kw_only(), py::arg("path"), py::arg("scene_text"), py::arg("status"), py::arg("steps"), py::arg("cycles_done"),
+       py::arg("record_every"), py::arg("totals"), py::arg("time"), py::arg("step"), py::arg("cycle"), py::arg("counters"),
+       py::arg("mean_size"), py::arg("grading"), py::arg("size"), py::arg("snapshot_time"), py::arg("snapshot_step"),
+       py::arg("lattice"));
     m.def("scene_difference", [](const py::object& a, const py::object& b) {
         return io::scene_difference(scene_from(a), scene_from(b));
     });

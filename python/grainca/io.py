@@ -254,8 +254,8 @@ def _read_open(f, p: str) -> Output:
 
 
 def _check_consistency(o: Output, continuum: bool = False) -> None:
-    """The attributes against the data and the series against itself, as the
-    executable checks them (io/output.hpp, check_consistency). A continuum file
+    """The attributes against the data and the series against itself: the shapes here,
+    then the executable's own check (io/consistency.hpp, through _core). A continuum file
     (docs/continuum.md, section 11) has no cells: its /grading holds expected cells
     (float64) and its /lattice is NaN, so those two checks become: every row's grading
     sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for."""
@@ -288,23 +288,12 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
         return
     if o.lattice_time != o.steps * o.dt:
         bad("attribute lattice_time is not steps * dt")
-    if np.any(o.time != o.step * o.dt) or np.any(o.snapshot_time != o.snapshot_step * o.dt):
-        bad("/time or /snapshot_time is not the step * dt")
-    if any(np.any(x[1:] < x[:-1]) for x in per_record.values()):
-        bad("a step or counter of the series decreases")
-    if np.any(o.grading.sum(axis=2) != nx):
-        bad("/grading does not count lattice.nx cells in every row of every record")
-    last = o.totals
-    if o.step[-1] >= o.steps:
-        # The lattice is the state of the last record (a state that no longer changes).
-        if any(int(o.counters[k][-1]) != v for k, v in last.items()):
-            bad("the attributes steps and the counters do not match the last record")
-        edges = np.searchsorted(o.size, o.lattice, side="left").clip(max=nb - 1)
-        grading = np.stack([np.bincount(row, minlength=nb) for row in edges])
-        if not np.array_equal(grading, o.grading[-1]):
-            bad("/lattice does not have the grading of the last record of /grading")
-    elif o.status != "checkpoint" or any(int(o.counters[k][-1]) > v for k, v in last.items()):
-        bad("attribute steps is after the last record of a complete file, or a counter is behind it")
+    # The rest is the executable's own check (io/consistency.hpp), through _core.
+    _core.check_consistency(
+        path=p, scene_text=o.scene_text, status=o.status, steps=o.steps, cycles_done=o.cycles_done,
+        record_every=o.record_every_steps, totals=o.totals, time=o.time, step=o.step, cycle=o.cycle,
+        counters=o.counters, mean_size=o.mean_size, grading=o.grading, size=o.size,
+        snapshot_time=o.snapshot_time, snapshot_step=o.snapshot_step, lattice=o.lattice)
 
 
 def events(totals: Dict[str, int]) -> str:

@@ -1,5 +1,6 @@
 // The checks of a run file's content against itself (attributes, series, lattice).
-// No HDF5: grainca._core exposes them to grainca.io, so both readers check alike.
+// No HDF5: grainca._core exposes check_consistency to grainca.io, so the executable
+// and Python check a file alike, with one implementation.
 #pragma once
 
 #include "../scene.hpp"
@@ -24,7 +25,9 @@ inline void check_consistency(const RunFile& rf, const std::vector<double>& mean
     const Scene& sc = rf.scene;
     const std::size_t nt = se.size(), nz = static_cast<std::size_t>(sc.lattice.nz), nb = se.bins();
     auto bad = [&](const std::string& what) { throw FileError(path + ": " + what + " (the file is damaged or was edited)"); };
+    if (nt < 1) bad("the time series is empty");
     for (std::size_t k = 0; k < nt; ++k) {
+        if (k > 0 && se.step[k] < se.step[k - 1]) bad("/step decreases at record " + std::to_string(k));
         if (se.time[k] != static_cast<double>(se.step[k]) * sc.time.dt) bad("/time is not /step * dt at record " + std::to_string(k));
         bool decreases = k > 0 && se.cycle[k] < se.cycle[k - 1];
         for (const auto& x : se.counters) decreases = decreases || (k > 0 && x[k] < x[k - 1]);

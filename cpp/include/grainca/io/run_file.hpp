@@ -286,8 +286,6 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     }
     se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
     se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
-    for (long long k = 1; k < nt; ++k)
-        if (se.step[k] < se.step[k - 1]) throw FileError(path + ": /step decreases");
     rf.snapshot_time = read_dataset<double>(f, "snapshot_time", {-1}, path);
     const long long ns = static_cast<long long>(rf.snapshot_time.size());
     rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
