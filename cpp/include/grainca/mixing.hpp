@@ -64,19 +64,11 @@ class Mixing : public Rule {
     Mixing(const MixingParams& p, const RuleSetup& s) : Mixing(p, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {}
 
     void apply(StepContext& c, std::uint64_t* counts) override {
-        counts[0] += apply(c.s, c.seed, c.step, c.threads, c.band, c.coll);
-    }
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band,
-                        Collective& coll) const {
-        std::uint64_t swaps = 0;
         for (std::uint32_t h = 0; h < 2; ++h) {
-            coll.refresh_halo(s, band);
-            swaps += sparse_ ? sparse_half(s, seed, step, h, threads, band) : dense_half(s, seed, step, h, threads, band);
+            c.coll.refresh_halo(c.s, c.band);
+            counts[0] += sparse_ ? sparse_half(c.s, c.seed, c.step, h, c.threads, c.band)
+                                 : dense_half(c.s, c.seed, c.step, h, c.threads, c.band);
         }
-        return swaps;
-    }
-    std::uint64_t apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) const {
-        return apply(s, seed, step, threads, Band::whole(s.rows()), Collective::single());
     }
 
     double probability() const { return p_; }

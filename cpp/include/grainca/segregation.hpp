@@ -122,7 +122,7 @@ class Segregation : public Rule {
 
     // counts: swaps, then sub-steps (on the process that owns row 0).
     void apply(StepContext& c, std::uint64_t* counts) override {
-        const Result r = apply(c.s, c.seed, c.step, c.threads, c.band, c.coll);
+        const Result r = one_step(c.s, c.seed, c.step, c.threads, c.band, c.coll);
         counts[0] += r.swaps;
         if (c.band.first == 0) counts[1] += r.substeps;
         last_substeps_ = r.substeps;
@@ -168,7 +168,7 @@ class Segregation : public Rule {
     // only if k would pass max_substeps (c > 2^24 c_max), before anything changes.
     // Split across processes (band.hpp), each half-step first refreshes the halo rows,
     // and the largest c is agreed before it is judged, so every process throws or none.
-    Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band, Collective& coll) {
+    Result one_step(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, const Band& band, Collective& coll) {
         band_ = band;
         Result res;
         bool means_current = false;  // row_mean_ holds this state's row means
@@ -199,9 +199,6 @@ class Segregation : public Rule {
             }
         }
         return res;
-    }
-    Result apply(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads) {
-        return apply(s, seed, step, threads, Band::whole(s.rows()), Collective::single());
     }
 
     // The largest c = r dt (time.dt, not a sub-step's) of the pairs of half-step h on
