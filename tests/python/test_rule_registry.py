@@ -1,0 +1,60 @@
+"""The rule registry (cpp/include/grainca/rule.hpp) as Python sees it: one list of rules
+and counters from grainca._core, and everything that names a counter takes it from
+there: the Simulation's properties, the executable's file (attribute and series, with
+the registry's long_name), grainca.open, and the executable's `info`."""
+
+import h5py
+import numpy as np
+
+import grainca
+from grainca import _core, io
+
+from _grainca_cli import SMALL, run
+
+
+def test_the_registry_lists_the_shipped_rules_in_step_order_and_their_counters():
+    assert _core.rules == ("comminution", "segregation", "mixing")
+    names = [c["name"] for c in _core.counters]
+    # per-event counters first, then the per-step ones (the file order of earlier versions)
+    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps"]
+    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "segregation"]
+    assert [c["per_step"] for c in _core.counters] == [False, False, False, True]
+    # every stream id once; the rules' streams are in the dict
+    assert len(set(_core.streams.values())) == len(_core.streams)
+    assert {"comminution_break", "segregation_substep", "mixing_events"} <= set(_core.streams)
+
+
+def test_every_counter_is_a_property_a_file_attribute_and_series_and_in_info(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL)
+    out = tmp_path / "o.h5"
+    r = run("run", scene, "-o", out, "-q", "-t", "1")
+    assert r.returncode == 0, r.stderr
+    sim = grainca.Simulation(str(scene), threads=1)
+    sim.run()
+    f = grainca.open(out)
+    info = run("info", out).stdout
+    with h5py.File(out, "r") as h:
+        for c in _core.counters:
+            name = c["name"]
+            assert getattr(sim, name) == sim.counters[name] == f.totals[name] == getattr(f, name)
+            assert int(h.attrs[name]) == f.totals[name]
+            np.testing.assert_array_equal(h[name][...], f.counters[name])
+            assert h[name].attrs["long_name"] == c["long_name"]
+            assert f"{c['words']} {f.totals[name]}" in info
+    assert f.totals["crushes"] > 0 and f.totals["segregation_swaps"] > 0 and f.totals["mixing_swaps"] > 0
+    assert io.events(f.totals) == (f"{f.crushes} crushes, {f.segregation_swaps} segregation swaps, "
+                                   f"{f.mixing_swaps} mixing swaps")
+
+
+def test_the_format_and_snapshot_names_are_the_engines():
+    assert io.FORMAT == _core.format_name == "grainca"
+    assert io.FORMAT_VERSION == _core.format_version == 1
+    assert _core.snapshot_file_name(7) == "snapshot_000007.h5"
+    assert _core.snapshot_file_index("snapshot_000007.h5") == 7
+    assert _core.snapshot_file_index("snapshot_00007.h5") is None
+    assert _core.snapshot_file_index("snapshot_00000x.h5") is None
+    a = {"lattice": {"nz": 4, "nx": 8}, "time": {"dt": 0.1, "end": 1.0}, "initial": {}, "mixing": {"D": 0.01}}
+    b = {**a, "time": {"dt": 0.1, "end": 2.0}}
+    assert io.scene_difference(a, b) is None  # time.end is not a difference
+    assert io.scene_difference(a, {**a, "mixing": {"D": 0.02}}) == "mixing.D"
