@@ -2,6 +2,7 @@
 // once, every pair of a half-step decided by a holder of both its rows and counted once.
 #include <grainca/band.hpp>
 #include <grainca/rules.hpp>
+#include <grainca/scene.hpp>
 
 #include <catch2/catch.hpp>
 
@@ -61,4 +62,13 @@ TEST_CASE("a split that leaves a rank too few rows is refused by name", "[band]"
     REQUIRE_NOTHROW(check_split(sc, 5));
     REQUIRE_THROWS_WITH(check_split(sc, 6), Catch::Contains("lattice.nz = 5 rows cannot be split over 6 MPI ranks") &&
                                                 Catch::Contains("use at most 5 ranks"));
+}
+
+TEST_CASE("a split refused for a rule's halo names the rule", "[band]") {
+    const Scene sc = parse_scene_text("[lattice]\nnz = 5\nnx = 10\n[time]\ndt = 0.1\nend = 1\n[initial]\n"
+                                      "[segregation]\nmean = \"z-neighbours\"\n");
+    REQUIRE(halo_rows(sc) == 2);
+    REQUIRE_NOTHROW(check_split(sc, 2));
+    REQUIRE_THROWS_WITH(check_split(sc, 3), "lattice.nz = 5 rows cannot be split over 3 MPI ranks (each rank needs at "
+                                            "least 2 rows: [segregation] reads 2 rows beyond its own); use at most 2 ranks");
 }

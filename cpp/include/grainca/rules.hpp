@@ -48,11 +48,15 @@ inline Index halo_rows(const Scene& sc) {
 // neighbours alone.
 inline void check_split(const Scene& sc, int size) {
     const Index nz = sc.lattice.nz, halo = halo_rows(sc);
-    if (nz / size < halo)
+    if (nz / size < halo) {
+        std::string why;  // the rules that read that far beyond a band
+        for (const RuleEntry& r : rule_registry().rules())
+            if (halo > 1 && sc.has(r.table) && r.halo(sc) == halo) why += (why.empty() ? ": [" : ", [") + r.table + "] reads " +
+                                                                      std::to_string(halo) + " rows beyond its own";
         throw SceneError("lattice.nz = " + std::to_string(nz) + " rows cannot be split over " + std::to_string(size) +
                          " MPI ranks (each rank needs at least " + std::to_string(halo) + (halo > 1 ? " rows" : " row") +
-                         (halo > 1 ? " with z-neighbour means" : "") + "); use at most " +
-                         std::to_string(std::max<Index>(1, nz / halo)) + " ranks");
+                         why + "); use at most " + std::to_string(std::max<Index>(1, nz / halo)) + " ranks");
+    }
     if (sc.lattice.nx > std::numeric_limits<int>::max())
         throw SceneError("lattice.nx = " + std::to_string(sc.lattice.nx) + " is too long a row for MPI messages");
 }
