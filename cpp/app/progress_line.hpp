@@ -58,7 +58,7 @@ class ProgressLine {
         if (!cycles_ && end_ < INT64_MAX) os << "/" << end_;
         os << "  t " << grainca::show_number(sim.time());
         if (cycles_) os << "  cycle " << sim.cycles_done() << "/" << sim.scene().cycles->count;
-        if (steps > 0 && sim.scene().segregation_on()) {
+        if (steps > 0 && sim.scene().template on<grainca::Segregation>()) {
             // Segregation sub-steps per step since the line started (1: no step was split).
             char sub[32];
             std::snprintf(sub, sizeof sub, "%.3g", static_cast<double>(sim.segregation_substeps() - sub0_) / steps);

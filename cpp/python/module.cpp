@@ -1,6 +1,9 @@
 // grainca._core: the C++ engine as seen from Python. Registration only; names,
 // keyword arguments and documentation belong to python/grainca/.
 #include <grainca/grainca.hpp>
+#include <grainca/io/consistency.hpp>
+#include <grainca/io/format.hpp>
+#include <grainca/io/scene_compare.hpp>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -67,6 +70,14 @@ py::object to_python(const TomlValue& v) {
     }
 }
 
+template <class T>
+using Array = py::array_t<T, py::array::c_style | py::array::forcecast>;
+
+template <class T>
+std::vector<T> vec(const Array<T>& a) {
+    return std::vector<T>(a.data(), a.data() + a.size());
+}
+
 Scene scene_from(const py::object& o) {
     if (py::isinstance<py::str>(o)) return parse_scene_text(o.cast<std::string>());
     return parse_scene(to_toml_value(o, ""));
@@ -125,17 +136,92 @@ PYBIND11_MODULE(_core, m) {
         return py::make_tuple(w[0], w[1], w[2], w[3]);
     });
     py::dict streams;
-    for (auto [name, id] : {std::pair{"initial", Stream::initial},
-                            {"comminution_break", Stream::comminution_break},
-                            {"comminution_fragment", Stream::comminution_fragment},
-                            {"segregation", Stream::segregation},
-                            {"mixing", Stream::mixing},
-                            {"shuffle", Stream::shuffle},
-                            {"comminution_events", Stream::comminution_events},
-                            {"mixing_events", Stream::mixing_events},
-                            {"segregation_substep", Stream::segregation_substep}})
-        streams[name] = static_cast<std::uint32_t>(id);
+    for (const StreamSpec& s : rule_registry().streams()) streams[py::str(s.name)] = static_cast<std::uint32_t>(s.id);
     m.attr("streams") = streams;
+
+    // The rule registry (rule.hpp): the rules' tables in step order, and every counter.
+    py::list rules, counters;
+    for (const RuleEntry& r : rule_registry().rules()) rules.append(py::str(r.table));
+    for (const CounterRef& c : rule_registry().counters()) {
+        py::dict d;
+        d["name"] = c.spec.name;
+        d["long_name"] = c.spec.long_name;
+        d["words"] = c.spec.words;
+        d["per_step"] = c.spec.per_step;
+        d["rule"] = rule_registry().rules()[c.rule].table;
+        counters.append(d);
+    }
+    m.attr("rules") = py::tuple(rules);
+    m.attr("counters") = py::tuple(counters);
+    // A counter's value in a file written before it existed (None: such a file is refused).
+    m.def("counter_if_absent", [](const std::string& name, const py::object& scene, std::int64_t steps) -> py::object {
+        const CounterSpec& c = rule_registry().counters()[rule_registry().counter_index(name)].spec;
+        if (!c.if_absent) return py::none();
+        return py::int_(c.if_absent(scene_from(scene), steps));
+    });
+
+    // The file formats (io/format.hpp) and scene comparison (io/scene_compare.hpp).
+    m.attr("format_name") = io::format_name;
+    m.attr("format_version") = io::format_version;
+    m.attr("snapshot_format_name") = io::snapshot_format_name;
+    m.attr("sweep_format_name") = io::sweep_format_name;
+    m.def("snapshot_file_name", &io::snapshot_file_name);
+    m.def("snapshot_file_index", &io::snapshot_file_index);
+    py::register_exception<io::FileError>(m, "FileError", PyExc_ValueError);
+    // A file's content against itself (io/consistency.hpp), as the executable checks it;
+    // the arrays are the file's, their shapes already checked by the caller.
+    m.def("check_consistency", [](const std::string& path, const std::string& scene_text, const std::string& status,
+                                  std::int64_t steps, std::int64_t cycles_done, std::int64_t record_every,
+                                  const std::map<std::string, std::uint64_t>& totals, const Array<double>& time,
+                                  const Array<std::int64_t>& step, const Array<std::int64_t>& cycle,
+                                  const std::map<std::string, Array<std::uint64_t>>& counters, const Array<double>& mean_size,
+                                  const Array<std::int64_t>& grading, const Array<double>& size,
+                                  const Array<double>& snapshot_time, const Array<std::int64_t>& snapshot_step,
+                                  const Array<double>& lattice) {
+        io::RunFile rf;
+        rf.scene_text = scene_text;
+        rf.scene = parse_scene_text(scene_text, path + " (attribute scene)");
+        rf.status = status;
+        rf.progress.steps = steps;
+        rf.progress.cycles_done = cycles_done;
+        rf.record_every = record_every;
+        io::Series& se = rf.series;
+        se.time = vec(time);
+        se.step = vec(step);
+        se.cycle = vec(cycle);
+        se.mean_size = vec(mean_size);
+        se.grading = vec(grading);
+        se.edges = vec(size);
+        const auto& all = rule_registry().counters();
+        for (std::size_t k = 0; k < all.size(); ++k) {
+            const std::string& name = all[k].spec.name;
+            if (!totals.count(name) || !counters.count(name)) throw io::FileError(path + ": counter " + name + " is missing");
+            rf.progress.counters[k] = totals.at(name);
+            se.counters[k] = vec(counters.at(name));
+            if (se.counters[k].size() != se.time.size()) throw io::FileError(path + ": /" + name + " does not have one value per record");
+        }
+        rf.snapshot_time = vec(snapshot_time);
+        rf.snapshot_step = vec(snapshot_step);
+        const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
+        if (lattice.ndim() != 2 || lattice.shape(0) != nz || lattice.shape(1) != nx || se.edges.empty() ||
+            se.step.size() != se.time.size() || se.cycle.size() != se.time.size() ||
+            se.mean_size.size() != se.time.size() * static_cast<std::size_t>(nz) ||
+            se.grading.size() != se.time.size() * static_cast<std::size_t>(nz) * se.edges.size() ||
+            rf.snapshot_step.size() != rf.snapshot_time.size())
+            throw io::FileError(path + ": its datasets do not fit the scene and the series");
+        std::vector<double> mean(static_cast<std::size_t>(nz));
+        std::vector<std::int64_t> grad(static_cast<std::size_t>(nz) * se.edges.size());
+        row_means(lattice.data(), nz, nx, mean.data());
+        io::grading_rows(lattice.data(), nz, nx, se.edges, grad.data());
+        py::gil_scoped_release release;
+        io::check_consistency(rf, mean, grad, path);
+    }, py::kw_only(), py::arg("path"), py::arg("scene_text"), py::arg("status"), py::arg("steps"), py::arg("cycles_done"),
+       py::arg("record_every"), py::arg("totals"), py::arg("time"), py::arg("step"), py::arg("cycle"), py::arg("counters"),
+       py::arg("mean_size"), py::arg("grading"), py::arg("size"), py::arg("snapshot_time"), py::arg("snapshot_step"),
+       py::arg("lattice"));
+    m.def("scene_difference", [](const py::object& a, const py::object& b) {
+        return io::scene_difference(scene_from(a), scene_from(b));
+    });
     m.attr("sparse_below") = sparse_below;
 
     py::class_<Simulation>(m, "Simulation")
@@ -165,10 +251,12 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("time", &Simulation::time)
         .def_property_readonly("steps", &Simulation::steps)
         .def_property_readonly("cycles_done", &Simulation::cycles_done)
-        .def_property_readonly("crushes", [](const Simulation& s) { return s.counters().crushes; })
-        .def_property_readonly("segregation_swaps", [](const Simulation& s) { return s.counters().segregation_swaps; })
-        .def_property_readonly("mixing_swaps", [](const Simulation& s) { return s.counters().mixing_swaps; })
-        .def_property_readonly("segregation_substeps", [](const Simulation& s) { return s.counters().segregation_substeps; })
+        .def_property_readonly("counters", [](const Simulation& s) {
+            py::dict d;
+            for (std::size_t k = 0; k < s.counters().size(); ++k)
+                d[py::str(rule_registry().counters()[k].spec.name)] = s.counters()[k];
+            return d;
+        })
         .def_property_readonly("last_substeps", &Simulation::last_substeps)
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })
@@ -189,15 +277,14 @@ PYBIND11_MODULE(_core, m) {
             return run_released(progress, [&](const Simulation::Observer& o) { return s.run_cycles(n, o); });
         }, py::arg("n"), py::arg("progress") = py::none())
         .def("restore", [](Simulation& s, py::array_t<double, py::array::c_style | py::array::forcecast> a,
-                           std::int64_t steps, std::int64_t cycles, std::uint64_t crushes, std::uint64_t seg, std::uint64_t mix,
-                           std::uint64_t substeps) {
+                           std::int64_t steps, std::int64_t cycles, const std::map<std::string, std::uint64_t>& counters) {
             if (a.ndim() != 2) throw SceneError("lattice must be a 2-D array (N_z, N_x)");
             Lattice l(a.shape(0), a.shape(1));
             std::copy(a.data(), a.data() + a.size(), l.data());
             Progress p;
             p.steps = steps;
             p.cycles_done = cycles;
-            p.counters = {crushes, seg, mix, substeps};
+            for (const auto& [name, value] : counters) p.counters[rule_registry().counter_index(name)] = value;
             s.restore(l, p);
         });
 }
