@@ -116,6 +116,7 @@ PYBIND11_MODULE(_core, m) {
     py::register_exception<SceneError>(m, "SceneError", PyExc_ValueError);
 
     m.def("parse_scene", [](const py::object& o) { return to_python(to_toml(scene_from(o))); });
+    m.def("parse_stored_scene", [](const std::string& text) { return to_python(to_toml(parse_stored_scene_text(text))); });
     m.def("parse_scene_file", [](const std::string& path) { return to_python(to_toml(load_scene(path))); });
     m.def("scene_text", [](const py::object& o) { return to_toml_text(scene_from(o)); });
 
@@ -133,7 +134,8 @@ PYBIND11_MODULE(_core, m) {
                             {"shuffle", Stream::shuffle},
                             {"comminution_events", Stream::comminution_events},
                             {"mixing_events", Stream::mixing_events},
-                            {"segregation_substep", Stream::segregation_substep}})
+                            {"segregation_substep", Stream::segregation_substep},
+                            {"segregation_events", Stream::segregation_events}})
         streams[name] = static_cast<std::uint32_t>(id);
     m.attr("streams") = streams;
     m.attr("sparse_below") = sparse_below;

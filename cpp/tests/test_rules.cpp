@@ -87,14 +87,16 @@ TEST_CASE("a step whose c stays within c_max is not split and keeps its bits") {
     // Today's step (k = 1) draws from the run seed's segregation stream; the sub-step key
     // is used only for k > 1. Raising c_max to 2 must not change a scene whose c <= 0.2.
     const std::string base = "[mixing]\nD = 0.001\n[segregation]\nk_s = 0.1\n";
+    // The strict mode has the dense draw layout only, so it is compared with that layout.
     Simulation a(scene_with(base)), b(scene_with(base + "c_max = 2.0\n")),
+        dense(scene_with(base + "draws = \"dense\"\n")), dense_b(scene_with(base + "draws = \"dense\"\nc_max = 2.0\n")),
         strict(scene_with(base + "substeps = \"off\"\n"));
-    a.run();
-    b.run();
-    strict.run();
+    for (Simulation* s : {&a, &b, &dense, &dense_b, &strict}) s->run();
     CHECK(a.counters().segregation_substeps == static_cast<std::uint64_t>(a.steps()));
     CHECK((a.lattice() == b.lattice()).all());
-    CHECK((a.lattice() == strict.lattice()).all());
+    CHECK((dense.lattice() == dense_b.lattice()).all());
+    CHECK((dense.lattice() == strict.lattice()).all());
+    CHECK(!(a.lattice() == dense.lattice()).all());  // the two layouts draw differently
     CHECK(a.counters().segregation_swaps > 0);
     // ... and a scene that is split gives other bits than with a larger c_max.
     const std::string fast = "[segregation]\nk_s = 20.0\n";

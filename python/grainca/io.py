@@ -152,7 +152,7 @@ def open(path: PathLike) -> Output:  # noqa: A001 - grainca.open, like h5py.File
     scene_toml = os.path.join(os.path.dirname(p), "scene.toml")
     if p != os.fspath(path) and os.path.isfile(scene_toml):
         with builtins.open(scene_toml, encoding="utf-8") as f:
-            run_scene = _core.parse_scene(f.read())
+            run_scene = _core.parse_stored_scene(f.read())
         diff = scene_difference(run_scene, out.scene)
         if diff:
             raise ValueError(f"{p} is from another scene than {scene_toml} ({diff} differs)")
@@ -214,7 +214,7 @@ def _read_open(f, p: str) -> Output:
             read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
         except OSError as e:
             raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
-    scene = _core.parse_scene(scene_text)
+    scene = _core.parse_stored_scene(scene_text)
     steps = int(_attr(f, "steps", p))
     if "segregation_substeps" in f.attrs:
         substeps = int(_attr(f, "segregation_substeps", p))

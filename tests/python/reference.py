@@ -12,6 +12,9 @@ from grainca import _core
 S = _core.streams
 DBL_MIN = np.finfo(float).tiny
 SPARSE_BELOW = 1.0 / 32.0
+SEGREGATION_EVENTS_BELOW = 1.0 / 8.0
+# Pair-rows the event layout drew by events and by words (the tests check both happen).
+LAYOUT_USED = {"events": 0, "words": 0}
 
 
 def events(p, n, seed, step, stream, half, line):
@@ -168,6 +171,9 @@ def segregation(s, scene, step):
     limit = 2.0 if calibrated else 1.0
     k = substeps(s, scene)
     dt = scene["time"]["dt"] if k == 1 else scene["time"]["dt"] / k
+    p = scene["segregation"]
+    if p.get("draws", "dense") == "auto" and p["substeps"] == "auto" and mode == "row":
+        return _segregation_events(s, scene, step, k, dt), k
     swaps = 0
     for q in range(k):
         if k == 1:
@@ -193,6 +199,80 @@ def segregation(s, scene, step):
                 s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
                 swaps += 1
     return swaps, k
+
+
+def _segregation_events(s, scene, step, k, dt):
+    """The event layout (segregation.draws = "auto", row means, sub-steps on): row sums,
+    largest and smallest sizes taken once at the start of the rule and kept through the
+    step as swaps happen; per pair of rows a bound c_B from them; candidates at
+    p(c_B) by geometric gaps, each kept with probability p(c)/p(c_B), when
+    p(c_B) < 1/8, else one word per pair as in the dense layout."""
+    seed = scene["lattice"]["seed"]
+    k_s = scene["segregation"]["k_s"]
+    nz, nx = s.shape
+    dz = 1.0 / nz
+    g = shear_rate(scene)
+    calibrated = scene["rates"]["conversion"] == "calibrated"
+    alpha = 2.0 if calibrated else 1.0
+    beta = alpha - 1.0
+    lim = 2.0 if calibrated else 1.0
+    total = [row_sum(s[i]) for i in range(nz)]
+    top = [float(s[i].max()) for i in range(nz)]
+    bottom = [float(s[i].min()) for i in range(nz)]
+    swaps = 0
+
+    def p_of(c):
+        c = min(c, lim)
+        return alpha * c / (alpha + beta * c)
+
+    for q in range(k):
+        if k == 1:
+            key, stream = seed, S["segregation"]
+        else:
+            w = _core.philox(seed, q, S["segregation_substep"], 0, 0, 0)
+            key, stream = w[0] | (w[1] << 32), S["segregation_substep"]
+        for h in (0, 1):
+            for lo in range(h, nz - 1, 2):
+                hi = lo + 1
+                if calibrated:
+                    inv_lo = inv_hi = 1.0 / (0.5 * (total[lo] / nx + total[hi] / nx))
+                else:
+                    inv_lo, inv_hi = 1.0 / (total[lo] / nx), 1.0 / (total[hi] / nx)
+                k_lo, k_hi = k_s * abs(g[lo]) / dz * dt, k_s * abs(g[hi]) / dz * dt
+
+                def c_of(x, y):
+                    return k_lo * max(x * inv_lo - 1.0, 0.0) + k_hi * max(1.0 - y * inv_hi, 0.0)
+
+                cb = c_of(top[lo], bottom[hi])
+                if not cb > 0:
+                    continue
+                pb = p_of(cb)
+                chosen = []
+                LAYOUT_USED["events" if pb < SEGREGATION_EVENTS_BELOW else "words"] += 1
+                if pb < SEGREGATION_EVENTS_BELOW:
+                    for j, w in events(pb, nx, key, step, S["segregation_events"], h, lo):
+                        x, y = s[lo, j], s[hi, j]
+                        if x > y and u01_53(w[2], w[3]) * pb < p_of(c_of(x, y)):
+                            chosen.append(j)
+                else:
+                    for j in range(nx):
+                        x, y = s[lo, j], s[hi, j]
+                        if not x > y:
+                            continue
+                        c = min(c_of(x, y), lim)
+                        u = u01(word(key, step, stream, h, lo, j))
+                        if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
+                            chosen.append(j)
+                for j in chosen:  # in increasing j: each swap updates both rows' kept statistics
+                    x, y = float(s[lo, j]), float(s[hi, j])
+                    d = y - x
+                    total[lo] = total[lo] + d
+                    total[hi] = total[hi] - d
+                    bottom[lo] = min(bottom[lo], y)
+                    top[hi] = max(top[hi], x)
+                    s[lo, j], s[hi, j] = y, x
+                    swaps += 1
+    return swaps
 
 
 def mixing(s, scene, step):

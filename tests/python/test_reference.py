@@ -18,7 +18,8 @@ CASES = {
                                              rates={"conversion": "literal"}, time={"dt": 0.04, "end": 1.0}),
     "segregation-row": scene(lattice={"nz": 9, "nx": 10, "seed": 2}, initial=BI, segregation={"k_s": 1.0},
                              time={"dt": 0.02, "end": 1.0}),
-    "segregation-row-literal-poly": scene(lattice={"nz": 8, "nx": 7, "seed": 3}, initial=POLY,
+    # seed 4: with seed 3 the event layout happens to swap nothing in 12 steps on 8 x 7
+    "segregation-row-literal-poly": scene(lattice={"nz": 8, "nx": 7, "seed": 4}, initial=POLY,
                                           segregation={"k_s": 0.5}, rates={"conversion": "literal"},
                                           time={"dt": 0.01, "end": 1.0}),
     "segregation-x": scene(lattice={"nz": 7, "nx": 9, "seed": 5}, initial=POLY,
@@ -48,8 +49,35 @@ CASES = {
                         segregation={"k_s": 30.0, "mean": "z-neighbours", "c_max": 0.1}, time={"dt": 0.01, "end": 1.0}),
     "substeps-all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
                                 segregation={"k_s": 4.0}, mixing={"D": 0.005}, time={"dt": 0.02, "end": 1.0}),
+    # The event layout (segregation.draws = "auto") with small bounds, where pair-rows are
+    # drawn by events, and with bounds on both sides of 1/8 in one run (EVENTS asserts it).
+    "events-row-poly": scene(lattice={"nz": 8, "nx": 300, "seed": 11}, initial=POLY, segregation={"k_s": 1.0},
+                             time={"dt": 0.003, "end": 1.0}),
+    "events-row-literal-shear": scene(lattice={"nz": 7, "nx": 200, "seed": 12}, initial=BI,
+                                      shear={"profile": [1.0, 0.2, 0.0, -1.0, 2.0, 0.5, 1.0]},
+                                      segregation={"k_s": 1.0}, rates={"conversion": "literal"},
+                                      time={"dt": 0.005, "end": 1.0}),
+    "events-mixed-bounds-all-three": scene(lattice={"nz": 10, "nx": 150, "seed": 13}, initial=POLY,
+                                           shear={"profile": [0.1, 0.1, 0.1, 0.1, 0.1, 3.0, 3.0, 3.0, 3.0, 3.0]},
+                                           comminution={"k_b": 3.0, "beta": 0.3}, segregation={"k_s": 1.0},
+                                           mixing={"D": 0.001}, time={"dt": 0.005, "end": 1.0}),
+    "events-substeps": scene(lattice={"nz": 9, "nx": 70, "seed": 2}, initial=POLY, segregation={"k_s": 3.0, "c_max": 0.02},
+                             time={"dt": 0.004, "end": 1.0}),
+    # The dense layout (grainca <= 0.2.0, what a stored scene without segregation.draws means).
+    "dense-segregation-row": scene(lattice={"nz": 9, "nx": 10, "seed": 2}, initial=BI,
+                                   segregation={"k_s": 1.0, "draws": "dense"}, time={"dt": 0.02, "end": 1.0}),
+    "dense-segregation-row-literal-poly": scene(lattice={"nz": 8, "nx": 7, "seed": 3}, initial=POLY,
+                                                segregation={"k_s": 0.5, "draws": "dense"}, rates={"conversion": "literal"},
+                                                time={"dt": 0.01, "end": 1.0}),
+    "dense-all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
+                             segregation={"k_s": 1.0, "draws": "dense"}, mixing={"D": 0.005}, time={"dt": 0.01, "end": 1.0}),
+    "dense-substeps-row": scene(lattice={"nz": 9, "nx": 70, "seed": 2}, initial=POLY,
+                                segregation={"k_s": 3.0, "draws": "dense"}, time={"dt": 0.02, "end": 1.0}),
 }
-SUBSTEPPED = {name for name in CASES if name.startswith("substeps")}
+SUBSTEPPED = {name for name in CASES if name.startswith("substeps") or name.endswith("substeps")
+              or name.startswith("dense-substeps")}
+EVENTS = {name for name in CASES if name.startswith("events")}
+MIXED = {"events-mixed-bounds-all-three"}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -60,6 +88,7 @@ def test_engine_matches_reference_cell_for_cell(name):
     s = sim.lattice.copy()
     changed = False
     split = 0
+    reference.LAYOUT_USED.update(events=0, words=0)
     for n in range(12):
         assert sim.step(), "no case here reaches an absorbing state"
         k = reference.step(s, canonical, n)
@@ -68,7 +97,14 @@ def test_engine_matches_reference_cell_for_cell(name):
         split += k > 1
         changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
     assert changed, f"{name}: nothing happened in 12 steps, so the comparison proves nothing"
+    used = reference.LAYOUT_USED
+    if name in EVENTS:
+        assert used["events"] > 0, f"{name}: no pair-row was drawn by events"
+    if name in MIXED:
+        assert used["words"] > 0, f"{name}: no pair-row took the word-per-pair draws"
+    if name.startswith("dense"):
+        assert used["events"] == used["words"] == 0, f"{name}: the dense layout went through the event layout"
     if name in SUBSTEPPED:
         assert split > 0, f"{name}: no step was split, so it does not test sub-steps"
-    else:
+    elif name not in EVENTS:  # the event cases may split: they are about the draws
         assert split == 0, f"{name}: a step was split; the unsplit cases keep today's bits"

@@ -30,6 +30,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <utility>
 #include <vector>
 
 namespace grainca {
@@ -84,7 +85,10 @@ class Comminution {
         if (closed_) return apply_closed(s, seed, step, threads);
         const Band b = band_of(s);
         const Index nz = s.rows(), nx = s.cols();
-        if (eligible_.size() != static_cast<std::size_t>(nz * nx) || !marked_) mark_all(s, threads);
+        // When every row draws events, eligibility is judged at the candidates alone (below).
+        bool dense_rows = false;
+        for (Index g = b.first; g < b.end; ++g) dense_rows |= p_row_[g] > 0 && !sparse_[g];
+        if (dense_rows && (eligible_.size() != static_cast<std::size_t>(nz * nx) || !marked_)) mark_all(s, threads);
         marked_ = false;
         std::uint64_t breaks = 0;
 #pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
@@ -92,6 +96,19 @@ class Comminution {
             const Index g = i + b.offset;
             if (!(p_row_[g] > 0)) continue;
             double* row = s.data() + i * nx;
+            if (sparse_[g] && !dense_rows) {
+                // The same candidates and the same eligibility as marking the row first: every
+                // candidate is judged on the row at the start of the step, before any breaks.
+                thread_local std::vector<std::pair<Index, Words>> found;
+                found.clear();
+                for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),
+                               [&](std::int64_t j, const Words& w) {
+                                   if (is_eligible(row, nx, j)) found.emplace_back(j, w);
+                               });
+                for (const auto& [j, w] : found) row[j] = fragment(row[j], w[2], w[3]);
+                breaks += found.size();
+                continue;
+            }
             const std::uint8_t* e = eligible_.data() + i * nx;
             if (sparse_[g]) {
                 for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),

@@ -83,11 +83,19 @@ struct ComminutionParams {
 // the strict fixed-step mode, which refuses a c beyond what the conversion allows.
 constexpr double default_c_max = 0.2;
 
+// Draw layout (docs/model.md): `events` (scene "auto", the default of new scenes) draws
+// a pair of rows' candidate swaps as the events of a Bernoulli process at a bound and
+// thins them, where the bound is small; `dense` is the layout of grainca <= 0.2.0 (one
+// word per pair), what a stored scene without the key means, so old files resume to
+// their bits.
+enum class SegregationDraws { events, dense };
+
 struct SegregationParams {
     double k_s = 1.0;
     SegregationMean mean = SegregationMean::row;
     double c_max = default_c_max;
     bool substeps = true;
+    SegregationDraws draws = SegregationDraws::events;
 };
 
 struct MixingParams {

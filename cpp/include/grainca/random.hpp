@@ -35,6 +35,7 @@ enum class Stream : std::uint32_t {
     comminution_events = 7,    // sparse form: gaps between candidate breaks in a row
     mixing_events = 8,         // sparse form: gaps between swaps in a pair of rows
     segregation_substep = 9,   // a step split into k > 1 segregation sub-steps (substep_key)
+    segregation_events = 10,   // event form: candidate swaps of a pair of rows at a bound, thinned
 };
 
 // The key of sub-step q of a step split into k > 1 segregation sub-steps: words 0-1 of

@@ -286,6 +286,7 @@ inline Scene parse_scene(const TomlValue& root_value) {
         // c_max's upper bound depends on rates.conversion: checked below, once it is read.
         s.c_max = r.number_at_least("c_max", default_c_max, 0.0, true);
         s.substeps = r.choice("substeps", "auto", {"auto", "off"}) == "auto";
+        s.draws = r.choice("draws", "auto", {"auto", "dense"}) == "auto" ? SegregationDraws::events : SegregationDraws::dense;
         r.finish();
         sc.segregation = s;
     }
@@ -407,7 +408,7 @@ inline void check_scene_bounds(const std::string& text, const std::string& name)
 // grainca lacks them and means their defaults; anything else a stored scene lacks is
 // an error (io/output.hpp compares a file's scene with its canonical form).
 inline const std::set<std::string>& keys_added_since_0_1_0() {
-    static const std::set<std::string> keys = {"segregation.c_max", "segregation.substeps"};
+    static const std::set<std::string> keys = {"segregation.c_max", "segregation.substeps", "segregation.draws"};
     return keys;
 }
 
@@ -436,6 +437,20 @@ inline TomlValue parse_toml_text(const std::string& text, const std::string& nam
 
 inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
     return parse_scene(parse_toml_text(text, name));
+}
+
+// A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
+// a key added since 0.1.0 that it lacks means what the version that wrote it did, which
+// for segregation.draws is the dense layout (grainca <= 0.2.0), not a new scene's
+// default, so that an old run resumes to its own bits.
+inline Scene parse_stored_scene_text(const std::string& text, const std::string& name = "scene") {
+    const TomlValue v = parse_toml_text(text, name);
+    Scene sc = parse_scene(v);
+    if (sc.segregation && v.is_table() && v.as_table().count("segregation")) {
+        const TomlValue& t = v.as_table().at("segregation");
+        if (t.is_table() && !t.as_table().count("draws")) sc.segregation->draws = SegregationDraws::dense;
+    }
+    return sc;
 }
 
 // A scene file: a regular file (never a FIFO that blocks, nor /dev/zero that never
@@ -467,6 +482,7 @@ inline std::string read_text_file(const std::string& path, const std::string& wh
 }
 
 inline Scene load_scene(const std::string& path) { return parse_scene_text(read_text_file(path), path); }
+inline Scene load_stored_scene(const std::string& path) { return parse_stored_scene_text(read_text_file(path), path); }
 
 // The canonical form of a scene: every default filled in, keys sorted.
 inline TomlValue to_toml(const Scene& sc) {
@@ -504,7 +520,8 @@ inline TomlValue to_toml(const Scene& sc) {
         const char* m = sc.segregation->mean == SegregationMean::row ? "row"
                         : sc.segregation->mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
         root["segregation"] = TomlTable{{"k_s", sc.segregation->k_s}, {"mean", m}, {"c_max", sc.segregation->c_max},
-                                        {"substeps", sc.segregation->substeps ? "auto" : "off"}};
+                                        {"substeps", sc.segregation->substeps ? "auto" : "off"},
+                                        {"draws", sc.segregation->draws == SegregationDraws::events ? "auto" : "dense"}};
     }
     if (sc.mixing) root["mixing"] = TomlTable{{"D", sc.mixing->D}};
     root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"}};

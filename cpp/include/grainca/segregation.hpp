@@ -31,10 +31,12 @@
 #include "lattice.hpp"
 #include "parallel.hpp"
 #include "random.hpp"
+#include "segregation_events.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace grainca {
@@ -52,7 +54,8 @@ class Segregation {
   public:
     Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
         : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
-          substeps_(p.substeps) {
+          substeps_(p.substeps),
+          events_(p.draws == SegregationDraws::events && p.substeps && p.mean == SegregationMean::row) {
         for (double g : gdot) k_row_.push_back(p.k_s * std::abs(g) / dz);
     }
 
@@ -103,6 +106,11 @@ class Segregation {
         for (std::uint64_t q = 0; q < k; ++q) {
             const Draws d = k == 1 ? Draws{seed, Stream::segregation} : Draws{substep_key(seed, q), Stream::segregation_substep};
             for (std::uint32_t h = 0; h < 2; ++h) {
+                if (events_) {
+                    refresh_halo_tracked(s, coll);
+                    res.swaps += event_half_step(s, d, step, h, dt, threads);
+                    continue;
+                }
                 coll.refresh_halo(s, band);
                 res.swaps += mean_ == SegregationMean::row ? row_half_step(s, d, step, h, dt, threads, coll, means_current)
                                                            : generic_half_step(s, d, step, h, dt, threads, coll);
@@ -174,8 +182,86 @@ class Segregation {
         return swaps;
     }
 
+    // The event layout's half-step (segregation_events.hpp): each pair-row, whole, on one
+    // thread, its means from the kept sums, by events below the bound's threshold and by
+    // one word per pair above it; every swap updates the kept statistics.
+    std::uint64_t event_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
+                                  int threads) {
+        const Band::Pairs pr = band_.pairs(h);
+        const Index nx = s.cols(), npairs = pr.count, off = band_.offset;
+        const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
+        const double n = static_cast<double>(nx);
+        std::uint64_t swaps = 0;
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : swaps) num_threads(threads)
+        for (Index k = 0; k < npairs; ++k) {
+            const Index g = pr.lo0 + 2 * k, lo = g - off;
+            double inv_lo, inv_hi;
+            inverse_means(stats_.sum[lo] / n, stats_.sum[lo + 1] / n, inv_lo, inv_hi);
+            const double k_lo = k_row_[g] * dt, k_hi = k_row_[g + 1] * dt;
+            const double rise_b = stats_.top[lo] * inv_lo - 1.0, sink_b = 1.0 - stats_.bottom[lo + 1] * inv_hi;
+            double cb = k_lo * (rise_b > 0.0 ? rise_b : 0.0) + k_hi * (sink_b > 0.0 ? sink_b : 0.0);
+            if (!(cb > 0)) continue;
+            cb = cb < lim ? cb : lim;
+            const double pb = alpha * cb / (alpha + beta * cb);
+            double* a = s.data() + lo * nx;
+            double* b = a + nx;
+            double sum_lo = stats_.sum[lo], sum_hi = stats_.sum[lo + 1], bottom_lo = stats_.bottom[lo],
+                   top_hi = stats_.top[lo + 1];
+            std::uint64_t m = 0;
+            if (pb < segregation_events_below) {
+                for_each_event(pb, nx, d.key, step, Stream::segregation_events, h, static_cast<std::uint64_t>(g),
+                               [&](std::int64_t j, const Words& w) {
+                                   const double x = a[j], y = b[j];
+                                   if (!(x > y)) return;
+                                   const double rise = x * inv_lo - 1.0, sink = 1.0 - y * inv_hi;
+                                   double c = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
+                                   c = c < lim ? c : lim;
+                                   if (!(u01_53(w[2], w[3]) * pb < alpha * c / (alpha + beta * c))) return;
+                                   RowStats::swap_update(x, y, sum_lo, sum_hi, bottom_lo, top_hi);
+                                   a[j] = y, b[j] = x;
+                                   ++m;
+                               });
+            } else {
+                for (Index j0 = 0; j0 < nx; j0 += 4 * L) {
+                    const Index len = std::min<Index>(4 * L, nx - j0);
+                    double c[4 * L];
+                    if (!(pair_rates(a + j0, b + j0, c, len, k_lo, k_hi, inv_lo, inv_hi) > 0)) continue;
+                    std::uint32_t w[64];
+                    chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
+                    std::int64_t mask[4 * L];
+                    decide(w, c, mask, len, alpha, beta, lim);
+                    for (Index j = j0; j < j0 + len; ++j)
+                        if (mask[j - j0]) {
+                            const double x = a[j], y = b[j];
+                            RowStats::swap_update(x, y, sum_lo, sum_hi, bottom_lo, top_hi);
+                            a[j] = y, b[j] = x;
+                            ++m;
+                        }
+                }
+            }
+            stats_.sum[lo] = sum_lo, stats_.sum[lo + 1] = sum_hi, stats_.bottom[lo] = bottom_lo, stats_.top[lo + 1] = top_hi;
+            swaps += band_.counts(g) ? m : 0;
+        }
+        return swaps;
+    }
+
+    // Brings the halo rows up to date and their kept statistics with them (nothing to do
+    // on a single process, which has no halo).
+    void refresh_halo_tracked(Lattice& s, Collective& coll) {
+        const Index nx = s.cols(), off = band_.offset, below = band_.first - off, above = band_.end - off;
+        if (below <= 0 && above >= band_.rows) return coll.refresh_halo(s, band_);
+        const Index lower = below > 0 ? below : 0, upper = above < band_.rows ? above : band_.rows;
+        halo_copy_.assign(s.data(), s.data() + lower * nx);
+        halo_copy_.insert(halo_copy_.end(), s.data() + upper * nx, s.data() + band_.rows * nx);
+        coll.refresh_halo(s, band_);
+        for (Index i = 0; i < lower; ++i) stats_.absorb(i, halo_copy_.data() + i * nx, s.data() + i * nx, nx);
+        for (Index i = upper; i < band_.rows; ++i)
+            stats_.absorb(i, halo_copy_.data() + (lower + i - upper) * nx, s.data() + i * nx, nx);
+    }
+
     // c of each pair of a chunk (0 where s_lo <= s_hi); returns the largest.
-    // Selects rather than std::max, and eight interleaved maxima, so that it vectorises.
+    // Selects rather than std::max, and the maximum in vectors of four (order does not
+    // matter to a maximum), so that both loops vectorise.
     GRAINCA_KERNEL static double pair_rates(const double* __restrict a, const double* __restrict b, double* __restrict c,
                                             Index n, double k_lo, double k_hi, double inv_lo, double inv_hi) {
         for (Index j = 0; j < n; ++j) {
@@ -183,13 +269,19 @@ class Segregation {
             const double r = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
             c[j] = a[j] > b[j] ? r : 0.0;
         }
-        double m[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        V4 m0 = {0, 0, 0, 0}, m1 = m0;
         Index j = 0;
-        for (; j + 8 <= n; j += 8)
-            for (int k = 0; k < 8; ++k) m[k] = c[j + k] > m[k] ? c[j + k] : m[k];
-        for (; j < n; ++j) m[0] = c[j] > m[0] ? c[j] : m[0];
-        double top = m[0];
-        for (int k = 1; k < 8; ++k) top = m[k] > top ? m[k] : top;
+        for (; j + 8 <= n; j += 8) {
+            const V4 x = load4(c + j), y = load4(c + j + 4);
+            m0 = x > m0 ? x : m0;
+            m1 = y > m1 ? y : m1;
+        }
+        double top = 0;
+        for (int k = 0; k < 4; ++k) {
+            top = m0[k] > top ? m0[k] : top;
+            top = m1[k] > top ? m1[k] : top;
+        }
+        for (; j < n; ++j) top = c[j] > top ? c[j] : top;
         return top;
     }
 
@@ -313,31 +405,48 @@ class Segregation {
         row_mean_.resize(static_cast<std::size_t>(rows));
         row_max_.resize(static_cast<std::size_t>(rows));
         row_min_.resize(static_cast<std::size_t>(rows));
+        if (events_) {
+            stats_.sum.resize(static_cast<std::size_t>(rows));
+            stats_.top.resize(static_cast<std::size_t>(rows));
+            stats_.bottom.resize(static_cast<std::size_t>(rows));
+        }
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (Index i = 0; i < rows; ++i) {
             const double* r = s.data() + i * nx;
-            row_mean_[i] = row_sum(r, nx) / static_cast<double>(nx);
+            const double sum = row_sum(r, nx);
+            row_mean_[i] = sum / static_cast<double>(nx);
             row_range(r, nx, row_max_[i], row_min_[i]);
+            if (events_) stats_.sum[i] = sum, stats_.top[i] = row_max_[i], stats_.bottom[i] = row_min_[i];
         }
     }
+    // Vector types of four doubles (GCC/Clang vector extensions, which every clone
+    // lowers to its own width): the compiler does not vectorise these reductions itself.
+    typedef double V4 __attribute__((vector_size(32)));
+    static V4 load4(const double* p) {
+        V4 v;
+        std::memcpy(&v, p, sizeof v);
+        return v;
+    }
     GRAINCA_KERNEL static void row_range(const double* __restrict r, Index nx, double& top, double& bottom) {
-        double hi[8], lo[8];
-        for (int k = 0; k < 8; ++k) hi[k] = lo[k] = r[0];
+        V4 hi0 = {r[0], r[0], r[0], r[0]}, hi1 = hi0, lo0 = hi0, lo1 = hi0;
         Index j = 0;
-        for (; j + 8 <= nx; j += 8)
-            for (int k = 0; k < 8; ++k) {
-                hi[k] = r[j + k] > hi[k] ? r[j + k] : hi[k];
-                lo[k] = r[j + k] < lo[k] ? r[j + k] : lo[k];
-            }
-        for (; j < nx; ++j) {
-            hi[0] = r[j] > hi[0] ? r[j] : hi[0];
-            lo[0] = r[j] < lo[0] ? r[j] : lo[0];
+        for (; j + 8 <= nx; j += 8) {
+            const V4 x = load4(r + j), y = load4(r + j + 4);
+            hi0 = x > hi0 ? x : hi0;
+            hi1 = y > hi1 ? y : hi1;
+            lo0 = x < lo0 ? x : lo0;
+            lo1 = y < lo1 ? y : lo1;
         }
-        top = hi[0];
-        bottom = lo[0];
-        for (int k = 1; k < 8; ++k) {
-            top = hi[k] > top ? hi[k] : top;
-            bottom = lo[k] < bottom ? lo[k] : bottom;
+        top = bottom = r[0];
+        for (int k = 0; k < 4; ++k) {
+            top = hi0[k] > top ? hi0[k] : top;
+            top = hi1[k] > top ? hi1[k] : top;
+            bottom = lo0[k] < bottom ? lo0[k] : bottom;
+            bottom = lo1[k] < bottom ? lo1[k] : bottom;
+        }
+        for (; j < nx; ++j) {
+            top = r[j] > top ? r[j] : top;
+            bottom = r[j] < bottom ? r[j] : bottom;
         }
     }
     // An upper bound of every pair's c (time.dt) over both half-steps, from row_stats.
@@ -368,6 +477,9 @@ class Segregation {
     Conversion conv_;
     double dt_, c_limit_, c_max_;
     bool substeps_;
+    bool events_;  // the event layout (segregation_events.hpp)
+    RowStats stats_;  // of the local rows, kept through the step (event layout)
+    std::vector<double> halo_copy_;  // halo rows before an exchange (event layout)
     std::vector<double> k_row_;  // k_s |gdot_i| / dz
     std::vector<double> row_mean_;  // of the local rows
     std::vector<double> row_max_, row_min_;  // of the local rows (the bound on c)

@@ -559,7 +559,7 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     if (has_attr(f, "scene_crc32") && read_attr_scalar<std::uint32_t>(f, "scene_crc32", path) != crc32(rf.scene_text))
         throw FileError(path + ": attribute scene does not match its checksum scene_crc32 (the file is damaged)");
     try {
-        rf.scene = parse_scene_text(rf.scene_text, path + " (attribute scene)");
+        rf.scene = parse_stored_scene_text(rf.scene_text, path + " (attribute scene)");
     } catch (const SceneError& e) {
         throw FileError(path + ": its scene is not valid: " + e.what());
     }
@@ -686,7 +686,7 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
     check_strings_crc32(f, path);
     Scene other;
     try {
-        other = parse_scene_text(read_attr_string(f, "scene", path), path);
+        other = parse_stored_scene_text(read_attr_string(f, "scene", path), path);
     } catch (const SceneError& e) {
         throw FileError(path + ": its scene is not valid: " + e.what());
     }

@@ -231,7 +231,7 @@ class BasicRun {
         if (!exists(scene_path)) throw FileError(dir_ + ": not a grainca run directory (no scene.toml)");
         Scene run_scene;
         try {
-            run_scene = load_scene(scene_path);
+            run_scene = load_stored_scene(scene_path);
         } catch (const SceneError& e) {
             throw FileError(scene_path + ": " + e.what());
         }
