@@ -67,12 +67,16 @@ def bytes_as_built(workload: str, nz: int) -> float:
     lattice line a pass may write as written (an upper bound when events are sparse).
     docs/performance.md derives each figure; update both when a kernel's passes change."""
     f = pair_fraction(nz)
-    # open system: mark (read s 8, write mask 1) | apply (read mask 1; breaks are few)
+    # alone (closed): mark (read s 8, write mask 1) | apply (read mask 1; breaks are few).
+    # In the full step (open) every row's p < 1/32 here, so eligibility is judged at the
+    # candidates only: no pass at all (the few candidates' lines are not counted).
     comm = (8 + 1) + 1
-    # per half-step: row means (read s 8) + one fused pass: read + write both cells of a pair
-    seg = sum(8 + fh * 16 for fh in f)
+    # once a step: row sums, largest and smallest (read s 8); per half-step one fused pass
+    # over the pairs drawn a word per pair: read + write both cells (16 f_h), counted for
+    # every pair (an upper bound: pairs drawn by events touch only their candidates' lines)
+    seg = 8 + sum(fh * 16 for fh in f)
     mix = sum(fh * 16 for fh in f)  # draw and swap in one pass, read + write s
-    return {"comminution": comm, "segregation": seg, "mixing": mix, "full": comm + seg + mix}[workload]
+    return {"comminution": comm, "segregation": seg, "mixing": mix, "full": seg + mix}[workload]
 
 
 FLOOR_BYTES = 16.0  # read every cell once and write it once per step: no kernel that moves cells does less
@@ -288,6 +292,40 @@ def engine_rates(sc, threads, reps, min_time):
     return out, init
 
 
+def has_draws_key():
+    """Does this engine know segregation.draws (the event layout, and its dense A/B)?"""
+    try:
+        grainca.Simulation(scene(2, 3, segregation={"k_s": 1.0, "draws": "dense"}))
+        return True
+    except Exception:  # noqa: BLE001 - an older engine refuses the key
+        return False
+
+
+def engine_rates_ab(sc, threads, reps, min_time):
+    """The engine (segregation.draws = "auto") and its dense layout (grainca <= 0.2.0's
+    draws) from the same initial lattice, their repetitions interleaved A, B, A, B, ... so
+    that a machine whose load changes slows both alike: their ratio is the A/B figure."""
+    nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    dense = json.loads(json.dumps(sc))
+    dense["segregation"]["draws"] = "dense"
+    init = np.array(grainca.Simulation(sc, threads=threads[0]).lattice, copy=True)
+    out_a, out_b = {}, {}
+    for t in threads:
+        ra, rb, steps = [], [], 0
+        for _ in range(reps):
+            for scene_, acc in ((sc, ra), (dense, rb)):
+                r = timed_rates(lambda s=scene_, t=t: grainca.Simulation(s, lattice=init, threads=t), nz * nx, 1,
+                                min_time)
+                if r:
+                    acc.append(r["median"])
+                    steps = r["steps_per_rep"]
+        for rates, out in ((ra, out_a), (rb, out_b)):
+            out[t] = summary(rates)
+            if out[t]:
+                out[t]["steps_per_rep"] = steps
+    return out_a, out_b, init
+
+
 def numpy_rates(sc, init, events, reps, min_time):
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
     return timed_rates(lambda: NumpySimulation(sc, lattice=init, events=events), nz * nx, reps, min_time)
@@ -308,17 +346,24 @@ def rules_section(cfg, threads, lim):
     return rows
 
 
-def table_rows(w, nz, nx, eng, npd, npe, lim, dt, D):
+def table_rows(w, nz, nx, eng, npd, npe, lim, dt, D, dense=None):
     best_np = max((r["median"] for r in (npd, npe) if r), default=None)
     rows = []
     for t, r in eng.items():
-        rows.append(row(w, nz, nx, "grainca", t, r, lim, best_np, dt, D))
+        x = row(w, nz, nx, "grainca", t, r, lim, best_np, dt, D, npe_rate=npe["median"] if npe else None)
+        b = (dense or {}).get(t)
+        if r and b:
+            x["x_dense_layout"] = r["median"] / b["median"]
+        rows.append(x)
+    for t, r in (dense or {}).items():
+        rows.append(row(w, nz, nx, "grainca dense layout", t, r, lim, best_np, dt, D,
+                        npe_rate=npe["median"] if npe else None))
     rows.append(row(w, nz, nx, "numpy dense", 1, npd, lim, best_np, dt, D))
     rows.append(row(w, nz, nx, "numpy events", 1, npe, lim, best_np, dt, D))
     return rows
 
 
-def row(w, nz, nx, impl, t, r, lim, best_np, dt, D):
+def row(w, nz, nx, impl, t, r, lim, best_np, dt, D, npe_rate=None):
     x = {"workload": w, "nz": nz, "nx": nx, "dt": dt, "D": D, "impl": impl, "threads": t, "rate": r,
          "bytes_as_built": bytes_as_built(w, nz), "draws": draws_per_cell(w, nz)}
     if r:
@@ -327,6 +372,7 @@ def row(w, nz, nx, impl, t, r, lim, best_np, dt, D):
         x["x_mem_floor"] = med / (bandwidth(lim, t) / FLOOR_BYTES)
         x["x_rng"] = med / (rng_rate(lim, t) / x["draws"]) if x["draws"] else None
         x["x_numpy"] = med / best_np if best_np else None
+        x["x_numpy_events"] = med / npe_rate if npe_rate else None
     return x
 
 
@@ -342,8 +388,12 @@ def measure(what, w, sc, threads, cfg, lim):
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
     dt, D = sc["time"]["dt"], sc.get("mixing", {}).get("D")
     log(f"{what}: grainca threads {threads}")
+    dense = None
     try:
-        eng, init = engine_rates(sc, threads, cfg["reps"], cfg["min_time"])
+        if "segregation" in sc and has_draws_key():
+            eng, dense, init = engine_rates_ab(sc, threads, cfg["reps"], cfg["min_time"])
+        else:
+            eng, init = engine_rates(sc, threads, cfg["reps"], cfg["min_time"])
     except Exception as e:  # noqa: BLE001 - report whatever the engine says
         log(f"{what}: grainca failed: {e}")
         return [{"workload": w, "nz": nz, "nx": nx, "dt": dt, "D": D, "impl": "grainca",
@@ -351,7 +401,7 @@ def measure(what, w, sc, threads, cfg, lim):
     log(f"{what}: numpy dense / events")
     npd = numpy_rates(sc, init, False, cfg["reps"], cfg["min_time"])
     npe = numpy_rates(sc, init, True, cfg["reps"], cfg["min_time"])
-    return table_rows(w, nz, nx, eng, npd, npe, lim, dt=dt, D=D)
+    return table_rows(w, nz, nx, eng, npd, npe, lim, dt=dt, D=D, dense=dense)
 
 
 def closed_scene(nx, beta, cycles=None):
@@ -539,15 +589,17 @@ def report(res, cfg):
         for x in rows_in:
             lat = lattice_name(x["nz"], x["nx"])
             if "note" in x:
-                out.append([x["workload"], lat, x["impl"], "—", x["note"], "", "", "", "", ""])
+                out.append([x["workload"], lat, x["impl"], "—", x["note"], "", "", "", "", "", "", ""])
                 continue
             r = x["rate"]
             out.append([x["workload"], lat, x["impl"], x["threads"],
                         fmt_g(r["median"] / 1e9) if r else "—", fmt_spread(r),
                         fmt_g(x.get("x_mem_built"), 2), fmt_g(x.get("x_mem_floor"), 2), fmt_g(x.get("x_rng"), 2),
-                        fmt_g(x.get("x_numpy"), 3)])
+                        fmt_g(x.get("x_numpy"), 3), fmt_g(x.get("x_numpy_events"), 3),
+                        fmt_g(x.get("x_dense_layout"), 3)])
         L.append(md_table(["workload", "lattice", "implementation", "threads", "G cell-updates/s", "spread",
-                           "x mem bound (as built)", "x mem bound (16 B floor)", "x RNG bound", "x best NumPy"], out))
+                           "x mem bound (as built)", "x mem bound (16 B floor)", "x RNG bound", "x best NumPy",
+                           "x NumPy events", "x dense layout (A/B)"], out))
         L.append("")
 
     rule_table(res["rules"], "### Rules and full step (k_b = k_s = 1, beta = 0.2, alpha_i = -2; dt and D below)")
@@ -640,17 +692,20 @@ def targets(res, cfg):
     def verdict(ok):
         return "—" if cfg["quick"] or ok is None else ("met" if ok else "NOT met")
 
+    # The targets of issue 14, all ratios measured in this run.
     out = []
-    for nz, need in ((100, 0.5e9), (1000, 0.4e9)):
+    for nz, need in ((100, 0.35), (1000, 0.3)):
         x = rule("full", nz, 10**4, "grainca", res["rules"])
-        v = x["rate"]["median"] if x else None
-        out.append([f"full step {nz} x 10^4 >= {need / 1e9:g} G cell-updates/s",
-                    f"{v / 1e9:.3g} G/s" if v else "—", verdict(v >= need if v else None)])
-    for title, rows in (("full step 100 x 10^4 >= 10x best NumPy", res["rules"]),
-                        ("small p (dt = 0.0005, D = 0.001) >= 10x best NumPy", res["small_p"])):
+        v = x.get("x_mem_floor") if x else None
+        g = f" ({x['rate']['median'] / 1e9:.3g} G/s)" if x else ""
+        out.append([f"full step {nz} x 10^4 >= {need:g} of the 16 B/cell floor" + (" (aim 0.5)" if nz == 100 else ""),
+                    f"{v:.3g}{g}" if v else "—", verdict(v >= need if v else None)])
+    for title, rows, key, need in (("full step 100 x 10^4 >= 20x best NumPy", res["rules"], "x_numpy", 20),
+                                   ("small p (dt = 0.0005, D = 0.001) >= 10x NumPy event drawing", res["small_p"],
+                                    "x_numpy_events", 10)):
         x = rule("full", 100, 10**4, "grainca", rows)
-        v = x.get("x_numpy") if x else None
-        out.append([title, f"{v:.3g}x" if v else "—", verdict(v >= 10 if v else None)])
+        v = x.get(key) if x else None
+        out.append([title, f"{v:.3g}x" if v else "—", verdict(v >= need if v else None)])
     closed = res["closed"] or {}
     c = closed.get("grainca", {}).get(t2)
     v = c["run_s"]["median"] if c and c["run_s"] else None

@@ -146,7 +146,10 @@ def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated", substeps="auto"
           "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
           "rates": {"conversion": conversion}}
     if p["k_s"]:
-        sc["segregation"] = {"k_s": p["k_s"], "mean": "row", "substeps": substeps}
+        # The shipped results (docs/accuracy.md) were made with the dense draw layout; the
+        # event layout (segregation.draws = "auto", docs/model.md) has the same law but other
+        # bits, so the study pins the layout that reproduces its numbers bit for bit.
+        sc["segregation"] = {"k_s": p["k_s"], "mean": "row", "substeps": substeps, "draws": "dense"}
     if p["D"]:
         sc["mixing"] = {"D": p["D"]}
     return sc

@@ -42,7 +42,9 @@ def exact_rows(t, nz):
 def seg_scene(nz, nx, seed, c=0.1, conversion="calibrated", **extra):
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c / nz, "end": 2.0},
           "initial": {"kind": "bidisperse", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
-          "segregation": {"k_s": 1.0, "mean": "row"}, "rates": {"conversion": conversion}}
+          # the dense draw layout: the one the shipped study (tools/accuracy.py) was made with,
+          # so that its numbers come back bit for bit below (the event layout has the same law)
+          "segregation": {"k_s": 1.0, "mean": "row", "draws": "dense"}, "rates": {"conversion": conversion}}
     sc.update(extra)
     return sc
 

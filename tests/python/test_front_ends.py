@@ -244,12 +244,16 @@ def test_cf_attributes_of_a_sweep_index(tmp_path):
 
 
 def test_the_attributes_change_no_data_bit():
-    """The 0.1.0 fixture's scene, run now, gives its datasets bit for bit: the new
-    attributes are only attributes."""
+    """The 0.1.0 fixture's scene, run now in the draw layout 0.1.0 had (segregation.draws
+    = "dense"; a new scene's default is the event layout, other bits), gives its datasets
+    bit for bit: the new attributes are only attributes."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
-        r = run("run", FIXTURES / "coupled.toml", "-o", Path(d) / "now.h5", "--threads", 2)
+        text = (FIXTURES / "coupled.toml").read_text()
+        assert "[segregation]\n" in text and "draws" not in text
+        (Path(d) / "dense.toml").write_text(text.replace("[segregation]\n", "[segregation]\ndraws = \"dense\"\n"))
+        r = run("run", Path(d) / "dense.toml", "-o", Path(d) / "now.h5", "--threads", 2)
         assert r.returncode == 0, r.stderr
         with h5py.File(Path(d) / "now.h5", "r") as new, h5py.File(FIXTURES / "coupled.h5", "r") as old:
             assert "Conventions" in new.attrs and "Conventions" not in old.attrs   # so the test can tell

@@ -168,3 +168,32 @@ def test_closed_comminution_reaches_alpha_199_over_three_seeds():
         assert sim.time < 1000.0
         alphas.append(analysis.fractal_dimension(sim.lattice, 1e-4, 1e-1, 31).alpha)
     assert abs(np.mean(alphas) - 1.99) <= 0.03, alphas
+
+
+def test_event_and_dense_draw_layouts_have_the_same_law():
+    # segregation.draws = "auto" thins candidates drawn at a bound p_B to the exact p(c)
+    # (docs/model.md, "Segregation by events"); "dense" draws one word per pair. Both
+    # give every pair probability p(c), so the number of swaps and the sorting they do
+    # must agree in distribution. 24 seeds per layout on 20 x 400 cells (a polydisperse
+    # mixture, k_s dt/dz = 0.02: every pair-row drawn by events) for 40 steps; the
+    # statistics: total swaps, and the rise of the top five rows' mean over the bottom
+    # five's. Each layout's mean has a standard error from its seeds; the layouts must
+    # agree to 4 combined standard errors (a false alarm about 1 in 16000 per statistic),
+    # while a thinning wrong by a factor 1.1 would be about 9 combined standard errors off
+    # (measured: 668 +- 5 swaps with events, 674 +- 5 dense; seed spread 4 % of the mean).
+    def run(draws, seed):
+        sim = grainca.Simulation({"lattice": {"nz": 20, "nx": 400, "seed": seed}, "time": {"dt": 0.001, "end": 1.0},
+                                  "initial": {"kind": "powerlaw", "alpha": -2.0},
+                                  "segregation": {"k_s": 1.0, "draws": draws}}, threads=1)
+        sim.run(steps=40)
+        m = sim.row_mean()
+        return sim.segregation_swaps, m[-5:].mean() - m[:5].mean()
+
+    stats = {d: np.array([run(d, seed) for seed in range(100, 124)]) for d in ("auto", "dense")}
+    for k, name in ((0, "swaps"), (1, "rise of the top rows' mean")):
+        a, b = stats["auto"][:, k], stats["dense"][:, k]
+        se = np.hypot(a.std(ddof=1), b.std(ddof=1)) / np.sqrt(a.size)
+        assert abs(a.mean() - b.mean()) <= 4 * se, (name, a.mean(), b.mean(), se)
+    assert stats["auto"][:, 0].min() > 0 and stats["auto"][:, 1].mean() > 4 * se
+    # and they are different draws: the lattices differ
+    assert not np.array_equal(stats["auto"], stats["dense"])

@@ -12,6 +12,8 @@
 // - open system, p_i < sparse_below: candidate breaks are the events of for_each_event
 //   over the row's N_x cells (`comminution_events`); a candidate on an eligible cell
 //   breaks (thinning: each eligible cell then breaks with probability p_i exactly);
+//   when every row draws so, eligibility is judged at the candidates alone, on the row
+//   before any of its breaks, instead of marking the lattice (the same bits);
 // - closed system (comminution alone): the events of for_each_event over the row's
 //   eligible cells in increasing j (`comminution_events`).
 //   The rule keeps the eligibility of every cell and a count per block of 64 cells: a

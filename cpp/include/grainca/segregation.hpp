@@ -272,7 +272,9 @@ class Segregation {
         V4 m0 = {0, 0, 0, 0}, m1 = m0;
         Index j = 0;
         for (; j + 8 <= n; j += 8) {
-            const V4 x = load4(c + j), y = load4(c + j + 4);
+            V4 x, y;
+            std::memcpy(&x, c + j, sizeof x);
+            std::memcpy(&y, c + j + 4, sizeof y);
             m0 = x > m0 ? x : m0;
             m1 = y > m1 ? y : m1;
         }
@@ -421,17 +423,15 @@ class Segregation {
     }
     // Vector types of four doubles (GCC/Clang vector extensions, which every clone
     // lowers to its own width): the compiler does not vectorise these reductions itself.
+    // (Loaded by memcpy in place: a function returning one would change the ABI per clone.)
     typedef double V4 __attribute__((vector_size(32)));
-    static V4 load4(const double* p) {
-        V4 v;
-        std::memcpy(&v, p, sizeof v);
-        return v;
-    }
     GRAINCA_KERNEL static void row_range(const double* __restrict r, Index nx, double& top, double& bottom) {
         V4 hi0 = {r[0], r[0], r[0], r[0]}, hi1 = hi0, lo0 = hi0, lo1 = hi0;
         Index j = 0;
         for (; j + 8 <= nx; j += 8) {
-            const V4 x = load4(r + j), y = load4(r + j + 4);
+            V4 x, y;
+            std::memcpy(&x, r + j, sizeof x);
+            std::memcpy(&y, r + j + 4, sizeof y);
             hi0 = x > hi0 ? x : hi0;
             hi1 = y > hi1 ? y : hi1;
             lo0 = x < lo0 ? x : lo0;
