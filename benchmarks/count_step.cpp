@@ -7,6 +7,7 @@
 #include "grainca/scene.hpp"
 #include "grainca/simulation.hpp"
 
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 
@@ -21,7 +22,10 @@ int main(int argc, char** argv) {
     }
     grainca::Simulation sim(grainca::parse_scene_text(argv[1]), std::nullopt, 1);
     sim.step();
+    const auto t0 = std::chrono::steady_clock::now();
     grainca_counted_steps(sim, std::atoi(argv[2]));
-    std::printf("%lld\n", static_cast<long long>(sim.steps()));
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    // steps done and the counted steps' wall time (for quick A/B timings outside callgrind)
+    std::printf("%lld %.6f\n", static_cast<long long>(sim.steps()), s);
     return 0;
 }

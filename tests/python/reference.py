@@ -12,7 +12,7 @@ from grainca import _core
 S = _core.streams
 DBL_MIN = np.finfo(float).tiny
 SPARSE_BELOW = 1.0 / 32.0
-SEGREGATION_EVENTS_BELOW = 1.0 / 8.0
+SEGREGATION_EVENTS_BELOW = 1.0 / 16.0
 # Pair-rows the event layout drew by events and by words (the tests check both happen).
 LAYOUT_USED = {"events": 0, "words": 0}
 
@@ -206,7 +206,7 @@ def _segregation_events(s, scene, step, k, dt):
     largest and smallest sizes taken once at the start of the rule and kept through the
     step as swaps happen; per pair of rows a bound c_B from them; candidates at
     p(c_B) by geometric gaps, each kept with probability p(c)/p(c_B), when
-    p(c_B) < 1/8, else one word per pair as in the dense layout."""
+    p(c_B) < 1/16, else one word per pair as in the dense layout."""
     seed = scene["lattice"]["seed"]
     k_s = scene["segregation"]["k_s"]
     nz, nx = s.shape

@@ -50,7 +50,7 @@ CASES = {
     "substeps-all-three": scene(lattice={"nz": 8, "nx": 12, "seed": 8}, comminution={"k_b": 3.0, "beta": 0.3},
                                 segregation={"k_s": 4.0}, mixing={"D": 0.005}, time={"dt": 0.02, "end": 1.0}),
     # The event layout (segregation.draws = "auto") with small bounds, where pair-rows are
-    # drawn by events, and with bounds on both sides of 1/8 in one run (EVENTS asserts it).
+    # drawn by events, and with bounds on both sides of 1/16 in one run (EVENTS asserts it).
     "events-row-poly": scene(lattice={"nz": 8, "nx": 300, "seed": 11}, initial=POLY, segregation={"k_s": 1.0},
                              time={"dt": 0.003, "end": 1.0}),
     "events-row-literal-shear": scene(lattice={"nz": 7, "nx": 200, "seed": 12}, initial=BI,

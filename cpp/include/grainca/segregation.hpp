@@ -209,18 +209,47 @@ class Segregation {
                    top_hi = stats_.top[lo + 1];
             std::uint64_t m = 0;
             if (pb < segregation_events_below) {
-                for_each_event(pb, nx, d.key, step, Stream::segregation_events, h, static_cast<std::uint64_t>(g),
-                               [&](std::int64_t j, const Words& w) {
-                                   const double x = a[j], y = b[j];
-                                   if (!(x > y)) return;
-                                   const double rise = x * inv_lo - 1.0, sink = 1.0 - y * inv_hi;
-                                   double c = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
-                                   c = c < lim ? c : lim;
-                                   if (!(u01_53(w[2], w[3]) * pb < alpha * c / (alpha + beta * c))) return;
-                                   RowStats::swap_update(x, y, sum_lo, sum_hi, bottom_lo, top_hi);
-                                   a[j] = y, b[j] = x;
-                                   ++m;
-                               });
+                // The events of for_each_event (random.hpp), bit for bit, sixteen at a time:
+                // first their positions (the logarithms are independent, so they overlap),
+                // then the candidates, decided and swapped without branches, because a
+                // branch on a cell just loaded stalls on the load and mispredicts half the time.
+                const double log_q = std::log1p(-pb);
+                const std::uint32_t c3 = counter3(step, Stream::segregation_events, h);
+                std::int64_t pos = -1;
+                for (std::uint64_t k0 = 0, more = 1; more; k0 += 16) {
+                    std::uint32_t w[4][16];
+                    philox_lanes<16>(d.key, static_cast<std::uint32_t>(k0), static_cast<std::uint32_t>(g),
+                                     static_cast<std::uint32_t>(step), c3, w);
+                    std::int64_t at[16];
+                    int count = 0;
+                    for (; count < 16; ++count) {
+                        const double gap = std::floor(std::log(u01_53(w[0][count], w[1][count])) / log_q);
+                        if (!(gap < static_cast<double>(nx - pos - 1))) {
+                            more = 0;
+                            break;
+                        }
+                        pos += 1 + static_cast<std::int64_t>(gap);
+                        at[count] = pos;
+                    }
+                    for (int l = 0; l < count; ++l) {
+                        const std::int64_t j = at[l];
+                        const double x = a[j], y = b[j];
+                        const double rise = x * inv_lo - 1.0, sink = 1.0 - y * inv_hi;
+                        double c = k_lo * (rise > 0.0 ? rise : 0.0) + k_hi * (sink > 0.0 ? sink : 0.0);
+                        c = c < lim ? c : lim;
+                        const bool swap = (x > y) & (u01_53(w[2][l], w[3][l]) * pb < alpha * c / (alpha + beta * c));
+                        // as RowStats::swap_update where swap, unchanged where not (+ 0.0 and - 0.0
+                        // leave a positive sum's bits alone)
+                        const double dd = swap ? y - x : 0.0;
+                        sum_lo = sum_lo + dd;
+                        sum_hi = sum_hi - dd;
+                        bottom_lo = swap && y < bottom_lo ? y : bottom_lo;
+                        top_hi = swap && x > top_hi ? x : top_hi;
+                        a[j] = swap ? y : x;
+                        b[j] = swap ? x : y;
+                        m += swap;
+                    }
+                }
             } else {
                 for (Index j0 = 0; j0 < nx; j0 += 4 * L) {
                     const Index len = std::min<Index>(4 * L, nx - j0);

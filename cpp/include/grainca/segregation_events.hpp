@@ -29,10 +29,12 @@
 
 namespace grainca {
 
-// Below this pair-row bound p_B the candidates are drawn as events: an event (a
-// geometric gap: a logarithm and a division, plus the exact c and p) costs about as
-// much as 8 pairs of the dense layout (measured: docs/performance.md).
-constexpr double segregation_events_below = 1.0 / 8.0;
+// Below this pair-row bound p_B the candidates are drawn as events. Measured on a Zen 3
+// (AVX2, one thread, wall time; docs/performance.md): at p_B near 0.05 the events take
+// 0.75 of the dense layout's time, near 0.09 1.2 of it (a candidate costs about 160
+// instructions and more cycles, a word-per-pair decision about 25 instructions at an
+// IPC near 4), so the crossover is near 0.07.
+constexpr double segregation_events_below = 1.0 / 16.0;
 
 // Per local row: sum of sizes, an upper bound of the largest, a lower bound of the smallest.
 struct RowStats {
