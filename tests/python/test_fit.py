@@ -20,7 +20,12 @@ SEG = {
     "lattice": {"nz": 20, "nx": 200, "seed": 1},
     "time": {"dt": 0.005, "end": 1.0},
     "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
-    "segregation": {"k_s": 1.0},
+    # The dense draw layout: these fixed-seed statistical tests (3-se and se-size bands)
+    # were set with it. With the event layout (segregation.draws = "auto") seed 101 lands
+    # at k_s = 0.940 +- 0.019 (3.1 se) and D's se at 0.011; the two layouts agree on this
+    # scene's swaps and sorting to 0.15 % and 0.3 % (120 seeds at N_x = 200, 40 at 800),
+    # so that is the draws of a new layout, not a bias (docs/model.md, "Segregation by events").
+    "segregation": {"k_s": 1.0, "draws": "dense"},
     "mixing": {"D": 0.05},
 }
 TIMES = np.linspace(0.0, 1.0, 11)

@@ -21,6 +21,10 @@
 // With row means a cheap bound comes first: the same expression with the lower row's
 // largest and the upper row's smallest size, which is >= every pair's c (each operation
 // is monotone, rounding included); only when it exceeds c_max is the exact c computed.
+// Draw layouts (segregation.draws): "auto" with row means and sub-steps draws each pair
+// of rows' candidate swaps as events at a bound and thins them, keeping the row sums
+// and extremes through the step (segregation_events.hpp); "dense" (grainca <= 0.2.0,
+// and every other mean or the strict mode) takes one word per pair, as below.
 // Should c still pass what the conversion allows inside a sub-step (it would have to
 // grow by 2 / c_max within one step), the decision saturates at p = 1; the strict mode
 // (substeps = "off") never splits and refuses that c instead.
