@@ -127,6 +127,7 @@ PYBIND11_MODULE(_core, m) {
     py::register_exception<SceneError>(m, "SceneError", PyExc_ValueError);
 
     m.def("parse_scene", [](const py::object& o) { return to_python(to_toml(scene_from(o))); });
+    m.def("parse_stored_scene", [](const std::string& text) { return to_python(to_toml(parse_stored_scene_text(text))); });
     m.def("parse_scene_file", [](const std::string& path) { return to_python(to_toml(load_scene(path))); });
     m.def("scene_text", [](const py::object& o) { return to_toml_text(scene_from(o)); });
 

@@ -160,7 +160,7 @@ def open(path: PathLike) -> Output:  # noqa: A001 - grainca.open, like h5py.File
     scene_toml = os.path.join(os.path.dirname(p), "scene.toml")
     if p != os.fspath(path) and os.path.isfile(scene_toml):
         with builtins.open(scene_toml, encoding="utf-8") as f:
-            run_scene = _core.parse_scene(f.read())
+            run_scene = _core.parse_stored_scene(f.read())
         diff = scene_difference(run_scene, out.scene)
         if diff:
             raise ValueError(f"{p} is from another scene than {scene_toml} ({diff} differs)")
@@ -213,7 +213,7 @@ def _read_open(f, p: str) -> Output:
     # attributes (io/hdf5.hpp, strings_crc32), which HDF5 keeps without a checksum.
     if "strings_crc32" in f.attrs and int(f.attrs["strings_crc32"]) != strings_crc32(f):
         raise ValueError(f"{p}: its string attributes do not match their checksum strings_crc32 (the file is damaged)")
-    scene = _core.parse_scene(scene_text)
+    scene = _core.parse_stored_scene(scene_text)
     steps = int(_attr(f, "steps", p))
     # A counter newer than the file (segregation_substeps in grainca 0.1.0's) takes the
     # value its rule gives such a file; any other is required (as io/run_file.hpp reads).

@@ -12,6 +12,8 @@
 // - open system, p_i < sparse_below: candidate breaks are the events of for_each_event
 //   over the row's N_x cells (`comminution_events`); a candidate on an eligible cell
 //   breaks (thinning: each eligible cell then breaks with probability p_i exactly);
+//   when every row draws so, eligibility is judged at the candidates alone, on the row
+//   before any of its breaks, instead of marking the lattice (the same bits);
 // - closed system (comminution alone): the events of for_each_event over the row's
 //   eligible cells in increasing j (`comminution_events`).
 //   The rule keeps the eligibility of every cell and a count per block of 64 cells: a
@@ -32,6 +34,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <utility>
 #include <vector>
 
 namespace grainca {
@@ -252,13 +255,30 @@ class Comminution : public Rule {
     std::uint64_t apply_open(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, std::uint64_t version) {
         const Band& b = band_;
         const Index nz = s.rows(), nx = s.cols();
-        if (eligible_.size() != static_cast<std::size_t>(nz * nx) || marked_at_ != version) mark_all(s, threads, version);
+        // When every row draws events, eligibility is judged at the candidates alone (below).
+        bool dense_rows = false;
+        for (Index g = b.first; g < b.end; ++g) dense_rows |= p_row_[g] > 0 && !sparse_[g];
+        if (dense_rows && (eligible_.size() != static_cast<std::size_t>(nz * nx) || marked_at_ != version))
+            mark_all(s, threads, version);
         std::uint64_t breaks = 0;
 #pragma omp parallel for schedule(dynamic, 1) reduction(+ : breaks) num_threads(threads)
         for (Index i = b.first - b.offset; i < b.end - b.offset; ++i) {
             const Index g = i + b.offset;
             if (!(p_row_[g] > 0)) continue;
             double* row = s.data() + i * nx;
+            if (sparse_[g] && !dense_rows) {
+                // The same candidates and the same eligibility as marking the row first: every
+                // candidate is judged on the row at the start of the step, before any breaks.
+                thread_local std::vector<std::pair<Index, Words>> found;
+                found.clear();
+                for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),
+                               [&](std::int64_t j, const Words& w) {
+                                   if (is_eligible(row, nx, j)) found.emplace_back(j, w);
+                               });
+                for (const auto& [j, w] : found) row[j] = fragment(row[j], w[2], w[3]);
+                breaks += found.size();
+                continue;
+            }
             const std::uint8_t* e = eligible_.data() + i * nx;
             if (sparse_[g]) {
                 for_each_event(p_row_[g], nx, seed, step, Stream::comminution_events, 0, static_cast<std::uint64_t>(g),

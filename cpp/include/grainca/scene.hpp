@@ -246,6 +246,21 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
     return parse_scene(parse_toml_text(text, name));
 }
 
+// A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
+// a key added since 0.1.0 that it lacks means what the version that wrote it did, which
+// for segregation.draws is the dense layout (grainca <= 0.2.0), not a new scene's
+// default, so that an old run resumes to its own bits.
+inline Scene parse_stored_scene_text(const std::string& text, const std::string& name = "scene") {
+    const TomlValue v = parse_toml_text(text, name);
+    Scene sc = parse_scene(v);
+    if (SegregationParams* p = sc.params<Segregation>()) {
+        const auto it = v.is_table() ? v.as_table().find("segregation") : v.as_table().end();
+        if (it != v.as_table().end() && it->second.is_table() && !it->second.as_table().count("draws"))
+            p->draws = SegregationDraws::dense;
+    }
+    return sc;
+}
+
 // A scene file: a regular file (never a FIFO that blocks, nor /dev/zero that never
 // ends), read to at most scene_max_bytes.
 inline std::string read_text_file(const std::string& path, const std::string& what = "scene") {
@@ -275,6 +290,7 @@ inline std::string read_text_file(const std::string& path, const std::string& wh
 }
 
 inline Scene load_scene(const std::string& path) { return parse_scene_text(read_text_file(path), path); }
+inline Scene load_stored_scene(const std::string& path) { return parse_stored_scene_text(read_text_file(path), path); }
 
 // The canonical form of a scene: every default filled in, keys sorted.
 inline TomlValue to_toml(const Scene& sc) {
