@@ -9,6 +9,17 @@ JOBS=$(nproc 2>/dev/null || echo 2)
 echo "== C++ unit tests"
 cmake -S . -B build/tests -G Ninja -DCMAKE_BUILD_TYPE=Release -DGRAINCA_TESTS=ON >/dev/null
 cmake --build build/tests -j "$JOBS"
+# catch_discover_tests lists each binary's tests at build time; a binary that aborts
+# before main (two rules registered with one stream, say) lists none, and ctest would
+# then pass without running it. So each binary must list its tests and not crash.
+for bin in build/tests/grainca_tests build/tests/grainca_io_tests; do
+  rc=0
+  names=$("$bin" --list-test-names-only 2>&1) || rc=$?
+  if [ "$rc" -ge 128 ] || [ -z "$names" ]; then
+    echo "tools/test.sh: $bin does not list its tests (exit $rc): $names" >&2
+    exit 1
+  fi
+done
 ctest --test-dir build/tests --output-on-failure -j "$JOBS"
 
 # The MPI build of the executable (docs/hpc.md), for tests/python/test_mpi.py.

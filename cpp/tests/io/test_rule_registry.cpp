@@ -21,8 +21,10 @@ namespace {
 
 // Abrasion (a test rule): every cell independently loses the fraction `loss` of its
 // size with probability p = 1 - exp(-k_a dt) per step:  s <- (1 - loss) s.
-// Draws: word 0 of (seed; step, stream 10, half 0, global row i, column j).
-constexpr Stream abrasion_stream = static_cast<Stream>(10);
+// Draws: word 0 of (seed; step, stream 100, half 0, global row i, column j). The id is
+// far above the shipped ones (random.hpp) so that a new shipped stream cannot take it;
+// the registry refuses two rules that share a stream.
+constexpr Stream abrasion_stream = static_cast<Stream>(100);
 
 struct AbrasionParams {
     double k_a = 1.0;
