@@ -86,6 +86,26 @@ def _colour_map(ax, t, z, sbar, vmin=None, vmax=None):
                          rasterized=True)
 
 
+def _label_edges(axes, xlabel, ylabel):
+    """A grid of panels labelled on its edges: x under the bottom row, y left of the first column."""
+    for ax in axes[-1]:
+        ax.set_xlabel(xlabel)
+    for row in axes:
+        row[0].set_ylabel(ylabel)
+
+
+def _save(f, path, dpi, title=None, fontsize=9):
+    """The title over all panels (none: the figure titled its one panel itself), the PNG,
+    then the figure closed: the reproduction draws every figure in one process."""
+    import matplotlib.pyplot as plt
+
+    if title is not None:
+        f.suptitle(title, fontsize=fontsize)
+    f.savefig(path, dpi=dpi)
+    plt.close(f)
+    return path
+
+
 def _tag(quick):
     return "\n[--quick: reduced lattices]" if quick else ""
 
@@ -108,15 +128,9 @@ def _row_mean_maps(fig, res, path, quick, overlay, note):
         ax.set_title(runs[0].name, fontsize=9)
         if runs is fig.members[-1]:
             overlay(ax, r, sc)
-    for ax in axes[-1]:
-        ax.set_xlabel("t")
-    for row in axes:
-        row[0].set_ylabel("z / H")
+    _label_edges(axes, "t", "z / H")
     f.colorbar(mesh, ax=axes, label=r"$\bar s$", shrink=0.8)
-    f.suptitle(fig.title + _tag(quick) + "\n" + note, fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90, fig.title + _tag(quick) + "\n" + note)
 
 
 STYLES = (("C3", "-"), ("C2", "--"), ("k", "-."))

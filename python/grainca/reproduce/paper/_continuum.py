@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..runners import CONTINUUM_SUFFIX
-from ._common import Row, _pyplot, _tag, fmt, fmt_time
+from ._common import Row, _pyplot, _save, _tag, fmt, fmt_time
 
 
 def _with_continuum(fig, res):
@@ -48,11 +48,8 @@ def plot(fig, res, path, quick):
             ax2.legend(fontsize=6, loc="lower left")
         ax.set_title(runs[0].name, fontsize=8)
         ax.legend(fontsize=6)
-    f.suptitle(fig.title + _tag(quick) + "\nsolid: CA (seed mean); dashed: grainca.continuum.solve (form 'ca', "
-               "the CA's mean field)", fontsize=8)
-    f.savefig(path, dpi=85)
-    plt.close(f)
-    return path
+    return _save(f, path, 85, fig.title + _tag(quick) + "\nsolid: CA (seed mean); dashed: grainca.continuum.solve (form 'ca', "
+                 "the CA's mean field)", fontsize=8)
 
 
 def rows(fig, res, quick):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ... import analysis
-from ._common import Row, _param, _pyplot, _tag, close_to, fmt, fmt_time, msd
+from ._common import Row, _label_edges, _param, _pyplot, _save, _tag, close_to, fmt, fmt_time, msd
 from . import register
 
 
@@ -25,15 +25,9 @@ def plot(fig, res, path, quick):
         ax.set_title(fr"$\alpha_i$ = {a:g}, $\beta$ = {b:g}", fontsize=9)
         ax.set_xlim(1e-8, 1.5)
         ax.set_ylim(1e-6, 1.5)
-    for ax in axes[-1]:
-        ax.set_xlabel("s")
-    for row in axes:
-        row[0].set_ylabel("F(s)")
+    _label_edges(axes, "s", "F(s)")
     axes[0][0].legend(fontsize=7, loc="lower right")
-    f.suptitle(fig.title + _tag(quick), fontsize=10)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90, fig.title + _tag(quick), fontsize=10)
 
 
 def rows(fig, res, quick):

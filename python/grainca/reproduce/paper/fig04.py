@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import Row, _pyplot, _tag, close_to, fmt
+from ._common import Row, _pyplot, _save, _tag, close_to, fmt
 from . import register
 
 
@@ -20,9 +20,7 @@ def plot(fig, res, path, quick):
     a1.set_xlabel("s"), a1.set_ylabel(r"$\Delta$: number of particles > s (normalised)"), a1.set_xlim(1e-9, 1.5)
     a0.legend(fontsize=7, loc="lower right")
     a0.set_title(fig.title + _tag(quick), fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90)
 
 
 def _ca_rows(fig, res, quick):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import Row, _pyplot, _tag, close_to, fmt
+from ._common import Row, _pyplot, _save, _tag, close_to, fmt
 from . import register
 
 
@@ -24,9 +24,7 @@ def plot(fig, res, path, quick):
     ax.set_ylabel(r"$\alpha$ (fit of F over s = 1e-4 .. 1e-1)")
     ax.legend(fontsize=8)
     ax.set_title(fig.title + _tag(quick) + f"\nmean ± sd over {len(runs)} seeds", fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90)
 
 
 def rows(fig, res, quick):

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import Row, _bi_sizes, _colour_map, _phi, _pyplot, _tag, close_to, fmt
+from ._common import Row, _bi_sizes, _colour_map, _label_edges, _phi, _pyplot, _save, _tag, close_to, fmt
 from ._bidisperse import _segregated_fraction, _shock_rows
 from . import register
 
@@ -20,15 +20,9 @@ def plot(fig, res, path, quick):
         s_s, s_l, _ = _bi_sizes(runs[0].scene)
         mesh = _colour_map(ax, r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
         ax.set_title(runs[0].name, fontsize=9)
-    for ax in axes[-1]:
-        ax.set_xlabel("t")
-    for row in axes:
-        row[0].set_ylabel("z / H")
+    _label_edges(axes, "t", "z / H")
     f.colorbar(mesh, ax=axes, label=r"$\bar s$", shrink=0.8)
-    f.suptitle(fig.title + _tag(quick), fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90, fig.title + _tag(quick))
 
 
 def rows(fig, res, quick):

@@ -5,7 +5,7 @@ difference.
 from __future__ import annotations
 
 from ... import analysis
-from ._common import Row, STYLES, _colour_map, _pyplot, _tag, fmt, fmt_time, msd
+from ._common import Row, STYLES, _colour_map, _pyplot, _save, _tag, fmt, fmt_time, msd
 from . import register
 
 
@@ -30,10 +30,7 @@ def plot(fig, res, path, quick):
     axes[0][2].set_title("final gradings")
     axes[0][0].legend(fontsize=7)
     axes[-1][0].set_xlabel("s"), axes[-1][1].set_xlabel("t"), axes[-1][2].set_xlabel("s")
-    f.suptitle(fig.title + _tag(quick), fontsize=9)
-    f.savefig(path, dpi=80)
-    plt.close(f)
-    return path
+    return _save(f, path, 80, fig.title + _tag(quick))
 
 
 def rows(fig, res, quick):

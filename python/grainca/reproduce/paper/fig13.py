@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ._common import Row, _param, _pyplot, _tag, close_to, fmt, msd
+from ._common import Row, _param, _pyplot, _save, _tag, close_to, fmt, msd
 from . import register
 
 
@@ -27,9 +27,7 @@ def plot(fig, res, path, quick):
     ax.axhline(2.91, color="C3", lw=0.8, ls=":", label="paper: 2.91")
     ax.legend(fontsize=8)
     ax.set_title(fig.title + _tag(quick), fontsize=8)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90)
 
 
 def rows(fig, res, quick):

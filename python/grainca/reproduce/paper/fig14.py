@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ... import continuum
-from ._common import Row, _bi_sizes, _colour_map, _phi, _pyplot, _tag, close_to, crossing, fmt
+from ._common import Row, _bi_sizes, _colour_map, _phi, _pyplot, _save, _tag, close_to, crossing, fmt
 from . import register
 
 
@@ -44,11 +44,8 @@ def plot(fig, res, path, quick):
     axes[1][0].set_ylabel("z / H")
     axes[1][0].legend(fontsize=7)
     f.colorbar(mesh, ax=axes[0].tolist(), label=r"$\bar s$", shrink=0.8)
-    f.suptitle(fig.title + _tag(quick) + "\nbottom row (grainca's addition): steady profile against the continuum",
-               fontsize=9)
-    f.savefig(path, dpi=90)
-    plt.close(f)
-    return path
+    return _save(f, path, 90, fig.title + _tag(quick)
+                 + "\nbottom row (grainca's addition): steady profile against the continuum")
 
 
 def rows(fig, res, quick):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ... import analysis
-from ._common import Row, STYLES, _colour_map, _pyplot, _tag, fmt, fmt_time, msd
+from ._common import Row, STYLES, _colour_map, _pyplot, _save, _tag, fmt, fmt_time, msd
 from ._lognormal import _drift, _ln_plot, _ln_rows
 from . import register
 
@@ -34,10 +34,7 @@ def plot(fig, res, path, quick):
         axes[2][k].set_xlabel("s")
     axes[0][0].set_ylabel("z / H"), axes[1][0].set_ylabel("F(s)"), axes[2][0].set_ylabel("F(s)")
     axes[1][0].legend(fontsize=7)
-    f.suptitle(fig.title + _tag(quick), fontsize=9)
-    f.savefig(path, dpi=80)
-    plt.close(f)
-    return path
+    return _save(f, path, 80, fig.title + _tag(quick))
 
 
 def rows(fig, res, quick):

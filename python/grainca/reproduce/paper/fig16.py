@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from ._common import Row, _colour_map, _pyplot, _tag, fmt_g, msd
+from ._common import Row, _colour_map, _pyplot, _save, _tag, fmt_g, msd
 from ._lognormal import _ln_plot, _ln_rows
 from . import register
 
@@ -26,10 +26,7 @@ def plot(fig, res, path, quick):
     axes[0][0].set_title("final gradings; blue: log-normal fits", fontsize=9)
     axes[0][1].set_title(r"$\bar s(z, t)$", fontsize=9)
     axes[-1][0].set_xlabel("s"), axes[-1][1].set_xlabel("t")
-    f.suptitle(fig.title + _tag(quick), fontsize=9)
-    f.savefig(path, dpi=85)
-    plt.close(f)
-    return path
+    return _save(f, path, 85, fig.title + _tag(quick))
 
 
 def rows(fig, res, quick):
