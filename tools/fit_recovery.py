@@ -125,6 +125,13 @@ def summarise(truth, fits, params=None):
     return rows
 
 
+def print_summary(summary):
+    """The Markdown rows of a summary (summarise): one per coefficient."""
+    for k, s in summary.items():
+        print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
+              f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+
+
 def run_case(name, data_seeds):
     scene, params, start, times, sizes = CASES[name]
     truth = truth_of(scene, params)
@@ -244,14 +251,10 @@ def main(argv=None) -> int:
         print("| coefficient | truth | mean of fits | bias | sd over data seeds | mean reported se | within 2 se "
               "| within the 95 % interval |")
         print("|---|---|---|---|---|---|---|---|")
-        for k, s in r["summary"].items():
-            print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
-                  f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+        print_summary(r["summary"])
         if r.get("continuum_summary"):
             print("\ncontinuum (model='continuum', with its model term):\n")
-            for k, s in r["continuum_summary"].items():
-                print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
-                      f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+            print_summary(r["continuum_summary"])
         print("\nmodels chosen by auto: " + ", ".join(f["model"] for f in r["fits"]))
         walls = [f["wall"] for f in r["fits"]]
         ev = [f["evaluations"] for f in r["fits"]]

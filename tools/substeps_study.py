@@ -145,10 +145,17 @@ def ks(a, b):
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
 
 
-def summary(study):
+def finished_runs(study):
+    """A study's JSON, its variants' labels (the reference first) and each label's finished
+    runs (one per seed; a refused run is left out)."""
     data = json.loads((OUT / f"substeps_{study}.json").read_text())
     labels = [v[0] for v in VARIANTS[study]]
     runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    return data, labels, runs
+
+
+def summary(study):
+    data, labels, runs = finished_runs(study)
     ref = runs[labels[0]]
     if len(ref) < 2:
         print("reference needs two seeds")
@@ -221,9 +228,7 @@ def plot(study):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = json.loads((OUT / f"substeps_{study}.json").read_text())
-    labels = [v[0] for v in VARIANTS[study]]
-    runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    _, labels, runs = finished_runs(study)
     fig, axes = plt.subplots(1, 1 + len(DEPTHS), figsize=(4.2 * (1 + len(DEPTHS)), 3.8))
     nz = len(runs[labels[0]][0]["row_mean"][-1])
     z = (np.arange(nz) + 0.5) / nz
