@@ -3,52 +3,18 @@
 #define CATCH_CONFIG_MAIN
 #include <catch2/catch.hpp>
 
-#include <grainca/grainca.hpp>
-#include <grainca/io/runner.hpp>
+#include "common.hpp"
 
+#include <csignal>
 #include <cstdlib>
 #include <fstream>
 #include <string>
 
 using namespace grainca;
+using namespace grainca::test;
 namespace gio = grainca::io;
 
 namespace {
-
-struct TempDir {
-    std::string path;
-    TempDir() {
-        char tmpl[] = "/tmp/grainca-io-test-XXXXXX";
-        const char* p = ::mkdtemp(tmpl);
-        REQUIRE(p != nullptr);
-        path = p;
-    }
-    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
-};
-
-const char* mixed_scene = R"(
-[lattice]
-nz = 12
-nx = 40
-seed = 7
-[time]
-dt = 0.02
-end = 3.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-k_b = 1
-beta = 0.3
-[segregation]
-k_s = 0.5
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-checkpoint_every = 0.5
-snapshots = [0.0, 1.0, 2.5]
-)";
 
 const char* cycles_scene = R"(
 [lattice]
@@ -65,20 +31,6 @@ beta = 0.2
 [cycles]
 count = 6
 )";
-
-// One thread by default (the machine is shared); the restart test resumes on two,
-// which must not change a bit.
-gio::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at, int threads = 1) {
-    gio::RunOptions o;
-    o.threads = threads;
-    o.stop = stop;
-    o.observe_seconds = 0;  // observe after every step, so the stop lands where the test says
-    if (stop)
-        o.progress = [stop, stop_at](const Simulation& s) {
-            if (s.steps() >= stop_at) *stop = 1;
-        };
-    return o;
-}
 
 void same_files(const std::string& a, const std::string& b) {
     const gio::RunFile x = gio::read_run_file(a), y = gio::read_run_file(b);

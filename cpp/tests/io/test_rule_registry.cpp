@@ -6,15 +6,14 @@
 // an [abrasion] table, pass unchanged, which is what "a rule off costs nothing" means.
 #include <catch2/catch.hpp>
 
-#include <grainca/grainca.hpp>
-#include <grainca/io/runner.hpp>
+#include "common.hpp"
 
 #include <cmath>
 #include <csignal>
-#include <cstdlib>
 #include <string>
 
 using namespace grainca;
+using namespace grainca::test;
 namespace gio = grainca::io;
 
 namespace {
@@ -77,51 +76,9 @@ class Abrasion : public Rule {
 // The one registration line.
 const bool abrasion_registered = register_rule<Abrasion>();
 
-struct TempDir {
-    std::string path;
-    TempDir() {
-        char tmpl[] = "/tmp/grainca-rule-test-XXXXXX";
-        const char* p = ::mkdtemp(tmpl);
-        REQUIRE(p != nullptr);
-        path = p;
-    }
-    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
-};
-
-const char* abraded_scene = R"(
-[lattice]
-nz = 10
-nx = 50
-seed = 11
-[time]
-dt = 0.02
-end = 2.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-k_b = 1
-beta = 0.3
-[mixing]
-D = 0.002
-[abrasion]
-k_a = 0.5
-[output]
-every = 0.1
-checkpoint_every = 0.5
-)";
-
-gio::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at, int threads = 1) {
-    gio::RunOptions o;
-    o.threads = threads;
-    o.stop = stop;
-    o.observe_seconds = 0;
-    if (stop)
-        o.progress = [stop, stop_at](const Simulation& s) {
-            if (s.steps() >= stop_at) *stop = 1;
-        };
-    return o;
-}
+// The io tests' scene (all three shipped rules, checkpoints, snapshots) with abrasion
+// on as well: the test rule checkpoints and resumes among the shipped ones.
+const std::string abraded_scene = std::string(mixed_scene) + "[abrasion]\nk_a = 0.5\n";
 
 std::size_t abrasions() { return rule_registry().counter_index("abrasions"); }
 
