@@ -32,7 +32,7 @@ class ProgressLine {
             started_ = true;
             t0_ = now;
             s0_ = sim.steps();
-            sub0_ = sim.segregation_substeps();
+            sub0_ = sim.counters()["segregation_substeps"];
         }
         if (!last && now < next_) return;
         next_ = now + std::chrono::milliseconds(500);
@@ -49,7 +49,7 @@ class ProgressLine {
             if (cycles_) js << sim.scene().cycles->count;
             else js << "null";
             js << ", \"cells\": " << static_cast<long long>(cells)
-               << ", \"segregation_substeps\": " << sim.segregation_substeps() << "}\n";
+               << ", \"segregation_substeps\": " << sim.counters()["segregation_substeps"] << "}\n";
             std::cerr << js.str() << std::flush;
             return;
         }
@@ -61,7 +61,7 @@ class ProgressLine {
         if (steps > 0 && sim.scene().template on<grainca::Segregation>()) {
             // Segregation sub-steps per step since the line started (1: no step was split).
             char sub[32];
-            std::snprintf(sub, sizeof sub, "%.3g", static_cast<double>(sim.segregation_substeps() - sub0_) / steps);
+            std::snprintf(sub, sizeof sub, "%.3g", static_cast<double>(sim.counters()["segregation_substeps"] - sub0_) / steps);
             os << "  seg sub-steps " << sub << "/step";
         }
         if (el > 0 && steps > 0) {

@@ -78,6 +78,13 @@ std::vector<T> vec(const Array<T>& a) {
     return std::vector<T>(a.data(), a.data() + a.size());
 }
 
+// Counters as {name: value}, in the registry's order.
+py::dict by_name(const Counters& c) {
+    py::dict d;
+    for (std::size_t k = 0; k < c.size(); ++k) d[py::str(rule_registry().counters()[k].spec.name)] = c[k];
+    return d;
+}
+
 Scene scene_from(const py::object& o) {
     if (py::isinstance<py::str>(o)) return parse_scene_text(o.cast<std::string>());
     return parse_scene(to_toml_value(o, ""));
@@ -252,13 +259,8 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("time", &Simulation::time)
         .def_property_readonly("steps", &Simulation::steps)
         .def_property_readonly("cycles_done", &Simulation::cycles_done)
-        .def_property_readonly("counters", [](const Simulation& s) {
-            py::dict d;
-            for (std::size_t k = 0; k < s.counters().size(); ++k)
-                d[py::str(rule_registry().counters()[k].spec.name)] = s.counters()[k];
-            return d;
-        })
-        .def_property_readonly("last_substeps", &Simulation::last_substeps)
+        .def_property_readonly("counters", [](const Simulation& s) { return by_name(s.counters()); })
+        .def_property_readonly("last_step_counts", [](const Simulation& s) { return by_name(s.last_step_counts()); })
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })
         .def_property_readonly("scene_text", [](const Simulation& s) { return to_toml_text(s.scene()); })

@@ -75,8 +75,8 @@ TEST_CASE("segregation too fast for dt is split into sub-steps of at most c_max"
         const Lattice start = sim.lattice();
         REQUIRE(sim.step());
         // The first step's k is computed from the initial state: exactly ceil(c / c_max).
-        CHECK(sim.last_substeps() == static_cast<std::uint64_t>(std::ceil(c / default_c_max)));
-        CHECK(sim.counters()["segregation_substeps"] == sim.last_substeps());
+        CHECK(sim.last_step_counts()["segregation_substeps"] == static_cast<std::uint64_t>(std::ceil(c / default_c_max)));
+        CHECK(sim.counters()["segregation_substeps"] == sim.last_step_counts()["segregation_substeps"]);
         sim.run();
         CHECK(sim.counters()["segregation_substeps"] > static_cast<std::uint64_t>(sim.steps()));
         CHECK((sorted_columns(sim.lattice()) == sorted_columns(start)).all());

@@ -119,9 +119,11 @@ class Simulation:
         return self._sim.counters
 
     @property
-    def last_substeps(self) -> int:
-        """The segregation sub-steps of the last step (1 when it was not split)."""
-        return self._sim.last_substeps
+    def last_step_counts(self) -> Dict[str, int]:
+        """What the last step added to every counter, by name (all 0 before the first step,
+        and after ``from_checkpoint``): ``last_step_counts["segregation_substeps"]`` is that
+        step's segregation sub-steps ``k`` (1 when it was not split, 0 with segregation off)."""
+        return self._sim.last_step_counts
 
     @property
     def threads(self) -> int:

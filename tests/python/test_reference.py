@@ -118,11 +118,14 @@ def test_engine_matches_reference_cell_for_cell(name):
     changed = False
     split = 0
     reference.LAYOUT_USED.update(events=0, words=0)
+    seg_on = canonical.get("segregation", {}).get("k_s", 0) > 0 and s.shape[0] > 1   # as reference.step
     for n in range(3 if threaded else 12):
         assert sim.step(), "no case here reaches an absorbing state"
         k = reference.step(s, canonical, n)
         assert np.array_equal(sim.lattice, s), f"{name}: step {n} differs from the reference"
-        assert sim.last_substeps == k, f"{name}: step {n} took {sim.last_substeps} sub-steps, the reference {k}"
+        # reference.step says 1 without segregation, where the engine counts no sub-step
+        got = sim.last_step_counts["segregation_substeps"]
+        assert got == (k if seg_on else 0), f"{name}: step {n} took {got} sub-steps, the reference {k}"
         split += k > 1
         changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
     assert changed, f"{name}: nothing happened, so the comparison proves nothing"

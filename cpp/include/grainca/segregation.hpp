@@ -145,7 +145,6 @@ class Segregation : public Rule {
         const Result r = one_step(c.s, c.seed, c.step, c.threads, c.band, c.coll);
         counts[0] += r.swaps;
         if (c.band.first == 0) counts[1] += r.substeps;
-        last_substeps_ = r.substeps;
     }
     // The strict mode refuses as early as possible: a c beyond the conversion on the initial lattice.
     void start(StepContext& c) override {
@@ -156,9 +155,6 @@ class Segregation : public Rule {
             if (cm > c_limit_) throw segregation_too_fast(conv_, cm, dt_, "on the initial lattice");
         }
     }
-    // Sub-steps of the last step.
-    std::uint64_t last_substeps() const { return last_substeps_; }
-
     Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
         : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
           substeps_(p.substeps),
@@ -182,6 +178,7 @@ class Segregation : public Rule {
         std::uint64_t substeps = 1;  // k
     };
 
+  private:  // one_step: through apply() only
     // One step of the rule: k sub-steps of both half-steps. Throws ProbabilityError
     // in the strict mode if some pair's c exceeds what the conversion allows (the
     // generic path before its half-step changes anything, the row-mean path after it:
@@ -227,6 +224,7 @@ class Segregation : public Rule {
         return res;
     }
 
+  public:
     // The largest c = r dt (time.dt, not a sub-step's) of the pairs of half-step h on
     // this state (no draws).
     double max_c(const Lattice& s, std::uint32_t h, int threads, const Band& band, Collective& coll) {
@@ -617,7 +615,6 @@ class Segregation : public Rule {
     std::vector<double> row_mean_;  // of the local rows
     std::vector<double> row_max_, row_min_;  // of the local rows (the bound on c)
     Band band_;
-    std::uint64_t last_substeps_ = 1;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
 };
 

@@ -121,13 +121,10 @@ class Simulation {
     std::int64_t cycles_done() const { return progress_.cycles_done; }
     const Counters& counters() const { return progress_.counters; }
     const Progress& progress() const { return progress_; }
-    // Segregation sub-steps so far: the run's on the process that owns row 0 (rank 0).
-    std::uint64_t segregation_substeps() const { return progress_.counters["segregation_substeps"]; }
-    // Segregation sub-steps of the last step (1 if it was not split or has no segregation).
-    std::uint64_t last_substeps() const {
-        const Segregation* s = rule<Segregation>();
-        return s ? s->last_substeps() : 1;
-    }
+    // What the last step taken added to each counter (all 0 before the first): on the
+    // process that owns row 0, last_step_counts()["segregation_substeps"] is that step's
+    // segregation sub-steps k, as counters() holds their sum.
+    const Counters& last_step_counts() const { return last_step_; }
     // The rule R of this simulation (nullptr: the scene does not switch it on).
     template <class R>
     const R* rule() const {
@@ -174,7 +171,10 @@ class Simulation {
             StepContext c = context(static_cast<std::uint64_t>(progress_.steps));
             a.rule->apply(c, counts);
             ++version_;
-            for (std::size_t k = 0; k < a.counter.size(); ++k) progress_.counters[a.counter[k]] += counts[k];
+            for (std::size_t k = 0; k < a.counter.size(); ++k) {
+                progress_.counters[a.counter[k]] += counts[k];
+                last_step_[a.counter[k]] = counts[k];
+            }
         }
         ++progress_.steps;
         failed_ = false;
@@ -269,6 +269,7 @@ class Simulation {
                                    " cells does not fit its scene");
         s_ = local;
         progress_ = p;
+        last_step_ = Counters{};  // no step taken from the restored state yet
         failed_ = false;
         ++version_;
     }
@@ -316,6 +317,7 @@ class Simulation {
     int threads_ = 1;  // what the loops use
     Lattice s_;
     Progress progress_;
+    Counters last_step_;  // last_step_counts()
     bool failed_ = false;
     std::vector<Active> rules_;
     bool closed_ = false;        // every rule on can stop, and one is on

@@ -177,8 +177,6 @@ class Distributed {
         part_->grading(edges, out);
     }
     Counters counters() const { return sim().total_counters(); }
-    // Rank 0 owns row 0, which counts the sub-steps (simulation.hpp): no reduction needed.
-    std::uint64_t segregation_substeps() const { return sim().segregation_substeps(); }
     Progress progress() const {
         Progress p = sim().progress();
         p.counters = counters();
