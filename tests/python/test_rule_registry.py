@@ -47,6 +47,28 @@ def test_every_counter_is_a_property_a_file_attribute_and_series_and_in_info(tmp
                                    f"{f.mixing_swaps} mixing swaps")
 
 
+def test_last_step_counts_add_up_to_the_counters(tmp_path):
+    # last_step_counts is generic: for every counter, the step-by-step increments add up
+    # exactly to the total, and each step's segregation sub-steps are at least 1.
+    scene = tmp_path / "s.toml"
+    scene.write_text(SMALL)
+    sim = grainca.Simulation(str(scene), threads=1)
+    assert sim.last_step_counts == {c["name"]: 0 for c in _core.counters}   # no step yet
+    total = dict.fromkeys(sim.counters, 0)
+    for _ in range(20):
+        assert sim.step()
+        for name, v in sim.last_step_counts.items():
+            total[name] += v
+        assert sim.last_step_counts["segregation_substeps"] >= 1
+    assert total == sim.counters
+    assert total["crushes"] > 0 and total["segregation_swaps"] > 0 and total["mixing_swaps"] > 0
+    # restored from a checkpoint, no step has been taken from that state yet
+    out = tmp_path / "o.h5"
+    assert run("run", scene, "-o", out, "-q", "-t", "1").returncode == 0
+    again = grainca.Simulation.from_checkpoint(out, threads=1)
+    assert set(again.last_step_counts.values()) == {0}
+
+
 def test_the_format_and_snapshot_names_are_the_engines():
     assert io.FORMAT == _core.format_name == "grainca"
     assert io.FORMAT_VERSION == _core.format_version == 1
