@@ -2,15 +2,15 @@
 // by path or inline, and every way a sweep file is refused, by its message.
 #include <grainca/sweep.hpp>
 
+#include "temp_dir.hpp"
+
 #include <catch2/catch.hpp>
 
-#include <cstdlib>
-#include <fstream>
 #include <string>
 #include <sys/stat.h>
-#include <unistd.h>
 
 using namespace grainca;
+using namespace grainca::test;
 
 namespace {
 
@@ -40,22 +40,6 @@ std::string sweep_error(const std::string& sweep_table, const std::string& scene
     }
     return "(no error)";
 }
-
-struct TempDir {
-    std::string path;
-    TempDir() {
-        char tmpl[] = "/tmp/grainca-sweep-test-XXXXXX";
-        const char* p = ::mkdtemp(tmpl);
-        REQUIRE(p != nullptr);
-        path = p;
-    }
-    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
-    std::string write(const std::string& name, const std::string& text) const {
-        const std::string p = path + "/" + name;
-        std::ofstream(p) << text;
-        return p;
-    }
-};
 
 }  // namespace
 

@@ -1,6 +1,9 @@
 // What the io tests (cpp/tests/io/) share: a temporary directory that goes with the
-// test, run options that stop a run at a given step, and the scene most of them run.
+// test (../temp_dir.hpp), run options that stop a run at a given step, and the scene
+// most of them run.
 #pragma once
+
+#include "../temp_dir.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -9,25 +12,8 @@
 
 #include <csignal>
 #include <cstdint>
-#include <cstdlib>
-#include <string>
 
 namespace grainca::test {
-
-// A fresh directory under /tmp, removed with everything in it when the test ends
-// (passed or failed), so that a failing test leaves no run directory behind.
-struct TempDir {
-    std::string path;
-    TempDir() {
-        char tmpl[] = "/tmp/grainca-io-test-XXXXXX";
-        const char* p = ::mkdtemp(tmpl);
-        REQUIRE(p != nullptr);
-        path = p;
-    }
-    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-};
 
 // One thread by default (the machine is shared); the restart tests resume on two,
 // which must not change a bit. With `stop`, the progress callback sets it once the
