@@ -83,6 +83,12 @@ TEST_CASE("every SIMD width of Philox gives Random123's bits") {
         simd::philox8_avx2(seed, 48, 9, static_cast<std::uint32_t>(step), c3, o8);
         for (int l = 0; l < 8; ++l)
             for (int k = 0; k < 4; ++k) REQUIRE(o8[k][l] == philox(seed, step, Stream::segregation, 1, 9, 48 + l)[k]);
+        // the two interleaved sets of eight, the second one's first counter word wrapping
+        std::uint32_t o16[4][16];
+        simd::philox16_avx2(seed, 0xFFFFFFF4u, 9, static_cast<std::uint32_t>(step), c3, &o16[0][0], 16);
+        for (int l = 0; l < 16; ++l)
+            for (int k = 0; k < 4; ++k)
+                REQUIRE(o16[k][l] == philox(seed, step, Stream::segregation, 1, 9, (0xFFFFFFF4u + l) & 0xFFFFFFFFu)[k]);
     } else {
         WARN("this CPU has no AVX2: its Philox path is not checked here");
     }

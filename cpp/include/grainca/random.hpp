@@ -87,6 +87,11 @@ inline void philox_lanes(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
                 simd::philox16_avx512(seed, c0 + static_cast<std::uint32_t>(g), c1, c2, c3, &out[0][g], L);
             return;
         }
+        if (width == simd::Width::avx2) {
+            for (int g = 0; g < L; g += 16)
+                simd::philox16_avx2(seed, c0 + static_cast<std::uint32_t>(g), c1, c2, c3, &out[0][g], L);
+            return;
+        }
     }
     const bool avx2 = width >= simd::Width::avx2;
 #endif
