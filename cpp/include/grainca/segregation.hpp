@@ -296,7 +296,7 @@ class Segregation : public Rule {
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         const double n = static_cast<double>(nx);
         std::uint64_t swaps = 0;
-#pragma omp parallel for schedule(dynamic, 1) reduction(+ : swaps) num_threads(threads)
+#pragma omp parallel for schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k) {
             const Index g = pr.lo0 + 2 * k, lo = g - off;
             double inv_lo, inv_hi;
