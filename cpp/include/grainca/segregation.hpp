@@ -20,7 +20,11 @@
 // keeps the unsplit step's draws and arithmetic, so such a step's bits are unchanged.
 // With row means a cheap bound comes first: the same expression with the lower row's
 // largest and the upper row's smallest size, which is >= every pair's c (each operation
-// is monotone, rounding included); only when it exceeds c_max is the exact c computed.
+// is monotone, rounding included); only when it exceeds c_max is the exact c computed,
+// and not even then when a lower bound already settles k: the c now of the 16 chunks of
+// 64 pairs per half-step that held the largest c when it was last computed exactly
+// (c_probe <= c <= bound, so equal ceil(c_probe / c_max) and ceil(bound / c_max) are k:
+// the same k, so the same bits).
 // Draw layouts (segregation.draws): "auto" with row means and sub-steps draws each pair
 // of rows' candidate swaps as events at a bound and thins them, keeping the row sums
 // and extremes through the step (segregation_events.hpp); "dense" (grainca <= 0.2.0,
@@ -176,6 +180,9 @@ class Segregation : public Rule {
         return static_cast<std::uint64_t>(k);
     }
     static constexpr std::uint64_t max_substeps = std::uint64_t(1) << 24;
+    // substeps_for's k as a number, without its refusal (a bound may pass max_substeps
+    // where the exact c does not).
+    static double substeps_unchecked(double c, double c_max) { return c > c_max ? std::ceil(c / c_max) : 1.0; }
 
     struct Result {
         std::uint64_t swaps = 0;
@@ -196,12 +203,18 @@ class Segregation : public Rule {
         if (substeps_) {
             coll.refresh_halo(s, band);
             double c = 0;
+            bool settled = false;
             if (mean_ == SegregationMean::row) {
                 row_stats(s, threads);
                 means_current = true;
                 c = coll.max(row_bound());
+                if (c > c_max_) {
+                    const double low = coll.max(probe_c(s));
+                    settled = substeps_unchecked(low, c_max_) == substeps_unchecked(c, c_max_);
+                    if (settled) c = low;  // the k of every c in [low, bound]
+                }
             }
-            if (mean_ != SegregationMean::row || c > c_max_) {
+            if (!settled && (mean_ != SegregationMean::row || c > c_max_)) {
                 double exact = 0;
                 for (std::uint32_t h = 0; h < 2; ++h) exact = std::max(exact, local_max_c(s, h, threads, means_current));
                 c = coll.max(exact);
@@ -480,22 +493,59 @@ class Segregation : public Rule {
         double cmax = 0;
         if (mean_ == SegregationMean::row) {
             const Index nchunks = (nx + 4 * L - 1) / (4 * L);
+            chunk_max_.resize(static_cast<std::size_t>(npairs * nchunks));
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
             for (Index k = 0; k < npairs; ++k)
                 for (Index ch = 0; ch < nchunks; ++ch) {
-                    const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                    double inv_lo, inv_hi;
-                    inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
-                    const double* a = s.data() + lo * nx + j0;
-                    double c[4 * L];
-                    cmax = std::max(cmax, pair_rates(a, a + nx, c, n, k_row_[g] * dt_, k_row_[g + 1] * dt_, inv_lo, inv_hi));
+                    const double m = chunk_c(s, pr.lo0 + 2 * k, ch * 4 * L);
+                    chunk_max_[static_cast<std::size_t>(k * nchunks + ch)] = m;
+                    cmax = std::max(cmax, m);
                 }
+            // The probes of half-step h: its probe_chunks chunks of largest c (ties in pair and
+            // column order, whatever the threads). More than one, because the pair of largest
+            // c is the likeliest to swap, after which its c is 0.
+            const Index nall = npairs * nchunks, keep = std::min<Index>(probe_chunks, nall);
+            std::vector<Index> order(static_cast<std::size_t>(nall));
+            for (Index i = 0; i < nall; ++i) order[static_cast<std::size_t>(i)] = i;
+            std::partial_sort(order.begin(), order.begin() + keep, order.end(), [&](Index x, Index y) {
+                const double cx = chunk_max_[static_cast<std::size_t>(x)], cy = chunk_max_[static_cast<std::size_t>(y)];
+                return cx > cy || (cx == cy && x < y);
+            });
+            std::vector<Probe>& probes = probes_[h & 1];
+            probes.clear();
+            for (Index r = 0; r < keep; ++r) {
+                const Index i = order[static_cast<std::size_t>(r)];
+                probes.push_back(Probe{pr.lo0 + 2 * (i / nchunks), (i % nchunks) * 4 * L});
+            }
             return cmax;
         }
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, pr.lo0 - off + 2 * k, j, dt_));
         return cmax;
+    }
+
+    // The largest c (time.dt) of the chunk of pairs with lower row g (global) from column
+    // j0: the half-steps' own rate loop, on the current row means.
+    double chunk_c(const Lattice& s, Index g, Index j0) const {
+        const Index nx = s.cols(), lo = g - band_.offset, n = std::min<Index>(4 * L, nx - j0);
+        double inv_lo, inv_hi;
+        inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+        const double* a = s.data() + lo * nx + j0;
+        double c[4 * L];
+        return pair_rates(a, a + nx, c, n, k_row_[g] * dt_, k_row_[g + 1] * dt_, inv_lo, inv_hi);
+    }
+    // A lower bound of this process's largest c now: the largest c of its probe chunks (0
+    // before any exact search).
+    double probe_c(const Lattice& s) const {
+        double low = 0.0;
+        for (const std::vector<Probe>& probes : probes_)
+            for (const Probe& q : probes) {
+                const Index lo = q.g - band_.offset;
+                if (lo < 0 || lo + 1 >= band_.rows || q.j0 >= s.cols()) continue;
+                low = std::max(low, chunk_c(s, q.g, q.j0));
+            }
+        return low;
     }
 
     void inverse_means(double m_lo, double m_hi, double& inv_lo, double& inv_hi) const {
@@ -619,6 +669,14 @@ class Segregation : public Rule {
     Band band_;
     std::uint64_t last_substeps_ = 1;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
+    // Where the largest c were when last computed exactly, per half-step (a speed hint
+    // only: it can settle k, never change it, so it is not part of a checkpoint).
+    struct Probe {
+        Index g, j0;  // lower row (global) and first column of a chunk of pairs
+    };
+    static constexpr Index probe_chunks = 16;
+    std::vector<Probe> probes_[2];
+    std::vector<double> chunk_max_;  // scratch: each chunk's largest c (local_max_c)
 };
 
 }  // namespace grainca
