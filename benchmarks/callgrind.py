@@ -9,7 +9,8 @@ Compiles benchmarks/count_step.cpp against the headers with the portable build's
 AVX2 on an AVX2 machine), runs each workload's warm-up step uncounted and then STEPS
 steps inside the counted function, on one thread, and prints instructions per
 cell-update. --old-scenes leaves out segregation.draws (an engine before it refuses the
-key); --draws dense asks this engine for the dense layout.
+key); --draws dense asks this engine for the dense layout, --draw-bits 32 for a word per
+decision (rates.draw_bits; an engine before it refuses the key).
 """
 
 import argparse
@@ -32,7 +33,7 @@ def toml(sc):
     return "\n".join(out) + "\n"
 
 
-def scene(nz, nx, dt, D, rules, draws):
+def scene(nz, nx, dt, D, rules, draws, draw_bits=None):
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": 1}, "time": {"dt": dt, "end": 1e9 * dt},
           "initial": {"kind": "powerlaw", "alpha": -2.0}}
     if "comminution" in rules:
@@ -43,6 +44,8 @@ def scene(nz, nx, dt, D, rules, draws):
             sc["segregation"]["draws"] = draws
     if "mixing" in rules:
         sc["mixing"] = {"D": D}
+    if draw_bits:
+        sc["rates"] = {"draw_bits": draw_bits}
     return sc
 
 
@@ -61,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--include", default=os.path.join(HERE, "..", "cpp", "include"))
     ap.add_argument("--old-scenes", action="store_true")
     ap.add_argument("--draws", choices=["auto", "dense"])
+    ap.add_argument("--draw-bits", type=int, choices=[16, 32])
     ap.add_argument("--only", help="regular expression: the workloads to count")
     ap.add_argument("--json", help="write the counts here")
     a = ap.parse_args(argv)
@@ -73,7 +77,7 @@ def main(argv=None):
         for name, nz, nx, dt, D, rules, steps in WORKLOADS:
             if a.only and not re.search(a.only, name):
                 continue
-            sc = toml(scene(nz, nx, dt, D, rules, None if a.old_scenes else a.draws))
+            sc = toml(scene(nz, nx, dt, D, rules, None if a.old_scenes else a.draws, a.draw_bits))
             r = subprocess.run(["valgrind", "--tool=callgrind", "--collect-atstart=no",
                                 "--toggle-collect=grainca_counted_steps", f"--callgrind-out-file={tmp}/cg.out",
                                 exe, sc, str(steps)], capture_output=True, text=True)

@@ -146,7 +146,8 @@ def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated", substeps="auto"
     p = PROBLEMS[problem]
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
           "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
-          "rates": {"conversion": conversion}}
+          # and a word per decision (rates.draw_bits = 32; 16 has the same law, other bits)
+          "rates": {"conversion": conversion, "draw_bits": 32}}
     if p["k_s"]:
         # The shipped results (docs/accuracy.md) were made with the dense draw layout; the
         # event layout (segregation.draws = "auto", docs/model.md) has the same law but other

@@ -152,3 +152,87 @@ TEST_CASE("the bucket shuffle is a uniform permutation and ignores the thread co
         for (int h : row) worst = std::max(worst, std::abs(h - 625));
     CHECK(worst < 5 * 24.8);
 }
+
+// The 16-bit layout must decide exactly as the 32-bit word h << 16 | low does, for every
+// low half. Near each c's threshold word the leading halves just below, at and just above
+// it are taken with all 65536 low halves; at a tie the low half is asked for, elsewhere not.
+TEST_CASE("the two-stage 16-bit decision is the 32-bit decision for every low half") {
+    for (const Conversion conv : {Conversion::calibrated, Conversion::literal}) {
+        const double alpha = conv == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
+        const double lim = segregation_c_limit(conv);
+        std::vector<double> c;
+        std::vector<std::uint32_t> h;
+        for (const double cj : {1e-9, 0x1p-20, 0.003, 0.07, 0.2, 1.0 / 3.0, 0.9, 1.0, 1.7, 2.0, 5.0}) {
+            // the smallest word that does not swap (the decision is monotone in the word)
+            std::uint64_t lo = 0, hi = std::uint64_t(1) << 32;
+            while (lo < hi) {
+                const std::uint64_t mid = (lo + hi) / 2;
+                if (segregation_decision(static_cast<std::uint32_t>(mid), cj, alpha, beta, lim)) lo = mid + 1;
+                else hi = mid;
+            }
+            for (std::int64_t dh = -2; dh <= 2; ++dh) {
+                const std::int64_t top = static_cast<std::int64_t>(lo >> 16) + dh;
+                if (top < 0 || top > 0xffff) continue;
+                c.push_back(cj);
+                h.push_back(static_cast<std::uint32_t>(top) << 16);
+            }
+        }
+        const Index n = static_cast<Index>(c.size());
+        REQUIRE(n <= 64);
+        std::vector<std::uint32_t> words(c.size());
+        std::vector<std::int64_t> want(c.size()), got(c.size());
+        std::vector<int> asked(c.size(), 0);
+        int ties = 0;
+        for (std::uint32_t low = 0; low <= 0xffffu; ++low) {
+            for (Index j = 0; j < n; ++j) words[j] = h[j] | low;
+            segregation_decide_words(words.data(), c.data(), want.data(), n, alpha, beta, lim);
+            std::fill(asked.begin(), asked.end(), 0);
+            segregation_decide_halves(h.data(), c.data(), got.data(), n, alpha, beta, lim, [&](Index j) {
+                ++asked[j];
+                return low;
+            });
+            for (Index j = 0; j < n; ++j) {
+                if (got[j] != want[j]) FAIL("c = " << c[j] << ", h = " << (h[j] >> 16) << ", low = " << low);
+                const bool tie = segregation_decision(h[j], c[j], alpha, beta, lim) !=
+                                 segregation_decision(h[j] | 0xffffu, c[j], alpha, beta, lim);
+                if (asked[j] != (tie ? 1 : 0)) FAIL("low half asked " << asked[j] << " times at c = " << c[j]);
+                ties += low == 0 && tie;
+            }
+        }
+        // most c below the limit (7 literal, 9 calibrated) have a threshold word not a multiple of 2^16, so a tie
+        CHECK(ties >= 6);
+    }
+}
+
+TEST_CASE("the two-stage 16-bit mixing decision is the 32-bit decision for every low half") {
+    int ties = 0;
+    for (const double p : {0.04, 0.1, 1.0 / 3.0, 0.5, 0.9, 1.0 - 0x1p-20, 1.0}) {
+        const std::uint64_t t64 = word_threshold(p);
+        const bool all = t64 >> 32;
+        const std::uint32_t t = static_cast<std::uint32_t>(t64);
+        std::vector<std::uint32_t> h;
+        for (std::int64_t dh = -2; dh <= 2; ++dh) {
+            const std::int64_t top = static_cast<std::int64_t>(all ? 0xffff : t >> 16) + dh;
+            if (top >= 0 && top <= 0xffff) h.push_back(static_cast<std::uint32_t>(top) << 16);
+        }
+        const Index n = static_cast<Index>(h.size());
+        std::vector<std::uint32_t> words(h.size());
+        std::vector<std::int64_t> want(h.size()), got(h.size());
+        for (std::uint32_t low = 0; low <= 0xffffu; ++low) {
+            for (Index j = 0; j < n; ++j) words[j] = h[j] | low;
+            Mixing::below_threshold(words.data(), want.data(), n, t, all);
+            int asked = 0;
+            Mixing::halves_below_threshold(h.data(), got.data(), n, t, all, [&](Index) {
+                ++asked;
+                return low;
+            });
+            for (Index j = 0; j < n; ++j)
+                if (got[j] != want[j]) FAIL("p = " << p << ", h = " << (h[j] >> 16) << ", low = " << low);
+            // a tie exactly where the leading half is the threshold's (and t is not a multiple of 2^16)
+            const int expect = all ? 0 : static_cast<int>(std::count(h.begin(), h.end(), t & 0xffff0000u)) * ((t & 0xffffu) != 0);
+            if (asked != expect) FAIL("p = " << p << ": low half asked " << asked << " times, expected " << expect);
+            ties += low == 0 && asked;
+        }
+    }
+    CHECK(ties >= 5);
+}

@@ -15,6 +15,8 @@ SPARSE_BELOW = 1.0 / 32.0
 SEGREGATION_EVENTS_BELOW = 1.0 / 16.0
 # Pair-rows the event layout drew by events and by words (the tests check both happen).
 LAYOUT_USED = {"events": 0, "words": 0}
+# Decisions of the 16-bit layout its leading half could not settle (the tests check one happens).
+TIES = {"segregation": 0, "mixing": 0}
 
 
 def events(p, n, seed, step, stream, half, line):
@@ -34,6 +36,33 @@ def events(p, n, seed, step, stream, half, line):
 def word(seed, step, stream, half, i, j):
     """The 32-bit word of cell j: word (j % 64) // 16 of the draw with counter 16 (j // 64) + j % 16."""
     return _core.philox(seed, step, stream, half, i, 16 * (j // 64) + j % 16)[(j % 64) // 16]
+
+
+def half(seed, step, stream, half_step, i, j):
+    """16-bit layout: cell j's leading half h as the word h << 16. In a chunk of 64, cell
+    8 k + l takes the high half of word k of the draw with counter 8 (j // 64) + l, cell
+    32 + 8 k + l its low half."""
+    m = j % 64
+    w = _core.philox(seed, step, stream, half_step, i, 8 * (j // 64) + m % 8)[(m % 32) // 8]
+    return w & 0xFFFF0000 if m < 32 else (w << 16) & 0xFFFFFFFF
+
+
+def tie_low(seed, step, stream, half_step, i, j):
+    """The low 16 bits of cell j's word: low half of word j % 4 of the draw j // 4 of the ties stream."""
+    return _core.philox(seed, step, stream, half_step, i, j // 4)[j % 4] & 0xFFFF
+
+
+def decision(swaps_at, scene, rule, key, step, stream, half_step, i, j):
+    """A pair's decision swaps_at(w) on its 32-bit word w. rates.draw_bits = 32: w is the
+    cell's word. 16: w = (h << 16) | low, h the cell's leading half and low from the rule's
+    ties stream, drawn only when the decision depends on it (a tie)."""
+    if scene["rates"]["draw_bits"] == 32:
+        return swaps_at(word(key, step, stream, half_step, i, j))
+    top = half(key, step, stream, half_step, i, j)
+    if swaps_at(top) == swaps_at(top | 0xFFFF):
+        return swaps_at(top)
+    TIES[rule] += 1
+    return swaps_at(top | tie_low(key, step, S[rule + "_ties"], half_step, i, j))
 
 
 def u01(w):
@@ -160,15 +189,34 @@ def substeps(s, scene):
     return 1 if c <= p["c_max"] else math.ceil(c / p["c_max"])
 
 
-def segregation(s, scene, step):
-    seed = scene["lattice"]["seed"]
-    k_s = scene["segregation"]["k_s"]
-    mode = scene["segregation"]["mean"]
+def _segregation_setup(s, scene):
+    """What both layouts of segregation read from the scene: seed, k_s, sizes, dz, shear,
+    conversion, the largest c the conversion represents."""
     nz, nx = s.shape
-    dz = 1.0 / nz
-    g = shear_rate(scene)
     calibrated = scene["rates"]["conversion"] == "calibrated"
-    limit = 2.0 if calibrated else 1.0
+    return (scene["lattice"]["seed"], scene["segregation"]["k_s"], nz, nx, 1.0 / nz, shear_rate(scene), calibrated,
+            2.0 if calibrated else 1.0)
+
+
+def _substep_draws(seed, k, q):
+    """Key and stream of sub-step q of k: the run seed's segregation stream unsplit, else
+    sub-step q's own key (words 0-1 of the run seed's segregation_substep draw at step q)."""
+    if k == 1:
+        return seed, S["segregation"]
+    w = _core.philox(seed, q, S["segregation_substep"], 0, 0, 0)
+    return w[0] | (w[1] << 32), S["segregation_substep"]
+
+
+def _swaps_at(c, calibrated):
+    """The decision on a word w of a pair with c (clipped): u < 2c/(2+c) taken without the division, or u < c."""
+    if calibrated:
+        return lambda w: u01(w) * (2.0 + c) < 2.0 * c
+    return lambda w: u01(w) < c
+
+
+def segregation(s, scene, step):
+    seed, k_s, nz, nx, dz, g, calibrated, limit = _segregation_setup(s, scene)
+    mode = scene["segregation"]["mean"]
     k = substeps(s, scene)
     dt = scene["time"]["dt"] if k == 1 else scene["time"]["dt"] / k
     p = scene["segregation"]
@@ -176,12 +224,7 @@ def segregation(s, scene, step):
         return _segregation_events(s, scene, step, k, dt), k
     swaps = 0
     for q in range(k):
-        if k == 1:
-            key, stream = seed, S["segregation"]
-        else:
-            # sub-step q's own key: words 0-1 of the run seed's segregation_substep draw (step q)
-            w = _core.philox(seed, q, S["segregation_substep"], 0, 0, 0)
-            key, stream = w[0] | (w[1] << 32), S["segregation_substep"]
+        key, stream = _substep_draws(seed, k, q)
         for h in (0, 1):
             row_means = [row_sum(s[i]) / nx for i in range(nz)]
             decide = []
@@ -191,9 +234,7 @@ def segregation(s, scene, step):
                     if c == 0.0:
                         continue
                     c = min(c, limit)  # saturates at p = 1
-                    u = u01(word(key, step, stream, h, lo, j))
-                    # u < 2c/(2+c), taken without the division
-                    if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
+                    if decision(_swaps_at(c, calibrated), scene, "segregation", key, step, stream, h, lo, j):
                         decide.append((lo, j))
             for lo, j in decide:
                 s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
@@ -207,15 +248,9 @@ def _segregation_events(s, scene, step, k, dt):
     step as swaps happen; per pair of rows a bound c_B from them; candidates at
     p(c_B) by geometric gaps, each kept with probability p(c)/p(c_B), when
     p(c_B) < 1/16, else one word per pair as in the dense layout."""
-    seed = scene["lattice"]["seed"]
-    k_s = scene["segregation"]["k_s"]
-    nz, nx = s.shape
-    dz = 1.0 / nz
-    g = shear_rate(scene)
-    calibrated = scene["rates"]["conversion"] == "calibrated"
+    seed, k_s, nz, nx, dz, g, calibrated, lim = _segregation_setup(s, scene)
     alpha = 2.0 if calibrated else 1.0
     beta = alpha - 1.0
-    lim = 2.0 if calibrated else 1.0
     total = [row_sum(s[i]) for i in range(nz)]
     top = [float(s[i].max()) for i in range(nz)]
     bottom = [float(s[i].min()) for i in range(nz)]
@@ -226,11 +261,7 @@ def _segregation_events(s, scene, step, k, dt):
         return alpha * c / (alpha + beta * c)
 
     for q in range(k):
-        if k == 1:
-            key, stream = seed, S["segregation"]
-        else:
-            w = _core.philox(seed, q, S["segregation_substep"], 0, 0, 0)
-            key, stream = w[0] | (w[1] << 32), S["segregation_substep"]
+        key, stream = _substep_draws(seed, k, q)
         for h in (0, 1):
             for lo in range(h, nz - 1, 2):
                 hi = lo + 1
@@ -260,8 +291,7 @@ def _segregation_events(s, scene, step, k, dt):
                         if not x > y:
                             continue
                         c = min(c_of(x, y), lim)
-                        u = u01(word(key, step, stream, h, lo, j))
-                        if (u * (2.0 + c) < 2.0 * c) if calibrated else (u < c):
+                        if decision(_swaps_at(c, calibrated), scene, "segregation", key, step, stream, h, lo, j):
                             chosen.append(j)
                 for j in chosen:  # in increasing j: each swap updates both rows' kept statistics
                     x, y = float(s[lo, j]), float(s[hi, j])
@@ -292,7 +322,7 @@ def mixing(s, scene, step):
             continue
         for lo in range(h, nz - 1, 2):
             for j in range(nx):
-                if u01(word(seed, step, S["mixing"], h, lo, j)) < prob:
+                if decision(lambda w: u01(w) < prob, scene, "mixing", seed, step, S["mixing"], h, lo, j):
                     s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
                     swaps += 1
     return swaps

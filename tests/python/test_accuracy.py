@@ -43,8 +43,10 @@ def seg_scene(nz, nx, seed, c=0.1, conversion="calibrated", **extra):
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c / nz, "end": 2.0},
           "initial": {"kind": "bidisperse", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
           # the dense draw layout: the one the shipped study (tools/accuracy.py) was made with,
-          # so that its numbers come back bit for bit below (the event layout has the same law)
-          "segregation": {"k_s": 1.0, "mean": "row", "draws": "dense"}, "rates": {"conversion": conversion}}
+          # so that its numbers come back bit for bit below (the event layout has the same law),
+          # and its word per decision (rates.draw_bits = 16 has the same law, other bits)
+          "segregation": {"k_s": 1.0, "mean": "row", "draws": "dense"},
+          "rates": {"conversion": conversion, "draw_bits": 32}}
     sc.update(extra)
     return sc
 

@@ -27,6 +27,8 @@ SEG = {
     # so that is the draws of a new layout, not a bias (docs/model.md, "Segregation by events").
     "segregation": {"k_s": 1.0, "draws": "dense"},
     "mixing": {"D": 0.05},
+    # and a word per decision (grainca <= 0.2.0's bits; 16 bits have the same law, other bits)
+    "rates": {"draw_bits": 32},
 }
 TIMES = np.linspace(0.0, 1.0, 11)
 

@@ -245,14 +245,15 @@ def test_cf_attributes_of_a_sweep_index(tmp_path):
 
 def test_the_attributes_change_no_data_bit():
     """The 0.1.0 fixture's scene, run now in the draw layout 0.1.0 had (segregation.draws
-    = "dense"; a new scene's default is the event layout, other bits), gives its datasets
-    bit for bit: the new attributes are only attributes."""
+    = "dense" and rates.draw_bits = 32; a new scene's defaults are the event layout and 16
+    bits, other bits), gives its datasets bit for bit: the new attributes are only attributes."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
         text = (FIXTURES / "coupled.toml").read_text()
-        assert "[segregation]\n" in text and "draws" not in text
-        (Path(d) / "dense.toml").write_text(text.replace("[segregation]\n", "[segregation]\ndraws = \"dense\"\n"))
+        assert "[segregation]\n" in text and "draws" not in text and "[rates]" not in text
+        (Path(d) / "dense.toml").write_text(text.replace("[segregation]\n", "[segregation]\ndraws = \"dense\"\n") +
+                                            "\n[rates]\ndraw_bits = 32\n")
         r = run("run", Path(d) / "dense.toml", "-o", Path(d) / "now.h5", "--threads", 2)
         assert r.returncode == 0, r.stderr
         with h5py.File(Path(d) / "now.h5", "r") as new, h5py.File(FIXTURES / "coupled.h5", "r") as old:

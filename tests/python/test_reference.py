@@ -77,6 +77,14 @@ CASES = {
     "dense-substeps-row": scene(lattice={"nz": 9, "nx": 70, "seed": 2}, initial=POLY,
                                 segregation={"k_s": 3.0, "draws": "dense"}, time={"dt": 0.02, "end": 1.0}),
 }
+# The cases above take a new scene's rates.draw_bits = 16 (a half-word per dense decision, 16
+# more bits on a tie); these take 32 (a word per decision, grainca <= 0.2.0 and every stored
+# scene without the key), through each dense path: the event layout's word-per-pair
+# pair-rows, the dense layout with row means, the generic path, mixing's dense form.
+BITS32 = {"events-mixed-bounds-all-three", "segregation-row", "dense-segregation-row-literal-poly", "dense-substeps-row",
+          "segregation-x", "substeps-z", "mixing-wide", "mixing-literal-dense"}
+for _name in sorted(BITS32):
+    CASES[_name + "-bits32"] = {**CASES[_name], "rates": {**CASES[_name].get("rates", {}), "draw_bits": 32}}
 EVENTS = {name for name in CASES if name.startswith("events")}
 MIXED = {"events-mixed-bounds-all-three"}
 
@@ -105,6 +113,13 @@ THREADED = {
                                       segregation={"k_s": 1.0, "mean": "x-neighbours"}, time={"dt": 0.002, "end": 1.0}),
 }
 SUBSTEPPED = {name for name in {**CASES, **THREADED} if "substeps" in name}
+# Ties of the 16-bit layout come at 2^-16 a decision, so they need many: 3 steps of this
+# case take about 1.8e5 dense mixing decisions and 0.9e5 dense segregation decisions (about
+# 2.8 and 1.4 ties expected); at seed 1 segregation meets 1 and mixing 2 (the test checks >= 1).
+THREADED["threaded-ties"] = scene(lattice={**WIDE, "seed": 1}, initial=POLY,
+                                  segregation={"k_s": 1.0, "draws": "dense"}, mixing={"D": 0.1},
+                                  time={"dt": 0.002, "end": 1.0})
+TIED = {"threaded-ties"}
 
 
 @pytest.mark.parametrize("name", sorted(CASES) + sorted(THREADED))
@@ -118,6 +133,7 @@ def test_engine_matches_reference_cell_for_cell(name):
     changed = False
     split = 0
     reference.LAYOUT_USED.update(events=0, words=0)
+    reference.TIES.update(segregation=0, mixing=0)
     for n in range(3 if threaded else 12):
         assert sim.step(), "no case here reaches an absorbing state"
         k = reference.step(s, canonical, n)
@@ -133,6 +149,11 @@ def test_engine_matches_reference_cell_for_cell(name):
         assert used["words"] > 0, f"{name}: no pair-row took the word-per-pair draws"
     if name.startswith("dense"):
         assert used["events"] == used["words"] == 0, f"{name}: the dense layout went through the event layout"
+    if name in TIED:
+        assert reference.TIES["segregation"] > 0 and reference.TIES["mixing"] > 0, \
+            f"{name}: no tie ({reference.TIES}), so the low halves went untested"
+    if canonical["rates"]["draw_bits"] == 32:
+        assert reference.TIES == {"segregation": 0, "mixing": 0}, f"{name}: the 32-bit layout met a tie"
     if name in SUBSTEPPED:
         assert split > 0, f"{name}: no step was split, so it does not test sub-steps"
     elif name not in EVENTS:  # the event cases may split: they are about the draws

@@ -41,6 +41,9 @@ BAD = [
     ({"shear": {"profile": [1.0, 2.0]}}, "shear.profile must hold lattice.nz = 8"),
     ({"shear": {"profile": [1.0] * 7 + [math.nan]}}, "shear.profile must hold finite numbers"),
     ({"rates": {"conversion": "exact"}}, "rates.conversion must be one of"),
+    ({"rates": {"draw_bits": 24}}, "rates.draw_bits must be 16 or 32 (got 24)"),
+    ({"rates": {"draw_bits": 2**40 + 16}}, "rates.draw_bits must be 16 or 32"),
+    ({"rates": {"draw_bits": 16.0}}, "rates.draw_bits must be an integer"),
     ({"cycles": {"count": 3}}, "[cycles] needs a [comminution] table"),
     ({"cycles": {"count": 0}, "comminution": {}}, "cycles.count"),
     ({"cycles": {"count": 3}, "comminution": {}, "mixing": {}}, "[cycles] is for closed systems"),
@@ -114,6 +117,20 @@ def test_load_scene_gives_the_canonical_dict(tmp_path):
     again = tmp_path / "again.toml"
     again.write_text(grainca.Simulation(sc).scene_text)
     assert grainca.load_scene(again) == sc
+
+
+def test_draw_bits_default_16_for_a_new_scene_and_32_for_a_stored_one():
+    """A new scene takes the 16-bit layout; a stored scene (a file's, a run directory's)
+    without rates.draw_bits was written by grainca <= 0.2.0 and means 32, its own bits."""
+    from grainca import _core
+
+    sc = grainca.validate_scene(scene(mixing={}))
+    assert sc["rates"]["draw_bits"] == 16
+    text = '[lattice]\nnz = 8\nnx = 16\n[time]\ndt = 0.01\nend = 0.1\n[initial]\n[mixing]\n'
+    assert _core.parse_stored_scene(text)["rates"]["draw_bits"] == 32
+    assert _core.parse_stored_scene(text + '[rates]\nconversion = "literal"\n')["rates"]["draw_bits"] == 32
+    for bits in (16, 32):
+        assert _core.parse_stored_scene(text + f"[rates]\ndraw_bits = {bits}\n")["rates"]["draw_bits"] == bits
 
 
 def test_load_scene_errors(tmp_path):

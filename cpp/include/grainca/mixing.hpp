@@ -7,6 +7,9 @@
 // Dense form (p >= sparse_below): cell j of pair-row lo swaps when its word of the
 // `mixing` stream is below word_threshold(p). Sparse form: the swaps of a pair-row are
 // the events of for_each_event over its N_x columns (`mixing_events` stream).
+// With rates.draw_bits = 16 the dense word is a leading half-word, and the low half from
+// the `mixing_ties` stream where the leading half equals the threshold's: the same
+// decision (random.hpp), at half the draws.
 #pragma once
 
 #include "band.hpp"
@@ -54,14 +57,15 @@ class Mixing : public Rule {
                                    show_number(sc.time.dt / lam));
     }
     static std::vector<StreamSpec> streams() {
-        return {{"mixing", Stream::mixing}, {"mixing_events", Stream::mixing_events}};
+        return {{"mixing", Stream::mixing}, {"mixing_events", Stream::mixing_events}, {"mixing_ties", Stream::mixing_ties}};
     }
     static std::vector<CounterSpec> counters() { return {{"mixing_swaps", "mixing swaps so far", "mixing swaps"}}; }
 
-    Mixing(const MixingParams& p, double dz, double dt, Conversion conv)
+    Mixing(const MixingParams& p, double dz, double dt, Conversion conv, int draw_bits = 16)
         : p_(mixing_probability(p.D * dt / (dz * dz), conv)), threshold_(word_threshold(p_)),
-          sparse_(p_ < sparse_below) {}
-    Mixing(const MixingParams& p, const RuleSetup& s) : Mixing(p, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {}
+          sparse_(p_ < sparse_below), bits16_(draw_bits == 16) {}
+    Mixing(const MixingParams& p, const RuleSetup& s)
+        : Mixing(p, s.scene.dz(), s.scene.time.dt, s.scene.conversion, s.scene.draw_bits) {}
 
     void apply(StepContext& c, std::uint64_t* counts) override {
         for (std::uint32_t h = 0; h < 2; ++h) {
@@ -89,11 +93,18 @@ class Mixing : public Rule {
             for (Index c = 0; c < nchunks; ++c) {
                 const Index g = pr.lo0 + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
                 std::uint32_t w[64];
-                chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g),
-                              static_cast<std::uint64_t>(j0), w);
-                double* a = s.data() + (g - band.offset) * nx + j0;
                 std::int64_t mask[4 * L];
-                below_threshold(w, mask, n, t, all);
+                if (!bits16_) {
+                    chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
+                    below_threshold(w, mask, n, t, all);
+                } else {
+                    chunk_halves(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
+                    halves_below_threshold(w, mask, n, t, all, [&](Index j) {
+                        return tie_low(seed, step, Stream::mixing_ties, h, static_cast<std::uint64_t>(g),
+                                       static_cast<std::uint64_t>(j0 + j));
+                    });
+                }
+                double* a = s.data() + (g - band.offset) * nx + j0;
                 const std::uint64_t m = swap_where(a, a + nx, mask, n);
                 swaps += band.counts(g) ? m : 0;
             }
@@ -116,15 +127,44 @@ class Mixing : public Rule {
         return swaps;
     }
 
+  public:
+    // The dense decisions (mask: 0 or -1): word w swaps when w < t, every pair when all (p = 1).
     GRAINCA_KERNEL static void below_threshold(const std::uint32_t* __restrict w, std::int64_t* __restrict mask, Index n,
                                                std::uint32_t t, bool all) {
         const std::int64_t a = all ? -1 : 0;
         for (Index j = 0; j < n; ++j) mask[j] = a | -static_cast<std::int64_t>(w[j] < t);
     }
 
+    // below_threshold of the words h | low(j) in the 16-bit layout, h the leading halves (as
+    // h << 16): a pair swaps where even h | 0xffff is below t; a tie (h < t <= h | 0xffff,
+    // the leading half equal to t's; none at p = 1) asks for its low 16 bits.
+    template <class Low>
+    static void halves_below_threshold(const std::uint32_t* h, std::int64_t* mask, Index n, std::uint32_t t, bool all,
+                                       Low&& low) {
+        if (!leading_below_threshold(h, mask, n, t, all))
+            return;
+        for (Index j = 0; j < n; ++j)  // rare (about 64 / 2^16 of the chunks)
+            if (h[j] < t && !((h[j] | 0xffffu) < t)) mask[j] = -static_cast<std::int64_t>((h[j] | low(j)) < t);
+    }
+    // The first stage: returns whether some pair is a tie.
+    GRAINCA_KERNEL static bool leading_below_threshold(const std::uint32_t* __restrict h, std::int64_t* __restrict mask,
+                                                       Index n, std::uint32_t t, bool all) {
+        const std::int64_t a = all ? -1 : 0;
+        std::int64_t ties = 0;
+        for (Index j = 0; j < n; ++j) {
+            const std::int64_t yes = -static_cast<std::int64_t>((h[j] | 0xffffu) < t);
+            mask[j] = a | yes;
+            ties |= -static_cast<std::int64_t>(h[j] < t) & ~yes;
+        }
+        return !all && ties != 0;
+    }
+
+  private:
+
     double p_;
     std::uint64_t threshold_;
     bool sparse_;
+    bool bits16_;  // rates.draw_bits = 16 (random.hpp: chunk_halves)
 };
 
 }  // namespace grainca

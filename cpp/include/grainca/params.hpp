@@ -92,6 +92,11 @@ struct Scene {
     // Each rule's parameters (rule.hpp), by its table name; absent: the rule is off.
     std::map<std::string, std::any> rules;
     Conversion conversion = Conversion::calibrated;
+    // Bits of Philox a dense decision reads first (rates.draw_bits, docs/model.md): 16 (a
+    // 16-bit half per pair, 16 more from a tie stream only when they cannot decide, so the
+    // decision is exactly the 32-bit one of the word they make) or 32 (a word per pair, the
+    // only layout of grainca <= 0.2.0 and what a stored scene without the key means).
+    int draw_bits = 16;
     std::optional<CyclesParams> cycles;
     OutputParams output;
 

@@ -117,6 +117,9 @@ inline Scene parse_scene(const TomlValue& root_value) {
         Reader r(*t, "rates");
         sc.conversion = r.choice("conversion", "calibrated", {"calibrated", "literal"}) == "literal"
                             ? Conversion::literal : Conversion::calibrated;
+        const std::int64_t bits = r.integer("draw_bits", 16, INT64_MIN, INT64_MAX);
+        if (bits != 16 && bits != 32) throw SceneError("rates.draw_bits must be 16 or 32 (got " + std::to_string(bits) + ")");
+        sc.draw_bits = static_cast<int>(bits);
         r.finish();
     }
     if (const TomlTable* t = table(root, "cycles", false)) {
@@ -214,7 +217,7 @@ inline void check_scene_bounds(const std::string& text, const std::string& name)
 // grainca lacks them and means their defaults; anything else a stored scene lacks is
 // an error (io/output.hpp compares a file's scene with its canonical form).
 inline std::set<std::string> keys_added_since_0_1_0() {
-    std::set<std::string> keys;
+    std::set<std::string> keys = {"rates.draw_bits"};
     for (const RuleEntry& e : rule_registry().rules()) keys.insert(e.keys_added_since_0_1_0.begin(), e.keys_added_since_0_1_0.end());
     return keys;
 }
@@ -248,11 +251,14 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
 
 // A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
 // a key added since 0.1.0 that it lacks means what the version that wrote it did, which
-// for segregation.draws is the dense layout (grainca <= 0.2.0), not a new scene's
-// default, so that an old run resumes to its own bits.
+// for segregation.draws is the dense layout and for rates.draw_bits 32 (grainca <= 0.2.0),
+// not a new scene's defaults, so that an old run resumes to its own bits.
 inline Scene parse_stored_scene_text(const std::string& text, const std::string& name = "scene") {
     const TomlValue v = parse_toml_text(text, name);
     Scene sc = parse_scene(v);
+    const auto rates = v.is_table() ? v.as_table().find("rates") : v.as_table().end();
+    if (rates == v.as_table().end() || !rates->second.is_table() || !rates->second.as_table().count("draw_bits"))
+        sc.draw_bits = 32;
     if (SegregationParams* p = sc.params<Segregation>()) {
         const auto it = v.is_table() ? v.as_table().find("segregation") : v.as_table().end();
         if (it != v.as_table().end() && it->second.is_table() && !it->second.as_table().count("draws"))
@@ -325,7 +331,8 @@ inline TomlValue to_toml(const Scene& sc) {
         auto it = sc.rules.find(e.table);
         if (it != sc.rules.end()) root[e.table] = e.print(it->second);
     }
-    root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"}};
+    root["rates"] = TomlTable{{"conversion", sc.conversion == Conversion::literal ? "literal" : "calibrated"},
+                              {"draw_bits", static_cast<std::int64_t>(sc.draw_bits)}};
     if (sc.cycles) root["cycles"] = TomlTable{{"count", sc.cycles->count}};
     TomlTable out;
     if (sc.output.every) out["every"] = *sc.output.every;

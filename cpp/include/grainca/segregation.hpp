@@ -24,7 +24,10 @@
 // Draw layouts (segregation.draws): "auto" with row means and sub-steps draws each pair
 // of rows' candidate swaps as events at a bound and thins them, keeping the row sums
 // and extremes through the step (segregation_events.hpp); "dense" (grainca <= 0.2.0,
-// and every other mean or the strict mode) takes one word per pair, as below.
+// and every other mean or the strict mode) takes one word per pair, as below. With
+// rates.draw_bits = 16 "a word" is a leading half-word and, only where it cannot decide,
+// the low half from the segregation_ties stream: the same decision as the 32-bit word
+// they make (random.hpp), at half the draws.
 // Should c still pass what the conversion allows inside a sub-step (it would have to
 // grow by 2 / c_max within one step), the decision saturates at p = 1; the strict mode
 // (substeps = "off") never splits and refuses that c instead.
@@ -84,6 +87,55 @@ inline ProbabilityError segregation_too_fast(Conversion conv, double c, double d
                             "; the largest admissible time.dt is " + show_number(dt * limit / c));
 }
 
+// One pair's decision on its 32-bit word w (0 or -1): u (alpha + beta c) < alpha c, u = u01(w):
+// u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal, with c at most lim (p = 1
+// there; a c beyond it is refused in the strict mode).
+inline std::int64_t segregation_decision(std::uint32_t w, double c, double alpha, double beta, double lim) {
+    const double cj = c < lim ? c : lim;
+    return -static_cast<std::int64_t>(u01_signed(w) * (alpha + beta * cj) < alpha * cj);
+}
+
+// segregation_decision of n pairs on their words (the 32-bit layout).
+GRAINCA_KERNEL inline void segregation_decide_words(const std::uint32_t* __restrict w, const double* __restrict c,
+                                                    std::int64_t* __restrict mask, Index n, double alpha, double beta,
+                                                    double lim) {
+    for (Index j = 0; j < n; ++j) {
+        const double cj = c[j] < lim ? c[j] : lim;
+        mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * cj) < alpha * cj);
+    }
+}
+
+// The first stage of the 16-bit layout on leading halves h (as h << 16): a pair swaps where
+// even the largest word of its half (h | 0xffff) swaps. The decision is monotone in the
+// word (u01 and the rounding of a product are), so where the smallest (h) does not swap
+// either, no low half can make it; returns whether some pair is a tie (h swaps, h | 0xffff
+// does not), which only its low half settles.
+GRAINCA_KERNEL inline bool segregation_decide_leading(const std::uint32_t* __restrict h, const double* __restrict c,
+                                                      std::int64_t* __restrict mask, Index n, double alpha, double beta,
+                                                      double lim) {
+    std::int64_t ties = 0;
+    for (Index j = 0; j < n; ++j) {
+        const double cj = c[j] < lim ? c[j] : lim;
+        const double x = alpha + beta * cj, y = alpha * cj;
+        const std::int64_t all = -static_cast<std::int64_t>(u01_signed(h[j] | 0xffffu) * x < y);
+        const std::int64_t any = -static_cast<std::int64_t>(u01_signed(h[j]) * x < y);
+        mask[j] = all;
+        ties |= any & ~all;
+    }
+    return ties != 0;
+}
+
+// The 16-bit layout's decisions: segregation_decision of the word h | low(j), where low(j),
+// the pair's low 16 bits, is asked for only on a tie (probability at most 2^-16 a pair).
+template <class Low>
+inline void segregation_decide_halves(const std::uint32_t* h, const double* c, std::int64_t* mask, Index n, double alpha,
+                                      double beta, double lim, Low&& low) {
+    if (!segregation_decide_leading(h, c, mask, n, alpha, beta, lim)) return;
+    for (Index j = 0; j < n; ++j)  // rare (about 64 / 2^16 of the chunks)
+        if (segregation_decision(h[j], c[j], alpha, beta, lim) != segregation_decision(h[j] | 0xffffu, c[j], alpha, beta, lim))
+            mask[j] = segregation_decision(h[j] | low(j), c[j], alpha, beta, lim);
+}
+
 class Segregation : public Rule {
   public:
     static constexpr const char* table = "segregation";
@@ -122,7 +174,8 @@ class Segregation : public Rule {
     static std::vector<StreamSpec> streams() {
         return {{"segregation", Stream::segregation},
                 {"segregation_substep", Stream::segregation_substep},
-                {"segregation_events", Stream::segregation_events}};
+                {"segregation_events", Stream::segregation_events},
+                {"segregation_ties", Stream::segregation_ties}};
     }
     static std::vector<CounterSpec> counters() {
         // grainca 0.1.0 predates sub-steps: every step with segregation on was one.
@@ -136,7 +189,7 @@ class Segregation : public Rule {
     }
 
     Segregation(const Params& p, const RuleSetup& s)
-        : Segregation(p, s.gdot, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {
+        : Segregation(p, s.gdot, s.scene.dz(), s.scene.time.dt, s.scene.conversion, s.scene.draw_bits) {
         band_ = s.band;
     }
 
@@ -159,9 +212,10 @@ class Segregation : public Rule {
     // Sub-steps of the last step.
     std::uint64_t last_substeps() const { return last_substeps_; }
 
-    Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
+    Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv,
+                int draw_bits = 16)
         : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
-          substeps_(p.substeps),
+          substeps_(p.substeps), bits16_(draw_bits == 16),
           events_(p.draws == SegregationDraws::events && p.substeps && p.mean == SegregationMean::row) {
         for (double g : gdot) k_row_.push_back(p.k_s * std::abs(g) / dz);
     }
@@ -271,10 +325,8 @@ class Segregation : public Rule {
                 const double chunk_max = pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi);
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
-                std::uint32_t w[64];
-                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
                 std::int64_t mask[4 * L];
-                decide(w, c, mask, n, alpha, beta, lim);
+                decide_chunk(d, step, h, g, j0, c, mask, n, alpha, beta, lim);
                 const std::uint64_t m = swap_where(a, b, mask, n);
                 swaps += band_.counts(g) ? m : 0;
             }
@@ -359,10 +411,8 @@ class Segregation : public Rule {
                     const Index len = std::min<Index>(4 * L, nx - j0);
                     double c[4 * L];
                     if (!(pair_rates(a + j0, b + j0, c, len, k_lo, k_hi, inv_lo, inv_hi) > 0)) continue;
-                    std::uint32_t w[64];
-                    chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
                     std::int64_t mask[4 * L];
-                    decide(w, c, mask, len, alpha, beta, lim);
+                    decide_chunk(d, step, h, g, j0, c, mask, len, alpha, beta, lim);
                     for (Index j = j0; j < j0 + len; ++j)
                         if (mask[j - j0]) {
                             const double x = a[j], y = b[j];
@@ -420,14 +470,21 @@ class Segregation : public Rule {
         return top;
     }
 
-    // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal,
-    // with c at most lim (p = 1 there; a c beyond it is refused in the strict mode).
-    GRAINCA_KERNEL static void decide(const std::uint32_t* __restrict w, const double* __restrict c,
-                                      std::int64_t* __restrict mask, Index n, double alpha, double beta, double lim) {
-        for (Index j = 0; j < n; ++j) {
-            const double cj = c[j] < lim ? c[j] : lim;
-            mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * cj) < alpha * cj);
+    // The decisions (mask: 0 or -1) of the n <= 64 pairs of pair-row g from column j0, c
+    // their c, in the scene's layout: a word per pair, or a leading half per pair and the
+    // low half from the ties stream where the leading half cannot decide (random.hpp).
+    void decide_chunk(const Draws& d, std::uint64_t step, std::uint32_t h, Index g, Index j0, const double* c,
+                      std::int64_t* mask, Index n, double alpha, double beta, double lim) const {
+        std::uint32_t w[64];
+        const std::uint64_t i = static_cast<std::uint64_t>(g), j0u = static_cast<std::uint64_t>(j0);
+        if (!bits16_) {
+            chunk_words(d.key, step, d.stream, h, i, j0u, w);
+            return segregation_decide_words(w, c, mask, n, alpha, beta, lim);
         }
+        chunk_halves(d.key, step, d.stream, h, i, j0u, w);
+        segregation_decide_halves(w, c, mask, n, alpha, beta, lim, [&](Index j) {
+            return tie_low(d.key, step, Stream::segregation_ties, h, i, j0u + static_cast<std::uint64_t>(j));
+        });
     }
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
@@ -451,9 +508,7 @@ class Segregation : public Rule {
                     cmax = std::max(cmax, c[j]);
                 }
                 if (!any) continue;
-                std::uint32_t w[64];
-                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
-                decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta, lim);
+                decide_chunk(d, step, h, g, j0, c, swap_.data() + k * nx + j0, n, alpha, beta, lim);
             }
         if (!substeps_) {
             cmax = coll.max(cmax);
@@ -610,6 +665,7 @@ class Segregation : public Rule {
     Conversion conv_;
     double dt_, c_limit_, c_max_;
     bool substeps_;
+    bool bits16_;  // rates.draw_bits = 16 (random.hpp: chunk_halves)
     bool events_;  // the event layout (segregation_events.hpp)
     RowStats stats_;  // of the local rows, kept through the step (event layout)
     std::vector<double> halo_copy_;  // halo rows before an exchange (event layout)
