@@ -110,11 +110,35 @@ GRAINCA_KERNEL inline void segregation_decide_words(const std::uint32_t* __restr
 // word (u01 and the rounding of a product are), so where the smallest (h) does not swap
 // either, no low half can make it; returns whether some pair is a tie (h swaps, h | 0xffff
 // does not), which only its low half settles.
+// In vectors of four (GCC/Clang vector extensions, loaded by memcpy in place): GCC's own
+// vectorisation of the loop took 25 instructions per four pairs, these 18. The largest
+// word's u is the smallest's plus 65535 / 2^32, exactly (both have at most 33 significant
+// bits), which saves its conversion.
 GRAINCA_KERNEL inline bool segregation_decide_leading(const std::uint32_t* __restrict h, const double* __restrict c,
                                                       std::int64_t* __restrict mask, Index n, double alpha, double beta,
                                                       double lim) {
-    std::int64_t ties = 0;
-    for (Index j = 0; j < n; ++j) {
+    typedef std::int32_t I4 __attribute__((vector_size(16)));
+    typedef double D4 __attribute__((vector_size(32)));
+    typedef std::int64_t L4 __attribute__((vector_size(32)));
+    const D4 limv = {lim, lim, lim, lim};
+    L4 any_tie = {0, 0, 0, 0};
+    Index j = 0;
+    for (; j + 4 <= n; j += 4) {
+        I4 hv;
+        D4 cv;
+        std::memcpy(&hv, h + j, sizeof hv);
+        std::memcpy(&cv, c + j, sizeof cv);
+        hv ^= static_cast<std::int32_t>(0x80000000u);  // as u01_signed
+        const D4 u_min = (__builtin_convertvector(hv, D4) + 2147483648.5) * 0x1p-32;
+        const D4 u_max = u_min + 65535.0 * 0x1p-32;
+        cv = cv < limv ? cv : limv;
+        const D4 x = alpha + beta * cv, y = alpha * cv;
+        const L4 all = u_max * x < y, any = u_min * x < y;
+        std::memcpy(mask + j, &all, sizeof all);
+        any_tie |= any ^ all;
+    }
+    std::int64_t ties = any_tie[0] | any_tie[1] | any_tie[2] | any_tie[3];
+    for (; j < n; ++j) {
         const double cj = c[j] < lim ? c[j] : lim;
         const double x = alpha + beta * cj, y = alpha * cj;
         const std::int64_t all = -static_cast<std::int64_t>(u01_signed(h[j] | 0xffffu) * x < y);
