@@ -39,12 +39,12 @@ def word(seed, step, stream, half, i, j):
 
 
 def half(seed, step, stream, half_step, i, j):
-    """16-bit layout: cell j's leading half h as the word h << 16. In a chunk of 64, cell
-    8 k + l takes the high half of word k of the draw with counter 8 (j // 64) + l, cell
-    32 + 8 k + l its low half."""
-    m = j % 64
-    w = _core.philox(seed, step, stream, half_step, i, 8 * (j // 64) + m % 8)[(m % 32) // 8]
-    return w & 0xFFFF0000 if m < 32 else (w << 16) & 0xFFFFFFFF
+    """16-bit layout: cell j's leading half h as the word h << 16. In a chunk of 128, cell
+    16 k + l takes the high half of word k of the draw with counter 16 (j // 128) + l, cell
+    64 + 16 k + l its low half."""
+    m = j % 128
+    w = _core.philox(seed, step, stream, half_step, i, 16 * (j // 128) + m % 16)[(m % 64) // 16]
+    return w & 0xFFFF0000 if m < 64 else (w << 16) & 0xFFFFFFFF
 
 
 def tie_low(seed, step, stream, half_step, i, j):

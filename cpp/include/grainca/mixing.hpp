@@ -79,25 +79,27 @@ class Mixing : public Rule {
     bool sparse() const { return sparse_; }
 
   private:
-    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
+    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells (128 in the 16-bit layout)
 
     std::uint64_t dense_half(Lattice& s, std::uint64_t seed, std::uint64_t step, std::uint32_t h, int threads,
                              const Band& band) const {
         const Band::Pairs pr = band.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L);
+        const Index cw = bits16_ ? 8 * L : 4 * L;  // cells per chunk: 64 words, or 128 half-words
+        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw;
         const bool all = threshold_ >> 32;  // p = 1
         const std::uint32_t t = static_cast<std::uint32_t>(threshold_);
         std::uint64_t swaps = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index c = 0; c < nchunks; ++c) {
-                const Index g = pr.lo0 + 2 * k, j0 = c * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                std::uint32_t w[64];
-                std::int64_t mask[4 * L];
+                const Index g = pr.lo0 + 2 * k, j0 = c * cw, n = std::min<Index>(cw, nx - j0);
+                std::int64_t mask[8 * L];
                 if (!bits16_) {
+                    std::uint32_t w[4 * L];
                     chunk_words(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
                     below_threshold(w, mask, n, t, all);
                 } else {
+                    std::uint32_t w[8 * L];
                     chunk_halves(seed, step, Stream::mixing, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
                     halves_below_threshold(w, mask, n, t, all, [&](Index j) {
                         return tie_low(seed, step, Stream::mixing_ties, h, static_cast<std::uint64_t>(g),

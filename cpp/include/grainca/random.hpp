@@ -11,9 +11,9 @@
 // Cells come in chunks of 64 (j0 = 64 q): cell j0 + 16 k + l uses word k of the
 // draw with first counter word 16 q + l, the order in which sixteen SIMD lanes
 // produce them (cell_word gives one cell's word).
-// The 16-bit layout (scene rates.draw_bits = 16) halves that: cell j0 + 8 k + l takes
-// the high half of word k of the draw with first counter word 8 q + l, cell
-// j0 + 32 + 8 k + l its low half (chunk_halves). A decision monotone in the word that
+// The 16-bit layout (scene rates.draw_bits = 16) halves that: cells come in chunks of 128
+// (j0 = 128 q), cell j0 + 16 k + l takes the high half of word k of the draw with first
+// counter word 16 q + l, cell j0 + 64 + 16 k + l its low half (chunk_halves). A decision monotone in the word that
 // the leading half h alone cannot settle (it differs at h << 16 and h << 16 | 0xffff: a
 // tie, probability at most 2^-16) reads the low 16 bits from the rule's ties stream
 // (tie_low), so it is exactly the decision of the 32-bit word h << 16 | low.
@@ -165,26 +165,27 @@ inline void chunk_words(std::uint64_t seed, std::uint64_t step, Stream stream, s
                      static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
 }
 
-// 16-bit layout: the leading halves h of the 64 cells j0 .. j0 + 63 (j0 a multiple of 64),
-// in cell order, each as the top of a word (h << 16), half as many draws as chunk_words.
+// 16-bit layout: the leading halves h of the 128 cells j0 .. j0 + 127 (j0 a multiple of
+// 128), in cell order, each as the top of a word (h << 16): the 64 words of one sixteen-lane
+// Philox call, half the draws of chunk_words per cell.
 inline void chunk_halves(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
-                         std::uint64_t i, std::uint64_t j0, std::uint32_t (&h)[64]) {
-    std::uint32_t out[4][8];
-    philox_lanes<8>(seed, static_cast<std::uint32_t>(j0 / 8), static_cast<std::uint32_t>(i),
-                    static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
+                         std::uint64_t i, std::uint64_t j0, std::uint32_t (&h)[128]) {
+    std::uint32_t out[4][16];
+    philox_lanes<16>(seed, static_cast<std::uint32_t>(j0 / 8), static_cast<std::uint32_t>(i),
+                     static_cast<std::uint32_t>(step), counter3(step, stream, half), out);
     const std::uint32_t* w = &out[0][0];
-    for (int m = 0; m < 32; ++m) {
+    for (int m = 0; m < 64; ++m) {
         h[m] = w[m] & 0xffff0000u;
-        h[32 + m] = w[m] << 16;
+        h[64 + m] = w[m] << 16;
     }
 }
 
 // The leading half of one cell (as the top of a word), the same as chunk_halves gives it.
 inline std::uint32_t cell_half(std::uint64_t seed, std::uint64_t step, Stream stream, std::uint32_t half,
                                std::uint64_t i, std::uint64_t j) {
-    const std::uint64_t m = j % 64;
-    const std::uint32_t w = philox(seed, step, stream, half, i, 8 * (j / 64) + m % 8)[(m % 32) / 8];
-    return m < 32 ? w & 0xffff0000u : w << 16;
+    const std::uint64_t m = j % 128;
+    const std::uint32_t w = philox(seed, step, stream, half, i, 16 * (j / 128) + m % 16)[(m % 64) / 16];
+    return m < 64 ? w & 0xffff0000u : w << 16;
 }
 
 // The low 16 bits of cell j's word on a tie: the low half of word j % 4 of the ties

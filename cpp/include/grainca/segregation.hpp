@@ -317,7 +317,10 @@ class Segregation : public Rule {
     bool substeps() const { return substeps_; }
 
   private:
-    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
+    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells (128 in the 16-bit layout)
+    // Cells per chunk of the half-steps: 64 words, or 128 half-words in the 16-bit layout.
+    static constexpr Index max_chunk = 8 * L;
+    Index chunk_cells() const { return bits16_ ? 8 * L : 4 * L; }
 
     // Row means: every decision of a pair reads only the pair's two cells and the
     // two row means, so each chunk is decided and swapped in one pass.
@@ -330,7 +333,7 @@ class Segregation : public Rule {
     std::uint64_t row_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                 int threads, Collective& coll, bool means_current) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
         if (!means_current) prepare_means(s, threads);
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
@@ -339,17 +342,17 @@ class Segregation : public Rule {
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
                 double inv_lo, inv_hi;
                 inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
                 const double k_lo = k_row_[g] * dt, k_hi = k_row_[g + 1] * dt;
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
-                double c[4 * L];
+                double c[max_chunk];
                 const double chunk_max = pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi);
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
-                std::int64_t mask[4 * L];
+                std::int64_t mask[max_chunk];
                 decide_chunk(d, step, h, g, j0, c, mask, n, alpha, beta, lim);
                 const std::uint64_t m = swap_where(a, b, mask, n);
                 swaps += band_.counts(g) ? m : 0;
@@ -368,7 +371,7 @@ class Segregation : public Rule {
     std::uint64_t event_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                   int threads) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, off = band_.offset;
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         const double n = static_cast<double>(nx);
         std::uint64_t swaps = 0;
@@ -431,11 +434,11 @@ class Segregation : public Rule {
                     }
                 }
             } else {
-                for (Index j0 = 0; j0 < nx; j0 += 4 * L) {
-                    const Index len = std::min<Index>(4 * L, nx - j0);
-                    double c[4 * L];
+                for (Index j0 = 0; j0 < nx; j0 += cw) {
+                    const Index len = std::min<Index>(cw, nx - j0);
+                    double c[max_chunk];
                     if (!(pair_rates(a + j0, b + j0, c, len, k_lo, k_hi, inv_lo, inv_hi) > 0)) continue;
-                    std::int64_t mask[4 * L];
+                    std::int64_t mask[max_chunk];
                     decide_chunk(d, step, h, g, j0, c, mask, len, alpha, beta, lim);
                     for (Index j = j0; j < j0 + len; ++j)
                         if (mask[j - j0]) {
@@ -494,17 +497,18 @@ class Segregation : public Rule {
         return top;
     }
 
-    // The decisions (mask: 0 or -1) of the n <= 64 pairs of pair-row g from column j0, c
-    // their c, in the scene's layout: a word per pair, or a leading half per pair and the
-    // low half from the ties stream where the leading half cannot decide (random.hpp).
+    // The decisions (mask: 0 or -1) of the n <= chunk_cells() pairs of pair-row g from column
+    // j0, c their c, in the scene's layout: a word per pair, or a leading half per pair and
+    // the low half from the ties stream where the leading half cannot decide (random.hpp).
     void decide_chunk(const Draws& d, std::uint64_t step, std::uint32_t h, Index g, Index j0, const double* c,
                       std::int64_t* mask, Index n, double alpha, double beta, double lim) const {
-        std::uint32_t w[64];
         const std::uint64_t i = static_cast<std::uint64_t>(g), j0u = static_cast<std::uint64_t>(j0);
         if (!bits16_) {
+            std::uint32_t w[4 * L];
             chunk_words(d.key, step, d.stream, h, i, j0u, w);
             return segregation_decide_words(w, c, mask, n, alpha, beta, lim);
         }
+        std::uint32_t w[8 * L];
         chunk_halves(d.key, step, d.stream, h, i, j0u, w);
         segregation_decide_halves(w, c, mask, n, alpha, beta, lim, [&](Index j) {
             return tie_low(d.key, step, Stream::segregation_ties, h, i, j0u + static_cast<std::uint64_t>(j));
@@ -516,15 +520,15 @@ class Segregation : public Rule {
     std::uint64_t generic_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                     int threads, Collective& coll) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
         swap_.assign(static_cast<std::size_t>(npairs * nx), 0);  // masks: 0 or -1
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                double c[4 * L];
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
+                double c[max_chunk];
                 bool any = false;
                 for (Index j = 0; j < n; ++j) {
                     c[j] = c_of(s, lo, j0 + j, dt);
