@@ -145,7 +145,7 @@ class Mixing : public Rule {
                                        Low&& low) {
         if (!leading_below_threshold(h, mask, n, t, all))
             return;
-        for (Index j = 0; j < n; ++j)  // rare (about 64 / 2^16 of the chunks)
+        for (Index j = 0; j < n; ++j)  // rare: one chunk in 500 to 1000 meets a tie
             if (h[j] < t && !((h[j] | 0xffffu) < t)) mask[j] = -static_cast<std::int64_t>((h[j] | low(j)) < t);
     }
     // The first stage: returns whether some pair is a tie.

@@ -155,7 +155,7 @@ template <class Low>
 inline void segregation_decide_halves(const std::uint32_t* h, const double* c, std::int64_t* mask, Index n, double alpha,
                                       double beta, double lim, Low&& low) {
     if (!segregation_decide_leading(h, c, mask, n, alpha, beta, lim)) return;
-    for (Index j = 0; j < n; ++j)  // rare (about 64 / 2^16 of the chunks)
+    for (Index j = 0; j < n; ++j)  // rare: one chunk in 500 to 1000 meets a tie
         if (segregation_decision(h[j], c[j], alpha, beta, lim) != segregation_decision(h[j] | 0xffffu, c[j], alpha, beta, lim))
             mask[j] = segregation_decision(h[j] | low(j), c[j], alpha, beta, lim);
 }
