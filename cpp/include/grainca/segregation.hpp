@@ -20,11 +20,18 @@
 // keeps the unsplit step's draws and arithmetic, so such a step's bits are unchanged.
 // With row means a cheap bound comes first: the same expression with the lower row's
 // largest and the upper row's smallest size, which is >= every pair's c (each operation
-// is monotone, rounding included); only when it exceeds c_max is the exact c computed.
+// is monotone, rounding included); only when it exceeds c_max is the exact c computed,
+// and not even then when a lower bound already settles k: the c now of the 16 chunks of
+// 64 pairs per half-step that held the largest c when it was last computed exactly
+// (c_probe <= c <= bound, so equal ceil(c_probe / c_max) and ceil(bound / c_max) are k:
+// the same k, so the same bits).
 // Draw layouts (segregation.draws): "auto" with row means and sub-steps draws each pair
 // of rows' candidate swaps as events at a bound and thins them, keeping the row sums
 // and extremes through the step (segregation_events.hpp); "dense" (grainca <= 0.2.0,
-// and every other mean or the strict mode) takes one word per pair, as below.
+// and every other mean or the strict mode) takes one word per pair, as below. With
+// rates.draw_bits = 16 "a word" is a leading half-word and, only where it cannot decide,
+// the low half from the segregation_ties stream: the same decision as the 32-bit word
+// they make (random.hpp), at half the draws.
 // Should c still pass what the conversion allows inside a sub-step (it would have to
 // grow by 2 / c_max within one step), the decision saturates at p = 1; the strict mode
 // (substeps = "off") never splits and refuses that c instead.
@@ -84,6 +91,79 @@ inline ProbabilityError segregation_too_fast(Conversion conv, double c, double d
                             "; the largest admissible time.dt is " + show_number(dt * limit / c));
 }
 
+// One pair's decision on its 32-bit word w (0 or -1): u (alpha + beta c) < alpha c, u = u01(w):
+// u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal, with c at most lim (p = 1
+// there; a c beyond it is refused in the strict mode).
+inline std::int64_t segregation_decision(std::uint32_t w, double c, double alpha, double beta, double lim) {
+    const double cj = c < lim ? c : lim;
+    return -static_cast<std::int64_t>(u01_signed(w) * (alpha + beta * cj) < alpha * cj);
+}
+
+// segregation_decision of n pairs on their words (the 32-bit layout).
+GRAINCA_KERNEL inline void segregation_decide_words(const std::uint32_t* __restrict w, const double* __restrict c,
+                                                    std::int64_t* __restrict mask, Index n, double alpha, double beta,
+                                                    double lim) {
+    for (Index j = 0; j < n; ++j) {
+        const double cj = c[j] < lim ? c[j] : lim;
+        mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * cj) < alpha * cj);
+    }
+}
+
+// The first stage of the 16-bit layout on leading halves h (as h << 16): a pair swaps where
+// even the largest word of its half (h | 0xffff) swaps. The decision is monotone in the
+// word (u01 and the rounding of a product are), so where the smallest (h) does not swap
+// either, no low half can make it; returns whether some pair is a tie (h swaps, h | 0xffff
+// does not), which only its low half settles.
+// In vectors of four (GCC/Clang vector extensions, loaded by memcpy in place): GCC's own
+// vectorisation of the loop took 25 instructions per four pairs, these 18. The largest
+// word's u is the smallest's plus 65535 / 2^32, exactly (both have at most 33 significant
+// bits), which saves its conversion.
+GRAINCA_KERNEL inline bool segregation_decide_leading(const std::uint32_t* __restrict h, const double* __restrict c,
+                                                      std::int64_t* __restrict mask, Index n, double alpha, double beta,
+                                                      double lim) {
+    typedef std::int32_t I4 __attribute__((vector_size(16)));
+    typedef double D4 __attribute__((vector_size(32)));
+    typedef std::int64_t L4 __attribute__((vector_size(32)));
+    const D4 limv = {lim, lim, lim, lim};
+    L4 any_tie = {0, 0, 0, 0};
+    Index j = 0;
+    for (; j + 4 <= n; j += 4) {
+        I4 hv;
+        D4 cv;
+        std::memcpy(&hv, h + j, sizeof hv);
+        std::memcpy(&cv, c + j, sizeof cv);
+        hv ^= static_cast<std::int32_t>(0x80000000u);  // as u01_signed
+        const D4 u_min = (__builtin_convertvector(hv, D4) + 2147483648.5) * 0x1p-32;
+        const D4 u_max = u_min + 65535.0 * 0x1p-32;
+        cv = cv < limv ? cv : limv;
+        const D4 x = alpha + beta * cv, y = alpha * cv;
+        const L4 all = u_max * x < y, any = u_min * x < y;
+        std::memcpy(mask + j, &all, sizeof all);
+        any_tie |= any ^ all;
+    }
+    std::int64_t ties = any_tie[0] | any_tie[1] | any_tie[2] | any_tie[3];
+    for (; j < n; ++j) {
+        const double cj = c[j] < lim ? c[j] : lim;
+        const double x = alpha + beta * cj, y = alpha * cj;
+        const std::int64_t all = -static_cast<std::int64_t>(u01_signed(h[j] | 0xffffu) * x < y);
+        const std::int64_t any = -static_cast<std::int64_t>(u01_signed(h[j]) * x < y);
+        mask[j] = all;
+        ties |= any & ~all;
+    }
+    return ties != 0;
+}
+
+// The 16-bit layout's decisions: segregation_decision of the word h | low(j), where low(j),
+// the pair's low 16 bits, is asked for only on a tie (probability at most 2^-16 a pair).
+template <class Low>
+inline void segregation_decide_halves(const std::uint32_t* h, const double* c, std::int64_t* mask, Index n, double alpha,
+                                      double beta, double lim, Low&& low) {
+    if (!segregation_decide_leading(h, c, mask, n, alpha, beta, lim)) return;
+    for (Index j = 0; j < n; ++j)  // rare: one chunk in 500 to 1000 meets a tie
+        if (segregation_decision(h[j], c[j], alpha, beta, lim) != segregation_decision(h[j] | 0xffffu, c[j], alpha, beta, lim))
+            mask[j] = segregation_decision(h[j] | low(j), c[j], alpha, beta, lim);
+}
+
 class Segregation : public Rule {
   public:
     static constexpr const char* table = "segregation";
@@ -122,7 +202,8 @@ class Segregation : public Rule {
     static std::vector<StreamSpec> streams() {
         return {{"segregation", Stream::segregation},
                 {"segregation_substep", Stream::segregation_substep},
-                {"segregation_events", Stream::segregation_events}};
+                {"segregation_events", Stream::segregation_events},
+                {"segregation_ties", Stream::segregation_ties}};
     }
     static std::vector<CounterSpec> counters() {
         // grainca 0.1.0 predates sub-steps: every step with segregation on was one.
@@ -136,7 +217,7 @@ class Segregation : public Rule {
     }
 
     Segregation(const Params& p, const RuleSetup& s)
-        : Segregation(p, s.gdot, s.scene.dz(), s.scene.time.dt, s.scene.conversion) {
+        : Segregation(p, s.gdot, s.scene.dz(), s.scene.time.dt, s.scene.conversion, s.scene.draw_bits) {
         band_ = s.band;
     }
 
@@ -155,9 +236,10 @@ class Segregation : public Rule {
             if (cm > c_limit_) throw segregation_too_fast(conv_, cm, dt_, "on the initial lattice");
         }
     }
-    Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv)
+    Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv,
+                int draw_bits = 16)
         : mean_(p.mean), conv_(conv), dt_(dt), c_limit_(segregation_c_limit(conv)), c_max_(p.c_max),
-          substeps_(p.substeps),
+          substeps_(p.substeps), bits16_(draw_bits == 16),
           events_(p.draws == SegregationDraws::events && p.substeps && p.mean == SegregationMean::row) {
         for (double g : gdot) k_row_.push_back(p.k_s * std::abs(g) / dz);
     }
@@ -172,6 +254,9 @@ class Segregation : public Rule {
         return static_cast<std::uint64_t>(k);
     }
     static constexpr std::uint64_t max_substeps = std::uint64_t(1) << 24;
+    // substeps_for's k as a number, without its refusal (a bound may pass max_substeps
+    // where the exact c does not).
+    static double substeps_unchecked(double c, double c_max) { return c > c_max ? std::ceil(c / c_max) : 1.0; }
 
     struct Result {
         std::uint64_t swaps = 0;
@@ -193,12 +278,18 @@ class Segregation : public Rule {
         if (substeps_) {
             coll.refresh_halo(s, band);
             double c = 0;
+            bool settled = false;
             if (mean_ == SegregationMean::row) {
                 row_stats(s, threads);
                 means_current = true;
                 c = coll.max(row_bound());
+                if (c > c_max_) {
+                    const double low = coll.max(probe_c(s));
+                    settled = substeps_unchecked(low, c_max_) == substeps_unchecked(c, c_max_);
+                    if (settled) c = low;  // the k of every c in [low, bound]
+                }
             }
-            if (mean_ != SegregationMean::row || c > c_max_) {
+            if (!settled && (mean_ != SegregationMean::row || c > c_max_)) {
                 double exact = 0;
                 for (std::uint32_t h = 0; h < 2; ++h) exact = std::max(exact, local_max_c(s, h, threads, means_current));
                 c = coll.max(exact);
@@ -237,7 +328,10 @@ class Segregation : public Rule {
     bool substeps() const { return substeps_; }
 
   private:
-    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells
+    static constexpr int L = 16;  // Philox lanes per chunk: 64 cells (128 in the 16-bit layout)
+    // Cells per chunk of the half-steps: 64 words, or 128 half-words in the 16-bit layout.
+    static constexpr Index max_chunk = 8 * L;
+    Index chunk_cells() const { return bits16_ ? 8 * L : 4 * L; }
 
     // Row means: every decision of a pair reads only the pair's two cells and the
     // two row means, so each chunk is decided and swapped in one pass.
@@ -250,7 +344,7 @@ class Segregation : public Rule {
     std::uint64_t row_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                 int threads, Collective& coll, bool means_current) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
         if (!means_current) prepare_means(s, threads);
         // One expression for both conversions, bit for bit: u (2 + c) < 2c calibrated, u < c literal.
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
@@ -259,20 +353,18 @@ class Segregation : public Rule {
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
                 double inv_lo, inv_hi;
                 inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
                 const double k_lo = k_row_[g] * dt, k_hi = k_row_[g + 1] * dt;
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
-                double c[4 * L];
+                double c[max_chunk];
                 const double chunk_max = pair_rates(a, b, c, n, k_lo, k_hi, inv_lo, inv_hi);
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
-                std::uint32_t w[64];
-                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
-                std::int64_t mask[4 * L];
-                decide(w, c, mask, n, alpha, beta, lim);
+                std::int64_t mask[max_chunk];
+                decide_chunk(d, step, h, g, j0, c, mask, n, alpha, beta, lim);
                 const std::uint64_t m = swap_where(a, b, mask, n);
                 swaps += band_.counts(g) ? m : 0;
             }
@@ -290,7 +382,7 @@ class Segregation : public Rule {
     std::uint64_t event_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                   int threads) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, off = band_.offset;
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         const double n = static_cast<double>(nx);
         std::uint64_t swaps = 0;
@@ -353,14 +445,12 @@ class Segregation : public Rule {
                     }
                 }
             } else {
-                for (Index j0 = 0; j0 < nx; j0 += 4 * L) {
-                    const Index len = std::min<Index>(4 * L, nx - j0);
-                    double c[4 * L];
+                for (Index j0 = 0; j0 < nx; j0 += cw) {
+                    const Index len = std::min<Index>(cw, nx - j0);
+                    double c[max_chunk];
                     if (!(pair_rates(a + j0, b + j0, c, len, k_lo, k_hi, inv_lo, inv_hi) > 0)) continue;
-                    std::uint32_t w[64];
-                    chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
-                    std::int64_t mask[4 * L];
-                    decide(w, c, mask, len, alpha, beta, lim);
+                    std::int64_t mask[max_chunk];
+                    decide_chunk(d, step, h, g, j0, c, mask, len, alpha, beta, lim);
                     for (Index j = j0; j < j0 + len; ++j)
                         if (mask[j - j0]) {
                             const double x = a[j], y = b[j];
@@ -418,14 +508,22 @@ class Segregation : public Rule {
         return top;
     }
 
-    // u (alpha + beta c) < alpha c: u (2 + c) < 2c calibrated (alpha = 2, beta = 1), u < c literal,
-    // with c at most lim (p = 1 there; a c beyond it is refused in the strict mode).
-    GRAINCA_KERNEL static void decide(const std::uint32_t* __restrict w, const double* __restrict c,
-                                      std::int64_t* __restrict mask, Index n, double alpha, double beta, double lim) {
-        for (Index j = 0; j < n; ++j) {
-            const double cj = c[j] < lim ? c[j] : lim;
-            mask[j] = -static_cast<std::int64_t>(u01_signed(w[j]) * (alpha + beta * cj) < alpha * cj);
+    // The decisions (mask: 0 or -1) of the n <= chunk_cells() pairs of pair-row g from column
+    // j0, c their c, in the scene's layout: a word per pair, or a leading half per pair and
+    // the low half from the ties stream where the leading half cannot decide (random.hpp).
+    void decide_chunk(const Draws& d, std::uint64_t step, std::uint32_t h, Index g, Index j0, const double* c,
+                      std::int64_t* mask, Index n, double alpha, double beta, double lim) const {
+        const std::uint64_t i = static_cast<std::uint64_t>(g), j0u = static_cast<std::uint64_t>(j0);
+        if (!bits16_) {
+            std::uint32_t w[4 * L];
+            chunk_words(d.key, step, d.stream, h, i, j0u, w);
+            return segregation_decide_words(w, c, mask, n, alpha, beta, lim);
         }
+        std::uint32_t w[8 * L];
+        chunk_halves(d.key, step, d.stream, h, i, j0u, w);
+        segregation_decide_halves(w, c, mask, n, alpha, beta, lim, [&](Index j) {
+            return tie_low(d.key, step, Stream::segregation_ties, h, i, j0u + static_cast<std::uint64_t>(j));
+        });
     }
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
@@ -433,15 +531,15 @@ class Segregation : public Rule {
     std::uint64_t generic_half_step(Lattice& s, const Draws& d, std::uint64_t step, std::uint32_t h, double dt,
                                     int threads, Collective& coll) {
         const Band::Pairs pr = band_.pairs(h);
-        const Index nx = s.cols(), npairs = pr.count, nchunks = (nx + 4 * L - 1) / (4 * L), off = band_.offset;
+        const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
         swap_.assign(static_cast<std::size_t>(npairs * nx), 0);  // masks: 0 or -1
         const double alpha = conv_ == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0, lim = c_limit_;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
-                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                double c[4 * L];
+                const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
+                double c[max_chunk];
                 bool any = false;
                 for (Index j = 0; j < n; ++j) {
                     c[j] = c_of(s, lo, j0 + j, dt);
@@ -449,9 +547,7 @@ class Segregation : public Rule {
                     cmax = std::max(cmax, c[j]);
                 }
                 if (!any) continue;
-                std::uint32_t w[64];
-                chunk_words(d.key, step, d.stream, h, static_cast<std::uint64_t>(g), static_cast<std::uint64_t>(j0), w);
-                decide(w, c, swap_.data() + k * nx + j0, n, alpha, beta, lim);
+                decide_chunk(d, step, h, g, j0, c, swap_.data() + k * nx + j0, n, alpha, beta, lim);
             }
         if (!substeps_) {
             cmax = coll.max(cmax);
@@ -478,22 +574,59 @@ class Segregation : public Rule {
         double cmax = 0;
         if (mean_ == SegregationMean::row) {
             const Index nchunks = (nx + 4 * L - 1) / (4 * L);
+            chunk_max_.resize(static_cast<std::size_t>(npairs * nchunks));
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
             for (Index k = 0; k < npairs; ++k)
                 for (Index ch = 0; ch < nchunks; ++ch) {
-                    const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * 4 * L, n = std::min<Index>(4 * L, nx - j0);
-                    double inv_lo, inv_hi;
-                    inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
-                    const double* a = s.data() + lo * nx + j0;
-                    double c[4 * L];
-                    cmax = std::max(cmax, pair_rates(a, a + nx, c, n, k_row_[g] * dt_, k_row_[g + 1] * dt_, inv_lo, inv_hi));
+                    const double m = chunk_c(s, pr.lo0 + 2 * k, ch * 4 * L);
+                    chunk_max_[static_cast<std::size_t>(k * nchunks + ch)] = m;
+                    cmax = std::max(cmax, m);
                 }
+            // The probes of half-step h: its probe_chunks chunks of largest c (ties in pair and
+            // column order, whatever the threads). More than one, because the pair of largest
+            // c is the likeliest to swap, after which its c is 0.
+            const Index nall = npairs * nchunks, keep = std::min<Index>(probe_chunks, nall);
+            std::vector<Index> order(static_cast<std::size_t>(nall));
+            for (Index i = 0; i < nall; ++i) order[static_cast<std::size_t>(i)] = i;
+            std::partial_sort(order.begin(), order.begin() + keep, order.end(), [&](Index x, Index y) {
+                const double cx = chunk_max_[static_cast<std::size_t>(x)], cy = chunk_max_[static_cast<std::size_t>(y)];
+                return cx > cy || (cx == cy && x < y);
+            });
+            std::vector<Probe>& probes = probes_[h & 1];
+            probes.clear();
+            for (Index r = 0; r < keep; ++r) {
+                const Index i = order[static_cast<std::size_t>(r)];
+                probes.push_back(Probe{pr.lo0 + 2 * (i / nchunks), (i % nchunks) * 4 * L});
+            }
             return cmax;
         }
 #pragma omp parallel for collapse(2) schedule(static) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index j = 0; j < nx; ++j) cmax = std::max(cmax, c_of(s, pr.lo0 - off + 2 * k, j, dt_));
         return cmax;
+    }
+
+    // The largest c (time.dt) of the chunk of pairs with lower row g (global) from column
+    // j0: the half-steps' own rate loop, on the current row means.
+    double chunk_c(const Lattice& s, Index g, Index j0) const {
+        const Index nx = s.cols(), lo = g - band_.offset, n = std::min<Index>(4 * L, nx - j0);
+        double inv_lo, inv_hi;
+        inverse_means(row_mean_[lo], row_mean_[lo + 1], inv_lo, inv_hi);
+        const double* a = s.data() + lo * nx + j0;
+        double c[4 * L];
+        return pair_rates(a, a + nx, c, n, k_row_[g] * dt_, k_row_[g + 1] * dt_, inv_lo, inv_hi);
+    }
+    // A lower bound of this process's largest c now: the largest c of its probe chunks (0
+    // before any exact search).
+    double probe_c(const Lattice& s) const {
+        double low = 0.0;
+        for (const std::vector<Probe>& probes : probes_)
+            for (const Probe& q : probes) {
+                const Index lo = q.g - band_.offset;
+                if (lo < 0 || lo + 1 >= band_.rows || q.j0 >= s.cols()) continue;
+                low = std::max(low, chunk_c(s, q.g, q.j0));
+            }
+        return low;
     }
 
     void inverse_means(double m_lo, double m_hi, double& inv_lo, double& inv_hi) const {
@@ -608,6 +741,7 @@ class Segregation : public Rule {
     Conversion conv_;
     double dt_, c_limit_, c_max_;
     bool substeps_;
+    bool bits16_;  // rates.draw_bits = 16 (random.hpp: chunk_halves)
     bool events_;  // the event layout (segregation_events.hpp)
     RowStats stats_;  // of the local rows, kept through the step (event layout)
     std::vector<double> halo_copy_;  // halo rows before an exchange (event layout)
@@ -616,6 +750,14 @@ class Segregation : public Rule {
     std::vector<double> row_max_, row_min_;  // of the local rows (the bound on c)
     Band band_;
     std::vector<std::int64_t> swap_;  // scratch: the decisions of one half-step
+    // Where the largest c were when last computed exactly, per half-step (a speed hint
+    // only: it can settle k, never change it, so it is not part of a checkpoint).
+    struct Probe {
+        Index g, j0;  // lower row (global) and first column of a chunk of pairs
+    };
+    static constexpr Index probe_chunks = 16;
+    std::vector<Probe> probes_[2];
+    std::vector<double> chunk_max_;  // scratch: each chunk's largest c (local_max_c)
 };
 
 }  // namespace grainca
