@@ -83,10 +83,12 @@ FLOOR_BYTES = 16.0  # read every cell once and write it once per step: no kernel
 
 
 def draws_per_cell(workload: str, nz: int) -> float:
-    """Uniforms per cell per step when every decision draws one (one per cell for
-    comminution, one per pair per half-step for segregation and mixing)."""
+    """Philox words per cell per step when every decision draws (one per cell for
+    comminution; half a word per pair per half-step for segregation and mixing, whose
+    decisions read 16-bit halves with rates.draw_bits = 16, the default of new scenes;
+    a sub-stepped segregation draws once per sub-step, which this does not count)."""
     pairs = sum(pair_fraction(nz)) / 2  # pairs per cell over both half-steps
-    d = {"comminution": 1.0, "segregation": pairs, "mixing": pairs}
+    d = {"comminution": 1.0, "segregation": pairs / 2, "mixing": pairs / 2}
     return d[workload] if workload != "full" else sum(d.values())
 
 
@@ -301,13 +303,24 @@ def has_draws_key():
         return False
 
 
+def has_draw_bits_key():
+    """Does this engine know rates.draw_bits (16-bit decisions)?"""
+    try:
+        grainca.Simulation(scene(2, 3, rates={"draw_bits": 32}))
+        return True
+    except Exception:  # noqa: BLE001 - an older engine refuses the key
+        return False
+
+
 def engine_rates_ab(sc, threads, reps, min_time):
-    """The engine (segregation.draws = "auto") and its dense layout (grainca <= 0.2.0's
-    draws) from the same initial lattice, their repetitions interleaved A, B, A, B, ... so
+    """The engine (segregation.draws = "auto", rates.draw_bits = 16) and its dense layout
+    (grainca <= 0.2.0's draws: draws = "dense", draw_bits = 32) from the same initial lattice, their repetitions interleaved A, B, A, B, ... so
     that a machine whose load changes slows both alike: their ratio is the A/B figure."""
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
     dense = json.loads(json.dumps(sc))
     dense["segregation"]["draws"] = "dense"
+    if has_draw_bits_key():  # and the 32-bit decisions of grainca <= 0.2.0
+        dense.setdefault("rates", {})["draw_bits"] = 32
     init = np.array(grainca.Simulation(sc, threads=threads[0]).lattice, copy=True)
     out_a, out_b = {}, {}
     for t in threads:
