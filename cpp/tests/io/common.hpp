@@ -12,6 +12,7 @@
 
 #include <csignal>
 #include <cstdint>
+#include <string>
 
 namespace grainca::test {
 
@@ -29,6 +30,19 @@ inline io::RunOptions opts(volatile std::sig_atomic_t* stop, std::int64_t stop_a
             if (s.steps() >= stop_at) *stop = 1;
         };
     return o;
+}
+
+// A run from the scene to its end, a run stopped (as by a signal) once it has reached
+// stop_at steps, and an interrupted run resumed to its end: the restart tests' steps.
+inline void run_complete(const Scene& sc, const std::string& out) {
+    REQUIRE(io::Run::start(sc, out, opts(nullptr, 0)).run() == io::RunResult::complete);
+}
+inline void run_interrupted_at(const Scene& sc, const std::string& out, std::int64_t stop_at) {
+    volatile std::sig_atomic_t stop = 0;
+    REQUIRE(io::Run::start(sc, out, opts(&stop, stop_at)).run() == io::RunResult::interrupted);
+}
+inline void resume_complete(const std::string& out, int threads = 1) {
+    REQUIRE(io::Run::resume(out, std::nullopt, opts(nullptr, 0, threads)).run() == io::RunResult::complete);
 }
 
 // All three shipped rules, records, checkpoints and snapshots: 150 steps.

@@ -86,15 +86,14 @@ TEST_CASE("stopped and resumed runs are bit-identical to an uninterrupted one", 
     TempDir d;
     const Scene sc = parse_scene_text(mixed_scene);
     const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
-    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    run_complete(sc, full);
 
     for (std::int64_t stop_at : {1, 37, 50, 51, 149}) {
         INFO("stopped at step " << stop_at);
-        volatile std::sig_atomic_t stop = 0;
-        REQUIRE(gio::Run::start(sc, cut, opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
+        run_interrupted_at(sc, cut, stop_at);
         CHECK_FALSE(gio::exists(cut));
         CHECK(gio::exists(gio::run_dir_of(cut) + "/checkpoint.h5"));
-        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0, 2)).run() == gio::RunResult::complete);
+        resume_complete(cut, 2);
         same_files(full, cut);
         std::remove(cut.c_str());
     }
@@ -104,9 +103,8 @@ TEST_CASE("a damaged latest checkpoint falls back to the previous one", "[io][re
     TempDir d;
     const Scene sc = parse_scene_text(mixed_scene);
     const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
-    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
-    volatile std::sig_atomic_t stop = 0;
-    REQUIRE(gio::Run::start(sc, cut, opts(&stop, 80)).run() == gio::RunResult::interrupted);
+    run_complete(sc, full);
+    run_interrupted_at(sc, cut, 80);
     const std::string ck = gio::run_dir_of(cut) + "/checkpoint.h5";
     REQUIRE(gio::exists(gio::run_dir_of(cut) + "/checkpoint_prev.h5"));
     REQUIRE(::truncate(ck.c_str(), 1000) == 0);
@@ -124,9 +122,9 @@ TEST_CASE("resume --end extends a finished run exactly", "[io][restart]") {
     TempDir d;
     Scene sc = parse_scene_text(mixed_scene);
     const std::string full = d.path + "/full.h5", part = d.path + "/part.h5";
-    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    run_complete(sc, full);
     sc.time.end = 1.33;  // step 67, between two records
-    REQUIRE(gio::Run::start(sc, part, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    run_complete(sc, part);
     CHECK(gio::read_run_file(part).series.step.back() == 67);
     gio::Run more = gio::Run::resume(part, 3.0, opts(nullptr, 0));
     REQUIRE(more.run() == gio::RunResult::complete);
@@ -142,14 +140,13 @@ TEST_CASE("cycles of crushing resume exactly, even mid-cycle", "[io][restart]") 
     TempDir d;
     const Scene sc = parse_scene_text(cycles_scene);
     const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
-    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
+    run_complete(sc, full);
     const gio::RunFile f = gio::read_run_file(full);
     CHECK(f.progress.cycles_done == 6);
     CHECK(f.series.size() == 7);  // the start and one record per cycle
     for (std::int64_t stop_at : {std::int64_t(3), f.series.step[2], f.series.step[2] + 1}) {
-        volatile std::sig_atomic_t stop = 0;
-        REQUIRE(gio::Run::start(sc, cut, opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
-        REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0)).run() == gio::RunResult::complete);
+        run_interrupted_at(sc, cut, stop_at);
+        resume_complete(cut);
         same_files(full, cut);
         std::remove(cut.c_str());
     }

@@ -146,10 +146,9 @@ TEST_CASE("the registered rule checkpoints, resumes bit for bit, and its counter
     TempDir d;
     const Scene sc = parse_scene_text(abraded_scene);
     const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
-    REQUIRE(gio::Run::start(sc, full, opts(nullptr, 0)).run() == gio::RunResult::complete);
-    volatile std::sig_atomic_t stop = 0;
-    REQUIRE(gio::Run::start(sc, cut, opts(&stop, 37)).run() == gio::RunResult::interrupted);
-    REQUIRE(gio::Run::resume(cut, std::nullopt, opts(nullptr, 0, 2)).run() == gio::RunResult::complete);
+    run_complete(sc, full);
+    run_interrupted_at(sc, cut, 37);
+    resume_complete(cut, 2);
 
     const gio::RunFile x = gio::read_run_file(full), y = gio::read_run_file(cut);
     CHECK((x.lattice == y.lattice).all());
