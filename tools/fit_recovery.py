@@ -27,7 +27,6 @@ import time
 import numpy as np
 
 import grainca
-from grainca import analysis
 from grainca.executable import find_executable
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -91,18 +90,7 @@ def truth_of(scene, params):
 def synthetic(scene, seed, nx, times, sizes):
     sc = copy.deepcopy(scene)
     sc["lattice"].update(seed=seed, nx=nx)
-    sim = grainca.Simulation(sc, threads=1)
-    means, cdfs = [], []
-    for t in times:
-        sim.run(until=t)
-        means.append(sim.row_mean().copy())
-        if sizes is not None:
-            cdfs.append(analysis.grading(sim.lattice, sizes))
-    nz = sc["lattice"]["nz"]
-    out = {"time": np.asarray(times, float), "z": (np.arange(nz) + 0.5) / nz, "mean_size": np.array(means)}
-    if sizes is not None:
-        out.update(cdf=np.array(cdfs), size=sizes)
-    return out
+    return grainca.observe(sc, times, sizes=sizes)
 
 
 def summarise(truth, fits, params=None):

@@ -11,7 +11,7 @@ from .io import Output, open
 from .advise import advise
 from .sweep import SweepWarning, sweep
 from .runs import resume, run
-from .fitting import FitResult, fit
+from .fitting import FitResult, fit, observe
 
-__all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "fit", "FitResult", "load_scene", "validate_scene",
+__all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "fit", "FitResult", "observe", "load_scene", "validate_scene",
            "__version__", "have_openmp"]

@@ -72,7 +72,7 @@ import numpy as np
 from . import _core, analysis
 from .scene import SceneLike, _plain, validate_scene
 
-__all__ = ["fit", "FitResult", "Observation", "as_observation"]
+__all__ = ["fit", "FitResult", "Observation", "as_observation", "observe"]
 
 # Tables whose keys are not coefficients of the model: refusing them keeps a fit from
 # changing the grid, the clock or the random streams under the optimiser.
@@ -145,6 +145,52 @@ def _informative_sizes(cdf: np.ndarray, size: np.ndarray):
     k = np.flatnonzero(inside)
     lo, hi = max(0, k[0] - 1), min(size.size, k[-1] + 2)
     return cdf[:, :, lo:hi], size[lo:hi]
+
+
+def observe(scene: SceneLike, times, *, sizes=None, threads: Optional[int] = 1) -> dict:
+    """What the CA itself shows of ``scene``: observations in the layout :func:`fit` reads.
+
+    Runs ``scene`` once (its own seed and grid) and records each row's mean grainsize
+    at ``times`` (model times >= 0, strictly increasing), and with ``sizes`` each row's
+    grading ``F(size)`` at the same times. The result is a dict with ``time``, ``z``
+    (row centres, as a fraction of the height) and ``mean_size[t, z]``, plus ``size``
+    and ``cdf[t, z, k]`` with ``sizes``: synthetic data to check that a fit recovers
+    known coefficients, or a model curve to compare with a measurement. A run that
+    reaches an absorbing state keeps its last state for the later times.
+    """
+    from . import analysis
+    from .simulation import Simulation
+
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1:
+        raise ValueError(f"observe: times must be a 1-D sequence (got shape {t.shape})")
+    if t.size == 0:
+        raise ValueError("observe: times is empty")
+    shown = np.array2string(t, threshold=8)
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"observe: times must be finite (got {shown})")
+    if t[0] < 0:
+        raise ValueError(f"observe: times must be >= 0 (got {shown})")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError(f"observe: times must be strictly increasing (got {shown})")
+    grading_sizes = None
+    if sizes is not None:
+        grading_sizes = np.asarray(sizes, dtype=float)
+        if grading_sizes.ndim != 1 or grading_sizes.size == 0 or not np.all(grading_sizes > 0):
+            raise ValueError("observe: sizes must be a non-empty 1-D sequence of sizes > 0")
+    sim = Simulation(scene, threads=threads)
+    means, cdfs = [], []
+    for when in t:
+        if when > sim.time and not sim.absorbing():
+            sim.run(until=float(when))
+        means.append(sim.row_mean().copy())
+        if grading_sizes is not None:
+            cdfs.append(analysis.grading(sim.lattice, grading_sizes))
+    nz = sim.lattice.shape[0]
+    out = {"time": t, "z": (np.arange(nz) + 0.5) / nz, "mean_size": np.array(means)}
+    if grading_sizes is not None:
+        out.update(size=grading_sizes, cdf=np.array(cdfs))
+    return out
 
 
 def as_observation(observed, source: Optional[str] = None) -> Observation:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import grainca
-from grainca import analysis, fitting
+from grainca import fitting
 
 # Segregation + mixing of a bidisperse mixture, small enough for a fit in a few seconds.
 # The segregation + mixing case of docs/fitting.md (tools/fit_recovery.py).
@@ -49,18 +49,36 @@ def synthetic(base, seed, nx, times=TIMES, sizes=None, **coefficients):
     for key, v in coefficients.items():
         table, name = key.split("__")
         sc[table][name] = v
-    sim = grainca.Simulation(sc, threads=1)
-    means, cdfs = [], []
-    for t in times:
+    return grainca.observe(sc, times, sizes=sizes)
+
+
+def test_observe_records_the_run_at_each_time_in_the_layout_fit_reads():
+    times = [0.0, 0.1, 0.12, 0.25]   # 0.12 is off the dt = 0.05 grid
+    obs = grainca.observe(CRUSH, times, sizes=SIZES)
+    sim = grainca.Simulation(CRUSH, threads=1)
+    for k, t in enumerate(times):
         sim.run(until=t)
-        means.append(sim.row_mean().copy())
-        if sizes is not None:
-            cdfs.append(analysis.grading(sim.lattice, sizes))
-    nz = sc["lattice"]["nz"]
-    out = {"time": np.asarray(times, float), "z": (np.arange(nz) + 0.5) / nz, "mean_size": np.array(means)}
-    if sizes is not None:
-        out.update(cdf=np.array(cdfs), size=sizes)
-    return out
+        # the same run, so the same bits: exact equality
+        np.testing.assert_array_equal(obs["mean_size"][k], sim.row_mean())
+        np.testing.assert_array_equal(obs["cdf"][k], grainca.analysis.grading(sim.lattice, SIZES))
+    assert obs["mean_size"].shape == (4, 1) and obs["cdf"].shape == (4, 1, SIZES.size)
+    np.testing.assert_array_equal(obs["z"], [0.5])
+    o = fitting.as_observation(obs)
+    assert o.has_mean and o.has_grading
+
+
+@pytest.mark.parametrize("times, sizes, message", [
+    ([0.2, 0.1], None, "strictly increasing"),
+    ([0.1, 0.1], None, "strictly increasing"),
+    ([-0.1], None, ">= 0"),
+    ([0.0, float("nan")], None, "finite"),
+    ([], None, "empty"),
+    ([[0.1]], None, "1-D"),
+    ([0.1], [0.5, -1.0], "sizes must be"),
+])
+def test_observe_refuses_bad_times_and_sizes_by_name(times, sizes, message):
+    with pytest.raises(ValueError, match=message):
+        grainca.observe(CRUSH, times, sizes=sizes)
 
 
 # --------------------------------------------------------------------------- #
