@@ -1,4 +1,5 @@
-"""Every SIMD path of the Philox generator gives the same run, bit for bit.
+"""Every SIMD path of the Philox generator and the kernels gives the same run, bit for
+bit, on every thread count.
 
 The engine picks the widest path the CPU has (AVX-512, AVX2, SSE2) at run time;
 GRAINCA_SIMD caps it. A path the CPU lacks falls back to a narrower one, so on an
@@ -6,23 +7,48 @@ older CPU some of these runs repeat a path: the test still holds, it only proves
 (which paths ran is printed by each child and checked below where the CPU has them).
 """
 
-import hashlib
+import copy
+import json
 import os
 import subprocess
 import sys
 
 import pytest
 
+# Each scene takes a different path through the dispatched code: segregation's dense
+# decisions on 16-bit halves (with ties read on further bits), on whole 32-bit words,
+# the event layout (every pair-row's bound below 1/16 at this dt), a neighbour mean and
+# an inclined shear. Odd N_z leaves a row unpaired in each half-step, and N_x not a
+# multiple of 4, 16 or 128 leaves a partial vector and a partial chunk at each row's
+# end: the places where a wider path's tail handling differs from a narrower one's.
+SCENES = {
+    "dense-16": {"lattice": {"nz": 12, "nx": 300, "seed": 11}, "time": {"dt": 0.01, "end": 1.0},
+                 "initial": {"kind": "powerlaw", "alpha": -2.0},
+                 "comminution": {"k_b": 2.0, "beta": 0.3}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.004}},
+    "dense-32": {"lattice": {"nz": 13, "nx": 257, "seed": 5}, "time": {"dt": 0.008, "end": 1.0},
+                 "initial": {"kind": "powerlaw", "alpha": -1.5},
+                 "comminution": {"k_b": 1.0, "beta": 0.2},
+                 "segregation": {"k_s": 1.0, "draws": "dense"}, "mixing": {"D": 0.003},
+                 "rates": {"draw_bits": 32, "conversion": "literal"}},
+    "events": {"lattice": {"nz": 15, "nx": 1001, "seed": 2}, "time": {"dt": 0.0008, "end": 1.0},
+               "initial": {"kind": "powerlaw", "alpha": -2.0},
+               "comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.001}},
+    "neighbours-inclined": {"lattice": {"nz": 10, "nx": 131, "seed": 9}, "time": {"dt": 0.01, "end": 1.0},
+                            "shear": {"profile": "inclined"}, "initial": {"kind": "bidisperse"},
+                            "segregation": {"k_s": 1.0, "mean": "x-neighbours"}, "mixing": {"D": 0.002}},
+}
+
 CHILD = r"""
-import hashlib, sys
+import hashlib, json, sys
 import grainca
-sc = {"lattice": {"nz": 12, "nx": 300, "seed": 11}, "time": {"dt": 0.01, "end": 1.0},
-      "initial": {"kind": "powerlaw", "alpha": -2.0},
-      "comminution": {"k_b": 2.0, "beta": 0.3}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.004}}
-sim = grainca.Simulation(sc, threads=2)
-sim.run(steps=60)
-print(grainca._core.simd_width(), hashlib.sha256(sim.lattice.tobytes()).hexdigest(),
-      sim.crushes, sim.segregation_swaps, sim.mixing_swaps)
+sc, steps = json.loads(sys.argv[1]), int(sys.argv[2])
+out = [grainca._core.simd_width()]
+for threads in (1, 2, 3):
+    sim = grainca.Simulation(sc, threads=threads)
+    sim.run(steps=steps)
+    out.append(":".join(str(x) for x in (hashlib.sha256(sim.lattice.tobytes()).hexdigest(),
+                                          sim.crushes, sim.segregation_swaps, sim.mixing_swaps)))
+print(" ".join(out))
 """
 
 
@@ -34,17 +60,24 @@ def _cpu_flags():
         return set()
 
 
-def test_every_simd_width_gives_the_same_bits():
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_every_simd_width_gives_the_same_bits(name):
     outs = {}
     for cap in ("sse2", "avx2", "avx512"):
         env = dict(os.environ, GRAINCA_SIMD=cap, OMP_WAIT_POLICY="PASSIVE")
-        r = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, timeout=120)
+        r = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SCENES[name]), "60"], env=env,
+                           capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         outs[cap] = r.stdout.split()
     widths = {cap: o[0] for cap, o in outs.items()}
-    results = {tuple(o[1:]) for o in outs.values()}
+    # every path and every thread count (1, 2, 3) gave one and the same run
+    results = {run for o in outs.values() for run in o[1:]}
     assert len(results) == 1, outs
-    assert int(outs["sse2"][2]) > 0 and int(outs["sse2"][3]) > 0 and int(outs["sse2"][4]) > 0
+    # and that run did something: a hash of an unchanged lattice would agree trivially
+    _, crushes, seg, mix = next(iter(results)).split(":")
+    assert int(seg) > 0 and int(mix) > 0
+    if "comminution" in SCENES[name]:
+        assert int(crushes) > 0
     flags = _cpu_flags()
     if os.uname().machine == "x86_64":
         assert widths["sse2"] == "sse2"
@@ -52,3 +85,19 @@ def test_every_simd_width_gives_the_same_bits():
             assert widths["avx2"] == "avx2"
         if "avx512f" in flags:
             assert widths["avx512"] == "avx512"
+
+
+def test_the_events_scene_draws_by_events():
+    # The "events" scene is there to run the event layout on every path: if a change of
+    # threshold sent its pair-rows back to a word per pair, its bits would equal the
+    # dense layout's and the test above would cover one layout less without saying so.
+    import grainca
+
+    sc = SCENES["events"]
+    dense = copy.deepcopy(sc)
+    dense["segregation"]["draws"] = "dense"
+    a, b = grainca.Simulation(sc), grainca.Simulation(dense)
+    a.run(steps=60)
+    b.run(steps=60)
+    assert a.segregation_swaps > 0
+    assert not (a.lattice == b.lattice).all()
