@@ -56,6 +56,33 @@ snapshots = [0.0, 1.0]
 """
 
 
+# All three rules, snapshots and checkpoints on 24 x 1500 cells: about a second on one
+# core, long enough to be interrupted mid-run.
+LONG = """
+[lattice]
+nz = 24
+nx = 1500
+seed = 5
+[time]
+dt = 0.01
+end = 6.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+k_b = 1
+beta = 0.3
+[segregation]
+k_s = 0.05
+[mixing]
+D = 0.002
+[output]
+every = 0.2
+checkpoint_every = 0.25
+snapshots = [1.0, 3.0, 5.5]
+"""
+
+
 # OpenMP threads that spin while they wait make a busy shared machine crawl; the
 # results do not depend on it.
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")

@@ -11,35 +11,12 @@ import numpy as np
 import pytest
 
 import grainca
+import _grainca_cli as cli
 from _grainca_cli import SMALL, assert_identical, exe, kill9, one_error_line, run, start, wait_for
 
 h5py = pytest.importorskip("h5py")
 
-# All three rules, snapshots and checkpoints; about a second on one core.
-LONG = """
-description = "cli test: comminution, segregation and mixing"
-[lattice]
-nz = 24
-nx = 1500
-seed = 5
-[time]
-dt = 0.01
-end = 6.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-k_b = 1
-beta = 0.3
-[segregation]
-k_s = 0.05
-[mixing]
-D = 0.002
-[output]
-every = 0.2
-checkpoint_every = 0.25
-snapshots = [1.0, 3.0, 5.5]
-"""
+LONG = 'description = "cli test: comminution, segregation and mixing"\n' + cli.LONG
 
 
 # LONG with segregation too fast for dt (c up to about 10 near the end): the steps are

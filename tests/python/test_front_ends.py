@@ -27,29 +27,7 @@ h5py = pytest.importorskip("h5py")
 # All three rules and two snapshots on 10 x 64 cells, 100 steps: milliseconds.
 SMALL = 'description = "front-end test"\n' + cli.SMALL
 
-# Long enough (about a second on one core) to be interrupted mid-run.
-LONG = """
-[lattice]
-nz = 24
-nx = 1500
-seed = 5
-[time]
-dt = 0.01
-end = 6.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.05
-[mixing]
-D = 0.002
-[output]
-every = 0.2
-checkpoint_every = 0.25
-snapshots = [1.0, 3.0, 5.5]
-"""
+LONG = cli.LONG
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
 
