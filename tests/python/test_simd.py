@@ -21,19 +21,21 @@ import pytest
 # an inclined shear. Odd N_z leaves a row unpaired in each half-step, and N_x not a
 # multiple of 4, 16 or 128 leaves a partial vector and a partial chunk at each row's
 # end: the places where a wider path's tail handling differs from a narrower one's.
+# Each has at least 2^16 cells (parallel_min_cells), below which every thread count
+# runs on one thread and the thread counts would prove nothing.
 SCENES = {
-    "dense-16": {"lattice": {"nz": 12, "nx": 300, "seed": 11}, "time": {"dt": 0.01, "end": 1.0},
+    "dense-16": {"lattice": {"nz": 12, "nx": 5471, "seed": 11}, "time": {"dt": 0.01, "end": 1.0},
                  "initial": {"kind": "powerlaw", "alpha": -2.0},
                  "comminution": {"k_b": 2.0, "beta": 0.3}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.004}},
-    "dense-32": {"lattice": {"nz": 13, "nx": 257, "seed": 5}, "time": {"dt": 0.008, "end": 1.0},
+    "dense-32": {"lattice": {"nz": 13, "nx": 5043, "seed": 5}, "time": {"dt": 0.008, "end": 1.0},
                  "initial": {"kind": "powerlaw", "alpha": -1.5},
                  "comminution": {"k_b": 1.0, "beta": 0.2},
                  "segregation": {"k_s": 1.0, "draws": "dense"}, "mixing": {"D": 0.003},
                  "rates": {"draw_bits": 32, "conversion": "literal"}},
-    "events": {"lattice": {"nz": 15, "nx": 1001, "seed": 2}, "time": {"dt": 0.0008, "end": 1.0},
+    "events": {"lattice": {"nz": 15, "nx": 4373, "seed": 2}, "time": {"dt": 0.0008, "end": 1.0},
                "initial": {"kind": "powerlaw", "alpha": -2.0},
                "comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.001}},
-    "neighbours-inclined": {"lattice": {"nz": 10, "nx": 131, "seed": 9}, "time": {"dt": 0.01, "end": 1.0},
+    "neighbours-inclined": {"lattice": {"nz": 10, "nx": 6571, "seed": 9}, "time": {"dt": 0.01, "end": 1.0},
                             "shear": {"profile": "inclined"}, "initial": {"kind": "bidisperse"},
                             "segregation": {"k_s": 1.0, "mean": "x-neighbours"}, "mixing": {"D": 0.002}},
 }
@@ -62,10 +64,12 @@ def _cpu_flags():
 
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_every_simd_width_gives_the_same_bits(name):
+    lattice = SCENES[name]["lattice"]
+    assert lattice["nz"] * lattice["nx"] >= 1 << 16, "too small for the threads to share the loops"
     outs = {}
     for cap in ("sse2", "avx2", "avx512"):
         env = dict(os.environ, GRAINCA_SIMD=cap, OMP_WAIT_POLICY="PASSIVE")
-        r = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SCENES[name]), "60"], env=env,
+        r = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SCENES[name]), "30"], env=env,
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         outs[cap] = r.stdout.split()
