@@ -5,6 +5,8 @@
 
 #include "exit_codes.hpp"
 
+#include <grainca/parallel.hpp>
+
 #include <CLI/CLI.hpp>
 
 #include <unistd.h>
@@ -207,7 +209,9 @@ class CommandLine {
              if (x.empty() || *endp != '\0' || errno == ERANGE || n < 1 || n > 4096)
                  throw Usage("--threads needs a whole number from 1 to 4096 (got \"" + x + "\")");
              o_.threads = static_cast<int>(n);
-         }, "OpenMP threads (default: all); results do not depend on it")->type_name("N");
+         }, "OpenMP threads (default: all; a lattice of fewer than " +
+                std::to_string(static_cast<long long>(parallel_min_cells)) +
+                " cells runs on one); results do not depend on it")->type_name("N");
     }
 
     void progress(CLI::App& c, bool formats) {

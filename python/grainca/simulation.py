@@ -36,7 +36,10 @@ class Simulation:
         omitted).
     threads
         OpenMP threads; ``None`` uses all available. The result does not depend
-        on it, bit for bit.
+        on it, bit for bit. A lattice of fewer than 2^16 cells
+        (``grainca._core.parallel_min_cells``) runs on one thread whatever is
+        asked: there, waking the threads at every parallel loop costs more than
+        sharing the loop saves.
     checkpoint
         Optional path of a grainca file (an output file or a checkpoint, see
         docs/output.md) to start from: its lattice, step and counters. Its scene

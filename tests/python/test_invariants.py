@@ -58,6 +58,7 @@ def test_same_seed_same_bits_for_one_and_two_threads():
         sim = grainca.Simulation(sc, threads=threads)
         sim.run()
         runs.append((sim.lattice.tobytes(), sim.crushes, sim.segregation_swaps, sim.mixing_swaps))
+    assert sc["lattice"]["nz"] * sc["lattice"]["nx"] >= grainca._core.parallel_min_cells
     assert runs[0] == runs[1]
     assert all(x > 0 for x in runs[0][1:])
 
@@ -71,6 +72,7 @@ def test_same_seed_same_bits_for_cycles_with_one_and_two_threads():
         sim.run()
         assert sim.cycles_done == 3
         out.append(sim.lattice.tobytes())
+    assert sc["lattice"]["nz"] * sc["lattice"]["nx"] >= grainca._core.parallel_min_cells
     assert out[0] == out[1]
 
 

@@ -15,6 +15,8 @@ import sys
 
 import pytest
 
+import grainca
+
 # Each scene takes a different path through the dispatched code: segregation's dense
 # decisions on 16-bit halves (with ties read on further bits), on whole 32-bit words,
 # the event layout (every pair-row's bound below 1/16 at this dt), a neighbour mean and
@@ -65,7 +67,7 @@ def _cpu_flags():
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_every_simd_width_gives_the_same_bits(name):
     lattice = SCENES[name]["lattice"]
-    assert lattice["nz"] * lattice["nx"] >= 1 << 16, "too small for the threads to share the loops"
+    assert lattice["nz"] * lattice["nx"] >= grainca._core.parallel_min_cells, "too small to share the loops"
     outs = {}
     for cap in ("sse2", "avx2", "avx512"):
         env = dict(os.environ, GRAINCA_SIMD=cap, OMP_WAIT_POLICY="PASSIVE")
@@ -95,8 +97,6 @@ def test_the_events_scene_draws_by_events():
     # The "events" scene is there to run the event layout on every path: if a change of
     # threshold sent its pair-rows back to a word per pair, its bits would equal the
     # dense layout's and the test above would cover one layout less without saying so.
-    import grainca
-
     sc = SCENES["events"]
     dense = copy.deepcopy(sc)
     dense["segregation"]["draws"] = "dense"
