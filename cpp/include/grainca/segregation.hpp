@@ -451,13 +451,24 @@ class Segregation : public Rule {
                     if (!(pair_rates(a + j0, b + j0, c, len, k_lo, k_hi, inv_lo, inv_hi) > 0)) continue;
                     std::int64_t mask[max_chunk];
                     decide_chunk(d, step, h, g, j0, c, mask, len, alpha, beta, lim);
-                    for (Index j = j0; j < j0 + len; ++j)
-                        if (mask[j - j0]) {
-                            const double x = a[j], y = b[j];
-                            RowStats::swap_update(x, y, sum_lo, sum_hi, bottom_lo, top_hi);
-                            a[j] = y, b[j] = x;
-                            ++m;
-                        }
+                    // About one pair in a hundred swaps here, so most groups of eight have
+                    // none: one test of the group's OR skips them (a test per pair cost 10
+                    // instructions a cell-update). The swaps keep their order, and so the bits.
+                    const auto swap_group = [&](Index q, Index e) {
+                        for (Index j = q; j < e; ++j)
+                            if (mask[j]) {
+                                const double x = a[j0 + j], y = b[j0 + j];
+                                RowStats::swap_update(x, y, sum_lo, sum_hi, bottom_lo, top_hi);
+                                a[j0 + j] = y, b[j0 + j] = x;
+                                ++m;
+                            }
+                    };
+                    Index q = 0;
+                    for (; q + 8 <= len; q += 8) {
+                        const std::int64_t* mq = mask + q;
+                        if ((mq[0] | mq[1]) | (mq[2] | mq[3]) | (mq[4] | mq[5]) | (mq[6] | mq[7])) swap_group(q, q + 8);
+                    }
+                    swap_group(q, len);
                 }
             }
             stats_.sum[lo] = sum_lo, stats_.sum[lo + 1] = sum_hi, stats_.bottom[lo] = bottom_lo, stats_.top[lo + 1] = top_hi;
