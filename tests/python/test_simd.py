@@ -105,3 +105,18 @@ def test_the_events_scene_draws_by_events():
     b.run(steps=60)
     assert a.segregation_swaps > 0
     assert not (a.lattice == b.lattice).all()
+
+
+def test_an_unknown_cap_is_ignored_with_a_warning():
+    child = "import grainca; print(grainca._core.simd_width())"
+    runs = {}
+    for cap in ("", "sse", "avx512"):
+        env = dict(os.environ, GRAINCA_SIMD=cap)
+        r = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        runs[cap] = r
+    # "sse" is no path: it caps nothing (the widest path runs, as with no cap) and says so
+    assert runs["sse"].stdout == runs[""].stdout == runs["avx512"].stdout
+    assert "GRAINCA_SIMD=sse is not one of sse2, avx2, avx512" in runs["sse"].stderr
+    # an empty value is no value, and avx512 is a known cap: neither warns
+    assert "GRAINCA_SIMD" not in runs[""].stderr + runs["avx512"].stderr

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdio>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -183,15 +184,20 @@ inline void philox8_sse2(std::uint64_t seed, std::uint32_t c0, std::uint32_t c1,
 enum class Width { sse2 = 0, avx2 = 1, avx512 = 2 };
 
 // The widest path this CPU runs, capped by GRAINCA_SIMD (read once). An unknown
-// value caps nothing: a typo must not silently slow a run down.
+// value caps nothing, since a typo must not slow a run down, but it says so once on
+// stderr (as libgomp does for a bad OMP_ variable): whoever set it meant to test a path.
+// The bits are the same on every path, so this is never an error.
 inline Width detect_width() {
     // __builtin_cpu_supports reads libgcc's CPU model, filled once at start-up.
     Width w = __builtin_cpu_supports("avx512f") ? Width::avx512
               : __builtin_cpu_supports("avx2") ? Width::avx2 : Width::sse2;
-    if (const char* cap = std::getenv("GRAINCA_SIMD")) {
+    const char* cap = std::getenv("GRAINCA_SIMD");
+    if (cap && *cap) {
         Width c = w;
         if (!std::strcmp(cap, "sse2")) c = Width::sse2;
         else if (!std::strcmp(cap, "avx2")) c = Width::avx2;
+        else if (std::strcmp(cap, "avx512") != 0)
+            std::fprintf(stderr, "grainca: warning: GRAINCA_SIMD=%s is not one of sse2, avx2, avx512: ignored\n", cap);
         if (static_cast<int>(c) < static_cast<int>(w)) w = c;
     }
     return w;
