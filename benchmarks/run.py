@@ -496,13 +496,6 @@ def cycles_section(cfg, threads):
     return out
 
 
-def threads_used(cells, t):
-    """The threads the engine runs on when asked for t: one below parallel_min_cells
-    (docs/performance.md, "Cost per cell"), whatever is asked."""
-    least = getattr(grainca._core, "parallel_min_cells", 0)
-    return t if cells >= least else 1
-
-
 def scaling_section(cfg, threads):
     """Full step from 10^4 to 10^8 cells. The largest lattices get fewer repetitions,
     or are skipped, when the cost per cell measured so far says they would not fit
@@ -529,6 +522,9 @@ def scaling_section(cfg, threads):
             t0 = time.perf_counter()
             sim = grainca.Simulation(sc, threads=t)
             build = time.perf_counter() - t0
+            # one thread below parallel_min_cells, whatever is asked (an engine before
+            # threads_used does not say)
+            used = getattr(sim, "threads_used", t)
             init = np.array(sim.lattice, copy=True) if cells <= 10**7 else None
             make = first_then(sim, lambda: grainca.Simulation(sc, lattice=init, threads=t) if init is not None
                               else grainca.Simulation(sc, threads=t))
@@ -539,7 +535,7 @@ def scaling_section(cfg, threads):
             rows.append({"nz": nz, "nx": nx, "cells": cells, "threads": t, "rate": None, "build_s": None,
                          "note": f"error: {type(e).__name__}: {e}"})
             continue
-        rows.append({"nz": nz, "nx": nx, "cells": cells, "threads": t, "threads_used": threads_used(cells, t),
+        rows.append({"nz": nz, "nx": nx, "cells": cells, "threads": t, "threads_used": used,
                      "rate": r, "build_s": build})
         if r:
             ns_cell = 1e9 / r["median"]
@@ -745,13 +741,14 @@ def targets(res, cfg):
         # Lattices below parallel_min_cells run on one thread by design: their cost per
         # cell is a one-thread cost, so linearity is judged over the lattices that share
         # the loops, and the ratio over all of them is printed beside it.
-        t = max(x.get("threads_used", x["threads"]) for x in sc)
-        shared = [x for x in sc if x.get("threads_used", x["threads"]) == t]
+        used = [x.get("threads_used", x["threads"]) for x in sc]
         ns_all = [1e9 / x["rate"]["median"] for x in sc]
-        ns = [1e9 / x["rate"]["median"] for x in shared]
+        t = max(used)
+        shared = [x for x, u in zip(sc, used) if u == t]
+        ns = [n for n, u in zip(ns_all, used) if u == t]
         ratio = max(ns) / min(ns)
         span = f"{shared[0]['cells']:.0e}..{shared[-1]['cells']:.0e}"
-        alone = [f"{x['cells']:.0e}" for x in sc if x not in shared]
+        alone = [f"{x['cells']:.0e}" for x, u in zip(sc, used) if u != t]
         note = (f"; with {', '.join(alone)} (one thread, below {grainca._core.parallel_min_cells} cells) "
                 f"{max(ns_all) / min(ns_all):.2f}" if alone else "")
         full = shared[0]["cells"] <= 10**5 and shared[-1]["cells"] >= 10**8

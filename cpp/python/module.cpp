@@ -263,6 +263,7 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("counters", [](const Simulation& s) { return by_name(s.counters()); })
         .def_property_readonly("last_step_counts", [](const Simulation& s) { return by_name(s.last_step_counts()); })
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
+        .def_property_readonly("threads_used", &Simulation::threads_used)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })
         .def_property_readonly("scene_text", [](const Simulation& s) { return to_toml_text(s.scene()); })
         .def("row_mean", [](const Simulation& s) {

@@ -38,8 +38,8 @@ class Simulation:
         OpenMP threads; ``None`` uses all available. The result does not depend
         on it, bit for bit. A lattice of fewer than 2^16 cells
         (``grainca._core.parallel_min_cells``) runs on one thread whatever is
-        asked: there, waking the threads at every parallel loop costs more than
-        sharing the loop saves.
+        asked (:attr:`threads_used` says): there, waking the threads at every
+        parallel loop costs more than sharing the loop saves.
     checkpoint
         Optional path of a grainca file (an output file or a checkpoint, see
         docs/output.md) to start from: its lattice, step and counters. Its scene
@@ -136,6 +136,12 @@ class Simulation:
     def threads(self, n: int) -> None:
         _check_threads(n)
         self._sim.threads = n
+
+    @property
+    def threads_used(self) -> int:
+        """The threads the steps run on: :attr:`threads`, or one for a lattice of
+        fewer than ``grainca._core.parallel_min_cells`` cells."""
+        return self._sim.threads_used
 
     @property
     def scene(self) -> dict:

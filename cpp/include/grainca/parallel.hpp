@@ -19,8 +19,12 @@
 
 namespace grainca {
 
-// Lattices smaller than this run on one thread (see Simulation::set_threads).
+// Lattices smaller than this run on one thread: waking the threads at every parallel
+// loop costs more than sharing it saves (and far more when another program holds a core).
 constexpr double parallel_min_cells = 1 << 16;
+
+// The threads a pass over `cells` cells runs on when `requested` are asked for.
+inline int threads_for(double cells, int requested) { return cells >= parallel_min_cells ? requested : 1; }
 
 inline int default_threads() {
 #ifdef _OPENMP

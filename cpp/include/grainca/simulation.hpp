@@ -108,12 +108,12 @@ class Simulation {
     const Lattice& lattice() const { return s_; }
     const Band& band() const { return band_; }
     int threads() const { return requested_threads_; }
-    // A lattice too small to share pays more in waking threads at every parallel loop
-    // than it gains (and far more when another program holds a core), so it runs on one.
+    // The threads the steps run on: one for a lattice below parallel_min_cells.
+    int threads_used() const { return threads_; }
     void set_threads(int t) {
         requested_threads_ = t > 0 ? t : default_threads();
-        const double cells = static_cast<double>(scene_.lattice.nz) * static_cast<double>(scene_.lattice.nx);
-        threads_ = cells >= parallel_min_cells ? requested_threads_ : 1;
+        threads_ = threads_for(static_cast<double>(scene_.lattice.nz) * static_cast<double>(scene_.lattice.nx),
+                               requested_threads_);
     }
 
     std::int64_t steps() const { return progress_.steps; }

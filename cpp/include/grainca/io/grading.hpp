@@ -33,7 +33,7 @@ inline std::vector<double> grading_edges(double max_size) {
 inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<double>& edges, std::int64_t* out,
                          int threads = 1) {
     const std::size_t nb = edges.size();
-    threads = static_cast<double>(nz) * static_cast<double>(nx) >= parallel_min_cells ? threads : 1;
+    threads = threads_for(static_cast<double>(nz) * static_cast<double>(nx), threads);
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (Index i = 0; i < nz; ++i) {
         std::int64_t* h = out + static_cast<std::size_t>(i) * nb;
