@@ -64,6 +64,9 @@ set(GRAINCA_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wno-unknown-p
 # HDF5 I/O (cpp/include/grainca/io/): only the executable and its tests use it;
 # the engine headers and the Python module do not include HDF5.
 if(GRAINCA_APP OR GRAINCA_TESTS)
+  # FindHDF5 checks its libraries by compiling a C program; CMake before 3.26 refuses
+  # that unless C is enabled (Debian 12 has 3.25). Only HDF5 needs C.
+  enable_language(C)
   find_package(HDF5 REQUIRED COMPONENTS C HL)
   add_library(grainca_io INTERFACE)
   target_link_libraries(grainca_io INTERFACE grainca ${HDF5_HL_LIBRARIES} ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES})
@@ -84,8 +87,12 @@ if(GRAINCA_APP)
     target_compile_definitions(grainca_app PRIVATE GRAINCA_MPI)
   endif()
   if(DEFINED SKBUILD)
-    # pip puts the wheel's scripts directory on PATH (the venv's bin/).
-    install(TARGETS grainca_app RUNTIME DESTINATION ${SKBUILD_SCRIPTS_DIR})
+    # The executable goes inside the package (grainca/bin/grainca), where a repaired
+    # wheel's RPATH reaches the libraries auditwheel bundles beside the package
+    # (tools/wheel.sh); a copy in the scripts directory would lose them once pip moves
+    # it to the environment's bin/. What pip puts on PATH there is a launcher of it.
+    install(TARGETS grainca_app RUNTIME DESTINATION grainca/bin)
+    install(PROGRAMS python/scripts/grainca DESTINATION ${SKBUILD_SCRIPTS_DIR})
   else()
     install(TARGETS grainca_app RUNTIME DESTINATION bin)
   endif()
