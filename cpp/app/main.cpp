@@ -20,19 +20,57 @@
 #endif
 
 #include <csignal>
+#include <cstdlib>
 #include <exception>
 #include <iostream>
+#include <sstream>
 #include <string>
+#include <vector>
 
 namespace {
 
 using namespace grainca::app;
 
+std::string joined(const std::vector<std::string>& names) {
+    std::string out;
+    for (const std::string& n : names) out += (out.empty() ? "" : ", ") + n;
+    return out;
+}
+
+// grainca --version: what this build holds. The kernels' clones and Philox's paths
+// compiled and the ones this CPU runs, OpenMP, and the HDF5 and MPI libraries this
+// process has loaded (a wheel bundles its own HDF5: the one that runs, not the headers').
+std::string version_text() {
+    std::ostringstream os;
+    os << "grainca " << grainca::version() << " (scene schema v" << grainca::scene_schema_version
+       << ", output format " << grainca::io::format_version << ")\n";
+    const std::vector<std::string> clones = grainca::kernel_clones();
+    os << "kernels: "
+       << (clones.empty() ? "compiled once, for this build's flags"
+                          : "clones " + joined(clones) + "; this CPU runs " + grainca::kernel_clone_run())
+       << "\n";
+    os << "philox:  " << joined(grainca::simd_width_names()) << "; this process runs " << grainca::simd_width_name();
+    if (const char* cap = std::getenv("GRAINCA_SIMD"); cap && *cap) os << " (GRAINCA_SIMD=" << cap << ")";
+    os << "\n";
+    if (grainca::have_openmp())
+        os << "OpenMP:  " << grainca::openmp_version() << ", " << grainca::default_threads() << " threads by default\n";
+    else
+        os << "OpenMP:  none (serial, the same results)\n";
+    unsigned major = 0, minor = 0, release = 0;
+    H5get_libversion(&major, &minor, &release);
+    os << "HDF5:    " << major << "." << minor << "." << release << "\n";
 #ifdef GRAINCA_MPI
-constexpr bool mpi_build = true;
+    char library[MPI_MAX_LIBRARY_VERSION_STRING] = {};
+    int length = 0, version = 0, subversion = 0;
+    MPI_Get_library_version(library, &length);
+    MPI_Get_version(&version, &subversion);
+    const std::string name(library, library + length);
+    os << "MPI:     " << name.substr(0, name.find_first_of(",\n")) << " (MPI " << version << "." << subversion << ")\n";
 #else
-constexpr bool mpi_build = false;
+    os << "MPI:     none (a serial build: under mpirun every rank would run the whole scene)\n";
 #endif
+    return os.str();
+}
 
 int run_main(int argc, char** argv) {
     std::ios::sync_with_stdio(true);
@@ -47,10 +85,7 @@ int run_main(int argc, char** argv) {
         if (a.command == "check") return cmd_check(a);
         return cmd_sweep(a);
     } catch (const CommandLine::Version&) {
-        std::cout << "grainca " << grainca::version() << " (scene schema v" << grainca::scene_schema_version
-                  << ", output format " << grainca::io::format_version << ", "
-                  << (grainca::have_openmp() ? "OpenMP" : "serial") << (mpi_build ? ", MPI" : "") << ", HDF5 "
-                  << H5_VERS_MAJOR << "." << H5_VERS_MINOR << "." << H5_VERS_RELEASE << ")\n";
+        std::cout << version_text();
         return exit_done;
     } catch (...) {
         const Failure f = failure_of(std::current_exception());

@@ -9,6 +9,7 @@ Needs the MPI build of the executable: $GRAINCA_MPI_EXE, or build/mpi/grainca
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -298,6 +299,18 @@ def test_finished_file_of_three_ranks_extends_on_two(tmp_path, name, end, later)
     ok(mpirun(3, "run", scene, "-o", b, *QUIET))
     ok(mpirun(2, "resume", b, "--end", later, *QUIET))
     assert_identical(a, b)
+
+
+def test_the_mpi_build_says_which_mpi_in_its_version():
+    # grainca --version names the MPI library it runs with (docs/hpc.md: check it before
+    # mpirun), here the one whose mpirun runs it.
+    r = mpirun(1, "--version")
+    assert r.returncode == 0, r.stderr
+    (line,) = [x for x in r.stdout.splitlines() if x.startswith("MPI:")]
+    m = re.fullmatch(r"MPI: +(Open MPI|MPICH|Intel\(R\) MPI Library)\D*([\d.]+)\S* \(MPI \d\.\d\)", line)
+    assert m, line
+    launcher = subprocess.run(["mpirun", "--version"], capture_output=True, text=True, timeout=60).stdout
+    assert m.group(2) in launcher, (line, launcher)
 
 
 def test_too_many_ranks_for_the_rows_is_bad_input(tmp_path):

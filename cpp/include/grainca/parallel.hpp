@@ -2,6 +2,9 @@
 // with the same bits, because no draw depends on which thread makes it.
 #pragma once
 
+#include <string>
+#include <vector>
+
 #ifdef _OPENMP
 #include <omp.h>
 #endif
@@ -12,12 +15,34 @@
 // (IEEE arithmetic, no contraction: -ffp-contract=off, no reassociation).
 // -DGRAINCA_NATIVE builds everything for the host.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(GRAINCA_NATIVE_BUILD) && !defined(__AVX2__)
-#define GRAINCA_KERNEL __attribute__((target_clones("avx512f", "avx2", "default")))
+#define GRAINCA_KERNEL_CLONES "avx512f", "avx2", "default"
+#define GRAINCA_KERNEL __attribute__((target_clones(GRAINCA_KERNEL_CLONES)))
 #else
 #define GRAINCA_KERNEL
 #endif
 
 namespace grainca {
+
+// What `grainca --version` says of the kernels: the clones compiled, widest first
+// (none in a build that compiles each loop once: GRAINCA_NATIVE, an AVX2 baseline,
+// another CPU family), and the one this CPU runs: the widest it supports, as GCC's
+// resolver picks (the last, "default", is the x86-64 baseline).
+inline std::vector<std::string> kernel_clones() {
+#ifdef GRAINCA_KERNEL_CLONES
+    return {GRAINCA_KERNEL_CLONES};
+#else
+    return {};
+#endif
+}
+
+// GRAINCA_KERNEL_CLONES's targets, in its order ("" without clones).
+inline std::string kernel_clone_run() {
+#ifdef GRAINCA_KERNEL_CLONES
+    return __builtin_cpu_supports("avx512f") ? "avx512f" : __builtin_cpu_supports("avx2") ? "avx2" : "default";
+#else
+    return "";
+#endif
+}
 
 // Lattices smaller than this run on one thread: waking the threads at every parallel
 // loop costs more than sharing it saves (and far more when another program holds a core).
@@ -39,6 +64,19 @@ inline bool have_openmp() {
     return true;
 #else
     return false;
+#endif
+}
+
+// The OpenMP version the compiler implements ("" without OpenMP), from _OPENMP's date.
+inline std::string openmp_version() {
+#ifdef _OPENMP
+    constexpr struct { long date; const char* version; } known[] = {
+        {202111, "5.2"}, {202011, "5.1"}, {201811, "5.0"}, {201511, "4.5"}, {201307, "4.0"}, {201107, "3.1"}};
+    for (const auto& k : known)
+        if (_OPENMP >= k.date) return k.version;
+    return std::to_string(_OPENMP);
+#else
+    return "";
 #endif
 }
 

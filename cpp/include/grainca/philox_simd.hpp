@@ -211,13 +211,10 @@ inline Width width() {
 inline bool have_avx2() { return width() >= Width::avx2; }
 inline bool have_avx512() { return width() == Width::avx512; }
 
-inline const char* width_name() {
-    switch (width()) {
-        case Width::avx512: return "avx512";
-        case Width::avx2: return "avx2";
-        default: return "sse2";
-    }
-}
+// Every path's name, by Width (grainca --version lists them all: each is compiled).
+constexpr const char* width_names[] = {"sse2", "avx2", "avx512"};
+
+inline const char* width_name() { return width_names[static_cast<int>(width())]; }
 #endif
 
 }  // namespace simd

@@ -26,6 +26,9 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <iterator>
+#include <string>
+#include <vector>
 
 namespace grainca {
 
@@ -128,6 +131,15 @@ inline const char* simd_width_name() {
     return simd::width_name();
 #else
     return "scalar";
+#endif
+}
+
+// Every Philox path compiled, widest first.
+inline std::vector<std::string> simd_width_names() {
+#ifdef GRAINCA_X86_SIMD
+    return {std::rbegin(simd::width_names), std::rend(simd::width_names)};
+#else
+    return {"scalar"};
 #endif
 }
 
