@@ -59,12 +59,18 @@ d = site
 while not os.path.exists(d):
     d = os.path.dirname(d)
 managed = os.path.exists(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED"))
-ok = venv or (os.access(d, os.W_OK) and not managed)
-print("ok" if ok else "refuse", site)
+if venv:
+    print("ok")
+elif managed:
+    print(f"refuse {site} ({sys.executable}), which belongs to the system's package manager (EXTERNALLY-MANAGED)")
+elif not os.access(d, os.W_OK):
+    print(f"refuse {site} ({sys.executable}), which needs root")
+else:
+    print("ok")
 PYEOF
 )
 if [ "${where%% *}" != ok ]; then
-  echo "setup: no virtual environment is active, and pip would install into ${where#* } ($("$PY" -c 'import sys; print(sys.executable)')), which needs root or belongs to Debian." >&2
+  echo "setup: no virtual environment is active, and pip would install into ${where#* }." >&2
   echo "setup: make one, activate it, and run this again:" >&2
   echo "  python3 -m venv ~/venvs/grainca && . ~/venvs/grainca/bin/activate && bash $0" >&2
   exit 1
