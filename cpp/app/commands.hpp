@@ -35,7 +35,7 @@ inline int cmd_run(const Options& a) {
         io::remove_flat_dir(dir);
     }
     Progress progress;
-    SimRun run = SimRun::start(scene, out, run_options(a, progress));
+    SimRun run = SimRun::start(scene, out, run_options(a, progress, out));
     return run_to_end(run, progress, a, {"", "grainca resume " + out, true});
 }
 
@@ -47,7 +47,7 @@ inline int cmd_resume(const Options& a) {
     // stands as it was: a refused resume changes nothing.
     const bool from_finished = !io::is_dir(io::run_dir_of(out));
     Progress progress;
-    SimRun run = SimRun::resume(out, a.end, run_options(a, progress));
+    SimRun run = SimRun::resume(out, a.end, run_options(a, progress, out));
     if (run.already_complete()) {
         std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
                   << "); give --end T to run it further" << std::endl;

@@ -6,6 +6,10 @@
 //   {"step": 120, "end_step": 1000, "time": 0.06, "cycles_done": 0, "cycles": null, "cells": 1000,
 //    "segregation_substeps": 240}   (cumulative, docs/model.md "Sub-steps")
 // end_step is null with [cycles]; cycles (the scene's count) is null without.
+// In json form the run's events are records too, the moments a watching program (or a
+// test) waits for instead of a clock:
+//   {"event": "checkpoint", "step": 400, "time": 0.2}   a checkpoint is in place
+//   {"event": "snapshot", ...}, {"event": "hold", ...}   (GRAINCA_HOLD_AT_STEP, docs/output.md)
 #pragma once
 
 #include <grainca/grainca.hpp>
@@ -85,6 +89,21 @@ class ProgressLine {
     void end() {
         if (shown_) std::cerr << "\n" << std::flush;
         shown_ = false;
+    }
+
+    // A run's event, as one JSON record (json form only: the line for people has none).
+    template <class S>
+    void event(const std::string& name, const S& sim) {
+        if (!on_ || !json_) return;
+        std::cerr << event_record(name, sim) << std::flush;
+    }
+    template <class S>
+    static std::string event_record(const std::string& name, const S& sim) {
+        std::ostringstream js;
+        js.precision(17);
+        js << "{\"event\": \"" << name << "\", \"step\": " << sim.steps() << ", \"time\": " << sim.time()
+           << ", \"cycles_done\": " << sim.cycles_done() << "}\n";
+        return js.str();
     }
 
   private:

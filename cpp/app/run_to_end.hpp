@@ -14,7 +14,10 @@
 #include <grainca/mpi/distributed.hpp>
 #endif
 
+#include <cerrno>
 #include <csignal>
+#include <cstdlib>
+#include <fstream>
 #include <iostream>
 #include <optional>
 #include <string>
@@ -31,6 +34,8 @@ using SimRun = grainca::io::BasicRun<Sim>;
 
 inline volatile std::sig_atomic_t g_stop = 0;
 extern "C" inline void on_signal(int) { g_stop = 1; }
+inline volatile std::sig_atomic_t g_release = 0;
+extern "C" inline void on_release(int) { g_release = 1; }
 
 // SIGINT and SIGTERM only set a flag: the run checkpoints at its next step and ends
 // with exit 3.
@@ -52,13 +57,65 @@ struct Progress {
     }
 };
 
-inline grainca::io::BasicRunOptions<Sim> run_options(const Options& a, Progress& progress) {
+// The hold of a run (io::BasicRunOptions::hold_at_step), for tests and debugging:
+//   GRAINCA_HOLD_AT_STEP=N   hold once at step N: SIGUSR1 carries on, SIGINT/SIGTERM
+//                            checkpoint and stop (exit 3), kill -9 is a crash at step N
+//   GRAINCA_HOLD_OUTPUT=NAME only the run whose output file is named NAME holds (one
+//                            member of a sweep: m0001.h5)
+//   GRAINCA_HOLD_NOTIFY=PATH when the hold begins, its JSON record is written to PATH
+//                            (whole or not at all), for a front end that reads the
+//                            executable's stderr itself (grainca.run, python -m grainca)
+// Whoever starts the run knows then that it is in the middle, on any machine.
+inline std::optional<std::int64_t> hold_at_step(const std::string& out) {
+    const char* v = std::getenv("GRAINCA_HOLD_AT_STEP");
+    if (!v || !*v) return std::nullopt;
+    const char* only = std::getenv("GRAINCA_HOLD_OUTPUT");
+    if (only && *only && grainca::io::base_name(out) != only) return std::nullopt;
+    errno = 0;
+    char* end = nullptr;
+    const long long n = std::strtoll(v, &end, 10);
+    if (*end != '\0' || errno == ERANGE || n < 0)
+        throw Usage(std::string("GRAINCA_HOLD_AT_STEP needs a whole number of steps >= 0 (got \"") + v + "\")");
+    struct sigaction sa {};
+    sa.sa_handler = on_release;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESTART;
+    sigaction(SIGUSR1, &sa, nullptr);
+    return n;
+}
+
+inline void notify_hold(const std::string& record) {
+    const char* path = std::getenv("GRAINCA_HOLD_NOTIFY");
+    if (!path || !*path) return;
+    const std::string tmp = std::string(path) + ".tmp";
+    {
+        std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+        f << record;
+        if (!f.flush()) throw grainca::io::IoError(std::string("cannot write GRAINCA_HOLD_NOTIFY ") + path);
+    }
+    if (std::rename(tmp.c_str(), path) != 0)
+        throw grainca::io::IoError(std::string("cannot write GRAINCA_HOLD_NOTIFY ") + path);
+}
+
+// The options of the run of output `out`.
+inline grainca::io::BasicRunOptions<Sim> run_options(const Options& a, Progress& progress, const std::string& out) {
     grainca::io::BasicRunOptions<Sim> opt;
     opt.threads = a.threads;
     opt.stop = &g_stop;
     opt.checkpoint_seconds = a.checkpoint_seconds;
     opt.progress = [&progress](const Sim& s) { progress(s); };
     opt.warn = [](const std::string& w) { std::cerr << "grainca: warning: " << one_line(w) << std::endl; };
+    opt.hold_at_step = hold_at_step(out);
+    opt.release = &g_release;
+    opt.event = [&progress, json = a.json_progress](const std::string& name, const Sim& s) {
+        if (progress.line) progress.line->event(name, s);
+        if (name != "hold") return;
+        notify_hold(ProgressLine::event_record(name, s));
+        if (!json)
+            std::cerr << "grainca: holding at step " << s.steps()
+                      << " (GRAINCA_HOLD_AT_STEP): SIGUSR1 carries on, SIGINT or SIGTERM checkpoints and stops"
+                      << std::endl;
+    };
     return opt;
 }
 

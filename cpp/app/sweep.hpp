@@ -75,8 +75,8 @@ inline int cmd_sweep(const Options& a) {
             io::clear_member_error(dir, m);  // tried again now: an earlier failure no longer holds
             Progress progress;
             std::optional<SimRun> run;
-            if (resuming) run.emplace(SimRun::resume(out, std::nullopt, run_options(a, progress)));
-            else run.emplace(SimRun::start(*m.scene, out, run_options(a, progress)));
+            if (resuming) run.emplace(SimRun::resume(out, std::nullopt, run_options(a, progress, out)));
+            else run.emplace(SimRun::start(*m.scene, out, run_options(a, progress, out)));
             if (talk) {
                 std::cerr << "grainca: member " << m.name << " (" << sw.describe(m) << "): ";
                 if (resuming)

@@ -119,7 +119,9 @@ def _drive(args: List[str], out: str, progress: Optional[bool]):
                     break
                 if line.startswith("{"):
                     try:
-                        bar.update(json.loads(line))
+                        record = json.loads(line)
+                        if "event" not in record:  # a checkpoint, a snapshot, a hold: nothing to draw
+                            bar.update(record)
                         continue
                     except (ValueError, KeyError):
                         pass

@@ -39,6 +39,11 @@ inline std::string parent_dir(const std::string& p) {
     return p.substr(0, k);
 }
 
+inline std::string base_name(const std::string& p) {
+    const auto k = p.find_last_of('/');
+    return k == std::string::npos ? p : p.substr(k + 1);
+}
+
 inline void fsync_path(const std::string& p, bool directory) {
     const int fd = ::open(p.c_str(), directory ? (O_RDONLY | O_DIRECTORY) : O_RDONLY);
     if (fd < 0) throw IoError("cannot open " + p + " to sync it: " + errno_text());

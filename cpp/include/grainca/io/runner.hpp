@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <optional>
 #include <set>
+#include <thread>
 
 namespace grainca::io {
 
@@ -39,6 +40,15 @@ struct BasicRunOptions {
     std::function<void(const Sim&)> progress;
     // Called with a one-line warning (a checkpoint fell back to the previous one).
     std::function<void(const std::string&)> warn;
+    // Called after each checkpoint ("checkpoint") and snapshot ("snapshot") is in place,
+    // and when a hold begins ("hold"): the moments a program watching the run waits for.
+    std::function<void(const std::string& event, const Sim&)> event;
+    // Testing and debugging: hold the run once, at this step (with [cycles]: after the
+    // cycle that reaches it), until `release` is set or a stop is requested (then it
+    // checkpoints and returns, as ever). Wall-clock checkpoints go on during the hold.
+    // A test can then act on a run that is certainly in the middle, on any machine.
+    std::optional<std::int64_t> hold_at_step;
+    const volatile std::sig_atomic_t* release = nullptr;
 };
 using RunOptions = BasicRunOptions<Simulation>;
 
@@ -123,6 +133,7 @@ class BasicRun {
         fsync_path(dir_, true);
         last_checkpoint_step_ = sim.steps();
         ++checkpoints_written_;
+        if (opt_.event) opt_.event("checkpoint", sim);
     }
 
     int checkpoints_written() const { return checkpoints_written_; }
@@ -148,6 +159,19 @@ class BasicRun {
         return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
     }
     bool stop_requested() const { return opt_.stop && *opt_.stop; }
+
+    bool hold_due(std::int64_t step) const { return !held_ && opt_.hold_at_step && step >= *opt_.hold_at_step; }
+    // The hold (BasicRunOptions::hold_at_step). Returns false when a stop ends it.
+    bool hold(const Sim& sim) {
+        held_ = true;
+        if (opt_.event) opt_.event("hold", sim);
+        const auto observe = observer();
+        while (!(opt_.release && *opt_.release)) {
+            if (!observe(sim)) return false;
+            std::this_thread::sleep_for(std::chrono::milliseconds(10));  // a signal cuts it short
+        }
+        return true;
+    }
 
     // Sets up the simulation and the schedule for `scene` (time.end already final).
     // With a checkpoint, restores its state and carries on its series.
@@ -352,6 +376,7 @@ class BasicRun {
         }
         state_.snapshot_time.push_back(t);
         state_.snapshot_step.push_back(at);
+        if (opt_.event) opt_.event("snapshot", sim);
     }
 
     typename Sim::Observer observer() {
@@ -379,6 +404,7 @@ class BasicRun {
             std::int64_t target = std::min({next_record_step(), next_snapshot_step(), end_step_});
             if (!frozen && checkpoint_every_ > 0)
                 target = std::min(target, (sim.steps() / checkpoint_every_ + 1) * checkpoint_every_);
+            if (!held_ && opt_.hold_at_step && *opt_.hold_at_step >= sim.steps()) target = std::min(target, *opt_.hold_at_step);
             if (!frozen && sim.steps() < target) {
                 sim.run_to_step(target, observe, opt_.observe_seconds);
                 if (stop_requested()) return false;
@@ -390,6 +416,7 @@ class BasicRun {
             if (at >= end_step_) return true;
             if (!frozen && checkpoint_every_ > 0 && at % checkpoint_every_ == 0 && at != last_checkpoint_step_)
                 checkpoint(sim);
+            if (hold_due(at) && !hold(sim)) return false;
         }
     }
 
@@ -407,6 +434,7 @@ class BasicRun {
             if (stop_requested()) return false;
             if (sim.cycles_done() > before) take_events(sim.steps());
             else break;  // time.end reached inside a cycle
+            if (hold_due(sim.steps()) && !hold(sim)) return false;
         }
         const Series& se = state_.series;
         if (se.step.back() != sim.steps() || se.cycle.back() != sim.cycles_done()) take_events(sim.steps());
@@ -460,6 +488,7 @@ class BasicRun {
     int checkpoints_written_ = 0;
     Clock::time_point wall_next_;
     bool already_complete_ = false;
+    bool held_ = false;
     std::string from_path_;
 };
 
