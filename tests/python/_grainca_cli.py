@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -88,18 +92,86 @@ snapshots = [1.0, 3.0, 5.5]
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
 
 
-def run(*args, timeout=120, **kw) -> subprocess.CompletedProcess:
+# A guard against a hung program, never a wait: every wait below ends on an event the
+# program produces (a line, a file), and this only turns a hang into a failure. Ten
+# times the slowest such wait seen on the loaded 2-core test machine.
+HANG = 600.0
+
+
+def run(*args, timeout=HANG, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([exe(), *map(str, args)], capture_output=True, text=True, timeout=timeout,
                           stdin=subprocess.DEVNULL, env=ENV, **kw)
 
 
-def start(*args) -> subprocess.Popen:
-    return subprocess.Popen([exe(), *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, text=True, env=ENV)
+def hold_env(step: int, output: Optional[str] = None, notify: Optional[Path] = None, env=None) -> dict:
+    """The environment of a run that holds at `step` (GRAINCA_HOLD_AT_STEP, docs/output.md):
+    it stops stepping there until SIGUSR1 (carry on) or SIGINT/SIGTERM (checkpoint, exit 3),
+    so a test acts on a run that is certainly in the middle, on a machine of any speed.
+    `output`: only the run of that output file name holds; `notify`: the file the hold's
+    JSON record is written to when it begins (for front ends that read the executable's stderr)."""
+    e = dict(ENV if env is None else env, GRAINCA_HOLD_AT_STEP=str(step))
+    if output is not None:
+        e["GRAINCA_HOLD_OUTPUT"] = output
+    if notify is not None:
+        e["GRAINCA_HOLD_NOTIFY"] = str(notify)
+    return e
 
 
-def wait_for(path: Path, proc: subprocess.Popen, timeout=30.0) -> bool:
-    """Waits until `path` exists (True) or the process ends (False)."""
+def start(*args, hold_at: Optional[int] = None, json: bool = False, env=None) -> subprocess.Popen:
+    """The executable started with `args`; `hold_at`: it holds at that step (hold_env);
+    `json`: its progress and events as JSON records on stderr (read them with wait_event).
+    Use it in a `with running(...)` block, or close it on every path."""
+    e = ENV if env is None else env
+    if hold_at is not None:
+        e = hold_env(hold_at, env=e)
+    argv = [exe(), *map(str, args)] + (["--progress-format", "json"] if json else [])
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                            text=True, env=e)
+
+
+@contextlib.contextmanager
+def running(*args, popen: Optional[subprocess.Popen] = None, **kw):
+    """A started process (start(*args, **kw), or `popen`) that is killed if still running
+    and whose pipes are closed when the block ends, on every path: a failed assertion
+    leaks nothing into a later test."""
+    proc = popen if popen is not None else start(*args, **kw)
+    try:
+        yield proc
+    finally:
+        close(proc)
+
+
+def close(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+    for f in (proc.stdin, proc.stdout, proc.stderr):
+        if f is not None:
+            f.close()
+    proc.wait()
+
+
+def wait_event(proc: subprocess.Popen, event: str, step: Optional[int] = None) -> dict:
+    """Reads the run's JSON records (start(..., json=True)) until the first `event`
+    ("checkpoint", "snapshot", "hold") at `step` (any if None), and returns it. Fails,
+    with what the program said, if it ends first."""
+    seen = []
+    guard = threading.Timer(HANG, proc.kill)
+    guard.start()
+    try:
+        for line in iter(proc.stderr.readline, ""):
+            seen.append(line)
+            if line.startswith("{"):
+                rec = json.loads(line)
+                if rec.get("event") == event and (step is None or rec["step"] == step):
+                    return rec
+    finally:
+        guard.cancel()
+    pytest.fail(f"the program ended (exit {proc.wait()}) before its {event} event: " + "".join(seen[-20:]))
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout=HANG) -> bool:
+    """Waits until the program makes `path` (True) or ends (False). For a run that
+    holds (hold_env) or a file made before anything can end, never for a race."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         if path.exists():
@@ -108,12 +180,12 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout=30.0) -> bool:
             return False
         time.sleep(0.01)
     proc.kill()
-    pytest.fail(f"{path} did not appear within {timeout} s")
+    pytest.fail(f"{path} did not appear within {timeout} s: the program hangs")
 
 
 def kill9(proc: subprocess.Popen) -> None:
     proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=30)
+    proc.communicate(timeout=HANG)
 
 
 def one_error_line(stderr: str) -> str:

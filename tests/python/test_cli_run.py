@@ -5,14 +5,13 @@ from __future__ import annotations
 import random
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 
 import grainca
 import _grainca_cli as cli
-from _grainca_cli import SMALL, assert_identical, exe, kill9, one_error_line, run, start, wait_for
+from _grainca_cli import HANG, SMALL, assert_identical, exe, kill9, one_error_line, run, running, wait_event
 
 h5py = pytest.importorskip("h5py")
 
@@ -84,7 +83,7 @@ def test_run_writes_one_complete_file(tmp_path):
 def test_progress_line(tmp_path):
     (tmp_path / "s.toml").write_text(SMALL)
     r = subprocess.run([exe(), "run", tmp_path / "s.toml", "-o", tmp_path / "out.h5", "--progress", "--threads", "1"],
-                       capture_output=True, stdin=subprocess.DEVNULL, timeout=60)
+                       capture_output=True, stdin=subprocess.DEVNULL, timeout=HANG)
     assert r.returncode == 0
     err = r.stderr.decode()
     assert err.startswith("\rgrainca: step ") and err.endswith("\n") and err.count("\n") == 1
@@ -150,38 +149,38 @@ def test_grainca_open_and_from_checkpoint(tmp_path):
         grainca.Simulation(other, checkpoint=tmp_path / "out.h5")
 
 
-def _kill9_and_resume(tmp_path, text, out):
-    """Runs `text` to `out` on two threads, killed with SIGKILL at random instants after
-    checkpoints and resumed each time; returns the number of kills."""
+def _kill9_and_resume(tmp_path, text, out, kills=4):
+    """Runs `text` to `out` on two threads, crashed with SIGKILL `kills` times, each at a
+    random step (the run holds there, GRAINCA_HOLD_AT_STEP, so the kill lands on a
+    machine of any speed) and resumed each time; then lets it finish. Returns the steps
+    it was killed at."""
     (tmp_path / "scene.toml").write_text(text)
-    rng = random.Random(1)
-    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 2)
-    kills = 0
-    while True:
-        # Let it write at least one checkpoint, then kill it at a random instant.
-        if wait_for(out.parent / (out.name + ".run") / "checkpoint.h5", proc) and kills < 4:
-            time.sleep(rng.uniform(0.0, 0.15))
-            if proc.poll() is None:
-                kill9(proc)
-                kills += 1
-                assert not out.exists()
-                proc = start("resume", out, "--threads", 2)
-                continue
-        _, err = proc.communicate(timeout=60)
-        if proc.returncode == 0:
-            break
-        pytest.fail(f"exit {proc.returncode}: {err}")
-    return kills
+    sc = grainca.validate_scene(tmp_path / "scene.toml")
+    end_step = round(sc["time"]["end"] / sc["time"]["dt"])
+    # Any step but the first and the last: before the first checkpoint (resume then
+    # starts afresh), between checkpoints (their steps are redone), or on one.
+    at = sorted(random.Random(1).sample(range(1, end_step), kills))
+    cmd = ["run", tmp_path / "scene.toml", "-o", out]
+    for step in at:
+        with running(*cmd, "--threads", 2, hold_at=step, json=True) as proc:
+            wait_event(proc, "hold", step)
+            kill9(proc)
+        assert not out.exists()
+        cmd = ["resume", out]
+    r = run(*cmd, "--threads", 2)
+    assert r.returncode == 0, r.stderr
+    return at
 
 
-def test_kill9_at_random_instants_then_resume_is_bit_identical(long_run, tmp_path):
+@pytest.mark.process
+def test_kill9_at_random_steps_then_resume_is_bit_identical(long_run, tmp_path):
     out = tmp_path / "cut.h5"
-    kills = _kill9_and_resume(tmp_path, LONG, out)
-    assert kills >= 2, kills
+    _kill9_and_resume(tmp_path, LONG, out)
     assert not (tmp_path / "cut.h5.run").exists() and not (tmp_path / "cut.h5.part").exists()
     assert_identical(long_run / "full.h5", out)
 
 
+@pytest.mark.process
 def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_path):
     (tmp_path / "full.toml").write_text(SPLIT)
     r = run("run", tmp_path / "full.toml", "-o", tmp_path / "full.h5", "--threads", 1)
@@ -191,8 +190,7 @@ def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_pa
     extra = np.diff(full.counters["segregation_substeps"].astype(np.int64)) - np.diff(full.step)
     assert full.segregation_substeps > 2 * full.steps and extra[-1] > extra[0] >= 0
     out = tmp_path / "cut.h5"
-    kills = _kill9_and_resume(tmp_path, SPLIT, out)
-    assert kills >= 2, kills
+    _kill9_and_resume(tmp_path, SPLIT, out)
     assert_identical(tmp_path / "full.h5", out)
     # The same scene in strict fixed-step mode is refused part-way, as before sub-steps.
     (tmp_path / "strict.toml").write_text(SPLIT.replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
@@ -209,21 +207,22 @@ def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_pa
     assert (sim.segregation_substeps, sim.segregation_swaps) == (ref.segregation_substeps, ref.segregation_swaps)
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_writes_a_checkpoint_exits_3_and_resume_finishes(long_run, tmp_path, sig):
     (tmp_path / "scene.toml").write_text(LONG)
     out = tmp_path / "cut.h5"
-    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 1)
-    assert wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc)  # t >= 1: mid-run
-    # A second grainca on the same run is refused while the first holds it.
-    r = run("resume", out)
-    assert r.returncode == 2 and "being run by another grainca process" in one_error_line(r.stderr)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=30)
+    with running("run", tmp_path / "scene.toml", "-o", out, "--threads", 1, hold_at=150, json=True) as proc:
+        wait_event(proc, "hold", 150)  # t = 1.5: mid-run
+        # A second grainca on the same run is refused while the first holds it.
+        r = run("resume", out)
+        assert r.returncode == 2 and "being run by another grainca process" in one_error_line(r.stderr)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=HANG)
     assert proc.returncode == 3, err
     assert "checkpoint written" in err and f"grainca resume {out}" in err
     ck = grainca.open(out)  # the unfinished run's checkpoint
-    assert ck.status == "checkpoint" and 0 < ck.steps < 600
+    assert ck.status == "checkpoint" and ck.steps == 150
     info = run("info", out)
     assert info.returncode == 0 and "unfinished run" in info.stdout and "checkpoint" in info.stdout
     r = run("resume", out, "--threads", 1)
@@ -270,16 +269,20 @@ def test_output_exists_is_refused_and_untouched(tmp_path):
     assert grainca.open(tmp_path / "out.h5").status == "complete"
 
 
+@pytest.mark.process
 def test_wall_clock_checkpoints_alone_make_a_run_resumable(tmp_path):
     # No [output] checkpoint_every: only --checkpoint-interval writes checkpoints.
     text = LONG.replace("checkpoint_every = 0.25\n", "")
     (tmp_path / "scene.toml").write_text(text)
     assert run("run", tmp_path / "scene.toml", "-o", tmp_path / "full.h5", "--threads", 1).returncode == 0
     out = tmp_path / "cut.h5"
-    proc = start("run", tmp_path / "scene.toml", "-o", out, "--threads", 1, "--checkpoint-interval", 0.1)
-    assert wait_for(tmp_path / "cut.h5.run" / "checkpoint.h5", proc)
-    kill9(proc)
-    assert grainca.open(out).steps > 0
+    # Held at step 150, the run writes a checkpoint there once the wall clock says so
+    # (a slow machine may write some before).
+    with running("run", tmp_path / "scene.toml", "-o", out, "--threads", 1, "--checkpoint-interval", 0.1,
+                 hold_at=150, json=True) as proc:
+        wait_event(proc, "checkpoint", 150)
+        kill9(proc)
+    assert grainca.open(out).steps == 150
     r = run("resume", out, "--threads", 1)
     assert r.returncode == 0, r.stderr
     assert_identical(tmp_path / "full.h5", out)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from _grainca_cli import ENV, run
+from _grainca_cli import HANG, ENV, run
 
 REPO = Path(__file__).resolve().parents[2]
 PAGES = [REPO / "README.md"] + sorted((REPO / "docs").glob("*.md"))
@@ -80,7 +80,7 @@ def test_block_runs_as_written(code, tmp_path, out_h5):
             pytest.fail("mpirun is missing (tools/setup.sh installs OpenMPI)")
         env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_btl="self,vader")
         cmd = ["mpirun", "-n", "3", "--oversubscribe", sys.executable, "-m", "mpi4py.futures", str(script)]
-    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env,
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=HANG, env=env,
                        stdin=subprocess.DEVNULL)
     assert r.returncode == 0, f"the block failed:\n{code}\n--- stderr:\n{r.stderr[-4000:]}"
     # A sweep block must leave complete members only: no half-run directories, no errors.

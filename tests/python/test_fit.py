@@ -13,6 +13,7 @@ import pytest
 
 import grainca
 from grainca import fitting
+from _grainca_cli import HANG
 
 # Segregation + mixing of a bidisperse mixture, small enough for a fit in a few seconds.
 # The segregation + mixing case of docs/fitting.md (tools/fit_recovery.py).
@@ -482,15 +483,15 @@ def test_cli_writes_the_fitted_scene_the_figure_and_the_result(observed_file, tm
 def test_cli_bad_input_is_one_error_line_and_exit_2(observed_file, tmp_path):
     base, out = observed_file
     cmd = [sys.executable, "-m", "grainca", "fit", str(base), str(out), "-o", str(tmp_path / "x")]
-    r = subprocess.run(cmd + ["--param", "segregation.k_z=0.2:5"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(cmd + ["--param", "segregation.k_z=0.2:5"], capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("grainca: error: ") and "segregation.k_z" in lines[0], r.stderr
     assert not (tmp_path / "x").exists(), "nothing is written for bad input"
-    r = subprocess.run(cmd + ["--param", "segregation.k_s=5"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(cmd + ["--param", "segregation.k_s=5"], capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 2 and "KEY=LO:HI" in r.stderr
     r = subprocess.run(cmd + ["--param", "mixing.D=0.001:0.1", "--param", "mixing.D=0.01:0.1"],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 2 and "given twice" in r.stderr
 
 

@@ -20,7 +20,7 @@ import pytest
 
 import grainca
 import _grainca_cli as cli
-from _grainca_cli import ENV, assert_identical, one_error_line, run, wait_for
+from _grainca_cli import HANG, ENV, assert_identical, hold_env, one_error_line, run, running, wait_for
 
 h5py = pytest.importorskip("h5py")
 
@@ -32,7 +32,7 @@ LONG = cli.LONG
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
 
 
-def python(*args, timeout=120, cwd=None):
+def python(*args, timeout=HANG, cwd=None):
     return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, timeout=timeout,
                           stdin=subprocess.DEVNULL, env=ENV, cwd=cwd)
 
@@ -106,6 +106,7 @@ print("finished")
 """
 
 
+@pytest.mark.process
 def test_ctrl_c_in_python_is_a_checkpoint_and_resume_finishes_it(tmp_path):
     (tmp_path / "long.toml").write_text(LONG)
     r = run("run", tmp_path / "long.toml", "-o", tmp_path / "full.h5", "--threads", 1)
@@ -114,17 +115,21 @@ def test_ctrl_c_in_python_is_a_checkpoint_and_resume_finishes_it(tmp_path):
     out = tmp_path / "cut.h5"
     # The signal goes to the Python process only (as a notebook's interrupt does):
     # grainca.run must pass it on to the executable.
-    proc = subprocess.Popen([sys.executable, tmp_path / "script.py", tmp_path / "long.toml", out], env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
-    if not wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc):   # t >= 1: mid-run
-        pytest.fail("the run ended before it could be interrupted: " + proc.communicate()[1])
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
+    # The executable holds at step 150 (t = 1.5, mid-run) and says so in a file, since
+    # grainca.run reads its stderr.
+    held = tmp_path / "held.json"
+    proc = subprocess.Popen([sys.executable, tmp_path / "script.py", tmp_path / "long.toml", out],
+                            env=hold_env(150, notify=held), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+    with running(popen=proc):
+        if not wait_for(held, proc):
+            pytest.fail("the run ended before it could be interrupted: " + proc.communicate()[1])
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=HANG)
     assert proc.returncode == 3, stdout + stderr
     assert "KeyboardInterrupt" in stdout and "grainca.resume(" in stdout
     assert not out.exists() and (tmp_path / "cut.h5.run" / "checkpoint.h5").exists()
-    assert grainca.open(out).status == "checkpoint"
+    assert grainca.open(out).status == "checkpoint" and grainca.open(out).steps == 150
     # python -m grainca, given the same unfinished run, resumes it (the same command continues).
     (tmp_path / "dir").mkdir()
     shutil.copytree(tmp_path / "cut.h5.run", tmp_path / "dir" / "long.h5.run")
@@ -189,7 +194,7 @@ def test_cf_attributes_in_ncdump_and_xarray(small):
     ncdump = shutil.which("ncdump")
     if ncdump is None:
         pytest.fail("ncdump is missing (tools/setup.sh installs Debian's netcdf-bin)")
-    r = subprocess.run([ncdump, "-h", str(small / "exe.h5")], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([ncdump, "-h", str(small / "exe.h5")], capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 0, r.stderr
     head = r.stdout
     assert ':Conventions = "CF-1.8"' in head

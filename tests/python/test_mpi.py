@@ -12,12 +12,11 @@ import os
 import shutil
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
-from _grainca_cli import assert_identical, exe, one_error_line
+from _grainca_cli import HANG, assert_identical, exe, hold_env, one_error_line, running, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -47,11 +46,11 @@ def mpirun_args(ranks: int, *args, bind: bool = True) -> list[str]:
             *map(str, args)]
 
 
-def mpirun(ranks: int, *args, timeout=180, bind: bool = True) -> subprocess.CompletedProcess:
+def mpirun(ranks: int, *args, timeout=HANG, bind: bool = True) -> subprocess.CompletedProcess:
     return _run(mpirun_args(ranks, *args, bind=bind), timeout)
 
 
-def serial(*args, timeout=180) -> subprocess.CompletedProcess:
+def serial(*args, timeout=HANG) -> subprocess.CompletedProcess:
     return _run([exe(), *map(str, args)], timeout)
 
 
@@ -256,6 +255,7 @@ def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
             assert f.attrs["segregation_substeps"] > 2 * f.attrs["steps"]
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("damaged", [False, True])
 def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
     scene = write_scene(tmp_path / "long.toml", vary(SCENES["open"], ("end = 0.5", "end = 20.0"),
@@ -265,14 +265,17 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
 
     out = tmp_path / "split.h5"
     ck = tmp_path / "split.h5.run" / "checkpoint.h5"
+    # Rank 0 holds at step 500 (the others wait on it), after the checkpoints of steps
+    # 200 and 400; it says so in a file (-q: no records on stderr).
+    held = tmp_path / "held.json"
     proc = subprocess.Popen(mpirun_args(2, "run", scene, "-o", out, *QUIET), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=MPI_ENV)
-    t0 = time.monotonic()
-    while not ck.exists() and proc.poll() is None and time.monotonic() - t0 < 60:
-        time.sleep(0.02)
-    assert ck.exists(), "no checkpoint appeared"
-    proc.send_signal(signal.SIGTERM)  # mpirun passes it on; rank 0 checkpoints and the others quit
-    _, err = proc.communicate(timeout=120)
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            env=hold_env(500, notify=held, env=MPI_ENV))
+    with running(popen=proc):
+        assert wait_for(held, proc), proc.communicate()
+        assert ck.exists(), "no checkpoint before the hold"
+        proc.send_signal(signal.SIGTERM)  # mpirun passes it on; rank 0 checkpoints and the others quit
+        _, err = proc.communicate(timeout=HANG)
     assert "checkpoint written" in err, err
     assert not out.exists() and ck.exists()
 
@@ -317,7 +320,7 @@ def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
                                                   ("k_s = 1.0", 'k_s = 1.0\nsubsteps = "off"')))
     s = serial("run", scene, "-o", tmp_path / "a.h5", *QUIET)
     assert s.returncode == 2 and "segregation: c = rate*dt reaches" in s.stderr
-    r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", *QUIET, timeout=120)
+    r = mpirun(3, "run", scene, "-o", tmp_path / "b.h5", *QUIET, timeout=HANG)
     assert r.returncode == 2
     assert grainca_error(r.stderr) == one_error_line(s.stderr)
     assert not (tmp_path / "b.h5").exists()

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from _grainca_cli import HANG
+
 REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK = REPO / "examples" / "getting_started.ipynb"
 
@@ -16,7 +18,7 @@ def test_the_getting_started_notebook_runs(tmp_path):
     nbclient = pytest.importorskip("nbclient")
     shutil.copy(NOTEBOOK, tmp_path / NOTEBOOK.name)   # it writes its files beside itself
     nb = nbformat.read(tmp_path / NOTEBOOK.name, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
+    client = nbclient.NotebookClient(nb, timeout=HANG, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
     client.execute()   # raises CellExecutionError, with the cell and its traceback, if a cell fails
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.outputs]

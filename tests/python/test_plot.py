@@ -16,7 +16,7 @@ import pytest
 import grainca
 from grainca import analysis, figures
 import _grainca_cli as cli
-from _grainca_cli import ENV, one_error_line, run
+from _grainca_cli import HANG, ENV, one_error_line, run
 
 h5py = pytest.importorskip("h5py")
 
@@ -51,7 +51,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def plot_cli(*args):
     """The command itself, as a user runs it."""
     return subprocess.run([sys.executable, "-m", "grainca", "plot", *map(str, args)], capture_output=True, text=True,
-                          timeout=300, stdin=subprocess.DEVNULL, env=ENV)
+                          timeout=HANG, stdin=subprocess.DEVNULL, env=ENV)
 
 
 @pytest.fixture

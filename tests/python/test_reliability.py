@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import ENV, one_error_line, run, start, wait_for
+from _grainca_cli import HANG, ENV, one_error_line, run, running, wait_event
 
 h5py = pytest.importorskip("h5py")
 
@@ -247,6 +247,7 @@ def test_a_scene_that_does_not_fit_its_lattice_is_refused(reference, tmp_path):
 LONGER = SCENE.replace("end = 1.5", "end = 6.0")
 
 
+@pytest.mark.process
 def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path):
     """A flipped byte in the newest checkpoint's /mean_size (or an edited steps):
     resume warns, takes checkpoint_prev.h5 and still ends on the uninterrupted bits."""
@@ -254,13 +255,11 @@ def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path):
     r = run("run", tmp_path / "s.toml", "-o", tmp_path / "ref.h5", "-q")
     assert r.returncode == 0, r.stderr
     ref = data(tmp_path / "ref.h5")
-    p = start("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q")
     rundir = tmp_path / "o.h5.run"
-    assert wait_for(rundir / "checkpoint_prev.h5", p), p.communicate()
-    p.send_signal(signal.SIGSTOP)
-    shutil.copytree(rundir, tmp_path / "frozen.run")
-    p.kill()
-    p.communicate()
+    # Held at step 100: checkpoint.h5 is step 90's, checkpoint_prev.h5 step 60's.
+    with running("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", hold_at=100, json=True) as p:
+        wait_event(p, "hold", 100)
+        shutil.copytree(rundir, tmp_path / "frozen.run")
     for damage in ("byte", "steps"):
         case = tmp_path / damage
         case.mkdir()
@@ -292,22 +291,18 @@ def test_files_of_0_1_0_have_no_checksums_and_still_open():
 
 # ---- a second writer --------------------------------------------------------------
 
+@pytest.mark.process
 def test_force_never_takes_a_live_runs_lock(tmp_path):
     (tmp_path / "s.toml").write_text(SCENE.replace("end = 1.5", "end = 500.0"))
     out = tmp_path / "o.h5"
-    p = start("run", tmp_path / "s.toml", "-o", out, "-q")
-    try:
-        assert wait_for(tmp_path / "o.h5.run" / "checkpoint.h5", p)
+    with running("run", tmp_path / "s.toml", "-o", out, hold_at=40, json=True) as p:
+        wait_event(p, "hold", 40)  # after the checkpoint of step 30
         r = run("run", tmp_path / "s.toml", "-o", out, "--force", "-q")
         assert r.returncode == 2 and "being run by another grainca" in one_error_line(r.stderr), r.stderr
         assert p.poll() is None, "the live run was disturbed"
         p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=60)
+        _, err = p.communicate(timeout=HANG)
         assert p.returncode == 3, err
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.communicate()
     # Once no process holds it, --force discards it as before.
     assert (tmp_path / "o.h5.run").exists()
     (tmp_path / "short.toml").write_text(SCENE)
@@ -320,7 +315,7 @@ def test_force_never_takes_a_live_runs_lock(tmp_path):
 
 def in_subprocess(code):
     """Runs Python code in a child, so that a crash is a failed test, not a dead suite."""
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=ENV)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=HANG, env=ENV)
 
 
 def test_deeply_nested_values_are_refused(tmp_path):
@@ -362,7 +357,7 @@ def test_a_scene_that_is_not_a_regular_file_is_refused_at_once(tmp_path):
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
     for path in ("/dev/zero", fifo, tmp_path):
-        r = run("check", path, timeout=20)
+        r = run("check", path, timeout=HANG)
         assert r.returncode == 2 and "not a regular file" in one_error_line(r.stderr), r.stderr
         with pytest.raises(ValueError, match="not a regular file"):
             grainca.load_scene(path)
@@ -469,27 +464,29 @@ def test_a_refused_resume_changes_nothing(tmp_path):
 
 # ---- smaller cases ----------------------------------------------------------------
 
+@pytest.mark.process
 def test_sigterm_from_the_first_instant_is_a_checkpoint(tmp_path):
     """A SIGTERM as soon as the process catches it (before the scene is even read)
     is exit 3 with a resumable run. A regression guard, not a fix: this held on
     b99dc05 too. Before main() runs, while the loader maps grainca's 40 shared
     libraries (17 to 90 ms on the loaded test machine), a SIGTERM still kills it."""
     (tmp_path / "s.toml").write_text(SCENE)
-    p = start("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q")
-    status = Path(f"/proc/{p.pid}/status")
-    # Wait until the process catches SIGTERM (bit 15 of SigCgt), then send it.
-    for _ in range(100000):
-        caught = [ln for ln in status.read_text().splitlines() if ln.startswith("SigCgt:")]
-        if caught and int(caught[0].split()[1], 16) & (1 << (signal.SIGTERM - 1)):
-            break
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
+    with running("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q") as p:
+        status = Path(f"/proc/{p.pid}/status")
+        # Wait until the process catches SIGTERM (bit 15 of SigCgt), then send it.
+        for _ in range(100000):
+            caught = [ln for ln in status.read_text().splitlines() if ln.startswith("SigCgt:")]
+            if caught and int(caught[0].split()[1], 16) & (1 << (signal.SIGTERM - 1)):
+                break
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=HANG)
     assert p.returncode in (3, 0), err  # 0: it finished before the signal arrived
     if p.returncode == 3:
         r = run("resume", tmp_path / "o.h5", "-q")
         assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.process
 def test_a_series_too_large_for_memory_is_warned_of(tmp_path):
     (tmp_path / "s.toml").write_text("""
 [lattice]
@@ -505,14 +502,10 @@ D = 0.001
 [output]
 every = 0.01
 """)
-    p = start("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q")
-    try:
+    with running("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q") as p:
         line = p.stderr.readline()
         assert line.startswith("grainca: warning: [output] every gives 10000002 records"), line
         assert "GB of memory" in line
-    finally:
-        p.send_signal(signal.SIGTERM)
-        p.communicate(timeout=60)
 
 
 def test_python_run_and_threads_refuse_bad_values():

@@ -16,6 +16,7 @@ import sys
 import pytest
 
 import grainca
+from _grainca_cli import HANG
 
 # Each scene takes a different path through the dispatched code: segregation's dense
 # decisions on 16-bit halves (with ties read on further bits), on whole 32-bit words,
@@ -72,7 +73,7 @@ def test_every_simd_width_gives_the_same_bits(name):
     for cap in ("sse2", "avx2", "avx512"):
         env = dict(os.environ, GRAINCA_SIMD=cap, OMP_WAIT_POLICY="PASSIVE")
         r = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SCENES[name]), "30"], env=env,
-                           capture_output=True, text=True, timeout=300)
+                           capture_output=True, text=True, timeout=HANG)
         assert r.returncode == 0, r.stderr
         outs[cap] = r.stdout.split()
     widths = {cap: o[0] for cap, o in outs.items()}
@@ -112,7 +113,7 @@ def test_an_unknown_cap_is_ignored_with_a_warning():
     runs = {}
     for cap in ("", "sse", "avx512"):
         env = dict(os.environ, GRAINCA_SIMD=cap)
-        r = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=120)
+        r = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=HANG)
         assert r.returncode == 0, r.stderr
         runs[cap] = r
     # "sse" is no path: it caps nothing (the widest path runs, as with no cap) and says so

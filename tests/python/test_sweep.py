@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import assert_identical, one_error_line, run, start, wait_for
+from _grainca_cli import HANG, assert_identical, hold_env, one_error_line, run, running, wait_for
 
 h5py = pytest.importorskip("h5py")
 xr = pytest.importorskip("xarray")
@@ -186,7 +186,7 @@ def test_python_sweep_on_mpi4py_futures_equals_the_executable(reference, tmp_pat
                OMPI_MCA_btl="self,vader", OMP_WAIT_POLICY="PASSIVE")
     r = subprocess.run(["mpirun", "-n", "3", "--oversubscribe", sys.executable, "-m", "mpi4py.futures", str(script),
                         str(reference / "sweep.toml"), str(tmp_path / "mpi")],
-                       capture_output=True, text=True, timeout=300, env=env, stdin=subprocess.DEVNULL)
+                       capture_output=True, text=True, timeout=HANG, env=env, stdin=subprocess.DEVNULL)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["6", "0", *names(6)]
     for n in names(6):
@@ -210,7 +210,7 @@ def test_the_default_executor_needs_no_main_guard(reference, tmp_path):
 
     script = write(tmp_path / "unguarded.py", UNGUARDED_SCRIPT)
     r = subprocess.run([sys.executable, str(script), str(reference / "sweep.toml"), str(tmp_path / "d")],
-                       capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+                       capture_output=True, text=True, timeout=HANG, stdin=subprocess.DEVNULL,
                        env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["6", "0", *names(6)]
@@ -231,6 +231,7 @@ except KeyboardInterrupt:
 """
 
 
+@pytest.mark.process
 def test_ctrl_c_on_the_default_executor_checkpoints_the_running_members(tmp_path):
     import subprocess
     import sys
@@ -243,17 +244,19 @@ def test_ctrl_c_on_the_default_executor_checkpoints_the_running_members(tmp_path
     d = tmp_path / "d"
     # The signal goes to the Python process alone (a notebook's interrupt): the
     # default executor must pass it on to the members' processes.
+    # Each member holds at step 20 (GRAINCA_HOLD_AT_STEP), after its checkpoint of step 10.
     p = subprocess.Popen([sys.executable, str(script), str(sweep), str(d)], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL, start_new_session=True,
-                         env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
-    for n in ("m0000", "m0001"):
-        assert wait_for(d / f"{n}.h5.run" / "checkpoint.h5", p, timeout=120), p.communicate()
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=120)
+                         env=hold_env(20))
+    with running(popen=p):
+        for n in ("m0000", "m0001"):
+            assert wait_for(d / f"{n}.h5.run" / "checkpoint.h5", p), p.communicate()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=HANG)
     assert p.returncode == 3 and out.strip() == "KeyboardInterrupt", out + err
     for n in ("m0000", "m0001"):
         assert (d / f"{n}.h5.run" / "checkpoint.h5").is_file() and not (d / f"{n}.h5").exists()
-        assert 0 < grainca.open(d / f"{n}.h5").steps < 4000   # stopped mid-run (dt = 0.005, end = 20)
+        assert 10 <= grainca.open(d / f"{n}.h5").steps <= 20   # stopped mid-run, at or before the hold
 
 
 def test_the_index_is_one_dataset_along_the_swept_keys(reference):
@@ -394,15 +397,18 @@ def test_a_rerun_of_a_finished_sweep_runs_nothing(reference, tmp_path):
 SLOW = BASE.replace("nx = 64", "nx = 4000").replace("end = 1.5", "end = 5.0")
 
 
+@pytest.mark.process
 def test_an_interrupted_sweep_finishes_only_what_is_missing(tmp_path):
     sweep = write(tmp_path / "slow.toml", '[sweep.vary]\n"lattice.seed" = [1, 2, 3]\n' + SLOW)
     d = tmp_path / "exe"
-    p = start("sweep", sweep, "-o", d, "--threads", 1, "--quiet")
-    assert wait_for(d / "m0001.h5.run", p), p.communicate()
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
+    # Member m0001 holds at step 50 and says so in a file (--quiet: no records on stderr).
+    held = tmp_path / "held.json"
+    with running("sweep", sweep, "-o", d, "--threads", 1, "--quiet", env=hold_env(50, "m0001.h5", held)) as p:
+        assert wait_for(held, p), p.communicate()
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=HANG)
     assert p.returncode == 3, err
-    assert err.splitlines()[-1].startswith("grainca: interrupted member m0001 at step ")
+    assert err.splitlines()[-1].startswith("grainca: interrupted member m0001 at step 50 ")
     assert err.splitlines()[-1].endswith(f"; checkpoint written; continue with: grainca sweep {sweep} -o {d}")
     assert (d / "m0000.h5").is_file() and (d / "m0001.h5.run" / "checkpoint.h5").is_file()
     assert not (d / "m0001.h5").exists() and not (d / "m0002.h5").exists() and not (d / "m0002.h5.run").exists()
