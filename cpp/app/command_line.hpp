@@ -209,9 +209,11 @@ class CommandLine {
              if (x.empty() || *endp != '\0' || errno == ERANGE || n < 1 || n > 4096)
                  throw Usage("--threads needs a whole number from 1 to 4096 (got \"" + x + "\")");
              o_.threads = static_cast<int>(n);
-         }, "OpenMP threads (default: all; a lattice of fewer than " +
+         }, "OpenMP threads, exactly N (a lattice of fewer than " +
                 std::to_string(static_cast<long long>(parallel_min_cells)) +
-                " cells runs on one); results do not depend on it")->type_name("N");
+                " cells runs on one). Default: all the CPUs this process may use while that is measured to be "
+                "faster, and one while other programs hold the cores (the run measures both as it goes; "
+                "docs/performance.md). Results do not depend on it")->type_name("N");
     }
 
     void progress(CLI::App& c, bool formats) {

@@ -35,10 +35,13 @@ class Simulation:
         > 0. Overrides the scene's ``[initial]`` table (which may then be
         omitted).
     threads
-        OpenMP threads; ``None`` uses all available. The result does not depend
-        on it, bit for bit. A lattice of fewer than 2^16 cells
-        (``grainca._core.parallel_min_cells``) runs on one thread whatever is
-        asked (:attr:`threads_used` says): there, waking the threads at every
+        OpenMP threads, exactly. ``None``: all the CPUs this process may use
+        while that is measured to be faster, and one thread while other
+        programs hold the cores: the steps measure both as they run and take
+        the faster (:attr:`threads_used` says which; docs/performance.md,
+        "Threads"). The result does not depend on it, bit for bit. A lattice of
+        fewer than 2^16 cells (``grainca._core.parallel_min_cells``) runs on
+        one thread whatever is asked: there, waking the threads at every
         parallel loop costs more than sharing the loop saves.
     checkpoint
         Optional path of a grainca file (an output file or a checkpoint, see
@@ -139,8 +142,9 @@ class Simulation:
 
     @property
     def threads_used(self) -> int:
-        """The threads the steps run on: :attr:`threads`, or one for a lattice of
-        fewer than ``grainca._core.parallel_min_cells`` cells."""
+        """The threads the next step runs on: :attr:`threads`, or one for a lattice of
+        fewer than ``grainca._core.parallel_min_cells`` cells; with ``threads=None``,
+        what the run has measured to be faster so far (it may change as it runs)."""
         return self._sim.threads_used
 
     @property

@@ -17,6 +17,9 @@
 #define GRAINCA_KERNEL
 #endif
 
+#include <algorithm>
+#include <array>
+
 namespace grainca {
 
 // Lattices smaller than this run on one thread: waking the threads at every parallel
@@ -33,6 +36,70 @@ inline int default_threads() {
     return 1;
 #endif
 }
+
+// The threads of a run that was not told how many (--threads not given): all it may
+// use while that is faster, one while other programs hold the cores. Nothing drawn
+// depends on the thread count, so the choice may change at any step; it is made by
+// measuring, because no reading of the machine's load says what a barrier will cost.
+// The steps run in windows of about `window` seconds of wall time. After one window
+// on each candidate the faster runs; the other is measured again for one window after
+// 1, 2, 4, ... up to 32 windows (at once if the one running slows by a quarter), and
+// it takes over only if it is faster by 3 %. So a wrong choice costs one window in
+// every few, and a change of load is seen within about a second.
+class ThreadChoice {
+  public:
+    ThreadChoice() = default;
+    explicit ThreadChoice(int most, double window = 0.05) : threads_{std::max(most, 1), 1}, window_(window) {}
+
+    bool choosing() const { return threads_[0] > 1; }
+    // The threads the next step runs on.
+    int threads() const { return threads_[trying_]; }
+    // How many windows ran on each candidate (all threads, one thread), and the
+    // candidate running now: what a benchmark reports of the choice.
+    std::array<long, 2> windows() const { return windows_; }
+
+    // After a step on threads(), with its wall time.
+    void took(double seconds) {
+        if (!choosing()) return;
+        seconds_ += seconds;
+        ++steps_;
+        if (seconds_ < window_) return;
+        const double per_step = seconds_ / static_cast<double>(steps_);
+        seconds_ = 0;
+        steps_ = 0;
+        ++windows_[trying_];
+        if (trying_ != running_) {  // a trial of the other candidate ends
+            const bool better = per_step < cost_[running_] * 0.97;
+            cost_[trying_] = per_step;
+            if (better) {
+                running_ = trying_;
+                period_ = 1;
+            } else {
+                period_ = std::min(2 * period_, 32);
+            }
+            wait_ = period_;
+            chosen_cost_ = cost_[running_];
+            trying_ = running_;
+            return;
+        }
+        cost_[running_] = per_step;
+        if (chosen_cost_ == 0) chosen_cost_ = per_step;
+        if (per_step > 1.25 * chosen_cost_) wait_ = 0;  // the load changed: look again now
+        if (wait_ > 0) --wait_;
+        if (wait_ == 0) trying_ = 1 - running_;
+    }
+
+  private:
+    std::array<int, 2> threads_{1, 1};
+    double window_ = 0.05;
+    int running_ = 0, trying_ = 0;
+    int period_ = 1, wait_ = 1;
+    std::array<double, 2> cost_{0, 0};
+    double chosen_cost_ = 0;
+    double seconds_ = 0;
+    long steps_ = 0;
+    std::array<long, 2> windows_{0, 0};
+};
 
 inline bool have_openmp() {
 #ifdef _OPENMP

@@ -108,12 +108,21 @@ class Simulation {
     const Lattice& lattice() const { return s_; }
     const Band& band() const { return band_; }
     int threads() const { return requested_threads_; }
-    // The threads the steps run on: one for a lattice below parallel_min_cells.
-    int threads_used() const { return threads_; }
+    // Chosen while it runs (0 was asked for: ThreadChoice), or fixed.
+    bool threads_auto() const { return auto_threads_; }
+    // The threads the next step runs on: one for a lattice below parallel_min_cells;
+    // with threads_auto(), what ThreadChoice measured to be faster.
+    int threads_used() const { return auto_threads_ ? choice_.threads() : threads_; }
+    const ThreadChoice& thread_choice() const { return choice_; }
+    // t > 0: exactly t threads (one below parallel_min_cells); 0: up to all, chosen by
+    // measuring as it runs (a lattice split over processes takes all: its steps wait
+    // on the others, which would spoil the measure).
     void set_threads(int t) {
         requested_threads_ = t > 0 ? t : default_threads();
         threads_ = threads_for(static_cast<double>(scene_.lattice.nz) * static_cast<double>(scene_.lattice.nx),
                                requested_threads_);
+        auto_threads_ = t <= 0 && coll_ == &Collective::single() && threads_ > 1;
+        choice_ = auto_threads_ ? ThreadChoice(threads_) : ThreadChoice();
     }
 
     std::int64_t steps() const { return progress_.steps; }
@@ -166,6 +175,8 @@ class Simulation {
             failed_ = false;
             return false;
         }
+        const auto t0 = auto_threads_ ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point{};
+        if (auto_threads_) threads_ = choice_.threads();
         for (Active& a : rules_) {
             std::uint64_t counts[max_counters] = {};
             StepContext c = context(static_cast<std::uint64_t>(progress_.steps));
@@ -178,6 +189,7 @@ class Simulation {
         }
         ++progress_.steps;
         failed_ = false;
+        if (auto_threads_) choice_.took(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
         return true;
     }
 
@@ -315,6 +327,8 @@ class Simulation {
     Collective* coll_ = &Collective::single();
     int requested_threads_ = 1;
     int threads_ = 1;  // what the loops use
+    bool auto_threads_ = false;
+    ThreadChoice choice_;
     Lattice s_;
     Progress progress_;
     Counters last_step_;  // last_step_counts()
