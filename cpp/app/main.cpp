@@ -53,7 +53,7 @@ std::string version_text() {
     if (const char* cap = std::getenv("GRAINCA_SIMD"); cap && *cap) os << " (GRAINCA_SIMD=" << cap << ")";
     os << "\n";
     if (grainca::have_openmp())
-        os << "OpenMP:  " << grainca::openmp_version() << ", " << grainca::default_threads() << " threads by default\n";
+        os << "OpenMP:  " << grainca::openmp_version() << ", up to " << grainca::default_threads() << " threads\n";
     else
         os << "OpenMP:  none (serial, the same results)\n";
     unsigned major = 0, minor = 0, release = 0;

@@ -20,7 +20,7 @@ import pytest
 
 import grainca
 from grainca import executable
-from _grainca_cli import ENV
+from _grainca_cli import ENV, HANG, hold_env, running, wait_event
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -35,6 +35,7 @@ def test_the_executable_is_inside_the_package(monkeypatch):
     assert executable.find_executable() == "/elsewhere/grainca"
 
 
+@pytest.mark.process
 def test_the_grainca_on_path_becomes_the_packaged_executable(tmp_path):
     """pip's bin/grainca is a launcher; it replaces itself by the executable (one
     process: its PID, its signals, its exit codes), and never imports the package."""
@@ -51,18 +52,18 @@ def test_the_grainca_on_path_becomes_the_packaged_executable(tmp_path):
     imported = [line.rsplit("|", 1)[-1].strip() for line in r.stderr.splitlines() if line.startswith("import time:")]
     assert "importlib.util" in imported or "importlib" in imported, r.stderr
     assert not [m for m in imported if m.split(".")[0] in ("grainca", "numpy", "scipy")], imported
-    # The same process: once it reports progress, the launcher's PID is the executable,
-    # and SIGTERM to it is the executable's checkpoint and exit 3.
-    with subprocess.Popen([launcher, "run", REPO / "scenes" / "default.toml", "-o", tmp_path / "o.h5",
-                           "--progress-format", "json"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                          stderr=subprocess.PIPE, text=True, env=ENV) as p:
-        json.loads(p.stderr.readline())
-        running = os.path.realpath(f"/proc/{p.pid}/exe")
+    # The same process: while the run holds at a step, the launcher's PID is the
+    # executable, and SIGTERM to it is the executable's checkpoint of that step and exit 3.
+    p = subprocess.Popen([launcher, "run", REPO / "scenes" / "quick.toml", "-o", tmp_path / "o.h5",
+                          "--progress-format", "json"], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=hold_env(3))
+    with running(popen=p):
+        assert wait_event(p, "hold")["step"] == 3
+        exe_of_pid = os.path.realpath(f"/proc/{p.pid}/exe")
         p.send_signal(signal.SIGTERM)
-        rest = p.communicate(timeout=300)[1]
-    assert running == os.path.realpath(executable.packaged())
-    assert p.returncode == 3, rest
-    assert (tmp_path / "o.h5.run" / "checkpoint.h5").is_file()
+        assert p.wait(timeout=HANG) == 3
+    assert exe_of_pid == os.path.realpath(executable.packaged())
+    assert grainca.open(tmp_path / "o.h5").steps == 3  # the checkpoint of the held step
 
 
 def _run_as_nobody_ok() -> str | None:
@@ -190,7 +191,7 @@ def test_version_says_what_the_build_holds():
         assert capped["philox"] == "avx512, avx2, sse2; this process runs sse2 (GRAINCA_SIMD=sse2)"
         assert capped["kernels"] == v["kernels"]  # the clones are chosen at load time, not capped
     if grainca.have_openmp:
-        assert re.fullmatch(r"\d\.\d, 3 threads by default", v["OpenMP"]), v["OpenMP"]
+        assert re.fullmatch(r"\d\.\d, up to 3 threads", v["OpenMP"]), v["OpenMP"]
     else:
         assert v["OpenMP"].startswith("none")
     assert v["MPI"].startswith("none (a serial build")

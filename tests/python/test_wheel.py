@@ -187,39 +187,28 @@ def pins() -> list[str]:
     return [f"{n}=={v}" for n, v in sorted(found.items())]
 
 
-# grainca run, killed with SIGKILL the moment its first checkpoint is in place. It waits
-# on events, never on time: inotify reports each file made or renamed in the output's
-# folder and then in the run directory (a checkpoint is published by a rename), and the
-# run's stderr reaching its end says that the run ended without one.
+# grainca run, killed with SIGKILL in the middle: after its first checkpoint and while
+# it holds at a later step (GRAINCA_HOLD_AT_STEP, docs/output.md), so on a machine of any
+# speed the kill lands before the end. It waits on the run's own JSON event records,
+# never on time.
 KILL = r"""
-import ctypes, json, os, select, signal, subprocess, sys
-scene, out = sys.argv[1:3]
-rundir = out + ".run"
-checkpoint = os.path.join(rundir, "checkpoint.h5")
-libc = ctypes.CDLL(None, use_errno=True)
-IN_MOVED_TO, IN_CREATE = 0x80, 0x100
-events = libc.inotify_init1(os.O_CLOEXEC)
-assert events >= 0 and libc.inotify_add_watch(events, os.fsencode(os.path.dirname(os.path.abspath(out))),
-                                              IN_CREATE | IN_MOVED_TO) >= 0, os.strerror(ctypes.get_errno())
-in_rundir = False
-with subprocess.Popen(["grainca", "run", scene, "-o", out, "-q"], stdin=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                      bufsize=0) as p:
-    stderr, ended = b"", False
-    while not ended:
-        if not in_rundir and os.path.isdir(rundir):  # watched first, then looked at: no event is missed
-            in_rundir = libc.inotify_add_watch(events, os.fsencode(rundir), IN_CREATE | IN_MOVED_TO) >= 0
-        if in_rundir and os.path.exists(checkpoint):
+import json, os, signal, subprocess, sys
+scene, out, hold = sys.argv[1:4]
+env = dict(os.environ, GRAINCA_HOLD_AT_STEP=hold)
+with subprocess.Popen(["grainca", "run", scene, "-o", out, "--progress-format", "json"], stdin=subprocess.DEVNULL,
+                      stderr=subprocess.PIPE, text=True, env=env) as p:
+    checkpoints, held = [], None
+    for line in p.stderr:
+        rec = json.loads(line)
+        if rec.get("event") == "checkpoint":
+            checkpoints.append(rec["step"])
+        if rec.get("event") == "hold":
+            held = rec["step"]
             p.send_signal(signal.SIGKILL)
             break
-        ready = select.select([events, p.stderr], [], [])[0]
-        if events in ready:
-            os.read(events, 65536)
-        if p.stderr in ready:
-            chunk = os.read(p.stderr.fileno(), 65536)
-            stderr, ended = stderr + chunk, not chunk
     p.communicate()
-print(json.dumps({"killed": p.returncode == -signal.SIGKILL, "checkpoint": os.path.exists(checkpoint),
-                  "finished": os.path.exists(out), "stderr": stderr.decode()}))
+print(json.dumps({"killed": p.returncode == -signal.SIGKILL, "held_at": held, "checkpoints": checkpoints,
+                  "finished": os.path.exists(out)}))
 """
 
 # As the normal user on the bare machine, from an empty virtual environment.
@@ -242,7 +231,7 @@ cd work
 ldd "$(python -c 'import grainca.executable as e; print(e.find_executable())')" > ldd.txt
 command -v grainca > which.txt
 python3 -m grainca scenes/default.toml -o out
-python3 ../in/kill.py scenes/run.toml run.h5 > kill.json
+python3 ../in/kill.py scenes/run.toml run.h5 750 > kill.json
 grainca resume run.h5
 grainca info run.h5 > info.txt
 python -m grainca plot run.h5 -o plots
@@ -255,8 +244,7 @@ def _files(d: Path) -> dict:
 
 def test_the_wheel_runs_on_a_bare_debian_and_writes_the_source_builds_files(rootfs, wheel, tmp_path):
     # grainca run's scene: the default scene with a checkpoint every 0.25 of its 5 model
-    # time units (every 500 of 10^4 steps). The kill comes within milliseconds of the
-    # first, with 95 % of the run to go: seconds here, tenths on a machine 10x faster.
+    # time units (every 500 of 10^4 steps), killed while it holds at step 750.
     default = REPO / "scenes" / "default.toml"
     sc = grainca.load_scene(default)
     sc["output"]["checkpoint_every"] = 0.25
@@ -291,9 +279,9 @@ def test_the_wheel_runs_on_a_bare_debian_and_writes_the_source_builds_files(root
     for lib, path in where.items():
         assert path.startswith(bundled) if lib.startswith("libhdf5") else path.startswith((bundled, *SYSTEM_LIBS)), \
             (lib, path)
-    # The kill came after a checkpoint and before the end: resume had work to do.
+    # The kill came after a checkpoint and before the end: resume took it up at step 500.
     kill = json.loads((bare / "kill.json").read_text())
-    assert kill == {"killed": True, "checkpoint": True, "finished": False, "stderr": ""}, kill
+    assert kill == {"killed": True, "held_at": 750, "checkpoints": [500], "finished": False}, kill
 
     # The same commands with the source build, here.
     ref = tmp_path / "ref"

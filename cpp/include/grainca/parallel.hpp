@@ -2,6 +2,8 @@
 // with the same bits, because no draw depends on which thread makes it.
 #pragma once
 
+#include <algorithm>
+#include <array>
 #include <string>
 #include <vector>
 
@@ -20,9 +22,6 @@
 #else
 #define GRAINCA_KERNEL
 #endif
-
-#include <algorithm>
-#include <array>
 
 namespace grainca {
 
