@@ -10,10 +10,14 @@ JOBS=$(nproc 2>/dev/null || echo 2)
 # where the checkout cannot be written (a read-only or another user's copy), this
 # user's own outside it. The tests find it in GRAINCA_BUILD_DIR.
 BUILD=${GRAINCA_BUILD_DIR:-build}
+PYTEST_CACHE=()
 if ! { mkdir -p "$BUILD" 2>/dev/null && [ -w "$BUILD" ]; }; then
   BUILD="${XDG_CACHE_HOME:-$HOME/.cache}/grainca/build-$(pwd -P | sha256sum | cut -c1-12)"
   mkdir -p "$BUILD"
   echo "tools/test.sh: $PWD cannot be written; building in $BUILD"
+  # pytest's and hypothesis's own caches go there too (each warns, and warnings are errors).
+  export HYPOTHESIS_STORAGE_DIRECTORY="$BUILD/hypothesis"
+  PYTEST_CACHE=(-o "cache_dir=$BUILD/pytest_cache")
 fi
 BUILD=$(cd "$BUILD" && pwd)
 export GRAINCA_BUILD_DIR="$BUILD"
@@ -43,4 +47,4 @@ if command -v mpirun >/dev/null 2>&1; then
 fi
 
 echo "== Python tests"
-"$PY" -m pytest "$@"
+"$PY" -m pytest "${PYTEST_CACHE[@]}" "$@"

@@ -33,7 +33,8 @@ def test_finished_file_opens():
 
 
 def test_interrupted_run_resumes_to_the_finished_data(tmp_path):
-    shutil.copytree(FIXTURES / "interrupted.h5.run", tmp_path / "old.h5.run")
+    # copyfile: the test's own writable copy, whatever the checkout's modes (a read-only one)
+    shutil.copytree(FIXTURES / "interrupted.h5.run", tmp_path / "old.h5.run", copy_function=shutil.copyfile)
     r = run("info", tmp_path / "old.h5")
     assert r.returncode == 0, r.stderr
     r = run("resume", tmp_path / "old.h5", "-q")
@@ -68,7 +69,7 @@ def test_a_stored_scene_is_compared_as_a_structure(tmp_path):
     for change, ok in [(("neighbourhood = 1\n", ""), False), (("k_s = 1.0\n", "k_s = 1.0\nc_max = 0.2\n"), True),
                        (("k_s = 1.0\n", "k_s = 1.00\n"), True), (("k_s = 1.0\n", "k_s = 1.0\nbogus = 1\n"), False)]:
         p = tmp_path / "c.h5"
-        shutil.copy(FIXTURES / "coupled.h5", p)
+        shutil.copyfile(FIXTURES / "coupled.h5", p)
         with h5py.File(p, "r+") as f:
             text = f.attrs["scene"]
             text = text.decode() if isinstance(text, bytes) else text
@@ -82,7 +83,7 @@ def test_a_stored_scene_is_compared_as_a_structure(tmp_path):
 
 
 def test_finished_file_runs_further(tmp_path):
-    shutil.copy(FIXTURES / "coupled.h5", tmp_path / "c.h5")
+    shutil.copyfile(FIXTURES / "coupled.h5", tmp_path / "c.h5")
     r = run("resume", tmp_path / "c.h5", "--end", "4.5", "-q")
     assert r.returncode == 0, r.stderr
     out = grainca.open(tmp_path / "c.h5")

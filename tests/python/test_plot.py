@@ -132,7 +132,7 @@ def test_alpha_against_time_for_one_row(files, tmp_path, plot):
 
 
 def test_an_unfinished_run_and_a_snapshot_file(tmp_path, plot):
-    shutil.copytree(FIXTURES / "interrupted.h5.run", tmp_path / "old.h5.run")
+    shutil.copytree(FIXTURES / "interrupted.h5.run", tmp_path / "old.h5.run", copy_function=shutil.copyfile)
     for target in ("old.h5", "old.h5.run"):
         r = plot(tmp_path / target, "-o", tmp_path / target.replace(".", "_"))
         assert r.returncode == 0, r.stderr
