@@ -6,6 +6,7 @@
 #include "exit_codes.hpp"
 
 #include <grainca/parallel.hpp>
+#include <grainca/show.hpp>
 
 #include <CLI/CLI.hpp>
 
@@ -71,9 +72,11 @@ class CommandLine {
         app_.set_help_flag("-h,--help", "this text (after a command: that command's help)");
         app_.add_flag_callback("-V,--version", [] { throw Version(); }, "the version");
         // A first word that is no command (the commands are matched before it).
-        app_.add_option_function<std::string>("COMMAND", [](const std::string& c) {
+        app_.add_option_function<std::string>("COMMAND", [this](const std::string& c) {
             if (c == "help") throw CLI::CallForHelp();
-            throw Usage("unknown command \"" + c + "\" (see grainca --help)");
+            std::vector<std::string> names;
+            for (const CLI::App* s : commands()) names.push_back(s->get_name());
+            throw Usage("unknown command \"" + c + "\"" + did_you_mean(c, names) + " (see grainca --help)");
         });
         // A scene file named like a command is the scene, not a second command.
         app_.require_subcommand(0, 1);
@@ -108,7 +111,7 @@ class CommandLine {
             const std::string name = w.substr(0, w.find('='));
             if (c.get_option_no_throw(name))
                 throw Usage(name + " goes after the command: grainca " + c.get_name() + " ... " + name + see(&c));
-            throw Usage("unknown option " + name + see(&c));
+            throw Usage("unknown option " + name + suggest_option(c, name) + see(&c));
         }
         check(c);
         return std::nullopt;
@@ -189,7 +192,9 @@ class CommandLine {
         CLI::App& c = *app_.add_subcommand(name, description);
         c.set_help_flag("-h,--help", "this help");
         c.allow_extras();  // reported by check(), which knows the other commands' options
-        if (runs) c.footer(checkpoints_help + "\n" + exit_codes_help(name == "sweep"));
+        // (A subcommand inherits the top level's footer: the commands that only read say
+        // their own codes instead.)
+        c.footer(runs ? checkpoints_help + "\n" + exit_codes_help(name == "sweep") : reading_exit_codes_help());
         return c;
     }
 
@@ -292,12 +297,22 @@ class CommandLine {
             for (std::size_t k = 0; k < owners.size(); ++k)
                 list += (k == 0 ? "" : k + 1 == owners.size() ? " and " : ", ") + owners[k];
             if (!owners.empty()) throw Usage(name + " is for " + list + ", not " + c.get_name() + see(&c));
-            throw Usage("unknown option " + name + see(&c));
+            throw Usage("unknown option " + name + suggest_option(c, name) + see(&c));
         }
         for (const Need& n : needs_)
             if (n.command == &c && n.option->count() == 0)
                 throw Usage(c.get_name() + " needs " + n.what + ": " +
                             (n.option->get_positional() ? usage(c) : call(n.option, true)));
+    }
+
+    // " (did you mean --threads?)": the closest of the command's own options.
+    static std::string suggest_option(const CLI::App& c, const std::string& name) {
+        std::vector<std::string> names;
+        for (const CLI::Option* o : c.get_options()) {
+            for (const auto& l : o->get_lnames()) names.push_back("--" + l);
+            for (const auto& s : o->get_snames()) names.push_back("-" + s);
+        }
+        return did_you_mean(name, names);
     }
 
     std::string what_file(const CLI::App& c) const {

@@ -21,11 +21,14 @@ inline int cmd_run(const Options& a) {
     const std::string dir = io::run_dir_of(out);
     const grainca::Scene scene = grainca::load_scene(a.file);
     if (!io::is_dir(io::parent_dir(out))) throw Usage("the directory of " + out + " does not exist");
+    // A directory is never replaced, --force or not: -o names the file (as DIR/NAME.h5).
+    if (io::is_dir(out))
+        throw Usage(out + " is a directory; -o names the output file, such as " + out + (out.back() == '/' ? "" : "/") +
+                    "run.h5");
     if (io::exists(out) && !a.force)
         throw Usage(out + " exists (use --force to replace it, or grainca resume " + out + " --end T to extend it)");
     if (io::exists(dir) && !a.force)
         throw Usage(dir + "/ holds an unfinished run (grainca resume " + out + " continues it; --force discards it)");
-    if (io::exists(out) && io::is_dir(out)) throw Usage(out + " is a directory");
 
     if (a.force && io::is_dir(dir)) {
         // --force discards an unfinished run, never a live one: take its lock first
@@ -119,6 +122,20 @@ inline int cmd_info(const Options& a) {
             os << "no checkpoint yet: resume starts again from step 0\n";
         }
         if (io::exists(p)) os << "(" << p << " exists too, from an earlier run; the unfinished run will replace it)\n";
+    } else if (io::is_continuum_file(io::open_run_file(p), p)) {
+        const io::ContinuumHead h = io::read_continuum_head(p);
+        os << "file: " << p << " (grainca output format " << grainca::io::format_version << ", written by grainca "
+           << h.version << ")\n";
+        os << "model: continuum (grainca.continuum.solve" << (h.form.empty() ? "" : ", form = " + h.form)
+           << "; docs/continuum.md section 11): no cells, so no lattice, snapshots or events\n";
+        os << "time series: " << h.time.size() << " records";
+        if (!h.time.empty())
+            os << " from t = " << grainca::show_number(h.time.front()) << " to " << grainca::show_number(h.time.back());
+        os << "; mean_size(time, z) on " << h.nz << " rows, grading(time, z, size) in expected cells on " << h.edges.size()
+           << " size bins";
+        if (!h.edges.empty()) os << " up to " << grainca::show_number(h.edges.back());
+        os << "\nscene:\n" << h.scene_text;
+        if (!h.scene_text.empty() && h.scene_text.back() != '\n') os << "\n";
     } else {
         describe(os, p, io::read_run_file(p));
     }
@@ -129,6 +146,7 @@ inline int cmd_info(const Options& a) {
 inline int cmd_check(const Options& a) {
     const grainca::Scene sc = grainca::load_scene(a.file);
     grainca::Simulation sim(sc, std::nullopt, 1);  // the checks that need the lattice
+    for (const std::string& note : grainca::schedule_notes(sc)) std::cerr << "grainca: note: " << note << "\n";
     std::cout << grainca::to_toml_text(sc);
     return exit_done;
 }

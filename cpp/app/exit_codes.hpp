@@ -77,4 +77,11 @@ inline std::string exit_codes_help(bool sweep) {
     return s;
 }
 
+// The codes of the commands that only read (info, check): they write nothing.
+inline std::string reading_exit_codes_help() {
+    return "exit codes:\n"
+           "  0  done\n"
+           "  2  bad input (command line, a missing or unreadable file, an invalid scene)\n";
+}
+
 }  // namespace grainca::app

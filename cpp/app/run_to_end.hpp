@@ -14,9 +14,12 @@
 #include <grainca/mpi/distributed.hpp>
 #endif
 
+#include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <iostream>
 #include <optional>
+#include <sstream>
 #include <string>
 
 namespace grainca::app {
@@ -69,7 +72,37 @@ struct RunToEnd {
     // mid-run (segregation too fast for dt, say) or a bad file then removes it,
     // so that a refused command changes nothing. One it found stays as it was.
     bool created_run_dir = false;
+    // One line on stderr when the run completes (a sweep says one for all its members).
+    bool summary = true;
 };
+
+// "grainca: wrote OUT.h5: t = 5 after 10000 steps (4.2 s, 2.4e+07 cell-updates/s);
+// 12 crushes, ...": what a batch job's log keeps of a run that went well. Said unless
+// --quiet, or --progress-format json (a program reads the file instead).
+inline void say_done(const SimRun& run, std::int64_t first_step, double seconds) {
+    const Sim& sim = run.simulation();
+    const double cells = static_cast<double>(sim.scene().lattice.nz) * static_cast<double>(sim.scene().lattice.nx);
+    const double steps = static_cast<double>(sim.steps() - first_step);
+    std::ostringstream os;
+    os << "grainca: wrote " << run.output() << ": t = " << grainca::show_number(sim.time()) << " after " << sim.steps()
+       << " steps";
+    if (run.cycles()) os << ", " << sim.cycles_done() << " cycles";
+    char buf[64];
+    std::snprintf(buf, sizeof buf, " (%.3g s", seconds);
+    os << buf;
+    if (seconds > 0 && steps > 0) {
+        std::snprintf(buf, sizeof buf, ", %.3g cell-updates/s", steps * cells / seconds);
+        os << buf;
+    }
+    os << ")";
+    const auto& counters = grainca::rule_registry().counters();
+    const auto& values = sim.counters();
+    std::string events;
+    for (std::size_t k = 0; k < counters.size(); ++k)
+        if (!counters[k].spec.per_step) events += (events.empty() ? "" : ", ") + std::to_string(values[k]) + " " + counters[k].spec.words;
+    if (!events.empty()) os << "; " << events;
+    std::cerr << os.str() << std::endl;
+}
 
 // Runs to the end (exit_done) or to an interruption, after which a checkpoint is
 // written (exit_interrupted); anything else is thrown, for failure_of to judge.
@@ -86,6 +119,8 @@ inline int run_to_end(SimRun& run, Progress& progress, const Options& a, const R
         }
     };
     io::RunResult r = io::RunResult::complete;
+    const auto started = std::chrono::steady_clock::now();
+    const std::int64_t first_step = run.simulation().steps();
     try {
         r = run.run();
     } catch (const grainca::SceneError&) {
@@ -106,6 +141,8 @@ inline int run_to_end(SimRun& run, Progress& progress, const Options& a, const R
                   << "); checkpoint written; continue with: " << how.continue_with << std::endl;
         return exit_interrupted;
     }
+    if (how.summary && !a.quiet && !a.json_progress)
+        say_done(run, first_step, std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count());
     return exit_done;
 }
 

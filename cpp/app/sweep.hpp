@@ -85,7 +85,7 @@ inline int cmd_sweep(const Options& a) {
                 else std::cerr << "running";
                 std::cerr << std::endl;
             }
-            if (run_to_end(*run, progress, a, {"member " + m.name + " ", again, !resuming}) == exit_interrupted)
+            if (run_to_end(*run, progress, a, {"member " + m.name + " ", again, !resuming, false}) == exit_interrupted)
                 return exit_interrupted;
             ++complete;
         } catch (...) {
@@ -98,7 +98,7 @@ inline int cmd_sweep(const Options& a) {
         }
     }
     io::write_sweep_index(dir, sw);
-    if (talk)
+    if (!a.quiet)  // also when stderr is no terminal: a batch job's log keeps it
         std::cerr << "grainca: " << complete << " of " << sw.members.size() << " members complete; index "
                   << io::sweep_index_path(dir) << std::endl;
     return failed ? exit_failure : bad ? exit_bad_input : exit_done;

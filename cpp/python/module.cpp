@@ -189,7 +189,7 @@ PYBIND11_MODULE(_core, m) {
                                   const Array<double>& lattice) {
         io::RunFile rf;
         rf.scene_text = scene_text;
-        rf.scene = parse_scene_text(scene_text, path + " (attribute scene)");
+        rf.scene = parse_stored_scene_text(scene_text, path + " (attribute scene)");
         rf.status = status;
         rf.progress.steps = steps;
         rf.progress.cycles_done = cycles_done;

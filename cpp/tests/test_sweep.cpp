@@ -134,11 +134,11 @@ TEST_CASE("the base from a file, relative to the sweep file") {
     CHECK_THROWS_WITH(load_sweep(both),
                       "sweep.base and an inline scene ([initial], [lattice], [segregation], [time]) are both given; keep one");
     const std::string missing = d.write("missing.toml", "[sweep]\nbase = \"nope.toml\"\n[sweep.vary]\n\"lattice.seed\" = [4]\n");
-    CHECK_THROWS_WITH(load_sweep(missing), "sweep.base: cannot read scene file " + d.path + "/nope.toml");
+    CHECK_THROWS_WITH(load_sweep(missing), "sweep.base: scene file " + d.path + "/nope.toml does not exist");
     d.write("nested.toml", "[sweep]\nbase = \"scenes/base.toml\"\n[sweep.vary]\n\"lattice.seed\" = [4]\n");
     const std::string of_sweep = d.write("of_sweep.toml", "[sweep]\nbase = \"nested.toml\"\n[sweep.vary]\n\"lattice.seed\" = [4]\n");
     CHECK_THROWS_WITH(load_sweep(of_sweep), "sweep.base: " + d.path + "/nested.toml is a sweep file, not a scene");
-    CHECK_THROWS_WITH(load_sweep(d.path + "/none.toml"), "cannot read sweep file " + d.path + "/none.toml");
+    CHECK_THROWS_WITH(load_sweep(d.path + "/none.toml"), "sweep file " + d.path + "/none.toml does not exist");
 }
 
 TEST_CASE("bad sweep files are refused with one line that names the key") {

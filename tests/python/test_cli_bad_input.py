@@ -113,7 +113,7 @@ def test_good_scene_is_good_on_both_sides(tmp_path):
     (("run", "GOOD", "-o", "OUT", "--threads", "two"), "--threads needs a whole number"),
     (("run", "GOOD", "-o", "OUT", "--bogus"), "unknown option --bogus"),
     (("run", "GOOD", "-o", "OUT", "--end", "3"), "--end is for resume"),
-    (("run", "MISSING", "-o", "OUT"), "cannot read scene file"),
+    (("run", "MISSING", "-o", "OUT"), "missing.toml does not exist"),
     (("run", "GOOD", "-o", "NODIR/out.h5"), "does not exist"),
     (("resume", "OUT", "--end", "nan"), "--end needs a finite number"),
     (("resume", "OUT"), "nothing to resume"),

@@ -4,7 +4,9 @@
 
 #include "lattice.hpp"
 
+#include <algorithm>
 #include <any>
+#include <cmath>
 #include <cstdint>
 #include <map>
 #include <optional>
@@ -59,6 +61,15 @@ struct TimeParams {
     std::optional<double> end;  // required unless the scene has [cycles]
 };
 
+// The number of steps of `dt` that model time `t` is, if it is a whole number of them
+// (to a relative 1e-9, the rounding of t / dt); nullopt if it falls between two steps.
+inline std::optional<std::int64_t> whole_steps(double t, double dt) {
+    const double n = t / dt;
+    const double r = std::round(n);
+    if (std::abs(n - r) <= 1e-9 * std::max(1.0, r)) return static_cast<std::int64_t>(r);
+    return std::nullopt;
+}
+
 struct ShearParams {
     ShearProfile profile = ShearProfile::simple;
     std::vector<double> values;  // custom profile, N_z values
@@ -83,6 +94,17 @@ struct OutputParams {
     std::vector<double> snapshots;
 };
 
+// [units] (docs/scenes.md): what one model unit is in the world, for the file's
+// attributes and the figures' axes. The model stays dimensionless: nothing a step
+// computes reads these. Each is a UDUNITS string, "0.1 m" (a number and a unit) or
+// "s"; empty: not given.
+struct UnitsParams {
+    std::string H;     // the layer depth H (z / H in the model)
+    std::string time;  // the model's unit of time
+    std::string size;  // a grainsize of 1
+    bool empty() const { return H.empty() && time.empty() && size.empty(); }
+};
+
 struct Scene {
     std::string description;
     LatticeParams lattice;
@@ -99,6 +121,7 @@ struct Scene {
     int draw_bits = 16;
     std::optional<CyclesParams> cycles;
     OutputParams output;
+    UnitsParams units;
 
     double dz() const { return 1.0 / static_cast<double>(lattice.nz); }
     bool has(const std::string& table) const { return rules.count(table) != 0; }

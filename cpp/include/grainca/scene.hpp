@@ -27,12 +27,34 @@ namespace grainca {
 
 constexpr std::int64_t scene_schema_version = 1;
 
+namespace detail {
+// A [units] value: a UDUNITS string, "0.1 m" (a positive number, then the unit) or "m".
+// The unit itself is the reader's to understand (cfchecks, cf-units): it is written as
+// given into the file's units attributes, so it only has to be one printable line.
+inline std::string unit_text(Reader& r, const std::string& k) {
+    const TomlValue* v = r.get(k);
+    if (!v) return "";
+    if (!v->is_string()) throw SceneError(r.key(k) + " must be a string such as \"0.1 m\" or \"s\", not " + type_name(*v));
+    const std::string u = v->as_string().str;
+    const bool printable = std::all_of(u.begin(), u.end(), [](char c) { return static_cast<unsigned char>(c) >= 0x20 && c != 0x7f; });
+    if (u.empty() || u.size() > 64 || !printable || u.front() == ' ' || u.back() == ' ')
+        throw SceneError(r.key(k) + " must be one line of at most 64 characters such as \"0.1 m\" (got \"" + u + "\")");
+    char* end = nullptr;
+    const double x = std::strtod(u.c_str(), &end);
+    if (end != u.c_str()) {
+        if (!(std::isfinite(x) && x > 0) || *end != ' ' || end[1] == '\0')
+            throw SceneError(r.key(k) + " must be a positive number and a unit, as \"0.1 m\", or a unit (got \"" + u + "\")");
+    }
+    return u;
+}
+}  // namespace detail
+
 inline Scene parse_scene(const TomlValue& root_value) {
     using namespace detail;
     if (!root_value.is_table()) throw SceneError("a scene must be a table");
     const TomlTable& root = root_value.as_table();
     const std::vector<RuleEntry>& rules = rule_registry().rules();
-    std::set<std::string> tables = {"lattice", "time", "shear", "initial", "rates", "cycles", "output"};
+    std::set<std::string> tables = {"lattice", "time", "shear", "initial", "rates", "cycles", "output", "units"};
     for (const RuleEntry& e : rules) tables.insert(e.table);
     Scene sc;
     for (const auto& kv : root) {
@@ -42,8 +64,18 @@ inline Scene parse_scene(const TomlValue& root_value) {
         } else if (kv.first == "description") {
             if (!kv.second.is_string()) throw SceneError("description must be a string, not " + type_name(kv.second));
             sc.description = kv.second.as_string().str;
+        } else if (kv.first == "sweep" && kv.second.is_table()) {
+            throw SceneError("a sweep file ([sweep] and a base scene), not a scene: run it with grainca sweep FILE -o DIR "
+                             "or grainca.sweep(FILE, DIR) (docs/sweeps.md)");
         } else if (!tables.count(kv.first)) {
-            throw UnknownKeyError("unknown table [" + kv.first + "]", kv.first);
+            // A table is compared with the tables, anything else with every top-level name.
+            std::vector<std::string> names(tables.begin(), tables.end());
+            if (!kv.second.is_table()) names.insert(names.begin(), {"schema", "description"});
+            const std::string hint = did_you_mean(kv.first, names, [&](const std::string& c) {
+                return kv.second.is_table() ? "[" + c + "]" : tables.count(c) ? "[" + c + "]" : c;
+            });
+            throw UnknownKeyError((kv.second.is_table() ? "unknown table [" + kv.first + "]" : "unknown key " + kv.first) + hint,
+                                  kv.first);
         }
     }
 
@@ -154,10 +186,72 @@ inline Scene parse_scene(const TomlValue& root_value) {
         r.finish();
     }
 
+    if (const TomlTable* t = table(root, "units", false)) {
+        Reader r(*t, "units");
+        sc.units.H = unit_text(r, "H");
+        sc.units.time = unit_text(r, "time");
+        sc.units.size = unit_text(r, "size");
+        r.finish();
+    }
+
     // Each rule's checks of the whole scene: probabilities that do not depend on the
     // lattice (segregation's depend on the sizes: the simulation checks them).
     for (const RuleEntry& e : rules) e.check(sc);
     return sc;
+}
+
+// n steps of dt as the shortest decimal that is still n steps ("0.9", not 0.8999999999999999).
+inline std::string step_time(std::int64_t n, double dt) {
+    const double t = static_cast<double>(n) * dt;
+    char buf[64];
+    for (int p = 1; p <= 17; ++p) {
+        std::snprintf(buf, sizeof buf, "%.*g", p, t);
+        if (whole_steps(std::strtod(buf, nullptr), dt) == n) return buf;
+    }
+    return detail::exact_number(t);
+}
+
+namespace detail {
+// "give 0.9 (3 steps) or 1.2 (4 steps)": the whole steps on either side of t.
+inline std::string nearest_steps(double t, double dt) {
+    const auto n = static_cast<std::int64_t>(std::floor(t / dt));
+    const auto steps = [&](std::int64_t k) { return step_time(k, dt) + " (" + std::to_string(k) + (k == 1 ? " step)" : " steps)"); };
+    return n < 1 ? steps(1) : steps(n) + " or " + steps(n + 1);
+}
+}  // namespace detail
+
+// A run stops, and takes its snapshots, at whole steps: a time.end or a snapshot time
+// between two steps is refused, naming the nearest times that are steps (rounding it
+// would stop the run, or take the snapshot, at a time the scene does not say). A
+// scene's end beyond its last step was rounded up silently by grainca <= 0.2.0; a file
+// of theirs keeps that rule (parse_stored_scene_text does not check this).
+inline void check_whole_steps(const Scene& sc) {
+    const double dt = sc.time.dt;
+    if (sc.time.end && !whole_steps(*sc.time.end, dt))
+        throw SceneError("time.end = " + detail::exact_number(*sc.time.end) + " is not a whole number of steps of time.dt = " +
+                         show_number(dt) + " (" + show_number(*sc.time.end / dt) + " steps): give time.end = " +
+                         detail::nearest_steps(*sc.time.end, dt));
+    if (sc.cycles) return;  // with [cycles], a snapshot is the first record at or after its time (docs/output.md)
+    for (double t : sc.output.snapshots)
+        if ((!sc.time.end || t <= *sc.time.end) && !whole_steps(t, dt))
+            throw SceneError("output.snapshots holds " + detail::exact_number(t) + ", not a whole number of steps of time.dt = " +
+                             show_number(dt) + ": give " + detail::nearest_steps(t, dt));
+}
+
+// What a run makes of the scene's cadences that are not whole steps ([output] every
+// and checkpoint_every are rounded up to whole steps, at least one): one line each,
+// for `grainca check` to say.
+inline std::vector<std::string> schedule_notes(const Scene& sc) {
+    std::vector<std::string> notes;
+    const double dt = sc.time.dt;
+    for (const auto& [key, value] : {std::pair{"output.every", sc.output.every}, {"output.checkpoint_every", sc.output.checkpoint_every}}) {
+        if (!value || whole_steps(*value, dt)) continue;
+        const auto n = std::max<std::int64_t>(1, static_cast<std::int64_t>(std::ceil(*value / dt)));
+        notes.push_back(std::string(key) + " = " + detail::exact_number(*value) + " is not a whole number of steps of time.dt = " +
+                        show_number(dt) + ": it is taken as " + step_time(n, dt) + " (" + std::to_string(n) +
+                        (n == 1 ? " step)" : " steps)"));
+    }
+    return notes;
 }
 
 // Bounds on scene text, checked before toml11 sees it (its parser recurses once per
@@ -230,23 +324,38 @@ inline TomlValue parse_toml_text(const std::string& text, const std::string& nam
     try {
         v = toml::parse<toml::discard_comments, std::map, std::vector>(is, name);
     } catch (const std::exception& e) {
-        // toml11's messages span several lines with a picture of the source; keep the first.
+        // toml11's messages span several lines with a picture of the source: keep the
+        // first, and the line and column the picture points at (" 3 | x y", then "^").
         std::string msg = e.what();
+        std::string where;
         const auto nl = msg.find('\n');
         if (nl != std::string::npos) {
-            std::string rest = msg.substr(nl + 1);
+            std::istringstream rest(msg.substr(nl + 1));
             msg = msg.substr(0, nl);
-            const auto at = rest.find("--> ");
-            if (at != std::string::npos) msg += " (" + rest.substr(at + 4, rest.find('\n', at) - at - 4) + ")";
+            std::string line;
+            while (where.empty() && std::getline(rest, line)) {
+                const auto bar = line.find(" | ");
+                const auto digits = line.find_first_not_of(' ');
+                if (bar == std::string::npos || digits == bar || line.find_first_not_of("0123456789", digits) != bar) continue;
+                where = " at line " + line.substr(digits, bar - digits);
+                std::string marks;
+                if (std::getline(rest, marks)) {
+                    const auto caret = marks.find('^', bar + 3);
+                    if (caret != std::string::npos) where += ", column " + std::to_string(caret - (bar + 3) + 1);
+                }
+            }
         }
         if (msg.rfind("[error] ", 0) == 0) msg = msg.substr(8);
-        throw SceneError(name + ": not valid TOML: " + msg);
+        throw SceneError(name + ": not valid TOML" + where + ": " + msg);
     }
     return v;
 }
 
+// A new scene (a file, text, a sweep's member): parsed and checked, its times whole steps.
 inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
-    return parse_scene(parse_toml_text(text, name));
+    Scene sc = parse_scene(parse_toml_text(text, name));
+    check_whole_steps(sc);
+    return sc;
 }
 
 // A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
@@ -271,7 +380,11 @@ inline Scene parse_stored_scene_text(const std::string& text, const std::string&
 // ends), read to at most scene_max_bytes.
 inline std::string read_text_file(const std::string& path, const std::string& what = "scene") {
     struct stat st;
-    if (::stat(path.c_str(), &st) != 0) throw SceneError("cannot read " + what + " file " + path);
+    if (::stat(path.c_str(), &st) != 0) {
+        const int e = errno;
+        if (e == ENOENT) throw SceneError(what + " file " + path + " does not exist");
+        throw SceneError("cannot read " + what + " file " + path + ": " + std::strerror(e));
+    }
     if (!S_ISREG(st.st_mode)) throw SceneError(what + " file " + path + " is not a regular file");
     if (static_cast<std::uintmax_t>(st.st_size) > scene_max_bytes)
         throw SceneError(path + ": a " + what + " is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
@@ -340,13 +453,25 @@ inline TomlValue to_toml(const Scene& sc) {
     if (!sc.output.snapshots.empty())
         out["snapshots"] = TomlValue::array_type(sc.output.snapshots.begin(), sc.output.snapshots.end());
     if (!out.empty()) root["output"] = out;
+    if (!sc.units.empty()) {  // a scene without [units] keeps the text it had
+        TomlTable u;
+        if (!sc.units.H.empty()) u["H"] = sc.units.H;
+        if (!sc.units.time.empty()) u["time"] = sc.units.time;
+        if (!sc.units.size.empty()) u["size"] = sc.units.size;
+        root["units"] = u;
+    }
     return TomlValue(root);
 }
 
-inline std::string to_toml_text(const Scene& sc) {
+// TOML text of a value, every float the shortest decimal that reads back as itself
+// ("0.2"; grainca <= 0.2.0 wrote 17 digits, "0.20000000000000001": readers compare
+// scenes as structures, so both read alike).
+inline std::string toml_text(const TomlValue& v) {
     std::ostringstream os;
-    os << std::setprecision(17) << to_toml(sc);
-    return os.str();
+    os << std::setprecision(17) << v;
+    return shortest_floats(os.str());
 }
+
+inline std::string to_toml_text(const Scene& sc) { return toml_text(to_toml(sc)); }
 
 }  // namespace grainca

@@ -54,30 +54,6 @@ constexpr std::size_t sweep_max_members = 1000000;
 
 namespace detail {
 
-// The shortest decimal that reads back as x, written as Python's repr writes it:
-// fixed notation from 1e-4 to 1e16 ("1000.0", "0.001"), else an exponent ("1e-05").
-inline std::string exact_number(double x) {
-    if (std::isnan(x)) return "nan";
-    if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
-    char buf[64];
-    int prec = 1;
-    for (; prec <= 17; ++prec) {
-        std::snprintf(buf, sizeof buf, "%.*g", prec, x);
-        if (std::strtod(buf, nullptr) == x) break;
-    }
-    std::string s = buf;
-    const auto e = s.find('e');
-    if (e != std::string::npos) {
-        const int exp = std::atoi(s.c_str() + e + 1);
-        if (exp >= -4 && exp < 16) {
-            std::snprintf(buf, sizeof buf, "%.*f", std::max(0, prec - 1 - exp), x);
-            s = buf;
-        }
-    }
-    if (s.find_first_of(".e") == std::string::npos) s += ".0";
-    return s;
-}
-
 inline std::string quoted(const std::string& s) {
     std::string out = "\"";
     for (unsigned char c : s) {
@@ -125,6 +101,7 @@ inline std::string vary_name(const std::string& key) { return "sweep.vary." + de
 
 struct Sweep {
     std::string text;  // the sweep file, as read
+    std::string description;  // the base scene's description ("" if it has none)
     SweepMode mode = SweepMode::product;
     std::vector<SweepParameter> parameters;  // the dimensions (product), sorted by key
     std::vector<SweepMember> members;
@@ -271,6 +248,8 @@ inline Sweep parse_sweep(const TomlValue& root_value, const std::string& path, s
         throw SweepError(path + ": no base scene (give sweep.base = \"scene.toml\", or the scene's tables beside [sweep])");
     }
 
+    if (auto d = base.find("description"); d != base.end() && d->second.is_string()) sw.description = d->second.as_string().str;
+
     auto v = t.find("vary");
     if (v == t.end()) throw SweepError("sweep.vary is missing (it maps scene keys to lists of values)");
     if (!v->second.is_table()) throw SweepError("sweep.vary must be a table, not " + type_name(v->second));
@@ -324,9 +303,7 @@ inline Sweep parse_sweep(const TomlValue& root_value, const std::string& path, s
 
         TomlTable scene = base;
         for (std::size_t d = 0; d < sw.parameters.size(); ++d) set_key(scene, sw.parameters[d].key, m.values[d]);
-        std::ostringstream os;
-        os << std::setprecision(17) << TomlValue(scene);
-        const std::string rendered = os.str();
+        const std::string rendered = toml_text(TomlValue(scene));
         try {
             m.scene = parse_scene_text(rendered, m.name);
             m.scene_text = to_toml_text(*m.scene);

@@ -4,6 +4,7 @@
 #pragma once
 
 #include "params.hpp"
+#include "show.hpp"
 
 #include <toml.hpp>
 
@@ -141,10 +142,14 @@ class Reader {
         }
         return out;
     }
-    // Keys this table does not know.
+    // Keys this table does not know, with the key it most likely misspells.
     void finish() const {
         for (const auto& kv : t_)
-            if (!used_.count(kv.first)) throw UnknownKeyError("unknown key " + key(kv.first), key(kv.first));
+            if (!used_.count(kv.first))
+                throw UnknownKeyError("unknown key " + key(kv.first) +
+                                          did_you_mean(kv.first, std::vector<std::string>(used_.begin(), used_.end()),
+                                                       [&](const std::string& c) { return key(c); }),
+                                      key(kv.first));
     }
 
   private:

@@ -43,12 +43,45 @@ h5::Handle series_var(hid_t f, const std::string& name, const std::vector<T>& v,
 
 // CF attributes of a coordinate variable: its units ("1": the model's quantities are
 // dimensionless, time in the model's time unit, heights in units of the layer depth H,
-// sizes in the initial size scale) and the axis it is (X, Z, T; "" for none). Each
-// coordinate has its long_name already; no standard name fits a model time or a
-// grainsize, so none is given.
+// sizes in the initial size scale; a scene's [units] says what those are, as "0.1 m")
+// and the axis it is (X, Z; "" for none). Each coordinate has its long_name already;
+// no standard name fits a model time or a grainsize, so none is given.
 inline void cf_coordinate(hid_t d, const std::string& units, const std::string& axis) {
     h5::attr_string(d, "units", units);
     if (!axis.empty()) h5::attr_string(d, "axis", axis);
+}
+
+// The model's time as a coordinate. CF's axis T needs a calendar date ("s since
+// 2000-01-01"), which a model time has not, so `time` says its axis the older way
+// (cartesian_axis, which cf-xarray reads); snapshot_time says none, so that exactly one
+// variable is the time axis (cf-xarray's ds.cf["T"]).
+inline void cf_time(hid_t d, const std::string& units, bool axis) {
+    h5::attr_string(d, "units", units);
+    if (axis) h5::attr_string(d, "cartesian_axis", "T");
+}
+
+// The units of the model's three scales in a file: "1", or the scene's [units].
+inline std::string units_or_one(const std::string& u) { return u.empty() ? "1" : u; }
+
+// size_bounds(size, nv): each grading bin's lower and upper edge (CF bounds of the
+// coordinate size); bin 0 is (0, size[0]]. nv is a dimension without a variable (the
+// name netCDF-4 gives such a dimension scale).
+inline void size_bounds(hid_t f, hid_t size_scale, const std::vector<double>& edges, const std::string& units) {
+    const hsize_t nb = edges.size();
+    std::vector<double> b(2 * nb);
+    for (hsize_t k = 0; k < nb; ++k) {
+        b[2 * k] = k == 0 ? 0.0 : edges[k - 1];
+        b[2 * k + 1] = edges[k];
+    }
+    const double zero[2] = {0, 0};
+    h5::Handle nv = h5::write_dataset(f, "nv", {2}, zero);
+    h5::make_scale(nv, "This is a netCDF dimension but not a netCDF variable.         2");
+    h5::Handle d = h5::write_dataset(f, "size_bounds", {nb, 2}, b.data());
+    h5::attach(d, size_scale, 0, "size_bounds");
+    h5::attach(d, nv, 1, "size_bounds");
+    h5::attr_string(d, "long_name", "lower and upper edge of the grading bin");
+    h5::attr_string(d, "units", units);
+    h5::attr_string(size_scale, "bounds", "size_bounds");
 }
 
 }  // namespace detail
@@ -65,6 +98,8 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     const hsize_t nz = static_cast<hsize_t>(sc.lattice.nz), nx = static_cast<hsize_t>(sc.lattice.nx);
     const Series& se = rf.series;
     const hsize_t nt = se.size(), nb = se.bins(), ns = rf.snapshot_time.size();
+    const std::string u_time = detail::units_or_one(sc.units.time), u_size = detail::units_or_one(sc.units.size),
+                      u_H = detail::units_or_one(sc.units.H);
 
     WriteFile f(path);
     attr_string(f, "format", format_name);
@@ -94,7 +129,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     Handle dz = write_dataset(f, "z", {nz}, z.data());
     make_scale(dz, "z");
     attr_string(dz, "long_name", "height of the row centre over the layer depth H, (i + 1/2) / nz");
-    detail::cf_coordinate(dz, "1", "Z");
+    detail::cf_coordinate(dz, u_H, "Z");
     attr_string(dz, "positive", "up");
     std::vector<std::int64_t> x(nx);
     for (hsize_t j = 0; j < nx; ++j) x[j] = static_cast<std::int64_t>(j);
@@ -105,23 +140,27 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     Handle dt = write_dataset(f, "time", {nt}, se.time.data(), Layout{{std::max<hsize_t>(nt, 1)}, false, false, true});
     make_scale(dt, "time");
     attr_string(dt, "long_name", "model time of the record, step * dt");
-    detail::cf_coordinate(dt, "1", "T");
+    detail::cf_time(dt, u_time, true);
     Handle dsz = write_dataset(f, "size", {nb}, se.edges.data());
     make_scale(dsz, "size");
     attr_string(dsz, "long_name", "upper edge of the grading bin; bin k holds sizes in (size[k-1], size[k]], bin 0 (0, size[0]]");
-    detail::cf_coordinate(dsz, "1", "");
+    detail::cf_coordinate(dsz, u_size, "");
+    detail::size_bounds(f, dsz, se.edges, u_size);
 
     // Time series.
-    detail::series_var(f, "step", se.step, dt, "", "engine step of the record");
-    detail::series_var(f, "cycle", se.cycle, dt, "", "cycles of crushing completed");
+    // Counts are numbers: units "1".
+    detail::series_var(f, "step", se.step, dt, "1", "engine step of the record");
+    detail::series_var(f, "cycle", se.cycle, dt, "1", "cycles of crushing completed");
     for (std::size_t k = 0; k < counters.size(); ++k)
-        detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "", counters[k].spec.long_name);
+        detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "1", counters[k].spec.long_name);
     {
         Handle d = write_dataset(f, "mean_size", {nt, nz}, se.mean_size.data());
         attach(d, dt, 0, "mean_size");
         attach(d, dz, 1, "mean_size");
         attr_string(d, "long_name", "row mean grainsize sbar_i(t)");
-        attr_string(d, "units", "1");
+        attr_string(d, "units", u_size);
+        // Every cell is the same volume of material: the mean over the row's cells.
+        attr_string(d, "cell_methods", "area: mean (comment: over the nx cells of the row)");
     }
     {
         Handle d = write_dataset(f, "grading", {nt, nz, nb}, se.grading.data(),
@@ -141,7 +180,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dz, 0, "lattice");
         attach(d, dx, 1, "lattice");
         attr_string(d, "long_name", "grainsize s[i, j] at lattice_time");
-        attr_string(d, "units", "1");
+        attr_string(d, "units", u_size);
         attr_scalar<double>(d, "time", static_cast<double>(rf.progress.steps) * sc.time.dt);
     }
 
@@ -150,12 +189,13 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
                                Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
     make_scale(dst, "snapshot_time");
     attr_string(dst, "long_name", "model time of the snapshot");
-    detail::cf_coordinate(dst, "1", "T");
+    detail::cf_time(dst, u_time, false);
     {
         Handle d = write_dataset(f, "snapshot_step", {ns}, rf.snapshot_step.data(),
                                  Layout{{std::max<hsize_t>(ns, 1)}, false, false, true});
         attach(d, dst, 0, "snapshot_step");
         attr_string(d, "long_name", "engine step of the snapshot");
+        attr_string(d, "units", "1");
     }
     {
         std::vector<hsize_t> dims{ns, nz, nx};
@@ -165,7 +205,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attach(d, dz, 1, "snapshots");
         attach(d, dx, 2, "snapshots");
         attr_string(d, "long_name", "grainsize s[i, j] at snapshot_time");
-        attr_string(d, "units", "1");
+        attr_string(d, "units", u_size);
         if (ns > 0 && snapshots)
             for (hsize_t k = 0; k < ns; ++k) {
                 const LatticeReader snap = snapshots(k);
@@ -214,6 +254,32 @@ inline h5::Handle open_run_file(const std::string& path) {
     return f;
 }
 
+// A continuum solution written in this layout (python -m grainca --model continuum,
+// docs/continuum.md section 11): attribute model = "continuum". It has no cells (its
+// grading holds expected cells, float64), so it is described, never resumed.
+inline bool is_continuum_file(hid_t f, const std::string& path) {
+    return h5::has_attr(f, "model") && h5::read_attr_string(f, "model", path) == "continuum";
+}
+
+// What `grainca info` says of a continuum file: what wrote it, its scene and series.
+struct ContinuumHead {
+    std::string version, form, scene_text;
+    std::vector<double> time, edges;
+    long long nz = 0;
+};
+inline ContinuumHead read_continuum_head(const std::string& path) {
+    using namespace h5;
+    Handle f = open_run_file(path);
+    ContinuumHead h;
+    h.version = read_attr_string(f, "grainca_version", path);
+    h.form = has_attr(f, "form") ? read_attr_string(f, "form", path) : "";
+    h.scene_text = read_attr_string(f, "scene", path);
+    h.time = read_dataset<double>(f, "time", {-1}, path);
+    h.edges = read_dataset<double>(f, "size", {-1}, path);
+    h.nz = static_cast<long long>(read_dataset<double>(f, "z", {-1}, path).size());
+    return h;
+}
+
 // Reads and checks a file written by write_run_file; every problem is a FileError
 // naming the file.
 // With lattice = false, /lattice is read and checked block by block but not kept (a
@@ -221,6 +287,9 @@ inline h5::Handle open_run_file(const std::string& path) {
 inline RunFile read_run_file(const std::string& path, bool lattice = true) {
     using namespace h5;
     Handle f = open_run_file(path);
+    if (is_continuum_file(f, path))
+        throw FileError(path + ": a continuum solution (model = \"continuum\", python -m grainca --model continuum), not "
+                        "a run: it has no cells to resume or run further (grainca info describes it, grainca.open reads it)");
     RunFile rf;
     rf.version = read_attr_string(f, "grainca_version", path);
     rf.status = read_attr_string(f, "status", path);

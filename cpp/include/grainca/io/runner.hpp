@@ -289,13 +289,19 @@ class BasicRun {
         return !state_.series.step.empty() && state_.series.step.back() >= end_step_;
     }
 
-    // The scene with a new time.end, checked by the scene parser like any other.
+    // The scene with a new time.end, checked by the scene parser like any other; the
+    // new end must be a whole number of steps (the rest is the stored scene's, which
+    // keeps the rules of the version that wrote it).
     static Scene with_end(const Scene& sc, std::optional<double> end) {
         if (!end) return sc;
         Scene out = sc;
         out.time.end = *end;
         try {
-            return parse_scene_text(to_toml_text(out), "--end");
+            out = parse_stored_scene_text(to_toml_text(out), "--end");
+            Scene only_end;
+            only_end.time = out.time;
+            check_whole_steps(only_end);
+            return out;
         } catch (const SceneError& e) {
             throw SceneError(std::string("--end: ") + e.what());
         }

@@ -55,7 +55,7 @@ namespace detail {
 inline std::string what_differs(const Scene& a, const std::string& other_text, const std::string& where) {
     Scene b;
     try {
-        b = parse_scene_text(other_text, where);
+        b = parse_stored_scene_text(other_text, where);
     } catch (const SceneError&) {
         return "its scene is not valid";
     }
@@ -63,6 +63,18 @@ inline std::string what_differs(const Scene& a, const std::string& other_text, c
     if (!d.empty()) return d + " differs";
     if (a.time.end != b.time.end) return "time.end differs";
     return "its scene text is not this grainca's canonical form";
+}
+
+// Whether another file's scene text is the member's scene: compared as scenes (every
+// key's value, time.end too), not as text, so a file whose text an older grainca wrote
+// (17-digit floats) is still the member's.
+inline bool same_scene(const Scene& a, const std::string& other_text) {
+    try {
+        const Scene b = parse_stored_scene_text(other_text, "scene");
+        return scene_difference(a, b).empty() && a.time.end == b.time.end;
+    } catch (const SceneError&) {
+        return false;
+    }
 }
 
 }  // namespace detail
@@ -78,7 +90,7 @@ inline MemberStatus member_status(const std::string& dir, const SweepMember& m) 
         } catch (const FileError& e) {
             return {MemberState::blocked, e.what() + move_away};
         }
-        if (head.status == "complete" && head.scene_text == m.scene_text) return {MemberState::complete, ""};
+        if (head.status == "complete" && detail::same_scene(*m.scene, head.scene_text)) return {MemberState::complete, ""};
         if (head.status != "complete") return {MemberState::blocked, out + " is not a finished run (status " + head.status + ")" + move_away};
         return {MemberState::blocked, out + " holds another scene (" + detail::what_differs(*m.scene, head.scene_text, out) + ")" + move_away};
     }
@@ -90,7 +102,7 @@ inline MemberStatus member_status(const std::string& dir, const SweepMember& m) 
         } catch (const SceneError&) {
             return {MemberState::blocked, run + "/ is not a grainca run directory (no scene.toml)" + move_away};
         }
-        if (text != m.scene_text)
+        if (!detail::same_scene(*m.scene, text))
             return {MemberState::blocked, run + "/ is a run of another scene (" + detail::what_differs(*m.scene, text, scene_path) + ")" + move_away};
         return {MemberState::to_resume, ""};
     }

@@ -9,6 +9,7 @@
 
 #include "sweep_dir.hpp"
 
+#include <algorithm>
 #include <limits>
 #include <optional>
 
@@ -49,6 +50,16 @@ inline MemberSeries read_member_series(const std::string& path) {
 
 namespace detail {
 
+// A swept key as a netCDF name: its dots become underscores ("segregation_k_s"), so
+// that xarray's ds.segregation_k_s and ds.sel(segregation_k_s=...) reach it. Scene
+// tables have no underscore, so no two keys share a name. The dotted key stays in the
+// variable's attribute `key`. (Index files of grainca <= 0.2.0 used the dotted key.)
+inline std::string variable_name(const std::string& key) {
+    std::string n = key;
+    std::replace(n.begin(), n.end(), '.', '_');
+    return n;
+}
+
 // A swept key's values as a coordinate: int64 if all are integers, float64 if all
 // are numbers, strings if all are strings, else each value's TOML text.
 inline h5::Handle write_parameter(hid_t f, const std::string& key, const std::vector<hsize_t>& dims,
@@ -63,15 +74,15 @@ inline h5::Handle write_parameter(hid_t f, const std::string& key, const std::ve
     if (ints) {
         std::vector<std::int64_t> x;
         for (const auto& v : values) x.push_back(v.as_integer());
-        d = h5::write_dataset(f, key, dims, x.data());
+        d = h5::write_dataset(f, variable_name(key), dims, x.data());
     } else if (numbers) {
         std::vector<double> x;
         for (const auto& v : values) x.push_back(v.is_integer() ? static_cast<double>(v.as_integer()) : v.as_floating());
-        d = h5::write_dataset(f, key, dims, x.data());
+        d = h5::write_dataset(f, variable_name(key), dims, x.data());
     } else {
         std::vector<std::string> x;
         for (const auto& v : values) x.push_back(strings ? v.as_string().str : show_value(v));
-        d = h5::write_strings(f, key, dims, x);
+        d = h5::write_strings(f, variable_name(key), dims, x);
     }
     h5::attr_string(d, "long_name", "swept scene key " + key + (ints || numbers || strings ? "" : " (values as TOML)"));
     h5::attr_string(d, "key", key);
@@ -115,6 +126,13 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
     same_time = first && same_z && same_time;
     same_z = first && same_z;
 
+    // The members' [units] (the base's, unless a member varies them): the first valid member's.
+    UnitsParams units;
+    for (const SweepMember& m : sw.members)
+        if (m.valid()) {
+            units = m.scene->units;
+            break;
+        }
     std::vector<hsize_t> pdims;
     for (std::size_t s : sw.shape()) pdims.push_back(static_cast<hsize_t>(s));
     const std::string path = sweep_index_path(dir), part = path + ".part";
@@ -125,7 +143,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
         attr_string(f, "grainca_version", version());
         attr_string(f, "mode", sw.mode == SweepMode::zip ? "zip" : "product");
         attr_string(f, "sweep", sw.text);
-        attr_string(f, "title", "grainca sweep");
+        attr_string(f, "title", sw.description.empty() ? "grainca sweep" : sw.description);
         attr_string(f, "source", std::string("grainca ") + version());
         attr_string(f, "Conventions", "CF-1.8");  // CF attributes on z and time, as in a run's file
 
@@ -135,7 +153,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
         if (sw.mode == SweepMode::product) {
             for (const auto& p : sw.parameters) {
                 Handle d = detail::write_parameter(f, p.key, {static_cast<hsize_t>(p.values.size())}, p.values);
-                make_scale(d, p.key);
+                make_scale(d, detail::variable_name(p.key));
                 scales.push_back(std::move(d));
             }
         } else {
@@ -149,7 +167,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 for (const auto& m : sw.members) column.push_back(m.values[j]);
                 Handle c = detail::write_parameter(f, sw.parameters[j].key, {static_cast<hsize_t>(n)}, column);
                 attach(c, d, 0, sw.parameters[j].key);
-                coordinates += (coordinates.empty() ? "" : " ") + sw.parameters[j].key;
+                coordinates += (coordinates.empty() ? "" : " ") + detail::variable_name(sw.parameters[j].key);
             }
             scales.push_back(std::move(d));
         }
@@ -168,7 +186,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
             Handle dz = write_dataset(f, "z", {nz}, first->z.data());
             make_scale(dz, "z");
             attr_string(dz, "long_name", "height of the row centre over the layer depth H, (i + 1/2) / nz");
-            detail::cf_coordinate(dz, "1", "Z");
+            detail::cf_coordinate(dz, detail::units_or_one(units.H), "Z");
             attr_string(dz, "positive", "up");
             std::vector<hsize_t> with_z = pdims;
             with_z.push_back(nz);
@@ -177,7 +195,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 Handle dt = write_dataset(f, "time", {nt}, first->time.data());
                 make_scale(dt, "time");
                 attr_string(dt, "long_name", "model time of the record, step * dt");
-                detail::cf_coordinate(dt, "1", "T");
+                detail::cf_time(dt, detail::units_or_one(units.time), true);
                 std::vector<hsize_t> with_t = pdims, with_tz = pdims;
                 with_t.push_back(nt);
                 with_tz.push_back(nt);
@@ -196,11 +214,16 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                     attach(var, dt, static_cast<unsigned>(pdims.size()), what);
                     if (rows) attach(var, dz, static_cast<unsigned>(pdims.size() + 1), what);
                 };
-                on_series(write_dataset(f, "mean_size", with_tz, mean.data()), "mean_size",
-                          "row mean grainsize sbar_i(t) (NaN: member not complete)", true);
-                for (std::size_t c = 0; c < counters.size(); ++c)
-                    on_series(write_dataset(f, counters[c].spec.name, with_t, count[c].data()), counters[c].spec.name,
-                              counters[c].spec.long_name + " (0: member not complete)", false);
+                {
+                    Handle d = write_dataset(f, "mean_size", with_tz, mean.data());
+                    on_series(d, "mean_size", "row mean grainsize sbar_i(t) (NaN: member not complete)", true);
+                    attr_string(d, "units", detail::units_or_one(units.size));
+                }
+                for (std::size_t c = 0; c < counters.size(); ++c) {
+                    Handle d = write_dataset(f, counters[c].spec.name, with_t, count[c].data());
+                    on_series(d, counters[c].spec.name, counters[c].spec.long_name + " (0: member not complete)", false);
+                    attr_string(d, "units", "1");
+                }
             } else {
                 // The records differ (another time.end, dt or every): only the end lines up.
                 std::vector<double> last(n * nz, nan);
@@ -210,6 +233,7 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                                   last.begin() + k * nz);
                 Handle d = write_dataset(f, "final_mean_size", with_z, last.data());
                 on_parameters(d, "final_mean_size", "row mean grainsize at the member's last record (NaN: member not complete)");
+                attr_string(d, "units", detail::units_or_one(units.size));
                 attach(d, dz, static_cast<unsigned>(pdims.size()), "final_mean_size");
             }
         }

@@ -218,7 +218,7 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                     std::int64_t scatter = 0;
                     check(MPI_Bcast(&scatter, 1, MPI_INT64_T, 0, comm), "receiving the scene");
                     part.reset();
-                    part = std::make_unique<Part>(comm, parse_scene_text(text, "the scene from rank 0"), nullptr,
+                    part = std::make_unique<Part>(comm, parse_stored_scene_text(text, "the scene from rank 0"), nullptr,
                                                   scatter != 0, static_cast<int>(c.arg));
                     break;
                 }
