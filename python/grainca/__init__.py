@@ -1,17 +1,57 @@
 """grainca: a cellular automaton for comminution, segregation and remixing in granular flows.
 
 The engine is C++ (``grainca._core``); this package owns the names, the keyword
-arguments and the documentation.
+arguments and the documentation. The subpackages (``grainca.continuum``,
+``grainca.analysis``, ``grainca.figures``, ...) are imported on first use, so
+``import grainca`` then ``grainca.continuum.solve(...)`` works without importing them
+all up front.
 """
+
+import importlib
+import sys
+import types
 
 from ._core import __version__, have_openmp
 from .scene import load_scene, validate_scene
 from .simulation import Simulation
 from .io import Output, open
-from .advise import advise
 from .sweep import SweepWarning, sweep
 from .runs import resume, run
 from .fitting import FitResult, fit, observe
 
 __all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "SweepWarning", "fit", "FitResult", "observe", "load_scene", "validate_scene",
            "__version__", "have_openmp"]
+
+#: The modules reachable as attributes of the package, imported when first asked for (PEP 562).
+SUBMODULES = ("advise", "analysis", "continuum", "continuum_io", "continuum_solver", "executable", "figures",
+              "fit_cli", "fitting", "io", "reproduce", "runs", "scene", "simulation", "sweep")
+
+
+def __getattr__(name):
+    if name == "advise":
+        # grainca.advise is the function. It is bound on first use, not at import: then
+        # `python -m grainca.advise` runs that module without it being imported twice
+        # (runpy's RuntimeWarning).
+        from .advise import advise
+
+        globals()["advise"] = advise
+        return advise
+    if name in SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(SUBMODULES))
+
+
+class _Package(types.ModuleType):
+    # Importing a submodule binds it as an attribute of its package: for grainca.advise
+    # and grainca.sweep the attribute is the function of that name, which stays.
+    def __setattr__(self, name, value):
+        if name in ("advise", "sweep") and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

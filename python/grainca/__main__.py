@@ -115,8 +115,11 @@ def run_main(argv) -> int:
             out = runs.resume(data, threads=args.threads)
         elif os.path.exists(data) and not args.force:
             out = io.open(data)
-            if out.status != "complete" or out.scene_text != _core.scene_text(sc):
-                diff = io.scene_difference(sc, out.scene) or "time.end"
+            # Compared as scenes, not as text: a file whose scene text an older grainca wrote is the same scene.
+            diff = io.scene_difference(sc, out.scene) or ("time.end" if sc["time"].get("end") != out.scene["time"].get("end")
+                                                          else None)
+            if out.status != "complete" or diff:
+                diff = diff or "time.end"
                 return _error(f"{data} holds another scene ({diff} differs); --force replaces it")
             print(f"grainca {__version__}: {data} is complete (the same scene); drawing it")
             ran = False
@@ -160,6 +163,8 @@ def _continuum(args) -> int:
         step = max(1, round(every / dt)) if every else max(1, end_steps // 100)   # docs/output.md, Records
         steps = sorted(set(list(range(0, end_steps, step)) + [end_steps]))
         name = os.path.splitext(os.path.basename(args.scene))[0]
+        if args.form != "ca":  # each form its own file, so both can sit in one folder
+            name += f"_{args.form}"
         data = os.path.join(args.out, name + ".h5")
         if os.path.exists(data) and not args.force:
             raise ValueError(f"{data} exists; --force replaces it")
@@ -182,8 +187,18 @@ def _continuum(args) -> int:
     return EXIT_DONE
 
 
+COMMANDS = ("plot", "fit")
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-") and not os.path.exists(argv[0]):
+        import difflib
+
+        close = difflib.get_close_matches(argv[0], COMMANDS, n=1, cutoff=0.5)
+        if close and not argv[0].endswith(".toml"):
+            return _error(f"unknown command {argv[0]!r} (did you mean {close[0]}?); a scene is a TOML file "
+                          f"(see python -m grainca --help)")
     if argv and argv[0] == "plot":
         return plot_main(argv[1:])
     if argv and argv[0] == "fit":      # its own module (docs/fitting.md)

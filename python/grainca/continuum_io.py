@@ -65,28 +65,42 @@ def write_result(result, path) -> str:
             a["title"] = sc.get("description", "")
             a["source"] = f"grainca {__version__} continuum ({result.form})"
             a["model"], a["form"] = "continuum", result.form
-            t = _scale(f, "time", result.t, "model time of the record")
-            zs = _scale(f, "z", result.z, "height of the row centre, (i + 1/2) / nz", units="H")
-            xs = _scale(f, "x", np.arange(nx, dtype=np.int64), "column index j (a continuum has no columns)")
+            a["Conventions"] = "CF-1.8"
+            # The CF attributes of the engine's file (io/run_file.hpp): units "1" or the
+            # scene's [units], one time axis (cartesian_axis), the bins' bounds.
+            u = {q: sc.get("units", {}).get(q) or "1" for q in ("H", "time", "size")}
+            t = _scale(f, "time", result.t, "model time of the record", units=u["time"], cartesian_axis="T")
+            zs = _scale(f, "z", result.z, "height of the row centre, (i + 1/2) / nz", units=u["H"], axis="Z",
+                        positive="up")
+            xs = _scale(f, "x", np.arange(nx, dtype=np.int64), "column index j (a continuum has no columns)",
+                        units="1", axis="X")
             ss = _scale(f, "size", edges, "upper edge of the grading bin; bin k holds sizes in "
-                                          "(size[k-1], size[k]], bin 0 (0, size[0]]")
-            st = _scale(f, "snapshot_time", np.zeros(0), "model time of the snapshot")
-            for name, data, dims, long_name in (
-                    ("step", steps, (t,), "round(time / dt) of the scene's dt"),
-                    ("cycle", np.zeros(steps.size, np.int64), (t,), "cycles of crushing completed"),
-                    *((c["name"], np.zeros(steps.size, np.uint64), (t,), c["long_name"] + " (none: a continuum)")
+                                          "(size[k-1], size[k]], bin 0 (0, size[0]]", units=u["size"],
+                        bounds="size_bounds")
+            nv = f.create_dataset("nv", data=np.zeros(2))
+            nv.make_scale("This is a netCDF dimension but not a netCDF variable.         2")
+            st = _scale(f, "snapshot_time", np.zeros(0), "model time of the snapshot", units=u["time"])
+            bounds = np.stack([np.concatenate([[0.0], edges[:-1]]), edges], axis=1)
+            for name, data, dims, long_name, units in (
+                    ("step", steps, (t,), "round(time / dt) of the scene's dt", "1"),
+                    ("cycle", np.zeros(steps.size, np.int64), (t,), "cycles of crushing completed", "1"),
+                    *((c["name"], np.zeros(steps.size, np.uint64), (t,), c["long_name"] + " (none: a continuum)", "1")
                       for c in required),
-                    ("mean_size", result.mean_size, (t, zs), "row mean grainsize sbar_i(t)"),
+                    ("mean_size", result.mean_size, (t, zs), "row mean grainsize sbar_i(t)", u["size"]),
                     ("grading", grading, (t, zs, ss), "expected cells of the row in each size bin (nx times "
-                                                      "the volume fraction); F_i(size[k]) = cumsum(grading)[k] / nx"),
-                    ("snapshot_step", np.zeros(0, np.int64), (st,), "engine step of the snapshot")):
+                                                      "the volume fraction); F_i(size[k]) = cumsum(grading)[k] / nx", "1"),
+                    ("size_bounds", bounds, (ss, nv), "lower and upper edge of the grading bin", u["size"]),
+                    ("snapshot_step", np.zeros(0, np.int64), (st,), "engine step of the snapshot", "1")):
                 d = f.create_dataset(name, data=data)
                 d.attrs["long_name"] = long_name
+                d.attrs["units"] = units
                 for k, dim in enumerate(dims):
                     d.dims[k].attach_scale(dim)
+            f["mean_size"].attrs["cell_methods"] = "area: mean (comment: over the nx cells of the row)"
             lat = f.create_dataset("lattice", shape=(nz, nx), dtype="f8", fillvalue=np.nan,
                                    chunks=(1, min(nx, 1 << 16)))
             lat.attrs["long_name"] = "no cells in a continuum: NaN"
+            lat.attrs["units"] = u["size"]
             lat.attrs["time"] = float(result.t[-1])
             lat.dims[0].attach_scale(zs), lat.dims[1].attach_scale(xs)
             snap = f.create_dataset("snapshots", shape=(0, nz, nx), dtype="f8", fillvalue=np.nan,

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import _core, analysis
 
-__all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "snapshots",
+__all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "has_events", "snapshots",
            "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
 
 DEPTHS = (0.9, 0.5, 0.1)   #: default depths z / H of the grading panels, top to bottom
@@ -51,6 +51,57 @@ def _axes(ax, figsize=(5, 4)):
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=figsize, constrained_layout=True)
     return fig, ax
+
+
+def _fit_title(fig, text, fontsize=None):
+    """``fig.suptitle(text)``, wrapped onto two or three lines, then shrunk, until it fits
+    the figure's width (measured with the renderer): a long title loses nothing."""
+    import textwrap
+
+    t = fig.suptitle(text, fontsize=fontsize)
+    renderer = fig.canvas.get_renderer()
+
+    def fits():
+        return t.get_window_extent(renderer).width <= 0.98 * fig.bbox.width
+
+    if fits():
+        return t
+    for lines in (2, 3):
+        t.set_text("\n".join(textwrap.wrap(text, width=-(-len(text) // lines) + 4)))
+        if fits():
+            return t
+    size = t.get_fontsize()
+    while not fits() and size > 5:
+        size -= 0.5
+        t.set_fontsize(size)
+    return t
+
+
+def _scale(out, quantity):
+    """The factor and the axis label of ``quantity`` ("H", "time" or "size") from the
+    scene's ``[units]`` ("0.1 m": values times 0.1, in m); ``(1, None)`` without."""
+    text = (getattr(out, "scene", None) or {}).get("units", {}).get(quantity)
+    if not text:
+        return 1.0, None
+    number, _, unit = text.partition(" ")
+    try:
+        return float(number), unit
+    except ValueError:
+        return 1.0, text
+
+
+def _axis_label(out, quantity, bare):
+    factor, unit = _scale(out, quantity)
+    names = {"H": "z", "time": "t", "size": "s"}
+    return bare if unit is None else f"{names[quantity]} ({unit})"
+
+
+def _integer_ticks(ax, label):
+    """Cycles and record numbers are whole: no tick at 1.25 cycles."""
+    if label in ("cycle", "record"):
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 # -- what a file is ------------------------------------------------------------
@@ -105,12 +156,14 @@ def _snapshot_data(out, k: int) -> np.ndarray:
 
 
 def _record_axis(out):
-    """The x axis of a time series: model time, or the cycle with [cycles]; the
-    record number if neither increases strictly (cycles with nothing to break)."""
+    """The x axis of a time series: model time (in [units] time, if the scene gives
+    them), or the cycle with [cycles]; the record number if neither increases strictly
+    (cycles with nothing to break)."""
     if "cycles" in out.scene:
         x, label = np.asarray(out.cycle, dtype=float), "cycle"
     else:
-        x, label = np.asarray(out.time, dtype=float), "t"
+        factor, _ = _scale(out, "time")
+        x, label = np.asarray(out.time, dtype=float) * factor, _axis_label(out, "time", "t")
     if x.size > 1 and np.any(np.diff(x) <= 0):
         return np.arange(x.size, dtype=float), "record"
     return x, label
@@ -125,67 +178,118 @@ def _name(out) -> str:
     return base[:-len(".h5")] if base.endswith(".h5") else base
 
 
+def _continuum(out) -> bool:
+    return getattr(out, "model", "ca") == "continuum"
+
+
 def _title(out) -> str:
     sc = out.scene
-    what = sc.get("description") or "grainca run"
+    what = sc.get("description") or ("grainca continuum" if _continuum(out) else "grainca run")
     state = "" if out.status == "complete" else f", unfinished (checkpoint at t = {out.lattice_time:g})"
-    return f"{_name(out)}: {what} ({sc['lattice']['nz']} x {sc['lattice']['nx']}{state})"
+    size = (f"continuum, form {out.form}, {sc['lattice']['nz']} rows" if _continuum(out)
+            else f"{sc['lattice']['nz']} x {sc['lattice']['nx']}")
+    return f"{_name(out)}: {what} ({size}{state})"
 
 
 # -- the figures of a run's file -------------------------------------------------
 
+def _spans_decades(v) -> bool:
+    """Positive values whose largest is more than ten times the smallest: a log scale."""
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    return v.size > 0 and v.min() > 0 and v.max() > 10 * v.min()
+
+
 def row_mean_map(out, ax=None, colorbar=True, title=None):
     """The row means ``sbar(z, t)`` as a colour map: records along x (model time, or
-    the cycle with ``[cycles]``), height ``z / H`` up."""
+    the cycle with ``[cycles]``), height ``z / H`` up; on a log colour scale where
+    ``sbar`` spans more than a decade. A lattice of one row (``N_z = 1``) has no
+    height to map: its row mean is drawn against time."""
     fig, ax = _axes(ax)
     x, label = _record_axis(out)
-    m = np.asarray(out.mean_size)
+    m = np.asarray(out.mean_size, dtype=float)
+    size_factor, _ = _scale(out, "size")
+    m = m * size_factor
+    sbar = r"$\bar s$" if _scale(out, "size")[1] is None else rf"$\bar s$ ({_scale(out, 'size')[1]})"
+    _integer_ticks(ax, label)
+    ax.set_xlabel(label)
+    if m.shape[1] == 1:
+        ax.plot(x, m[:, 0], ".-" if x.size < 60 else "-")
+        if _spans_decades(m):
+            ax.set_yscale("log")
+        ax.set_ylabel(sbar + " of the one row")
+        ax.set_title(r"row mean $\bar s(t)$ ($N_z = 1$)" if title is None else title)
+        return ax
     if x.size == 1:  # one record: a single column
         x = np.array([x[0] - 0.5, x[0] + 0.5])
         m = np.repeat(m, 2, axis=0)
-    mesh = ax.pcolormesh(x, out.z, m.T, shading="nearest", cmap="viridis")
+    from matplotlib.colors import LogNorm
+
+    norm = LogNorm(vmin=np.nanmin(m), vmax=np.nanmax(m)) if _spans_decades(m) else None
+    z_factor, _ = _scale(out, "H")
+    mesh = ax.pcolormesh(x, np.asarray(out.z) * z_factor, m.T, shading="nearest", cmap="viridis", norm=norm)
     if colorbar:
-        fig.colorbar(mesh, ax=ax, label=r"$\bar s$")
-    ax.set_xlabel(label)
-    ax.set_ylabel("z / H")
+        fig.colorbar(mesh, ax=ax, label=sbar)
+    ax.set_ylabel(_axis_label(out, "H", "z / H"))
     ax.set_title(r"row mean $\bar s(z, t)$" if title is None else title)
     return ax
 
 
+#: The part of F(s) a grading axis shows: from where F reaches this fraction to where it
+#: reaches 1, so that no decade on the axis is empty.
+_F_SHOWN = 1e-3
+
+
 def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title=None):
-    """The gradings ``F(s)`` of the rows at heights ``depths`` (``z / H`` in [0, 1])
-    of the lattice the file ends on (or of ``lattice``), each with its maximum-
-    likelihood log-normal fit (dotted)."""
+    """The gradings ``F(s)`` of the rows at heights ``depths`` (``z / H`` in [0, 1];
+    each row once) of the lattice the file ends on (or of ``lattice``), each with its
+    maximum-likelihood log-normal fit (dotted) where the row has more than two sizes.
+    The size axis spans the sizes from ``F = 0.001`` to ``F = 1`` of those rows. The
+    title (unless given) says what is dotted, if anything is."""
     fig, ax = _axes(ax)
     s = np.asarray(out.lattice if lattice is None else lattice)
     if lattice is None and s.size and np.all(np.isnan(s)) and hasattr(out, "cdf"):
         return _continuum_gradings(out, depths, ax, title)
     nz = s.shape[0]
-    lo = max(float(s.min()), 1e-300)
-    hi = float(s.max())
+    rows = _rows_at(depths, nz)
+    drawn = s[rows]
+    lo = max(float(np.quantile(drawn, _F_SHOWN)), 1e-300)
+    hi = float(drawn.max())
+    factor, _ = _scale(out, "size")
     sizes = np.logspace(np.log10(lo), np.log10(hi), 200) if hi > lo else np.array([lo / 2, lo, 2 * lo])
-    for k, i in enumerate(_rows_at(depths, nz)):
+    fitted = False
+    for k, i in enumerate(rows):
         colour = f"C{k}"
-        ax.semilogx(sizes, analysis.grading(s[i], sizes), _STYLES[k % len(_STYLES)], color=colour,
+        ax.semilogx(sizes * factor, analysis.grading(s[i], sizes), _STYLES[k % len(_STYLES)], color=colour,
                     label=f"z = {(i + 0.5) / nz:.3g}")
         if np.unique(s[i]).size > 2:
             fit = analysis.lognormal_fit(s[i])
-            ax.semilogx(sizes, fit.cdf(sizes), ":", color=colour, lw=1)
-    return _grading_axes(ax, "gradings (dotted: log-normal fits)" if title is None else title)
+            ax.semilogx(sizes * factor, fit.cdf(sizes), ":", color=colour, lw=1)
+            fitted = True
+    if hi > lo:
+        ax.set_xlim(lo * factor, hi * factor)
+    if title is None:
+        title = "gradings" + (" (dotted: log-normal fits)" if fitted else "")
+    elif not fitted:
+        title = title.replace(" (dotted: log-normal fits)", "")
+    return _grading_axes(ax, title, _axis_label(out, "size", "s"))
 
 
 def _rows_at(depths, nz):
-    """The row holding each height of ``depths`` (z / H in [0, 1])."""
+    """The row holding each height of ``depths`` (z / H in [0, 1]), each row once (a
+    lattice of few rows holds several heights in one)."""
     rows = []
     for zz in depths:
         if not 0 <= zz <= 1:
             raise ValueError(f"depths must lie in [0, 1] (z / H; got {zz})")
-        rows.append(min(nz - 1, int(zz * nz)))
+        i = min(nz - 1, int(zz * nz))
+        if i not in rows:
+            rows.append(i)
     return rows
 
 
-def _grading_axes(ax, title):
-    ax.set_xlabel("s")
+def _grading_axes(ax, title, xlabel="s"):
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("F(s)")
     ax.set_ylim(0, 1)
     ax.set_title(title)
@@ -198,9 +302,19 @@ def _continuum_gradings(out, depths, ax, title):
     grading record at the bin edges (no log-normal fit: there is no sample to fit)."""
     F = out.cdf()[-1]
     nz = F.shape[0]
-    for k, i in enumerate(_rows_at(depths, nz)):
-        ax.semilogx(out.size, F[i], _STYLES[k % len(_STYLES)], color=f"C{k}", label=f"z = {(i + 0.5) / nz:.3g}")
-    return _grading_axes(ax, "gradings (continuum: from the grading record)" if title is None else title)
+    rows = _rows_at(depths, nz)
+    edges = np.asarray(out.size, dtype=float)
+    keep = np.flatnonzero(np.any(F[rows] >= _F_SHOWN, axis=0))
+    first = max(0, keep[0] - 1) if keep.size else 0
+    full = np.flatnonzero(np.all(F[rows] >= 1 - 1e-12, axis=0))
+    last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
+    factor, _ = _scale(out, "size")
+    for k, i in enumerate(rows):
+        ax.semilogx(edges[first:last + 1] * factor, F[i, first:last + 1], _STYLES[k % len(_STYLES)], color=f"C{k}",
+                    label=f"z = {(i + 0.5) / nz:.3g}")
+    if title is None or "log-normal" in title:
+        title = "gradings (continuum: from the grading record)"
+    return _grading_axes(ax, title, _axis_label(out, "size", "s"))
 
 
 def _alpha_of_grading(edges, F, smin, smax):
@@ -226,27 +340,37 @@ def alpha_series(out, ax=None, smin=1e-4, smax=1e-1, title=None):
     F = out.cdf()[:, 0, :]
     alpha = np.array([_alpha_of_grading(out.size, f, smin, smax) for f in F])
     ax.plot(x, alpha, ".-")
+    _integer_ticks(ax, label)
     ax.set_xlabel(label)
     ax.set_ylabel(r"$\alpha$")
     ax.set_title(rf"fractal dimension, fit of F(s) over [{smin:g}, {smax:g}]" if title is None else title)
     return ax
 
 
+def has_events(out) -> bool:
+    """Whether any event counter of ``out`` is ever above zero (else there is no
+    counters figure to draw: a continuum, or a scene with no rule on)."""
+    return any(np.any(np.asarray(out.counters[name]) > 0) for name in COUNTERS)
+
+
 def counters(out, ax=None, title=None):
     """The event counters so far (crushes, segregation and mixing swaps) against
-    time or cycle, those that are not all zero."""
+    time or cycle, those that are not all zero, on a log axis (the counts of one rule
+    can be a hundred times another's)."""
     fig, ax = _axes(ax)
     x, label = _record_axis(out)
     drawn = 0
     for k, name in enumerate(COUNTERS):
         y = np.asarray(out.counters[name], dtype=float)
         if np.any(y > 0):
-            ax.plot(x, y, _STYLES[k], label=name.replace("_", " "))
+            ax.plot(x, np.where(y > 0, y, np.nan), _STYLES[k % len(_STYLES)], label=name.replace("_", " "))
             drawn += 1
     if drawn:
+        ax.set_yscale("log")
         ax.legend(loc="upper left")
     else:
         ax.text(0.5, 0.5, "no events", transform=ax.transAxes, ha="center")
+    _integer_ticks(ax, label)
     ax.set_xlabel(label)
     ax.set_ylabel("events so far")
     ax.set_title("event counters" if title is None else title)
@@ -295,7 +419,7 @@ def snapshots(out, path=None, columns=3):
         im = lattice_image(_snapshot_data(out, k), ax=ax, vmin=lo, vmax=hi, colorbar=False,
                            title=f"t = {out.snapshot_time[k]:g}")
     fig.colorbar(im, ax=axes, label=r"$\log_{10} s$")
-    fig.suptitle(_title(out))
+    _fit_title(fig, _title(out))
     if path is not None:
         fig.savefig(path, dpi=100)
         plt.close(fig)
@@ -346,7 +470,7 @@ def overview(out, path, depths: Sequence[float] = DEPTHS):
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     row_mean_map(out, ax=ax0)
     gradings(out, depths, ax=ax1, title="final gradings (dotted: log-normal fits)")
-    fig.suptitle(_title(out))
+    _fit_title(fig, _title(out))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -365,13 +489,17 @@ def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
     row_mean_map(out, ax=ax0)
     gradings(out, DEPTHS, ax=ax1, title="final gradings (dotted: log-normal fits)")
     if title:
-        fig.suptitle(title)
+        _fit_title(fig, title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
 # -- a sweep's index ---------------------------------------------------------------
+
+def _text(v):
+    return v.decode() if isinstance(v, bytes) else v
+
 
 def sweep_grid(index, path=None):
     """One row-mean map per member of a sweep's index: a grid along the swept keys
@@ -387,7 +515,12 @@ def sweep_grid(index, path=None):
         status = f["status"][...]
         dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
         coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
-        dim_names = [os.path.basename(d.name) for d in dim_dsets]
+        # The swept key: its attribute `key` ("segregation.k_s"; the dimension is
+        # segregation_k_s), or, in an index of grainca <= 0.2.0, the dimension's name.
+        dim_names = [str(_text(d.attrs["key"])) if "key" in d.attrs else os.path.basename(d.name) for d in dim_dsets]
+        title = _text(f.attrs.get("title", b""))
+        t_units = _text(f["time"].attrs.get("units", b"1")) if "time" in f else "1"
+        z_units = _text(f["z"].attrs.get("units", b"1")) if "z" in f else "1"
         mode = f.attrs.get("mode")
         mode = mode.decode() if isinstance(mode, bytes) else mode
         mean = f["mean_size"][...] if "mean_size" in f else None
@@ -399,7 +532,7 @@ def sweep_grid(index, path=None):
             for name in f:
                 d = f[name]
                 if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
-                    keys[name] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
+                    keys[str(_text(d.attrs["key"]))] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
     shape = names.shape
     members = list(np.ndindex(*shape))
     grid = mode == "product" and len(shape) in (1, 2)
@@ -413,6 +546,11 @@ def sweep_grid(index, path=None):
     finite = [v for v in (mean, final) if v is not None]
     lo = np.nanmin(finite[0]) if finite and np.isfinite(finite[0]).any() else None
     hi = np.nanmax(finite[0]) if finite and np.isfinite(finite[0]).any() else None
+    from matplotlib.colors import LogNorm
+
+    norm = LogNorm(vmin=lo, vmax=hi) if lo is not None and lo > 0 and hi > 10 * lo else None
+    if norm is not None:
+        lo = hi = None
     mesh = None
     for k, idx in enumerate(members):
         ax = axes[idx] if grid and len(shape) == 2 else axes[0, idx[0]] if grid else axes.flat[k]
@@ -420,24 +558,25 @@ def sweep_grid(index, path=None):
             label = ", ".join(f"{key.split('.')[-1]} = {vals[idx[0]]}" for key, vals in keys.items())
         else:
             label = ", ".join(f"{dim_names[a].split('.')[-1]} = {coords[a][i]}" for a, i in enumerate(idx))
-        ax.set_title(f"{names[idx]}: {label}", fontsize=8)
+        ax.set_title(f"{names[idx]}: {label}", fontsize=8 if len(label) < 32 else 6)
         if not status[idx]:
             ax.text(0.5, 0.5, "not complete\n" + (errors[idx][:60] or ""), transform=ax.transAxes, ha="center",
                     va="center", fontsize=7, wrap=True)
             continue
         if mean is not None:
-            mesh = ax.pcolormesh(t, z, mean[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi)
+            mesh = ax.pcolormesh(t, z, mean[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi, norm=norm)
         elif final is not None:
             ax.plot(final[idx], z)
     for ax in axes[-1, :]:
-        ax.set_xlabel("t" if mean is not None else r"final $\bar s$")
+        ax.set_xlabel(("t" if t_units == "1" else f"t (1 = {t_units})") if mean is not None else r"final $\bar s$")
     for ax in axes[:, 0]:
-        ax.set_ylabel("z / H")
+        ax.set_ylabel("z / H" if z_units == "1" else f"z / H (H = {z_units})")
     for ax in list(axes.flat)[len(members):]:
         ax.set_visible(False)
     if mesh is not None:
         fig.colorbar(mesh, ax=axes, label=r"$\bar s$")
-    fig.suptitle(f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}: row means of {len(members)} members")
+    what = f": {title}" if title and title != "grainca sweep" else ""
+    _fit_title(fig, f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}{what}: row means of {len(members)} members")
     if path is not None:
         fig.savefig(path, dpi=100)
         plt.close(fig)
@@ -486,33 +625,35 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         with h5py.File(path, "r") as f:
             s = f["lattice"][...]
             t = float(f.attrs["time"])
-            sc = _core.parse_scene(f.attrs["scene"].decode() if isinstance(f.attrs["scene"], bytes) else f.attrs["scene"])
+            sc = _core.parse_stored_scene(_text(f.attrs["scene"]))
         fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
         lattice_image(s, ax=ax0, title=f"lattice at t = {t:g}")
         from types import SimpleNamespace
 
-        gradings(SimpleNamespace(lattice=s), depths, ax=ax1, title=f"gradings at t = {t:g} (dotted: log-normal fits)")
-        fig.suptitle(f"{base}: snapshot of {sc.get('description') or 'a grainca run'}")
+        gradings(SimpleNamespace(lattice=s, scene=sc), depths, ax=ax1,
+                 title=f"gradings at t = {t:g} (dotted: log-normal fits)")
+        _fit_title(fig, f"{base}: snapshot of {sc.get('description') or 'a grainca run'}")
         save(fig, f"{base}.png")
         return written
 
     fig, ax = _axes(None, figsize=(6, 4))
     row_mean_map(out, ax=ax)
-    fig.suptitle(_title(out), fontsize=9)
+    _fit_title(fig, _title(out), fontsize=9)
     save(fig, f"{base}_row_mean.png")
     fig, ax = _axes(None, figsize=(6, 4))
     gradings(out, depths, ax=ax, title=f"gradings at t = {out.lattice_time:g} (dotted: log-normal fits)")
-    fig.suptitle(_title(out), fontsize=9)
+    _fit_title(fig, _title(out), fontsize=9)
     save(fig, f"{base}_gradings.png")
     if out.mean_size.shape[1] == 1:
         fig, ax = _axes(None, figsize=(6, 4))
         alpha_series(out, ax=ax)
-        fig.suptitle(_title(out), fontsize=9)
+        _fit_title(fig, _title(out), fontsize=9)
         save(fig, f"{base}_alpha.png")
-    fig, ax = _axes(None, figsize=(6, 4))
-    counters(out, ax=ax)
-    fig.suptitle(_title(out), fontsize=9)
-    save(fig, f"{base}_counters.png")
+    if has_events(out):  # a continuum has none, nor a scene with no rule on
+        fig, ax = _axes(None, figsize=(6, 4))
+        counters(out, ax=ax)
+        _fit_title(fig, _title(out), fontsize=9)
+        save(fig, f"{base}_counters.png")
     if len(out.snapshot_time):
         save(snapshots(out), f"{base}_snapshots.png")
     if animate_to:

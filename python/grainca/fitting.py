@@ -710,7 +710,8 @@ class FitResult:
     bounds: Dict[str, Tuple[float, float]] = field(default_factory=dict)
 
     def __str__(self) -> str:
-        lines = [f"fit with the {self.model} ({self.model_reason}); cost {self.cost:.4g} after "
+        name = "CA" if self.model == "ca" else self.model
+        lines = [f"fit with the {name} ({self.model_reason}); cost {self.cost:.4g} after "
                  f"{self.n_evaluations} model evaluations"]
         for k, v in self.values.items():
             lo, hi = self.interval[k]
@@ -781,10 +782,14 @@ class FitResult:
                 if refused.any():
                     top = max(costs[~refused].max(), 1e-300) if (~refused).any() else 1.0
                     ax.semilogy(n[refused], np.full(refused.sum(), top), "x", color="C3", label="refused by the engine")
-                ax.axhline(self.cost, color="k", lw=0.8, ls="--", label=f"optimum {self.cost:.3g}")
+                # The cost reported is the fit's own evaluation at the fitted values; a CA's
+                # evaluations are noisy (each one seed set), so single ones scatter about it,
+                # some below: the line is the fit's cost, not the least ever seen.
+                ax.axhline(self.cost, color="k", lw=0.8, ls="--", label=f"cost at the fitted values {self.cost:.3g}")
                 ax.set_xlabel("model evaluation")
                 ax.set_ylabel("cost")
-                ax.set_title("objective history")
+                ax.set_title("objective history" + ("\n(CA evaluations are noisy: they scatter about the fit's cost)"
+                                                    if self.model == "ca" else ""), fontsize=10)
                 ax.legend(fontsize=8)
         fig.suptitle(f"{self.model}: " + ", ".join(f"{k} = {v:.3g} ± {self.uncertainty[k]:.2g}"
                                                   for k, v in self.values.items()), fontsize=10)
@@ -1334,7 +1339,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
             log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
     if model == "ca" or reason:
         return run_fit(_CAModel(obs, use_mean, use_grading, threads),
-                       "asked for" if model == "ca" else f"the CA, since {reason}", notes)
+                       "asked for" if model == "ca" else f"since {reason}", notes)
     res_c = run_fit(_ContinuumModel(obs, use_mean, use_grading, solve),
                     "asked for" if model == "continuum" else "", list(notes))
     if model == "continuum":
@@ -1365,9 +1370,9 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                f"means {eps:.2%} ({len(mc['seeds'])} CA runs), is {'within' if ok else 'above'} {source}, "
                f"{tol:.2%}")
     if ok:
-        res_c.model_reason = f"the continuum, since {why}"
+        res_c.model_reason = f"since {why}"
         return res_c
-    res = run_fit(_CAModel(obs, use_mean, use_grading, threads), f"the CA, since {why}", notes)
+    res = run_fit(_CAModel(obs, use_mean, use_grading, threads), f"since {why}", notes)
     res.model_check = mc
     if mc is not None:
         res.notes.append("the continuum's fit (not used): " + ", ".join(

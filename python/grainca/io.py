@@ -69,7 +69,7 @@ def _attr(f, name, where):
     return v
 
 
-@dataclass
+@dataclass(repr=False)
 class Output:
     """The contents of a grainca file. Array names follow the file's datasets."""
 
@@ -96,6 +96,28 @@ class Output:
     snapshot_time: np.ndarray   #: (snapshot_time,)
     snapshot_step: np.ndarray   #: (snapshot_time,)
     counters: Dict[str, np.ndarray] = field(default_factory=dict)  #: every counter per record, by name
+    model: str = "ca"           #: "ca" (the engine's run) or "continuum" (docs/continuum.md, section 11)
+    form: str = ""              #: the continuum's closure ("ca" or "paper"); "" for a run
+
+    def __repr__(self) -> str:
+        """A summary, as xarray's: what the file is and the shape of each array, not the arrays."""
+        sc = self.scene
+        rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
+        end = sc["time"].get("end")
+        what = (f"continuum (form {self.form}), {sc['lattice']['nz']} rows" if self.model == "continuum"
+                else f"{sc['lattice']['nz']} x {sc['lattice']['nx']} cells, seed {self.seed}")
+        arrays = ", ".join(f"{k} {tuple(np.shape(getattr(self, k)))}" for k in
+                           ("time", "mean_size", "grading", "size", "z", "lattice", "snapshot_time"))
+        lines = [f"<grainca.Output {self.path!r}>",
+                 f"  status:    {self.status}, written by grainca {self.grainca_version}",
+                 f"  scene:     {sc.get('description') or '(no description)'}: {what}; {', '.join(rules)}",
+                 f"  progress:  step {self.steps}, t = {self.lattice_time:g}" + (f" of {end:g}" if end is not None else "")
+                 + (f", cycles {self.cycles_done}" if "cycles" in sc else ""),
+                 f"  records:   {len(self.time)}, on {len(self.size)} size bins",
+                 f"  snapshots: " + (", ".join(f"t = {t:g}" for t in self.snapshot_time) or "none"),
+                 f"  events:    {events(self.totals)}",
+                 f"  arrays:    {arrays}; counters {', '.join(self.counters)}"]
+        return "\n".join(lines)
 
     def __getattr__(self, name: str):
         # out.crushes, out.segregation_swaps, ...: the counters of the registry
@@ -248,8 +270,10 @@ def _read_open(f, p: str) -> Output:
         grading=read["grading"], size=read["size"], z=read["z"], lattice=read["lattice"],
         snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
         counters={c["name"]: read[c["name"]] for c in COUNTERS},
+        model="continuum" if f.attrs.get("model") in ("continuum", b"continuum") else "ca",
+        form=str(_attr(f, "form", p)) if "form" in f.attrs else "",
     )
-    _check_consistency(out, continuum=f.attrs.get("model") in ("continuum", b"continuum"))
+    _check_consistency(out, continuum=out.model == "continuum")
     return out
 
 

@@ -50,7 +50,7 @@ def load_scene(path: Union[str, "os.PathLike[str]"]) -> dict:
     """
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise FileNotFoundError(f"no scene file {path!r}")
+        raise FileNotFoundError(f"scene file {path} does not exist")
     # Anything else (a directory, a FIFO, /dev/zero, a file too large) the C++ reader refuses.
     return _core.parse_scene_file(path)
 

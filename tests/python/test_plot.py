@@ -106,7 +106,8 @@ def test_the_figures_draw_the_files_data(files):
     np.testing.assert_allclose(ax.lines[1].get_ydata(), fit.cdf(sizes))
     ax = figures.counters(out)
     assert [ln.get_label() for ln in ax.lines] == ["crushes", "segregation swaps", "mixing swaps"]
-    np.testing.assert_array_equal(ax.lines[0].get_ydata(), out.counters["crushes"])
+    c = out.counters["crushes"].astype(float)
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), np.where(c > 0, c, np.nan))   # a log axis: no zeros
     fig = figures.snapshots(out)
     images = [a.images[0] for a in fig.axes if a.images]
     assert len(images) == 3
