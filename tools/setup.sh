@@ -10,6 +10,7 @@ DEBIAN_PACKAGES=(
   libeigen3-dev librandom123-dev libtoml11-dev catch2 libhdf5-dev libcli11-dev
   openmpi-bin libopenmpi-dev
   netcdf-bin
+  libudunits2-0
 )
 
 if command -v apt-get >/dev/null 2>&1; then
