@@ -89,11 +89,12 @@ def write_result(result, path) -> str:
                     ("mean_size", result.mean_size, (t, zs), "row mean grainsize sbar_i(t)", u["size"]),
                     ("grading", grading, (t, zs, ss), "expected cells of the row in each size bin (nx times "
                                                       "the volume fraction); F_i(size[k]) = cumsum(grading)[k] / nx", "1"),
-                    ("size_bounds", bounds, (ss, nv), "lower and upper edge of the grading bin", u["size"]),
+                    ("size_bounds", bounds, (ss, nv), "lower and upper edge of the grading bin", None),
                     ("snapshot_step", np.zeros(0, np.int64), (st,), "engine step of the snapshot", "1")):
                 d = f.create_dataset(name, data=data)
                 d.attrs["long_name"] = long_name
-                d.attrs["units"] = units
+                if units is not None:   # a bounds variable has its coordinate's units (CF 7.1)
+                    d.attrs["units"] = units
                 for k, dim in enumerate(dims):
                     d.dims[k].attach_scale(dim)
             f["mean_size"].attrs["cell_methods"] = "area: mean (comment: over the nx cells of the row)"

@@ -114,7 +114,7 @@ class Output:
                  f"  progress:  step {self.steps}, t = {self.lattice_time:g}" + (f" of {end:g}" if end is not None else "")
                  + (f", cycles {self.cycles_done}" if "cycles" in sc else ""),
                  f"  records:   {len(self.time)}, on {len(self.size)} size bins",
-                 f"  snapshots: " + (", ".join(f"t = {t:g}" for t in self.snapshot_time) or "none"),
+                 "  snapshots: " + (", ".join(f"t = {t:g}" for t in self.snapshot_time) or "none"),
                  f"  events:    {events(self.totals)}",
                  f"  arrays:    {arrays}; counters {', '.join(self.counters)}"]
         return "\n".join(lines)

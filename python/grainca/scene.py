@@ -61,4 +61,6 @@ def validate_scene(scene: SceneLike) -> dict:
         return load_scene(scene)
     if not isinstance(scene, Mapping):
         raise TypeError(f"a scene is a path or a dict, not {type(scene).__name__}")
-    return _core.parse_scene(_plain(scene))
+    # Checked as its text is (the checks of a new scene: time.end and the snapshots at
+    # whole steps, which a stored scene of an older grainca may not meet).
+    return _core.parse_scene(_core.scene_text(_plain(scene)))

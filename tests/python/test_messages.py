@@ -4,10 +4,8 @@ conventions of the files (CF: cfchecks and cf-xarray read them; [units])."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +40,7 @@ def check(tmp_path, text, name="s.toml"):
     ({"k_s = 0.2": "k_S = 0.2"}, "unknown key segregation.k_S (did you mean segregation.k_s?)"),
     ({"[segregation]": "[segregaton]"}, "unknown table [segregaton] (did you mean [segregation]?)"),
     ({"[lattice]": "shema = 1\n[lattice]"}, "unknown key shema (did you mean schema?)"),
-    ({"[lattice]": "lattice_x = 1\n[lattice]"}, "unknown key lattice_x"),
+    ({"[lattice]": "colour = 1\n[lattice]"}, "unknown key colour"),
 ])
 def test_unknown_scene_names_get_the_closest(tmp_path, edit, expect):
     r = check(tmp_path, scene_text(**edit))
@@ -67,7 +65,7 @@ def test_options_and_commands_get_the_closest(tmp_path):
 def test_a_toml_syntax_error_says_where(tmp_path):
     r = check(tmp_path, "schema = 1\n[lattice]\nnz = 3\nfoo bar\n", "syntax.toml")
     assert r.returncode == 2
-    assert "syntax.toml: not valid TOML at line 4, column 1:" in one_error_line(r.stderr)
+    assert "syntax.toml: not valid TOML at line 4, column 4:" in one_error_line(r.stderr)
 
 
 def test_a_sweep_file_is_not_a_scene_and_a_missing_scene_does_not_exist(tmp_path):
@@ -202,7 +200,7 @@ def test_the_repr_of_an_output_is_short(tmp_path):
     out = grainca.run(tmp_path / "s.toml", tmp_path / "o.h5", progress=False)
     text = repr(out)
     assert text.startswith(f"<grainca.Output {str(tmp_path / 'o.h5')!r}>")
-    assert len(text.splitlines()) <= 10 and "mean_size (101, 10)" in text and "[" not in text.replace("[units]", "")
+    assert len(text.splitlines()) <= 10 and f"mean_size {out.mean_size.shape}" in text and "[" not in text
 
 
 def test_subpackages_are_reachable_from_the_package():

@@ -66,7 +66,7 @@ inline std::string units_or_one(const std::string& u) { return u.empty() ? "1" :
 // size_bounds(size, nv): each grading bin's lower and upper edge (CF bounds of the
 // coordinate size); bin 0 is (0, size[0]]. nv is a dimension without a variable (the
 // name netCDF-4 gives such a dimension scale).
-inline void size_bounds(hid_t f, hid_t size_scale, const std::vector<double>& edges, const std::string& units) {
+inline void size_bounds(hid_t f, hid_t size_scale, const std::vector<double>& edges) {
     const hsize_t nb = edges.size();
     std::vector<double> b(2 * nb);
     for (hsize_t k = 0; k < nb; ++k) {
@@ -79,8 +79,7 @@ inline void size_bounds(hid_t f, hid_t size_scale, const std::vector<double>& ed
     h5::Handle d = h5::write_dataset(f, "size_bounds", {nb, 2}, b.data());
     h5::attach(d, size_scale, 0, "size_bounds");
     h5::attach(d, nv, 1, "size_bounds");
-    h5::attr_string(d, "long_name", "lower and upper edge of the grading bin");
-    h5::attr_string(d, "units", units);
+    h5::attr_string(d, "long_name", "lower and upper edge of the grading bin");  // its units are size's (CF 7.1)
     h5::attr_string(size_scale, "bounds", "size_bounds");
 }
 
@@ -145,7 +144,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     make_scale(dsz, "size");
     attr_string(dsz, "long_name", "upper edge of the grading bin; bin k holds sizes in (size[k-1], size[k]], bin 0 (0, size[0]]");
     detail::cf_coordinate(dsz, u_size, "");
-    detail::size_bounds(f, dsz, se.edges, u_size);
+    detail::size_bounds(f, dsz, se.edges);
 
     // Time series.
     // Counts are numbers: units "1".
