@@ -116,7 +116,7 @@ def saved(monkeypatch):
 
     def savefig(self, path, *a, **kw):
         original(self, path, *a, **kw)
-        got.append((self, Path(path)))
+        got.append((Path(path), check_figure(self, Path(path))))   # before it is closed: the renderer is its own
 
     monkeypatch.setattr(Figure, "savefig", savefig)
     return got
@@ -183,12 +183,10 @@ EXPECTED = {
 @pytest.mark.parametrize("kind", list(EXPECTED))
 def test_every_figure_of_every_kind_is_drawn_and_titled_in_full(kinds, kind, tmp_path, saved):
     written = figures.plot(kinds[kind], tmp_path)
-    stems = sorted(Path(w).stem.rpartition("_")[2] if kind not in ("snapshot",) else "" for w in written)
-    if kind == "sweep index":
-        stems = sorted(Path(w).stem.split("_")[-1] for w in written)
-    assert stems == EXPECTED[kind]
+    base = Path(kinds[kind]).stem
+    assert sorted(Path(w).stem[len(base) + 1:] for w in written) == EXPECTED[kind]
     assert len(saved) == len(written)
-    problems = {str(p.name): check_figure(fig, p) for fig, p in saved}
+    problems = {str(p.name): found for p, found in saved}
     assert not any(problems.values()), problems
 
 
