@@ -182,7 +182,9 @@ def test_each_command_has_its_own_help():
 
 
 # CF attributes: what a netCDF tool reads to label the axes.
-CF = {"time": ("1", "T"), "snapshot_time": ("1", "T"), "z": ("1", "Z"), "x": ("1", "X"), "size": ("1", None)}
+# The time axis is named by cartesian_axis (CF's axis T needs a calendar date, which a
+# model time has not), and only on time, so that one variable is the time axis.
+CF = {"time": ("1", None), "snapshot_time": ("1", None), "z": ("1", "Z"), "x": ("1", "X"), "size": ("1", None)}
 
 
 def test_cf_attributes_in_ncdump_and_xarray(small):
@@ -198,7 +200,7 @@ def test_cf_attributes_in_ncdump_and_xarray(small):
         assert f"{name}:long_name = " in head, name
         if axis:
             assert f'{name}:axis = "{axis}"' in head, name
-    assert 'z:positive = "up"' in head
+    assert 'z:positive = "up"' in head and 'time:cartesian_axis = "T"' in head
     for name in ("mean_size", "grading", "lattice", "snapshots"):
         assert f'{name}:units = "1"' in head, name
     xr = pytest.importorskip("xarray")
@@ -217,8 +219,8 @@ def test_cf_attributes_of_a_sweep_index(tmp_path):
     assert r.returncode == 0, r.stderr
     with h5py.File(tmp_path / "d" / "index.h5", "r") as f:
         assert f.attrs["Conventions"] == "CF-1.8"
-        for name, (units, axis) in (("time", ("1", "T")), ("z", ("1", "Z"))):
-            assert f[name].attrs["units"] == units and f[name].attrs["axis"] == axis, name
+        assert f["time"].attrs["units"] == "1" and f["time"].attrs["cartesian_axis"] == "T"
+        assert f["z"].attrs["units"] == "1" and f["z"].attrs["axis"] == "Z"
 
 
 def test_the_attributes_change_no_data_bit():

@@ -260,12 +260,12 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
     exe = reference / "exe"
     with xr.open_dataset(exe / "index.h5", engine="h5netcdf") as ds:
         nt = h5py.File(exe / "m0000.h5", "r")["time"].shape[0]
-        assert dict(ds.sizes) == {"lattice.seed": 3, "segregation.k_s": 2, "time": nt, "z": 20}
-        assert ds["lattice.seed"].dtype == np.int64 and list(ds["lattice.seed"].values) == [1, 2, 3]
+        assert dict(ds.sizes) == {"lattice_seed": 3, "segregation_k_s": 2, "time": nt, "z": 20}
+        assert ds["lattice_seed"].dtype == np.int64 and list(ds["lattice_seed"].values) == [1, 2, 3]
         assert list(ds["segregation.k_s"].values) == [0.25, 1.0]
         assert ds["segregation.k_s"].attrs["key"] == "segregation.k_s"
-        assert ds.mean_size.dims == ("lattice.seed", "segregation.k_s", "time", "z")
-        assert ds.crushes.dims == ("lattice.seed", "segregation.k_s", "time")
+        assert ds.mean_size.dims == ("lattice_seed", "segregation_k_s", "time", "z")
+        assert ds.crushes.dims == ("lattice_seed", "segregation_k_s", "time")
         assert ds.name.values.tolist() == [["m0000", "m0001"], ["m0002", "m0003"], ["m0004", "m0005"]]
         assert (ds.status.values == 1).all() and ds.status.dtype == np.int8
         assert (ds.error.values == "").all()
@@ -273,7 +273,7 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
         assert ds.attrs["grainca_version"] == grainca.__version__
         assert ds.attrs["sweep"] == PRODUCT
         for n, (seed, ks) in zip(names(6), PRODUCT_MEMBERS):
-            m = ds.sel({"lattice.seed": seed, "segregation.k_s": ks})
+            m = ds.sel(lattice_seed=seed, segregation_k_s=ks)
             assert str(m.name.values) == n
             with h5py.File(exe / f"{n}.h5", "r") as f:
                 assert np.array_equal(ds.time.values, f["time"][:])
@@ -282,7 +282,7 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
                 for c in ("crushes", "segregation_swaps", "mixing_swaps"):
                     assert np.array_equal(m[c].values, f[c][:]), c
         # The seeds differ, so the members do.
-        assert not np.array_equal(ds.mean_size.isel({"lattice.seed": 0}), ds.mean_size.isel({"lattice.seed": 1}))
+        assert not np.array_equal(ds.mean_size.isel(lattice_seed=0), ds.mean_size.isel(lattice_seed=1))
 
 
 def test_index_only_rewrites_the_same_index(reference, tmp_path):
@@ -302,9 +302,9 @@ def test_zip_mode_has_a_member_dimension_and_final_means_when_times_differ(tmp_p
     with xr.open_dataset(tmp_path / "zip" / "index.h5", engine="h5netcdf") as ds:
         assert dict(ds.sizes) == {"member": 2, "z": 20}
         assert list(ds.member.values) == [0, 1]
-        assert ds["time.end"].dims == ("member",) and list(ds["time.end"].values) == [0.5, 1.0]
+        assert ds["time_end"].dims == ("member",) and list(ds["time_end"].values) == [0.5, 1.0]
         assert list(ds["segregation.mean"].values) == ["row", "x-neighbours"]
-        assert {"time.end", "segregation.mean"} <= set(ds.coords)
+        assert {"time_end", "segregation_mean"} <= set(ds.coords)
         assert "mean_size" not in ds and "time" not in ds     # the records do not line up
         assert ds.final_mean_size.dims == ("member", "z")
         for k in range(2):
@@ -318,7 +318,9 @@ def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
     d = tmp_path / "exe"
     r = run("sweep", sweep, "-o", d)
     assert r.returncode == 2
-    assert r.stderr.splitlines() == [f"grainca: member m0001 (segregation.k_s = -1): {NEGATIVE_RATE}"]
+    # and the one line a sweep ends with, terminal or not
+    assert r.stderr.splitlines() == [f"grainca: member m0001 (segregation.k_s = -1): {NEGATIVE_RATE}",
+                                     f"grainca: 2 of 3 members complete; index {d}/index.h5"]
     assert (d / "m0000.h5").is_file() and (d / "m0002.h5").is_file()
     assert not (d / "m0001.h5").exists() and not (d / "m0001.h5.run").exists()
     # Its scene file is there, as rendered, and `grainca check` says the same.
@@ -350,7 +352,7 @@ def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_pa
     r = run("sweep", sweep, "-o", d)
     assert r.returncode == 1
     lines = r.stderr.splitlines()
-    assert len(lines) == 2, r.stderr
+    assert len(lines) == 3 and lines[2] == f"grainca: 1 of 3 members complete; index {d}/index.h5", r.stderr
     assert lines[0].startswith("grainca: member m0001 (segregation.k_s = 1000.0): segregation: c = rate*dt reaches ")
     assert lines[1].startswith(f"grainca: member m0002 (segregation.k_s = 0.25): cannot create {d}/m0002.h5.run.tmp")
     too_fast = lines[0].split("): ", 1)[1]
@@ -442,7 +444,8 @@ def test_a_file_in_a_members_way_is_never_replaced(reference, tmp_path):
     msg = f"{d}/m0000.h5 holds another scene (segregation.k_s differs); move it away to run this member"
     r = run("sweep", reference / "sweep.toml", "-o", d)
     assert r.returncode == 2
-    assert r.stderr.splitlines() == [f"grainca: member m0000 (lattice.seed = 1, segregation.k_s = 0.25): {msg}"]
+    assert r.stderr.splitlines() == [f"grainca: member m0000 (lattice.seed = 1, segregation.k_s = 0.25): {msg}",
+                                     f"grainca: 5 of 6 members complete; index {d}/index.h5"]
     assert (d / "m0000.h5").read_bytes() == held
     with pytest.warns(grainca.SweepWarning, match="m0000"):
         res = grainca.sweep(reference / "sweep.toml", d, executor=CountingExecutor())
@@ -500,9 +503,9 @@ BAD_SWEEPS = [
      'sweep.mode = "zip" needs lists of equal length: sweep.vary."lattice.seed" has 3 values, '
      'sweep.vary."segregation.k_s" has 2'),
     ("not a scene key", '[sweep.vary]\n"segregation.k_x" = [0.5]\n' + BASE,
-     'sweep.vary."segregation.k_x" is not a scene key (unknown key segregation.k_x)'),
+     'sweep.vary."segregation.k_x" is not a scene key (unknown key segregation.k_x (did you mean segregation.k_s?))'),
     ("not a scene table", '[sweep.vary]\n"segregaton.k_s" = [0.5]\n' + BASE,
-     'sweep.vary."segregaton.k_s" is not a scene key (unknown table [segregaton])'),
+     'sweep.vary."segregaton.k_s" is not a scene key (unknown table [segregaton] (did you mean [segregation]?))'),
     ("not a list", '[sweep.vary]\n"segregation.k_s" = 0.5\n' + BASE,
      'sweep.vary."segregation.k_s" must be a list of values, not a float'),
     ("base and inline", '[sweep]\nbase = "base.toml"\n' + GOOD_VARY + BASE,
@@ -547,7 +550,7 @@ def test_the_example_sweep_runs_to_the_end(tmp_path):
     r = run("sweep", repo / "scenes" / "sweeps" / "example.toml", "-o", tmp_path / "example", "--quiet")
     assert r.returncode == 0, r.stderr
     with xr.open_dataset(tmp_path / "example" / "index.h5", engine="h5netcdf") as ds:
-        assert dict(ds.sizes)["mixing.D"] == 2 and dict(ds.sizes)["segregation.k_s"] == 3
+        assert dict(ds.sizes)["mixing_D"] == 2 and dict(ds.sizes)["segregation_k_s"] == 3
         assert (ds.status.values == 1).all()
 
 
