@@ -85,9 +85,17 @@ py::dict by_name(const Counters& c) {
     return d;
 }
 
-Scene scene_from(const py::object& o) {
-    if (py::isinstance<py::str>(o)) return parse_scene_text(o.cast<std::string>());
-    return parse_scene(to_toml_value(o, ""));
+// A scene from Python, text or a dict: a new one checked as the executable checks a
+// scene file (parse_new_scene: time.end and the snapshots at whole steps); a stored one
+// (a file's, to resume or to compare) as the file has it, which grainca <= 0.2.0 let
+// end between two steps.
+Scene scene_from(const py::object& o, bool stored = false) {
+    if (py::isinstance<py::str>(o)) {
+        const std::string text = o.cast<std::string>();
+        return stored ? parse_stored_scene_text(text) : parse_scene_text(text);
+    }
+    const TomlValue v = to_toml_value(o, "");
+    return stored ? parse_scene(v) : parse_new_scene(v);
 }
 
 // Releases the GIL while the engine runs; every observer call takes it back to
@@ -134,7 +142,8 @@ PYBIND11_MODULE(_core, m) {
 
     py::register_exception<SceneError>(m, "SceneError", PyExc_ValueError);
 
-    m.def("parse_scene", [](const py::object& o) { return to_python(to_toml(scene_from(o))); });
+    m.def("parse_scene", [](const py::object& o, bool stored) { return to_python(to_toml(scene_from(o, stored))); },
+          py::arg("scene"), py::kw_only(), py::arg("stored") = false);
     m.def("parse_stored_scene", [](const std::string& text) { return to_python(to_toml(parse_stored_scene_text(text))); });
     m.def("parse_scene_file", [](const std::string& path) { return to_python(to_toml(load_scene(path))); });
     m.def("scene_text", [](const py::object& o) { return to_toml_text(scene_from(o)); });
@@ -166,7 +175,7 @@ PYBIND11_MODULE(_core, m) {
     m.def("counter_if_absent", [](const std::string& name, const py::object& scene, std::int64_t steps) -> py::object {
         const CounterSpec& c = rule_registry().counters()[rule_registry().counter_index(name)].spec;
         if (!c.if_absent) return py::none();
-        return py::int_(c.if_absent(scene_from(scene), steps));
+        return py::int_(c.if_absent(scene_from(scene, true), steps));
     });
 
     // The file formats (io/format.hpp) and scene comparison (io/scene_compare.hpp).
@@ -229,14 +238,14 @@ PYBIND11_MODULE(_core, m) {
        py::arg("mean_size"), py::arg("grading"), py::arg("size"), py::arg("snapshot_time"), py::arg("snapshot_step"),
        py::arg("lattice"));
     m.def("scene_difference", [](const py::object& a, const py::object& b) {
-        return io::scene_difference(scene_from(a), scene_from(b));
+        return io::scene_difference(scene_from(a, true), scene_from(b, true));
     });
     m.attr("sparse_below") = sparse_below;
 
     py::class_<Simulation>(m, "Simulation")
         .def(py::init([](const py::object& scene, std::optional<py::array_t<double, py::array::c_style | py::array::forcecast>> lattice,
-                         int threads) {
-                 Scene sc = scene_from(scene);
+                         int threads, bool stored) {
+                 Scene sc = scene_from(scene, stored);
                  std::optional<Lattice> s;
                  if (lattice) {
                      const auto& a = *lattice;
@@ -248,7 +257,8 @@ PYBIND11_MODULE(_core, m) {
                  py::gil_scoped_release release;
                  return std::make_unique<Simulation>(std::move(sc), std::move(s), threads);
              }),
-             py::arg("scene"), py::arg("lattice") = py::none(), py::arg("threads") = 0)
+             py::arg("scene"), py::arg("lattice") = py::none(), py::arg("threads") = 0, py::kw_only(),
+             py::arg("stored") = false)
         .def_property_readonly("lattice", [](py::object self) {
             const Lattice& s = self.cast<const Simulation&>().lattice();
             py::array_t<double> a({s.rows(), s.cols()},

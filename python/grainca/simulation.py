@@ -74,12 +74,13 @@ class Simulation:
         from . import io
 
         f = io.open(checkpoint)
-        mine = _core.parse_scene(scene)
+        # The file's scene, as the file has it: one of grainca <= 0.2.0 may end between two steps.
+        mine = _core.parse_scene(scene, stored=True)
         diff = io.scene_difference(mine, f.scene)
         if diff:
             raise ValueError(f"{f.path} is from another scene ({diff} differs)")
         lattice = f.lattice if mine["initial"]["kind"] == "array" else None
-        self._sim = _core.Simulation(mine, lattice, threads or 0)
+        self._sim = _core.Simulation(mine, lattice, threads or 0, stored=True)
         self._sim.restore(f.lattice, f.steps, f.cycles_done, f.totals)
 
     @classmethod

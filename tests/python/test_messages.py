@@ -127,6 +127,51 @@ def cli_scene(tmp_path):
     return tmp_path / "ok.toml"
 
 
+def test_python_simulation_refuses_an_end_between_two_steps_as_the_executable_does(tmp_path):
+    """One rule (the C++ parser's parse_new_scene) for grainca.Simulation, validate_scene
+    and the executable: before, Simulation(dict) ran dt = 0.3, end = 1.0 to t = 1.2."""
+    base = grainca.load_scene(cli_scene(tmp_path))
+    odd = base | {"time": {"dt": 0.3, "end": 1.0}, "output": {"every": 0.3, "snapshots": [0.0, 0.9]}}
+    with pytest.raises(ValueError, match=r"time.end = 1.0 is not a whole number of steps of time.dt = 0.3 "
+                                         r"\(3.33333 steps\): give time.end = 0.9 \(3 steps\) or 1.2 \(4 steps\)"):
+        grainca.Simulation(odd)
+    with pytest.raises(ValueError, match="output.snapshots holds 1.0, not a whole number of steps"):
+        grainca.Simulation(base | {"time": {"dt": 0.3, "end": 1.2}, "output": {"every": 0.3, "snapshots": [1.0]}})
+    # A whole number of steps runs (0.9 / 0.3 is 2.9999999999999996 in floats: still 3 steps).
+    sim = grainca.Simulation(odd | {"time": {"dt": 0.3, "end": 0.9}})
+    sim.run()
+    assert sim.steps == 3
+    # A stored scene (one of grainca <= 0.2.0, which rounded such an end up) is read as stored.
+    assert _core.parse_scene(odd, stored=True)["time"]["end"] == 1.0
+    assert _core.Simulation(odd, None, 1, stored=True).steps == 0
+
+
+def test_a_file_whose_scene_ends_between_two_steps_still_continues_from_python(tmp_path):
+    """A file of grainca <= 0.2.0 whose time.end it rounded up (end = 1.0, dt = 0.3: run
+    to 1.2): made here from a run to 1.2 by writing end = 1.0 into its scene, with the
+    checksums an honest edit keeps true."""
+    import zlib
+
+    from grainca import io as grainca_io
+
+    (tmp_path / "s.toml").write_text(scene_text(**{"dt = 0.02": "dt = 0.3", "end = 2.0": "end = 1.2",
+                                                   "snapshots = [0.0, 1.0]": "snapshots = [0.0]",
+                                                   "every = 0.1": "every = 0.3"}))
+    assert run("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5").returncode == 0
+    with h5py.File(tmp_path / "o.h5", "r+") as f:
+        f.attrs["scene"] = text = f.attrs["scene"].replace("end = 1.2", "end = 1.0")
+        f.attrs["scene_crc32"] = np.uint32(zlib.crc32(text.encode()))
+        f.attrs["strings_crc32"] = np.uint32(grainca_io.strings_crc32(f))
+    out = grainca.open(tmp_path / "o.h5")
+    assert out.scene["time"]["end"] == 1.0 and out.steps == 4
+    sim = grainca.Simulation.from_checkpoint(tmp_path / "o.h5")
+    assert (sim.steps, sim.time) == (4, 1.2)
+    sim.run()                      # at its end already: the first step at or after 1.0
+    assert sim.steps == 4
+    with pytest.raises(ValueError, match="give time.end = 0.9"):
+        grainca.Simulation(out.scene)   # as a new scene it is refused
+
+
 def test_resume_end_between_two_steps_is_refused(tmp_path):
     (tmp_path / "s.toml").write_text(cli.SMALL)
     assert run("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5").returncode == 0

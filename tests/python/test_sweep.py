@@ -265,8 +265,8 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
         nt = h5py.File(exe / "m0000.h5", "r")["time"].shape[0]
         assert dict(ds.sizes) == {"lattice_seed": 3, "segregation_k_s": 2, "time": nt, "z": 20}
         assert ds["lattice_seed"].dtype == np.int64 and list(ds["lattice_seed"].values) == [1, 2, 3]
-        assert list(ds["segregation.k_s"].values) == [0.25, 1.0]
-        assert ds["segregation.k_s"].attrs["key"] == "segregation.k_s"
+        assert list(ds["segregation_k_s"].values) == [0.25, 1.0]
+        assert ds["segregation_k_s"].attrs["key"] == "segregation.k_s"
         assert ds.mean_size.dims == ("lattice_seed", "segregation_k_s", "time", "z")
         assert ds.crushes.dims == ("lattice_seed", "segregation_k_s", "time")
         assert ds.name.values.tolist() == [["m0000", "m0001"], ["m0002", "m0003"], ["m0004", "m0005"]]
@@ -288,6 +288,32 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
         assert not np.array_equal(ds.mean_size.isel(lattice_seed=0), ds.mean_size.isel(lattice_seed=1))
 
 
+def test_an_index_of_grainca_0_2_0_with_dotted_names_still_opens_draws_and_is_rewritten(reference, tmp_path):
+    """grainca <= 0.2.0 named the index's dimensions by the dotted keys: such an index
+    is made here from this one (the same datasets, the scales renamed)."""
+    d = tmp_path / "old"
+    shutil.copytree(reference / "exe", d)
+    with h5py.File(d / "index.h5", "r+") as f:
+        for key in ("lattice.seed", "segregation.k_s"):
+            f.move(key.replace(".", "_"), key)
+            f[key].make_scale(key)
+    with xr.open_dataset(d / "index.h5", engine="h5netcdf") as ds:
+        assert ds.mean_size.dims == ("lattice.seed", "segregation.k_s", "time", "z")
+        assert list(ds["segregation.k_s"].values) == [0.25, 1.0]
+    from grainca import figures
+
+    fig = figures.sweep_grid(d / "index.h5")
+    labels = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert any("k_s = 0.25" in t for t in labels) and any("seed = 3" in t for t in labels), labels
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    # A rerun finds every member complete and writes the index as this grainca does.
+    r = run("sweep", reference / "sweep.toml", "-o", d, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert (d / "index.h5").read_bytes() == (reference / "exe" / "index.h5").read_bytes()
+
+
 def test_index_only_rewrites_the_same_index(reference, tmp_path):
     d = tmp_path / "copy"
     shutil.copytree(reference / "exe", d)
@@ -306,7 +332,8 @@ def test_zip_mode_has_a_member_dimension_and_final_means_when_times_differ(tmp_p
         assert dict(ds.sizes) == {"member": 2, "z": 20}
         assert list(ds.member.values) == [0, 1]
         assert ds["time_end"].dims == ("member",) and list(ds["time_end"].values) == [0.5, 1.0]
-        assert list(ds["segregation.mean"].values) == ["row", "x-neighbours"]
+        assert list(ds["segregation_mean"].values) == ["row", "x-neighbours"]
+        assert ds["segregation_mean"].attrs["key"] == "segregation.mean"
         assert {"time_end", "segregation_mean"} <= set(ds.coords)
         assert "mean_size" not in ds and "time" not in ds     # the records do not line up
         assert ds.final_mean_size.dims == ("member", "z")
@@ -369,7 +396,7 @@ def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_pa
     # The way cleared, a rerun runs what failed; m0001 fails again, alone (exit 2 now).
     (d / "m0002.h5.run.tmp").unlink()
     r = run("sweep", sweep, "-o", d)
-    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1
+    assert r.returncode == 2 and r.stderr.splitlines()[1:] == [f"grainca: 2 of 3 members complete; index {d}/index.h5"]
     assert (d / "m0002.h5").is_file() and not (d / "m0002.error").exists()
 
     # Python reports the same failure, from the member's own process.

@@ -351,11 +351,16 @@ inline TomlValue parse_toml_text(const std::string& text, const std::string& nam
     return v;
 }
 
-// A new scene (a file, text, a sweep's member): parsed and checked, its times whole steps.
-inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
-    Scene sc = parse_scene(parse_toml_text(text, name));
+// A new scene (a file, text, a sweep's member, a dict given to Python's Simulation):
+// parsed and checked, its times whole steps. A stored scene is parse_scene's alone.
+inline Scene parse_new_scene(const TomlValue& v) {
+    Scene sc = parse_scene(v);
     check_whole_steps(sc);
     return sc;
+}
+
+inline Scene parse_scene_text(const std::string& text, const std::string& name = "scene") {
+    return parse_new_scene(parse_toml_text(text, name));
 }
 
 // A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
