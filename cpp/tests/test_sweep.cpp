@@ -153,9 +153,9 @@ TEST_CASE("bad sweep files are refused with one line that names the key") {
          "sweep.mode = \"zip\" needs lists of equal length: sweep.vary.\"lattice.seed\" has 2 values, "
          "sweep.vary.\"segregation.k_s\" has 3"},
         {"[sweep.vary]\n\"segregation.k_x\" = [1.0]\n", base,
-         "sweep.vary.\"segregation.k_x\" is not a scene key (unknown key segregation.k_x)"},
+         "sweep.vary.\"segregation.k_x\" is not a scene key (unknown key segregation.k_x (did you mean segregation.k_s?))"},
         {"[sweep.vary]\n\"segregaton.k_s\" = [1.0]\n", base,
-         "sweep.vary.\"segregaton.k_s\" is not a scene key (unknown table [segregaton])"},
+         "sweep.vary.\"segregaton.k_s\" is not a scene key (unknown table [segregaton] (did you mean [segregation]?))"},
         {"[sweep.vary]\n\"lattice.nz.x\" = [1]\n", base,
          "sweep.vary.\"lattice.nz.x\" is not a scene key (a scene key is TABLE.KEY, e.g. segregation.k_s)"},
         {"[sweep.vary]\n\"initial.small\" = [0.1]\n", base,
@@ -173,7 +173,7 @@ TEST_CASE("bad sweep files are refused with one line that names the key") {
         {"[sweep.vary]\n\"lattice.seed\" = [1]\n", "", "test.toml: no base scene (give sweep.base = \"scene.toml\", or the scene's tables beside [sweep])"},
         {"", base, "test.toml: no [sweep] table (a sweep file is a [sweep] table and a base scene, docs/sweeps.md)"},
         {"[sweep.vary]\n\"lattice.seed\" = [1]\n", base + "[mixing]\nDD = 1.0\n",
-         "the base scene: unknown key mixing.DD (in member m0000: lattice.seed = 1)"},
+         "the base scene: unknown key mixing.DD (did you mean mixing.D?) (in member m0000: lattice.seed = 1)"},
         {"[sweep.vary\n", base, "test.toml: not valid TOML"},
     };
     for (const auto& c : cases) {

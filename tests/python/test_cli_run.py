@@ -64,7 +64,8 @@ def test_run_writes_one_complete_file(tmp_path):
     (tmp_path / "s.toml").write_text(SMALL)
     r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
     assert r.returncode == 0, r.stderr
-    assert r.stderr == ""  # no terminal, no --progress: silent
+    # No terminal, no --progress: no progress line, only the one-line summary (issue 25).
+    assert len(r.stderr.splitlines()) == 1 and r.stderr.startswith(f"grainca: wrote {tmp_path / 'out.h5'}: t = "), r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5", "s.toml"]
     with h5py.File(tmp_path / "out.h5", "r") as f:
         assert f.attrs["format"] == "grainca" and f.attrs["format_version"] == 1
