@@ -39,8 +39,14 @@ def exact_rows(t, nz):
     return phi * S_SMALL + (1 - phi) * S_LARGE
 
 
+def whole_end(t, dt):
+    """The first whole step at or after t: a scene's time.end must be one (these runs stop
+    at their own times with run(until=...), so the end changes nothing they compute)."""
+    return np.ceil(t / dt - 1e-9) * dt
+
+
 def seg_scene(nz, nx, seed, c=0.1, conversion="calibrated", **extra):
-    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c / nz, "end": 2.0},
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c / nz, "end": whole_end(2.0, c / nz)},
           "initial": {"kind": "bidisperse", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
           # the dense draw layout: the one the shipped study (tools/accuracy.py) was made with,
           # so that its numbers come back bit for bit below (the event layout has the same law),
@@ -184,7 +190,8 @@ def test_calibrated_mixing_at_large_lambda_is_biased():
     q = (np.arange(nz * 64) + 0.5) / (nz * 64)
     errs = {}
     for lam in (0.1, 10.0):
-        sc = {"lattice": {"nz": nz, "nx": 1000, "seed": 1}, "time": {"dt": lam / nz ** 2 / D, "end": 1.0},
+        dt = lam / nz ** 2 / D
+        sc = {"lattice": {"nz": nz, "nx": 1000, "seed": 1}, "time": {"dt": dt, "end": whole_end(1.0, dt)},
               "initial": {"kind": "layered", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
               "mixing": {"D": D}}
         sim = grainca.Simulation(sc, threads=1)

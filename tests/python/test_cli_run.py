@@ -87,8 +87,12 @@ def test_progress_line(tmp_path):
                        capture_output=True, stdin=subprocess.DEVNULL, timeout=HANG)
     assert r.returncode == 0
     err = r.stderr.decode()
-    assert err.startswith("\rgrainca: step ") and err.endswith("\n") and err.count("\n") == 1
-    line = err.rstrip("\n").split("\r")[-1]
+    # The progress line, ended, then the one-line summary of the run (issue 25).
+    progress, summary, rest = err.split("\n")
+    assert rest == ""
+    assert err.startswith("\rgrainca: step ") and err.endswith("\n")
+    assert summary.startswith(f"grainca: wrote {tmp_path / 'out.h5'}: t = 2 after 100 steps (")
+    line = progress.split("\r")[-1]
     assert line.startswith("grainca: step 100/100  t 2") and "cell-updates/s" in line and "ETA" in line
     assert "  seg sub-steps 1/step  " in line  # SMALL's c stays below c_max: no step is split
 

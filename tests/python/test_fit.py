@@ -500,7 +500,9 @@ def test_the_figure_shows_data_model_and_history(tmp_path):
     res = grainca.fit(CRUSH, obs, {"comminution.k_b": (0.1, 10.0)}, bootstrap=0, scan=3)
     fig = res.figure()
     titles = [ax.get_title() for ax in fig.axes]
-    assert titles[0].startswith("row means") and titles[1].startswith("gradings") and titles[2] == "objective history"
+    assert titles[0].startswith("row means") and titles[1].startswith("gradings") and titles[2] == (
+        "objective history\n(CA evaluations are noisy: they scatter about the fit's cost)")   # a CA fit (issue 25)
+    assert res.model == "ca"
     # the row-mean panel holds the data (points) and the model (lines) at each time shown
     lines = fig.axes[0].get_lines()
     assert len(lines) == 2 * 3

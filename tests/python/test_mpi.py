@@ -316,7 +316,9 @@ def test_an_error_in_a_step_stops_every_rank_with_the_serial_message(tmp_path):
     # Strict fixed steps: segregation's c passes 2 late in the run, on one rank's rows: the
     # maximum is agreed, so every rank stops at the same step and rank 0 reports what the
     # serial build does.
+    # (The snapshot at 0.25 is 62.5 steps of dt = 0.004, refused: 0.252 is 63.)
     scene = write_scene(tmp_path / "s.toml", vary(SCENES["open"], ("dt = 0.001", "dt = 0.004"), ("end = 0.5", "end = 50"),
+                                                  ("snapshots = [0.0, 0.25]", "snapshots = [0.0, 0.252]"),
                                                   ("k_s = 1.0", 'k_s = 1.0\nsubsteps = "off"')))
     s = serial("run", scene, "-o", tmp_path / "a.h5", *QUIET)
     assert s.returncode == 2 and "segregation: c = rate*dt reaches" in s.stderr

@@ -55,7 +55,7 @@ CASES = {
     # The event layout (segregation.draws = "auto") with small bounds, where pair-rows are
     # drawn by events, and with bounds on both sides of 1/16 in one run (EVENTS asserts it).
     "events-row-poly": scene(lattice={"nz": 8, "nx": 300, "seed": 11}, initial=POLY, segregation={"k_s": 1.0},
-                             time={"dt": 0.003, "end": 1.0}),
+                             time={"dt": 0.003, "end": 0.999}),
     "events-row-literal-shear": scene(lattice={"nz": 7, "nx": 200, "seed": 12}, initial=BI,
                                       shear={"profile": [1.0, 0.2, 0.0, -1.0, 2.0, 0.5, 1.0]},
                                       segregation={"k_s": 1.0}, rates={"conversion": "literal"},

@@ -210,9 +210,10 @@ def test_a_flipped_byte_in_an_attribute_is_refused(reference, tmp_path):
     _, ref_path, _ = reference
     raw = ref_path.read_bytes()
     # The scene's text: one digit of a number changed, still a valid canonical scene.
-    k = raw.index(b"k_s = 0.050000000000000003")
+    # (The text has shortest round-trip floats since issue 25: "k_s = 0.05", made 0.06.)
+    k = raw.index(b"k_s = 0.05\n")
     p = tmp_path / "scene.h5"
-    p.write_bytes(raw[:k + 10] + b"6" + raw[k + 11:])
+    p.write_bytes(raw[:k + 9] + b"6" + raw[k + 10:])
     refused(p, "checksum")   # scene_crc32 or strings_crc32, whichever a reader checks first
     # The name of the root attribute "lattice_time" in the root's object header.
     k = raw.index(b"lattice_time")
