@@ -142,9 +142,16 @@ def ca_dt(problem, nz, c):
     return min(limits)
 
 
+def whole_end(dt):
+    """The first whole step at or after the last of TIMES: a scene's time.end must be a
+    whole number of steps; the runs stop at their own times (run(until=t)), so this end
+    changes nothing they compute."""
+    return math.ceil(max(TIMES) / dt - 1e-9) * dt
+
+
 def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated", substeps="auto"):
     p = PROBLEMS[problem]
-    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": whole_end(dt)},
           "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
           # and a word per decision (rates.draw_bits = 32; 16 has the same law, other bits)
           "rates": {"conversion": conversion, "draw_bits": 32}}
@@ -351,7 +358,7 @@ EXTRA_QUICK = dict(
 
 
 def extra_scene(problem, nz, nx, dt, seed):
-    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": max(TIMES)},
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": whole_end(dt)},
           "initial": {"kind": "powerlaw", "alpha": -2.0}}
     sc.update(json.loads(json.dumps(EXTRA[problem]["rules"])))
     return sc
