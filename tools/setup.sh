@@ -19,6 +19,7 @@ DEBIAN_PACKAGES=(
   python3-dev python3-venv
   openmpi-bin libopenmpi-dev
   netcdf-bin
+  libudunits2-0
 )
 # Only root can use these: tests/python/test_wheel.py makes a bare Debian root
 # filesystem to install the wheel into (it skips for a normal user).

@@ -64,7 +64,8 @@ def test_run_writes_one_complete_file(tmp_path):
     (tmp_path / "s.toml").write_text(SMALL)
     r = run("run", tmp_path / "s.toml", "-o", tmp_path / "out.h5")
     assert r.returncode == 0, r.stderr
-    assert r.stderr == ""  # no terminal, no --progress: silent
+    # No terminal, no --progress: no progress line, only the one-line summary (issue 25).
+    assert len(r.stderr.splitlines()) == 1 and r.stderr.startswith(f"grainca: wrote {tmp_path / 'out.h5'}: t = "), r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5", "s.toml"]
     with h5py.File(tmp_path / "out.h5", "r") as f:
         assert f.attrs["format"] == "grainca" and f.attrs["format_version"] == 1
@@ -86,8 +87,12 @@ def test_progress_line(tmp_path):
                        capture_output=True, stdin=subprocess.DEVNULL, timeout=HANG)
     assert r.returncode == 0
     err = r.stderr.decode()
-    assert err.startswith("\rgrainca: step ") and err.endswith("\n") and err.count("\n") == 1
-    line = err.rstrip("\n").split("\r")[-1]
+    # The progress line, ended, then the one-line summary of the run (issue 25).
+    progress, summary, rest = err.split("\n")
+    assert rest == ""
+    assert err.startswith("\rgrainca: step ") and err.endswith("\n")
+    assert summary.startswith(f"grainca: wrote {tmp_path / 'out.h5'}: t = 2 after 100 steps (")
+    line = progress.split("\r")[-1]
     assert line.startswith("grainca: step 100/100  t 2") and "cell-updates/s" in line and "ETA" in line
     assert "  seg sub-steps 1/step  " in line  # SMALL's c stays below c_max: no step is split
 
