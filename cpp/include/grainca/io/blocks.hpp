@@ -77,8 +77,8 @@ class LatticeReader {
         using namespace h5;
         const std::string what = path + ": dataset /" + name;
         if (!has_link(f_, name)) throw FileError(what + " is missing");
-        d_ = Handle(H5Dopen2(f_, name.c_str(), H5P_DEFAULT), H5Dclose, what);
-        Handle sp(H5Dget_space(d_), H5Sclose, what);
+        d_ = opened(H5Dopen2(f_, name.c_str(), H5P_DEFAULT), H5Dclose, what);
+        Handle sp = opened(H5Dget_space(d_), H5Sclose, what);
         rank_ = H5Sget_simple_extent_ndims(sp);
         const int want = slab < 0 ? 2 : 3;
         if (rank_ != want)
@@ -92,8 +92,9 @@ class LatticeReader {
             throw FileError(what + " is " + std::to_string(d[0]) + " x " + std::to_string(d[1]) +
                             ", which does not fit the scene (lattice.nz = " + std::to_string(nz) +
                             ", lattice.nx = " + std::to_string(nx) + ")");
-        Handle ft(H5Dget_type(d_), H5Tclose, what);
+        Handle ft = opened(H5Dget_type(d_), H5Tclose, what);
         if (H5Tget_class(ft) != H5T_FLOAT) throw FileError(what + " has the wrong element type");
+        check_declared_size(d_, static_cast<hsize_t>(nz) * static_cast<hsize_t>(nx), what);  // before a reader allocates it
     }
 
     void read(Index first, Index count, double* out) const {

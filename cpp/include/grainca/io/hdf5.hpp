@@ -7,9 +7,11 @@
 #include <hdf5.h>
 #include <hdf5_hl.h>
 
+#include "checked_driver.hpp"
 #include "errors.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -117,6 +119,13 @@ class Handle {
 
 inline void check(herr_t r, const std::string& what) {
     if (r < 0) throw IoError(what + ": " + last_error());
+}
+
+// A handle of a file being read: failing to get one is the file's fault (metadata that
+// fails its checksum, say), bad input, so a FileError.
+inline Handle opened(hid_t id, Handle::Closer close, const std::string& what) {
+    if (id < 0) throw FileError(what + " cannot be read, damaged (" + last_error() + ")");
+    return Handle(id, close, what);
 }
 
 template <class T>
@@ -327,6 +336,72 @@ inline void attach(hid_t var, hid_t scale, unsigned idx, const std::string& what
 
 // ---- reading -------------------------------------------------------------
 
+// HDF5's signature at offset 0, 512, 1024, ... (where a user block may put it).
+inline bool has_hdf5_signature(const std::string& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) return false;
+    static const unsigned char sig[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+    bool found = false;
+    struct stat st;
+    if (::fstat(fd, &st) == 0 && S_ISREG(st.st_mode))
+        for (std::uint64_t at = 0; !found && at + 8 <= static_cast<std::uint64_t>(st.st_size); at = at ? at * 2 : 512) {
+            unsigned char b[8];
+            found = driver::pread_all(fd, b, 8, at) && std::equal(b, b + 8, sig);
+        }
+    ::close(fd);
+    return found;
+}
+
+// Opens a file for reading through the checked driver (checked_driver.hpp), after the
+// checks every reader makes: a regular, non-empty HDF5 file (a FIFO or a device would
+// block or never end). Every problem is a FileError naming the file.
+inline Handle open_for_reading(const std::string& path) {
+    quiet();
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
+    if (!S_ISREG(st.st_mode)) throw FileError(path + ": not a regular file");
+    if (st.st_size == 0) throw FileError(path + ": empty file, not a grainca output file");
+    Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose, "cannot open " + path);
+    check(H5Pset_driver(fapl, driver::id(), nullptr), "cannot open " + path);
+    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl);
+    if (fid < 0) {
+        const std::string why = last_error();
+        if (!has_hdf5_signature(path)) throw FileError(path + ": not an HDF5 file");
+        throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + why + ")");
+    }
+    return Handle(fid, H5Fclose, path);
+}
+
+// Deflate never shrinks data by more than 1032 times.
+constexpr double deflate_max_ratio = 1032;
+
+// The bytes a dataset declares must fit the file before they are allocated: at most
+// the file's size, or deflate_max_ratio times it when compressed. So a damaged or
+// hostile extent (2^40 records in a file of kilobytes) is refused with one line
+// instead of exhausting memory.
+inline void check_declared_size(hid_t ds, hsize_t elements, const std::string& what) {
+    Handle ft = opened(H5Dget_type(ds), H5Tclose, what);
+    Handle dcpl = opened(H5Dget_create_plist(ds), H5Pclose, what);
+    bool deflate = false;
+    const int nf = H5Pget_nfilters(dcpl);
+    for (int k = 0; k < nf; ++k) {
+        unsigned flags = 0, cd[8];
+        size_t ncd = 8;
+        char name[16];
+        deflate = deflate || H5Pget_filter2(dcpl, static_cast<unsigned>(k), &flags, &ncd, cd, sizeof name, name, nullptr) ==
+                                 H5Z_FILTER_DEFLATE;
+    }
+    const hid_t fid = H5Iget_file_id(ds);
+    hsize_t file_bytes = 0;
+    const bool sized = fid >= 0 && H5Fget_filesize(fid, &file_bytes) >= 0;
+    if (fid >= 0) H5Fclose(fid);
+    if (!sized) throw FileError(what + ": cannot tell the file's size (" + last_error() + ")");
+    const double declared = static_cast<double>(elements) * static_cast<double>(H5Tget_size(ft));
+    if (declared > static_cast<double>(file_bytes) * (deflate ? deflate_max_ratio : 1.0))
+        throw FileError(what + " declares " + std::to_string(elements) + " values (" + std::to_string(declared / 1e6) +
+                        " MB), more than a file of " + std::to_string(file_bytes) + " bytes can hold (damaged or not grainca's)");
+}
+
 inline bool has_link(hid_t loc, const std::string& name) { return H5Lexists(loc, name.c_str(), H5P_DEFAULT) > 0; }
 inline bool has_attr(hid_t obj, const std::string& name) { return H5Aexists(obj, name.c_str()) > 0; }
 
@@ -335,9 +410,9 @@ inline std::string read_attr_string(hid_t obj, const std::string& name, const st
     const htri_t e = H5Aexists(obj, name.c_str());
     if (e < 0) throw FileError(where + ": cannot read attribute " + name + ", damaged (" + last_error() + ")");
     if (e == 0) throw FileError(where + ": attribute " + name + " is missing");
-    Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
-    Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
-    Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
+    Handle a = opened(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
+    Handle ft = opened(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
+    Handle sp = opened(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
     if (H5Tget_class(ft) != H5T_STRING || H5Tis_variable_str(ft) <= 0 || H5Sget_simple_extent_npoints(sp) != 1)
         throw FileError(where + ": attribute " + name + " is not a string");
     Handle t = utf8_string_type();
@@ -348,11 +423,30 @@ inline std::string read_attr_string(hid_t obj, const std::string& name, const st
     return s;
 }
 
-// CRC-32 of every variable-length string attribute of the root and of the objects
-// linked from it (HDF5 keeps those values in its global heap, which has no checksum,
-// while numbers and fixed-length strings sit in checksummed object headers): over
-// "path\0name\0value\0" for each, sorted by (path, name), the root's path "/".
-// grainca's files are flat, so these are all of their attributes.
+// The values of a dataset of variable-length strings (a sweep index's names and errors).
+inline std::vector<std::string> read_strings(hid_t ds, const std::string& what) {
+    Handle sp = opened(H5Dget_space(ds), H5Sclose, what);
+    const hssize_t n = H5Sget_simple_extent_npoints(sp);
+    if (n < 0) throw FileError(what + " cannot be read, damaged (" + last_error() + ")");
+    check_declared_size(ds, static_cast<hsize_t>(n), what);
+    std::vector<char*> p(static_cast<std::size_t>(n), nullptr);
+    Handle t = utf8_string_type();
+    if (n > 0 && H5Dread(ds, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()) < 0)
+        throw FileError(what + " cannot be read (" + last_error() + ")");
+    std::vector<std::string> out;
+    out.reserve(p.size());
+    for (char* c : p) out.emplace_back(c ? c : "");
+    if (n > 0) H5Dvlen_reclaim(t, sp, H5P_DEFAULT, p.data());
+    return out;
+}
+
+// CRC-32 of every variable-length string of the root and of the objects linked from it
+// (HDF5 keeps those values in its global heap, which has no checksum, while numbers and
+// fixed-length strings sit in checksummed object headers and chunks): over
+// "path\0name\0value\0" for each attribute, sorted by (path, name), the root's path "/";
+// a dataset of strings (a sweep index's) counts as the attribute "" of its path whose
+// value is its strings, each followed by "\0" but the last. grainca's files are flat,
+// so these are all of their strings; a run's file has no string datasets.
 inline std::uint32_t strings_crc32(hid_t file, const std::string& where) {
     std::vector<std::pair<std::string, std::string>> items;  // ("path\0name", value)
     auto collect = [&](hid_t obj, const std::string& path) {
@@ -365,8 +459,8 @@ inline std::uint32_t strings_crc32(hid_t file, const std::string& where) {
         if (H5Aiterate2(obj, H5_INDEX_NAME, H5_ITER_INC, &idx, on_attr, &names) < 0)
             throw FileError(where + ": cannot list the attributes of " + path + ", damaged (" + last_error() + ")");
         for (const std::string& n : names) {
-            Handle a(H5Aopen(obj, n.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + n);
-            Handle t(H5Aget_type(a), H5Tclose, where + ": attribute " + n);
+            Handle a = opened(H5Aopen(obj, n.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + n);
+            Handle t = opened(H5Aget_type(a), H5Tclose, where + ": attribute " + n);
             if (H5Tget_class(t) != H5T_STRING || H5Tis_variable_str(t) <= 0) continue;
             items.emplace_back(path + std::string(1, '\0') + n, read_attr_string(obj, n, where));
         }
@@ -380,8 +474,17 @@ inline std::uint32_t strings_crc32(hid_t file, const std::string& where) {
         std::string name(static_cast<std::size_t>(len), '\0');
         H5Lget_name_by_idx(file, ".", H5_INDEX_NAME, H5_ITER_INC, k, &name[0], static_cast<std::size_t>(len) + 1,
                            H5P_DEFAULT);
-        Handle o(H5Oopen(file, name.c_str(), H5P_DEFAULT), H5Oclose, where + ": object " + name);
+        Handle o = opened(H5Oopen(file, name.c_str(), H5P_DEFAULT), H5Oclose, where + ": object " + name);
         collect(o, name);
+        H5O_info_t oi;
+        if (H5Oget_info(o, &oi) < 0) throw FileError(where + ": object " + name + " cannot be read, damaged (" + last_error() + ")");
+        if (oi.type != H5O_TYPE_DATASET) continue;
+        Handle t = opened(H5Dget_type(o), H5Tclose, where + ": dataset /" + name);
+        if (H5Tget_class(t) != H5T_STRING || H5Tis_variable_str(t) <= 0) continue;
+        std::string joined;
+        const std::vector<std::string> values = read_strings(o, where + ": dataset /" + name);
+        for (std::size_t j = 0; j < values.size(); ++j) joined += (j ? std::string(1, '\0') : std::string()) + values[j];
+        items.emplace_back(name + std::string(1, '\0'), joined);
     }
     std::sort(items.begin(), items.end());
     std::string all;
@@ -389,15 +492,17 @@ inline std::uint32_t strings_crc32(hid_t file, const std::string& where) {
     return crc32(all);
 }
 
-// A file that carries strings_crc32 (written since 0.2.0) must match it.
+// A file that carries strings_crc32 (run files since 0.2.0, sweep indexes written after
+// grainca 0.2.0)
+// must match it.
 inline void check_strings_crc32(hid_t file, const std::string& where) {
     if (!has_attr(file, "strings_crc32")) return;
     std::uint32_t want = 0;
-    Handle a(H5Aopen(file, "strings_crc32", H5P_DEFAULT), H5Aclose, where + ": attribute strings_crc32");
+    Handle a = opened(H5Aopen(file, "strings_crc32", H5P_DEFAULT), H5Aclose, where + ": attribute strings_crc32");
     if (H5Aread(a, H5T_NATIVE_UINT32, &want) < 0)
         throw FileError(where + ": cannot read attribute strings_crc32 (" + last_error() + ")");
     if (strings_crc32(file, where) != want)
-        throw FileError(where + ": its string attributes do not match their checksum strings_crc32 (the file is damaged)");
+        throw FileError(where + ": its strings do not match their checksum strings_crc32 (the file is damaged)");
 }
 
 template <class T>
@@ -405,9 +510,9 @@ T read_attr_scalar(hid_t obj, const std::string& name, const std::string& where)
     const htri_t e = H5Aexists(obj, name.c_str());
     if (e < 0) throw FileError(where + ": cannot read attribute " + name + ", damaged (" + last_error() + ")");
     if (e == 0) throw FileError(where + ": attribute " + name + " is missing");
-    Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
-    Handle ft(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
-    Handle sp(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
+    Handle a = opened(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose, where + ": attribute " + name);
+    Handle ft = opened(H5Aget_type(a), H5Tclose, where + ": attribute " + name);
+    Handle sp = opened(H5Aget_space(a), H5Sclose, where + ": attribute " + name);
     const H5T_class_t c = H5Tget_class(ft);
     const bool want_int = !std::is_same_v<T, double>;
     if ((want_int && c != H5T_INTEGER) || (!want_int && c != H5T_FLOAT) || H5Sget_simple_extent_npoints(sp) != 1)
@@ -418,37 +523,85 @@ T read_attr_scalar(hid_t obj, const std::string& name, const std::string& where)
     return v;
 }
 
+// A dataset opened to be read whole or by slabs: its shape checked against `expect`
+// (-1: any extent) and its element class against T's, its size against the file's.
+struct DatasetToRead {
+    Handle ds;
+    std::vector<hsize_t> dims;
+    hsize_t elements = 1;
+};
+
+template <class T>
+DatasetToRead open_dataset(hid_t loc, const std::string& name, const std::vector<long long>& expect,
+                              const std::string& where) {
+    const std::string what = where + ": dataset /" + name;
+    if (!has_link(loc, name)) throw FileError(what + " is missing");
+    DatasetToRead d;
+    d.ds = opened(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, what);
+    Handle sp = opened(H5Dget_space(d.ds), H5Sclose, what);
+    const int rank = H5Sget_simple_extent_ndims(sp);
+    if (rank != static_cast<int>(expect.size()))
+        throw FileError(what + " has " + std::to_string(rank) + " dimensions, expected " + std::to_string(expect.size()));
+    d.dims.resize(static_cast<std::size_t>(rank));
+    H5Sget_simple_extent_dims(sp, d.dims.data(), nullptr);
+    std::string shape;
+    double n = 1;
+    for (int k = 0; k < rank; ++k) {
+        n *= static_cast<double>(d.dims[k]);
+        d.elements *= d.dims[k];
+        shape += (k ? " x " : "") + std::to_string(d.dims[k]);
+    }
+    for (int k = 0; k < rank; ++k)
+        if (expect[k] >= 0 && d.dims[k] != static_cast<hsize_t>(expect[k]))
+            throw FileError(what + " is " + shape + ", which does not fit the scene");
+    if (n > 0x1p62) throw FileError(what + " is " + shape + ": more values than any file holds");
+    Handle ft = opened(H5Dget_type(d.ds), H5Tclose, what);
+    const H5T_class_t c = H5Tget_class(ft);
+    if ((std::is_same_v<T, double> && c != H5T_FLOAT) || (!std::is_same_v<T, double> && c != H5T_INTEGER))
+        throw FileError(what + " has the wrong element type");
+    check_declared_size(d.ds, d.elements, what);
+    return d;
+}
+
 // Reads a whole dataset, checking its shape against `expect` (-1: any extent).
 template <class T>
 std::vector<T> read_dataset(hid_t loc, const std::string& name, const std::vector<long long>& expect,
                             const std::string& where, std::vector<hsize_t>* dims_out = nullptr) {
-    if (!has_link(loc, name)) throw FileError(where + ": dataset /" + name + " is missing");
-    Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, where + ": dataset /" + name);
-    Handle sp(H5Dget_space(ds), H5Sclose, where + ": dataset /" + name);
-    const int rank = H5Sget_simple_extent_ndims(sp);
-    if (rank != static_cast<int>(expect.size()))
-        throw FileError(where + ": dataset /" + name + " has " + std::to_string(rank) + " dimensions, expected " +
-                        std::to_string(expect.size()));
-    std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
-    H5Sget_simple_extent_dims(sp, dims.data(), nullptr);
-    hsize_t n = 1;
-    std::string shape;
-    for (int k = 0; k < rank; ++k) {
-        n *= dims[k];
-        shape += (k ? " x " : "") + std::to_string(dims[k]);
-    }
-    for (int k = 0; k < rank; ++k)
-        if (expect[k] >= 0 && dims[k] != static_cast<hsize_t>(expect[k]))
-            throw FileError(where + ": dataset /" + name + " is " + shape + ", which does not fit the scene");
-    Handle ft(H5Dget_type(ds), H5Tclose, where + ": dataset /" + name);
-    const H5T_class_t c = H5Tget_class(ft);
-    if ((std::is_same_v<T, double> && c != H5T_FLOAT) || (!std::is_same_v<T, double> && c != H5T_INTEGER))
-        throw FileError(where + ": dataset /" + name + " has the wrong element type");
-    std::vector<T> out(static_cast<std::size_t>(n));
-    if (n > 0 && H5Dread(ds, native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+    const DatasetToRead d = open_dataset<T>(loc, name, expect, where);
+    std::vector<T> out(static_cast<std::size_t>(d.elements));
+    if (d.elements > 0 && H5Dread(d.ds, native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
         throw FileError(where + ": dataset /" + name + " cannot be read (" + last_error() + ")");
-    if (dims_out) *dims_out = dims;
+    if (dims_out) *dims_out = d.dims;
     return out;
+}
+
+// Reads a dataset a slab of its first dimension at a time (about 1 MiB each) and
+// compares it with `expect` (its values in C order), without a copy of it in memory:
+// false if they differ. A read that fails (a checksum) is a FileError.
+template <class T>
+bool dataset_equals(hid_t loc, const std::string& name, const std::vector<long long>& shape, const std::vector<T>& expect,
+                    const std::string& where) {
+    const DatasetToRead d = open_dataset<T>(loc, name, shape, where);
+    if (d.elements != expect.size()) return false;
+    if (d.elements == 0) return true;
+    hsize_t row = 1;  // values per index of the first dimension
+    for (std::size_t k = 1; k < d.dims.size(); ++k) row *= d.dims[k];
+    const hsize_t per_slab = std::max<hsize_t>(1, (hsize_t(1) << 17) / std::max<hsize_t>(row, 1));
+    std::vector<T> buf(static_cast<std::size_t>(std::min(per_slab, d.dims[0]) * row));
+    Handle fs = opened(H5Dget_space(d.ds), H5Sclose, where + ": dataset /" + name);
+    for (hsize_t first = 0; first < d.dims[0]; first += per_slab) {
+        std::vector<hsize_t> start(d.dims.size(), 0), count = d.dims;
+        start[0] = first;
+        count[0] = std::min(per_slab, d.dims[0] - first);
+        check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr), "slab of " + name);
+        Handle ms(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose, "slab of " + name);
+        if (H5Dread(d.ds, native_type<T>(), ms, fs, H5P_DEFAULT, buf.data()) < 0)
+            throw FileError(where + ": dataset /" + name + " cannot be read (" + last_error() + ")");
+        const std::size_t n = static_cast<std::size_t>(count[0] * row);
+        if (!std::equal(buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n), expect.begin() + static_cast<std::ptrdiff_t>(first * row)))
+            return false;
+    }
+    return true;
 }
 
 }  // namespace h5
