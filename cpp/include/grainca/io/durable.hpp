@@ -12,6 +12,7 @@
 #include <dirent.h>
 #include <fcntl.h>
 #include <fstream>
+#include <signal.h>
 #include <string>
 #include <sys/file.h>
 #include <sys/stat.h>
@@ -112,28 +113,6 @@ inline void remove_flat_dir(const std::string& dir) {
     if (::rmdir(dir.c_str()) != 0 && errno != ENOENT) throw IoError("cannot remove " + dir + ": " + errno_text());
 }
 
-// Creates a directory under `target + ".tmp"`, lets `fill` write into it, and renames
-// it to `target`: the directory appears whole or not at all.
-template <class F>
-void create_dir_durably(const std::string& target, F&& fill) {
-    const std::string tmp = target + ".tmp";
-    remove_flat_dir(tmp);
-    if (::mkdir(tmp.c_str(), 0777) != 0) throw IoError("cannot create " + tmp + ": " + errno_text());
-    try {
-        fill(tmp);
-        fsync_path(tmp, true);
-    } catch (...) {
-        try {
-            remove_flat_dir(tmp);  // nothing was created
-        } catch (const IoError&) {
-        }
-        throw;
-    }
-    if (std::rename(tmp.c_str(), target.c_str()) != 0)
-        throw IoError("cannot rename " + tmp + " to " + target + ": " + errno_text());
-    fsync_path(parent_dir(target), true);
-}
-
 // An exclusive lock on a run directory for as long as one process runs it: a second
 // grainca on the same run is refused. The kernel drops it when the process dies, even
 // by kill -9, so a lock never outlives its holder.
@@ -171,5 +150,88 @@ class DirLock {
   private:
     int fd_ = -1;
 };
+
+// Renames directory `from` to `to` unless `to` exists: of two processes that do this
+// at the same instant exactly one succeeds. (Where the file system lacks
+// RENAME_NOREPLACE, rename(2) still refuses a `to` that holds files, as every
+// directory grainca makes does before it gets its name.)
+inline void rename_dir_no_replace(const std::string& from, const std::string& to) {
+    int r = -1;
+#ifdef RENAME_NOREPLACE
+    r = ::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE);
+    if (r != 0 && (errno == EINVAL || errno == ENOSYS)) r = std::rename(from.c_str(), to.c_str());
+#else
+    r = std::rename(from.c_str(), to.c_str());
+#endif
+    if (r == 0) return;
+    if (errno == EEXIST || errno == ENOTEMPTY)
+        throw FileError(to + "/ was created meanwhile by another grainca process");
+    throw IoError("cannot rename " + from + " to " + to + ": " + errno_text());
+}
+
+// The temporary name of a directory being made as `target`: its own for each process
+// (host and process id), so that a process never removes another's.
+inline std::string tmp_dir_prefix(const std::string& target) { return target + ".tmp."; }
+inline std::string host_name() {
+    char h[256] = {};
+    if (::gethostname(h, sizeof h - 1) != 0) return "host";
+    for (char* c = h; *c; ++c)
+        if (*c == '/' || *c == '.') *c = '_';
+    return h;
+}
+
+// Removes the temporary directories of processes on this host that died while making
+// `target` (a kill -9 mid-way): no such process, and no lock on the directory.
+inline void remove_stale_tmp_dirs(const std::string& target) {
+    const std::string dir = parent_dir(target), base = target.substr(target.find_last_of('/') + 1);
+    const std::string prefix = tmp_dir_prefix(base) + host_name() + ".";
+    for (const std::string& n : list_dir(dir)) {
+        if (n.compare(0, prefix.size(), prefix) != 0) continue;
+        const std::string digits = n.substr(prefix.size());
+        if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+        const pid_t pid = static_cast<pid_t>(std::stol(digits));
+        if (::kill(pid, 0) == 0 || errno != ESRCH) continue;  // alive (or not ours to judge)
+        const std::string p = (target.find('/') == std::string::npos ? "" : dir + "/") + n;
+        const int fd = ::open(p.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+        if (fd < 0) continue;
+        const bool unlocked = ::flock(fd, LOCK_EX | LOCK_NB) == 0;
+        if (unlocked) {
+            try {
+                remove_flat_dir(p);
+            } catch (const IoError&) {
+            }
+        }
+        ::close(fd);
+    }
+}
+
+// Creates a directory under a temporary name of this process's own, locks it, lets
+// `fill` write into it, and renames it to `target` unless that exists: the directory
+// appears whole or not at all, holding the lock returned from before it has its name,
+// and of two processes creating it at the same instant exactly one succeeds. The
+// other gets a FileError and leaves nothing behind.
+template <class F>
+DirLock create_dir_durably(const std::string& target, F&& fill) {
+    remove_stale_tmp_dirs(target);
+    const std::string tmp = tmp_dir_prefix(target) + host_name() + "." + std::to_string(::getpid());
+    remove_flat_dir(tmp);  // this process's own, from an earlier attempt
+    if (::mkdir(tmp.c_str(), 0777) != 0) throw IoError("cannot create " + tmp + ": " + errno_text());
+    DirLock lock;
+    try {
+        lock = DirLock(tmp);
+        fill(tmp);
+        fsync_path(tmp, true);
+        rename_dir_no_replace(tmp, target);
+    } catch (...) {
+        lock.release();
+        try {
+            remove_flat_dir(tmp);  // nothing was created
+        } catch (const IoError&) {
+        }
+        throw;
+    }
+    fsync_path(parent_dir(target), true);
+    return lock;
+}
 
 }  // namespace grainca::io
