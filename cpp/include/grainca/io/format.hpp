@@ -16,6 +16,14 @@ constexpr std::int64_t format_version = 1;
 constexpr const char* snapshot_format_name = "grainca-snapshot";  // a run directory's snapshot
 constexpr const char* sweep_format_name = "grainca-sweep";        // a sweep's index (sweep_index.hpp)
 
+// The warning of every reader (grainca resume and info; grainca.open in Python, through
+// grainca._core) that finds the latest checkpoint of a run unreadable and uses the one
+// before it: `why` is what is wrong with the latest (a message naming it), `used` the
+// previous checkpoint's path.
+inline std::string checkpoint_fallback_warning(const std::string& why, const std::string& used) {
+    return why + "; using the previous checkpoint " + used + " instead";
+}
+
 // Snapshot k of a run in progress, in its run directory: snapshot_NNNNNN.h5, k mod 10^6
 // in six digits.
 inline std::string snapshot_file_name(std::size_t k) {

@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fcntl.h>
+#include <optional>
 #include <string>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -177,27 +178,11 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
 }
 
 // Opens a grainca output file for reading, after the checks every reader makes (a
-// regular, non-empty HDF5 file of this format and version); every problem is a
-// FileError naming the file.
+// regular, non-empty HDF5 file of this format and version, through the checked
+// driver); every problem is a FileError naming the file.
 inline h5::Handle open_run_file(const std::string& path) {
     using namespace h5;
-    quiet();
-    struct stat st;
-    if (::stat(path.c_str(), &st) != 0) throw FileError(path + ": no such file");
-    if (!S_ISREG(st.st_mode)) throw FileError(path + ": not a regular file");
-    if (st.st_size == 0) throw FileError(path + ": empty file, not a grainca output file");
-#if H5_VERSION_GE(1, 12, 0)
-    const htri_t is = H5Fis_accessible(path.c_str(), H5P_DEFAULT);
-#else
-    const htri_t is = H5Fis_hdf5(path.c_str());
-#endif
-    if (is <= 0) {
-        H5Eclear2(H5E_DEFAULT);
-        throw FileError(path + ": not an HDF5 file");
-    }
-    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
-    Handle f(fid, H5Fclose, path);
+    Handle f = open_for_reading(path);
     const htri_t has_format = H5Aexists(f, "format");
     if (has_format < 0) throw FileError(path + ": cannot read its attributes, damaged (" + last_error() + ")");
     const std::string format = has_format ? read_attr_string(f, "format", path) : "";
@@ -214,11 +199,13 @@ inline h5::Handle open_run_file(const std::string& path) {
     return f;
 }
 
-// Reads and checks a file written by write_run_file; every problem is a FileError
-// naming the file.
-// With lattice = false, /lattice is read and checked block by block but not kept (a
-// split run restores it block by block: run_lattice()).
-inline RunFile read_run_file(const std::string& path, bool lattice = true) {
+namespace detail {
+
+// Reads a file written by write_run_file, or, with `written`, checks that it holds
+// exactly `written` (the state just written, whose series is compared a slab at a
+// time, never copied: a run's series can take most of its memory). Every problem is
+// a FileError naming the file.
+inline RunFile read_or_check_run_file(const std::string& path, bool lattice, const RunFile* written) {
     using namespace h5;
     Handle f = open_run_file(path);
     RunFile rf;
@@ -266,47 +253,117 @@ inline RunFile read_run_file(const std::string& path, bool lattice = true) {
         throw FileError(path + ": attribute lattice_time is not steps * dt");
 
     Series& se = rf.series;
-    se.time = read_dataset<double>(f, "time", {-1}, path);
-    const long long nt = static_cast<long long>(se.time.size());
-    if (nt < 1) throw FileError(path + ": the time series is empty");
-    se.edges = read_dataset<double>(f, "size", {-1}, path);
-    const long long nb = static_cast<long long>(se.edges.size());
-    if (nb < 1 || !std::is_sorted(se.edges.begin(), se.edges.end()))
-        throw FileError(path + ": /size must hold increasing bin edges");
-    se.step = read_dataset<std::int64_t>(f, "step", {nt}, path);
-    se.cycle = read_dataset<std::int64_t>(f, "cycle", {nt}, path);
-    for (std::size_t k = 0; k < counters.size(); ++k) {
-        const CounterSpec& spec = counters[k].spec;
-        if (!absent[k]) {
-            se.counters[k] = read_dataset<std::uint64_t>(f, spec.name, {nt}, path);
-            continue;
+    if (written) {
+        // What was meant to be written, attribute by attribute, then the data.
+        auto differs = [&](const std::string& what) {
+            throw FileError(path + ": " + what + " is not what was written");
+        };
+        if (rf.status != written->status || rf.scene_text != written->scene_text) differs("its status or scene");
+        if (rf.progress.steps != written->progress.steps || rf.progress.cycles_done != written->progress.cycles_done ||
+            !(rf.progress.counters == written->progress.counters) || rf.record_every != written->record_every)
+            differs("its progress");
+        const Series& w = written->series;
+        const long long nt = static_cast<long long>(w.size()), nb = static_cast<long long>(w.bins());
+        bool same = dataset_equals<double>(f, "time", {nt}, w.time, path) && dataset_equals<double>(f, "size", {nb}, w.edges, path) &&
+                    dataset_equals<std::int64_t>(f, "step", {nt}, w.step, path) &&
+                    dataset_equals<std::int64_t>(f, "cycle", {nt}, w.cycle, path);
+        for (std::size_t k = 0; same && k < counters.size(); ++k)
+            same = dataset_equals<std::uint64_t>(f, counters[k].spec.name, {nt}, w.counters[k], path);
+        same = same && dataset_equals<double>(f, "mean_size", {nt, nz}, w.mean_size, path) &&
+               dataset_equals<std::int64_t>(f, "grading", {nt, nz, nb}, w.grading, path) &&
+               dataset_equals<double>(f, "snapshot_time", {-1}, written->snapshot_time, path) &&
+               dataset_equals<std::int64_t>(f, "snapshot_step", {-1}, written->snapshot_step, path);
+        if (!same) differs("its series");
+    } else {
+        se.time = read_dataset<double>(f, "time", {-1}, path);
+        const long long nt = static_cast<long long>(se.time.size());
+        if (nt < 1) throw FileError(path + ": the time series is empty");
+        se.edges = read_dataset<double>(f, "size", {-1}, path);
+        const long long nb = static_cast<long long>(se.edges.size());
+        if (nb < 1 || !std::is_sorted(se.edges.begin(), se.edges.end()))
+            throw FileError(path + ": /size must hold increasing bin edges");
+        se.step = read_dataset<std::int64_t>(f, "step", {nt}, path);
+        se.cycle = read_dataset<std::int64_t>(f, "cycle", {nt}, path);
+        for (std::size_t k = 0; k < counters.size(); ++k) {
+            const CounterSpec& spec = counters[k].spec;
+            if (!absent[k]) {
+                se.counters[k] = read_dataset<std::uint64_t>(f, spec.name, {nt}, path);
+                continue;
+            }
+            if (has_link(f, spec.name)) throw FileError(path + ": /" + spec.name + " without its attribute");
+            for (std::int64_t n : se.step) se.counters[k].push_back(spec.if_absent(sc, n));
         }
-        if (has_link(f, spec.name)) throw FileError(path + ": /" + spec.name + " without its attribute");
-        for (std::int64_t n : se.step) se.counters[k].push_back(spec.if_absent(sc, n));
+        se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
+        se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
+        rf.snapshot_time = read_dataset<double>(f, "snapshot_time", {-1}, path);
+        const long long ns = static_cast<long long>(rf.snapshot_time.size());
+        rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
     }
-    se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
-    se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
-    rf.snapshot_time = read_dataset<double>(f, "snapshot_time", {-1}, path);
-    const long long ns = static_cast<long long>(rf.snapshot_time.size());
-    rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
     if (!has_link(f, "snapshots")) throw FileError(path + ": dataset /snapshots is missing");
+    const RunFile& content = written ? *written : rf;
 
     // /lattice, block by block, with its row means and grading (to compare with the
     // last record below).
+    const std::size_t nb = content.series.bins();
     std::vector<double> mean(static_cast<std::size_t>(nz));
-    std::vector<std::int64_t> grad(static_cast<std::size_t>(nz * nb));
+    std::vector<std::int64_t> grad(static_cast<std::size_t>(nz) * nb);
     {
-        Handle again(H5Freopen(f), H5Fclose, path);
+        Handle again = opened(H5Freopen(f), H5Fclose, path);
         const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
         if (lattice) rf.lattice.resize(nz, nx);
         lat.for_each_block([&](Index first, Index count, const double* rows) {
             if (lattice) std::copy(rows, rows + count * nx, rf.lattice.data() + first * nx);
             row_means(rows, count, nx, mean.data() + first);
-            grading_rows(rows, count, nx, se.edges, grad.data() + first * nb);
+            grading_rows(rows, count, nx, content.series.edges, grad.data() + first * static_cast<Index>(nb));
         });
     }
-    check_consistency(rf, mean, grad, path);
+    check_consistency(content, mean, grad, path);
     return rf;
+}
+
+}  // namespace detail
+
+// Reads and checks a file written by write_run_file; every problem is a FileError
+// naming the file.
+// With lattice = false, /lattice is read and checked block by block but not kept (a
+// split run restores it block by block: run_lattice()).
+inline RunFile read_run_file(const std::string& path, bool lattice = true) {
+    return detail::read_or_check_run_file(path, lattice, nullptr);
+}
+
+// Reads back a file just written from `written` and checks it holds exactly that,
+// and passes every check a reader makes (checksums, the consistency of its lattice
+// with its last record), in memory of the order of one chunk.
+inline void check_written_run_file(const std::string& path, const RunFile& written) {
+    detail::read_or_check_run_file(path, false, &written);
+}
+
+// The latest readable checkpoint of run directory `dir`: checkpoint.h5 or, whatever is
+// wrong with that one, checkpoint_prev.h5, with the warning to give
+// (checkpoint_fallback_warning). Nothing if the directory holds neither; a FileError
+// (the latest's) if neither can be read.
+struct LatestCheckpoint {
+    RunFile file;
+    std::string path;
+    std::optional<std::string> warning;  // set when the previous one stands in for the latest
+};
+inline std::optional<LatestCheckpoint> read_latest_checkpoint(const std::string& dir, bool lattice = true) {
+    std::optional<std::string> first_error;
+    for (const std::string& p : {dir + "/checkpoint.h5", dir + "/checkpoint_prev.h5"}) {
+        struct stat st;
+        if (::lstat(p.c_str(), &st) != 0) continue;
+        try {
+            RunFile rf = read_run_file(p, lattice);
+            if (rf.status != "checkpoint") throw FileError(p + ": not a checkpoint (status " + rf.status + ")");
+            std::optional<std::string> warning;
+            if (first_error) warning = checkpoint_fallback_warning(*first_error, p);
+            return LatestCheckpoint{std::move(rf), p, warning};
+        } catch (const FileError& e) {
+            if (!first_error) first_error = e.what();
+        }
+    }
+    if (first_error) throw FileError(*first_error);
+    return std::nullopt;
 }
 
 // The lattice of a run file, or snapshot k (0-based) of a finished file, to read by blocks.
@@ -314,17 +371,24 @@ inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) {
     return LatticeReader(open_run_file(path), path, "lattice", -1, nz, nx);
 }
 inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, Index nz, Index nx) {
-    h5::quiet();
-    h5::Handle f(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, path);
-    return LatticeReader(std::move(f), path, "snapshots", static_cast<long long>(k), nz, nx);
+    return LatticeReader(h5::open_for_reading(path), path, "snapshots", static_cast<long long>(k), nz, nx);
 }
 // Reads snapshot k (0-based) of a finished file into out (nz x nx).
 inline void read_snapshot(const std::string& path, std::size_t k, Lattice& out) {
     finished_snapshot(path, k, out.rows(), out.cols()).read_all(out);
 }
 
+// The scene a snapshot file carries to tie it to its run: the run's scene without
+// its list of snapshot times, which would make every snapshot file (and the work of
+// checking it) grow with the number of snapshots.
+inline Scene snapshot_scene(Scene sc) {
+    sc.output.snapshots.clear();
+    return sc;
+}
+
 // One snapshot on its own (a run keeps them beside its checkpoints until it ends):
-// the same layout as a run file's /lattice, with the scene to tie it to its run.
+// the same layout as a run file's /lattice, with the run's snapshot_scene text to tie
+// it to its run.
 inline void write_snapshot_file(const std::string& path, const std::string& scene_text, std::int64_t step,
                                 double time, Index nz, Index nx, const RowsOut& rows) {
     using namespace h5;
@@ -343,23 +407,17 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
     f.commit();
 }
 
-// A snapshot file of the run of `sc` at `step`, checked, to read by blocks.
+// A snapshot file of the run whose snapshot_scene is `sc`, at `step`, checked, to read
+// by blocks. (Files of grainca 0.2.0 carry the whole scene: its snapshot times are
+// left out of the comparison too.)
 inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc, std::int64_t step) {
     using namespace h5;
-    quiet();
-#if H5_VERSION_GE(1, 12, 0)
-    if (H5Fis_accessible(path.c_str(), H5P_DEFAULT) <= 0) throw FileError(path + ": missing or not an HDF5 file");
-#else
-    if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError(path + ": missing or not an HDF5 file");
-#endif
-    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file, truncated or corrupt (" + last_error() + ")");
-    Handle f(fid, H5Fclose, path);
+    Handle f = open_for_reading(path);
     if (read_attr_string(f, "format", path) != snapshot_format_name) throw FileError(path + ": not a grainca snapshot");
     check_strings_crc32(f, path);
     Scene other;
     try {
-        other = parse_stored_scene_text(read_attr_string(f, "scene", path), path);
+        other = snapshot_scene(parse_stored_scene_text(read_attr_string(f, "scene", path), path));
     } catch (const SceneError& e) {
         throw FileError(path + ": its scene is not valid: " + e.what());
     }
@@ -368,6 +426,20 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
     if (read_attr_scalar<std::int64_t>(f, "step", path) != step)
         throw FileError(path + ": holds another step than its run expects");
     return LatticeReader(std::move(f), path, "lattice", -1, sc.lattice.nz, sc.lattice.nx);
+}
+
+// Reads and checks the data of every snapshot a file read with read_run_file lists: a
+// finished file's slabs of /snapshots, or a checkpoint's snapshot files beside it.
+inline void check_snapshots(const std::string& path, const RunFile& rf) {
+    const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
+    if (rf.status == "complete") {
+        for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k) finished_snapshot(path, k, nz, nx).check_all();
+        return;
+    }
+    const Scene sc = snapshot_scene(rf.scene);
+    const std::string slash = path.find('/') == std::string::npos ? "" : path.substr(0, path.find_last_of('/') + 1);
+    for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
+        open_snapshot_file(slash + snapshot_file_name(k), sc, rf.snapshot_step[k]).check_all();
 }
 
 }  // namespace grainca::io

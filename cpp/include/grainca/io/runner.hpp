@@ -5,7 +5,8 @@
 //   checkpoint_prev.h5  the one before it (a hard link kept when the next is switched in)
 //   snapshot_NNNNNN.h5  snapshot k, written before any checkpoint that counts it
 //   *.tmp               being written; never read
-// The run directory is created whole (as OUT.run.tmp/, then renamed). When the run
+// The run directory is created whole (as OUT.run.tmp.HOST.PID/, locked, then renamed
+// unless OUT.run/ exists: of two runs started at once, one gets it). When the run
 // ends, OUT.part is written from the series, the lattice and the snapshots, renamed
 // to OUT, and the run directory is renamed to OUT.run.done/ and removed.
 //
@@ -39,6 +40,9 @@ struct BasicRunOptions {
     std::function<void(const Sim&)> progress;
     // Called with a one-line warning (a checkpoint fell back to the previous one).
     std::function<void(const std::string&)> warn;
+    // start: an output that exists, or that another run writes meanwhile, is replaced
+    // when this run ends (--force); otherwise such an output refuses the start.
+    bool replace = false;
 };
 using RunOptions = BasicRunOptions<Simulation>;
 
@@ -55,8 +59,14 @@ class BasicRun {
         BasicRun r(out, std::move(opt));
         r.begin(scene, nullptr);
         remove_flat_dir(r.dir_ + ".done");
-        create_dir_durably(r.dir_, [&](const std::string& d) { write_text_durably(d + "/scene.toml", r.state_.scene_text); });
-        r.lock_ = DirLock(r.dir_);
+        r.lock_ = create_dir_durably(r.dir_, [&](const std::string& d) { write_text_durably(d + "/scene.toml", r.state_.scene_text); });
+        // Another run of this output may have finished (its OUT in place, its run
+        // directory gone) between the caller's look and this run's directory.
+        if (!r.opt_.replace && exists(out)) {
+            r.lock_.release();
+            remove_flat_dir(r.dir_);
+            throw FileError(out + " was written meanwhile by another grainca process");
+        }
         return r;
     }
 
@@ -102,9 +112,9 @@ class BasicRun {
         st.progress = sim.progress();
         try {
             write_run_file(tmp, st, rows_of(sim));
-            // Read back and checked (checksums, attributes against the data) before it
-            // may replace the previous checkpoint.
-            read_run_file(tmp, false);
+            // Read back and checked (checksums, attributes against the data, every value
+            // against what was meant) before it may replace the previous checkpoint.
+            check_written_run_file(tmp, st);
             fsync_path(tmp, false);
         } catch (const FileError& e) {
             std::remove(tmp.c_str());
@@ -150,10 +160,12 @@ class BasicRun {
     bool stop_requested() const { return opt_.stop && *opt_.stop; }
 
     // Sets up the simulation and the schedule for `scene` (time.end already final).
-    // With a checkpoint, restores its state and carries on its series.
-    void begin(const Scene& scene, const RunFile* from) {
+    // With a checkpoint, restores its state and carries on its series (moved from it).
+    void begin(const Scene& scene, RunFile* from) {
         state_.scene = scene;
         state_.scene_text = to_toml_text(scene);
+        snapshot_scene_ = snapshot_scene(scene);
+        snapshot_scene_text_ = to_toml_text(snapshot_scene_);
         if (from && scene.initial.kind == InitialKind::array) {
             Lattice l = from->lattice;  // a split run read the file without it
             if (l.size() == 0) run_lattice(from_path_, scene.lattice.nz, scene.lattice.nx).read_all(l);
@@ -165,10 +177,10 @@ class BasicRun {
         end_step_ = scene.time.end ? sim.step_at(*scene.time.end) : INT64_MAX;
         if (from) {
             restore_from(*sim_, *from, from_path_);
-            state_.series = from->series;
+            state_.series = std::move(from->series);
             state_.record_every = from->record_every;
-            state_.snapshot_time = from->snapshot_time;
-            state_.snapshot_step = from->snapshot_step;
+            state_.snapshot_time = std::move(from->snapshot_time);
+            state_.snapshot_step = std::move(from->snapshot_step);
             if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
         } else {
             state_.series.edges = grading_edges(max_size(sim));
@@ -177,6 +189,7 @@ class BasicRun {
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
         }
         warn_series_size();
+        state_.series.reserve(static_cast<std::size_t>(std::min(expected_records(), 0x1p40)), scene.lattice.nz);
         std::set<std::int64_t> snaps;
         for (double t : scene.output.snapshots) {
             const std::int64_t n = sim.step_at(t);
@@ -191,11 +204,16 @@ class BasicRun {
     // The series is kept in memory until the run ends (and then written whole): a
     // schedule of records that needs more than 1 GiB is most likely a mistake
     // ([output] every = dt on a long run), so it is said before the run starts.
-    void warn_series_size() const {
+    // The records the run will hold at its end (one more after each resume --end).
+    double expected_records() const {
         const Scene& sc = state_.scene;
-        const double records = cycles() ? static_cast<double>(sc.cycles->count) + 2
-                                        : static_cast<double>(end_step_) / static_cast<double>(state_.record_every) + 2;
-        const double bytes = records * (static_cast<double>(sc.lattice.nz) * static_cast<double>(state_.series.bins() + 1) * 8 + 48);
+        const double scheduled = cycles() ? static_cast<double>(sc.cycles->count) + 2
+                                          : static_cast<double>(end_step_) / static_cast<double>(state_.record_every) + 2;
+        return std::max(scheduled, static_cast<double>(state_.series.size()) + 2);
+    }
+    void warn_series_size() const {
+        const double records = expected_records();
+        const double bytes = records * state_.series.record_bytes(state_.scene.lattice.nz);
         if (bytes > 0x1p30 && opt_.warn) {
             char buf[160];
             std::snprintf(buf, sizeof buf, "%.0f records of %.3g MB each: the series will take %.3g GB of memory (and of the output)",
@@ -204,25 +222,16 @@ class BasicRun {
         }
     }
 
-    // Reads a checkpoint, falling back to the previous one; nullopt when the run
-    // directory holds none (the run was stopped before its first).
+    // Reads a checkpoint, falling back to the previous one (with a warning) whatever
+    // is wrong with the latest; nullopt when the run directory holds none (the run was
+    // stopped before its first).
     std::optional<RunFile> read_checkpoint() {
-        const std::string ck = dir_ + "/checkpoint.h5", prev = dir_ + "/checkpoint_prev.h5";
-        std::optional<std::string> first_error;
-        for (const std::string& p : {ck, prev}) {
-            if (!exists(p)) continue;
-            try {
-                RunFile rf = read_run_file(p, whole_lattice);
-                if (rf.status != "checkpoint") throw FileError(p + ": not a checkpoint (status " + rf.status + ")");
-                if (first_error && opt_.warn) opt_.warn(*first_error + "; using " + p + " instead");
-                from_path_ = p;
-                return rf;
-            } catch (const FileError& e) {
-                if (!first_error) first_error = e.what();
-            }
-        }
-        if (first_error) throw FileError(*first_error);
-        return std::nullopt;
+        std::optional<LatestCheckpoint> ck = read_latest_checkpoint(dir_, whole_lattice);
+        if (!ck) return std::nullopt;
+        if (ck->warning && opt_.warn) opt_.warn(*ck->warning);
+        latest_damaged_ = ck->warning.has_value();
+        from_path_ = ck->path;
+        return std::move(ck->file);
     }
 
     void resume_dir(std::optional<double> end) {
@@ -246,7 +255,12 @@ class BasicRun {
         check_end(end);
         // Snapshots the checkpoint counts must be there and of this run; later ones are redone.
         const std::size_t keep = state_.snapshot_time.size();
-        for (std::size_t k = 0; k < keep; ++k) open_snapshot_file(snapshot_path(k), sc, state_.snapshot_step[k]).check_all();
+        for (std::size_t k = 0; k < keep; ++k)
+            open_snapshot_file(snapshot_path(k), snapshot_scene_, state_.snapshot_step[k]).check_all();
+        // Everything is read and checked: from here on the run directory changes. A
+        // damaged latest checkpoint goes, so that the next checkpoint never keeps it
+        // as the previous one.
+        if (latest_damaged_) remove_if_exists(dir_ + "/checkpoint.h5");
         for (const std::string& n : list_dir(dir_)) {
             const std::optional<std::size_t> snap = snapshot_file_index(n);
             const bool stale_snapshot = snap && *snap >= keep;
@@ -271,17 +285,16 @@ class BasicRun {
         }
         // Carry the finished file's snapshots into a new run directory, then run on.
         remove_flat_dir(dir_ + ".done");
-        create_dir_durably(dir_, [&](const std::string& d) {
+        lock_ = create_dir_durably(dir_, [&](const std::string& d) {
             write_text_durably(d + "/scene.toml", state_.scene_text);
             for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
                 const LatticeReader snap = finished_snapshot(out_, k, sc.lattice.nz, sc.lattice.nx);
                 const std::string p = d + "/" + snapshot_file_name(k);
-                write_snapshot_file(p + ".tmp", state_.scene_text, state_.snapshot_step[k], state_.snapshot_time[k],
+                write_snapshot_file(p + ".tmp", snapshot_scene_text_, state_.snapshot_step[k], state_.snapshot_time[k],
                                     sc.lattice.nz, sc.lattice.nx, snap.rows());
                 publish(p + ".tmp", p);
             }
         });
-        lock_ = DirLock(dir_);
     }
 
     bool finished_now() {
@@ -339,9 +352,9 @@ class BasicRun {
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
         try {
-            write_snapshot_file(p + ".tmp", state_.scene_text, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
+            write_snapshot_file(p + ".tmp", snapshot_scene_text_, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
                                 rows_of(sim));
-            open_snapshot_file(p + ".tmp", sim.scene(), at).check_all();
+            open_snapshot_file(p + ".tmp", snapshot_scene_, at).check_all();
             publish(p + ".tmp", p);
         } catch (const FileError& e) {
             std::remove((p + ".tmp").c_str());
@@ -422,10 +435,10 @@ class BasicRun {
         const Scene& sc = st.scene;
         try {
             write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
-                return open_snapshot_file(snapshot_path(k), sc, st.snapshot_step[k]);
+                return open_snapshot_file(snapshot_path(k), snapshot_scene_, st.snapshot_step[k]);
             });
             try {
-                read_run_file(part, false);
+                check_written_run_file(part, st);
                 for (std::size_t k = 0; k < st.snapshot_time.size(); ++k)
                     finished_snapshot(part, k, sc.lattice.nz, sc.lattice.nx).check_all();
             } catch (const FileError& e) {
@@ -452,6 +465,9 @@ class BasicRun {
     DirLock lock_;
     BasicRunOptions<Sim> opt_;
     RunFile state_;
+    Scene snapshot_scene_;             // what each snapshot file is checked against
+    std::string snapshot_scene_text_;  // and carries
+    bool latest_damaged_ = false;      // resumed from checkpoint_prev.h5: checkpoint.h5 is bad
     std::optional<Sim> sim_;
     std::int64_t end_step_ = 0;
     std::vector<std::int64_t> snapshot_schedule_;

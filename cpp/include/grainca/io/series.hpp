@@ -6,6 +6,8 @@
 #include "grading.hpp"
 
 #include <cstdint>
+#include <new>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -24,6 +26,28 @@ struct Series {
 
     std::size_t size() const { return time.size(); }
     std::size_t bins() const { return edges.size(); }
+
+    // The memory of one record of an nz-row lattice: its time, step, cycle, counters,
+    // row means and grading (what the file holds of it, uncompressed).
+    double record_bytes(Index nz) const {
+        return 8.0 * (3.0 + static_cast<double>(counters.size())) +
+               8.0 * static_cast<double>(nz) * (1.0 + static_cast<double>(bins()));
+    }
+    // Room for `records` records in all, so that the series never reallocates while it
+    // grows (a reallocation holds the old and the new copy at once): only address space
+    // until records fill it. Nothing is reserved if the address space is refused.
+    void reserve(std::size_t records, Index nz) {
+        try {
+            time.reserve(records);
+            step.reserve(records);
+            cycle.reserve(records);
+            for (auto& c : counters) c.reserve(records);
+            mean_size.reserve(records * static_cast<std::size_t>(nz));
+            grading.reserve(records * static_cast<std::size_t>(nz) * bins());
+        } catch (const std::bad_alloc&) {
+        } catch (const std::length_error&) {
+        }
+    }
 
     // A record of the simulation's state, at schedule step `at` (>= its steps()
     // when the state is absorbing and no longer changes).
