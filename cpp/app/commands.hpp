@@ -3,6 +3,7 @@
 
 #include "command_line.hpp"
 #include "exit_codes.hpp"
+#include "interruptible.hpp"
 #include "run_to_end.hpp"
 
 #include <grainca/grainca.hpp>
@@ -19,12 +20,16 @@ inline int cmd_run(const Options& a) {
     namespace io = grainca::io;
     const std::string& out = a.output;
     const std::string dir = io::run_dir_of(out);
-    const grainca::Scene scene = grainca::load_scene(a.file);
+    const std::string file = a.file;
+    const grainca::Scene scene = interruptible(file, [file] { return grainca::load_scene(file); });
     if (!io::is_dir(io::parent_dir(out))) throw Usage("the directory of " + out + " does not exist");
     if (io::exists(out) && !a.force)
         throw Usage(out + " exists (use --force to replace it, or grainca resume " + out + " --end T to extend it)");
-    if (io::exists(dir) && !a.force)
+    if (io::is_dir(dir) && !a.force) {
+        const io::DirLock live(dir);  // refused, exit 2, while another grainca runs it
         throw Usage(dir + "/ holds an unfinished run (grainca resume " + out + " continues it; --force discards it)");
+    }
+    if (io::exists(dir) && !a.force) throw Usage(dir + " exists and is not a run directory");
     if (io::exists(out) && io::is_dir(out)) throw Usage(out + " is a directory");
 
     if (a.force && io::is_dir(dir)) {
@@ -35,7 +40,9 @@ inline int cmd_run(const Options& a) {
         io::remove_flat_dir(dir);
     }
     Progress progress;
-    SimRun run = SimRun::start(scene, out, run_options(a, progress));
+    auto opt = run_options(a, progress);
+    opt.replace = a.force;
+    SimRun run = SimRun::start(scene, out, std::move(opt));
     return run_to_end(run, progress, a, {"", "grainca resume " + out, true});
 }
 
@@ -91,6 +98,10 @@ inline void describe(std::ostream& os, const std::string& path, const grainca::i
     if (!rf.scene_text.empty() && rf.scene_text.back() != '\n') os << "\n";
 }
 
+// info reads every byte of data the file holds (and, for an unfinished run, its
+// snapshot files), each checked as a resume would check it: it exits 0 only on a file
+// that resume and grainca.open would take whole. A damaged latest checkpoint is shown
+// as resume would use it: the previous one, with resume's warning.
 inline int cmd_info(const Options& a) {
     namespace io = grainca::io;
     const std::string& p = a.file;
@@ -98,36 +109,30 @@ inline int cmd_info(const Options& a) {
     std::ostringstream os;
     if (io::is_dir(dir)) {
         os << "run: " << dir << "/ holds an unfinished run; grainca resume " << p << " continues it\n";
-        const std::string ck = dir + "/checkpoint.h5", prev = dir + "/checkpoint_prev.h5";
-        if (io::exists(ck) || io::exists(prev)) {
-            std::string which = ck;
-            io::RunFile rf;
-            try {
-                rf = io::read_run_file(ck);
-            } catch (const io::FileError& e) {
-                if (!io::exists(prev)) throw;
-                which = prev;
-                try {
-                    rf = io::read_run_file(prev);
-                } catch (const io::FileError&) {
-                    throw e;
-                }
-                os << "(" << ck << " cannot be read; showing the previous checkpoint)\n";
+        const std::optional<io::LatestCheckpoint> ck = io::read_latest_checkpoint(dir, false);
+        if (ck) {
+            if (ck->warning) {
+                std::cerr << "grainca: warning: " << one_line(*ck->warning) << std::endl;
+                os << "(" << dir << "/checkpoint.h5 cannot be read; showing the previous checkpoint)\n";
             }
-            describe(os, which, rf);
+            io::check_snapshots(ck->path, ck->file);
+            describe(os, ck->path, ck->file);
         } else {
             os << "no checkpoint yet: resume starts again from step 0\n";
         }
         if (io::exists(p)) os << "(" << p << " exists too, from an earlier run; the unfinished run will replace it)\n";
     } else {
-        describe(os, p, io::read_run_file(p));
+        const io::RunFile rf = io::read_run_file(p, false);
+        io::check_snapshots(p, rf);
+        describe(os, p, rf);
     }
     std::cout << os.str() << std::flush;
     return exit_done;
 }
 
 inline int cmd_check(const Options& a) {
-    const grainca::Scene sc = grainca::load_scene(a.file);
+    const std::string file = a.file;
+    const grainca::Scene sc = interruptible(file, [file] { return grainca::load_scene(file); });
     grainca::Simulation sim(sc, std::nullopt, 1);  // the checks that need the lattice
     std::cout << grainca::to_toml_text(sc);
     return exit_done;

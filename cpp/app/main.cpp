@@ -10,6 +10,7 @@
 #include "command_line.hpp"
 #include "commands.hpp"
 #include "exit_codes.hpp"
+#include "interruptible.hpp"
 #include "run_to_end.hpp"
 #include "sweep.hpp"
 
@@ -20,6 +21,7 @@
 #endif
 
 #include <csignal>
+#include <cstdlib>
 #include <exception>
 #include <iostream>
 #include <string>
@@ -52,6 +54,13 @@ int run_main(int argc, char** argv) {
                   << (grainca::have_openmp() ? "OpenMP" : "serial") << (mpi_build ? ", MPI" : "") << ", HDF5 "
                   << H5_VERS_MAJOR << "." << H5_VERS_MINOR << "." << H5_VERS_RELEASE << ")\n";
         return exit_done;
+    } catch (const StoppedEarly& e) {
+        std::cerr << "grainca: " << e.what() << std::endl;
+        std::cout << std::flush;
+#ifdef GRAINCA_MPI
+        MPI_Abort(MPI_COMM_WORLD, exit_interrupted);  // the other ranks wait to serve a run that never began
+#endif
+        std::_Exit(exit_interrupted);  // the reading thread may still run: no exit-time clean-up
     } catch (...) {
         const Failure f = failure_of(std::current_exception());
         std::cerr << "grainca: error: " << one_line(f.message) << std::endl;

@@ -4,6 +4,7 @@
 
 #include "command_line.hpp"
 #include "exit_codes.hpp"
+#include "interruptible.hpp"
 #include "run_to_end.hpp"
 
 #include <grainca/grainca.hpp>
@@ -26,7 +27,7 @@ inline int cmd_sweep(const Options& a) {
     const std::string& file = a.file;
     std::string dir = a.output;
     while (dir.size() > 1 && dir.back() == '/') dir.pop_back();
-    const grainca::Sweep sw = grainca::load_sweep(file);
+    const grainca::Sweep sw = interruptible(file, [file] { return grainca::load_sweep(file); });
     if (a.index_only) {
         if (!io::is_dir(dir)) throw Usage(dir + " is not a directory: there is nothing to index");
         io::write_sweep_index(dir, sw);

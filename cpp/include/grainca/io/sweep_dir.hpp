@@ -5,7 +5,8 @@
 //   <name>.error   the last failure of a member that is not complete
 // and index.h5 over all of them (sweep_index.hpp). What a member needs is decided
 // from these files alone, so a sweep may be stopped, rerun, or have its members run
-// by other processes (Python's grainca.sweep) and always picks up where it stands.
+// by other processes (Python's grainca.sweep) and always picks up where it stands; a
+// member's output counts as complete only once all of it has been read and checked.
 // A file that is in a member's way (another scene's output) is never replaced.
 #pragma once
 
@@ -78,7 +79,16 @@ inline MemberStatus member_status(const std::string& dir, const SweepMember& m) 
         } catch (const FileError& e) {
             return {MemberState::blocked, e.what() + move_away};
         }
-        if (head.status == "complete" && head.scene_text == m.scene_text) return {MemberState::complete, ""};
+        if (head.status == "complete" && head.scene_text == m.scene_text) {
+            // Complete only if whole: every byte of its data read and checked, as info
+            // does, so that a damaged member is said, never counted done.
+            try {
+                check_snapshots(out, read_run_file(out, false));
+            } catch (const FileError& e) {
+                return {MemberState::blocked, e.what() + move_away};
+            }
+            return {MemberState::complete, ""};
+        }
         if (head.status != "complete") return {MemberState::blocked, out + " is not a finished run (status " + head.status + ")" + move_away};
         return {MemberState::blocked, out + " holds another scene (" + detail::what_differs(*m.scene, head.scene_text, out) + ")" + move_away};
     }

@@ -5,6 +5,8 @@
 // as coordinates along it. It holds each member's name, status and error and, when
 // the members' records line up, their row means and event counters. It is written
 // from what is in DIR alone (sweep_dir.hpp), so `--index-only` rewrites the same file.
+// After grainca 0.2.0 it carries strings_crc32 (hdf5.hpp) over its string attributes and
+// datasets; an index without it (of 0.2.0 and before) is read as before.
 #pragma once
 
 #include "sweep_dir.hpp"
@@ -34,10 +36,7 @@ inline std::vector<CounterRef> index_counters() {
 
 inline MemberSeries read_member_series(const std::string& path) {
     using namespace h5;
-    quiet();
-    const hid_t fid = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (fid < 0) throw FileError(path + ": cannot open the HDF5 file (" + last_error() + ")");
-    Handle f(fid, H5Fclose, path);
+    Handle f = open_for_reading(path);
     MemberSeries s;
     s.time = read_dataset<double>(f, "time", {-1}, path);
     s.z = read_dataset<double>(f, "z", {-1}, path);
@@ -213,6 +212,9 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 attach(d, dz, static_cast<unsigned>(pdims.size()), "final_mean_size");
             }
         }
+        // Its strings (attributes, and the names and errors along the swept keys) live in
+        // HDF5's global heap, which has no checksum: their CRC-32, as a run's file has.
+        attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, part));  // the last attribute written
         f.commit();
         publish(part, path);
     } catch (...) {
