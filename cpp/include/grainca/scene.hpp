@@ -42,8 +42,11 @@ inline Scene parse_scene(const TomlValue& root_value) {
         } else if (kv.first == "description") {
             if (!kv.second.is_string()) throw SceneError("description must be a string, not " + type_name(kv.second));
             sc.description = kv.second.as_string().str;
+            // The output's title attribute holds it as a C string, which a NUL would end.
+            if (sc.description.find('\0') != std::string::npos)
+                throw SceneError("description must not contain the character U+0000 (NUL): " + shown(sc.description));
         } else if (!tables.count(kv.first)) {
-            throw UnknownKeyError("unknown table [" + kv.first + "]", kv.first);
+            throw UnknownKeyError("unknown table [" + shown_key(kv.first) + "]", kv.first);
         }
     }
 
@@ -204,10 +207,119 @@ inline int toml_depth(const std::string& t, int limit) {
 }
 }  // namespace detail
 
+namespace detail {
+
+// The offset of the first byte of `t` that is not part of valid UTF-8 (overlong forms,
+// surrogates and code points past U+10FFFF are not), or npos.
+inline std::size_t utf8_error(const std::string& t) {
+    const auto* s = reinterpret_cast<const unsigned char*>(t.data());
+    const std::size_t n = t.size();
+    for (std::size_t k = 0; k < n;) {
+        const unsigned char c = s[k];
+        if (c < 0x80) {
+            ++k;
+            continue;
+        }
+        const std::size_t len = c >= 0xF0 ? 4 : c >= 0xE0 ? 3 : c >= 0xC0 ? 2 : 0;
+        if (len == 0 || c > 0xF4 || k + len > n) return k;
+        std::uint32_t cp = c & (0xFF >> (len + 1));
+        for (std::size_t j = 1; j < len; ++j) {
+            if ((s[k + j] & 0xC0) != 0x80) return k;
+            cp = (cp << 6) | (s[k + j] & 0x3F);
+        }
+        const std::uint32_t least = len == 2 ? 0x80 : len == 3 ? 0x800 : 0x10000;
+        if (cp < least || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return k;
+        k += len;
+    }
+    return std::string::npos;
+}
+
+// Line and column (from 1) of byte `at`.
+inline std::string line_and_column(const std::string& t, std::size_t at) {
+    const std::size_t line = 1 + static_cast<std::size_t>(std::count(t.begin(), t.begin() + static_cast<std::ptrdiff_t>(at), '\n'));
+    const std::size_t nl = at == 0 ? std::string::npos : t.rfind('\n', at - 1);
+    return "line " + std::to_string(line) + ", column " + std::to_string(at - (nl == std::string::npos ? 0 : nl + 1) + 1);
+}
+
+// toml11 looks at the whole line of every value it reads (for its comments), so an
+// array of n values on one line costs n times the line: quadratic. This text, for
+// toml11 only, has a newline after every comma in an array that ends a line of more
+// than array_line_bytes (TOML allows newlines between an array's values, so the values
+// are the same). toml11's messages name the file, not the line (parse_toml_text keeps
+// those), so no message changes. Inline tables may not span lines: a line of one
+// longer than inline_table_line_bytes is refused, as no scene needs one.
+constexpr std::size_t array_line_bytes = 256;
+constexpr std::size_t inline_table_line_bytes = std::size_t(64) << 10;
+
+inline std::string with_short_array_lines(const std::string& t, const std::string& name) {
+    std::string out;
+    out.reserve(t.size() + t.size() / array_line_bytes + 16);
+    std::vector<char> open;  // 'h' a table header, 'a' an array, 't' an inline table
+    std::size_t line_start = 0;
+    bool blank_so_far = true;  // only blanks since the line began (a '[' there starts a header)
+    for (std::size_t k = 0; k < t.size(); ++k) {
+        const char c = t[k];
+        if (c == '#') {  // a comment, to its end of line
+            const std::size_t e = std::min(t.find('\n', k), t.size());
+            out.append(t, k, e - k);
+            k = e - 1;
+            continue;
+        }
+        if (c == '"' || c == '\'') {  // a string, copied whole
+            const bool multi = t.compare(k, 3, std::string(3, c)) == 0;
+            const std::string close = multi ? std::string(3, c) : std::string(1, c);
+            std::size_t e = k + close.size();
+            for (; e < t.size(); ++e) {
+                if (c == '"' && t[e] == '\\') ++e;
+                else if (t.compare(e, close.size(), close) == 0) break;
+            }
+            e = std::min(e + close.size(), t.size());
+            // A multi-line string may end with up to two more quotes of its kind.
+            while (multi && e < t.size() && t[e] == c) ++e;
+            for (std::size_t j = e; j > k; --j)  // a multi-line string's last line break, if any
+                if (t[j - 1] == '\n') {
+                    line_start = out.size() + (j - k);
+                    break;
+                }
+            out.append(t, k, e - k);
+            blank_so_far = false;
+            k = e - 1;
+            continue;
+        }
+        if (c == '[') open.push_back(open.empty() && blank_so_far ? 'h' : open.empty() || open.back() != 'h' ? 'a' : 'h');
+        else if (c == '{') open.push_back('t');
+        else if ((c == ']' || c == '}') && !open.empty()) open.pop_back();
+        out += c;
+        if (c == '\n') {
+            line_start = out.size();
+            blank_so_far = true;
+            continue;
+        }
+        if (c != ' ' && c != '\t' && c != '\r') blank_so_far = false;
+        if (open.empty()) continue;
+        if (open.back() == 'a' && c == ',' && out.size() - line_start > array_line_bytes) {
+            out += '\n';
+            line_start = out.size();
+        } else if (open.back() == 't' && out.size() - line_start > inline_table_line_bytes) {
+            throw SceneError(name + ": an inline table on a line of more than " +
+                             std::to_string(inline_table_line_bytes >> 10) + " KiB; write it as a [table], a key per line");
+        }
+    }
+    return out;
+}
+
+}  // namespace detail
+
 inline void check_scene_bounds(const std::string& text, const std::string& name) {
     if (text.size() > scene_max_bytes)
         throw SceneError(name + ": a scene is at most " + std::to_string(scene_max_bytes >> 20) + " MiB of text (got " +
                          std::to_string(text.size()) + " bytes)");
+    const std::size_t bad = detail::utf8_error(text);
+    if (bad != std::string::npos) {
+        char byte[8];
+        std::snprintf(byte, sizeof byte, "0x%02x", static_cast<unsigned char>(text[bad]));
+        throw SceneError(name + ": not valid UTF-8 (byte " + byte + " at " + detail::line_and_column(text, bad) + ")");
+    }
     if (detail::toml_depth(text, scene_max_depth) > scene_max_depth)
         throw SceneError(name + ": arrays, tables or dotted keys nested more than " + std::to_string(scene_max_depth) +
                          " deep; a scene needs two");
@@ -225,7 +337,7 @@ inline std::set<std::string> keys_added_since_0_1_0() {
 // TOML text -> value; a syntax error becomes one line naming `name` (a file or "scene").
 inline TomlValue parse_toml_text(const std::string& text, const std::string& name) {
     check_scene_bounds(text, name);
-    std::istringstream is(text);
+    std::istringstream is(detail::with_short_array_lines(text, name));
     TomlValue v;
     try {
         v = toml::parse<toml::discard_comments, std::map, std::vector>(is, name);
@@ -240,6 +352,8 @@ inline TomlValue parse_toml_text(const std::string& text, const std::string& nam
             if (at != std::string::npos) msg += " (" + rest.substr(at + 4, rest.find('\n', at) - at - 4) + ")";
         }
         if (msg.rfind("[error] ", 0) == 0) msg = msg.substr(8);
+        // toml11 may quote what it read (a key of megabytes): a message stays one short line.
+        if (msg.size() > 4 * detail::shown_max) msg = msg.substr(0, 4 * detail::shown_max) + "...";
         throw SceneError(name + ": not valid TOML: " + msg);
     }
     return v;

@@ -78,21 +78,6 @@ inline std::string exact_number(double x) {
     return s;
 }
 
-inline std::string quoted(const std::string& s) {
-    std::string out = "\"";
-    for (unsigned char c : s) {
-        if (c == '"' || c == '\\') out += '\\', out += static_cast<char>(c);
-        else if (c == '\n') out += "\\n";
-        else if (c == '\t') out += "\\t";
-        else if (c < 0x20 || c == 0x7f) {
-            char buf[8];
-            std::snprintf(buf, sizeof buf, "\\u%04x", c);
-            out += buf;
-        } else out += static_cast<char>(c);
-    }
-    return out + "\"";
-}
-
 }  // namespace detail
 
 // A value as a message or the index shows it: compact TOML ("0.5", "\"row\"", "[1, 2]").
@@ -121,7 +106,7 @@ inline std::string show_value(const TomlValue& v) {
 }
 
 // The key as [sweep.vary] names it in a message: sweep.vary."segregation.k_s".
-inline std::string vary_name(const std::string& key) { return "sweep.vary." + detail::quoted(key); }
+inline std::string vary_name(const std::string& key) { return "sweep.vary." + detail::shown(key); }
 
 struct Sweep {
     std::string text;  // the sweep file, as read
@@ -239,7 +224,7 @@ inline Sweep parse_sweep(const TomlValue& root_value, const std::string& path, s
         const std::string mode = m->second.as_string().str;
         if (mode == "zip") sw.mode = SweepMode::zip;
         else if (mode != "product")
-            throw SweepError("sweep.mode must be one of \"product\", \"zip\" (got " + quoted(mode) + ")");
+            throw SweepError("sweep.mode must be one of \"product\", \"zip\" (got " + shown(mode) + ")");
     }
 
     // The base: a scene file beside the sweep file, or the sweep file's other tables.

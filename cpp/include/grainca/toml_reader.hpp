@@ -7,8 +7,10 @@
 
 #include <toml.hpp>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <set>
@@ -36,6 +38,52 @@ inline std::string type_name(const TomlValue& v) {
 }
 
 inline std::string show(double x) { return show_number(x); }
+
+// A string as TOML writes it, in double quotes: \" \\ \n \t, and any other control
+// character as \uXXXX (so a NUL shows as \u0000, never ends the text).
+inline std::string quoted(const std::string& s) {
+    std::string out = "\"";
+    for (unsigned char c : s) {
+        if (c == '"' || c == '\\') out += '\\', out += static_cast<char>(c);
+        else if (c == '\n') out += "\\n";
+        else if (c == '\t') out += "\\t";
+        else if (c < 0x20 || c == 0x7f) {
+            char buf[8];
+            std::snprintf(buf, sizeof buf, "\\u%04x", c);
+            out += buf;
+        } else out += static_cast<char>(c);
+    }
+    return out + "\"";
+}
+
+// What a one-line message shows of a name or string the user wrote: longer than
+// shown_max bytes, its start (whole UTF-8 characters), "..." and its length.
+constexpr std::size_t shown_max = 64;
+inline std::string shown_cut(const std::string& s, const std::string& shown_start, bool cut) {
+    return cut ? shown_start + " (" + std::to_string(s.size()) + " bytes)" : shown_start;
+}
+inline std::string start_of(const std::string& s, bool& cut) {
+    cut = s.size() > shown_max;
+    if (!cut) return s;
+    std::size_t n = shown_max - 3;
+    while (n > 0 && (static_cast<unsigned char>(s[n]) & 0xC0) == 0x80) --n;  // never inside a character
+    return s.substr(0, n) + "...";
+}
+// A string value, quoted.
+inline std::string shown(const std::string& s) {
+    bool cut = false;
+    const std::string start = start_of(s, cut);
+    return shown_cut(s, quoted(start), cut);
+}
+// A key: bare as TOML writes a bare key (A-Za-z0-9_-), else quoted.
+inline std::string shown_key(const std::string& k) {
+    const bool bare = !k.empty() && std::all_of(k.begin(), k.end(), [](char c) {
+        return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
+    });
+    bool cut = false;
+    const std::string start = start_of(k, cut);
+    return shown_cut(k, bare ? start : quoted(start), cut);
+}
 
 // toml11 reads an integer beyond 64 bits as the nearest bound (INT64_MAX or
 // INT64_MIN); the token as written tells the two apart. Sets `written` to it.
@@ -122,7 +170,7 @@ class Reader {
         if (!allowed.count(s)) {
             std::string list;
             for (const auto& a : allowed) list += (list.empty() ? "\"" : ", \"") + a + "\"";
-            throw SceneError(key(k) + " must be one of " + list + " (got \"" + s + "\")");
+            throw SceneError(key(k) + " must be one of " + list + " (got " + shown(s) + ")");
         }
         return s;
     }
@@ -144,7 +192,8 @@ class Reader {
     // Keys this table does not know.
     void finish() const {
         for (const auto& kv : t_)
-            if (!used_.count(kv.first)) throw UnknownKeyError("unknown key " + key(kv.first), key(kv.first));
+            if (!used_.count(kv.first))
+                throw UnknownKeyError("unknown key " + name_ + "." + shown_key(kv.first), key(kv.first));
     }
 
   private:
