@@ -380,26 +380,31 @@ def sweep_grid(index, path=None):
     empty panel with its error. Returns the figure (saved to ``path`` if given)."""
     import h5py
 
+    from .io import check_sweep_index
+
     plt = _pyplot()
-    with h5py.File(index, "r") as f:
-        text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
-        names, errors = text(f["name"][...]), text(f["error"][...])
-        status = f["status"][...]
-        dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
-        coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
-        dim_names = [os.path.basename(d.name) for d in dim_dsets]
-        mode = f.attrs.get("mode")
-        mode = mode.decode() if isinstance(mode, bytes) else mode
-        mean = f["mean_size"][...] if "mean_size" in f else None
-        final = f["final_mean_size"][...] if "final_mean_size" in f else None
-        t = f["time"][...] if "time" in f and mean is not None else None
-        z = f["z"][...] if "z" in f else None
-        keys = {}
-        if mode == "zip":  # each swept key is a coordinate along `member`
-            for name in f:
-                d = f[name]
-                if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
-                    keys[name] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
+    try:
+        with h5py.File(check_sweep_index(index), "r") as f:
+            text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
+            names, errors = text(f["name"][...]), text(f["error"][...])
+            status = f["status"][...]
+            dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
+            coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
+            dim_names = [os.path.basename(d.name) for d in dim_dsets]
+            mode = f.attrs.get("mode")
+            mode = mode.decode() if isinstance(mode, bytes) else mode
+            mean = f["mean_size"][...] if "mean_size" in f else None
+            final = f["final_mean_size"][...] if "final_mean_size" in f else None
+            t = f["time"][...] if "time" in f and mean is not None else None
+            z = f["z"][...] if "z" in f else None
+            keys = {}
+            if mode == "zip":  # each swept key is a coordinate along `member`
+                for name in f:
+                    d = f[name]
+                    if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
+                        keys[name] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
+    except (KeyError, OSError) as e:  # a dataset that fails its checksum, say
+        raise ValueError(f"{os.fspath(index)}: cannot read the sweep's index, damaged ({e})") from None
     shape = names.shape
     members = list(np.ndindex(*shape))
     grid = mode == "product" and len(shape) in (1, 2)

@@ -182,8 +182,10 @@ def _read(p: str) -> Output:
 
 def strings_crc32(f) -> int:
     """CRC-32 over "path\\0name\\0value\\0" of every variable-length string attribute of
-    the root ("/") and of the objects linked from it, sorted by (path, name): the same
-    number io/hdf5.hpp's strings_crc32 writes."""
+    the root ("/") and of the objects linked from it, sorted by (path, name), where a
+    dataset of strings (a sweep index's) counts as the attribute "" of its path whose
+    value is its strings joined by "\\0": the same number io/hdf5.hpp's strings_crc32
+    writes."""
     import h5py
 
     items = []
@@ -195,8 +197,32 @@ def strings_crc32(f) -> int:
                 value = obj.attrs[name]
                 value = value.encode() if isinstance(value, str) else bytes(value)
                 items.append((path.encode() + b"\0" + name.encode(), value))
+        if path != "/" and isinstance(obj, h5py.Dataset):
+            t = obj.id.get_type()
+            if isinstance(t, h5py.h5t.TypeStringID) and t.is_variable_str():
+                values = [v.encode() if isinstance(v, str) else bytes(v) for v in np.ravel(obj[...])]
+                items.append((path.encode() + b"\0", b"\0".join(values)))
     items.sort()
     return zlib.crc32(b"".join(k + b"\0" + v + b"\0" for k, v in items))
+
+
+def check_sweep_index(path: PathLike) -> str:
+    """Checks that ``path`` is a sweep's index (``grainca sweep``'s ``DIR/index.h5``)
+    whose strings match their checksum ``strings_crc32`` (indexes of grainca 0.2.0 have
+    none and are taken as they are): the member names, status and errors read from it
+    are then the ones written. Raises ``ValueError`` naming the file. Returns the path."""
+    p = os.fspath(path)
+    h5py = _h5py()
+    try:
+        with h5py.File(p, "r") as f:
+            fmt = f.attrs.get("format")
+            if fmt not in (_core.sweep_format_name, _core.sweep_format_name.encode()):
+                raise ValueError(f"{p}: not a sweep's index")
+            if "strings_crc32" in f.attrs and int(f.attrs["strings_crc32"]) != strings_crc32(f):
+                raise ValueError(f"{p}: its strings do not match their checksum strings_crc32 (the file is damaged)")
+    except (KeyError, OSError) as e:  # HDF5's metadata checksums, among others
+        raise ValueError(f"{p}: cannot read the sweep's index, damaged ({e})") from None
+    return p
 
 
 def _read_open(f, p: str) -> Output:

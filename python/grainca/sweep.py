@@ -67,7 +67,9 @@ class SweepResult:
         (or ``member``, in zip mode). Needs xarray and h5netcdf."""
         import xarray as xr
 
-        with xr.open_dataset(self.index, engine="h5netcdf") as ds:
+        from .io import check_sweep_index
+
+        with xr.open_dataset(check_sweep_index(self.index), engine="h5netcdf") as ds:
             return ds.load()
 
 
