@@ -20,6 +20,7 @@ constexpr int exit_done = 0;         // the run reached its end; the output is c
 constexpr int exit_failure = 1;      // failed while running (I/O error, out of memory); the last checkpoint stands
 constexpr int exit_bad_input = 2;    // bad command line, scene or file; nothing was written or changed
 constexpr int exit_interrupted = 3;  // stopped by SIGINT or SIGTERM; a checkpoint was written: resume it
+                                     // (or, stopped while its input was read, nothing was: run it again)
 
 // A bad command line found after parsing (a missing argument, options that do not go
 // together): exit 2 with its message.
@@ -70,7 +71,8 @@ inline std::string exit_codes_help(bool sweep) {
         "  0  done: the run reached its end and OUT.h5 is complete\n"
         "  1  failed while running (I/O error, out of memory); the last checkpoint stands\n"
         "  2  bad input (command line, scene, or file); nothing was written or changed\n"
-        "  3  interrupted by SIGINT or SIGTERM; a checkpoint was written: grainca resume OUT.h5\n";
+        "  3  interrupted by SIGINT or SIGTERM; a checkpoint was written: grainca resume OUT.h5\n"
+        "     (while the scene file was still being read: nothing was written; run it again)\n";
     if (sweep)
         s += "  sweep: 1 if a member failed while running, else 2 if a member's scene is invalid\n"
              "  or a file is in its way (the other members ran); 3: rerun the sweep to continue\n";

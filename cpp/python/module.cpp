@@ -174,6 +174,7 @@ PYBIND11_MODULE(_core, m) {
     m.attr("format_version") = io::format_version;
     m.attr("snapshot_format_name") = io::snapshot_format_name;
     m.attr("sweep_format_name") = io::sweep_format_name;
+    m.def("checkpoint_fallback_warning", &io::checkpoint_fallback_warning, py::arg("why"), py::arg("used"));
     m.def("snapshot_file_name", &io::snapshot_file_name);
     m.def("snapshot_file_index", &io::snapshot_file_index);
     py::register_exception<io::FileError>(m, "FileError", PyExc_ValueError);

@@ -467,9 +467,11 @@ def test_a_refused_resume_changes_nothing(tmp_path):
 @pytest.mark.process
 def test_sigterm_from_the_first_instant_is_a_checkpoint(tmp_path):
     """A SIGTERM as soon as the process catches it (before the scene is even read)
-    is exit 3 with a resumable run. A regression guard, not a fix: this held on
-    b99dc05 too. Before main() runs, while the loader maps grainca's 40 shared
-    libraries (17 to 90 ms on the loaded test machine), a SIGTERM still kills it."""
+    is exit 3 with a resumable run, or, if it lands while the scene is being read,
+    exit 3 with nothing written (the same command then runs it). A regression guard,
+    not a fix: this held on b99dc05 too. Before main() runs, while the loader maps
+    grainca's 40 shared libraries (17 to 90 ms on the loaded test machine), a SIGTERM
+    still kills it."""
     (tmp_path / "s.toml").write_text(SCENE)
     with running("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q") as p:
         status = Path(f"/proc/{p.pid}/status")
@@ -481,7 +483,11 @@ def test_sigterm_from_the_first_instant_is_a_checkpoint(tmp_path):
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=HANG)
     assert p.returncode in (3, 0), err  # 0: it finished before the signal arrived
-    if p.returncode == 3:
+    if p.returncode == 3 and "nothing was written" in err:
+        assert not (tmp_path / "o.h5.run").exists(), err
+        r = run("run", tmp_path / "s.toml", "-o", tmp_path / "o.h5", "-q")
+        assert r.returncode == 0, r.stderr
+    elif p.returncode == 3:
         r = run("resume", tmp_path / "o.h5", "-q")
         assert r.returncode == 0, r.stderr
 

@@ -433,7 +433,10 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
 inline void check_snapshots(const std::string& path, const RunFile& rf) {
     const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
     if (rf.status == "complete") {
-        for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k) finished_snapshot(path, k, nz, nx).check_all();
+        const h5::Handle f = h5::open_for_reading(path);  // once: each slab reads through a reopen of it
+        for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
+            LatticeReader(h5::opened(H5Freopen(f), H5Fclose, path), path, "snapshots", static_cast<long long>(k), nz, nx)
+                .check_all();
         return;
     }
     const Scene sc = snapshot_scene(rf.scene);

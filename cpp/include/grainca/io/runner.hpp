@@ -225,9 +225,6 @@ class BasicRun {
         last_checkpoint_step_ = sim.steps();
     }
 
-    // The series is kept in memory until the run ends (and then written whole): a
-    // schedule of records that needs more than 1 GiB is most likely a mistake
-    // ([output] every = dt on a long run), so it is said before the run starts.
     // The records the run will hold at its end (one more after each resume --end).
     double expected_records() const {
         const Scene& sc = state_.scene;
@@ -235,6 +232,10 @@ class BasicRun {
                                           : static_cast<double>(end_step_) / static_cast<double>(state_.record_every) + 2;
         return std::max(scheduled, static_cast<double>(state_.series.size()) + 2);
     }
+    // The series is kept in memory until the run ends (and then written whole), at
+    // Series::record_bytes a record: a schedule of records that needs more than 1 GiB
+    // is most likely a mistake ([output] every = dt on a long run), so it is said
+    // before the run starts.
     void warn_series_size() const {
         const double records = expected_records();
         const double bytes = records * state_.series.record_bytes(state_.scene.lattice.nz);
@@ -460,15 +461,13 @@ class BasicRun {
         st.status = "complete";
         st.progress = sim.progress();
         const std::string part = out_ + ".part";
-        const Scene& sc = st.scene;
         try {
             write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
                 return open_snapshot_file(snapshot_path(k), snapshot_scene_, st.snapshot_step[k]);
             });
             try {
                 check_written_run_file(part, st);
-                for (std::size_t k = 0; k < st.snapshot_time.size(); ++k)
-                    finished_snapshot(part, k, sc.lattice.nz, sc.lattice.nx).check_all();
+                check_snapshots(part, st);
             } catch (const FileError& e) {
                 throw IoError(std::string("the output just written does not read back: ") + e.what());
             }
