@@ -9,8 +9,11 @@ xarray (h5netcdf) opens it with coordinates. What a continuum has no counterpart
   (an unwritten dataset with a NaN fill value, which costs no space);
 - ``step`` is ``round(time / dt)`` of the scene's dt and the event counters are zero.
 
-Attributes ``model = "continuum"`` and ``form`` say what wrote it. The file is written
-aside and renamed into place, so a failed write leaves no half file.
+Attributes ``model = "continuum"`` and ``form`` say what wrote it. The file is built in
+memory, then written aside and renamed into place (_durable.py), so a failed write (a full
+disk) leaves no half file and is one ``OSError`` naming it. HDF5 itself never meets the
+failure: closing a file whose write failed crashes HDF5 1.10 (h5py's "Can't decrement id
+ref count", then a segmentation fault).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import os
 
 import numpy as np
 
-from . import __version__, _core
+from . import __version__, _core, _durable
 from .io import COUNTERS, FORMAT, FORMAT_VERSION
 
 
@@ -48,9 +51,11 @@ def write_result(result, path) -> str:
     steps = np.rint(result.t / dt).astype(np.int64)
     from .continuum_solver import _scene_text
     text = _scene_text(sc)
-    tmp = path + ".part"
-    try:
-        with h5py.File(tmp, "w") as f:
+    # The core driver without a backing store: the file lives in memory (its lattice and
+    # snapshots are unwritten fill values, so it is the size of the series) until its
+    # image is written to the aside file with plain file I/O.
+    with _durable.aside(path) as tmp:
+        with h5py.File(tmp, "w", driver="core", backing_store=False) as f:
             a = f.attrs
             a["format"], a["format_version"] = FORMAT, FORMAT_VERSION
             a["grainca_version"], a["status"], a["scene"] = __version__, "complete", text
@@ -94,9 +99,8 @@ def write_result(result, path) -> str:
             snap.attrs["long_name"] = "no cells in a continuum"
             for k, dim in enumerate((st, zs, xs)):
                 snap.dims[k].attach_scale(dim)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+            f.flush()
+            image = f.id.get_file_image()
+        with open(tmp, "wb") as out:
+            out.write(image)
     return path

@@ -24,7 +24,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from . import _core, analysis
+from . import _core, _durable, analysis
 
 __all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "snapshots",
            "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
@@ -69,18 +69,36 @@ def kind_of(path) -> str:
         raise ValueError(f"{path}: a directory, not a grainca file (nor a run directory OUT.h5.run)")
     if not os.path.exists(path):
         raise FileNotFoundError(f"no grainca file {path!r}")
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except OSError:
-        raise ValueError(f"{path}: not an HDF5 file, so not a grainca file") from None
+    with _reading(path) as f:   # a FIFO or a device is refused before it is opened
+        fmt = f.attrs.get("format")
     fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
     kinds = {_core.format_name: "output", _core.snapshot_format_name: "snapshot", _core.sweep_format_name: "sweep"}
     if fmt not in kinds:
         raise ValueError(f"{path}: an HDF5 file, but not one written by grainca")
     return kinds[fmt]
+
+
+class _reading:
+    """``with _reading(path) as f``: an HDF5 file read by a figure, refused before it is
+    opened if it is not a regular file; damage met while reading (a checksum, a broken
+    index) is a ValueError naming the file, as grainca.open's."""
+
+    def __init__(self, path):
+        from . import io
+
+        self.path = os.fspath(path)
+        self.f = io.open_hdf5(self.path)
+
+    def __enter__(self):
+        return self.f
+
+    def __exit__(self, kind, value, tb):
+        from . import io
+
+        self.f.close()
+        if kind is not None and issubclass(kind, io._DAMAGE):
+            raise ValueError(f"{self.path}: cannot be read, damaged ({io._one_line(value)})") from None
+        return False
 
 
 def _open_output(path):
@@ -97,10 +115,8 @@ def _snapshot_data(out, k: int) -> np.ndarray:
     run is unfinished (a checkpoint's /snapshots reads as NaN)."""
     if out.status == "complete":
         return out.snapshot(k)
-    import h5py
-
     p = os.path.join(os.path.dirname(out.path), _core.snapshot_file_name(k))
-    with h5py.File(p, "r") as f:
+    with _reading(p) as f:
         return f["lattice"][...]
 
 
@@ -297,8 +313,7 @@ def snapshots(out, path=None, columns=3):
     fig.colorbar(im, ax=axes, label=r"$\log_{10} s$")
     fig.suptitle(_title(out))
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        _durable.save_figure(fig, path, dpi=100)
     return fig
 
 
@@ -323,8 +338,11 @@ def animate(out, path, fps=4):
         return im, title
 
     anim = animation.FuncAnimation(fig, frame, frames=n, blit=False)
-    anim.save(os.fspath(path), writer=writer)
-    plt.close(fig)
+    try:
+        with _durable.aside(path, keep_extension=True) as tmp:   # Pillow and ffmpeg choose the format by it
+            anim.save(tmp, writer=writer)
+    finally:
+        plt.close(fig)
     return os.fspath(path)
 
 
@@ -347,8 +365,7 @@ def overview(out, path, depths: Sequence[float] = DEPTHS):
     row_mean_map(out, ax=ax0)
     gradings(out, depths, ax=ax1, title="final gradings (dotted: log-normal fits)")
     fig.suptitle(_title(out))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _durable.save_figure(fig, path, dpi=110)
     return path
 
 
@@ -366,8 +383,7 @@ def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
     gradings(out, DEPTHS, ax=ax1, title="final gradings (dotted: log-normal fits)")
     if title:
         fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _durable.save_figure(fig, path, dpi=110)
     return path
 
 
@@ -381,7 +397,7 @@ def sweep_grid(index, path=None):
     import h5py
 
     plt = _pyplot()
-    with h5py.File(index, "r") as f:
+    with _reading(index) as f:
         text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
         names, errors = text(f["name"][...]), text(f["error"][...])
         status = f["status"][...]
@@ -439,8 +455,7 @@ def sweep_grid(index, path=None):
         fig.colorbar(mesh, ax=axes, label=r"$\bar s$")
     fig.suptitle(f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}: row means of {len(members)} members")
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        _durable.save_figure(fig, path, dpi=100)
     return fig
 
 
@@ -465,11 +480,8 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
     plt = _pyplot()
     written: List[str] = []
 
-    def save(fig, name):
-        p = os.path.join(out_dir, name)
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        written.append(p)
+    def save(fig, name):   # aside, then renamed: a full disk leaves no truncated PNG (OSError names it)
+        written.append(_durable.save_figure(fig, os.path.join(out_dir, name), dpi=100))
 
     base = os.path.basename(os.fspath(path).rstrip("/"))
     for ext in (".run", ".h5"):
@@ -479,11 +491,7 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         save(sweep_grid(path), f"{base}_members.png")
         return written
     if kind == "snapshot":
-        import h5py
-
-        from . import _core
-
-        with h5py.File(path, "r") as f:
+        with _reading(path) as f:
             s = f["lattice"][...]
             t = float(f.attrs["time"])
             sc = _core.parse_scene(f.attrs["scene"].decode() if isinstance(f.attrs["scene"], bytes) else f.attrs["scene"])

@@ -74,10 +74,37 @@ def main(argv=None) -> int:
         print(f"grainca: error: {e}", file=sys.stderr)
         return 2
     name = os.path.splitext(os.path.basename(args.scene))[0] + "_fit"
-    os.makedirs(args.out, exist_ok=True)
-    toml = res.write_scene(os.path.join(args.out, name + ".toml"))
-    png = res.figure(os.path.join(args.out, name + ".png"))
-    summary = {
+    toml, png, js = (os.path.join(args.out, name + ext) for ext in (".toml", ".png", ".json"))
+    try:
+        write_outputs(res, summary(res, args), toml, png, js)
+    except OSError as e:   # a full disk, a folder that cannot be made: nothing of the three is left
+        print(f"grainca: error: {' '.join(str(e.strerror or e).split())}", file=sys.stderr)
+        return 1
+    print(res)
+    print(f"wrote {toml}, {png} and {js}")
+    return 0
+
+
+def write_outputs(res, summary: dict, toml: str, png: str, js: str) -> None:
+    """The fitted scene, the figure and the summary, all or none: each is written aside
+    and the three are renamed into place only once all are whole (grainca._durable).
+    Raises OSError naming the file that could not be written."""
+    from . import _durable
+
+    folder = os.path.dirname(toml) or "."
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise OSError(e.errno, f"cannot create {folder}: {e.strerror}") from None
+    with _durable.asides([toml, png, js]) as (t_toml, t_png, t_js):
+        res.write_scene(t_toml)
+        res.figure(t_png)
+        _durable.write_text(t_js, json.dumps(summary, indent=1))
+
+
+def summary(res, args) -> dict:
+    """What python -m grainca fit writes as NAME_fit.json."""
+    return {
         "scene": os.path.abspath(args.scene), "observed": os.path.abspath(args.observed),
         "model": res.model, "model_reason": res.model_reason, "values": res.values,
         "uncertainty": {k: _finite(v) for k, v in res.uncertainty.items()},
@@ -91,13 +118,6 @@ def main(argv=None) -> int:
                 _finite(float(v)) if isinstance(v, float) else v)
             for k, v in res.model_check.items()},
     }
-    js = os.path.join(args.out, name + ".json")
-    with open(js + ".part", "w", encoding="utf-8") as f:
-        json.dump(summary, f, indent=1)
-    os.replace(js + ".part", js)
-    print(res)
-    print(f"wrote {toml}, {png} and {js}")
-    return 0
 
 
 if __name__ == "__main__":
