@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import builtins
 import os
+import stat
+import warnings
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Union
@@ -38,21 +40,49 @@ def _h5py():
     return h5py
 
 
+class CheckpointWarning(UserWarning):
+    """The latest checkpoint of an unfinished run cannot be read; the previous one is shown."""
+
+
+def regular_file(path: str) -> None:
+    """Refuses what is not a regular file before anything opens it (opening a FIFO waits
+    for a writer for ever, a device never ends): ``ValueError`` naming it."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no grainca file {path!r}") from None
+    except OSError as e:
+        raise ValueError(f"{path}: cannot be read ({e.strerror})") from None
+    if not stat.S_ISREG(mode):
+        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else
+                "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "not a file")
+        raise ValueError(f"{path}: not a regular file ({kind}), so not a grainca file")
+
+
 def resolve(path: PathLike) -> str:
     """The file that holds ``path``'s data: the file itself, or, while its run is
-    unfinished, the latest checkpoint in ``path + ".run/"``."""
+    unfinished, the latest checkpoint in ``path + ".run/"`` (the previous one, with a
+    :class:`CheckpointWarning`, if the latest cannot be read, as ``grainca info`` says)."""
     path = os.fspath(path)
     run = path + ".run"
     if os.path.isdir(run):
+        ck = os.path.join(run, "checkpoint.h5")
+        damaged = None
         for name in ("checkpoint.h5", "checkpoint_prev.h5"):
             p = os.path.join(run, name)
             if os.path.isfile(p):
                 try:
                     _read(p)
-                except ValueError:
-                    continue  # a damaged latest checkpoint: the executable falls back too
+                except ValueError as e:
+                    damaged = e   # a damaged latest checkpoint: the executable falls back too
+                    continue
+                if p != ck and damaged is not None:
+                    # grainca info's words (cpp/app/commands.hpp), and why
+                    warnings.warn(f"{ck} cannot be read; showing the previous checkpoint ({damaged})",
+                                  CheckpointWarning, stacklevel=3)
                 return p
-        raise ValueError(f"{run}: holds no readable checkpoint")
+        raise ValueError(f"{run}: holds no readable checkpoint" + (f": {damaged}" if damaged else ""))
     if os.path.exists(path):
         return path
     raise FileNotFoundError(f"no grainca file {path!r} (nor a run directory {run!r} with a checkpoint)")
@@ -106,15 +136,18 @@ class Output:
 
     def snapshot(self, k: int) -> np.ndarray:
         """Snapshot ``k`` (``(z, x)``), read from the file. In a checkpoint the
-        snapshots' data are still in the run directory and read as NaN."""
-        with _h5py().File(self.path, "r") as f:
-            return f["snapshots"][k]
+        snapshots' data are still in the run directory and read as NaN. A damaged
+        chunk (its Fletcher-32 checksum) is a ``ValueError`` naming the file and
+        the dataset."""
+        n = len(self.snapshot_time)
+        if not -n <= k < n:
+            raise IndexError(f"{self.path}: snapshot {k} of {n}")
+        return _read_dataset(self.path, "snapshots", k)
 
     @property
     def snapshots(self) -> np.ndarray:
         """All snapshots, ``(snapshot_time, z, x)`` (read from the file)."""
-        with _h5py().File(self.path, "r") as f:
-            return f["snapshots"][...]
+        return _read_dataset(self.path, "snapshots", Ellipsis)
 
     def cdf(self) -> np.ndarray:
         """``F_i(size[k])`` per record: the fraction of each row's cells with size
@@ -167,17 +200,67 @@ def open(path: PathLike) -> Output:  # noqa: A001 - grainca.open, like h5py.File
     return out
 
 
-def _read(p: str) -> Output:
-    h5py = _h5py()
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
+def open_hdf5(p: str):
+    """An HDF5 file opened for reading, after refusing what is not a regular file;
+    ``ValueError`` naming it if HDF5 cannot open it."""
+    regular_file(p)
     try:
-        f = h5py.File(p, "r")
-    except OSError as e:
-        raise ValueError(f"{p}: not a readable HDF5 file ({e})") from None
+        return _h5py().File(p, "r")
+    except (OSError, RuntimeError) as e:
+        raise ValueError(f"{p}: not an HDF5 file, or a damaged one ({_one_line(e)})") from None
+
+
+# What h5py raises for damaged metadata: OSError (checksums), KeyError (a name that no
+# longer resolves), RuntimeError ("Link iteration failed": a damaged group index).
+_DAMAGE = (KeyError, OSError, RuntimeError)
+
+
+def _read_dataset(p: str, name: str, where):
+    """``/name[where]`` of file ``p``; damage is a ValueError naming both."""
+    with open_hdf5(p) as f:
+        try:
+            d = f[name]
+            if where is Ellipsis:
+                _fits_in_memory(p, f"dataset /{name} is", d.size * d.dtype.itemsize)
+            return d[where]
+        except _DAMAGE as e:
+            raise ValueError(f"{p}: dataset /{name} cannot be read, damaged ({_one_line(e)})") from None
+
+
+def _available_memory() -> Optional[int]:
+    """Bytes of memory this process could have (Linux's MemAvailable; else physical), or None."""
+    try:
+        with builtins.open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _fits_in_memory(p: str, what: str, nbytes: int) -> None:
+    """Refuses (ValueError) to read ``nbytes`` of ``what`` if the memory cannot hold them."""
+    free = _available_memory()
+    if free is not None and nbytes > free:
+        raise ValueError(f"{p}: {what} {nbytes / 2**30:.3g} GiB, more than the {free / 2**30:.3g} GiB of memory "
+                         "available")
+
+
+def _read(p: str) -> Output:
+    f = open_hdf5(p)
     try:
         with f:
             return _read_open(f, p)
-    except (KeyError, OSError) as e:  # HDF5's metadata checksums, among others
-        raise ValueError(f"{p}: cannot read its metadata, damaged ({e})") from None
+    except _DAMAGE as e:  # HDF5's metadata checksums, among others
+        raise ValueError(f"{p}: cannot read its metadata, damaged ({_one_line(e)})") from None
 
 
 def strings_crc32(f) -> int:
@@ -219,15 +302,26 @@ def _read_open(f, p: str) -> Output:
     # value its rule gives such a file; any other is required (as io/run_file.hpp reads).
     absent = {c["name"]: _core.counter_if_absent(c["name"], scene, 0) is not None and c["name"] not in f.attrs
               for c in COUNTERS}
-    read = {}
-    for k in ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
-              "snapshot_step", *(c["name"] for c in COUNTERS if not absent[c["name"]])):
+    names = ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
+             "snapshot_step", *(c["name"] for c in COUNTERS if not absent[c["name"]]))
+    for k in names:
         if k not in f:
             raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
+    # Sizes before reading: what a dataset declares must fit the scene, the series, the
+    # bytes the file stores for it and the memory (a hostile /time of 2^40 values).
+    continuum = f.attrs.get("model") in ("continuum", b"continuum")
+    _check_shapes(p, scene, {k: f[k].shape for k in names})
+    total = 0
+    for k in names:
+        # a continuum's /lattice has no cells: all fill value (NaN), nothing stored
+        total += _check_stored(p, k, f[k], fill=continuum and k == "lattice")
+    _fits_in_memory(p, "its series and lattice are", total)
+    read = {}
+    for k in names:
         try:
             read[k] = f[k][...]  # HDF5 checks each chunk's Fletcher-32 checksum
-        except OSError as e:
-            raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({e})") from None
+        except _DAMAGE as e:
+            raise ValueError(f"{p}: dataset /{k} cannot be read, damaged ({_one_line(e)})") from None
     totals = {}
     for c in COUNTERS:
         name = c["name"]
@@ -249,36 +343,71 @@ def _read_open(f, p: str) -> Output:
         snapshot_time=read["snapshot_time"], snapshot_step=read["snapshot_step"],
         counters={c["name"]: read[c["name"]] for c in COUNTERS},
     )
-    _check_consistency(out, continuum=f.attrs.get("model") in ("continuum", b"continuum"))
+    _check_consistency(out, continuum=continuum)
     return out
 
 
-def _check_consistency(o: Output, continuum: bool = False) -> None:
-    """The attributes against the data and the series against itself: the shapes here,
-    then the executable's own check (io/consistency.hpp, through _core). A continuum file
-    (docs/continuum.md, section 11) has no cells: its /grading holds expected cells
-    (float64) and its /lattice is NaN, so those two checks become: every row's grading
-    sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for."""
-    p, sc = o.path, o.scene
+# Deflate packs at most 1032 bytes into one (zlib's technical overview): a compressed
+# dataset declaring more than that per stored byte has data that is not in the file.
+_MAX_DEFLATE_RATIO = 1032
+_NOT_COMPRESSING = (2, 3)   # HDF5's shuffle and Fletcher-32 filters (H5Zpublic.h)
+
+
+def _check_stored(p: str, name: str, d, fill: bool = False) -> int:
+    """The bytes dataset ``d`` declares, refused (ValueError) if the file does not store
+    them: an uncompressed dataset stores at least its values, a compressed one at least
+    1/1032 of them. ``fill``: a dataset that is all fill value by design (stores nothing)."""
+    nbytes = int(np.prod(d.shape, dtype=object)) * d.dtype.itemsize
+    if fill or nbytes == 0:
+        return nbytes
+    stored = d.id.get_storage_size()
+    plist = d.id.get_create_plist()
+    compressed = any(plist.get_filter(i)[0] not in _NOT_COMPRESSING for i in range(plist.get_nfilters()))
+    if nbytes > stored * (_MAX_DEFLATE_RATIO if compressed else 1):
+        raise ValueError(f"{p}: dataset /{name} declares {' x '.join(map(str, d.shape))} values "
+                         f"({nbytes:,} bytes) but the file stores {stored:,} bytes of it (damaged, or not "
+                         f"written by grainca)")
+    return nbytes
+
+
+def _check_shapes(p: str, sc: Dict[str, Any], shapes: Dict[str, tuple]) -> None:
+    """The datasets' declared shapes against the scene and each other, before any is read."""
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
 
     def bad(what):
         raise ValueError(f"{p}: {what} (the file is damaged or was edited)")
 
-    nt, nb = len(o.time), len(o.size)
-    if o.lattice.shape != (nz, nx):
-        bad(f"/lattice is {o.lattice.shape[0]} x {o.lattice.shape[1]}, but the scene has lattice.nz = {nz}, "
-            f"lattice.nx = {nx}")
+    lat = shapes["lattice"]
+    if lat != (nz, nx):
+        bad(f"/lattice is {' x '.join(map(str, lat))}, but the scene has lattice.nz = {nz}, lattice.nx = {nx}")
+    for k in ("time", "size", "snapshot_time"):
+        if len(shapes[k]) != 1:
+            bad(f"/{k} is not one-dimensional")
+    nt, nb = shapes["time"][0], shapes["size"][0]
     if nt < 1 or nb < 1:
         bad("the time series or the size bins are empty")
-    per_record = {"step": o.step, "cycle": o.cycle, **o.counters}
-    for k, x in per_record.items():
-        if x.shape != (nt,):
+    for k in ("step", "cycle", *(c["name"] for c in COUNTERS)):
+        if k in shapes and shapes[k] != (nt,):
             bad(f"/{k} does not have one value per record")
-    if o.mean_size.shape != (nt, nz) or o.grading.shape != (nt, nz, nb) or o.z.shape != (nz,):
+    if shapes["mean_size"] != (nt, nz) or shapes["grading"] != (nt, nz, nb) or shapes["z"] != (nz,):
         bad("/mean_size, /grading or /z does not fit the scene and the series")
-    if o.snapshot_step.shape != o.snapshot_time.shape:
+    if shapes["snapshot_step"] != shapes["snapshot_time"]:
         bad("/snapshot_step does not have one value per snapshot")
+
+
+def _check_consistency(o: Output, continuum: bool = False) -> None:
+    """The attributes against the data and the series against itself (the shapes were
+    checked before reading, _check_shapes), then the executable's own check
+    (io/consistency.hpp, through _core). A continuum file
+    (docs/continuum.md, section 11) has no cells: its /grading holds expected cells
+    (float64) and its /lattice is NaN, so those two checks become: every row's grading
+    sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for."""
+    p, sc = o.path, o.scene
+    nx = sc["lattice"]["nx"]
+
+    def bad(what):
+        raise ValueError(f"{p}: {what} (the file is damaged or was edited)")
+
     if o.dt != sc["time"]["dt"] or o.seed != sc["lattice"]["seed"]:
         bad("attribute dt or seed does not match the scene")
     if continuum:
