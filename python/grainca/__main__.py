@@ -10,9 +10,16 @@
                                               fit the scene's coefficients to observations
                                               (grainca.fit, docs/fitting.md)
 
-Run again after Ctrl-C (exit code 3) to continue from the checkpoint; a finished file
-of the same scene is not run again, only drawn. ``--model continuum`` solves the scene
-with grainca.continuum.solve instead and writes the same layout (docs/continuum.md).
+Run again after Ctrl-C, SIGTERM or SIGHUP (exit code 3) to continue from the checkpoint;
+a finished file of the same scene is not run again, only drawn. ``--model continuum``
+solves the scene with grainca.continuum.solve instead and writes the same layout
+(docs/continuum.md).
+
+Exit codes as the executable's (docs/output.md): 0 done, 1 failed (a full disk: one line,
+nothing half-written), 2 bad input (a bad scene, a damaged or hostile file: one line), 3
+interrupted with a checkpoint written. Interrupted where there is nothing to checkpoint
+(while Python starts, draws or fits): one line, 128 + the signal (130 for Ctrl-C), and
+no half-written file.
 """
 
 from __future__ import annotations
@@ -20,8 +27,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
 import time
+import warnings
 
 from . import __version__, _core
 
@@ -30,6 +40,35 @@ EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
 
 def _error(msg: str, code: int = EXIT_BAD_INPUT) -> int:
     print(f"grainca: error: {' '.join(str(msg).split())}", file=sys.stderr)
+    return code
+
+
+def _failed(e: OSError) -> int:
+    """A write that failed (a full disk): one line, exit 1 (_durable's OSError names the file)."""
+    return _error(e.strerror or e, EXIT_FAILED)
+
+
+class _Stopped(BaseException):
+    """SIGTERM or SIGHUP to a front end, raised where Python is (a BaseException, as
+    KeyboardInterrupt, so that no ``except Exception`` swallows it): a file being
+    written is removed on the way out (_durable), and the front end ends in one line.
+    During a run grainca.run passes the signal on first and raises this once the
+    executable has written its checkpoint."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stop(signum, frame):
+    raise _Stopped(signum)
+
+
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+def _interrupted(code: int, what: str = "") -> int:
+    print(f"grainca: interrupted{what}", file=sys.stderr)
     return code
 
 
@@ -63,8 +102,10 @@ def plot_main(argv) -> int:
     out_dir = args.out or os.path.dirname(os.path.abspath(args.file.rstrip("/")))
     try:
         written = figures.plot(args.file, out_dir, depths=args.depths, animate_to=args.animate)
-    except (ValueError, FileNotFoundError) as e:
+    except (ValueError, FileNotFoundError) as e:   # not grainca's, damaged, hostile
         return _error(e)
+    except OSError as e:   # a figure that cannot be written (a full disk): none is left half-written
+        return _failed(e)
     for w in written:
         print(f"wrote {w}")
     return EXIT_DONE
@@ -128,12 +169,15 @@ def run_main(argv) -> int:
         return _error(e)
     except (RuntimeError, FileNotFoundError) as e:   # a failed run; no executable installed
         return _error(e, EXIT_FAILED)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _Stopped):   # the executable has written its checkpoint
         print(f"grainca: interrupted; checkpoint written; the same command continues: python -m grainca "
               f"{args.scene} -o {args.out}", file=sys.stderr)
         return EXIT_INTERRUPTED
     wall = time.perf_counter() - start
-    figures.overview(out, png)
+    try:
+        figures.overview(out, png)
+    except OSError as e:
+        return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
     updates = out.steps * nz * nx
     speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
     print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {io.events(out.totals)}"
@@ -171,9 +215,15 @@ def _continuum(args) -> int:
     except OSError as e:
         return _error(f"cannot create {args.out}: {e.strerror}")
     wall = time.perf_counter() - start
-    res.write(data)
     png = os.path.join(args.out, name + ".png")
-    figures.overview(io.open(data), png)
+    try:
+        res.write(data)
+    except OSError as e:   # a full disk: written aside, so no half file is left
+        return _failed(e)
+    try:
+        figures.overview(io.open(data), png)
+    except OSError as e:
+        return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
     m = res.mean_size[-1]
     print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
           f"{res.sizes.size} size classes, t = {res.t[-1]:g} in {wall:.2f} s")
@@ -182,15 +232,41 @@ def _continuum(args) -> int:
     return EXIT_DONE
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] == "plot":
-        return plot_main(argv[1:])
-    if argv and argv[0] == "fit":      # its own module (docs/fitting.md)
-        from . import fit_cli
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """A warning as one line, as the executable's (``grainca: warning: ...``)."""
+    from .io import CheckpointWarning
 
-        return fit_cli.main(argv[1:])
-    return run_main(argv)
+    what = "" if issubclass(category, CheckpointWarning) else f"{category.__name__}: "
+    print(f"grainca: warning: {what}{' '.join(str(message).split())}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    from .io import CheckpointWarning
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in _STOP_SIGNALS:   # a handler the caller installed (or an ignored signal) stays
+            if signal.getsignal(sig) is signal.SIG_DFL:
+                previous[sig] = signal.signal(sig, _stop)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
+            warnings.simplefilter("always", CheckpointWarning)   # what the command tells, not an error
+            if argv and argv[0] == "plot":
+                return plot_main(argv[1:])
+            if argv and argv[0] == "fit":      # its own module (docs/fitting.md)
+                from . import fit_cli
+
+                return fit_cli.main(argv[1:])
+            return run_main(argv)
+    except KeyboardInterrupt:   # not in a run (one stops at a checkpoint, exit 3): nothing to keep
+        return _interrupted(128 + signal.SIGINT)
+    except _Stopped as e:
+        return _interrupted(128 + e.signum, f" by {signal.Signals(e.signum).name}")
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

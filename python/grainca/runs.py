@@ -9,7 +9,13 @@ writer, the same file, bit for bit, with its checkpoints, its run directory and
 Ctrl-C (SIGINT) while a run goes is passed on to the executable, which writes a
 checkpoint and stops (its exit code 3); then ``KeyboardInterrupt`` is raised, as for
 any interrupted Python call, and ``grainca.resume(path)`` (or ``grainca resume
-PATH``) carries on from the checkpoint.
+PATH``) carries on from the checkpoint. SIGTERM and SIGHUP (a batch system's stop, a
+closed terminal) are passed on as SIGTERM, which the executable also stops on; once
+it has, Python exits 3 as the executable does (``SystemExit(3)``), or calls the handler
+the program had installed for the signal. The executable runs in a session of its own,
+so that only Python hears a terminal's signals and passes each on once, when the
+executable catches it (it is never killed before it can checkpoint, nor left running
+with its lock after Python has gone).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 from typing import List, Mapping, Optional, Union
 
 from . import _core
@@ -97,39 +104,146 @@ def _options(threads, checkpoint_interval) -> List[str]:
     return opts
 
 
+# The signals that stop a run, and what the executable is sent for each: it checkpoints
+# and exits 3 on SIGINT and SIGTERM (cpp/app/run_to_end.hpp), and SIGHUP would kill it.
+_PASSED_ON = {signal.SIGINT: signal.SIGINT, signal.SIGTERM: signal.SIGTERM}
+if hasattr(signal, "SIGHUP"):
+    _PASSED_ON[signal.SIGHUP] = signal.SIGTERM
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Has process ``pid`` installed its handler for ``sig`` (Linux: SigCgt in
+    /proc/PID/status)? Elsewhere False: its first progress line says so instead."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) & (1 << (sig - 1)))
+    except (OSError, ValueError):
+        pass
+    return False
+
+
+class _PassOn:
+    """While the executable runs (in the main thread): SIGINT, SIGTERM and SIGHUP to
+    Python are passed on to it, each once it catches the signal (a signal before its
+    handler is installed would kill it without a checkpoint), and Python waits for its
+    checkpoint and exit. ``received`` is the first signal, ``previous`` the handlers
+    they replaced (restored when the run is over)."""
+
+    def __init__(self):
+        self.proc: Optional[subprocess.Popen] = None
+        self.received: Optional[int] = None
+        self.frame = None
+        self.pending: List[int] = []
+        self.ready = False
+        self.previous = {}
+
+    @property
+    def active(self) -> bool:
+        return bool(self.previous)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in _PASSED_ON:
+                handler = signal.getsignal(sig)
+                if handler in (signal.SIG_IGN, None):
+                    continue   # ignored: the executable inherits SIG_IGN and ignores it too
+                self.previous[sig] = handler
+                signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+    def _on_signal(self, signum, frame):
+        if self.received is None:
+            self.received, self.frame = signum, frame
+        self.pending.append(_PASSED_ON[signum])
+        self.pass_on()
+
+    def started(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.pass_on()
+
+    def spoke(self) -> None:
+        """The executable printed a line: its handlers are installed (the first thing it does)."""
+        self.ready = True
+        self.pass_on()
+
+    def pass_on(self) -> None:
+        proc = self.proc
+        if proc is None or not self.pending or proc.returncode is not None:
+            return
+        if not self.ready:
+            self.ready = all(_catches(proc.pid, s) for s in set(_PASSED_ON.values()))
+        if self.ready:
+            for sig in self.pending:
+                proc.send_signal(sig)
+            self.pending.clear()
+
+    def stopped(self, out: str):
+        """The executable stopped on a signal passed on to it (exit 3). Then the program's
+        own handler of it runs, and if it returns KeyboardInterrupt is raised (the run did
+        not finish); without one, SIGINT is KeyboardInterrupt, and SIGTERM or SIGHUP ends
+        Python with exit 3 and one line, as the executable."""
+        sig, handler = self.received, self.previous.get(self.received)
+        name = signal.Signals(sig).name
+        msg = f"{out}: interrupted by {name}; a checkpoint was written: grainca.resume({out!r}) continues"
+        if callable(handler) and handler is not signal.default_int_handler:
+            handler(sig, self.frame)
+            raise KeyboardInterrupt(msg)
+        if sig == signal.SIGINT:
+            raise KeyboardInterrupt(msg)
+        print(f"grainca: {msg}", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED)
+
+
 def _drive(args: List[str], out: str, progress: Optional[bool]):
     from . import io
 
     exe = find_executable()
     bar, messages = ExecutableProgress(out, progress), []
-    with subprocess.Popen([exe, *args, "--progress-format", "json"], stdin=subprocess.DEVNULL,
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, bufsize=1) as proc:
-        try:
-            while True:
-                try:
-                    line = proc.stderr.readline()
-                except KeyboardInterrupt:
-                    # Ctrl-C: the executable checkpoints and stops on SIGINT. From a
-                    # terminal it has the signal already (it is in our process group);
-                    # from a notebook or another process, only we have it.
-                    if proc.poll() is None:
-                        proc.send_signal(signal.SIGINT)
-                    continue
-                if not line:
-                    break
-                if line.startswith("{"):
+    with _PassOn() as signals:
+        # Its own session when we pass the signals on: a terminal's Ctrl-C or hang-up then
+        # reaches only us, and reaches the executable once, from us, when it can checkpoint.
+        with subprocess.Popen([exe, *args, "--progress-format", "json"], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, bufsize=1,
+                              start_new_session=signals.active) as proc:
+            signals.started(proc)
+            try:
+                while True:
                     try:
-                        bar.update(json.loads(line))
+                        line = proc.stderr.readline()
+                    except KeyboardInterrupt:
+                        # Not the main thread, or a handler of our own that raised: Ctrl-C
+                        # still means a checkpoint and a stop, not a run left unseen.
+                        if proc.poll() is None:
+                            proc.send_signal(signal.SIGINT)
                         continue
-                    except (ValueError, KeyError):
-                        pass
-                messages.append(line.rstrip("\n"))
-            code = _wait(proc)
-        finally:
-            bar.close()
-            if proc.poll() is None:  # an exception of our own: do not leave it running unseen
-                proc.send_signal(signal.SIGINT)
-                _wait(proc)
+                    if not line:
+                        break
+                    signals.spoke()
+                    if line.startswith("{"):
+                        try:
+                            bar.update(json.loads(line))
+                            continue
+                        except (ValueError, KeyError):
+                            pass
+                    messages.append(line.rstrip("\n"))
+                code = _wait(proc)
+            finally:
+                bar.close()
+                if proc.poll() is None:  # an exception of our own: do not leave it running unseen
+                    proc.send_signal(signal.SIGINT)
+                    _wait(proc)
+        if code == EXIT_INTERRUPTED and signals.received is not None:
+            signals.stopped(out)
+    if signals.received is not None:
+        # The run ended before the signal reached it (finished, or refused its input):
+        # the signal is Python's again, as if it had come just after this call.
+        signal.raise_signal(signals.received)
     last = messages[-1] if messages else ""
     if code == EXIT_DONE:
         for m in messages:  # warnings, "already complete"
