@@ -45,6 +45,12 @@ FORMS = ("ca", "paper")
 MAX_POINT_CLASSES = 64
 #: volume fraction above which a class sets the explicit segregation step (smaller ones are capped)
 SIGNIFICANT = 1e-9
+#: bounds of solve's arguments: beyond them a solve would not end in any reasonable time
+#: (each splitting step or sub-step costs at least tens of microseconds)
+MAX_STEPS = 10**7          #: splitting steps, and sub-steps of each rule, over the whole solve
+MAX_CLASSES = 10**5        #: size classes
+MAX_QUAD = 256             #: sub-points per class of the eligibility integral
+MAX_NZ = 2**31             #: rows (the scene's bound on lattice.nz)
 
 
 # --------------------------------------------------------------------------- #
@@ -462,6 +468,35 @@ def _diffuse(phi, lam):
 # solve
 # --------------------------------------------------------------------------- #
 
+def _real(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} = {v!r} must be a real number")
+    return float(v)
+
+
+def _whole(name: str, v, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+        raise ValueError(f"{name} = {v!r} must be a whole number from {lo} to {hi}")
+    return int(v)
+
+
+def _check_classes(s_top: float, s_floor: float, per_decade: float) -> None:
+    """The classes _log_classes would make from s_floor to s_top, counted before they are made."""
+    decades = math.log10(s_top / s_floor)
+    if decades * per_decade > MAX_CLASSES:
+        raise ValueError(f"classes_per_decade = {per_decade:g} over {decades:.3g} decades makes "
+                         f"{decades * per_decade:.3g} size classes, more than {MAX_CLASSES}")
+
+
+def _check_memory(nbytes: float) -> None:
+    from .io import _available_memory
+
+    free = _available_memory()
+    if free is not None and nbytes > free:
+        raise ValueError(f"times, nz and the size classes need {nbytes / 2**30:.3g} GiB for the result, more than the "
+                         f"{free / 2**30:.3g} GiB of memory available (fewer times, rows or classes_per_decade)")
+
+
 def _shear(profile, z, nz_scene, nz):
     if isinstance(profile, str):
         if profile == "simple":
@@ -489,7 +524,10 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     ``dz^2/D`` with mixing, else the gap to the next time), ``cfl`` the fraction of the largest
     explicit segregation step (every Euler stage positive at ``cfl <= 1``), ``quad``
     sub-points per class in the eligibility integral. Raises ``ValueError`` for what the
-    continuum cannot express (``[cycles]``, neighbour means, array starts; see ``expressible``).
+    continuum cannot express (``[cycles]``, neighbour means, array starts; see ``expressible``),
+    and for an argument beyond its bound, before any work (``nz`` 1..2^31, ``quad`` 1..256,
+    ``0 < s_floor < 1``, at most MAX_CLASSES classes and MAX_STEPS splitting steps or
+    sub-steps, the result within the memory available), naming it.
     """
     from .scene import validate_scene
     sc = validate_scene(scene)
@@ -498,24 +536,37 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     why = _why_not(sc)
     if why:
         raise ValueError(f"the continuum cannot express this scene: {why}")
-    times = np.asarray(times, dtype=float).ravel()
+    if np.iscomplexobj(times):
+        raise ValueError("times must be real numbers (got complex ones)")
+    try:
+        times = np.asarray(times, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError("times must be a sequence of numbers") from None
     if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0) or np.any(np.diff(times) < 0):
         raise ValueError("times must be a non-empty sequence of finite, non-decreasing times >= 0")
     if classes_per_decade is None:
         # comminution: 10 per decade over ~20 decades; without it a few decades at most
         classes_per_decade = 10.0 if _rules(sc)["comminution"] else 40.0
+    classes_per_decade = _real("classes_per_decade", classes_per_decade)
     if not (classes_per_decade > 0 and math.isfinite(classes_per_decade)):
         raise ValueError(f"classes_per_decade = {classes_per_decade} must be finite and > 0")
+    cfl = _real("cfl", cfl)
     if not (0 < cfl <= 1):
         raise ValueError(f"cfl = {cfl} must lie in (0, 1] (above 1 an explicit stage can make phi negative)")
-    if dt is not None and not (dt > 0 and math.isfinite(dt)):
-        raise ValueError(f"dt = {dt} must be finite and > 0")
+    if dt is not None:
+        dt = _real("dt", dt)
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt = {dt} must be finite and > 0")
+    s_floor = _real("s_floor", s_floor)
+    if not 0 < s_floor < 1:
+        raise ValueError(f"s_floor = {s_floor} must lie in (0, 1): the smallest class's lower edge, as a fraction "
+                         "of the largest initial size")
+    quad = _whole("quad", quad, 1, MAX_QUAD)
 
     rules = _rules(sc)
     nz_scene = sc["lattice"]["nz"]
-    nz = nz_scene if nz is None else int(nz)
-    if nz < 1:
-        raise ValueError(f"nz = {nz} must be >= 1")
+    nz = nz_scene if nz is None else _whole("nz", nz, 1, MAX_NZ)
+    _check_memory(8 * nz * (times.size + 16))   # at least one class: before any row is made
     dz = 1.0 / nz
     z = (np.arange(nz) + 0.5) * dz
     g = _shear(sc["shear"]["profile"], z, nz_scene, nz)
@@ -530,13 +581,17 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     # size classes and the start
     values, weights, layered_at = _initial_values(sc)
     if rules["comminution"]:
+        _check_classes(float(values.max()), s_floor * float(values.max()), classes_per_decade)
         cl = _log_classes(float(values.max()), s_floor * float(values.max()), classes_per_decade)
     else:
         distinct = np.unique(values)
         if distinct.size <= MAX_POINT_CLASSES:
             cl = _Classes(sizes=distinct, edges=None)
         else:
+            _check_classes(float(values.max()), float(values.min()) * 0.999, classes_per_decade)
             cl = _log_classes(float(values.max()), float(values.min()) * 0.999, classes_per_decade)
+    # the result holds every class of every row at every time, and the steps a few copies of a state
+    _check_memory(8 * cl.sizes.size * nz * (times.size + 16))
     row = _place(values, weights, cl)
     phi = np.tile(row, (nz, 1))
     if layered_at is not None:
@@ -574,6 +629,15 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
         dt_split = min(limits) if limits else math.inf
     else:
         dt_split = float(dt)
+    # the splitting steps, and comminution's explicit sub-steps, to the last time
+    end = float(times[-1])
+    if end / dt_split > MAX_STEPS:
+        raise ValueError(f"dt = {dt_split:g}{' (the default, from the scene)' if dt is None else ''} takes "
+                         f"{end / dt_split:.3g} splitting steps to t = {end:g}, more than {MAX_STEPS:.0e}: "
+                         f"dt must be at least {end / MAX_STEPS:.3g}")
+    if com is not None and end * float(np.max(com.b)) / cfl > MAX_STEPS:
+        raise ValueError(f"comminution: k_b |gdot| = {float(np.max(com.b)):.3g} takes {end * float(np.max(com.b)) / cfl:.3g}"
+                         f" explicit sub-steps to t = {end:g} at cfl = {cfl:g}, more than {MAX_STEPS:.0e}")
 
     info = {"split_steps": 0, "segregation_substeps": 0, "retries": 0, "dt_split": dt_split,
             "classes": int(cl.sizes.size), "nz": nz}
@@ -602,6 +666,9 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
             phi = np.maximum(p2, 0.0)
             t_left -= h
             info["segregation_substeps"] += 1
+            if info["segregation_substeps"] > MAX_STEPS or not h > 0:
+                raise ValueError(f"segregation: more than {MAX_STEPS:.0e} explicit sub-steps (k_s |gdot| / dz = "
+                                 f"{rate:.3g} at cfl = {cfl:g}); the scene's rates are too large for the continuum")
         out = phi_all.copy()
         out[:, k0:] = phi
         return out

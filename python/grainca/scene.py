@@ -25,7 +25,11 @@ def _plain(obj: Any, key: str = "scene", depth: int = 0) -> Any:
     if depth > _MAX_DEPTH:
         raise ValueError(f"{key}: lists and dicts nested more than {_MAX_DEPTH} deep; a scene needs two")
     if isinstance(obj, Mapping):
+        for k in obj:
+            _text(k, f"{key}.{k!r}" if key != "scene" else repr(k), "a key")
         return {k: _plain(v, f"{key}.{k}" if key != "scene" else str(k), depth + 1) for k, v in obj.items()}
+    if isinstance(obj, str):
+        return _text(obj, key, "its value")
     if isinstance(obj, np.ndarray):
         if obj.ndim > _MAX_DEPTH:
             raise ValueError(f"{key}: an array of {obj.ndim} dimensions; a scene needs at most one")
@@ -38,6 +42,18 @@ def _plain(obj: Any, key: str = "scene", depth: int = 0) -> Any:
         return int(obj)
     if isinstance(obj, np.floating):
         return float(obj)
+    return obj
+
+
+def _text(obj: Any, key: str, what: str) -> Any:
+    """A string the C++ parser can take: UTF-8 text (a lone surrogate, as from
+    os.fsdecode of a bad file name, is not)."""
+    if isinstance(obj, str):
+        try:
+            obj.encode("utf-8")
+        except UnicodeEncodeError as e:
+            raise ValueError(f"{key}: {what} is not UTF-8 text (character {e.start} is "
+                             f"{obj[e.start]!r}, a lone surrogate)") from None
     return obj
 
 

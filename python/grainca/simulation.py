@@ -14,6 +14,11 @@ from .scene import SceneLike, _plain, load_scene
 
 # As the executable's --threads: more is surely a mistake (and 2**70 no C int).
 MAX_THREADS = 4096
+# As the scene's bounds (cpp/include/grainca/scene.hpp): time.end / time.dt at most 2^52
+# steps (the step count, and so time = steps * dt, stays exact in a double), and a
+# [cycles] count at most 2^32.
+MAX_STEPS = 2**52
+MAX_CYCLES = 2**32
 
 
 def _check_threads(n) -> None:
@@ -185,21 +190,16 @@ class Simulation:
         given = [x is not None for x in (steps, until, cycles)]
         if sum(given) > 1:
             raise ValueError("give at most one of steps, until and cycles")
+        self._check_run(steps, until, cycles)
         if progress is True:
             return self._run_with_bar(steps, until, cycles)
         if progress is False:
             progress = None
         if steps is not None:
-            if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-                raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
             self._sim.run_to_step(self.steps + int(steps), progress)
         elif until is not None:
-            if not math.isfinite(until) or until < 0:
-                raise ValueError(f"until must be a finite time >= 0 (got {until!r})")
             self._sim.run_to_step(max(self.steps, self._sim.step_at(float(until))), progress)
         elif cycles is not None:
-            if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 0:
-                raise ValueError(f"cycles must be a non-negative integer (got {cycles!r})")
             self._sim.run_cycles(int(cycles), progress)
         else:
             sc = self.scene
@@ -208,6 +208,26 @@ class Simulation:
             else:
                 self._sim.run_to_step(self._sim.step_at(sc["time"]["end"]), progress)
         return self
+
+    def _check_run(self, steps, until, cycles) -> None:
+        """ValueError naming the argument and its bound, before the engine sees it."""
+        if steps is not None:
+            if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+                raise ValueError(f"steps must be a non-negative integer (got {steps!r})")
+            if self.steps + int(steps) > MAX_STEPS:
+                raise ValueError(f"steps = {steps} would run to step {self.steps + int(steps)}, beyond the bound of "
+                                 f"2^52 steps (as time.end / time.dt)")
+        if until is not None:
+            if isinstance(until, bool) or not isinstance(until, (int, float, np.integer, np.floating)) or \
+                    not math.isfinite(until) or until < 0:
+                raise ValueError(f"until must be a finite time >= 0 (got {until!r})")
+            dt = self.scene["time"]["dt"]
+            if float(until) / dt > MAX_STEPS:
+                raise ValueError(f"until = {until!r} is beyond the bound of 2^52 steps of time.dt = {dt!r} "
+                                 f"(as time.end / time.dt)")
+        if cycles is not None:
+            if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or not 0 <= cycles <= MAX_CYCLES:
+                raise ValueError(f"cycles must be an integer from 0 to 2^32 (as [cycles] count; got {cycles!r})")
 
     def _run_with_bar(self, steps, until, cycles) -> "Simulation":
         from ._progress import Bar
