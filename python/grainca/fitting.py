@@ -112,6 +112,8 @@ class Observation:
 
 
 def _array(v, name, ndim, where):
+    if np.iscomplexobj(v):
+        raise ValueError(f"{where}: {name} holds complex numbers; observations are real")
     try:
         a = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError):
@@ -193,6 +195,39 @@ def observe(scene: SceneLike, times, *, sizes=None, threads: Optional[int] = 1) 
     return out
 
 
+def _read_npz(path: str) -> dict:
+    """The arrays of an .npz file, refused (ValueError naming the file) if it is not a
+    regular file, not an npz (a zip of .npy arrays), or declares an array larger than
+    the bytes it holds, before any array is read."""
+    import zipfile
+
+    from . import io
+
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no observation file {path!r}")
+    io.regular_file(path)
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: not an .npz file (an .npz is a zip archive of .npy arrays, as numpy.savez writes)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            for info in z.infolist():
+                with z.open(info) as m:
+                    fmt = np.lib.format
+                    version = fmt.read_magic(m)
+                    header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                    shape, _, dtype = header(m)
+                if dtype.hasobject:
+                    raise ValueError(f"array {info.filename} holds Python objects, not numbers")
+                declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                if declared > info.file_size:
+                    raise ValueError(f"array {info.filename} declares {' x '.join(map(str, shape))} values "
+                                     f"({declared:,} bytes) but holds {info.file_size:,} bytes")
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(f"{path}: not a readable .npz file ({' '.join(str(e).split())})") from None
+
+
 def as_observation(observed, source: Optional[str] = None) -> Observation:
     """Read and check observations (see :func:`fit`); ValueError names what is wrong."""
     from . import io
@@ -202,10 +237,7 @@ def as_observation(observed, source: Optional[str] = None) -> Observation:
     if isinstance(observed, (str, os.PathLike)):
         path = os.fspath(observed)
         if path.endswith(".npz"):
-            if not os.path.isfile(path):
-                raise FileNotFoundError(f"no observation file {path!r}")
-            with np.load(path, allow_pickle=False) as f:
-                return as_observation({k: f[k] for k in f.files}, source=path)
+            return as_observation(_read_npz(path), source=path)
         return as_observation(io.open(path), source=path)
     if isinstance(observed, io.Output):
         # gradings at up to 11 records, evenly spaced (a file has ~100; the residual vector stays small)
@@ -386,11 +418,44 @@ def _model_times(obs: Observation, use_mean: bool, use_grading: bool) -> np.ndar
 
 
 class _CAModel:
-    """The CA run in-process at fixed seeds; values at the observed points, averaged over seeds."""
+    """The CA run in-process at fixed seeds; values at the observed points, averaged over seeds.
+
+    Its cost in the number of observations is linear with a small constant: the engine is
+    stepped to each step the observed times need (at most the run's steps), and the values
+    at the observed times and heights are interpolated in whole arrays."""
     name = "ca"
 
     def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, threads: Optional[int]):
         self.obs, self.use_mean, self.use_grading, self.threads = obs, use_mean, use_grading, threads
+        self._plans = {}
+
+    def _steps(self, t: np.ndarray, dt: float):
+        """The engine steps below and above each time of ``t`` and the weight of the one
+        above (0 for a time on a step): linear interpolation between the two steps."""
+        pos = t / dt
+        lo = np.floor(pos + 1e-9).astype(np.int64)
+        frac = np.where(pos - lo > 1e-9, pos - lo, 0.0)
+        return lo, lo + (frac > 0), frac
+
+    def _plan(self, dt: float):
+        """The steps the observed times need (run to the lower, record, one more step if a time
+        is off the grid), those of the gradings, and where each time's two steps are among
+        them: the same for every run of a fit (dt is not fitted), so made once."""
+        if dt not in self._plans:
+            obs = self.obs
+            blocks = {}
+            if self.use_mean:
+                blocks["mean"] = self._steps(obs.time, dt)
+            if self.use_grading:
+                blocks["grading"] = self._steps(obs.grading_time, dt)
+            needed = np.unique(np.concatenate([np.concatenate([lo, hi]) for lo, hi, _ in blocks.values()]))
+            cdf_steps = np.unique(np.concatenate(blocks["grading"][:2])) if self.use_grading else needed[:0]
+            where = {}
+            for name, (lo, hi, f) in blocks.items():
+                steps = cdf_steps if name == "grading" else needed
+                where[name] = (np.searchsorted(steps, lo), np.searchsorted(steps, hi), f)
+            self._plans[dt] = needed, cdf_steps, where
+        return self._plans[dt]
 
     def predict(self, scene: dict, seeds: Sequence[int]):
         from .simulation import Simulation
@@ -399,19 +464,7 @@ class _CAModel:
         nz = scene["lattice"]["nz"]
         dt = float(scene["time"]["dt"])
         zc = (np.arange(nz) + 0.5) / nz
-        t_all = _model_times(obs, self.use_mean, self.use_grading)
-        # steps around each time: run to floor, record, one more step if t is not on the grid
-        pos = t_all / dt
-        lo = np.floor(pos + 1e-9).astype(np.int64)
-        frac = np.where(pos - lo > 1e-9, pos - lo, 0.0)
-        needed = sorted(set(lo.tolist()) | set((lo[frac > 0] + 1).tolist()))
-        gt_set = set(obs.grading_time.tolist()) if self.use_grading else set()
-        need_cdf = set()
-        for t, k, f in zip(t_all, lo, frac):
-            if t in gt_set:
-                need_cdf.add(int(k))
-                if f > 0:
-                    need_cdf.add(int(k) + 1)
+        needed, cdf_steps, where = self._plan(dt)
         m_sum = 0.0 if self.use_mean else None
         g_sum = 0.0 if self.use_grading else None
         for seed in seeds:
@@ -419,30 +472,130 @@ class _CAModel:
             sc["lattice"]["seed"] = int(seed)
             sim = Simulation(sc, threads=self.threads)
             done = 0
-            means, cdfs = {}, {}
-            for k in needed:
+            means = np.empty((needed.size, nz))
+            cdfs = np.empty((cdf_steps.size, nz, obs.size.size)) if self.use_grading else None
+            c = 0
+            for i, k in enumerate(needed.tolist()):
                 if k > done and not sim.absorbing():
                     sim.run(steps=k - done)
                 done = k
-                means[k] = sim.row_mean().copy()
-                if k in need_cdf:
-                    cdfs[k] = analysis.grading(sim.lattice, obs.size)      # (nz, S)
+                means[i] = sim.row_mean()
+                if c < cdf_steps.size and cdf_steps[c] == k:
+                    cdfs[c] = analysis.grading(sim.lattice, obs.size)      # (nz, S)
+                    c += 1
 
-            def at(t, table):
-                i = int(np.searchsorted(t_all, t))
-                k, f = int(lo[i]), float(frac[i])
-                return table[k] if f == 0 else (1 - f) * table[k] + f * table[k + 1]
+            def at(table, block):
+                # (1 - f) table[lo] + f table[hi]: exactly table[lo] on a step (f = 0, hi = lo)
+                i_lo, i_hi, f = block
+                f = f.reshape((-1,) + (1,) * (table.ndim - 1))
+                return (1 - f) * table[i_lo] + f * table[i_hi]
 
+            # The two rows around each observed height first, then the times: element by element the
+            # same sums as interpolating every row in time and then in height, in arrays the size of
+            # the observations rather than of (times x rows).
             if self.use_mean:
                 j0, j1, w = _interp_weights(obs.z, zc)
-                rows = np.array([at(t, means) for t in obs.time])            # (T, nz)
-                m_sum = m_sum + rows[:, j0] * (1 - w) + rows[:, j1] * w
+                m_sum = m_sum + at(means[:, j0], where["mean"]) * (1 - w) + at(means[:, j1], where["mean"]) * w
             if self.use_grading:
                 j0, j1, w = _interp_weights(obs.grading_z, zc)
-                rows = np.array([at(t, cdfs) for t in obs.grading_time])    # (T, nz, S)
-                g_sum = g_sum + rows[:, j0, :] * (1 - w)[None, :, None] + rows[:, j1, :] * w[None, :, None]
+                g_sum = g_sum + at(cdfs[:, j0, :], where["grading"]) * (1 - w)[None, :, None] + \
+                    at(cdfs[:, j1, :], where["grading"]) * w[None, :, None]
         n = float(len(seeds))
         return (m_sum / n if self.use_mean else None), (g_sum / n if self.use_grading else None)
+
+    def reductions(self, scene: dict, blocks) -> dict:
+        """For each block of residuals (name, data, weight) whose observations outnumber the
+        CA's values they are interpolated from, along time or height, a _Reduction: the
+        residuals in as many numbers as those values, with the same sums of squares and
+        inner products (so the same fit), whatever the number of observations."""
+        obs = self.obs
+        nz = scene["lattice"]["nz"]
+        dt = float(scene["time"]["dt"])
+        zc = (np.arange(nz) + 0.5) / nz
+        out = {}
+        for name, data, wt in blocks:
+            t, z, shape = ((obs.time, obs.z, obs.mean_size.shape) if name == "mean_size" else
+                           (obs.grading_time, obs.grading_z, obs.cdf.shape))
+            lo, hi, f = self._steps(t, dt)
+            steps = np.unique(np.concatenate([lo, hi]))
+            j0, j1, w = _interp_weights(z, zc)
+            axes = [_Axis(np.searchsorted(steps, lo), np.searchsorted(steps, hi), f, steps.size),
+                    _Axis(j0, j1, w, nz)]
+            red = _Reduction.of(axes, data.reshape(shape), wt)
+            if red is not None:
+                out[name] = red
+        return out
+
+
+class _Axis:
+    """Observations along one axis (time, height) as linear interpolations of the model's
+    values there: o_a = (1 - f_a) g[i0_a] + f_a g[i1_a], i.e. o = A g. With more
+    observations than values, and the values fixed by them (A^T A = U^T U, banded
+    Cholesky, well conditioned), ``reduce`` gives the part of x in A's span in orthonormal
+    coordinates, U^-T A^T x: as many numbers as values, the same inner products with
+    anything in the span."""
+
+    def __init__(self, i0, i1, f, n: int):
+        from scipy import sparse
+        from scipy.linalg import LinAlgError, cholesky_banded
+
+        self.U = None
+        m = len(i0)
+        self.A = sparse.csr_matrix((np.concatenate([1 - f, f]), (np.concatenate([np.arange(m)] * 2),
+                                                                  np.concatenate([i0, i1]))), shape=(m, n))
+        if m <= n or np.any(np.abs(np.asarray(i1) - np.asarray(i0)) > 1):
+            return
+        H = (self.A.T @ self.A).tocsr()
+        ab = np.zeros((2, n))            # upper banded form: superdiagonal, diagonal
+        ab[1] = H.diagonal()
+        ab[0, 1:] = H.diagonal(1)
+        try:
+            U = cholesky_banded(ab)
+        except LinAlgError:
+            return                       # values the observations do not fix: keep every observation
+        if U[1].min() <= 1e-6 * U[1].max():
+            return
+        self.U = U
+
+    def reduce(self, x: np.ndarray) -> np.ndarray:
+        """x (along axis 0) reduced, if this axis reduces; else x."""
+        from scipy.linalg import solve_banded
+
+        if self.U is None:
+            return x
+        b = self.A.T @ x.reshape(x.shape[0], -1)
+        lower = np.zeros_like(self.U)    # U^T in lower banded form: diagonal, subdiagonal
+        lower[0], lower[1, :-1] = self.U[1], self.U[0, 1:]
+        return solve_banded((1, 0), lower, b).reshape((-1,) + x.shape[1:])
+
+
+class _Reduction:
+    """A CA block's residual vector r = w (p - d), p = (A_t x A_z) g linear in the CA's values
+    g, replaced by Q^T r for an orthonormal basis Q of that span (each axis its _Axis):
+    |r|^2 = |Q^T r|^2 + c0, with c0 = w^2 (|d|^2 - |Q^T d|^2) the same for every model
+    evaluation, and every regression and curvature of the fit, which see the residuals only
+    through their differences, slopes and sums of squares, the same. A constant weight only
+    (per-point weights are not separable along the axes)."""
+
+    def __init__(self, axes, data: np.ndarray, weight: float):
+        self.axes, self.weight = axes, weight
+        self.data = self._reduce(data)
+        self.c0 = weight ** 2 * max(0.0, float(np.sum(data ** 2)) - float(np.sum(self.data ** 2)))
+        self.size = self.data.size       # components kept
+        self.count = data.size           # observations they stand for
+
+    @classmethod
+    def of(cls, axes, data: np.ndarray, wt: np.ndarray) -> Optional["_Reduction"]:
+        if all(a.U is None for a in axes) or np.ptp(wt) != 0:
+            return None
+        return cls(axes, data, float(wt[0]))
+
+    def _reduce(self, x: np.ndarray) -> np.ndarray:
+        x = self.axes[0].reduce(x)                                    # time: axis 0
+        return np.moveaxis(self.axes[1].reduce(np.moveaxis(x, 1, 0)), 0, 1)   # height: axis 1
+
+    def residual(self, prediction: np.ndarray) -> np.ndarray:
+        return (self._reduce(prediction) - self.data).ravel() * self.weight
 
 
 def _two_sizes(scene: dict):
@@ -728,12 +881,9 @@ class FitResult:
 
     def write_scene(self, path) -> str:
         """Write the fitted scene as TOML (canonical form) and return the path."""
-        path = os.fspath(path)
-        tmp = path + ".part"
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(self.scene_text)
-        os.replace(tmp, path)
-        return path
+        from ._durable import write_text
+
+        return write_text(path, self.scene_text)   # aside, then renamed; OSError names the file
 
     def figure(self, path=None):
         """Data against the fitted model: row-mean profiles, gradings (if fitted) and the cost history.
@@ -790,10 +940,9 @@ class FitResult:
                                                   for k, v in self.values.items()), fontsize=10)
         if path is None:
             return fig
-        path = os.fspath(path)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        from ._durable import save_figure
+
+        return save_figure(fig, path, dpi=110)   # aside, then renamed; OSError names the file
 
 
 # --------------------------------------------------------------------------- #
@@ -1023,11 +1172,22 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                            / scale))
         if use_grading:
             blocks.append(("grading", obs.cdf.ravel(), np.sqrt(w["grading"].ravel() / obs.cdf.size)))
-        n_res = sum(b[1].size for b in blocks)
-        block_of = np.concatenate([np.full(b[1].size, i) for i, b in enumerate(blocks)])
+        # The CA's residuals of a block with more observations than the CA values they are read from are
+        # kept in as many numbers as those values (_Reduction: the same fit), so that the runs a CA fit
+        # keeps cost memory in proportion to the model, not to the data.
+        reduced = engine.reductions(base, blocks) if is_ca else {}
+        sizes = [reduced[b[0]].size if b[0] in reduced else b[1].size for b in blocks]
+        c0 = sum(r.c0 for r in reduced.values())   # |r|^2 = |reduced r|^2 + c0 for every evaluation
+        n_res = sum(sizes)
+        n_obs = sum(b[1].size for b in blocks)     # observations: the degrees of freedom
+        block_of = np.concatenate([np.full(n, i) for i, n in enumerate(sizes)])
 
         history: List[dict] = []
+        # Every CA evaluation is kept (the regression Gauss-Newton reads them all); of the continuum's only
+        # the latest few (its trust region asks again only for the point it is at), so that memory is
+        # a constant times the data.
         cache: Dict[tuple, tuple] = {}
+        keep = None if is_ca else 4 * (len(plist) + 1)
 
         def scene_at(u):
             sc = base
@@ -1035,29 +1195,41 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                 sc = _set(sc, p.key, p.to_value(ui))
             return sc
 
-        def evaluate(u, kind, run_seeds=None):
+        def residual(name, prediction, data, wt):
+            if name in reduced:
+                return reduced[name].residual(prediction)
+            return (prediction.ravel() - data) * wt
+
+        def evaluate(u, kind, run_seeds=None, prediction=False):
+            """(residuals, the model at the observed points if ``prediction`` else None, why refused)."""
             run_seeds = list(run_seeds or seeds)
             ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
-            if ukey in cache:
-                return cache[ukey]
             sc = scene_at(u)
+            if ukey in cache:
+                r, refused = cache[ukey]
+                if prediction and refused is None:   # the runs are deterministic: the same values again
+                    m, g = engine.predict(sc, run_seeds)
+                    return r, {"mean_size": m, "cdf": g}, refused
+                return r, None, refused
             vals = {p.key: p.to_value(ui) for p, ui in zip(plist, u)}
-            refused = None
+            refused = pred = None
             try:
                 m, g = engine.predict(sc, run_seeds)
                 parts = {"mean_size": m, "grading": g}
-                r = np.concatenate([(parts[name].ravel() - data) * wt for name, data, wt in blocks])
-                pred = {"mean_size": m, "cdf": g}
+                r = np.concatenate([residual(name, parts[name], data, wt) for name, data, wt in blocks])
+                if prediction:
+                    pred = {"mean_size": m, "cdf": g}
             except ValueError as e:
                 # the engine refused the trial (e.g. segregation c > 2 mid-run): a large residual makes the
                 # trust region step back; the note says so
                 refused = str(e)
-                r = np.concatenate([np.full(b[1].size, _PENALTY / math.sqrt(b[1].size)) for b in blocks])
-                pred = None
-            cost = float(r @ r)
+                r = np.concatenate([np.full(n, _PENALTY / math.sqrt(n)) for n in sizes])
+            cost = float(r @ r) + (c0 if refused is None else 0.0)
             history.append({"values": vals, "cost": cost, "refused": refused, "kind": kind, "seeds": run_seeds})
-            cache[ukey] = (r, pred, refused)
-            return cache[ukey]
+            if keep is not None and len(cache) >= keep:
+                del cache[next(iter(cache))]
+            cache[ukey] = (r, refused)
+            return r, pred, refused
 
         def jac(u, run_seeds=None):
             r0 = evaluate(u, "objective" if run_seeds is None else "bootstrap", run_seeds)[0]
@@ -1128,13 +1300,13 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                 fits.append(u_k)
                 re_fits.append({"seeds": s_k, "values": scene_values(plist, u_k)})
         u_best = np.mean(np.array(fits), axis=0)
-        r_best, pred_best, refused_best = evaluate(u_best, "objective")
+        r_best, pred_best, refused_best = evaluate(u_best, "objective", prediction=True)
         if refused_best is not None:
             u_best = u_main
             notes.append(f"the mean of the fits was refused by the engine ({refused_best}): the fit with seeds "
                          f"{seeds} is reported instead")
-            r_best, pred_best, _ = evaluate(u_best, "objective")
-        cost = float(r_best @ r_best)
+            r_best, pred_best, _ = evaluate(u_best, "objective", prediction=True)
+        cost = float(r_best @ r_best) + c0
 
         # uncertainty: Gauss-Newton sandwich with per-block residual variance
         if is_ca:
@@ -1146,16 +1318,17 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                     v[i] += sgn * h
                     if 0.0 <= v[i] <= 1.0:
                         evaluate(v, "jacobian")
-            mine = {k[0]: c[0] if c[2] is None else None for k, c in cache.items() if k[1] == tuple(seeds)}
+            mine = {k[0]: c[0] if c[1] is None else None for k, c in cache.items() if k[1] == tuple(seeds)}
             _, J, M, noise, _ = _local_regression(mine, u_best, 2 * h)
         else:
             J = jac(u_best)
             M, noise = np.zeros((len(plist) + 1, len(plist) + 1)), np.zeros(n_res)
-        dof = max(1, n_res - len(plist))
+        dof = max(1, n_obs - len(plist))
         var = np.zeros(n_res)
-        for i in range(len(blocks)):
+        for i, (name, data, _) in enumerate(blocks):
             sel = block_of == i
-            var[sel] = np.sum(r_best[sel] ** 2) / sel.sum() * n_res / dof
+            c0_i = reduced[name].c0 if name in reduced else 0.0
+            var[sel] = (np.sum(r_best[sel] ** 2) + c0_i) / data.size * n_obs / dof
         # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see _local_quadratic)
         m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if is_ca else 0.0
         A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
@@ -1240,7 +1413,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
             # CA models, do), its effect is a single fit's spread times sqrt(rho), rho = var_data / var_model:
             # at the estimate, E|r_k|^2 = var_model + var_data (+ misfit) over the seed sets k, and the
             # scatter of the r_k about their mean gives var_model.
-            runs = [evaluate(u_best, "bootstrap" if k else "objective", ss)
+            runs = [evaluate(u_best, "bootstrap" if k else "objective", ss, prediction=True)
                     for k, ss in enumerate([list(seeds)] + [f["seeds"] for f in re_fits])]
             rs = np.array([r for r, _, refused in runs if refused is None])
             preds = [pr for _, pr, refused in runs if refused is None]
@@ -1251,7 +1424,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                 prediction_seed_sets = len(preds)
             if len(rs) > 2:
                 var_model = float(np.sum((rs - rs.mean(axis=0)) ** 2)) / (len(rs) - 1)
-                total = float(np.mean(np.sum(rs ** 2, axis=1)))
+                total = float(np.mean(np.sum(rs ** 2, axis=1))) + c0
                 noise_ratio = max(0.0, total - var_model) / var_model if var_model > 0 else float("inf")
                 se_u["data"] = sd_one * math.sqrt(noise_ratio)
         model_check = None
