@@ -1,5 +1,7 @@
 import copy
 import os
+import shutil
+import subprocess
 import sys
 
 import pytest
@@ -27,3 +29,29 @@ def scene(**tables):
 @pytest.fixture
 def make_scene():
     return scene
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """mount(size) mounts a tmpfs of `size` KiB on one directory (root only), in place of
+    the one mounted before; it is unmounted when the test ends."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    mounted = []
+
+    def mount(kib):
+        if mounted:
+            subprocess.run(["umount", str(mnt)], check=True)
+            mounted.clear()
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={kib}k", "tmpfs", str(mnt)],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.skip(f"cannot mount a small tmpfs to fill up (needs root): {r.stderr.strip()}")
+        mounted.append(True)
+        return mnt
+
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("filling a disk needs a small tmpfs, and mounting one needs root")
+    yield mount
+    if mounted:
+        subprocess.run(["umount", str(mnt)], check=True)

@@ -71,30 +71,7 @@ def reference(tmp_path):
 
 # ---- a full disk ------------------------------------------------------------------
 
-@pytest.fixture
-def small_disk(tmp_path):
-    """mount(size) mounts a tmpfs of `size` KiB on one directory (root only)."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    mounted = []
-
-    def mount(kib):
-        if mounted:
-            subprocess.run(["umount", str(mnt)], check=True)
-            mounted.clear()
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={kib}k", "tmpfs", str(mnt)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f"cannot mount a small tmpfs to fill up (needs root): {r.stderr.strip()}")
-        mounted.append(True)
-        return mnt
-
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("filling a disk needs a small tmpfs, and mounting one needs root")
-    yield mount
-    if mounted:
-        subprocess.run(["umount", str(mnt)], check=True)
-
+# small_disk: conftest.py
 
 def test_a_full_disk_never_loses_a_run(reference, small_disk, tmp_path):
     """At every size from too small for the run directory to just too small for
@@ -273,7 +250,8 @@ def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path):
                 f.attrs["steps"] = f.attrs["steps"] + 100
         r = run("info", case / "o.h5")
         assert r.returncode == 0 and "showing the previous checkpoint" in r.stdout, r.stdout + r.stderr
-        assert grainca.open(case / "o.h5").path.endswith("checkpoint_prev.h5")
+        with pytest.warns(grainca.io.CheckpointWarning, match="showing the previous checkpoint"):
+            assert grainca.open(case / "o.h5").path.endswith("checkpoint_prev.h5")
         r = run("resume", case / "o.h5", "-q")
         assert r.returncode == 0, r.stderr
         assert "warning" in r.stderr and "checkpoint_prev.h5" in r.stderr, r.stderr
