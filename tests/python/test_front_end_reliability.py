@@ -21,14 +21,11 @@ import pytest
 
 import grainca
 import _grainca_cli as cli
-from _grainca_cli import ENV, assert_identical, one_error_line, run, wait_for
+from _grainca_cli import ENV, HANG, assert_identical, hold_env, one_error_line, run, running, wait_for
 
 h5py = pytest.importorskip("h5py")
 
-# cli.LONG without its model-time checkpoints: the only checkpoint of a run stopped
-# mid-way is the one the signal makes (the wall-time one comes after 10 minutes).
-LONG = cli.LONG.replace("checkpoint_every = 0.25\n", "")
-SNAPSHOT_STEP = 100   # snapshot_000000.h5, t = 1.0 at dt = 0.01: the run is past it when signalled
+HOLD_STEP = 50   # the signal tests hold the run there (GRAINCA_HOLD_AT_STEP), half-way to SMALL's end
 
 # Two sizes, segregation and mixing, records and a snapshot: a fraction of a second, and
 # a continuum can solve it.
@@ -57,23 +54,13 @@ snapshots = [0.5]
 PNG_END = b"IEND\xaeB`\x82"   # the last chunk of every whole PNG
 
 
-def python(*args, timeout=300, env=ENV, **kw):
+def python(*args, timeout=HANG, env=ENV, **kw):
     return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, timeout=timeout,
                           stdin=subprocess.DEVNULL, env=env, **kw)
 
 
 def no_traceback(stderr: str) -> None:
     assert "Traceback" not in stderr and "Error:" not in stderr.replace("grainca: error:", ""), stderr
-
-
-@pytest.fixture(scope="module")
-def long_ref(tmp_path_factory):
-    """LONG run to its end by the executable: what every interrupted run must end as."""
-    d = tmp_path_factory.mktemp("long")
-    (d / "long.toml").write_text(LONG)
-    r = run("run", d / "long.toml", "-o", d / "ref.h5", "--threads", 1, timeout=600)
-    assert r.returncode == 0, r.stderr
-    return d / "long.toml", d / "ref.h5"
 
 
 @pytest.fixture(scope="module")
@@ -86,30 +73,40 @@ def small(tmp_path_factory):
 
 
 def interrupted_then_resumed(out: Path, ref: Path) -> None:
-    """The checkpoint is the signal's (past the event the signal waited for), no process
-    holds the run any more, and resuming it gives the uninterrupted run's bytes."""
+    """The checkpoint is of the step the run was held at when the signal came (nothing
+    lost), no process holds the run any more, and resuming it gives the uninterrupted
+    run's bytes."""
     ck = grainca.open(out)
-    assert ck.status == "checkpoint" and ck.steps >= SNAPSHOT_STEP, ck.steps
-    r = run("resume", out, "--threads", 1, timeout=600)
+    assert ck.status == "checkpoint" and ck.steps == HOLD_STEP, ck.steps
+    r = run("resume", out, "--threads", 1)
     assert r.returncode == 0, r.stderr   # exit 2 "being run by another grainca process" if a child kept it
     assert_identical(out, ref)
 
 
+def started(argv, tmp_path, env=ENV):
+    """A Python front end started with `argv`, whose executable holds at HOLD_STEP and says
+    so in a file (GRAINCA_HOLD_NOTIFY): the front end reads the executable's stderr itself."""
+    notify = tmp_path / "held.json"
+    proc = subprocess.Popen([sys.executable, *map(str, argv)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, env=hold_env(HOLD_STEP, notify=notify, env=env),
+                            start_new_session=True)
+    return proc, notify
+
+
 # ---- signals ----------------------------------------------------------------------
 
+@pytest.mark.process
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
-def test_sigterm_or_sighup_to_python_m_grainca_is_a_checkpoint_and_exit_3(long_ref, tmp_path, sig):
+def test_sigterm_or_sighup_to_python_m_grainca_is_a_checkpoint_and_exit_3(small, tmp_path, sig):
     """On 2626d87 Python died of the signal (143, 129) and its child, re-parented,
-    kept the lock until SIGPIPE killed it: no checkpoint past the last one."""
-    scene, ref = long_ref
-    out = tmp_path / "o" / "long.h5"
-    with subprocess.Popen([sys.executable, "-m", "grainca", scene, "-o", out.parent, "--threads", "1"],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                          env=ENV, start_new_session=True) as proc:
-        if not wait_for(out.parent / "long.h5.run" / "snapshot_000000.h5", proc, timeout=600):
-            pytest.fail("the run ended before it could be signalled: " + proc.communicate()[1])
+    kept the lock until SIGPIPE killed it: no checkpoint of the step it was at."""
+    scene, ref = small
+    out = tmp_path / "o" / "small.h5"
+    proc, held = started(["-m", "grainca", scene, "-o", out.parent, "--threads", "1"], tmp_path)
+    with running(popen=proc):
+        assert wait_for(held, proc), proc.communicate()
         proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=600)
+        stdout, stderr = proc.communicate(timeout=HANG)
     assert proc.returncode == 3, stdout + stderr
     no_traceback(stderr)
     assert stderr.splitlines()[-1].startswith("grainca: interrupted; checkpoint written; the same command "
@@ -131,23 +128,22 @@ print("finished")
 """
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("handler", ["default", "own"])
-def test_sigterm_to_a_script_in_grainca_run_waits_for_the_checkpoint(long_ref, tmp_path, handler):
+def test_sigterm_to_a_script_in_grainca_run_waits_for_the_checkpoint(small, tmp_path, handler):
     """A script in grainca.run: the signal is passed on, and once the executable has
     written its checkpoint the script exits 3, or, with a SIGTERM handler of its own,
     that handler runs and grainca.run raises KeyboardInterrupt (the run did not finish).
-    On 2626d87 the script died of SIGTERM (143), or with its own handler ran on while
-    the executable, never told, ran to the end ("finished")."""
-    scene, ref = long_ref
+    On 2626d87 the script died of SIGTERM (143), or with its own handler waited while
+    the executable, never told, held for ever."""
+    scene, ref = small
     (tmp_path / "script.py").write_text(SCRIPT)
     out = tmp_path / "cut.h5"
-    with subprocess.Popen([sys.executable, tmp_path / "script.py", scene, out, handler], stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=ENV,
-                          start_new_session=True) as proc:
-        if not wait_for(tmp_path / "cut.h5.run" / "snapshot_000000.h5", proc, timeout=600):
-            pytest.fail("the run ended before it could be signalled: " + proc.communicate()[1])
+    proc, held = started([tmp_path / "script.py", scene, out, handler], tmp_path)
+    with running(popen=proc):
+        assert wait_for(held, proc), proc.communicate()
         proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=600)
+        stdout, stderr = proc.communicate(timeout=HANG)
     no_traceback(stderr)
     if handler == "default":
         assert proc.returncode == 3, stdout + stderr
@@ -177,17 +173,19 @@ sys.meta_path.insert(0, Block())
 """
 
 
+@pytest.mark.process
 def test_ctrl_c_while_python_m_grainca_imports_is_one_line(tmp_path, small):
     """On 2626d87: a KeyboardInterrupt traceback through runpy and the package's imports."""
     (tmp_path / "hook").mkdir()
     (tmp_path / "hook" / "sitecustomize.py").write_text(BLOCK_IMPORT)
     env = dict(ENV, PYTHONPATH=os.pathsep.join([str(tmp_path / "hook")] + [p for p in [ENV.get("PYTHONPATH")] if p]))
-    with subprocess.Popen([sys.executable, "-m", "grainca", "plot", small[1], "-o", tmp_path / "figs"],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                          env=env, start_new_session=True) as proc:
+    proc = subprocess.Popen([sys.executable, "-m", "grainca", "plot", small[1], "-o", tmp_path / "figs"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            env=env, start_new_session=True)
+    with running(popen=proc):
         assert proc.stderr.readline() == "importing grainca._core\n"
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
+        stdout, stderr = proc.communicate(timeout=HANG)
     assert stderr == "grainca: interrupted\n" and stdout == ""
     assert proc.returncode in (130, -signal.SIGINT)   # Python ends by SIGINT after an uncaught KeyboardInterrupt
     assert not (tmp_path / "figs").exists()
@@ -408,20 +406,17 @@ def test_a_damaged_snapshot_is_a_valueerror_naming_file_and_dataset(small, tmp_p
 
 @pytest.fixture(scope="module")
 def two_checkpoints(tmp_path_factory):
-    """A run directory frozen with checkpoint.h5 and checkpoint_prev.h5."""
+    """A run directory with checkpoint.h5 (step 40) and checkpoint_prev.h5 (step 20), its
+    run held at step 50 while it is copied."""
     d = tmp_path_factory.mktemp("ck")
-    (d / "s.toml").write_text(SMALL.replace("end = 1.0", "end = 500.0") + "checkpoint_every = 0.2\n")
-    p = cli.start("run", d / "s.toml", "-o", d / "o.h5", "--threads", 1)
-    try:
-        assert wait_for(d / "o.h5.run" / "checkpoint_prev.h5", p, timeout=600), p.communicate()
-        p.send_signal(signal.SIGSTOP)
+    (d / "s.toml").write_text(SMALL + "checkpoint_every = 0.2\n")
+    with running("run", d / "s.toml", "-o", d / "o.h5", "--threads", 1, hold_at=HOLD_STEP, json=True) as p:
+        cli.wait_event(p, "hold", HOLD_STEP)
         shutil.copytree(d / "o.h5.run", d / "frozen.run")
-    finally:
-        p.kill()
-        p.communicate()
     return d / "frozen.run"
 
 
+@pytest.mark.process
 def test_open_and_plot_warn_when_they_show_the_previous_checkpoint(two_checkpoints, tmp_path, capsys):
     """grainca info's words: "CK cannot be read; showing the previous checkpoint". On
     2626d87 grainca.open and plot fell back without a word."""
@@ -442,7 +437,7 @@ def test_open_and_plot_warn_when_they_show_the_previous_checkpoint(two_checkpoin
                                                "checkpoint ("), err
 
 
-HANG_GUARD = 120   # seconds: on 2626d87 these hung for ever; the guard makes that a failure
+HANG_GUARD = 120   # seconds: on 2626d87 these hung for ever; the guard makes that a failure (never a wait)
 
 
 def test_a_fifo_is_refused_by_open_plot_and_fit_not_waited_on(small, tmp_path):
