@@ -457,6 +457,14 @@ class _CAModel:
             self._plans[dt] = needed, cdf_steps, where
         return self._plans[dt]
 
+    def _heights(self, block: str, zc: np.ndarray):
+        """_interp_weights of a block's observed heights on the rows zc, made once per fit
+        (the rows are not fitted)."""
+        key = (block, zc.size)
+        if key not in self._plans:
+            self._plans[key] = _interp_weights(self.obs.z if block == "mean" else self.obs.grading_z, zc)
+        return self._plans[key]
+
     def predict(self, scene: dict, seeds: Sequence[int]):
         from .simulation import Simulation
 
@@ -484,22 +492,26 @@ class _CAModel:
                     cdfs[c] = analysis.grading(sim.lattice, obs.size)      # (nz, S)
                     c += 1
 
-            def at(table, block):
-                # (1 - f) table[lo] + f table[hi]: exactly table[lo] on a step (f = 0, hi = lo)
+            def at(table, block, j):
+                # row j of table at each time: (1 - f) table[lo] + f table[hi], and exactly table[lo]
+                # where every time is on a step (f = 0)
                 i_lo, i_hi, f = block
-                f = f.reshape((-1,) + (1,) * (table.ndim - 1))
-                return (1 - f) * table[i_lo] + f * table[i_hi]
+                a = table[np.ix_(i_lo, j)]
+                if not np.any(f):
+                    return a
+                f = f.reshape((-1,) + (1,) * (a.ndim - 1))
+                return (1 - f) * a + f * table[np.ix_(i_hi, j)]
 
-            # The two rows around each observed height first, then the times: element by element the
-            # same sums as interpolating every row in time and then in height, in arrays the size of
-            # the observations rather than of (times x rows).
+            # The two rows around each observed height at each time: element by element the same
+            # sums as interpolating every row in time and then in height, in arrays the size of the
+            # observations rather than of (times x rows).
             if self.use_mean:
-                j0, j1, w = _interp_weights(obs.z, zc)
-                m_sum = m_sum + at(means[:, j0], where["mean"]) * (1 - w) + at(means[:, j1], where["mean"]) * w
+                j0, j1, w = self._heights("mean", zc)
+                m_sum = m_sum + at(means, where["mean"], j0) * (1 - w) + at(means, where["mean"], j1) * w
             if self.use_grading:
-                j0, j1, w = _interp_weights(obs.grading_z, zc)
-                g_sum = g_sum + at(cdfs[:, j0, :], where["grading"]) * (1 - w)[None, :, None] + \
-                    at(cdfs[:, j1, :], where["grading"]) * w[None, :, None]
+                j0, j1, w = self._heights("grading", zc)
+                g_sum = g_sum + at(cdfs, where["grading"], j0) * (1 - w)[None, :, None] + \
+                    at(cdfs, where["grading"], j1) * w[None, :, None]
         n = float(len(seeds))
         return (m_sum / n if self.use_mean else None), (g_sum / n if self.use_grading else None)
 

@@ -643,3 +643,24 @@ def test_the_reduction_changes_a_ca_fit_in_nothing_but_memory(monkeypatch):
     assert [h["cost"] for h in a.history] == pytest.approx([h["cost"] for h in b.history], rel=1e-9)
     assert a.values["segregation.k_s"] == pytest.approx(b.values["segregation.k_s"], rel=1e-9)
     assert a.uncertainty["segregation.k_s"] == pytest.approx(b.uncertainty["segregation.k_s"], rel=1e-6)
+
+
+@pytest.mark.parametrize("signature", [b"FRHP", b"BTHD", b"BTLF"])
+def test_damaged_link_storage_is_a_valueerror_naming_the_file(small, tmp_path, signature, capsys):
+    """A flipped byte in the root group's link storage (its fractal heap header FRHP, its
+    name index's B-tree header BTHD or leaf BTLF: the file has more datasets than HDF5
+    keeps in the group's header). h5py raises RuntimeError ("Link iteration failed",
+    "Unable to get group info"); on 2626d87 grainca.open let it through, and plot
+    printed a traceback."""
+    from grainca.__main__ import main
+
+    _, h5 = small
+    raw = h5.read_bytes()
+    assert raw.count(signature) == 1, "the root's link storage is not where this test looks"
+    k = raw.index(signature) + 12
+    p = tmp_path / "links.h5"
+    p.write_bytes(raw[:k] + bytes([raw[k] ^ 0x10]) + raw[k + 1:])
+    with pytest.raises(ValueError, match=rf"^{p}: "):
+        grainca.open(p)
+    assert main(["plot", str(p), "-o", str(tmp_path / "figs")]) == 2
+    assert one_error_line(capsys.readouterr().err).startswith(f"{p}: ")
