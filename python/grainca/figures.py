@@ -24,7 +24,7 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
-from . import _core, analysis
+from . import _core, _durable, analysis
 
 __all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "has_events", "snapshots",
            "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
@@ -120,18 +120,36 @@ def kind_of(path) -> str:
         raise ValueError(f"{path}: a directory, not a grainca file (nor a run directory OUT.h5.run)")
     if not os.path.exists(path):
         raise FileNotFoundError(f"no grainca file {path!r}")
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except OSError:
-        raise ValueError(f"{path}: not an HDF5 file, so not a grainca file") from None
+    with _reading(path) as f:   # a FIFO or a device is refused before it is opened
+        fmt = f.attrs.get("format")
     fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
     kinds = {_core.format_name: "output", _core.snapshot_format_name: "snapshot", _core.sweep_format_name: "sweep"}
     if fmt not in kinds:
         raise ValueError(f"{path}: an HDF5 file, but not one written by grainca")
     return kinds[fmt]
+
+
+class _reading:
+    """``with _reading(path) as f``: an HDF5 file read by a figure, refused before it is
+    opened if it is not a regular file; damage met while reading (a checksum, a broken
+    index) is a ValueError naming the file, as grainca.open's."""
+
+    def __init__(self, path):
+        from . import io
+
+        self.path = os.fspath(path)
+        self.f = io.open_hdf5(self.path)
+
+    def __enter__(self):
+        return self.f
+
+    def __exit__(self, kind, value, tb):
+        from . import io
+
+        self.f.close()
+        if kind is not None and issubclass(kind, io._DAMAGE):
+            raise ValueError(f"{self.path}: cannot be read, damaged ({io._one_line(value)})") from None
+        return False
 
 
 def _open_output(path):
@@ -148,10 +166,8 @@ def _snapshot_data(out, k: int) -> np.ndarray:
     run is unfinished (a checkpoint's /snapshots reads as NaN)."""
     if out.status == "complete":
         return out.snapshot(k)
-    import h5py
-
     p = os.path.join(os.path.dirname(out.path), _core.snapshot_file_name(k))
-    with h5py.File(p, "r") as f:
+    with _reading(p) as f:
         return f["lattice"][...]
 
 
@@ -421,8 +437,7 @@ def snapshots(out, path=None, columns=3):
     fig.colorbar(im, ax=axes, label=r"$\log_{10} s$")
     _fit_title(fig, _title(out))
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        _durable.save_figure(fig, path, dpi=100)
     return fig
 
 
@@ -447,8 +462,11 @@ def animate(out, path, fps=4):
         return im, title
 
     anim = animation.FuncAnimation(fig, frame, frames=n, blit=False)
-    anim.save(os.fspath(path), writer=writer)
-    plt.close(fig)
+    try:
+        with _durable.aside(path, keep_extension=True) as tmp:   # Pillow and ffmpeg choose the format by it
+            anim.save(tmp, writer=writer)
+    finally:
+        plt.close(fig)
     return os.fspath(path)
 
 
@@ -471,8 +489,7 @@ def overview(out, path, depths: Sequence[float] = DEPTHS):
     row_mean_map(out, ax=ax0)
     gradings(out, depths, ax=ax1, title="final gradings (dotted: log-normal fits)")
     _fit_title(fig, _title(out))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _durable.save_figure(fig, path, dpi=110)
     return path
 
 
@@ -490,8 +507,7 @@ def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
     gradings(out, DEPTHS, ax=ax1, title="final gradings (dotted: log-normal fits)")
     if title:
         _fit_title(fig, title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _durable.save_figure(fig, path, dpi=110)
     return path
 
 
@@ -511,33 +527,30 @@ def sweep_grid(index, path=None):
     from .io import check_sweep_index
 
     plt = _pyplot()
-    try:
-        with h5py.File(check_sweep_index(index), "r") as f:
-            text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
-            names, errors = text(f["name"][...]), text(f["error"][...])
-            status = f["status"][...]
-            dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
-            coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
-            # The swept key: its attribute `key` ("segregation.k_s"; the dimension is
-            # segregation_k_s), or, in an index of grainca <= 0.2.0, the dimension's name.
-            dim_names = [str(_text(d.attrs["key"])) if "key" in d.attrs else os.path.basename(d.name) for d in dim_dsets]
-            title = _text(f.attrs.get("title", b""))
-            t_units = _text(f["time"].attrs.get("units", b"1")) if "time" in f else "1"
-            z_units = _text(f["z"].attrs.get("units", b"1")) if "z" in f else "1"
-            mode = f.attrs.get("mode")
-            mode = mode.decode() if isinstance(mode, bytes) else mode
-            mean = f["mean_size"][...] if "mean_size" in f else None
-            final = f["final_mean_size"][...] if "final_mean_size" in f else None
-            t = f["time"][...] if "time" in f and mean is not None else None
-            z = f["z"][...] if "z" in f else None
-            keys = {}
-            if mode == "zip":  # each swept key is a coordinate along `member`
-                for name in f:
-                    d = f[name]
-                    if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
-                        keys[str(_text(d.attrs["key"]))] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
-    except (KeyError, OSError) as e:  # a dataset that fails its checksum, say
-        raise ValueError(f"{os.fspath(index)}: cannot read the sweep's index, damaged ({e})") from None
+    with _reading(check_sweep_index(index)) as f:
+        text = np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])
+        names, errors = text(f["name"][...]), text(f["error"][...])
+        status = f["status"][...]
+        dim_dsets = [f["name"].dims[k][0] for k in range(f["name"].ndim)]
+        coords = [[v.decode() if isinstance(v, bytes) else v for v in d[...]] for d in dim_dsets]
+        # The swept key: its attribute `key` ("segregation.k_s"; the dimension is
+        # segregation_k_s), or, in an index of grainca <= 0.2.0, the dimension's name.
+        dim_names = [str(_text(d.attrs["key"])) if "key" in d.attrs else os.path.basename(d.name) for d in dim_dsets]
+        title = _text(f.attrs.get("title", b""))
+        t_units = _text(f["time"].attrs.get("units", b"1")) if "time" in f else "1"
+        z_units = _text(f["z"].attrs.get("units", b"1")) if "z" in f else "1"
+        mode = f.attrs.get("mode")
+        mode = mode.decode() if isinstance(mode, bytes) else mode
+        mean = f["mean_size"][...] if "mean_size" in f else None
+        final = f["final_mean_size"][...] if "final_mean_size" in f else None
+        t = f["time"][...] if "time" in f and mean is not None else None
+        z = f["z"][...] if "z" in f else None
+        keys = {}
+        if mode == "zip":  # each swept key is a coordinate along `member`
+            for name in f:
+                d = f[name]
+                if isinstance(d, h5py.Dataset) and "key" in d.attrs and name != "member":
+                    keys[str(_text(d.attrs["key"]))] = [v.decode() if isinstance(v, bytes) else v for v in d[...]]
     shape = names.shape
     members = list(np.ndindex(*shape))
     grid = mode == "product" and len(shape) in (1, 2)
@@ -583,8 +596,7 @@ def sweep_grid(index, path=None):
     what = f": {title}" if title and title != "grainca sweep" else ""
     _fit_title(fig, f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}{what}: row means of {len(members)} members")
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        _durable.save_figure(fig, path, dpi=100)
     return fig
 
 
@@ -609,11 +621,8 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
     plt = _pyplot()
     written: List[str] = []
 
-    def save(fig, name):
-        p = os.path.join(out_dir, name)
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        written.append(p)
+    def save(fig, name):   # aside, then renamed: a full disk leaves no truncated PNG (OSError names it)
+        written.append(_durable.save_figure(fig, os.path.join(out_dir, name), dpi=100))
 
     base = os.path.basename(os.fspath(path).rstrip("/"))
     for ext in (".run", ".h5"):
@@ -623,11 +632,7 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         save(sweep_grid(path), f"{base}_members.png")
         return written
     if kind == "snapshot":
-        import h5py
-
-        from . import _core
-
-        with h5py.File(path, "r") as f:
+        with _reading(path) as f:
             s = f["lattice"][...]
             t = float(f.attrs["time"])
             sc = _core.parse_stored_scene(_text(f.attrs["scene"]))
