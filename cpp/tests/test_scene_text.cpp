@@ -36,16 +36,17 @@ std::string error_of(const std::string& text) {
 
 TEST_CASE("an array on one long line reaches toml11 on short lines, with the same values", "[scene]") {
     // toml11 reads the whole line of each value (for its comments): its work is the sum
-    // of the lines' lengths over the values, so no line may grow with the array.
+    // of the lines' lengths over the values, so no line may grow with the array. The
+    // times are whole steps of dt = 0.1 (issue 25 refuses a snapshot between two steps).
     std::string text = base + "[output]\nsnapshots = [";
-    for (int k = 0; k < 50000; ++k) text += (k ? ", " : "") + std::to_string(k) + ".25";
+    for (int k = 0; k < 50000; ++k) text += (k ? ", " : "") + std::to_string(k) + ".5";
     text += "]\n";
     const std::string t = detail::with_short_array_lines(text, "scene");
     CHECK(longest_line(text) > 400000);
     CHECK(longest_line(t) <= detail::array_line_bytes + 16);
     const Scene sc = parse_scene_text(text);
     REQUIRE(sc.output.snapshots.size() == 50000);
-    CHECK(sc.output.snapshots[49999] == 49999.25);
+    CHECK(sc.output.snapshots[49999] == 49999.5);
     // Nested arrays, inline tables holding arrays, and commas in strings and comments.
     std::string odd = "x = [[1, 2], {a = [";
     for (int k = 0; k < 400; ++k) odd += "3, ";
