@@ -321,7 +321,8 @@ def test_a_rerun_of_a_sweep_with_a_damaged_member_says_so(swept):
 # ---- 7. the scene parser -----------------------------------------------------------
 
 def numbers_scene(n: int) -> str:
-    return ("[lattice]\nnz = 4\nnx = 8\n[time]\ndt = 0.1\nend = 1.0\n[initial]\nkind = \"powerlaw\"\n"
+    # dt = 1e-6: each snapshot a whole step (issue 25 refuses one between two steps)
+    return ("[lattice]\nnz = 4\nnx = 8\n[time]\ndt = 1e-6\nend = 1.0\n[initial]\nkind = \"powerlaw\"\n"
             "[output]\nsnapshots = [" + ", ".join(f"{k * 1e-6:.6f}" for k in range(n)) + "]\n")
 
 

@@ -290,10 +290,12 @@ def test_the_index_is_one_dataset_along_the_swept_keys(reference):
 
 def test_an_index_of_grainca_0_2_0_with_dotted_names_still_opens_draws_and_is_rewritten(reference, tmp_path):
     """grainca <= 0.2.0 named the index's dimensions by the dotted keys: such an index
-    is made here from this one (the same datasets, the scales renamed)."""
+    is made here from this one (the same datasets, the scales renamed, and no
+    strings_crc32, which came later)."""
     d = tmp_path / "old"
     shutil.copytree(reference / "exe", d)
     with h5py.File(d / "index.h5", "r+") as f:
+        del f.attrs["strings_crc32"]
         for key in ("lattice.seed", "segregation.k_s"):
             f.move(key.replace(".", "_"), key)
             f[key].make_scale(key)
@@ -374,17 +376,20 @@ def test_a_bad_member_fails_alone_with_the_validators_message(tmp_path):
 
 def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_path):
     # k_s = 1000 passes the parser but not the check against the initial lattice (exit
-    # 2, as in run); a file where m0002's run directory must be made is an I/O failure (1).
+    # 2, as in run); a directory where m0002's output must be written is an I/O failure
+    # (1), met when the run ends (the run directory is made under a name of its process's
+    # own, so nothing can be put in its way beforehand).
     sweep = write(tmp_path / "s.toml", '[sweep.vary]\n"segregation.k_s" = [0.5, 1000.0, 0.25]\n' + STRICT)
     d = tmp_path / "exe"
     assert run("sweep", sweep, "-o", d, "--plan").returncode == 0
-    (d / "m0002.h5.run.tmp").write_text("in the way")
+    (d / "m0002.h5.part").mkdir()
+    (d / "m0002.h5.part" / "x").write_text("in the way")
     r = run("sweep", sweep, "-o", d)
-    assert r.returncode == 1
+    assert r.returncode == 1, r.stderr
     lines = r.stderr.splitlines()
     assert len(lines) == 3 and lines[2] == f"grainca: 1 of 3 members complete; index {d}/index.h5", r.stderr
     assert lines[0].startswith("grainca: member m0001 (segregation.k_s = 1000.0): segregation: c = rate*dt reaches ")
-    assert lines[1].startswith(f"grainca: member m0002 (segregation.k_s = 0.25): cannot create {d}/m0002.h5.run.tmp")
+    assert lines[1].startswith(f"grainca: member m0002 (segregation.k_s = 0.25): cannot create {d}/m0002.h5.part")
     too_fast = lines[0].split("): ", 1)[1]
     assert (d / "m0001.error").read_text() == too_fast + "\n"
     assert (d / "m0000.h5").is_file() and not (d / "m0001.h5").exists() and not (d / "m0001.h5.run").exists()
@@ -394,7 +399,8 @@ def test_a_member_that_fails_while_running_is_recorded_and_the_others_run(tmp_pa
         assert ds.error.values[2].startswith("cannot create ")
 
     # The way cleared, a rerun runs what failed; m0001 fails again, alone (exit 2 now).
-    (d / "m0002.h5.run.tmp").unlink()
+    (d / "m0002.h5.part" / "x").unlink()
+    (d / "m0002.h5.part").rmdir()
     r = run("sweep", sweep, "-o", d)
     assert r.returncode == 2 and r.stderr.splitlines()[1:] == [f"grainca: 2 of 3 members complete; index {d}/index.h5"]
     assert (d / "m0002.h5").is_file() and not (d / "m0002.error").exists()
