@@ -54,18 +54,29 @@ def synthetic(base, seed, nx, times=TIMES, sizes=None, **coefficients):
 
 
 def test_observe_records_the_run_at_each_time_in_the_layout_fit_reads():
-    times = [0.0, 0.1, 0.12, 0.25]   # 0.12 is off the dt = 0.05 grid
+    times = [0.0, 0.1, 0.12, 0.25]   # 0.12 is off the dt = 0.05 grid: 0.4 of the way from step 2 to step 3
     obs = grainca.observe(CRUSH, times, sizes=SIZES)
     sim = grainca.Simulation(CRUSH, threads=1)
-    for k, t in enumerate(times):
-        sim.run(until=t)
-        # the same run, so the same bits: exact equality
-        np.testing.assert_array_equal(obs["mean_size"][k], sim.row_mean())
-        np.testing.assert_array_equal(obs["cdf"][k], grainca.analysis.grading(sim.lattice, SIZES))
+    states = {}
+    for k in range(6):
+        states[k] = (sim.row_mean().copy(), grainca.analysis.grading(sim.lattice, SIZES))
+        sim.run(steps=1)
+    # the same run, so the same bits: exact equality at a step, and between steps the fit's own reading
+    # (linear between the two steps around the time, as the CA model of a fit reads it)
+    for k, step in ((0, 0), (1, 2), (3, 5)):
+        np.testing.assert_array_equal(obs["mean_size"][k], states[step][0])
+        np.testing.assert_array_equal(obs["cdf"][k], states[step][1])
+    f = 0.12 / 0.05 - 2
+    np.testing.assert_allclose(obs["mean_size"][2], (1 - f) * states[2][0] + f * states[3][0], rtol=1e-14)
+    np.testing.assert_allclose(obs["cdf"][2], (1 - f) * states[2][1] + f * states[3][1], rtol=1e-14)
     assert obs["mean_size"].shape == (4, 1) and obs["cdf"].shape == (4, 1, SIZES.size)
     np.testing.assert_array_equal(obs["z"], [0.5])
     o = fitting.as_observation(obs)
     assert o.has_mean and o.has_grading
+    # one rule: the fit's CA model at the scene's own seed reads the same values, bit for bit
+    m, g = fitting.CAModel(o, True, True, 1).predict(grainca.validate_scene(CRUSH), [CRUSH["lattice"]["seed"]])
+    np.testing.assert_array_equal(m, obs["mean_size"])
+    np.testing.assert_array_equal(g, o.cdf)
 
 
 @pytest.mark.parametrize("times, sizes, message", [
@@ -168,7 +179,7 @@ def test_observations_off_the_model_grid_are_interpolated():
         f = t / 0.005 - k
         rows.append(np.interp(z, zc, (1 - f) * lo + f * hi))
     obs = {"time": times, "z": z, "mean_size": np.array(rows)}
-    model = fitting._CAModel(fitting.as_observation(obs), True, False, 1)
+    model = fitting.CAModel(fitting.as_observation(obs), True, False, 1)
     m, _ = model.predict(grainca.validate_scene(sc), [1])
     np.testing.assert_allclose(m, obs["mean_size"], rtol=1e-12)
 
@@ -197,10 +208,10 @@ def _fake_ca(monkeypatch, k_s_factor=1.0, noise=0.0):
     def predict(self, scene, seeds):
         sc = copy.deepcopy(scene)
         sc["segregation"]["k_s"] *= k_s_factor
-        m, _ = fitting._ContinuumModel(self.obs, True, False, _fake_solve).predict(sc)
+        m, _ = fitting.ContinuumModel(self.obs, True, False, _fake_solve).predict(sc)
         return np.mean([m + np.random.default_rng(s).normal(0.0, noise, m.shape) for s in seeds], axis=0), None
 
-    monkeypatch.setattr(fitting._CAModel, "predict", predict)
+    monkeypatch.setattr(fitting.CAModel, "predict", predict)
 
 
 def _fake_data(k_s, D, noise, seed=5):
@@ -294,15 +305,6 @@ def test_a_direction_the_observations_do_not_fix_gets_an_interval_to_its_bounds(
     assert res.uncertainty["segregation.k_s"] < 0.2, str(res)
 
 
-def test_model_continuum_without_solve_is_refused(monkeypatch):
-    import grainca.continuum as continuum
-
-    monkeypatch.delattr(continuum, "solve", raising=False)
-    obs = synthetic(SEG, seed=2, nx=100, times=TIMES[:3])
-    with pytest.raises(ValueError, match="not available: grainca.continuum has no solve"):
-        grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, model="continuum")
-
-
 # --------------------------------------------------------------------------- #
 # Trials the engine refuses
 # --------------------------------------------------------------------------- #
@@ -318,10 +320,9 @@ def test_an_upper_bound_the_time_step_cannot_reach_is_named_before_the_fit():
 
 
 def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
-    # Issue 13 (sub-steps) will make these admissible; until then a refusal mid-run (c > 2 once
-    # comminution has made s/sbar large) must not end the fit. Stand in for it: the engine refuses
-    # every trial with k_s > 2.
-    real = fitting._CAModel.predict
+    # A refusal mid-run (in the strict mode, segregation.substeps = "off": c > 2 once comminution has
+    # made s/sbar large) must not end the fit. Stand in for it: the engine refuses every trial with k_s > 2.
+    real = fitting.CAModel.predict
 
     def predict(self, scene, seeds):
         if scene["segregation"]["k_s"] > 2.0:
@@ -329,12 +330,12 @@ def test_trials_refused_mid_run_score_a_penalty_and_are_reported(monkeypatch):
                              "time.dt is 0.004")
         return real(self, scene, seeds)
 
-    monkeypatch.setattr(fitting._CAModel, "predict", predict)
+    monkeypatch.setattr(fitting.CAModel, "predict", predict)
     obs = synthetic(SEG, seed=101, nx=400, times=TIMES[::2])
     res = grainca.fit(SEG, obs, {"segregation.k_s": (0.2, 5.0)}, bootstrap=0, model="ca")
     refused = [h for h in res.history if h["refused"]]
     assert refused and all(h["values"]["segregation.k_s"] > 2.0 for h in refused)
-    assert any("refused by the engine" in n and "issue 13" in n for n in res.notes)
+    assert any("refused by the engine" in n and "scored as a large cost" in n for n in res.notes)
     assert 0.7 < res.values["segregation.k_s"] < 1.4
 
 
@@ -381,7 +382,7 @@ def test_bad_input_is_refused_by_name_before_any_model_run(monkeypatch, params, 
     def no_run(*a, **k):
         raise AssertionError("a model ran before the input was checked")
 
-    monkeypatch.setattr(fitting._CAModel, "predict", no_run)
+    monkeypatch.setattr(fitting.CAModel, "predict", no_run)
     with pytest.raises(ValueError, match=message):
         grainca.fit(SEG, observed, params)
 
@@ -403,7 +404,7 @@ def test_bad_input_is_refused_by_name_before_any_model_run(monkeypatch, params, 
      r"mixing.D: a logarithmic scale needs a lower bound > 0"),
 ])
 def test_bad_options_are_refused_by_name(monkeypatch, kw, message):
-    monkeypatch.setattr(fitting._CAModel, "predict", lambda *a, **k: pytest.fail("a model ran"))
+    monkeypatch.setattr(fitting.CAModel, "predict", lambda *a, **k: pytest.fail("a model ran"))
     params = kw.pop("params", {"mixing.D": (0.001, 0.1)})
     with pytest.raises(ValueError, match=message):
         grainca.fit(SEG, GOOD, params, **kw)

@@ -606,7 +606,7 @@ def test_a_ca_fit_keeps_its_runs_in_the_models_size_not_the_datas():
     t = np.sort(rng.uniform(0, 3.0, 150))
     z = np.sort(rng.uniform(0, 1, 400))
     obs = fitting.as_observation({"time": t, "z": z, "mean_size": rng.uniform(0.5, 1.0, (t.size, z.size))})
-    model = fitting._CAModel(obs, True, False, 1)
+    model = fitting.CAModel(obs, True, False, 1)
     wt = np.full(obs.mean_size.size, 0.3)
     red = model.reductions(sc, [("mean_size", obs.mean_size.ravel(), wt)])["mean_size"]
     assert red.count == 150 * 400 and red.size == 31 * 6   # steps 0..30 around the times, x 6 rows
@@ -637,7 +637,7 @@ def test_the_reduction_changes_a_ca_fit_in_nothing_but_memory(monkeypatch):
              "mean_size": np.array([np.interp(t, on_grid["time"], col) for col in on_grid["mean_size"].T]).T}
     kw = dict(model="ca", bootstrap=0, scan=2, max_evaluations=8)
     a = grainca.fit(sc, dense, {"segregation.k_s": (0.1, 2.0)}, **kw)
-    monkeypatch.setattr(fitting._CAModel, "reductions", lambda self, scene, blocks: {})
+    monkeypatch.setattr(fitting.CAModel, "reductions", lambda self, scene, blocks: {})
     b = grainca.fit(sc, dense, {"segregation.k_s": (0.1, 2.0)}, **kw)
     assert [h["values"] for h in a.history] == pytest.approx([h["values"] for h in b.history], rel=1e-9)
     assert [h["cost"] for h in a.history] == pytest.approx([h["cost"] for h in b.history], rel=1e-9)
