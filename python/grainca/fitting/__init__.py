@@ -74,7 +74,7 @@ import time as _time
 from typing import Mapping, Optional, Sequence, Tuple, Union
 
 from ..scene import SceneLike
-from . import problem as _problem
+from . import problem as checks
 from .choice import auto_choice, continuum_refusal
 from .models import CAModel, ContinuumModel
 from .observation import Observation, as_observation
@@ -152,24 +152,24 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
     Bad input (unknown keys, bounds outside a key's admissible range, NaNs, sizes
     <= 0, times past the scene's end, ...) raises ``ValueError`` before any model run.
     """
-    pb = _problem
     t_start = _time.perf_counter()
-    base = pb.base_scene(scene)
+    # every argument checked, in this order, before any model runs
+    base = checks.base_scene(scene)
     obs = as_observation(observed)
-    pb.check_model_and_times(model, obs, base)
+    checks.check_model_and_times(model, obs, base)
     plist = parse_params(base, params, log_scale or {})
-    use_mean, use_grading = pb.blocks_used(obs, use, base, plist)
-    w = pb.block_weights(weights, obs, use_mean, use_grading)
-    seeds = pb.seed_list(seeds, base)
-    pb.check_options(model, scan, bootstrap, tolerance, check_seeds)
-    problem = pb.Problem(
+    use_mean, use_grading = checks.blocks_used(obs, use, base, plist)
+    w = checks.block_weights(weights, obs, use_mean, use_grading)
+    seeds = checks.seed_list(seeds, base)
+    checks.check_options(model, scan, bootstrap, tolerance, check_seeds)
+    problem = checks.Problem(
         base=base, obs=obs, plist=plist, weights=w, use_mean=use_mean, use_grading=use_grading, seeds=seeds,
-        check_seeds=pb.check_seed_list(seeds, check_seeds), x0=start_point(plist, base, start),
+        check_seeds=checks.check_seed_list(seeds, check_seeds), x0=start_point(plist, base, start),
         bootstrap=int(bootstrap), scan=8 * len(plist) if scan is None else int(scan),
-        budget=pb.budget(max_evaluations, plist), jacobian_step=pb.check_jacobian_step(jacobian_step),
+        budget=checks.budget(max_evaluations, plist), jacobian_step=checks.check_jacobian_step(jacobian_step),
         threads=threads, t_start=t_start)
-    pb.check_reachable_bounds(base, plist, threads)
-    reason = continuum_refusal(problem, model)
+    checks.check_reachable_bounds(base, plist, threads)   # the first engine run: a Simulation at the top k_s
+    reason = continuum_refusal(problem, model)            # a trial solve, where the continuum may be used
     if model == "ca" or reason:
         return fit_model(problem, CAModel(obs, use_mean, use_grading, threads),
                          "asked for" if model == "ca" else f"since {reason}")
@@ -179,6 +179,7 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
                       "asked for" if model == "continuum" else "")
     if model == "continuum":
         return res_c
+    # model="auto": keep the cheaper continuum if its measured difference from the CA is within the tolerance
     ok, why = auto_choice(res_c, plist, tolerance)
     if ok:
         res_c.model_reason = f"since {why}"

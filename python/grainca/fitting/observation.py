@@ -149,54 +149,64 @@ def as_observation(observed, source: Optional[str] = None) -> Observation:
                          f"cdf or grading with size, grading_time, grading_z)")
     obs = Observation(source=where)
     if "mean_size" in observed:
-        for k in ("time", "z"):
-            if k not in observed:
-                raise ValueError(f"{where}: mean_size needs {k}")
-        obs.time = _axis(observed["time"], "time", where, lo=0.0)
-        obs.z = _axis(observed["z"], "z", where, lo=0.0, hi=1.0)
-        m = _array(observed["mean_size"], "mean_size", 2, where)
-        if m.shape != (obs.time.size, obs.z.size):
-            raise ValueError(f"{where}: mean_size has shape {m.shape}, not (time, z) = "
-                             f"({obs.time.size}, {obs.z.size})")
-        if not np.all(m > 0):
-            bad = np.argwhere(~(m > 0))[0]
-            raise ValueError(f"{where}: mean_size must be > 0 (a grainsize), got {m[tuple(bad)]:g} at "
-                             f"time = {obs.time[bad[0]]:g}, z = {obs.z[bad[1]]:g}")
-        obs.mean_size = m
+        _read_means(obs, observed, where)
     if "grading" in observed and "cdf" in observed:
         raise ValueError(f"{where}: give grading (cells per size bin) or cdf (cumulative fractions), not both")
     if "grading" in observed or "cdf" in observed:
-        name = "grading" if "grading" in observed else "cdf"
-        if "size" not in observed:
-            raise ValueError(f"{where}: {name} needs size (the sizes of its columns)")
-        size = _axis(observed["size"], "size", where)
-        if not size[0] > 0:
-            raise ValueError(f"{where}: size must be > 0 (a grainsize), got {size[0]:g}")
-        gt = observed.get("grading_time", observed.get("time"))
-        gz = observed.get("grading_z", observed.get("z"))
-        if gt is None or gz is None:
-            raise ValueError(f"{where}: {name} needs grading_time and grading_z (or time and z)")
-        obs.grading_time = _axis(gt, "grading_time", where, lo=0.0)
-        obs.grading_z = _axis(gz, "grading_z", where, lo=0.0, hi=1.0)
-        g = _array(observed[name], name, 3, where)
-        shape = (obs.grading_time.size, obs.grading_z.size, size.size)
-        if g.shape != shape:
-            raise ValueError(f"{where}: {name} has shape {g.shape}, not (time, z, size) = {shape}")
-        if name == "grading":
-            if not np.all(g >= 0):
-                raise ValueError(f"{where}: grading (cells per size bin) must be >= 0")
-            total = g.sum(axis=2, keepdims=True)
-            if not np.all(total > 0):
-                raise ValueError(f"{where}: grading has a (time, z) with no cells")
-            cdf = np.cumsum(g, axis=2) / total
-        else:
-            cdf = g
-            if not np.all((cdf >= 0) & (cdf <= 1)):
-                raise ValueError(f"{where}: cdf (cumulative fractions) must lie in [0, 1]")
-            if not np.all(np.diff(cdf, axis=2) >= 0):
-                raise ValueError(f"{where}: cdf must not decrease with size")
-        obs.cdf, obs.size = _informative_sizes(cdf, size)
+        _read_gradings(obs, observed, where)
     if obs.mean_size is None and obs.cdf is None:
         raise ValueError(f"{where}: holds neither mean_size nor a grading (cdf or grading with size)")
     return obs
 
+
+def _read_means(obs: Observation, observed: Mapping, where: str) -> None:
+    """obs.time, obs.z and obs.mean_size from ``observed``, checked."""
+    for k in ("time", "z"):
+        if k not in observed:
+            raise ValueError(f"{where}: mean_size needs {k}")
+    obs.time = _axis(observed["time"], "time", where, lo=0.0)
+    obs.z = _axis(observed["z"], "z", where, lo=0.0, hi=1.0)
+    m = _array(observed["mean_size"], "mean_size", 2, where)
+    if m.shape != (obs.time.size, obs.z.size):
+        raise ValueError(f"{where}: mean_size has shape {m.shape}, not (time, z) = "
+                         f"({obs.time.size}, {obs.z.size})")
+    if not np.all(m > 0):
+        bad = np.argwhere(~(m > 0))[0]
+        raise ValueError(f"{where}: mean_size must be > 0 (a grainsize), got {m[tuple(bad)]:g} at "
+                         f"time = {obs.time[bad[0]]:g}, z = {obs.z[bad[1]]:g}")
+    obs.mean_size = m
+
+
+def _read_gradings(obs: Observation, observed: Mapping, where: str) -> None:
+    """obs.grading_time, obs.grading_z, obs.size and obs.cdf (from a cdf, or a grading's cells per bin)
+    from ``observed``, checked."""
+    name = "grading" if "grading" in observed else "cdf"
+    if "size" not in observed:
+        raise ValueError(f"{where}: {name} needs size (the sizes of its columns)")
+    size = _axis(observed["size"], "size", where)
+    if not size[0] > 0:
+        raise ValueError(f"{where}: size must be > 0 (a grainsize), got {size[0]:g}")
+    gt = observed.get("grading_time", observed.get("time"))
+    gz = observed.get("grading_z", observed.get("z"))
+    if gt is None or gz is None:
+        raise ValueError(f"{where}: {name} needs grading_time and grading_z (or time and z)")
+    obs.grading_time = _axis(gt, "grading_time", where, lo=0.0)
+    obs.grading_z = _axis(gz, "grading_z", where, lo=0.0, hi=1.0)
+    g = _array(observed[name], name, 3, where)
+    shape = (obs.grading_time.size, obs.grading_z.size, size.size)
+    if g.shape != shape:
+        raise ValueError(f"{where}: {name} has shape {g.shape}, not (time, z, size) = {shape}")
+    if name == "grading":
+        if not np.all(g >= 0):
+            raise ValueError(f"{where}: grading (cells per size bin) must be >= 0")
+        total = g.sum(axis=2, keepdims=True)
+        if not np.all(total > 0):
+            raise ValueError(f"{where}: grading has a (time, z) with no cells")
+        cdf = np.cumsum(g, axis=2) / total
+    else:
+        cdf = g
+        if not np.all((cdf >= 0) & (cdf <= 1)):
+            raise ValueError(f"{where}: cdf (cumulative fractions) must lie in [0, 1]")
+        if not np.all(np.diff(cdf, axis=2) >= 0):
+            raise ValueError(f"{where}: cdf must not decrease with size")
+    obs.cdf, obs.size = _informative_sizes(cdf, size)
