@@ -171,6 +171,14 @@ PYBIND11_MODULE(_core, m) {
     }
     m.attr("rules") = py::tuple(rules);
     m.attr("counters") = py::tuple(counters);
+    // Which rules a scene switches on: each rule's own on() (rule.hpp), the test
+    // Simulation uses to build it, so no front end writes the conditions again.
+    m.def("rules_on", [](const py::object& scene) {
+        const Scene sc = scene_from(scene);
+        py::dict on;
+        for (const RuleEntry& r : rule_registry().rules()) on[py::str(r.table)] = r.on(sc);
+        return on;
+    });
     // A counter's value in a file written before it existed (None: such a file is refused).
     m.def("counter_if_absent", [](const std::string& name, const py::object& scene, std::int64_t steps) -> py::object {
         const CounterSpec& c = rule_registry().counters()[rule_registry().counter_index(name)].spec;

@@ -46,8 +46,8 @@ __all__ = ["Simulation", "Output", "open", "run", "resume", "advise", "sweep", "
            "__version__", "have_openmp"]
 
 #: The modules reachable as attributes of the package, imported when first asked for (PEP 562).
-SUBMODULES = ("advise", "analysis", "continuum", "continuum_io", "continuum_solver", "executable", "figures",
-              "fit_cli", "fitting", "io", "reproduce", "runs", "scene", "simulation", "sweep")
+SUBMODULES = ("advise", "analysis", "continuum", "executable", "figures", "fit_cli", "fitting", "io", "reproduce",
+              "runs", "scene", "simulation", "sweep")
 
 
 def __getattr__(name):

@@ -33,7 +33,7 @@ import threading
 import time
 import warnings
 
-from . import __version__, _core
+from . import __version__
 
 EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
 
@@ -113,7 +113,7 @@ def plot_main(argv) -> int:
 
 def run_main(argv) -> int:
     from . import figures, io, runs
-    from .scene import load_scene
+    from .scene import load_scene, rules_on
 
     p = _Parser(prog="python -m grainca", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scene", help="TOML scene file (docs/scenes.md)")
@@ -141,7 +141,7 @@ def run_main(argv) -> int:
             return _error(f"cannot create {args.out}: {e.strerror}")
     data = os.path.join(args.out, name + ".h5")
     png = os.path.join(args.out, name + ".png")
-    rules = [r for r in _core.rules if r in sc] or ["none"]
+    rules = [r for r, on in rules_on(sc).items() if on] or ["none"]
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
 
     start = time.perf_counter()

@@ -41,7 +41,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
-from .scene import SceneLike, validate_scene
+from .scene import SceneLike, rules_on, validate_scene
 
 __all__ = ["Advice", "advise", "load_accuracy_data"]
 
@@ -73,12 +73,6 @@ def load_accuracy_data(path: Optional[str] = None) -> dict:
     """The results of tools/accuracy.py (by default the copy shipped in the package)."""
     with open(path or DATA) as f:
         return json.load(f)
-
-
-def _rules(sc: Mapping[str, Any]) -> dict:
-    return {"comminution": "comminution" in sc and sc["comminution"].get("k_b", 0) > 0,
-            "segregation": "segregation" in sc and sc["segregation"].get("k_s", 0) > 0,
-            "mixing": "mixing" in sc and sc["mixing"].get("D", 0) > 0}
 
 
 def _problem(sc: Mapping[str, Any], rules: dict) -> Optional[str]:
@@ -128,10 +122,10 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
     """
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be a finite number > 0 (got {tolerance!r})")
-    from .continuum_solver import _why_not
+    from .continuum import expressible
     sc = validate_scene(scene)
     data = data or load_accuracy_data()
-    rules = _rules(sc)
+    rules = rules_on(sc)
     problem = _problem(sc, rules)
     end = _end_time(sc)
     scale = end / _STUDY_END
@@ -149,7 +143,7 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
                       "cell-update times the scene's cell-updates", measured=False)
 
     norm = res["norm"]
-    why_not = _why_not(sc)
+    why_not = expressible(sc)
     ok_continuum = why_not is None
     ok_fv, _ = _fv_admissible(sc, rules)
     candidates = []

@@ -80,3 +80,18 @@ def validate_scene(scene: SceneLike) -> dict:
     # Checked as its text is (the checks of a new scene: time.end and the snapshots at
     # whole steps, which a stored scene of an older grainca may not meet).
     return _core.parse_scene(_core.scene_text(_plain(scene)))
+
+
+def rules_on(scene: SceneLike) -> dict:
+    """Which rules a scene switches on: ``{table: bool}`` in the order a step applies them.
+
+    The engine's own answer (each rule's ``on()`` in cpp/include/grainca/, the test by
+    which a Simulation builds it), so no front end writes the conditions again: a rule
+    is off when it cannot change anything, as at a zero rate, or for segregation and
+    mixing on a lattice of one row (``nz = 1``). ``scene``: a path or a dict, validated.
+    """
+    if isinstance(scene, (str, os.PathLike)):
+        scene = load_scene(scene)
+    if not isinstance(scene, Mapping):
+        raise TypeError(f"a scene is a path or a dict, not {type(scene).__name__}")
+    return _core.rules_on(_plain(scene))

@@ -255,6 +255,14 @@ def test_advise_picks_the_continuum_for_a_bidisperse_segregation_mixing_scene():
     assert a.measured
 
 
+def test_advise_takes_which_rules_are_on_from_the_engine():
+    # One row: the engine builds neither segregation nor mixing (their on() needs nz > 1), so no
+    # measured problem matches; a front end that judged by the rates alone would send it to one.
+    a = grainca.advise(seg_scene(1, 1000, 1, mixing={"D": 0.01}), tolerance=0.01)
+    assert a.model == "ca" and a.reason.startswith("no rule is on"), a
+    assert grainca.advise(seg_scene(2, 1000, 1, mixing={"D": 0.01}), tolerance=0.01).reason != a.reason
+
+
 def test_advise_picks_the_ca_with_the_smallest_adequate_nx_when_comminution_is_on():
     sc = seg_scene(100, 1000, 1, comminution={"k_b": 1.0, "beta": 0.2})
     sc["initial"] = {"kind": "powerlaw", "alpha": -2.0}

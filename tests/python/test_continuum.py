@@ -1,4 +1,4 @@
-"""Continuum references (python/grainca/continuum.py, docs/continuum.md).
+"""Continuum references (python/grainca/continuum/exact.py and schemes.py, docs/continuum.md).
 
 Every exact solution is checked against something that shares none of its
 derivation: Rankine-Hugoniot written out here, characteristics integrated
@@ -7,9 +7,7 @@ closed-form first integral for the steady state, and the finite-volume
 schemes. Tolerances are derived in the comment next to each.
 """
 
-import importlib.util
 import math
-import pathlib
 
 import numpy as np
 import pytest
@@ -17,13 +15,8 @@ from scipy.integrate import quad, simpson, solve_ivp
 from scipy.optimize import brentq
 from scipy.special import erf
 
-try:
-    import grainca.continuum as cont
-except ImportError:  # the package __init__ needs the compiled engine; this module does not
-    _path = pathlib.Path(__file__).resolve().parents[2] / "python" / "grainca" / "continuum.py"
-    _spec = importlib.util.spec_from_file_location("grainca_continuum", _path)
-    cont = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(cont)
+import grainca.continuum as cont
+from grainca.continuum.exact import _inclined, _inverted
 
 S_SMALL, S_LARGE, K_S = 0.5, 1.0, 1.0
 
@@ -130,7 +123,7 @@ def test_exact_solution_conserves_mass(shear, phi0):
 @pytest.mark.parametrize("phi0", [0.01, 0.99])
 def test_inclined_extreme_fractions_still_conserve_mass(phi0):
     # at phi0 = 0.01 the upper shock's state is ~1e-46: the root is found in log p
-    sol = cont._inclined(phi0, 1 - S_SMALL / S_LARGE)
+    sol = _inclined(phi0, 1 - S_SMALL / S_LARGE)
     assert sol.z_meet == pytest.approx(phi0, abs=1e-10)
     assert abs(_mass(0.5 * sol.t_meet / K_S, phi0, "inclined") - phi0) < 1e-10
 
@@ -174,7 +167,7 @@ def test_inclined_shocks_obey_rankine_hugoniot_with_local_shear(phi0):
         assert (after.z_lower - before.z_lower) / (2 * h) == pytest.approx(rh_lower, abs=1e-7)
     # the two shocks meet where mass puts the final interface
     assert sh0.z_final == phi0
-    assert cont._inclined(phi0, 1 - S_SMALL / S_LARGE).z_meet == pytest.approx(phi0, abs=1e-10)
+    assert _inclined(phi0, 1 - S_SMALL / S_LARGE).z_meet == pytest.approx(phi0, abs=1e-10)
     # shear changes the transient, not the final state
     z = np.linspace(0.0, 1.0, 101)
     assert np.array_equal(cont.bidisperse_exact(z, 1.01 * sh0.t_meet, phi0, shear="inclined"),
@@ -185,7 +178,7 @@ def _inverted_pieces(t, phi0):
     """Breakpoints of the inverted-layer solution: the fan's edges and the two shocks."""
     a = 1 - S_SMALL / S_LARGE
     z0, kt = 1 - phi0, K_S * t
-    sol = cont._inverted(phi0, a)
+    sol = _inverted(phi0, a)
     z_lower, z_upper = sol.shocks(max(kt, min(sol.t_bottom, sol.t_top)))
     pts = [z0 - a * kt, z0 + a / (1 - a) * kt, z0]
     pts += [z_lower] if kt > sol.t_bottom else []
@@ -196,7 +189,7 @@ def _inverted_pieces(t, phi0):
 @pytest.mark.parametrize("phi0", [0.2, 0.5, 0.8])
 def test_inverted_layers_open_into_a_fan_and_settle_below(phi0):
     a = 1 - S_SMALL / S_LARGE
-    sol = cont._inverted(phi0, a)
+    sol = _inverted(phi0, a)
     x, w = np.polynomial.legendre.leggauss(20)
     for t in (0.3, 1.0, 0.5 * (sol.t_bottom + sol.t_meet), 0.95 * sol.t_meet):
         edges, (z_lower, z_upper), _ = _inverted_pieces(t, phi0)
@@ -233,7 +226,7 @@ def test_inverted_layer_shocks_follow_rankine_hugoniot_through_the_fan(phi0):
     # The module has the shock paths in closed form; here they are integrated as
     # Rankine-Hugoniot ODEs through the fan phi = (f')^-1((z - z0)/t), f' inverted by
     # bisection on the flux written above, and must meet where the module says.
-    z0, sol = 1 - phi0, cont._inverted(phi0, 1 - S_SMALL / S_LARGE)
+    z0, sol = 1 - phi0, _inverted(phi0, 1 - S_SMALL / S_LARGE)
 
     def fan(xi):
         lo, hi = 0.0, 1.0

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from grainca import continuum as C
-from grainca.continuum_solver import _Comminution, _log_classes, _place, _Segregation
+from grainca.continuum.classes import _log_classes, _place
+from grainca.continuum.comminution import _Comminution
+from grainca.continuum.segregation import _Segregation
 
 
 def bidisperse(nz=100, **extra):
@@ -201,6 +203,18 @@ def test_what_the_continuum_cannot_express_is_refused_by_name(extra, match):
     with pytest.raises(ValueError, match=match):
         C.solve(sc, [1.0])
     assert C.expressible(sc) is not None
+
+
+def test_the_rules_the_continuum_solves_are_the_ones_the_engine_switches_on():
+    # On one row the engine builds no segregation and no mixing (their on() needs nz > 1): nor does
+    # the continuum, refined to 8 rows or not, and the neighbour mean of a rule that is off is no
+    # reason to refuse the scene.
+    one_row = powerlaw(nz=1, nx=100, segregation={"k_s": 1.0, "mean": "x-neighbours"}, mixing={"D": 0.01})
+    assert C.expressible(one_row) is None
+    r = C.solve(one_row, [0.0, 1.0], nz=8)
+    assert np.array_equal(r.phi[1], r.phi[0]) and r.info["segregation_substeps"] == 0
+    # the same rates on two rows are on, and the neighbour mean is refused again
+    assert "segregation.mean" in C.expressible({**one_row, "lattice": {"nz": 2, "nx": 100, "seed": 1}})
 
 
 def test_array_start_sorted_order_and_bad_arguments_are_refused():

@@ -5,6 +5,7 @@ the registry's long_name), grainca.open, and the executable's `info`."""
 
 import h5py
 import numpy as np
+import pytest
 
 import grainca
 from grainca import _core, io
@@ -22,6 +23,43 @@ def test_the_registry_lists_the_shipped_rules_in_step_order_and_their_counters()
     # every stream id once; the rules' streams are in the dict
     assert len(set(_core.streams.values())) == len(_core.streams)
     assert {"comminution_break", "segregation_substep", "mixing_events"} <= set(_core.streams)
+
+
+def _bimixture(nz, **rules):
+    sc = {"lattice": {"nz": nz, "nx": 16, "seed": 1}, "time": {"dt": 0.01, "end": 0.2},
+          "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5}}
+    sc.update(rules)
+    return sc
+
+
+ALL_ON = {"comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.01}}
+
+
+def test_rules_on_is_each_rules_own_test_a_rule_that_cannot_change_anything_is_off(tmp_path):
+    on = grainca.scene.rules_on
+    assert list(on(_bimixture(4))) == list(_core.rules)        # every rule, in step order
+    assert on(_bimixture(4)) == {"comminution": False, "segregation": False, "mixing": False}
+    assert on(_bimixture(4, **ALL_ON)) == {"comminution": True, "segregation": True, "mixing": True}
+    # one row: no face for segregation or mixing to act across (their on() needs nz > 1)
+    assert on(_bimixture(1, **ALL_ON)) == {"comminution": True, "segregation": False, "mixing": False}
+    zero = {"comminution": {"k_b": 0.0, "beta": 0.2}, "segregation": {"k_s": 0.0}, "mixing": {"D": 0.0}}
+    assert not any(on(_bimixture(4, **zero)).values())
+    # a path is read as a scene file is, and a bad scene is refused by name
+    path = tmp_path / "s.toml"
+    path.write_text(SMALL)
+    assert on(str(path)) == on(grainca.load_scene(path))
+    with pytest.raises(ValueError, match="k_s"):
+        on(_bimixture(4, segregation={"k_s": -1.0}))
+
+
+def test_a_rule_on_changes_the_lattice_and_one_off_does_not():
+    # what rules_on says is what the Simulation built: its events are counted, or none are
+    for nz in (1, 4):
+        sc = _bimixture(nz, segregation={"k_s": 5.0}, mixing={"D": 0.05})
+        sim = grainca.Simulation(sc, threads=1)
+        sim.run()
+        on = grainca.scene.rules_on(sc)
+        assert (sim.segregation_swaps > 0) == on["segregation"] and (sim.mixing_swaps > 0) == on["mixing"], nz
 
 
 def test_every_counter_is_a_property_a_file_attribute_and_series_and_in_info(tmp_path):

@@ -1,106 +1,35 @@
-"""Continuum references for the segregation and mixing rules (docs/continuum.md).
+"""Exact references for the segregation and mixing rules (docs/continuum.md, sections 1-6).
 
-Pure numpy/scipy: nothing here touches the compiled engine, so the CA can be
-judged against solutions that share none of its code.
+Pure numpy/scipy: nothing here touches the compiled engine, so the CA can be judged
+against solutions that share none of its code.
 
-The equation is the CA's own mean-field limit for a bimixture of smalls
-(size ``s_small``) and larges (``s_large``) on ``0 <= z <= 1``, ``phi`` the
-small volume fraction:
+The equation is the CA's own mean-field limit for a bimixture of smalls (size
+``s_small``) and larges (``s_large``) on ``0 <= z <= 1``, ``phi`` the small volume
+fraction:
 
     phi_t + d/dz( k_s |shear_rate(z)| f(phi) - D phi_z ) = 0,
-    f(phi) = phi (s_small / sbar - 1),   sbar = phi s_small + (1 - phi) s_large,
 
-with no flux through either wall. Writing ``a = 1 - s_small/s_large``,
-``f(phi) = -a phi (1 - phi) / (1 - a phi)``: negative (smalls sink) and
-convex, ``f'' = 2 a (1 - a) / (1 - a phi)^3 > 0``.
+with no flux through either wall, ``f`` the flux of flux.py. Without diffusion from a
+homogeneous start (``bidisperse_exact``, ``bidisperse_shocks``) or from inverted layers
+(``bidisperse_inverted_exact``); the steady state with diffusion (``bidisperse_steady``);
+mixing alone as a Fourier series (``mixing_exact``).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from types import MappingProxyType
-from typing import Callable, NamedTuple, Optional, Union
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 from scipy.special import expit as _expit
 
-__all__ = [
-    "segregation_flux",
-    "bidisperse_exact",
-    "bidisperse_mean_size",
-    "bidisperse_shocks",
-    "bidisperse_inverted_exact",
-    "bidisperse_steady",
-    "mixing_exact",
-    "finite_volume",
-    "l1_error",
-    "Shocks",
-    "STABILITY_LIMITS",
-]
+from .flux import ShearLike, _check_k_s, _check_phi0, _check_sizes, _df, _f, _shear_rate
 
-ShearLike = Union[str, Callable[[np.ndarray], np.ndarray]]
-
-# Largest admissible CFL number per scheme (docs/continuum.md, "Finite volumes").
-# MUSCL's is 1/2, not 1: a limited slope may double the jump a face sees.
-STABILITY_LIMITS = MappingProxyType({"godunov": 1.0, "lax-wendroff": 1.0, "muscl": 0.5})
-DIFFUSION_LIMIT = 0.5
-
-
-# --------------------------------------------------------------------------- #
-# The flux
-# --------------------------------------------------------------------------- #
-
-def _check_sizes(s_small: float, s_large: float) -> float:
-    if not (s_small > 0 and s_large > 0 and math.isfinite(s_small) and math.isfinite(s_large)):
-        raise ValueError(f"s_small={s_small} and s_large={s_large} must be finite and > 0")
-    if not s_small < s_large:
-        raise ValueError(f"s_small={s_small} must be smaller than s_large={s_large}")
-    return 1.0 - s_small / s_large
-
-
-def _check_phi0(phi0: float) -> None:
-    if not (0.0 <= phi0 <= 1.0):
-        raise ValueError(f"phi0={phi0} must lie in [0, 1]")
-
-
-def _check_k_s(k_s: float) -> None:
-    if not (k_s >= 0 and math.isfinite(k_s)):
-        raise ValueError(f"k_s={k_s} must be finite and >= 0")
-
-
-def _f(phi, a):
-    """Small flux per unit k_s |shear_rate|, in terms of a = 1 - s_small/s_large."""
-    return -a * phi * (1.0 - phi) / (1.0 - a * phi)
-
-
-def _df(phi, a):
-    return (1.0 - a) / (1.0 - a * phi) ** 2 - 1.0
-
-
-def _phi_min_flux(a):
-    """Where the convex f has its minimum (f' = 0): the sonic point of the Godunov flux."""
-    return (1.0 - math.sqrt(1.0 - a)) / a
-
-
-def segregation_flux(phi, s_small: float = 0.5, s_large: float = 1.0):
-    """f(phi) = phi (s_small/sbar - 1): volume flux of smalls per unit k_s |shear_rate|."""
-    phi = np.asarray(phi, dtype=float)
-    sbar = phi * s_small + (1.0 - phi) * s_large
-    return phi * (s_small / sbar - 1.0)
-
-
-def _shear_rate(shear: ShearLike) -> Callable[[np.ndarray], np.ndarray]:
-    if callable(shear):
-        return lambda z: np.abs(np.asarray(shear(np.asarray(z, dtype=float)), dtype=float))
-    if shear == "simple":
-        return lambda z: np.ones_like(np.asarray(z, dtype=float))
-    if shear == "inclined":
-        # clip: faces at z = 1 must not turn a rounding error into a NaN
-        return lambda z: np.sqrt(np.clip(1.0 - np.asarray(z, dtype=float), 0.0, None))
-    raise ValueError(f"shear={shear!r} must be 'simple', 'inclined' or a callable shear_rate(z)")
+__all__ = ["bidisperse_exact", "bidisperse_mean_size", "bidisperse_shocks", "bidisperse_inverted_exact",
+           "bidisperse_steady", "mixing_exact", "Shocks"]
 
 
 # --------------------------------------------------------------------------- #
@@ -501,171 +430,3 @@ def mixing_exact(z, t: float, phi0: float, D: float, tol: float = 1e-12,
             amp = amp * np.sinc(n * dz / 2)
         out += (amp[:, None] * np.cos(np.outer(n, math.pi * zf))).sum(axis=0).reshape(z.shape)
     return out
-
-
-# --------------------------------------------------------------------------- #
-# Finite volumes
-# --------------------------------------------------------------------------- #
-
-def l1_error(z, a, b) -> float:
-    """L1 distance of two profiles on the same grid: sum |a - b| dz (cell widths from z).
-
-    For cell centres of a uniform grid on [0, 1] this is the exact L1 norm of
-    the difference of the two piecewise-constant profiles.
-    """
-    z = np.asarray(z, dtype=float)
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    if not (z.shape == a.shape == b.shape and z.ndim == 1):
-        raise ValueError("z, a and b must be 1-D arrays of the same length")
-    if z.size == 1:
-        return float(abs(a[0] - b[0]))
-    # cell edges half-way between centres, walls at 0 and 1 when the grid reaches them
-    edges = np.concatenate([[max(0.0, z[0] - 0.5 * (z[1] - z[0]))], 0.5 * (z[1:] + z[:-1]),
-                            [min(1.0, z[-1] + 0.5 * (z[-1] - z[-2]))]])
-    return float(np.sum(np.abs(a - b) * np.diff(edges)))
-
-
-def _limited_slope(u: np.ndarray, limiter: str) -> np.ndarray:
-    """Cell slopes (times dz); zero in the wall cells, so the walls see first order."""
-    dm = u[1:-1] - u[:-2]
-    dp = u[2:] - u[1:-1]
-    slope = np.zeros_like(u)
-    same_sign = dm * dp > 0
-    if limiter == "minmod":
-        s = np.where(np.abs(dm) < np.abs(dp), dm, dp)
-    else:  # monotonised central
-        s = np.sign(dm) * np.minimum(np.minimum(2 * np.abs(dm), 2 * np.abs(dp)), 0.5 * np.abs(dm + dp))
-    slope[1:-1] = np.where(same_sign, s, 0.0)
-    return slope
-
-
-def finite_volume(scheme: str, N: int, t_end: float, phi0: float, D: float = 0.0,
-                  cfl: float = 0.5, diffusion_number: float = 0.25,
-                  s_small: float = 0.5, s_large: float = 1.0, k_s: float = 1.0,
-                  shear: ShearLike = "simple", limiter: str = "mc",
-                  initial: Union[None, str, np.ndarray] = None,
-                  allow_unstable: bool = False):
-    """Finite-volume solution of phi_t + (k_s |shear_rate| f(phi) - D phi_z)_z = 0.
-
-    ``scheme``: ``"godunov"`` (first order, exact Riemann flux), ``"lax-wendroff"``
-    (Richtmyer two-step) or ``"muscl"`` (MUSCL, ``limiter`` ``"minmod"`` or ``"mc"``,
-    SSP-RK2). N cells of width 1/N, no flux through the walls; diffusion by
-    central differences. The step is the largest with advective CFL number
-    ``cfl`` (max |dF/dphi| dt/dz) and diffusion number ``diffusion_number``
-    (D dt/dz^2), shortened so that a whole number of steps ends at ``t_end``.
-
-    ``initial``: None (phi0 everywhere), ``"layered"`` (phi = 1 below z = phi0,
-    0 above, as exact cell averages), ``"inverted"`` (phi = 1 above z = 1 - phi0)
-    or an array of N cell averages.
-
-    Returns ``(z_centres, phi)``. ``cfl`` above the scheme's limit
-    (``STABILITY_LIMITS``) or ``diffusion_number`` above 1/2 raises ValueError
-    unless ``allow_unstable=True``; an unstable run stops at the first
-    non-finite value and returns what it has.
-    """
-    if scheme not in STABILITY_LIMITS:
-        raise ValueError(f"scheme={scheme!r} must be one of {sorted(STABILITY_LIMITS)}")
-    if limiter not in ("minmod", "mc"):
-        raise ValueError(f"limiter={limiter!r} must be 'minmod' or 'mc'")
-    if not (isinstance(N, (int, np.integer)) and N >= 3):
-        raise ValueError(f"N={N} must be an integer >= 3")
-    if not (t_end >= 0 and math.isfinite(t_end)):
-        raise ValueError(f"t_end={t_end} must be finite and >= 0")
-    if not (D >= 0 and math.isfinite(D)):
-        raise ValueError(f"D={D} must be finite and >= 0")
-    if not (cfl > 0 and math.isfinite(cfl)):
-        raise ValueError(f"cfl={cfl} must be finite and > 0")
-    if not (diffusion_number > 0 and math.isfinite(diffusion_number)):
-        raise ValueError(f"diffusion_number={diffusion_number} must be finite and > 0")
-    a = _check_sizes(s_small, s_large)
-    _check_phi0(phi0)
-    _check_k_s(k_s)
-    if not allow_unstable:
-        if cfl > STABILITY_LIMITS[scheme]:
-            raise ValueError(f"cfl={cfl} is past the stability limit {STABILITY_LIMITS[scheme]} of "
-                             f"scheme {scheme!r} (pass allow_unstable=True to run it anyway)")
-        if D > 0 and diffusion_number > DIFFUSION_LIMIT:
-            raise ValueError(f"diffusion_number={diffusion_number} (D dt/dz^2) is past the explicit "
-                             f"diffusion limit {DIFFUSION_LIMIT} (pass allow_unstable=True to run it anyway)")
-
-    N = int(N)
-    dz = 1.0 / N
-    z = (np.arange(N) + 0.5) * dz
-    faces = np.arange(1, N) * dz          # interior faces; the walls carry no flux
-    rate = _shear_rate(shear)
-    g_face = rate(faces)
-    g_centre = rate(z)
-
-    if initial is None:
-        phi = np.full(N, float(phi0))
-    elif isinstance(initial, str):
-        below = np.clip((phi0 - np.arange(N) * dz) / dz, 0.0, 1.0)   # cell averages of z < phi0
-        if initial == "layered":
-            phi = below
-        elif initial == "inverted":
-            phi = below[::-1].copy()                               # smalls in the top phi0
-        else:
-            raise ValueError(f"initial={initial!r} must be None, 'layered', 'inverted' or an array")
-    else:
-        phi = np.array(initial, dtype=float)
-        if phi.shape != (N,):
-            raise ValueError(f"initial must have shape ({N},), not {phi.shape}")
-
-    # Fastest characteristic: |f'| peaks at a wall of [0, 1]: f'(0) = -a, f'(1) = a/(1 - a).
-    speed = k_s * float(np.max(np.concatenate([g_face, g_centre]))) * max(a, a / (1.0 - a))
-    dt_limits = []
-    if speed > 0:
-        dt_limits.append(cfl * dz / speed)
-    if D > 0:
-        dt_limits.append(diffusion_number * dz * dz / D)
-    if not dt_limits or t_end == 0:
-        return z, phi
-    n_steps = max(1, math.ceil(t_end / min(dt_limits) - 1e-9))
-    dt = t_end / n_steps
-    phi_m = _phi_min_flux(a)
-
-    def godunov(ul, ur):
-        # convex f: max(f(max(ul, phi_m)), f(min(ur, phi_m))) is the exact Riemann flux
-        return np.maximum(_f(np.maximum(ul, phi_m), a), _f(np.minimum(ur, phi_m), a))
-
-    def divergence(face_flux):
-        full = np.concatenate([[0.0], face_flux, [0.0]])
-        return (full[1:] - full[:-1]) / dz
-
-    def diffusive(u):
-        return -D * (u[1:] - u[:-1]) / dz
-
-    def muscl_rate(u):
-        slope = _limited_slope(u, limiter)
-        ul = u[:-1] + 0.5 * slope[:-1]
-        ur = u[1:] - 0.5 * slope[1:]
-        return -divergence(k_s * g_face * godunov(ul, ur) + diffusive(u))
-
-    def step(u):
-        if scheme == "godunov":
-            return u - dt * divergence(k_s * g_face * godunov(u[:-1], u[1:]) + diffusive(u))
-        if scheme == "lax-wendroff":
-            flux_c = k_s * g_centre * _f(u, a)
-            half = 0.5 * (u[1:] + u[:-1]) - 0.5 * dt / dz * (flux_c[1:] - flux_c[:-1])
-            return u - dt * divergence(k_s * g_face * _f(half, a) + diffusive(u))
-        u1 = u + dt * muscl_rate(u)
-        return 0.5 * (u + u1 + dt * muscl_rate(u1))
-
-    # underflow is harmless (phi -> 0 far above a shock); an overflow is not, unless asked for
-    errors = "ignore" if allow_unstable else "raise"
-    with np.errstate(over=errors, invalid=errors, divide=errors, under="ignore"):
-        for _ in range(n_steps):
-            phi = step(phi)
-            if allow_unstable and not np.all(np.isfinite(phi)):
-                break
-    return z, phi
-
-
-# --------------------------------------------------------------------------- #
-# The paper's continuum model for any expressible scene (continuum_solver.py)
-# --------------------------------------------------------------------------- #
-
-from .continuum_solver import FORMS, ContinuumResult, engine_size_edges, expressible, solve  # noqa: E402
-
-__all__ += ["solve", "ContinuumResult", "FORMS", "expressible", "engine_size_edges"]

@@ -1,5 +1,8 @@
 """Write a continuum solution in the engine's output layout (docs/output.md, docs/continuum.md s. 11).
 
+Touches the compiled engine (``_core``) for the scene's canonical text and the counters a
+reader requires; imports nothing of the solver (a result arrives as an object).
+
 The file has every dataset and attribute ``grainca.open`` reads, with dimension scales so
 xarray (h5netcdf) opens it with coordinates. What a continuum has no counterpart for:
 
@@ -22,8 +25,8 @@ import os
 
 import numpy as np
 
-from . import __version__, _core, _durable
-from .io import COUNTERS, FORMAT, FORMAT_VERSION
+from .. import __version__, _core, _durable
+from ..io import COUNTERS, FORMAT, FORMAT_VERSION
 
 
 def _scale(f, name, data, long_name, **attrs):
@@ -36,6 +39,7 @@ def _scale(f, name, data, long_name, **attrs):
 
 
 def write_result(result, path) -> str:
+    """Write ``result`` (a ContinuumResult) to ``path``; returns the path."""
     import h5py
 
     path = os.fspath(path)
@@ -49,8 +53,7 @@ def write_result(result, path) -> str:
     edges = result.size_edges()
     grading = result.grading(edges) * nx
     steps = np.rint(result.t / dt).astype(np.int64)
-    from .continuum_solver import _scene_text
-    text = _scene_text(sc)
+    text = _core.scene_text(sc)
     # The core driver without a backing store: the file lives in memory (its lattice and
     # snapshots are unwritten fill values, so it is the size of the series) until its
     # image is written to the aside file with plain file I/O.
