@@ -8,7 +8,10 @@ measured value. It takes a few minutes on two cores.
 import os
 import re
 
+import numpy as np
 import pytest
+
+import grainca
 
 from conftest import REPO
 
@@ -105,3 +108,43 @@ def test_a_worker_that_cannot_import_grainca_ends_the_run_instead_of_hanging(tmp
     monkeypatch.syspath_prepend(str(tmp_path / "fake"))
     code = reproduce.main(["--quick", "--scenes", SCENES, "--only", "fig05", "-o", str(tmp_path / "out"), "-j", "1"])
     assert code == 1
+
+
+def _closed(**extra):
+    sc = {"lattice": {"nz": 1, "nx": 200, "seed": 1}, "time": {"dt": 0.01, "end": 0.2},
+          "initial": {"kind": "powerlaw", "alpha": -2.0}, "comminution": {"k_b": 1.0, "beta": 0.2}}
+    sc.update(extra)
+    return grainca.validate_scene(sc)
+
+
+def test_a_member_and_its_continuum_mirror_return_one_type_with_the_same_fields():
+    from grainca.reproduce.results import ColumnResult, ComminutionResult
+    from grainca.reproduce.runners import Task
+
+    record = {"snapshots": [0.0, 0.2], "alpha_every": 0.1}
+    ca = Task("comminution", _closed(), record).run()
+    mirror = Task("comminution", _closed(), record, continuum=True, quick=True).run()
+    assert type(ca) is type(mirror) is ComminutionResult
+    # the mean size over time under one name, at the same record times, whichever model made it
+    assert np.array_equal(ca.t, mirror.t) and ca.mean_size.shape == mirror.mean_size.shape == ca.t.shape
+    assert ca.mean_size[-1] < ca.mean_size[0] and mirror.mean_size[-1] < mirror.mean_size[0]
+    assert ca.steps > 0 and mirror.steps == 0     # a continuum solve costs no cell-updates
+
+    column = _closed(lattice={"nz": 8, "nx": 50, "seed": 1}, segregation={"k_s": 1.0})
+    del column["comminution"]
+    record = {"depths": [0.9, 0.1], "every": 0.05}
+    ca = Task("column", column, record).run()
+    mirror = Task("column", column, record, continuum=True).run()
+    assert type(ca) is type(mirror) is ColumnResult
+    assert ca.sbar.shape == mirror.sbar.shape and np.array_equal(ca.rows, mirror.rows)
+    assert ca.initial_gradings is not None and mirror.initial_gradings is None   # the CA's alone
+
+
+def test_a_run_that_raises_is_a_failed_result_with_its_message():
+    from grainca.reproduce.results import Failed
+    from grainca.reproduce.runners import Task
+
+    reproduce._init_worker([0.0])
+    slot, res = reproduce._work((0, Task("column", _closed(), {"depths": ["deep"]})))
+    assert slot == 0 and isinstance(res, Failed) and "ValueError" in res.error and "deep" in res.error
+    assert res.wall_total >= 0

@@ -24,7 +24,8 @@ from concurrent.futures.process import BrokenProcessPool
 
 from .._progress import Bar
 from .figfile import figure_files, load_figure
-from .runners import CONTINUUM_SUFFIX, RUNNERS, continuum_cost, cost, run_continuum
+from .results import Failed, Run
+from .runners import CONTINUUM_SUFFIX, Task
 
 __all__ = ["main", "run_figures"]
 
@@ -37,21 +38,17 @@ def _init_worker(progress):
 
 
 def _work(args):
-    slot, kind, scene, record, threads = args
+    slot, task = args
 
     def report(done):
         _PROGRESS[slot] = float(done)
 
     t0 = time.perf_counter()
     try:
-        if kind.startswith("continuum:"):
-            _, mirror, quick = kind.split(":")
-            res = run_continuum(scene, record, mirror=mirror, quick=quick == "quick")
-        else:
-            res = RUNNERS[kind](scene, record, report=report, threads=threads)
+        res = task.run(report)
     except Exception as e:  # one failed member must not lose the others' hours of work
-        res = {"error": f"{type(e).__name__}: {e}"}
-    res["wall_total"] = time.perf_counter() - t0
+        res = Failed(f"{type(e).__name__}: {e}")
+    res.wall_total = time.perf_counter() - t0
     return slot, res
 
 
@@ -73,16 +70,15 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     for fig in figs:
         for runs in fig.members:
             for m in runs:
-                tasks.append((fig.kind, m.scene, fig.record, threads))
+                tasks.append(Task(fig.kind, m.scene, fig.record, threads))
                 where.append((fig.figure, m.name, m.seed))
         mirror = fig.code.continuum
         if mirror:
             members = fig.members if not quick else [fig.members[0], fig.members[-1]][:len(fig.members)]
             for runs in {id(r): r for r in members}.values():
-                tasks.append((f"continuum:{mirror}:{'quick' if quick else 'full'}", runs[0].scene, fig.record,
-                              threads))
+                tasks.append(Task(mirror, runs[0].scene, fig.record, threads, continuum=True, quick=quick))
                 where.append((fig.figure, runs[0].name + CONTINUUM_SUFFIX, 0))
-    weights = [continuum_cost(t[1]) if t[0].startswith("continuum:") else cost(t[1], t[0]) for t in tasks]
+    weights = [t.cost() for t in tasks]
     order = sorted(range(len(tasks)), key=lambda k: -weights[k])   # longest first
     ctx = mp.get_context("spawn")
     shared = ctx.Array("d", len(tasks), lock=False)
@@ -95,7 +91,7 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     # import grainca must end the run with an error, not hang it.
     with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
                              initargs=(shared,)) as pool:
-        futures = {pool.submit(_work, (k, *tasks[k])): k for k in order}
+        futures = {pool.submit(_work, (k, tasks[k])): k for k in order}
         finished = [False] * len(tasks)
         remaining = set(futures)
         while remaining:
@@ -105,10 +101,10 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
                 finished[slot] = True
                 done += 1
                 name, member, seed = where[slot]
-                res["seed"] = seed
+                res.seed = seed
                 results.setdefault(name, {}).setdefault(member, []).append(res)
-                if "error" in res:
-                    message = f"{name}, {member}, seed {seed}: {res['error']}"
+                if isinstance(res, Failed):
+                    message = f"{name}, {member}, seed {seed}: {res.error}"
                     bar.write(message) if bar else print(message, file=sys.stderr)
             if bar:
                 work = sum(weights[k] if finished[k] else min(shared[k], weights[k]) for k in range(len(tasks)))
@@ -118,7 +114,7 @@ def run_figures(figs, jobs=2, threads=1, progress=True, quick=False):
     # seeds in file order, whatever order they finished in
     for name in results:
         for member in results[name]:
-            results[name][member].sort(key=lambda r: r["seed"])
+            results[name][member].sort(key=lambda r: r.seed)
     return results
 
 
@@ -221,8 +217,13 @@ def main(argv=None) -> int:
     if args.replot:
         results = {}
         for f in figs:
-            with open(os.path.join(out, "data", f.figure + ".pkl"), "rb") as fh:
+            saved = os.path.join(out, "data", f.figure + ".pkl")
+            with open(saved, "rb") as fh:
                 results[f.figure] = pickle.load(fh)
+            if not all(isinstance(r, Run) for rr in results[f.figure].values() for r in rr):
+                print(f"grainca.reproduce: error: {saved} holds the untyped results of an older grainca: "
+                      "run without --replot", file=sys.stderr)
+                return 2
         if os.path.isfile(meta_path):
             with open(meta_path, "rb") as fh:
                 meta = pickle.load(fh)

@@ -1,19 +1,23 @@
 """Run one member of a figure (one scene, one seed) and reduce it to what the
-figure and the report need. Runs in a worker process; returns plain numpy data.
+figure and the report need. Runs in a worker process; returns numpy data in the
+result type of its kind (results.py).
 
 Every runner takes ``(scene, record, report)``, where ``report(done)`` is told the
-cell-updates done so far (for the progress bar), and returns a dict.
+cell-updates done so far (for the progress bar). A ``Task`` is one such run, of the
+CA or of the continuum's mirror of a kind.
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import analysis
 from ..simulation import Simulation
+from .results import BoxcountResult, ColumnResult, ComminutionResult, CyclesResult
 
 #: sizes at which gradings are stored for the figures: 1e-12 .. 1, 10 per decade
 PLOT_SIZES = analysis.log_sizes(1e-12, 1.0, 121)
@@ -90,9 +94,10 @@ def run_comminution(scene, record, report=None, threads=1):
         if any(abs(t - s) < 1e-9 for s in snaps):
             gradings.append(analysis.grading(sim.lattice[0], PLOT_SIZES))
             snap_t.append(t)
-    return dict(t=np.array(out_t), alpha=np.array(out_alpha), mean_t=np.array(out_mean), snap_t=np.array(snap_t),
-                gradings=np.array(gradings), sizes=PLOT_SIZES, absorbed_at=absorbed_at,
-                steps=sim.steps, cells=sim.lattice.size, wall=_time.perf_counter() - start)
+    return ComminutionResult(t=np.array(out_t), alpha=np.array(out_alpha), mean_size=np.array(out_mean),
+                             snap_t=np.array(snap_t), gradings=np.array(gradings), sizes=PLOT_SIZES,
+                             absorbed_at=absorbed_at, steps=sim.steps, cells=sim.lattice.size,
+                             wall=_time.perf_counter() - start)
 
 
 def run_boxcount(scene, record, report=None, threads=1):
@@ -107,8 +112,8 @@ def run_boxcount(scene, record, report=None, threads=1):
     Ls = np.unique(np.round(np.logspace(np.log10(lmin), np.log10(nx), n)).astype(int))
     centres = [int(round(c * nx)) % nx for c in record.get("centres", [0.0, 0.25, 0.5, 0.75])]
     alpha = np.array([[alpha_or_nan(row, window=(a, int(L))) for L in Ls] for a in centres])
-    return dict(L=Ls, centres=np.array(centres), alpha=alpha, alpha_all=alpha_or_nan(row),
-                steps=sim.steps, cells=nx, wall=wall)
+    return BoxcountResult(L=Ls, centres=np.array(centres), alpha=alpha, alpha_all=alpha_or_nan(row),
+                          steps=sim.steps, cells=nx, wall=wall)
 
 
 def run_cycles(scene, record, report=None, threads=1):
@@ -138,9 +143,8 @@ def run_cycles(scene, record, report=None, threads=1):
             report(c * per_cycle)
         if c in marks:
             keep(c)
-    res = {k: np.array(v) for k, v in out.items()}
-    res.update(sizes=PLOT_SIZES, steps=sim.steps, cells=sim.lattice.size, wall=_time.perf_counter() - start)
-    return res
+    return CyclesResult(**{k: np.array(v) for k, v in out.items()}, sizes=PLOT_SIZES, steps=sim.steps,
+                        cells=sim.lattice.size, wall=_time.perf_counter() - start)
 
 
 def run_column(scene, record, report=None, threads=1):
@@ -173,6 +177,7 @@ def run_column(scene, record, report=None, threads=1):
             out["gradings_at"].append(depth_gradings())
     res = {k: np.array(v) for k, v in out.items()}
     res["final_gradings"] = depth_gradings()
+    res["lognormal"] = None
     if record.get("lognormal", False):
         fits = []
         for i in rows:
@@ -182,9 +187,9 @@ def run_column(scene, record, report=None, threads=1):
             except ValueError:
                 fits.append([math.nan] * 4)
         res["lognormal"] = np.array(fits)
-    res.update(z=(np.arange(nz) + 0.5) / nz, depths=np.array(depths), rows=np.array(rows), sizes=PLOT_SIZES,
-               steps=sim.steps, cells=nz * nx, crushes=sim.crushes, wall=_time.perf_counter() - start)
-    return res
+    return ColumnResult(**res, z=(np.arange(nz) + 0.5) / nz, depths=np.array(depths), rows=np.array(rows),
+                        sizes=PLOT_SIZES, steps=sim.steps, cells=nz * nx, crushes=sim.crushes,
+                        wall=_time.perf_counter() - start)
 
 
 RUNNERS = dict(comminution=run_comminution, boxcount=run_boxcount, cycles=run_cycles, column=run_column)
@@ -227,9 +232,10 @@ def run_continuum(scene, record, report=None, threads=1, mirror="column", quick=
         r = continuum.solve(scene, ts, form="ca", **opts)
         F = r.cdf(fit_sizes)[:, 0, :]
         keep = [k for k, t in enumerate(ts) if any(abs(t - s) < 1e-9 for s in snaps)]
-        return dict(t=np.array(ts), alpha=np.array([_cdf_alpha(f, fit_sizes) for f in F]),
-                    mean=r.mean_size[:, 0], snap_t=np.array(ts)[keep], gradings=r.cdf(PLOT_SIZES)[keep, 0, :],
-                    sizes=PLOT_SIZES, wall=_time.perf_counter() - start, steps=0, cells=0)
+        return ComminutionResult(t=np.array(ts), alpha=np.array([_cdf_alpha(f, fit_sizes) for f in F]),
+                                 mean_size=r.mean_size[:, 0], snap_t=np.array(ts)[keep],
+                                 gradings=r.cdf(PLOT_SIZES)[keep, 0, :], sizes=PLOT_SIZES,
+                                 wall=_time.perf_counter() - start)
     nz = scene["lattice"]["nz"]
     depths = [float(z) for z in record.get("depths", [0.9, 0.5, 0.1])]
     rows = [min(nz - 1, int(z * nz)) for z in depths]
@@ -239,6 +245,27 @@ def run_continuum(scene, record, report=None, threads=1, mirror="column", quick=
     pooled = r.cdf(fit_sizes).mean(axis=1)       # rows of equal volume: the whole column's grading
     alpha_t = [t for t in alpha_times if t in ts]       # as the CA's: the recorded times up to the end
     alpha = [_cdf_alpha(pooled[ts.index(t)], fit_sizes) for t in alpha_t]
-    return dict(t=np.array(ts), sbar=r.mean_size, z=r.z, depths=np.array(depths), rows=np.array(rows),
-                final_gradings=r.cdf(PLOT_SIZES)[-1][rows], sizes=PLOT_SIZES, alpha_t=np.array(alpha_t),
-                alpha=np.array(alpha), wall=_time.perf_counter() - start, steps=0, cells=0)
+    return ColumnResult(t=np.array(ts), sbar=r.mean_size, z=r.z, depths=np.array(depths), rows=np.array(rows),
+                        final_gradings=r.cdf(PLOT_SIZES)[-1][rows], sizes=PLOT_SIZES, alpha_t=np.array(alpha_t),
+                        alpha=np.array(alpha), wall=_time.perf_counter() - start)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run of a member: the CA's runner of ``kind``, or (``continuum``) the continuum's mirror of it."""
+    kind: str                # a runner of RUNNERS
+    scene: dict
+    record: dict
+    threads: int = 1
+    continuum: bool = False
+    quick: bool = False      # the continuum's quick resolution (run_continuum)
+
+    def cost(self) -> float:
+        """Cell-updates the run costs at most (the progress bar's weight)."""
+        return continuum_cost(self.scene) if self.continuum else cost(self.scene, self.kind)
+
+    def run(self, report=None):
+        """The run's result, of its kind's type (results.py)."""
+        if self.continuum:
+            return run_continuum(self.scene, self.record, mirror=self.kind, quick=self.quick)
+        return RUNNERS[self.kind](self.scene, self.record, report=report, threads=self.threads)

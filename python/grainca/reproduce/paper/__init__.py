@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Callable, Dict, Optional
 
 from ... import __version__
+from ..results import Failed
 from ..runners import CONTINUUM_SUFFIX, RUNNERS
 from ._common import Row
 
@@ -86,7 +87,7 @@ def plot(fig, res, path, quick=False):
 
 def failures(res):
     """Error messages of the runs of one figure that failed."""
-    return [f"{name}, seed {r.get('seed')}: {r['error']}" for name, rr in res.items() for r in rr if "error" in r]
+    return [f"{name}, seed {r.seed}: {r.error}" for name, rr in res.items() for r in rr if isinstance(r, Failed)]
 
 
 def rows(fig, res, quick=False):
@@ -107,8 +108,8 @@ def write_report(figs, results, path, quick=False, wall=float("nan"), jobs=2, re
     for fig in figs:
         all_rows += rows(fig, results.get(fig.figure, {}), quick)
     n_runs = sum(len(r) for f in figs for r in f.members)
-    cells = sum(res.get("cells", 0) * res.get("steps", 0) for f in results.values() for rr in f.values() for res in rr)
-    run_wall = sum(res.get("wall_total", 0.0) for f in results.values() for rr in f.values() for res in rr)
+    cells = sum(res.cells * res.steps for f in results.values() for rr in f.values() for res in rr)
+    run_wall = sum(res.wall_total for f in results.values() for rr in f.values() for res in rr)
     lines = [
         "# grainca against Marks & Einav: the reproduction report",
         "",

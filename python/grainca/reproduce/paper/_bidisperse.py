@@ -16,11 +16,11 @@ def _shock_errors(r, scene, fractions):
     tm = continuum.bidisperse_shocks(0.0, phi0, s_s, s_l, k_s).t_meet
     out = []
     for fr in fractions:
-        i = int(np.argmin(np.abs(r["t"] - fr * tm)))
-        t = r["t"][i]
-        phi = _phi(r["sbar"][i], s_s, s_l)
-        zl = crossing(r["z"], phi, (1 + phi0) / 2)
-        zu = crossing(r["z"], phi, phi0 / 2, from_top=True)
+        i = int(np.argmin(np.abs(r.t - fr * tm)))
+        t = r.t[i]
+        phi = _phi(r.sbar[i], s_s, s_l)
+        zl = crossing(r.z, phi, (1 + phi0) / 2)
+        zu = crossing(r.z, phi, phi0 / 2, from_top=True)
         sh = continuum.bidisperse_shocks(float(t), phi0, s_s, s_l, k_s)
         out.append((t, zl, zu, sh.z_lower, sh.z_upper))
     return out
@@ -29,8 +29,8 @@ def _shock_errors(r, scene, fractions):
 def _rms_vs_shocks(r, scene):
     s_s, s_l, phi0 = _bi_sizes(scene)
     k_s = scene["segregation"]["k_s"]
-    err = [_phi(sb, s_s, s_l) - continuum.bidisperse_exact(r["z"], float(t), phi0, s_s, s_l, k_s)
-           for t, sb in zip(r["t"][1:], r["sbar"][1:])]
+    err = [_phi(sb, s_s, s_l) - continuum.bidisperse_exact(r.z, float(t), phi0, s_s, s_l, k_s)
+           for t, sb in zip(r.t[1:], r.sbar[1:])]
     return float(np.sqrt(np.mean(np.square(err))))
 
 
@@ -51,14 +51,14 @@ def _shock_rows(figure, runs, res, fractions, final=False):
     if final:
         zf = []
         for r in res[runs[0].name]:
-            zf.append(crossing(r["z"], _phi(r["sbar"][-1], s_s, s_l), 0.5))
-        rows.append(Row(figure, f"final interface z at t = {res[runs[0].name][0]['t'][-1]:g}, {runs[0].name}",
+            zf.append(crossing(r.z, _phi(r.sbar[-1], s_s, s_l), 0.5))
+        rows.append(Row(figure, f"final interface z at t = {res[runs[0].name][0].t[-1]:g}, {runs[0].name}",
                         f"continuum: z = φ0 = {phi0:g}", fmt(zf), close_to(zf, phi0, dz), "tolerance dz plus 2 sd"))
     return rows
 
 
 def _segregated_fraction(r, scene):
     s_s, s_l, phi0 = _bi_sizes(scene)
-    phi = _phi(r["sbar"][-1], s_s, s_l)
-    below = r["z"] < phi0
+    phi = _phi(r.sbar[-1], s_s, s_l)
+    below = r.z < phi0
     return float(np.sum(phi[below]) / max(1e-300, np.sum(phi)))

@@ -124,7 +124,7 @@ def _row_mean_maps(fig, res, path, quick, overlay, note):
         r = res[runs[0].name][0]
         sc = runs[0].scene
         s_s, s_l, _ = _bi_sizes(sc)
-        mesh = _colour_map(ax, r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
+        mesh = _colour_map(ax, r.t, r.z, r.sbar, vmin=s_s, vmax=s_l)
         ax.set_title(runs[0].name, fontsize=9)
         if runs is fig.members[-1]:
             overlay(ax, r, sc)

@@ -9,13 +9,13 @@ from ._common import Row, STYLES, fmt, fmt_g
 
 
 def _ln_plot(ax, r, fits=True):
-    for (c, ls), z, F, fit in zip(STYLES, r["depths"], r["final_gradings"], r.get("lognormal", [None] * 3)):
-        ax.semilogx(r["sizes"], F, ls, color=c, label=f"z = {z:g}")
+    for (c, ls), z, F, fit in zip(STYLES, r.depths, r.final_gradings, r.lognormal if r.lognormal is not None else [None] * 3):
+        ax.semilogx(r.sizes, F, ls, color=c, label=f"z = {z:g}")
         if fits and fit is not None and np.all(np.isfinite(fit[:2])):
             mu, sigma = fit[0], fit[1]
             from scipy import special
 
-            ax.semilogx(r["sizes"], 0.5 * special.erfc(-(np.log(r["sizes"]) - mu) / (sigma * np.sqrt(2))), "-",
+            ax.semilogx(r.sizes, 0.5 * special.erfc(-(np.log(r.sizes) - mu) / (sigma * np.sqrt(2))), "-",
                         color="C0", lw=0.8)
     ax.set_ylim(0, 1.02)
     ax.set_xlim(1e-6, 1.2)
@@ -25,8 +25,8 @@ def _ln_rows(fig, res, label_quantity):
     rows = []
     for runs in fig.members:
         rr = res[runs[0].name]
-        for d, z in enumerate(rr[0]["depths"]):
-            fits = np.array([r["lognormal"][d] for r in rr])
+        for d, z in enumerate(rr[0].depths):
+            fits = np.array([r.lognormal[d] for r in rr])
             p = fits[:, 3]
             measured = (f"μ = {fmt(fits[:, 0], 2)}; σ = {fmt(fits[:, 1], 2)}; KS D = {fmt(fits[:, 2], 3)}; "
                         f"p = {fmt_g(p, 2)}")
@@ -46,6 +46,6 @@ def _ln_rows(fig, res, label_quantity):
 
 def _drift(r):
     """|sbar(end) - sbar(0.8 end)| / sbar(0.8 end), sbar averaged over the whole column."""
-    col = np.mean(r["sbar"], axis=1)
-    k = int(np.argmin(np.abs(r["t"] - 0.8 * r["t"][-1])))
+    col = np.mean(r.sbar, axis=1)
+    k = int(np.argmin(np.abs(r.t - 0.8 * r.t[-1])))
     return float(abs(col[-1] - col[k]) / col[k])

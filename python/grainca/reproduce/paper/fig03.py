@@ -20,8 +20,8 @@ def plot(fig, res, path, quick):
         a, b = _param(fig, k, "initial", "alpha"), _param(fig, k, "comminution", "beta")
         ax = axes[alphas.index(a)][betas.index(b)]
         r = res[runs[0].name][0]
-        for ts, F in zip(r["snap_t"], r["gradings"]):
-            ax.loglog(r["sizes"], np.where(F > 0, F, np.nan), label=f"t = {ts:g}")
+        for ts, F in zip(r.snap_t, r.gradings):
+            ax.loglog(r.sizes, np.where(F > 0, F, np.nan), label=f"t = {ts:g}")
         ax.set_title(fr"$\alpha_i$ = {a:g}, $\beta$ = {b:g}", fontsize=9)
         ax.set_xlim(1e-8, 1.5)
         ax.set_ylim(1e-6, 1.5)
@@ -42,21 +42,21 @@ def rows(fig, res, quick):
     end = fig.members[0][0].scene["time"]["end"]
     for b in small:
         for a in alphas:
-            vals = [r["alpha"][-1] for r in by[(a, b)]]
+            vals = [r.alpha[-1] for r in by[(a, b)]]
             rows.append(Row(fig.figure, f"α at t = {end:g}, α_i = {a:g}, β = {b:g}", "1.99 ± 0.01 (small β)",
                             fmt(vals), close_to(vals, 1.99, 0.01),
                             "tolerance: the paper's ± 0.01 plus 2 sd over seeds"))
         ss = []
         for a in alphas:
             for r in by[(a, b)]:
-                ok = np.isfinite(r["alpha"])
-                ss.append(analysis.steady_state_time(r["t"][ok], r["alpha"][ok], rtol=0.005))
+                ok = np.isfinite(r.alpha)
+                ss.append(analysis.steady_state_time(r.t[ok], r.alpha[ok], rtol=0.005))
         m = msd(ss)[0]
         rows.append(Row(fig.figure, f"time after which α stays within 0.5 % of its final value, β = {b:g} "
                         f"(all α_i)", "≈ 5 ('does not change appreciably after t = 5')", fmt_time(ss, end),
                         "agrees" if (np.isfinite(m) and m <= 7.5) else "differs",
                         "agrees when the mean is below 7.5 (the paper's 5 within a factor 1.5)"))
-        finals = [msd([r["alpha"][-1] for r in by[(a, b)]]) for a in alphas]
+        finals = [msd([r.alpha[-1] for r in by[(a, b)]]) for a in alphas]
         means = [f[0] for f in finals]
         spread = max(means) - min(means)
         sd = max(f[1] for f in finals)
@@ -67,9 +67,9 @@ def rows(fig, res, quick):
                         "agrees when below 0.05 plus 2 sd"))
     for b in large:
         for a in alphas:
-            fin = [r["alpha"][-1] for r in by[(a, b)]]
-            i2 = [int(np.argmin(np.abs(r["t"] - 2.0))) for r in by[(a, b)]]
-            at2 = [r["alpha"][i] for r, i in zip(by[(a, b)], i2)]
+            fin = [r.alpha[-1] for r in by[(a, b)]]
+            i2 = [int(np.argmin(np.abs(r.t - 2.0))) for r in by[(a, b)]]
+            at2 = [r.alpha[i] for r, i in zip(by[(a, b)], i2)]
             rising = msd(fin)[0] > msd(at2)[0] + 2 * msd(fin)[1] and msd(fin)[0] > 2.05
             rows.append(Row(fig.figure, f"α at t = {end:g} (α at t = 2), α_i = {a:g}, β = {b:g}",
                             "tends to 3 (large β keeps crushing the largest grains)",

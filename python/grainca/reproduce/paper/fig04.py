@@ -13,9 +13,9 @@ def plot(fig, res, path, quick):
     plt = _pyplot()
     r = res[fig.members[0][0].name][0]
     f, (a0, a1) = plt.subplots(2, 1, figsize=(6, 8), constrained_layout=True)
-    for c, F, N in zip(r["cycles"], r["gradings"], r["numbers"]):
-        a0.loglog(r["sizes"], np.where(F > 0, F, np.nan), label=f"{c} cycles")
-        a1.loglog(r["sizes"], np.where(N > 0, N, np.nan), label=f"{c} cycles")
+    for c, F, N in zip(r.cycles, r.gradings, r.numbers):
+        a0.loglog(r.sizes, np.where(F > 0, F, np.nan), label=f"{c} cycles")
+        a1.loglog(r.sizes, np.where(N > 0, N, np.nan), label=f"{c} cycles")
     a0.set_xlabel("s"), a0.set_ylabel("F(s)"), a0.set_xlim(1e-9, 1.5), a0.set_ylim(1e-7, 1.5)
     a1.set_xlabel("s"), a1.set_ylabel(r"$\Delta$: number of particles > s (normalised)"), a1.set_xlim(1e-9, 1.5)
     a0.legend(fontsize=7, loc="lower right")
@@ -25,12 +25,12 @@ def plot(fig, res, path, quick):
 
 def _ca_rows(fig, res, quick):
     runs = res[fig.members[0][0].name]
-    cyc = runs[0]["cycles"]
+    cyc = runs[0].cycles
     last = int(cyc[-1])
     rows = []
 
     def at(c, key="alpha"):
-        return [r[key][list(r["cycles"]).index(c)] for r in runs]
+        return [getattr(r, key)[list(r.cycles).index(c)] for r in runs]
 
     if 1 in cyc:
         v = at(1)
@@ -47,7 +47,7 @@ def _ca_rows(fig, res, quick):
     vn = at(last, "alpha_number")
     rows.append(Row(fig.figure, f"α after {last} cycles, slope of the number curve Δ(s)", "3",
                     fmt(vn), close_to(vn, 3.0, 0.1), "slope of log Δ against log s over 1e-4 .. 1e-1"))
-    spc = [np.mean(r["steps_per_cycle"]) for r in runs]
+    spc = [np.mean(r.steps_per_cycle) for r in runs]
     rows.append(Row(fig.figure, "steps per cycle to the absorbing state (dt = 0.05)", "— (not given)",
                     fmt(spc, 1), "—", "context for the cost"))
     return rows

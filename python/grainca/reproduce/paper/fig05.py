@@ -14,10 +14,10 @@ def plot(fig, res, path, quick):
     runs = res[fig.members[0][0].name]
     f, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     r0 = runs[0]
-    nx = r0["cells"]
-    for k, a in enumerate(r0["centres"]):
-        vals = np.array([r["alpha"][k] for r in runs])
-        ax.errorbar(r0["L"], np.nanmean(vals, axis=0), yerr=np.nanstd(vals, axis=0), marker="o", ms=3,
+    nx = r0.cells
+    for k, a in enumerate(r0.centres):
+        vals = np.array([r.alpha[k] for r in runs])
+        ax.errorbar(r0.L, np.nanmean(vals, axis=0), yerr=np.nanstd(vals, axis=0), marker="o", ms=3,
                     capsize=2, label=f"a = {a / nx:g} N_x")
     ax.set_xscale("log")
     ax.set_xlabel("window length L (cells)")
@@ -29,15 +29,15 @@ def plot(fig, res, path, quick):
 
 def rows(fig, res, quick):
     runs = res[fig.members[0][0].name]
-    L = runs[0]["L"]
-    nx = runs[0]["cells"]
-    whole = [r["alpha_all"] for r in runs]
+    L = runs[0].L
+    nx = runs[0].cells
+    whole = [r.alpha_all for r in runs]
     big = L >= min(int(fig.record.get("compare_from", 10000)), nx)
-    dev_big = [np.nanmax(np.abs(r["alpha"][:, big] - r["alpha_all"])) for r in runs]
-    dev_small = [np.nanmax(np.abs(r["alpha"][:, 0] - r["alpha_all"])) for r in runs]
+    dev_big = [np.nanmax(np.abs(r.alpha[:, big] - r.alpha_all)) for r in runs]
+    dev_small = [np.nanmax(np.abs(r.alpha[:, 0] - r.alpha_all)) for r in runs]
     # systematic change with L: the mean over centres and seeds of alpha(L, a) - alpha(N_x),
     # whose sampling noise averages out, against its standard error
-    flat = np.array([r["alpha"] - r["alpha_all"] for r in runs]).reshape(-1, L.size)   # (seed, centre) x L
+    flat = np.array([r.alpha - r.alpha_all for r in runs]).reshape(-1, L.size)   # (seed, centre) x L
     n_eff = np.sum(np.isfinite(flat), axis=0)
     bias = np.nanmean(flat, axis=0)
     se = np.nanstd(flat, axis=0, ddof=1) / np.sqrt(np.maximum(n_eff, 1))

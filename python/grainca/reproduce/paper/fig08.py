@@ -17,7 +17,7 @@ from . import register
 def plot(fig, res, path, quick):
     def shocks(ax, r, sc):
         s_s, s_l, phi0 = _bi_sizes(sc)
-        t = np.linspace(0, r["t"][-1], 300)
+        t = np.linspace(0, r.t[-1], 300)
         shocks = [continuum.bidisperse_shocks(float(x), phi0, s_s, s_l, sc["segregation"]["k_s"]) for x in t]
         zl, zu = [sh.z_lower for sh in shocks], [sh.z_upper for sh in shocks]
         ax.plot(t, zl, "k-", lw=1.2)

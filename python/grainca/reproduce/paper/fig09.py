@@ -18,7 +18,7 @@ def plot(fig, res, path, quick):
         ax = axes.ravel()[k]
         r = res[runs[0].name][0]
         s_s, s_l, _ = _bi_sizes(runs[0].scene)
-        mesh = _colour_map(ax, r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
+        mesh = _colour_map(ax, r.t, r.z, r.sbar, vmin=s_s, vmax=s_l)
         ax.set_title(runs[0].name, fontsize=9)
     _label_edges(axes, "t", "z / H")
     f.colorbar(mesh, ax=axes, label=r"$\bar s$", shrink=0.8)
@@ -44,7 +44,7 @@ def rows(fig, res, quick):
         if ("simple", phi0) in by and ("inclined", phi0) in by:
             a, b = by[("simple", phi0)], by[("inclined", phi0)]
             s_s, s_l, _ = _bi_sizes(a[0].scene)
-            v = [float(np.max(np.abs(_phi(ra["sbar"][-1], s_s, s_l) - _phi(rb["sbar"][-1], s_s, s_l))))
+            v = [float(np.max(np.abs(_phi(ra.sbar[-1], s_s, s_l) - _phi(rb.sbar[-1], s_s, s_l))))
                  for ra, rb in zip(res[a[0].name], res[b[0].name])]
             rows.append(Row(fig.figure, f"largest |φ_simple − φ_inclined| over z at the end, {100 * phi0:g} % small",
                             "0 (final state independent of the shear profile)", fmt(v), close_to(v, 0.0, 0.1),

@@ -16,15 +16,15 @@ def _fick(r, scene):
     s_s, s_l, phi0 = _bi_sizes(scene)
     D = scene["mixing"]["D"]
     dz = 1.0 / scene["lattice"]["nz"]
-    return np.array([continuum.mixing_exact(r["z"], float(t), phi0, D, dz=dz) for t in r["t"]])
+    return np.array([continuum.mixing_exact(r.z, float(t), phi0, D, dz=dz) for t in r.t])
 
 
 def _mode_D(r, scene):
     """D from the decay of the slowest mode cos(pi z) of phi, fitted over its clean range."""
     s_s, s_l, _ = _bi_sizes(scene)
-    phi = _phi(r["sbar"], s_s, s_l)
-    amp = 2 * np.mean(phi * np.cos(np.pi * r["z"])[None, :], axis=1)
-    t = r["t"]
+    phi = _phi(r.sbar, s_s, s_l)
+    amp = 2 * np.mean(phi * np.cos(np.pi * r.z)[None, :], axis=1)
+    t = r.t
     keep = (t > 0.05 * t[-1]) & (amp > 0.05 * amp[0])
     if np.count_nonzero(keep) < 3:
         return float("nan")
@@ -36,7 +36,7 @@ def plot(fig, res, path, quick):
     def fick(ax, r, sc):
         s_s, s_l, _ = _bi_sizes(sc)
         sbar_fick = s_l - _fick(r, sc) * (s_l - s_s)
-        ax.contour(r["t"], r["z"], sbar_fick.T, levels=np.linspace(s_s, s_l, 9)[1:-1], colors="w", linewidths=0.8)
+        ax.contour(r.t, r.z, sbar_fick.T, levels=np.linspace(s_s, s_l, 9)[1:-1], colors="w", linewidths=0.8)
     return _row_mean_maps(fig, res, path, quick, fick, "white contours: Fick's law")
 
 
@@ -46,7 +46,7 @@ def rows(fig, res, quick):
         sc = runs[0].scene
         nx = sc["lattice"]["nx"]
         s_s, s_l, _ = _bi_sizes(sc)
-        v = [float(np.sqrt(np.mean((_phi(r["sbar"], s_s, s_l) - _fick(r, m.scene))[1:] ** 2)))
+        v = [float(np.sqrt(np.mean((_phi(r.sbar, s_s, s_l) - _fick(r, m.scene))[1:] ** 2)))
              for r, m in zip(res[runs[0].name], runs)]
         bound = 0.5 / math.sqrt(nx) + 0.01
         rows.append(Row(fig.figure, f"RMS |φ − φ_Fick| over z and t, {runs[0].name}",

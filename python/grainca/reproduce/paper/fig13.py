@@ -16,9 +16,9 @@ def plot(fig, res, path, quick):
     plt = _pyplot()
     f, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
     Ds = [_param(fig, k, "mixing", "D") for k in range(len(fig.members))]
-    times = res[fig.members[0][0].name][0]["alpha_t"]
+    times = res[fig.members[0][0].name][0].alpha_t
     for k, (t, ls) in enumerate(zip(times, ("-", "--", "-.", ":"))):
-        vals = np.array([[r["alpha"][k] for r in res[runs[0].name]] for runs in fig.members])
+        vals = np.array([[r.alpha[k] for r in res[runs[0].name]] for runs in fig.members])
         ax.errorbar(Ds, np.nanmean(vals, axis=1), yerr=np.nanstd(vals, axis=1), ls=ls, color="k", marker="o", ms=3,
                     capsize=2, label=f"t = {t:g}")
     ax.set_xscale("log")
@@ -34,9 +34,9 @@ def rows(fig, res, quick):
     rows = []
     Ds = [_param(fig, k, "mixing", "D") for k in range(len(fig.members))]
     r0 = res[fig.members[0][0].name][0]
-    t_first, t_last = r0["alpha_t"][0], r0["alpha_t"][-1]
-    last = [[r["alpha"][-1] for r in res[runs[0].name]] for runs in fig.members]
-    first = [[r["alpha"][0] for r in res[runs[0].name]] for runs in fig.members]
+    t_first, t_last = r0.alpha_t[0], r0.alpha_t[-1]
+    last = [[r.alpha[-1] for r in res[runs[0].name]] for runs in fig.members]
+    first = [[r.alpha[0] for r in res[runs[0].name]] for runs in fig.members]
     kmax = int(np.argmax(Ds))
     rows.append(Row(fig.figure, f"α at t = {t_last:g}, largest D/(k_b H²) = {Ds[kmax]:g}", "2.91 (plateau)",
                     fmt(last[kmax]), close_to(last[kmax], 2.91, 0.02), "tolerance 0.02 plus 2 sd"

@@ -13,8 +13,8 @@ from . import register
 
 def _steady(r, scene, frac):
     s_s, s_l, _ = _bi_sizes(scene)
-    keep = r["t"] >= frac * r["t"][-1]
-    return _phi(np.mean(r["sbar"][keep], axis=0), s_s, s_l)
+    keep = r.t >= frac * r.t[-1]
+    return _phi(np.mean(r.sbar[keep], axis=0), s_s, s_l)
 
 
 def _width(z, phi):
@@ -32,12 +32,12 @@ def plot(fig, res, path, quick):
         sc = runs[0].scene
         r = res[runs[0].name][0]
         s_s, s_l, phi0 = _bi_sizes(sc)
-        mesh = _colour_map(axes[0][k], r["t"], r["z"], r["sbar"], vmin=s_s, vmax=s_l)
+        mesh = _colour_map(axes[0][k], r.t, r.z, r.sbar, vmin=s_s, vmax=s_l)
         axes[0][k].set_title(runs[0].name, fontsize=9)
         axes[0][k].set_xlabel("t")
         zf = np.linspace(0, 1, 801)
         exact = continuum.bidisperse_steady(zf, phi0, sc["mixing"]["D"], s_s, s_l, sc["segregation"]["k_s"])
-        axes[1][k].plot(_steady(r, sc, frac), r["z"], "o", ms=2.5, label="grainca (steady mean)")
+        axes[1][k].plot(_steady(r, sc, frac), r.z, "o", ms=2.5, label="grainca (steady mean)")
         axes[1][k].plot(exact, zf, "k-", lw=1, label="continuum steady state")
         axes[1][k].set_xlabel(r"$\phi$ (small-grain fraction)")
     axes[0][0].set_ylabel("z / H")
@@ -58,7 +58,7 @@ def rows(fig, res, quick):
         dz = 1.0 / sc["lattice"]["nz"]
         zf = np.linspace(0, 1, 4001)
         w_exact = _width(zf, continuum.bidisperse_steady(zf, phi0, D, s_s, s_l, k_s))
-        v = [_width(r["z"], _steady(r, m.scene, frac)) for r, m in zip(res[runs[0].name], runs)]
+        v = [_width(r.z, _steady(r, m.scene, frac)) for r, m in zip(res[runs[0].name], runs)]
         rows.append(Row(fig.figure, f"10–90 % width of the steady interface, {runs[0].name}",
                         f"smoother for larger D (continuum steady state: {w_exact:.3f})", fmt(v),
                         close_to(v, w_exact, max(dz, 0.1 * w_exact)),

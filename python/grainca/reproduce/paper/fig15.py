@@ -18,19 +18,19 @@ def plot(fig, res, path, quick):
     f, axes = plt.subplots(3, n, figsize=(3.6 * n, 9), constrained_layout=True, squeeze=False)
     for k, runs in enumerate(fig.members):
         r = res[runs[0].name][0]
-        mesh = _colour_map(axes[0][k], r["t"], r["z"], r["sbar"])
+        mesh = _colour_map(axes[0][k], r.t, r.z, r.sbar)
         f.colorbar(mesh, ax=axes[0][k], label=r"$\bar s$")
         axes[0][k].set_title(runs[0].name, fontsize=9)
         axes[0][k].set_xlabel("t")
-        for tg in r["grading_t"]:
-            axes[0][k].plot([tg] * len(r["depths"]), r["depths"], "wx", ms=7, mew=2)
-        if len(r["gradings_at"]):
-            for (c, ls), z, F in zip(STYLES, r["depths"], r["gradings_at"][0]):
-                axes[1][k].semilogx(r["sizes"], F, ls, color=c, label=f"z = {z:g}")
-            axes[1][k].set_title(f"t = {r['grading_t'][0]:g} (crosses)", fontsize=8)
+        for tg in r.grading_t:
+            axes[0][k].plot([tg] * len(r.depths), r.depths, "wx", ms=7, mew=2)
+        if len(r.gradings_at):
+            for (c, ls), z, F in zip(STYLES, r.depths, r.gradings_at[0]):
+                axes[1][k].semilogx(r.sizes, F, ls, color=c, label=f"z = {z:g}")
+            axes[1][k].set_title(f"t = {r.grading_t[0]:g} (crosses)", fontsize=8)
         axes[1][k].set_ylim(0, 1.02), axes[1][k].set_xlim(1e-6, 1.2)
         _ln_plot(axes[2][k], r)
-        axes[2][k].set_title(f"t = {r['t'][-1]:g}; blue: log-normal fits", fontsize=8)
+        axes[2][k].set_title(f"t = {r.t[-1]:g}; blue: log-normal fits", fontsize=8)
         axes[2][k].set_xlabel("s")
     axes[0][0].set_ylabel("z / H"), axes[1][0].set_ylabel("F(s)"), axes[2][0].set_ylabel("F(s)")
     axes[1][0].legend(fontsize=7)
@@ -42,10 +42,10 @@ def rows(fig, res, quick):
     tss = {}
     for runs in fig.members:
         rr = res[runs[0].name]
-        v = [analysis.steady_state_time(r["t"], r["sbar"], rtol=0.02) for r in rr]
+        v = [analysis.steady_state_time(r.t, r.sbar, rtol=0.02) for r in rr]
         tss[(runs[0].scene["comminution"]["k_b"], runs[0].scene["segregation"]["k_s"])] = msd(v)[0]
         rows.append(Row(fig.figure, f"time after which s̄(z, t) stays within 2 % of its final profile, {runs[0].name}",
-                        "shorter for larger k_s or k_b", fmt_time(v, rr[0]["t"][-1]), "—", ""))
+                        "shorter for larger k_s or k_b", fmt_time(v, rr[0].t[-1]), "—", ""))
     for runs in fig.members:
         rr = res[runs[0].name]
         v = [_drift(r) for r in rr]

@@ -19,7 +19,7 @@ def plot(fig, res, path, quick):
         r = res[runs[0].name][0]
         _ln_plot(axes[k][0], r)
         axes[k][0].set_ylabel(f"{runs[0].name}\nF(s)")
-        mesh = _colour_map(axes[k][1], r["t"], r["z"], r["sbar"])
+        mesh = _colour_map(axes[k][1], r.t, r.z, r.sbar)
         f.colorbar(mesh, ax=axes[k][1], label=r"$\bar s$")
         axes[k][1].set_ylabel("z / H")
     axes[0][0].legend(fontsize=7)
@@ -34,7 +34,7 @@ def rows(fig, res, quick):
     bottoms = []
     for runs in fig.members:
         rr = res[runs[0].name]
-        v = [r["sbar"][-1][0] for r in rr]
+        v = [r.sbar[-1][0] for r in rr]
         bottoms.append((runs[0].scene["mixing"]["D"], msd(v)[0], msd(v)[1]))
         rows.append(Row(fig.figure, f"final s̄ of the bottom row, {runs[0].name}", "smaller with mixing",
                         fmt_g(v, 3), "—", ""))
