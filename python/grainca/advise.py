@@ -146,22 +146,7 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
     why_not = expressible(sc)
     ok_continuum = why_not is None
     ok_fv, _ = _fv_admissible(sc, rules)
-    candidates = []
-    if ok_fv:
-        for r in res["fv"]:
-            candidates.append(("continuum", {"scheme": r["method"], "N": r["n"], "cfl": r["cfl"]},
-                               r["error"] / norm, r["wall"] * scale))
-    if ok_continuum:
-        for r in res.get("continuum", []):
-            resol = {"solver": "continuum.solve", "form": r["form"], "nz": r["n"]}
-            if r.get("cpd") is not None:
-                resol["classes_per_decade"] = r["cpd"]
-            candidates.append(("continuum", resol, r["error"] / norm, r["wall"] * scale))
-    for r in res["ca_grid"] + res["ca_dt"]:
-        if "error" not in r:
-            continue
-        err = (r["error"] + 2 * r["error_sd"]) / norm
-        candidates.append(("ca", {"nz": r["nz"], "nx": r["nx"], "dt": r["dt"]}, err, r["wall"] * scale))
+    candidates = _measured(res, scale, ok_fv, ok_continuum)
 
     ref = res.get("reference", {"kind": "the exact or converged continuum solution"})
     ref_s = ref["kind"] + (f" at {ref['nz']} x {ref['nx']}, dt = {ref['dt']:g}" if ref["kind"] == "CA" else "")
@@ -215,6 +200,29 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
                   f"no measured run meets {tolerance:.2%} on the '{problem}' problem (reference: {ref_s}); this is "
                   f"the most accurate measured run, and nothing measured says how far beyond it to go",
                   measured=False, alternatives=sorted(candidates, key=lambda c: c[2])[1:6])
+
+
+def _measured(res: dict, scale: float, ok_fv: bool, ok_continuum: bool) -> list:
+    """The measured runs of the admissible models: (model, resolution, relative error, wall time at the
+    scene's end). The CA's error is its mean over seeds plus two seed standard deviations."""
+    norm = res["norm"]
+    candidates = []
+    if ok_fv:
+        for r in res["fv"]:
+            candidates.append(("continuum", {"scheme": r["method"], "N": r["n"], "cfl": r["cfl"]},
+                               r["error"] / norm, r["wall"] * scale))
+    if ok_continuum:
+        for r in res.get("continuum", []):
+            resol = {"solver": "continuum.solve", "form": r["form"], "nz": r["n"]}
+            if r.get("cpd") is not None:
+                resol["classes_per_decade"] = r["cpd"]
+            candidates.append(("continuum", resol, r["error"] / norm, r["wall"] * scale))
+    for r in res["ca_grid"] + res["ca_dt"]:
+        if "error" not in r:
+            continue
+        err = (r["error"] + 2 * r["error_sd"]) / norm
+        candidates.append(("ca", {"nz": r["nz"], "nx": r["nx"], "dt": r["dt"]}, err, r["wall"] * scale))
+    return candidates
 
 
 def _median_cost_per_update(data: dict) -> float:
