@@ -41,7 +41,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
-from .scene import SceneLike, validate_scene
+from .scene import SceneLike, rules_on, validate_scene
 
 __all__ = ["Advice", "advise", "load_accuracy_data"]
 
@@ -73,12 +73,6 @@ def load_accuracy_data(path: Optional[str] = None) -> dict:
     """The results of tools/accuracy.py (by default the copy shipped in the package)."""
     with open(path or DATA) as f:
         return json.load(f)
-
-
-def _rules(sc: Mapping[str, Any]) -> dict:
-    return {"comminution": "comminution" in sc and sc["comminution"].get("k_b", 0) > 0,
-            "segregation": "segregation" in sc and sc["segregation"].get("k_s", 0) > 0,
-            "mixing": "mixing" in sc and sc["mixing"].get("D", 0) > 0}
 
 
 def _problem(sc: Mapping[str, Any], rules: dict) -> Optional[str]:
@@ -128,10 +122,10 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
     """
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be a finite number > 0 (got {tolerance!r})")
-    from .continuum_solver import _why_not
+    from .continuum import expressible
     sc = validate_scene(scene)
     data = data or load_accuracy_data()
-    rules = _rules(sc)
+    rules = rules_on(sc)
     problem = _problem(sc, rules)
     end = _end_time(sc)
     scale = end / _STUDY_END
@@ -149,25 +143,10 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
                       "cell-update times the scene's cell-updates", measured=False)
 
     norm = res["norm"]
-    why_not = _why_not(sc)
+    why_not = expressible(sc)
     ok_continuum = why_not is None
     ok_fv, _ = _fv_admissible(sc, rules)
-    candidates = []
-    if ok_fv:
-        for r in res["fv"]:
-            candidates.append(("continuum", {"scheme": r["method"], "N": r["n"], "cfl": r["cfl"]},
-                               r["error"] / norm, r["wall"] * scale))
-    if ok_continuum:
-        for r in res.get("continuum", []):
-            resol = {"solver": "continuum.solve", "form": r["form"], "nz": r["n"]}
-            if r.get("cpd") is not None:
-                resol["classes_per_decade"] = r["cpd"]
-            candidates.append(("continuum", resol, r["error"] / norm, r["wall"] * scale))
-    for r in res["ca_grid"] + res["ca_dt"]:
-        if "error" not in r:
-            continue
-        err = (r["error"] + 2 * r["error_sd"]) / norm
-        candidates.append(("ca", {"nz": r["nz"], "nx": r["nx"], "dt": r["dt"]}, err, r["wall"] * scale))
+    candidates = _measured(res, scale, ok_fv, ok_continuum)
 
     ref = res.get("reference", {"kind": "the exact or converged continuum solution"})
     ref_s = ref["kind"] + (f" at {ref['nz']} x {ref['nx']}, dt = {ref['dt']:g}" if ref["kind"] == "CA" else "")
@@ -221,6 +200,29 @@ def advise(scene: SceneLike, tolerance: float = 0.01, data: Optional[dict] = Non
                   f"no measured run meets {tolerance:.2%} on the '{problem}' problem (reference: {ref_s}); this is "
                   f"the most accurate measured run, and nothing measured says how far beyond it to go",
                   measured=False, alternatives=sorted(candidates, key=lambda c: c[2])[1:6])
+
+
+def _measured(res: dict, scale: float, ok_fv: bool, ok_continuum: bool) -> list:
+    """The measured runs of the admissible models: (model, resolution, relative error, wall time at the
+    scene's end). The CA's error is its mean over seeds plus two seed standard deviations."""
+    norm = res["norm"]
+    candidates = []
+    if ok_fv:
+        for r in res["fv"]:
+            candidates.append(("continuum", {"scheme": r["method"], "N": r["n"], "cfl": r["cfl"]},
+                               r["error"] / norm, r["wall"] * scale))
+    if ok_continuum:
+        for r in res.get("continuum", []):
+            resol = {"solver": "continuum.solve", "form": r["form"], "nz": r["n"]}
+            if r.get("cpd") is not None:
+                resol["classes_per_decade"] = r["cpd"]
+            candidates.append(("continuum", resol, r["error"] / norm, r["wall"] * scale))
+    for r in res["ca_grid"] + res["ca_dt"]:
+        if "error" not in r:
+            continue
+        err = (r["error"] + 2 * r["error_sd"]) / norm
+        candidates.append(("ca", {"nz": r["nz"], "nx": r["nx"], "dt": r["dt"]}, err, r["wall"] * scale))
+    return candidates
 
 
 def _median_cost_per_update(data: dict) -> float:
