@@ -7,12 +7,14 @@
 // progress_line.hpp the progress line (for people) and its JSON form (for programs)
 // commands.hpp      run, resume, info, check
 // sweep.hpp         sweep
+// wait_policy.hpp   OpenMP's spin at a barrier, set before libgomp reads it
 #include "command_line.hpp"
 #include "commands.hpp"
 #include "exit_codes.hpp"
 #include "interruptible.hpp"
 #include "run_to_end.hpp"
 #include "sweep.hpp"
+#include "wait_policy.hpp"
 
 #include <grainca/grainca.hpp>
 #include <grainca/io/runner.hpp>
@@ -54,7 +56,8 @@ std::string version_text() {
     if (const char* cap = std::getenv("GRAINCA_SIMD"); cap && *cap) os << " (GRAINCA_SIMD=" << cap << ")";
     os << "\n";
     if (grainca::have_openmp())
-        os << "OpenMP:  " << grainca::openmp_version() << ", up to " << grainca::default_threads() << " threads\n";
+        os << "OpenMP:  " << grainca::openmp_version() << ", up to " << grainca::default_threads() << " threads, wait "
+           << wait_policy_text() << "\n";
     else
         os << "OpenMP:  none (serial, the same results)\n";
     unsigned major = 0, minor = 0, release = 0;
@@ -108,6 +111,7 @@ int run_main(int argc, char** argv) {
 // They ignore SIGINT and SIGTERM: rank 0 takes the signal, gathers a checkpoint from
 // them, and then tells them to quit.
 int main(int argc, char** argv) {
+    choose_wait_policy(argv);  // may execute this program again, with GOMP_SPINCOUNT set
     install_signals();  // first: a SIGTERM from here on is a checkpoint and exit 3, never death
     // No HDF5 clean-up at exit: every file grainca writes is flushed and closed (or
     // abandoned, io/hdf5.hpp's WriteFile) before, and the library's own clean-up

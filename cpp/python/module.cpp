@@ -137,6 +137,7 @@ PYBIND11_MODULE(_core, m) {
     m.attr("__version__") = version();
     m.attr("have_openmp") = have_openmp();
     m.attr("default_threads") = default_threads();
+    m.attr("wait_spin_count") = wait_spin_count;
     m.attr("parallel_min_cells") = static_cast<long long>(parallel_min_cells);
     m.def("simd_width", [] { return std::string(simd_width_name()); });
 

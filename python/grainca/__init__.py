@@ -8,6 +8,7 @@ all up front.
 """
 
 import importlib
+import os as _os
 import sys
 import sys as _sys
 import types
@@ -33,6 +34,15 @@ if _command_line():
 
     _sys.excepthook = _interrupt_in_one_line
 
+
+#: GOMP_SPINCOUNT unless the user chose OpenMP's wait policy: libgomp reads it when it
+#: is loaded, so it is set before grainca._core loads it (grainca._core.wait_spin_count
+#: is the engine's value, and a test keeps the two equal; docs/performance.md, Threads).
+#: The executables a run starts inherit it. Where libgomp was loaded before grainca
+#: (another package that uses it), the process keeps the spin it already has.
+_WAIT_SPIN_COUNT = "10000"
+if not (_os.environ.get("OMP_WAIT_POLICY") or _os.environ.get("GOMP_SPINCOUNT")):
+    _os.environ["GOMP_SPINCOUNT"] = _WAIT_SPIN_COUNT
 
 from ._core import __version__, have_openmp
 from .scene import load_scene, validate_scene

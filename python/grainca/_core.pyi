@@ -13,6 +13,7 @@ _Progress = Optional[Callable[[int, float], Any]]
 __version__: str
 have_openmp: bool
 default_threads: int
+wait_spin_count: str
 #: Lattices of fewer cells run on one thread, whatever is asked (parallel.hpp).
 parallel_min_cells: int
 sparse_below: float

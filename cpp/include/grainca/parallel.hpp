@@ -53,6 +53,25 @@ constexpr double parallel_min_cells = 1 << 16;
 // The threads a pass over `cells` cells runs on when `requested` are asked for.
 inline int threads_for(double cells, int requested) { return cells >= parallel_min_cells ? requested : 1; }
 
+// libgomp's threads spin at every barrier before they sleep: GOMP_SPINCOUNT turns of
+// a busy loop, 300000 by default (about 0.1 to 1 ms here). With the cores free that
+// keeps the wake-up fast; while another program holds a core, a spinning thread takes
+// the core from the thread that still has work, and a step costs several times a step
+// on one thread (issue 22). A shorter spin costs little with the cores free and removes
+// most of that (docs/performance.md, "Threads"), so grainca sets GOMP_SPINCOUNT to this
+// unless the user chose a wait policy (OMP_WAIT_POLICY or GOMP_SPINCOUNT set). libgomp
+// reads both once, when it is loaded: the executable sets it and executes itself again
+// (cpp/app/wait_policy.hpp), Python sets it before it loads grainca._core.
+constexpr const char* wait_spin_count = "10000";
+
+// Did the user choose libgomp's wait policy (in the environment `env` reads)?
+template <class Getenv>
+bool wait_policy_chosen(Getenv env) {
+    const char* policy = env("OMP_WAIT_POLICY");
+    const char* spin = env("GOMP_SPINCOUNT");
+    return (policy && *policy) || (spin && *spin);
+}
+
 inline int default_threads() {
 #ifdef _OPENMP
     return omp_get_max_threads();
