@@ -13,7 +13,7 @@ from typing import Dict, List, Mapping, Optional
 
 import numpy as np
 
-from ..scene import validate_scene
+from ..scene import rules_on, validate_scene
 from .observation import Observation
 from .parameters import Param, with_value
 
@@ -57,9 +57,9 @@ def check_model_and_times(model: str, obs: Observation, base: dict) -> None:
 
 
 def comminution_on(base: dict) -> bool:
-    """Whether the base scene's comminution rule is on. The one place fitting asks which rules are on
-    (to be the engine's own answer, grainca.scene.rules_on, once it exists)."""
-    return "comminution" in base and base["comminution"].get("k_b", 0) > 0
+    """Whether the base scene's comminution rule is on: the engine's own answer
+    (grainca.scene.rules_on), the one place fitting asks which rules are on."""
+    return rules_on(base)["comminution"]
 
 
 def blocks_used(obs: Observation, use, base: dict, plist) -> tuple:
