@@ -117,6 +117,29 @@ if(GRAINCA_TESTS)
   target_link_libraries(grainca_io_tests PRIVATE grainca_io Catch2::Catch2)
   target_compile_options(grainca_io_tests PRIVATE ${GRAINCA_WARNINGS})
   catch_discover_tests(grainca_io_tests)
+  # The rule contract (rule.hpp) is checked at compile time: a rule that lacks one
+  # declaration must fail to compile with the static_assert that names it. Each case is
+  # a target outside the default build, which its test builds (serially: one build
+  # directory) and whose output must hold the message; "complete" must build.
+  set(GRAINCA_CONTRACT_CASES complete on counters active)
+  set(GRAINCA_CONTRACT_complete "")
+  set(GRAINCA_CONTRACT_on "rule contract \\(rule.hpp\\): a rule declares static bool on\\(const Params&, const Scene&\\)")
+  set(GRAINCA_CONTRACT_counters "rule contract \\(rule.hpp\\): a rule declares static std::vector<CounterSpec> counters\\(\\)")
+  set(GRAINCA_CONTRACT_active "rule contract \\(rule.hpp\\): a rule with can_stop = true declares std::uint64_t active")
+  foreach(piece IN LISTS GRAINCA_CONTRACT_CASES)
+    add_executable(rule_contract_${piece} EXCLUDE_FROM_ALL cpp/tests/compile_fail/rule_contract.cpp)
+    target_link_libraries(rule_contract_${piece} PRIVATE grainca)
+    add_test(NAME rule_contract_${piece}
+             COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target rule_contract_${piece})
+    set_tests_properties(rule_contract_${piece} PROPERTIES RESOURCE_LOCK grainca_build_dir)
+    if(NOT piece STREQUAL "complete")
+      string(TOUPPER ${piece} upper)
+      target_compile_definitions(rule_contract_${piece} PRIVATE RULE_WITHOUT_${upper})
+      # The message, and no error from inside the registry's lambdas.
+      set_tests_properties(rule_contract_${piece} PROPERTIES
+        PASS_REGULAR_EXPRESSION "${GRAINCA_CONTRACT_${piece}}" FAIL_REGULAR_EXPRESSION "lambda|add_checked")
+    endif()
+  endforeach()
 endif()
 
 # benchmarks/limits.cpp: memory bandwidth and Philox rate with the engine's own flags

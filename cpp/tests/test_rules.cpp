@@ -158,8 +158,7 @@ TEST_CASE("the bucket shuffle is a uniform permutation and ignores the thread co
 // it are taken with all 65536 low halves; at a tie the low half is asked for, elsewhere not.
 TEST_CASE("the two-stage 16-bit decision is the 32-bit decision for every low half") {
     for (const Conversion conv : {Conversion::calibrated, Conversion::literal}) {
-        const double alpha = conv == Conversion::calibrated ? 2.0 : 1.0, beta = alpha - 1.0;
-        const double lim = segregation_c_limit(conv);
+        const SegregationConversion k(conv);
         std::vector<double> c;
         std::vector<std::uint32_t> h;
         for (const double cj : {1e-9, 0x1p-20, 0.003, 0.07, 0.2, 1.0 / 3.0, 0.9, 1.0, 1.7, 2.0, 5.0}) {
@@ -167,7 +166,7 @@ TEST_CASE("the two-stage 16-bit decision is the 32-bit decision for every low ha
             std::uint64_t lo = 0, hi = std::uint64_t(1) << 32;
             while (lo < hi) {
                 const std::uint64_t mid = (lo + hi) / 2;
-                if (segregation_decision(static_cast<std::uint32_t>(mid), cj, alpha, beta, lim)) lo = mid + 1;
+                if (segregation_decision(static_cast<std::uint32_t>(mid), cj, k)) lo = mid + 1;
                 else hi = mid;
             }
             for (std::int64_t dh = -2; dh <= 2; ++dh) {
@@ -185,16 +184,16 @@ TEST_CASE("the two-stage 16-bit decision is the 32-bit decision for every low ha
         int ties = 0;
         for (std::uint32_t low = 0; low <= 0xffffu; ++low) {
             for (Index j = 0; j < n; ++j) words[j] = h[j] | low;
-            segregation_decide_words(words.data(), c.data(), want.data(), n, alpha, beta, lim);
+            segregation_decide_words(words.data(), c.data(), want.data(), n, k);
             std::fill(asked.begin(), asked.end(), 0);
-            segregation_decide_halves(h.data(), c.data(), got.data(), n, alpha, beta, lim, [&](Index j) {
+            segregation_decide_halves(h.data(), c.data(), got.data(), n, k, [&](Index j) {
                 ++asked[j];
                 return low;
             });
             for (Index j = 0; j < n; ++j) {
                 if (got[j] != want[j]) FAIL("c = " << c[j] << ", h = " << (h[j] >> 16) << ", low = " << low);
-                const bool tie = segregation_decision(h[j], c[j], alpha, beta, lim) !=
-                                 segregation_decision(h[j] | 0xffffu, c[j], alpha, beta, lim);
+                const bool tie = segregation_decision(h[j], c[j], k) !=
+                                 segregation_decision(h[j] | 0xffffu, c[j], k);
                 if (asked[j] != (tie ? 1 : 0)) FAIL("low half asked " << asked[j] << " times at c = " << c[j]);
                 ties += low == 0 && tie;
             }

@@ -1,18 +1,38 @@
 // What a rule is, and the one table of rules (the registry) that everything else
 // iterates over: the scene parser and printer, Simulation, the split over MPI ranks,
 // the output file, the sweep index, the bindings and the executable's messages.
-// A rule is one header: a class R deriving from Rule that declares
+//
+// THE RULE CONTRACT (the one list; ARCHITECTURE.md points here). A rule is one header:
+// a class R deriving from Rule that declares
 //   table, order                 its scene table, and where a step applies it (ascending)
-//   Params, parse, print         its parameters: read and checked from its table (Reader),
-//                                and written back in canonical form
+//   Params                       its parameters (copyable: a Scene holds them in a std::any)
+//   parse(Reader&, const Scene&) Params read and checked from its table. Called while the
+//                                scene is parsed, in this order: [lattice], [time], [shear],
+//                                [initial], then the rules in the registry's order, and only
+//                                then [rates], [cycles], [output], [units]. So parse may read
+//                                the scene's lattice, time, shear and initial grading, but not
+//                                rates.conversion or rates.draw_bits: a bound that needs those
+//                                belongs in check() (segregation.c_max <= 2, or <= 1 literal).
+//   print(const Params&)         Params written back as its table, in canonical form
 //   on(params, scene)            whether it can change anything (else it is never built)
-//   check(params, scene)         checks once the whole scene is read (the conversion's bounds)
-//   streams()                    its random streams (random.hpp: ids never change meaning)
-//   counters()                   its event counters (file attribute and series, Python property)
-//   halo(params)                 the halo rows a band needs on each side (band.hpp)
+//   streams()                    its random streams (random.hpp: ids never change meaning;
+//                                the registry refuses two rules on one)
+//   counters()                   its event counters (file attribute and series, Python
+//                                property); CounterSpec::if_absent for files that lack one
 //   R(params, RuleSetup)         construction for one scene and band
 //   apply(StepContext&, counts)  one step: adds its events to counts[0 .. counters().size())
-// and one registration line: register_rule<R>() (rules.hpp lists the shipped rules;
+// and may declare, where Rule's default does not fit:
+//   check(params, scene)         checks once the whole scene is read (default: none)
+//   halo(params)                 the halo rows a band needs on each side (band.hpp; default 1)
+//   keys_added_since_0_1_0()     its dotted keys that files of grainca 0.1.0 lack, which such
+//                                a file means at their defaults (default: none)
+//   start(StepContext&)          once, on the simulation's initial lattice (default: nothing)
+//   can_stop and active()        a rule that can reach a state it no longer changes: can_stop
+//                                = true and active() counting the cells it could still change
+//                                (cycles of crushing wait for 0; default: false, never stops)
+// RuleRegistry::add<R>() checks each of these at compile time (rule_contract below): a
+// missing or mistyped one is a static_assert naming it, not an error deep in a lambda.
+// One registration line adds R: register_rule<R>() (rules.hpp lists the shipped rules;
 // a test adds its own). SPPARKS registers applications and HOOMD-blue its random
 // streams in the same spirit.
 // State a rule keeps between steps (comminution's eligibility) is its own business:
@@ -34,6 +54,7 @@
 #include <set>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -102,6 +123,84 @@ class Rule {
     static void check(const P& /*params*/, const Scene& /*scene*/) {}
 };
 
+// The contract above, checked: each declaration's presence and type, one detector each.
+namespace rule_contract {
+template <class R, template <class> class Op, class = void>
+struct detect : std::false_type {};
+template <class R, template <class> class Op>
+struct detect<R, Op, std::void_t<Op<R>>> : std::true_type {};
+template <class R, template <class> class Op>
+constexpr bool has = detect<R, Op>::value;
+
+template <class R>
+using table_t = std::enable_if_t<std::is_convertible_v<decltype(R::table), const char*>>;
+template <class R>
+using order_t = std::enable_if_t<std::is_convertible_v<decltype(R::order), int>>;
+template <class R>
+using params_t = std::enable_if_t<std::is_copy_constructible_v<typename R::Params>>;
+template <class R>
+using parse_t = std::enable_if_t<std::is_same_v<decltype(R::parse(std::declval<detail::Reader&>(), std::declval<const Scene&>())),
+                                                typename R::Params>>;
+template <class R>
+using print_t = std::enable_if_t<std::is_convertible_v<decltype(R::print(std::declval<const typename R::Params&>())), TomlTable>>;
+template <class R>
+using on_t = std::enable_if_t<
+    std::is_same_v<decltype(R::on(std::declval<const typename R::Params&>(), std::declval<const Scene&>())), bool>>;
+template <class R>
+using check_t = std::enable_if_t<
+    std::is_void_v<decltype(R::check(std::declval<const typename R::Params&>(), std::declval<const Scene&>()))>>;
+template <class R>
+using halo_t = std::enable_if_t<std::is_convertible_v<decltype(R::halo(std::declval<const typename R::Params&>())), Index>>;
+template <class R>
+using keys_t = std::enable_if_t<std::is_same_v<decltype(R::keys_added_since_0_1_0()), std::set<std::string>>>;
+template <class R>
+using streams_t = std::enable_if_t<std::is_same_v<decltype(R::streams()), std::vector<StreamSpec>>>;
+template <class R>
+using counters_t = std::enable_if_t<std::is_same_v<decltype(R::counters()), std::vector<CounterSpec>>>;
+template <class R>
+using can_stop_t = std::enable_if_t<std::is_same_v<std::remove_cv_t<decltype(R::can_stop)>, bool>>;
+template <class R>
+using ctor_t = std::enable_if_t<std::is_constructible_v<R, const typename R::Params&, const RuleSetup&>>;
+// &R::active names Rule's own active() unless R declares one.
+template <class R>
+constexpr bool declares_active = !std::is_same_v<decltype(&R::active), std::uint64_t (Rule::*)(const Lattice&, int, std::uint64_t)>;
+
+// One static_assert per declaration, each naming it; true when all hold.
+template <class R>
+constexpr bool check() {
+    static_assert(std::is_base_of_v<Rule, R>, "rule contract (rule.hpp): a rule derives from grainca::Rule");
+    static_assert(has<R, table_t>, "rule contract (rule.hpp): a rule declares static constexpr const char* table (its scene table)");
+    static_assert(has<R, order_t>, "rule contract (rule.hpp): a rule declares static constexpr int order (where a step applies it)");
+    constexpr bool params = has<R, params_t>;
+    static_assert(params, "rule contract (rule.hpp): a rule declares a copyable type Params (using Params = ...)");
+    if constexpr (params) {
+        static_assert(has<R, parse_t>, "rule contract (rule.hpp): a rule declares static Params parse(detail::Reader&, const Scene&)");
+        static_assert(has<R, print_t>, "rule contract (rule.hpp): a rule declares static TomlTable print(const Params&)");
+        static_assert(has<R, on_t>, "rule contract (rule.hpp): a rule declares static bool on(const Params&, const Scene&)");
+        static_assert(has<R, check_t>,
+                      "rule contract (rule.hpp): check is static void check(const Params&, const Scene&) (or Rule's default)");
+        static_assert(has<R, halo_t>, "rule contract (rule.hpp): halo is static Index halo(const Params&) (or Rule's default)");
+        static_assert(has<R, ctor_t>, "rule contract (rule.hpp): a rule is constructible from (const Params&, const RuleSetup&)");
+    }
+    static_assert(has<R, streams_t>, "rule contract (rule.hpp): a rule declares static std::vector<StreamSpec> streams()");
+    static_assert(has<R, counters_t>, "rule contract (rule.hpp): a rule declares static std::vector<CounterSpec> counters()");
+    static_assert(has<R, keys_t>, "rule contract (rule.hpp): keys_added_since_0_1_0 is static std::set<std::string> "
+                                  "keys_added_since_0_1_0() (or Rule's default)");
+    constexpr bool stop = has<R, can_stop_t>;
+    static_assert(stop, "rule contract (rule.hpp): can_stop is static constexpr bool can_stop (or Rule's default)");
+    if constexpr (stop)
+        static_assert(!R::can_stop || declares_active<R>,
+                      "rule contract (rule.hpp): a rule with can_stop = true declares std::uint64_t active(const Lattice&, int, "
+                      "std::uint64_t) override");
+    static_assert(!std::is_abstract_v<R>, "rule contract (rule.hpp): a rule declares void apply(StepContext&, std::uint64_t*) override");
+    if constexpr (params)
+        return std::is_base_of_v<Rule, R> && has<R, table_t> && has<R, order_t> && has<R, parse_t> && has<R, print_t> &&
+               has<R, on_t> && has<R, check_t> && has<R, halo_t> && has<R, ctor_t> && has<R, streams_t> && has<R, counters_t> &&
+               has<R, keys_t> && stop && !std::is_abstract_v<R>;
+    return false;
+}
+}  // namespace rule_contract
+
 // One row of the registry: a rule's declarations, type-erased.
 struct RuleEntry {
     std::string table;
@@ -128,8 +227,40 @@ struct CounterRef {
 class RuleRegistry {
   public:
     static constexpr std::size_t max_counters_per_rule = 8;
+    // Adds rule R; a declaration of the contract that R lacks is a compile-time error
+    // naming it (rule_contract::check), and nothing below is instantiated then.
     template <class R>
     void add() {
+        if constexpr (rule_contract::check<R>()) add_checked<R>();
+    }
+
+    // The rules in the order a step applies them. The first use seals the registry.
+    const std::vector<RuleEntry>& rules() const {
+        seal();
+        return rules_;
+    }
+    // Every counter: the per-event counters of the rules in order, then the per-step ones.
+    const std::vector<CounterRef>& counters() const {
+        seal();
+        return counters_;
+    }
+    std::size_t counter_index(const std::string& name) const {
+        const auto& c = counters();
+        for (std::size_t k = 0; k < c.size(); ++k)
+            if (c[k].spec.name == name) return k;
+        throw std::logic_error("no counter " + name);
+    }
+    // The streams that no rule owns, then every rule's.
+    std::vector<StreamSpec> streams() const {
+        std::vector<StreamSpec> s = {{"initial", Stream::initial}, {"shuffle", Stream::shuffle}};
+        for (const RuleEntry& r : rules())
+            for (const StreamSpec& x : r.streams) s.push_back(x);
+        return s;
+    }
+
+  private:
+    template <class R>
+    void add_checked() {
         if (sealed_) throw std::logic_error(std::string("rule ") + R::table + " registered after the rules were first used");
         RuleEntry e;
         e.table = R::table;
@@ -165,31 +296,6 @@ class RuleRegistry {
                       std::move(e));
     }
 
-    // The rules in the order a step applies them. The first use seals the registry.
-    const std::vector<RuleEntry>& rules() const {
-        seal();
-        return rules_;
-    }
-    // Every counter: the per-event counters of the rules in order, then the per-step ones.
-    const std::vector<CounterRef>& counters() const {
-        seal();
-        return counters_;
-    }
-    std::size_t counter_index(const std::string& name) const {
-        const auto& c = counters();
-        for (std::size_t k = 0; k < c.size(); ++k)
-            if (c[k].spec.name == name) return k;
-        throw std::logic_error("no counter " + name);
-    }
-    // The streams that no rule owns, then every rule's.
-    std::vector<StreamSpec> streams() const {
-        std::vector<StreamSpec> s = {{"initial", Stream::initial}, {"shuffle", Stream::shuffle}};
-        for (const RuleEntry& r : rules())
-            for (const StreamSpec& x : r.streams) s.push_back(x);
-        return s;
-    }
-
-  private:
     void seal() const {
         if (sealed_) return;
         sealed_ = true;

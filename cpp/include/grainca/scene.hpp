@@ -138,6 +138,11 @@ inline Scene parse_scene(const TomlValue& root_value) {
         }
         r.finish();
     }
+    // The rules' tables, in the registry's order. The parse order is part of the rule
+    // contract (rule.hpp): a rule's parse sees [lattice], [time], [shear] and [initial],
+    // not [rates], [cycles], [output] or [units], which are read below; a bound that needs
+    // them is the rule's check(), run at the end (segregation.c_max against the
+    // conversion). Reordering would change which error a scene with several reports.
     for (const RuleEntry& e : rules)
         if (const TomlTable* t = table(root, e.table, false)) {
             Reader r(*t, e.table);
