@@ -6,7 +6,8 @@
 // segregation_substeps.hpp.
 // Every expression here is the engine's arithmetic bit for bit (the reference
 // implementation, tests/python/reference.py, does the same operations in the same
-// order): change one only together with the reference and the golden files.
+// order): change one only together with the reference, and a change of bits breaks the
+// v0.1.0 fixtures' resumption (tests/fixtures) and the same-bits check (tools/hash_outputs.py).
 #pragma once
 
 #include "band.hpp"
@@ -50,15 +51,29 @@ struct SegregationConversion {
     // between a kernel's clones).
     template <class T>
     void clamp(T& c) const { c = c < lim ? c : lim; }
-    // The decision on a uniform u of a clamped c: swap = u (alpha + beta c) < alpha c.
+    // p = num / den of a clamped c: the one expression of the conversion.
+    template <class T>
+    void terms(const T& c, T& num, T& den) const {
+        num = alpha * c;
+        den = alpha + beta * c;
+    }
+    // The decision on a uniform u of a clamped c, u < p without a division: u den < num.
     template <class T, class S>
-    void decide(const T& u, const T& c, S& swap) const { swap = u * (alpha + beta * c) < alpha * c; }
+    void decide(const T& u, const T& c, S& swap) const {
+        T num, den;
+        terms(c, num, den);
+        swap = u * den < num;
+    }
     double clamped(double c) const {
         clamp(c);
         return c;
     }
     // p of a clamped c.
-    double probability(double c) const { return alpha * c / (alpha + beta * c); }
+    double probability(double c) const {
+        double num, den;
+        terms(c, num, den);
+        return num / den;
+    }
 
     // 1 / the means the two cells of a pair compare themselves with (own means m_lo, m_hi):
     // calibrated, both the shared mean (m_lo + m_hi) / 2, which removes the O(c) bias of own
