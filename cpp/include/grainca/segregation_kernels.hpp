@@ -39,6 +39,9 @@ inline double segregation_c_limit(Conversion conv) { return conv == Conversion::
 // the brick-wall pairing moves 2p / (2 - p) dz per step, which the calibrated form makes c.
 // A decision on a uniform u is u (alpha + beta c) < alpha c: no division (the reference
 // implementation does the same). The templates take doubles and vectors of them alike.
+// The kernels take it, and SegregationPairRow, by reference: they are target_clones, so
+// never inlined, and a struct of more than 16 bytes by value is copied at every call
+// (0.8% more instructions per cell-update, callgrind, than the scalars it replaced).
 struct SegregationConversion {
     explicit SegregationConversion(Conversion conv_)
         : conv(conv_), alpha(conv_ == Conversion::calibrated ? 2.0 : 1.0), beta(alpha - 1.0), lim(segregation_c_limit(conv_)) {}
@@ -114,7 +117,7 @@ struct SegregationPairRow {
 };
 
 // One pair's decision on its 32-bit word w (0 or -1).
-inline std::int64_t segregation_decision(std::uint32_t w, double c, SegregationConversion conv) {
+inline std::int64_t segregation_decision(std::uint32_t w, double c, const SegregationConversion& conv) {
     bool swap;
     conv.decide(u01_signed(w), conv.clamped(c), swap);
     return -static_cast<std::int64_t>(swap);
@@ -122,7 +125,7 @@ inline std::int64_t segregation_decision(std::uint32_t w, double c, SegregationC
 
 // segregation_decision of n pairs on their words (the 32-bit layout).
 GRAINCA_KERNEL inline void segregation_decide_words(const std::uint32_t* __restrict w, const double* __restrict c,
-                                                    std::int64_t* __restrict mask, Index n, SegregationConversion conv) {
+                                                    std::int64_t* __restrict mask, Index n, const SegregationConversion& conv) {
     for (Index j = 0; j < n; ++j) {
         bool swap;
         conv.decide(u01_signed(w[j]), conv.clamped(c[j]), swap);
@@ -140,7 +143,7 @@ GRAINCA_KERNEL inline void segregation_decide_words(const std::uint32_t* __restr
 // word's u is the smallest's plus 65535 / 2^32, exactly (both have at most 33 significant
 // bits), which saves its conversion.
 GRAINCA_KERNEL inline bool segregation_decide_leading(const std::uint32_t* __restrict h, const double* __restrict c,
-                                                      std::int64_t* __restrict mask, Index n, SegregationConversion conv) {
+                                                      std::int64_t* __restrict mask, Index n, const SegregationConversion& conv) {
     typedef std::int32_t I4 __attribute__((vector_size(16)));
     typedef double D4 __attribute__((vector_size(32)));
     typedef std::int64_t L4 __attribute__((vector_size(32)));
@@ -178,7 +181,7 @@ GRAINCA_KERNEL inline bool segregation_decide_leading(const std::uint32_t* __res
 // the pair's low 16 bits, is asked for only on a tie (probability at most 2^-16 a pair).
 template <class Low>
 inline void segregation_decide_halves(const std::uint32_t* h, const double* c, std::int64_t* mask, Index n,
-                                      SegregationConversion conv, Low&& low) {
+                                      const SegregationConversion& conv, Low&& low) {
     if (!segregation_decide_leading(h, c, mask, n, conv)) return;
     for (Index j = 0; j < n; ++j)  // rare: one chunk in 500 to 1000 meets a tie
         if (segregation_decision(h[j], c[j], conv) != segregation_decision(h[j] | 0xffffu, c[j], conv))
@@ -195,7 +198,7 @@ typedef double SegV4 __attribute__((vector_size(32)));
 // The maximum in vectors of four (order does not matter to a maximum), so that both
 // loops vectorise.
 GRAINCA_KERNEL inline double segregation_pair_rates(const double* __restrict a, const double* __restrict b,
-                                                    double* __restrict c, Index n, SegregationPairRow row) {
+                                                    double* __restrict c, Index n, const SegregationPairRow& row) {
     for (Index j = 0; j < n; ++j) {
         const double r = row.c(a[j], b[j]);
         c[j] = a[j] > b[j] ? r : 0.0;
