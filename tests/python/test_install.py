@@ -191,7 +191,8 @@ def test_version_says_what_the_build_holds():
         assert capped["philox"] == "avx512, avx2, sse2; this process runs sse2 (GRAINCA_SIMD=sse2)"
         assert capped["kernels"] == v["kernels"]  # the clones are chosen at load time, not capped
     if grainca.have_openmp:
-        assert re.fullmatch(r"\d\.\d, up to 3 threads", v["OpenMP"]), v["OpenMP"]
+        # the wait policy: grainca's spin unless the environment chose one (test_wait_policy.py)
+        assert re.fullmatch(r"\d\.\d, up to 3 threads, wait .+", v["OpenMP"]), v["OpenMP"]
     else:
         assert v["OpenMP"].startswith("none")
     assert v["MPI"].startswith("none (a serial build")
