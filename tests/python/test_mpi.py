@@ -287,7 +287,7 @@ def test_checkpoint_of_two_ranks_resumes_on_three(tmp_path, damaged):
         ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
     r = mpirun(3, "resume", out, *QUIET)
     ok(r)
-    assert ("using " + str(ck.parent / "checkpoint_prev.h5") + " instead" in r.stderr) == damaged, r.stderr
+    assert ("using the previous checkpoint " + str(ck.parent / "checkpoint_prev.h5") + " instead" in r.stderr) == damaged, r.stderr
     assert_identical(reference, out)
 
 
