@@ -76,9 +76,12 @@ inline void describe(std::ostream& os, const std::string& path, const grainca::i
     if (sc.time.end) os << " of time.end = " << grainca::show_number(*sc.time.end);
     if (sc.cycles) os << ", cycles " << rf.progress.cycles_done << " of " << sc.cycles->count;
     os << "\ncounters: ";
+    bool first_counter = true;
     for (std::size_t k = 0; k < grainca::rule_registry().counters().size(); ++k) {
         const grainca::CounterRef& c = grainca::rule_registry().counters()[k];
-        os << (k ? ", " : "") << c.spec.words << " " << rf.progress.counters[k];
+        if (!grainca::counter_in_file(c, sc)) continue;
+        os << (first_counter ? "" : ", ") << c.spec.words << " " << rf.progress.counters[k];
+        first_counter = false;
         if (c.spec.per_step && grainca::rule_registry().rules()[c.rule].on(sc) && rf.progress.steps > 0)
             os << " (" << grainca::show_number(static_cast<double>(rf.progress.counters[k]) / static_cast<double>(rf.progress.steps))
                << " per step)";

@@ -156,7 +156,7 @@ inline void say_done(const SimRun& run, std::int64_t first_step, double seconds)
     const auto& values = sim.counters();
     std::string events;
     for (std::size_t k = 0; k < counters.size(); ++k)
-        if (!counters[k].spec.per_step) events += (events.empty() ? "" : ", ") + std::to_string(values[k]) + " " + counters[k].spec.words;
+        if (!counters[k].spec.per_step && grainca::counter_in_file(counters[k], sim.scene())) events += (events.empty() ? "" : ", ") + std::to_string(values[k]) + " " + counters[k].spec.words;
     if (!events.empty()) os << "; " << events;
     std::cerr << os.str() << std::endl;
 }

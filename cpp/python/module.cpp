@@ -167,6 +167,7 @@ PYBIND11_MODULE(_core, m) {
         d["long_name"] = c.spec.long_name;
         d["words"] = c.spec.words;
         d["per_step"] = c.spec.per_step;
+        d["only_with_table"] = c.spec.only_with_table;  // in files only when the scene has its rule's table
         d["rule"] = rule_registry().rules()[c.rule].table;
         counters.append(d);
     }
@@ -182,9 +183,12 @@ PYBIND11_MODULE(_core, m) {
     });
     // A counter's value in a file written before it existed (None: such a file is refused).
     m.def("counter_if_absent", [](const std::string& name, const py::object& scene, std::int64_t steps) -> py::object {
-        const CounterSpec& c = rule_registry().counters()[rule_registry().counter_index(name)].spec;
+        const CounterRef& ref = rule_registry().counters()[rule_registry().counter_index(name)];
+        const CounterSpec& c = ref.spec;
+        const Scene sc = scene_from(scene, true);
+        if (!counter_in_file(ref, sc)) return py::int_(0);  // files of such a scene never hold it
         if (!c.if_absent) return py::none();
-        return py::int_(c.if_absent(scene_from(scene, true), steps));
+        return py::int_(c.if_absent(sc, steps));
     });
 
     // The file formats (io/format.hpp) and scene comparison (io/scene_compare.hpp).

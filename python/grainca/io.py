@@ -475,8 +475,10 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
 
 
 def events(totals: Dict[str, int]) -> str:
-    """The per-event counters as a message says them: "12 crushes, 3 segregation swaps, ..."."""
-    return ", ".join(f"{totals[c['name']]} {c['words']}" for c in COUNTERS if not c["per_step"])
+    """The per-event counters as a message says them: "12 crushes, 3 segregation swaps, ...";
+    one that files hold only with its rule's table ([flow]'s) only when it counted some."""
+    return ", ".join(f"{totals[c['name']]} {c['words']}" for c in COUNTERS
+                     if not c["per_step"] and not (c["only_with_table"] and not totals[c["name"]]))
 
 
 def scene_difference(a: Dict[str, Any], b: Dict[str, Any]) -> Optional[str]:

@@ -461,7 +461,8 @@ def with_series_declared(src: Path, dst: Path, records: int) -> None:
     """`src` rewritten so that every per-record dataset (time, step, cycle, the counters,
     mean_size, grading) declares `records` records (chunked, only the real ones stored),
     its checksums made right again: a file that passes every check but its sizes."""
-    series = ("time", "step", "cycle", "mean_size", "grading", *(c["name"] for c in grainca.io.COUNTERS))
+    series = ("time", "step", "cycle", "mean_size", "grading",
+              *(c["name"] for c in grainca.io.COUNTERS if not c["only_with_table"]))  # its scene has no [flow]
     shutil.copy(src, dst)
     with h5py.File(dst, "r+") as f:
         for name in series:

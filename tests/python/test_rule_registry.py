@@ -14,12 +14,14 @@ from _grainca_cli import SMALL, run
 
 
 def test_the_registry_lists_the_shipped_rules_in_step_order_and_their_counters():
-    assert _core.rules == ("comminution", "segregation", "mixing")
+    assert _core.rules == ("comminution", "segregation", "mixing", "flow")
     names = [c["name"] for c in _core.counters]
     # per-event counters first, then the per-step ones (the file order of earlier versions)
-    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps"]
-    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "segregation"]
-    assert [c["per_step"] for c in _core.counters] == [False, False, False, True]
+    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "advected", "segregation_substeps"]
+    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "flow", "segregation"]
+    assert [c["per_step"] for c in _core.counters] == [False, False, False, False, True]
+    # advection's counter is in a file only when its scene has [flow] (so files without it keep their bits)
+    assert [c["only_with_table"] for c in _core.counters] == [False, False, False, True, False]
     # every stream id once; the rules' streams are in the dict
     assert len(set(_core.streams.values())) == len(_core.streams)
     assert {"comminution_break", "segregation_substep", "mixing_events"} <= set(_core.streams)
@@ -38,10 +40,12 @@ ALL_ON = {"comminution": {"k_b": 1.0, "beta": 0.2}, "segregation": {"k_s": 1.0},
 def test_rules_on_is_each_rules_own_test_a_rule_that_cannot_change_anything_is_off(tmp_path):
     on = grainca.scene.rules_on
     assert list(on(_bimixture(4))) == list(_core.rules)        # every rule, in step order
-    assert on(_bimixture(4)) == {"comminution": False, "segregation": False, "mixing": False}
-    assert on(_bimixture(4, **ALL_ON)) == {"comminution": True, "segregation": True, "mixing": True}
+    assert on(_bimixture(4)) == {"comminution": False, "segregation": False, "mixing": False, "flow": False}
+    assert on(_bimixture(4, **ALL_ON)) == {"comminution": True, "segregation": True, "mixing": True, "flow": False}
     # one row: no face for segregation or mixing to act across (their on() needs nz > 1)
-    assert on(_bimixture(1, **ALL_ON)) == {"comminution": True, "segregation": False, "mixing": False}
+    assert on(_bimixture(1, **ALL_ON)) == {"comminution": True, "segregation": False, "mixing": False, "flow": False}
+    # flow is on when some row moves
+    assert on(_bimixture(4, flow={"velocity": 0.5}))["flow"] and not on(_bimixture(4, flow={"velocity": 0.0}))["flow"]
     zero = {"comminution": {"k_b": 0.0, "beta": 0.2}, "segregation": {"k_s": 0.0}, "mixing": {"D": 0.0}}
     assert not any(on(_bimixture(4, **zero)).values())
     # a path is read as a scene file is, and a bad scene is refused by name
@@ -76,6 +80,10 @@ def test_every_counter_is_a_property_a_file_attribute_and_series_and_in_info(tmp
         for c in _core.counters:
             name = c["name"]
             assert getattr(sim, name) == sim.counters[name] == f.totals[name] == getattr(f, name)
+            if c["only_with_table"]:  # this scene lacks its table: 0, and not in the file (nor in info)
+                assert f.totals[name] == 0 and name not in h.attrs and name not in h
+                assert c["words"] not in info
+                continue
             assert int(h.attrs[name]) == f.totals[name]
             np.testing.assert_array_equal(h[name][...], f.counters[name])
             assert h[name].attrs["long_name"] == c["long_name"]

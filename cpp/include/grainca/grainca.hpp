@@ -6,6 +6,7 @@
 #include "rule.hpp"
 #include "rules.hpp"
 #include "cycles.hpp"
+#include "flow/channel.hpp"
 #include "initial.hpp"
 #include "lattice.hpp"
 #include "mixing.hpp"

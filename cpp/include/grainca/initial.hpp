@@ -10,6 +10,7 @@
 
 #include "params.hpp"
 #include "random.hpp"
+#include "toml_reader.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -17,6 +18,54 @@
 #include <vector>
 
 namespace grainca {
+
+// A grading's keys, read from `r` ([initial], or [flow.inflow] with `array` false: a
+// grading grains are drawn from, so neither "array" nor an order). The one reading of
+// a grading's table, so the two tables check the same keys with the same words.
+inline InitialParams read_grading(detail::Reader& r, bool array) {
+    using detail::show;
+    InitialParams g;
+    const TomlValue* k = r.has("kind") ? r.get("kind") : nullptr;
+    if (!array && k && k->is_string() && k->as_string().str == "array")
+        throw SceneError(r.key("kind") + " = \"array\" is not a grading grains can be drawn from; give \"powerlaw\", "
+                         "\"bidisperse\" or \"layered\"");
+    const std::string kind = array ? r.choice("kind", "powerlaw", {"powerlaw", "bidisperse", "layered", "array"})
+                                   : r.choice("kind", "powerlaw", {"powerlaw", "bidisperse", "layered"});
+    if (kind == "powerlaw") {
+        g.kind = InitialKind::powerlaw;
+        g.alpha = r.number("alpha", -2.0);
+        if (!(g.alpha < 3.0)) throw SceneError(r.key("alpha") + " must be < 3 (got " + show(g.alpha) + ")");
+        if (array) g.order = r.choice("order", "random", {"random", "sorted"}) == "sorted" ? Order::sorted : Order::random;
+    } else if (kind == "bidisperse" || kind == "layered") {
+        g.kind = kind == "layered" ? InitialKind::layered : InitialKind::bidisperse;
+        g.small = r.number_at_least("small", 0.5, 0.0, true);
+        g.large = r.number_at_least("large", 1.0, 0.0, true);
+        g.fraction_small = r.number_at_least("fraction_small", 0.5, 0.0, false);
+        if (g.fraction_small > 1.0)
+            throw SceneError(r.key("fraction_small") + " must be <= 1 (got " + show(g.fraction_small) + ")");
+        if (g.small > g.large)
+            throw SceneError(r.key("small") + " must be <= " + r.key("large") + " (got small = " + show(g.small) +
+                             ", large = " + show(g.large) + ")");
+    } else {
+        g.kind = InitialKind::array;
+    }
+    return g;
+}
+
+// A grading as its table (the canonical form): `order` only where it means something.
+inline TomlTable grading_table(const InitialParams& g, bool array) {
+    switch (g.kind) {
+        case InitialKind::powerlaw:
+            if (!array) return TomlTable{{"kind", "powerlaw"}, {"alpha", g.alpha}};
+            return TomlTable{{"kind", "powerlaw"}, {"alpha", g.alpha}, {"order", g.order == Order::sorted ? "sorted" : "random"}};
+        case InitialKind::bidisperse:
+        case InitialKind::layered:
+            return TomlTable{{"kind", g.kind == InitialKind::layered ? "layered" : "bidisperse"},
+                             {"small", g.small}, {"large", g.large}, {"fraction_small", g.fraction_small}};
+        case InitialKind::array: break;
+    }
+    return TomlTable{{"kind", "array"}};
+}
 
 // Fisher-Yates over n elements at stride, the k-th draw keyed by (step, stream, i, k).
 template <class T>

@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -56,6 +57,13 @@ GRAINCA_KERNEL inline std::uint64_t swap_where(double* __restrict a, double* __r
 inline void row_means(const double* s, Index rows, Index nx, double* out, int threads = 1) {
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (Index i = 0; i < rows; ++i) out[i] = row_sum(s + i * nx, nx) / static_cast<double>(nx);
+}
+
+// The grading bin of size s: the first upper edge >= s (numpy: searchsorted(edges, s,
+// side="left")); a size above the top edge (which cannot occur) counts in the last bin.
+inline std::size_t size_bin(const std::vector<double>& edges, double s) {
+    const auto k = static_cast<std::size_t>(std::lower_bound(edges.begin(), edges.end(), s) - edges.begin());
+    return std::min(k, edges.size() - 1);
 }
 
 inline std::vector<double> row_means(const Lattice& s) {

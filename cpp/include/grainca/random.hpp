@@ -47,6 +47,9 @@ enum class Stream : std::uint32_t {
     segregation_events = 10,   // event form: candidate swaps of a pair of rows at a bound, thinned
     segregation_ties = 11,     // 16-bit layout: the low half of a pair's word, drawn only on a tie
     mixing_ties = 12,          // 16-bit layout: the low half of a pair's word, drawn only on a tie
+    station = 13,              // [flow]: the seed of station c >= 1 (station_seed, flow/advection.hpp)
+    advection = 14,            // [flow]: which columns of a station's row leave it this step
+    inflow = 15,               // [flow]: the sizes of the grains fed to station 0
 };
 
 // The key of sub-step q of a step split into k > 1 segregation sub-steps: words 0-1 of

@@ -30,6 +30,10 @@
 //   can_stop and active()        a rule that can reach a state it no longer changes: can_stop
 //                                = true and active() counting the cells it could still change
 //                                (cycles of crushing wait for 0; default: false, never stops)
+//   spans_stations               true for a rule that moves grains between the stations of a
+//                                channel ([flow], flow/): a station's Simulation never builds
+//                                it; the Channel applies it with StepContext::stations set
+//                                (default: false, a rule of one station's lattice)
 // RuleRegistry::add<R>() checks each of these at compile time (rule_contract below): a
 // missing or mistyped one is a static_assert naming it, not an error deep in a lambda.
 // One registration line adds R: register_rule<R>() (rules.hpp lists the shipped rules;
@@ -77,11 +81,24 @@ struct CounterSpec {
     // The value in a file written before the counter existed (from its scene and steps),
     // also for every record (with that record's steps); unset: such a file is refused.
     IfAbsent if_absent;
+    // In files only when the scene has its rule's table (0 otherwise), so that a scene
+    // without the table writes the file it wrote before the rule existed.
+    bool only_with_table = false;
 };
 
 struct StreamSpec {
     std::string name;
     Stream id;
+};
+
+// The stations of a channel (flow/channel.hpp), as a rule that spans them sees them:
+// each station's lattice and seed, in order down the slope, and what the rule leaves
+// for the channel to record: per row, the grains that entered station 0 and the grains
+// that left the last station in this step, in the order they moved.
+struct Stations {
+    std::vector<Lattice*> lattice;
+    std::vector<std::uint64_t> seed;
+    std::vector<std::vector<double>> inflow, outflow;  // [row][k]
 };
 
 // What a rule is built from.
@@ -103,6 +120,8 @@ struct StepContext {
     // Bumped by every change to the lattice (each rule's apply, a shuffle, a restore);
     // a rule's apply leaves the lattice at version + 1.
     std::uint64_t version;
+    // A rule that spans stations: every station of the channel (s is station 0's then).
+    Stations* stations = nullptr;
 };
 
 class Rule {
@@ -114,6 +133,7 @@ class Rule {
     // A rule that can reach a state it no longer changes (cycles of crushing wait for
     // it) says so and counts, in active(), the cells of the owned rows it could change.
     static constexpr bool can_stop = false;
+    static constexpr bool spans_stations = false;
     virtual std::uint64_t active(const Lattice& /*s*/, int /*threads*/, std::uint64_t /*version*/) { return 1; }
 
     // Defaults of the declarations above.
@@ -160,6 +180,8 @@ using counters_t = std::enable_if_t<std::is_same_v<decltype(R::counters()), std:
 template <class R>
 using can_stop_t = std::enable_if_t<std::is_same_v<std::remove_cv_t<decltype(R::can_stop)>, bool>>;
 template <class R>
+using spans_t = std::enable_if_t<std::is_same_v<std::remove_cv_t<decltype(R::spans_stations)>, bool>>;
+template <class R>
 using ctor_t = std::enable_if_t<std::is_constructible_v<R, const typename R::Params&, const RuleSetup&>>;
 // &R::active names Rule's own active() unless R declares one.
 template <class R>
@@ -192,11 +214,13 @@ constexpr bool check() {
         static_assert(!R::can_stop || declares_active<R>,
                       "rule contract (rule.hpp): a rule with can_stop = true declares std::uint64_t active(const Lattice&, int, "
                       "std::uint64_t) override");
+    static_assert(has<R, spans_t>,
+                  "rule contract (rule.hpp): spans_stations is static constexpr bool spans_stations (or Rule's default)");
     static_assert(!std::is_abstract_v<R>, "rule contract (rule.hpp): a rule declares void apply(StepContext&, std::uint64_t*) override");
     if constexpr (params)
         return std::is_base_of_v<Rule, R> && has<R, table_t> && has<R, order_t> && has<R, parse_t> && has<R, print_t> &&
                has<R, on_t> && has<R, check_t> && has<R, halo_t> && has<R, ctor_t> && has<R, streams_t> && has<R, counters_t> &&
-               has<R, keys_t> && stop && !std::is_abstract_v<R>;
+               has<R, keys_t> && stop && has<R, spans_t> && !std::is_abstract_v<R>;
     return false;
 }
 }  // namespace rule_contract
@@ -206,6 +230,7 @@ struct RuleEntry {
     std::string table;
     int order = 0;
     bool can_stop = false;
+    bool spans_stations = false;
     std::vector<StreamSpec> streams;
     std::vector<CounterSpec> counters;
     std::set<std::string> keys_added_since_0_1_0;  // dotted; older files mean their defaults
@@ -266,6 +291,7 @@ class RuleRegistry {
         e.table = R::table;
         e.order = R::order;
         e.can_stop = R::can_stop;
+        e.spans_stations = R::spans_stations;
         e.streams = R::streams();
         e.counters = R::counters();
         if (e.counters.size() > max_counters_per_rule) throw std::logic_error(e.table + " has too many counters");

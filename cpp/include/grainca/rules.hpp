@@ -6,6 +6,7 @@
 #pragma once
 
 #include "comminution.hpp"
+#include "flow/advection.hpp"
 #include "mixing.hpp"
 #include "rule.hpp"
 #include "segregation.hpp"
@@ -22,6 +23,7 @@ inline RuleRegistry& registry_for_registration() {
         shipped.add<Comminution>();
         shipped.add<Segregation>();
         shipped.add<Mixing>();
+        shipped.add<Advection>();
         return shipped;
     }();
     return r;
@@ -34,6 +36,11 @@ template <class R>
 bool register_rule() {
     detail::registry_for_registration().add<R>();
     return true;
+}
+
+// Whether a file of scene `sc` holds counter `c` (CounterSpec::only_with_table).
+inline bool counter_in_file(const CounterRef& c, const Scene& sc) {
+    return !c.spec.only_with_table || sc.has(rule_registry().rules()[c.rule].table);
 }
 
 // Halo rows a scene needs on each side of a band: the most any of its rules needs.

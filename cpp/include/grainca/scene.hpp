@@ -119,26 +119,7 @@ inline Scene parse_scene(const TomlValue& root_value) {
     }
     {
         Reader r(*table(root, "initial", true), "initial");
-        const std::string kind = r.choice("kind", "powerlaw", {"powerlaw", "bidisperse", "layered", "array"});
-        if (kind == "powerlaw") {
-            sc.initial.kind = InitialKind::powerlaw;
-            sc.initial.alpha = r.number("alpha", -2.0);
-            if (!(sc.initial.alpha < 3.0))
-                throw SceneError("initial.alpha must be < 3 (got " + show(sc.initial.alpha) + ")");
-            sc.initial.order = r.choice("order", "random", {"random", "sorted"}) == "sorted" ? Order::sorted : Order::random;
-        } else if (kind == "bidisperse" || kind == "layered") {
-            sc.initial.kind = kind == "layered" ? InitialKind::layered : InitialKind::bidisperse;
-            sc.initial.small = r.number_at_least("small", 0.5, 0.0, true);
-            sc.initial.large = r.number_at_least("large", 1.0, 0.0, true);
-            sc.initial.fraction_small = r.number_at_least("fraction_small", 0.5, 0.0, false);
-            if (sc.initial.fraction_small > 1.0)
-                throw SceneError("initial.fraction_small must be <= 1 (got " + show(sc.initial.fraction_small) + ")");
-            if (sc.initial.small > sc.initial.large)
-                throw SceneError("initial.small must be <= initial.large (got small = " + show(sc.initial.small) +
-                                 ", large = " + show(sc.initial.large) + ")");
-        } else {
-            sc.initial.kind = InitialKind::array;
-        }
+        sc.initial = read_grading(r, true);
         r.finish();
     }
     // The rules' tables, in the registry's order. The parse order is part of the rule
@@ -551,19 +532,7 @@ inline TomlValue to_toml(const Scene& sc) {
     } else {
         root["shear"] = TomlTable{{"profile", sc.shear.profile == ShearProfile::inclined ? "inclined" : "simple"}};
     }
-    switch (sc.initial.kind) {
-        case InitialKind::powerlaw:
-            root["initial"] = TomlTable{{"kind", "powerlaw"}, {"alpha", sc.initial.alpha},
-                                        {"order", sc.initial.order == Order::sorted ? "sorted" : "random"}};
-            break;
-        case InitialKind::bidisperse:
-        case InitialKind::layered:
-            root["initial"] = TomlTable{{"kind", sc.initial.kind == InitialKind::layered ? "layered" : "bidisperse"},
-                                        {"small", sc.initial.small}, {"large", sc.initial.large},
-                                        {"fraction_small", sc.initial.fraction_small}};
-            break;
-        case InitialKind::array: root["initial"] = TomlTable{{"kind", "array"}}; break;
-    }
+    root["initial"] = grading_table(sc.initial, true);
     for (const RuleEntry& e : rule_registry().rules()) {
         auto it = sc.rules.find(e.table);
         if (it != sc.rules.end()) root[e.table] = e.print(it->second);

@@ -49,8 +49,10 @@ class Simulation {
     // returning false stops the run after the current step.
     using Observer = std::function<bool(const Simulation&)>;
 
-    explicit Simulation(Scene scene, std::optional<Lattice> initial = std::nullopt, int threads = 0)
-        : scene_(std::move(scene)), band_(Band::whole(scene_.lattice.nz)) {
+    // `station`: one station of a channel ([flow], flow/channel.hpp), which applies the
+    // rules that span stations itself; a scene with such a rule on is refused otherwise.
+    explicit Simulation(Scene scene, std::optional<Lattice> initial = std::nullopt, int threads = 0, bool station = false)
+        : scene_(std::move(scene)), band_(Band::whole(scene_.lattice.nz)), station_(station) {
         set_threads(threads);
         if (initial) {
             check_lattice(scene_, *initial);
@@ -87,6 +89,14 @@ class Simulation {
         for (std::size_t r : on) {
             const RuleEntry& e = reg.rules()[r];
             closed_ = closed_ && e.can_stop;
+            // The channel applies it across its stations; it still changes this lattice
+            // (so no other rule is alone, nor the system closed).
+            if (e.spans_stations) {
+                if (!station_)
+                    throw SceneError("a scene with [" + e.table + "] is a channel of stations (docs/flow.md), which "
+                                     "grainca::Channel runs; one Simulation (the executable's and Python's, so far) cannot");
+                continue;
+            }
             can_stop_ = can_stop_ || e.can_stop;
             Active a;
             a.rule = e.make(RuleSetup{scene_, g, band_, on.size() == 1});
@@ -143,6 +153,14 @@ class Simulation {
     }
 
     std::vector<double> row_mean() const { return row_means(s_); }
+
+    // The lattice, for a change from outside the rules (a channel's advection moves
+    // grains between stations): its version moves on, so what the rules remember of it
+    // is judged again.
+    Lattice& lattice_to_change() {
+        ++version_;
+        return s_;
+    }
 
     // Every rule on can stop (comminution alone) and none can change a cell: nothing
     // will ever change again.
@@ -323,6 +341,7 @@ class Simulation {
 
     Scene scene_;
     Band band_;
+    bool station_ = false;  // a station of a channel (flow/channel.hpp)
     Collective* coll_ = &Collective::single();
     int requested_threads_ = 1;
     int threads_ = 1;  // what the loops use

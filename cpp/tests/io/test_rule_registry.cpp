@@ -87,12 +87,12 @@ std::size_t abrasions() { return rule_registry().counter_index("abrasions"); }
 TEST_CASE("a rule registered in a test is in the registry: its table, stream and counter", "[rules]") {
     REQUIRE(abrasion_registered);
     const auto& rules = rule_registry().rules();
-    REQUIRE(rules.size() == 4);
+    REQUIRE(rules.size() == 5);  // comminution, segregation, mixing, flow, abrasion
     CHECK(rules.back().table == "abrasion");  // by its order, whatever the order of registration
     // Per-event counters first, then the per-step ones: the shipped files' order is kept.
     std::vector<std::string> names;
     for (const CounterRef& c : rule_registry().counters()) names.push_back(c.spec.name);
-    CHECK(names == std::vector<std::string>{"crushes", "segregation_swaps", "mixing_swaps", "abrasions",
+    CHECK(names == std::vector<std::string>{"crushes", "segregation_swaps", "mixing_swaps", "advected", "abrasions",
                                             "segregation_substeps"});
     bool stream = false;
     for (const StreamSpec& s : rule_registry().streams()) stream = stream || (s.name == "abrasion" && s.id == abrasion_stream);

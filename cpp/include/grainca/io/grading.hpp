@@ -39,10 +39,7 @@ inline void grading_rows(const double* s, Index nz, Index nx, const std::vector<
         std::int64_t* h = out + static_cast<std::size_t>(i) * nb;
         std::fill(h, h + nb, 0);
         const double* row = s + i * nx;
-        for (Index j = 0; j < nx; ++j) {
-            std::size_t k = static_cast<std::size_t>(std::lower_bound(edges.begin(), edges.end(), row[j]) - edges.begin());
-            ++h[std::min(k, nb - 1)];
-        }
+        for (Index j = 0; j < nx; ++j) ++h[size_bin(edges, row[j])];
     }
 }
 inline void grading(const Lattice& s, const std::vector<double>& edges, std::int64_t* out, int threads = 1) {

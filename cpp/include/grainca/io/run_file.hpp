@@ -115,7 +115,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     attr_scalar<std::int64_t>(f, "cycles_done", rf.progress.cycles_done);
     const auto& counters = rule_registry().counters();
     for (std::size_t k = 0; k < counters.size(); ++k)
-        attr_scalar<std::uint64_t>(f, counters[k].spec.name, rf.progress.counters[k]);
+        if (counter_in_file(counters[k], sc)) attr_scalar<std::uint64_t>(f, counters[k].spec.name, rf.progress.counters[k]);
     attr_scalar<std::int64_t>(f, "record_every_steps", rf.record_every);
     attr_string(f, "title", sc.description.empty() ? "grainca run" : sc.description);
     attr_string(f, "source", std::string("grainca ") + version());
@@ -152,7 +152,8 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     detail::series_var(f, "step", se.step, dt, "1", "engine step of the record");
     detail::series_var(f, "cycle", se.cycle, dt, "1", "cycles of crushing completed");
     for (std::size_t k = 0; k < counters.size(); ++k)
-        detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "1", counters[k].spec.long_name);
+        if (counter_in_file(counters[k], sc))
+            detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "1", counters[k].spec.long_name);
     {
         Handle d = write_dataset(f, "mean_size", {nt, nz}, se.mean_size.data());
         attach(d, dt, 0, "mean_size");
@@ -301,14 +302,19 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
     rf.progress.steps = read_attr_scalar<std::int64_t>(f, "steps", path);
     rf.progress.cycles_done = read_attr_scalar<std::int64_t>(f, "cycles_done", path);
     // A counter newer than the file (segregation_substeps in grainca 0.1.0's) takes the
-    // value its rule gives such a file (CounterSpec::if_absent); any other is required.
+    // value its rule gives such a file (CounterSpec::if_absent); one that files hold only
+    // with its rule's table is 0 without it (and required with it); any other is required.
     const auto& counters = rule_registry().counters();
-    std::vector<bool> absent(counters.size(), false);
+    std::vector<bool> absent(counters.size(), false), not_in_file(counters.size(), false);
     for (std::size_t k = 0; k < counters.size(); ++k) {
         const CounterSpec& spec = counters[k].spec;
-        absent[k] = spec.if_absent && !has_attr(f, spec.name);
-        rf.progress.counters[k] = absent[k] ? spec.if_absent(sc, rf.progress.steps)
-                                            : read_attr_scalar<std::uint64_t>(f, spec.name, path);
+        not_in_file[k] = !counter_in_file(counters[k], sc);
+        if (not_in_file[k] && has_link(f, spec.name))
+            throw FileError(path + ": /" + spec.name + " in a file whose scene has no [" + rule_registry().rules()[counters[k].rule].table + "]");
+        absent[k] = not_in_file[k] || (spec.if_absent && !has_attr(f, spec.name));
+        rf.progress.counters[k] = not_in_file[k] ? 0
+                                  : absent[k]    ? spec.if_absent(sc, rf.progress.steps)
+                                                 : read_attr_scalar<std::uint64_t>(f, spec.name, path);
     }
     rf.record_every = read_attr_scalar<std::int64_t>(f, "record_every_steps", path);
     if (rf.progress.steps < 0 || rf.progress.cycles_done < 0 || rf.record_every < 0)
@@ -336,7 +342,7 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
                     dataset_equals<std::int64_t>(f, "step", {nt}, w.step, path) &&
                     dataset_equals<std::int64_t>(f, "cycle", {nt}, w.cycle, path);
         for (std::size_t k = 0; same && k < counters.size(); ++k)
-            same = dataset_equals<std::uint64_t>(f, counters[k].spec.name, {nt}, w.counters[k], path);
+            same = not_in_file[k] || dataset_equals<std::uint64_t>(f, counters[k].spec.name, {nt}, w.counters[k], path);
         same = same && dataset_equals<double>(f, "mean_size", {nt, nz}, w.mean_size, path) &&
                dataset_equals<std::int64_t>(f, "grading", {nt, nz, nb}, w.grading, path) &&
                dataset_equals<double>(f, "snapshot_time", {-1}, written->snapshot_time, path) &&
@@ -356,6 +362,10 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
             const CounterSpec& spec = counters[k].spec;
             if (!absent[k]) {
                 se.counters[k] = read_dataset<std::uint64_t>(f, spec.name, {nt}, path);
+                continue;
+            }
+            if (not_in_file[k]) {
+                se.counters[k].assign(se.step.size(), 0);
                 continue;
             }
             if (has_link(f, spec.name)) throw FileError(path + ": /" + spec.name + " without its attribute");

@@ -27,15 +27,21 @@ struct MemberSeries {
 };
 
 // The counters an index holds: the per-event ones (the per-step sub-steps are a
-// property of each member's steps, not of the sweep).
-inline std::vector<CounterRef> index_counters() {
+// property of each member's steps, not of the sweep) that the members' files hold
+// (a counter in files only with its rule's table: if some valid member has it).
+inline std::vector<CounterRef> index_counters(const Sweep& sw) {
     std::vector<CounterRef> c;
-    for (const CounterRef& r : rule_registry().counters())
-        if (!r.spec.per_step) c.push_back(r);
+    for (const CounterRef& r : rule_registry().counters()) {
+        const bool in_files = std::any_of(sw.members.begin(), sw.members.end(),
+                                          [&](const SweepMember& m) { return m.scene && counter_in_file(r, *m.scene); });
+        if (!r.spec.per_step && in_files) c.push_back(r);
+    }
     return c;
 }
 
-inline MemberSeries read_member_series(const std::string& path) {
+// A member's series; a counter its file lacks (only_with_table, its scene without the
+// table) is 0.
+inline MemberSeries read_member_series(const std::string& path, const std::vector<CounterRef>& counters) {
     using namespace h5;
     Handle f = open_for_reading(path);
     MemberSeries s;
@@ -43,7 +49,10 @@ inline MemberSeries read_member_series(const std::string& path) {
     s.z = read_dataset<double>(f, "z", {-1}, path);
     const long long nt = static_cast<long long>(s.time.size()), nz = static_cast<long long>(s.z.size());
     s.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
-    for (const CounterRef& c : index_counters()) s.counters.push_back(read_dataset<std::uint64_t>(f, c.spec.name, {nt}, path));
+    for (const CounterRef& c : counters)
+        s.counters.push_back(c.spec.only_with_table && !has_attr(f, c.spec.name)
+                                 ? std::vector<std::uint64_t>(static_cast<std::size_t>(nt), 0)
+                                 : read_dataset<std::uint64_t>(f, c.spec.name, {nt}, path));
     return s;
 }
 
@@ -98,13 +107,14 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
     std::vector<std::string> names(n), errors(n);
     std::vector<std::int8_t> status(n, 0);
     std::vector<std::optional<MemberSeries>> series(n);
+    const std::vector<CounterRef> counters = index_counters(sw);
     for (std::size_t k = 0; k < n; ++k) {
         const SweepMember& m = sw.members[k];
         names[k] = m.name;
         const MemberStatus st = member_status(dir, m);
         if (st.state == MemberState::complete) {
             try {
-                series[k] = read_member_series(member_output_path(dir, m));
+                series[k] = read_member_series(member_output_path(dir, m), counters);
                 status[k] = 1;
             } catch (const FileError& e) {
                 errors[k] = e.what();
@@ -200,7 +210,6 @@ inline void write_sweep_index(const std::string& dir, const Sweep& sw) {
                 with_tz.push_back(nt);
                 with_tz.push_back(nz);
                 std::vector<double> mean(n * nt * nz, nan);
-                const std::vector<CounterRef> counters = index_counters();
                 std::vector<std::vector<std::uint64_t>> count(counters.size(), std::vector<std::uint64_t>(n * nt, 0));
                 for (std::size_t k = 0; k < n; ++k)
                     if (series[k]) {

@@ -1,0 +1,203 @@
+// A channel ([flow], docs/flow.md): N_c stations down a slope, each a Simulation of the
+// scene's column with its own seed (station_seed), and the rules that span stations
+// (advection) applied across them. One step: every station takes the step of a closed
+// column (stations are independent here: any order, any thread), then advection moves
+// grains between them, simultaneously. Every draw is a function of (seed, step,
+// station, row, cell), so the bits do not depend on threads.
+#pragma once
+
+#include "../simulation.hpp"
+#include "advection.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <optional>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace grainca {
+
+// Grains counted per row and size bin since step 0: the outflow's (the deposit) or the
+// inflow's. counts[i * bins + k]; bins as the output's gradings (size_bin).
+struct Tally {
+    std::vector<double> edges;
+    std::vector<std::int64_t> counts;
+
+    Tally() = default;
+    Tally(std::vector<double> e, Index nz) : edges(std::move(e)), counts(static_cast<std::size_t>(nz) * edges.size(), 0) {}
+    bool empty() const { return edges.empty(); }
+    void add(const std::vector<std::vector<double>>& rows) {
+        if (edges.empty()) return;
+        for (std::size_t i = 0; i < rows.size(); ++i)
+            for (double s : rows[i]) ++counts[i * edges.size() + size_bin(edges, s)];
+    }
+};
+
+class Channel {
+  public:
+    using Observer = std::function<bool(const Channel&)>;
+
+    explicit Channel(Scene scene, int threads = 0) : scene_(std::move(scene)) {
+        const FlowParams* fp = scene_.params<Advection>();
+        if (!fp) throw SceneError("a channel needs a [flow] table");
+        if (scene_.initial.kind == InitialKind::array)
+            throw SceneError("initial.kind = \"array\" is not available with [flow] yet: every station starts from a grading");
+        threads_ = threads > 0 ? threads : default_threads();
+        const Index n = fp->stations;
+        stations_.reserve(static_cast<std::size_t>(n));
+        for (Index c = 0; c < n; ++c) {
+            Scene sc = scene_;
+            sc.lattice.seed = station_seed(scene_.lattice.seed, c);
+            stations_.push_back(std::make_unique<Simulation>(std::move(sc), std::nullopt, threads, true));
+        }
+        const RuleRegistry& reg = rule_registry();
+        const std::vector<double> g = shear_rate(scene_);
+        const Band whole = Band::whole(scene_.lattice.nz);
+        for (std::size_t r = 0; r < reg.rules().size(); ++r) {
+            const RuleEntry& e = reg.rules()[r];
+            if (!e.spans_stations || !e.on(scene_)) continue;
+            Spanning a;
+            a.rule = e.make(RuleSetup{scene_, g, whole, false});
+            for (std::size_t k = 0; k < reg.counters().size(); ++k)
+                if (reg.counters()[k].rule == r) a.counter.push_back(k);
+            spanning_.push_back(std::move(a));
+        }
+        moved_.seed.resize(static_cast<std::size_t>(n));
+        for (Index c = 0; c < n; ++c) moved_.seed[static_cast<std::size_t>(c)] = station_seed(scene_.lattice.seed, c);
+    }
+
+    const Scene& scene() const { return scene_; }
+    Index stations() const { return static_cast<Index>(stations_.size()); }
+    // Station c (its scene carries the station's seed).
+    const Simulation& station(Index c) const { return *stations_.at(static_cast<std::size_t>(c)); }
+    int threads() const { return threads_; }
+
+    std::int64_t steps() const { return progress_.steps; }
+    double time() const { return static_cast<double>(progress_.steps) * scene_.time.dt; }
+    std::int64_t cycles_done() const { return 0; }
+    // Every rule's counters summed over the stations, and the spanning rules' own.
+    const Counters& counters() const { return progress_.counters; }
+    const Progress& progress() const { return progress_; }
+    // What the last step moved: per row, the grains that entered station 0 and those
+    // that left the last station (the outflow), in the order they moved.
+    const std::vector<std::vector<double>>& last_inflow() const { return moved_.inflow; }
+    const std::vector<std::vector<double>>& last_outflow() const { return moved_.outflow; }
+    // From now on, count the outflow and the inflow per row and bin of `edges` (on top of
+    // the counts given: a state restored; none: from zero).
+    void tally(std::vector<double> edges, std::optional<Tally> outflow = std::nullopt, std::optional<Tally> inflow = std::nullopt) {
+        const Index nz = scene_.lattice.nz;
+        outflow_ = outflow ? std::move(*outflow) : Tally(edges, nz);
+        inflow_ = inflow ? std::move(*inflow) : Tally(edges, nz);
+        if (outflow_.edges != edges || inflow_.edges != edges || outflow_.counts.size() != static_cast<std::size_t>(nz) * edges.size() ||
+            inflow_.counts.size() != outflow_.counts.size())
+            throw std::logic_error("a tally of other bins or rows than the channel's");
+    }
+    const Tally& outflow_tally() const { return outflow_; }
+    const Tally& inflow_tally() const { return inflow_; }
+    // Cells of row i that have left the last station by now (as many entered station 0).
+    std::int64_t outflow_cells(Index i) const {
+        const Advection* a = advection();
+        return a ? a->crossed_by(i, static_cast<std::uint64_t>(progress_.steps)) : 0;
+    }
+
+    // One step. Returns false, and changes nothing, when nothing can change any more
+    // (the grains stand still and every station is absorbing).
+    bool step() {
+        if (failed_) throw std::logic_error("this channel stopped in the middle of a step after an error and cannot continue");
+        if (spanning_.empty() && std::all_of(stations_.begin(), stations_.end(), [](const auto& s) { return s->absorbing(); }))
+            return false;
+        failed_ = true;
+        const std::uint64_t n = static_cast<std::uint64_t>(progress_.steps);
+        for (auto& s : stations_) {
+            // Only with the grains standing still can a station stop (it is then a closed
+            // column that nothing else touches): it stays as it is, its steps behind.
+            if (!s->step()) continue;
+            const Counters& d = s->last_step_counts();
+            for (std::size_t k = 0; k < d.size(); ++k) progress_.counters[k] += d[k];
+        }
+        if (!spanning_.empty()) {
+            moved_.lattice.clear();
+            for (auto& s : stations_) moved_.lattice.push_back(&s->lattice_to_change());
+            const Band whole = Band::whole(scene_.lattice.nz);
+            for (Spanning& a : spanning_) {
+                std::uint64_t counts[RuleRegistry::max_counters_per_rule] = {};
+                StepContext c{*moved_.lattice[0], scene_.lattice.seed, n, threads_, whole, Collective::single(), 0, &moved_};
+                a.rule->apply(c, counts);
+                for (std::size_t k = 0; k < a.counter.size(); ++k) progress_.counters[a.counter[k]] += counts[k];
+            }
+            outflow_.add(moved_.outflow);
+            inflow_.add(moved_.inflow);
+        }
+        ++progress_.steps;
+        failed_ = false;
+        return true;
+    }
+
+    // Restores a state of the same scene: every station's lattice, and the channel's
+    // progress (its steps and counters, summed over the stations). Nothing else is
+    // state: every draw and the flow schedule are functions of the step, so the run
+    // goes on bit for bit as if it had never stopped.
+    void restore(const std::vector<Lattice>& lattices, const Progress& p) {
+        if (static_cast<Index>(lattices.size()) != stations())
+            throw std::logic_error("a state of " + std::to_string(lattices.size()) + " stations for a channel of " +
+                                   std::to_string(stations()));
+        for (std::size_t c = 0; c < stations_.size(); ++c) {
+            check_lattice(stations_[c]->scene(), lattices[c]);
+            stations_[c]->restore_band(lattices[c], Progress{p.steps, 0, Counters{}});
+        }
+        progress_ = p;
+        moved_.inflow.clear();
+        moved_.outflow.clear();
+        failed_ = false;
+    }
+
+    std::int64_t step_at(double t) const {
+        if (const std::optional<std::int64_t> n = whole_steps(t, scene_.time.dt)) return *n;
+        return static_cast<std::int64_t>(std::ceil(t / scene_.time.dt));
+    }
+
+    // Steps to target_steps (or until nothing can change, or the observer says stop,
+    // called about every `interval` seconds and at the end); returns the steps taken.
+    std::int64_t run_to_step(std::int64_t target_steps, const Observer& observe = {}, double interval = 0.2) {
+        const std::int64_t start = progress_.steps;
+        auto next = std::chrono::steady_clock::now();
+        const auto every = std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(interval));
+        while (progress_.steps < target_steps) {
+            if (!step()) break;
+            if (observe && std::chrono::steady_clock::now() >= next) {
+                next = std::chrono::steady_clock::now() + every;
+                if (!observe(*this)) break;
+            }
+        }
+        if (observe) observe(*this);
+        return progress_.steps - start;
+    }
+    std::int64_t run_until(double t, const Observer& observe = {}) { return run_to_step(step_at(t), observe); }
+    void run(const Observer& observe = {}) { run_until(*scene_.time.end, observe); }
+
+  private:
+    struct Spanning {
+        std::unique_ptr<Rule> rule;
+        std::vector<std::size_t> counter;  // its counters' places in Counters
+    };
+    const Advection* advection() const {
+        for (const Spanning& a : spanning_)
+            if (const Advection* r = dynamic_cast<const Advection*>(a.rule.get())) return r;
+        return nullptr;
+    }
+
+    Scene scene_;
+    int threads_ = 1;
+    std::vector<std::unique_ptr<Simulation>> stations_;
+    std::vector<Spanning> spanning_;
+    Stations moved_;
+    Tally outflow_, inflow_;  // empty until tally()
+    Progress progress_;
+    bool failed_ = false;
+};
+
+}  // namespace grainca
