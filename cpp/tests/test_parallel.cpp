@@ -33,20 +33,23 @@ TEST_CASE("the thread choice settles on the faster candidate and seldom tries th
         ThreadChoice c(2);
         const long all = run(c, 100000, [](int n, long) { return n > 1 ? 0.6e-3 : 1e-3; });
         REQUIRE(c.threads() == 2);
-        // A trial is one window (at most 51 steps of 1 ms) after 1, 2, 4, 8, 16, then
-        // every 32 windows on all threads: at most 5 + windows / 32 trials.
-        REQUIRE(100000 - all <= 51 * (5 + c.windows()[0] / 32));
+        // A trial is a quarter window (at most 13 steps of 1 ms) after 1, 2, 4, 8, 16,
+        // then every 32 windows on all threads: at most 5 + windows / 32 trials.
+        REQUIRE(100000 - all <= 13 * (5 + c.windows()[0] / 32));
         REQUIRE(c.windows()[1] >= 2);  // it did look again, more than once
     }
     SECTION("a core busy: one thread, all threads 2.7 times slower") {
         ThreadChoice c(2);
         const long all = run(c, 100000, [](int n, long) { return n > 1 ? 2.7e-3 : 1e-3; });
         REQUIRE(c.threads() == 1);
-        // The trials cost: at most a window (19 steps of 2.7 ms) per 32 windows, and the
-        // first ones; in time, (2.7 - 1) * 19 * 2.7e-3 / 50e-3 per 32 windows: under 6 %.
+        // The trials cost: a quarter window (at most 5 steps of 2.7 ms) after 1, 2, 4, 8,
+        // 16, then every 32 windows, plus the first window and the windows' rounding: at
+        // most 7 + 2000 / 33 = 67 trials, 335 steps, 335 * 1.7e-3 s = 0.56 s extra in about 100 s: under 1 % (a trial as
+        // long as a window, as before issue 22's second pass, cost up to 6 %).
+        REQUIRE(all <= 5 * (7 + 100000 / 50 / 33));
         const double extra = static_cast<double>(all) * (2.7e-3 - 1e-3);
         const double total = static_cast<double>(100000 - all) * 1e-3 + static_cast<double>(all) * 2.7e-3;
-        REQUIRE(extra / total < 0.06);
+        REQUIRE(extra / total < 0.01);
     }
     SECTION("within 3 %: the first choice stays") {
         ThreadChoice c(2);
@@ -66,13 +69,15 @@ TEST_CASE("the thread choice settles on the faster candidate and seldom tries th
                 all += c.threads() > 1;
                 c.took(cost(c.threads(), s));
             }
-            // At worst a trial on one thread is under way (51 steps), then one window of
-            // 3 ms steps (17) is a quarter slower than the chosen cost: it looks again at once.
+            // At worst the window of the change ends at 0.05 s having mixed 0.6 ms and 3 ms
+            // steps (at most 17 of them, not yet a quarter slower), then one window of 3 ms
+            // steps (17) is a quarter slower than the chosen cost: it looks again at once.
             REQUIRE(switched >= 0);
-            REQUIRE(switched <= 51 + 17);
-            // Then trials of 17 steps after 1, 2, 4, 8, 16, then every 32 windows of 50
-            // steps: at most 6 + 20000 / 50 / 33 of them, and the window of the change.
-            REQUIRE(all <= 17 * (6 + 20000 / 50 / 33) + 17);
+            REQUIRE(switched <= 17 + 17);
+            // Then trials of a quarter window (5 steps of 3 ms) after 1, 2, 4, 8, 16, then
+            // every 32 windows of 50 steps: at most 6 + 20000 / 50 / 33 of them, and the
+            // two windows of the change.
+            REQUIRE(all <= 5 * (6 + 20000 / 50 / 33) + 2 * 17);
         }
     }
     SECTION("one thread only: nothing to choose") {

@@ -84,11 +84,14 @@ inline int default_threads() {
 // use while that is faster, one while other programs hold the cores. Nothing drawn
 // depends on the thread count, so the choice may change at any step; it is made by
 // measuring, because no reading of the machine's load says what a barrier will cost.
-// The steps run in windows of about `window` seconds of wall time. After one window
-// on each candidate the faster runs; the other is measured again for one window after
-// 1, 2, 4, ... up to 32 windows (at once if the one running slows by a quarter), and
-// it takes over only if it is faster by 3 %. So a wrong choice costs one window in
-// every few, and a change of load is seen within about a second.
+// The steps run in windows of about `window` seconds of wall time. After a short
+// window (a quarter of one) on each candidate the faster runs; the other is measured
+// again for a short window after 1, 2, 4, ... up to 32 windows (at once if the one
+// running slows by a quarter), and it takes over only if it is faster by 3 %. With a
+// core taken by another program all threads run 2.7 times slower than one here
+// (docs/performance.md, "Threads"): a trial as long as a window cost a run of a few
+// seconds 10-15 %, a quarter window costs it 3 %, and the candidates still differ by
+// far more than a quarter window's noise. A change of load is seen within a second.
 class ThreadChoice {
   public:
     ThreadChoice() = default;
@@ -106,7 +109,8 @@ class ThreadChoice {
         if (!choosing()) return;
         seconds_ += seconds;
         ++steps_;
-        if (seconds_ < window_) return;
+        const bool trial = trying_ != running_ || cost_[running_] == 0;
+        if (seconds_ < (trial ? 0.25 * window_ : window_)) return;
         const double per_step = seconds_ / static_cast<double>(steps_);
         seconds_ = 0;
         steps_ = 0;
