@@ -87,6 +87,51 @@ snapshots = [1.0, 3.0, 5.5]
 """
 
 
+# Three rules, records, checkpoints and a snapshot; a fraction of a second (the
+# reliability tests' scene: damage, races and fallbacks are tried on it).
+RECORDED = """
+[lattice]
+nz = 16
+nx = 400
+seed = 4
+[time]
+dt = 0.01
+end = 1.5
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[segregation]
+k_s = 0.05
+[mixing]
+D = 0.002
+[output]
+every = 0.1
+checkpoint_every = 0.3
+snapshots = [0.5]
+"""
+
+
+# One row (N_z = 1), closed comminution: the alpha figure and every one-row figure.
+ONE_ROW = """
+[lattice]
+nz = 1
+nx = 4000
+seed = 2
+[time]
+dt = 0.05
+end = 3.0
+[initial]
+kind = "powerlaw"
+alpha = -2
+[comminution]
+beta = 0.3
+[output]
+every = 0.25
+"""
+
+
 # OpenMP threads that spin while they wait make a busy shared machine crawl; the
 # results do not depend on it.
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")

@@ -30,22 +30,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
 LONG_DESCRIPTION = "a deliberately long description of a quick look at crushing, sorting and stirring"
 
 MANY_ROWS = f'description = "{LONG_DESCRIPTION}"\n' + cli.SMALL
-ONE_ROW = """
-[lattice]
-nz = 1
-nx = 4000
-seed = 2
-[time]
-dt = 0.05
-end = 3.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[output]
-every = 0.25
-"""
+ONE_ROW = cli.ONE_ROW
 CYCLES = """
 [lattice]
 nz = 1

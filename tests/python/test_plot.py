@@ -25,22 +25,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.1.0"
 SMALL = 'description = "plot test"\n' + cli.SMALL.replace("snapshots = [0.0, 1.0]", "snapshots = [0.0, 1.0, 2.0]")
 
 # One row (N_z = 1), closed comminution: the alpha figure.
-ONE_ROW = """
-[lattice]
-nz = 1
-nx = 4000
-seed = 2
-[time]
-dt = 0.05
-end = 3.0
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[output]
-every = 0.25
-"""
+ONE_ROW = cli.ONE_ROW
 
 SWEEP = '[sweep.vary]\n"segregation.k_s" = [0.1, 0.4]\n"mixing.D" = [0.001, 0.004, 0.01]\n' + SMALL.replace(
     'description = "plot test"\n', "")

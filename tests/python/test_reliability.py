@@ -18,33 +18,11 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import HANG, ENV, one_error_line, run, running, wait_event
+from _grainca_cli import HANG, ENV, one_error_line, run, running, wait_event, RECORDED
 
 h5py = pytest.importorskip("h5py")
 
-# Three rules, records, checkpoints and a snapshot; a fraction of a second.
-SCENE = """
-[lattice]
-nz = 16
-nx = 400
-seed = 4
-[time]
-dt = 0.01
-end = 1.5
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.05
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-checkpoint_every = 0.3
-snapshots = [0.5]
-"""
+SCENE = RECORDED
 
 DATA = ("time", "step", "cycle", "mean_size", "grading", "size", "z", "x", "lattice", "snapshot_time",
         "snapshot_step", "snapshots", "crushes", "segregation_swaps", "mixing_swaps")

@@ -21,33 +21,11 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import ENV, HANG, exe, one_error_line, run, running, start, wait_event
+from _grainca_cli import ENV, HANG, exe, one_error_line, run, running, start, wait_event, RECORDED
 
 h5py = pytest.importorskip("h5py")
 
-# Three rules, records, checkpoints and a snapshot; a fraction of a second.
-SCENE = """
-[lattice]
-nz = 16
-nx = 400
-seed = 4
-[time]
-dt = 0.01
-end = 1.5
-[initial]
-kind = "powerlaw"
-alpha = -2
-[comminution]
-beta = 0.3
-[segregation]
-k_s = 0.05
-[mixing]
-D = 0.002
-[output]
-every = 0.1
-checkpoint_every = 0.3
-snapshots = [0.5]
-"""
+SCENE = RECORDED
 
 LONGER = SCENE.replace("end = 1.5", "end = 3.0")
 
