@@ -185,10 +185,16 @@ def run_main(argv) -> int:
     speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
     print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {io.events(out.totals)}"
           + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
-    m = out.mean_size[-1]
-    print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")
+    print(_row_means(out.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
+
+
+def _row_means(m) -> str:
+    """The last record's row means in one line: bottom, middle and top of a column; one row's alone."""
+    if m.size == 1:
+        return f"mean size {m[0]:.4g} (one row)"
+    return f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}"
 
 
 def _continuum(args) -> int:
@@ -229,10 +235,9 @@ def _continuum(args) -> int:
         figures.overview(io.open(data), png)
     except OSError as e:
         return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
-    m = res.mean_size[-1]
     print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
           f"{res.sizes.size} size classes, t = {res.t[-1]:g} in {wall:.2f} s")
-    print(f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}")
+    print(_row_means(res.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 

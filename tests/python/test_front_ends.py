@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -65,6 +66,23 @@ def test_python_m_grainca_writes_the_executables_file_and_a_figure(small, tmp_pa
     r = python("-m", "grainca", tmp_path / "small.toml", "-o", tmp_path / "out")
     assert r.returncode == 2 and "lattice.seed differs" in one_error_line(r.stderr)
     assert (tmp_path / "out" / "small.h5").stat().st_mtime_ns == before
+
+
+def test_python_m_grainca_says_the_rules_and_the_row_means(small, tmp_path):
+    """Its summary names the rules the scene switches on (what the engine's registry runs,
+    grainca.scene.rules_on) and the last record's row means, one row's as one number."""
+    r = python("-m", "grainca", small / "small.toml", "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"cells, rules: (.*?), dt = ", r.stdout).group(1) == "comminution, segregation, mixing"
+    out = grainca.open(tmp_path / "out" / "small.h5")
+    m = out.mean_size[-1]
+    assert f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}" in r.stdout
+    (tmp_path / "one.toml").write_text(cli.ONE_ROW)
+    r = python("-m", "grainca", tmp_path / "one.toml", "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"cells, rules: (.*?), dt = ", r.stdout).group(1) == "comminution", r.stdout
+    m = grainca.open(tmp_path / "out" / "one.h5").mean_size[-1]
+    assert m.size == 1 and f"mean size {m[0]:.4g} (one row)" in r.stdout and "bottom" not in r.stdout, r.stdout
 
 
 def test_python_m_grainca_bad_scene_exits_2_in_one_line(tmp_path):
