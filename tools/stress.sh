@@ -21,7 +21,10 @@ stop_hogs() {
   for p in "${hogs[@]+"${hogs[@]}"}"; do wait "$p" 2>/dev/null || true; done
   hogs=()
 }
-trap stop_hogs EXIT INT TERM
+trap stop_hogs EXIT
+# A signal stops the script, not only its hogs (the trap alone would carry on to the next run).
+trap 'stop_hogs; exit 130' INT
+trap 'stop_hogs; exit 143' TERM
 
 failed=0
 runs=0
