@@ -35,12 +35,9 @@ import warnings
 
 from . import __version__
 
-EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
-
-
-def _error(msg: str, code: int = EXIT_BAD_INPUT) -> int:
-    print(f"grainca: error: {' '.join(str(msg).split())}", file=sys.stderr)
-    return code
+from ._cli import EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED
+from ._cli import Parser as _Parser
+from ._cli import error as _error
 
 
 def _failed(e: OSError) -> int:
@@ -80,11 +77,6 @@ def _depths(text: str):
     if not d or any(not 0 <= x <= 1 for x in d):
         raise argparse.ArgumentTypeError(f"depths are heights z / H in [0, 1] (got {text!r})")
     return d
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, as the executable's
-        sys.exit(_error(f"{message} (see {self.prog} --help)"))
 
 
 def plot_main(argv) -> int:

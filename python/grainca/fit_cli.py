@@ -11,6 +11,7 @@ import os
 import sys
 
 from . import __version__
+from ._cli import EXIT_FAILED, Parser, error
 
 
 def _param(text: str):
@@ -36,7 +37,7 @@ def _finite(x):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m grainca fit", description=__doc__)
+    p = Parser(prog="python -m grainca fit", description=__doc__)
     p.add_argument("scene", help="the base TOML scene (docs/scenes.md)")
     p.add_argument("observed", help="observations: a grainca output file (.h5) or an .npz with time, z, "
                                     "mean_size (and optionally cdf or grading with size)")
@@ -63,23 +64,20 @@ def main(argv=None) -> int:
     params = {}
     for key, bounds in args.param:
         if key in params:
-            print(f"grainca: error: --param {key} is given twice", file=sys.stderr)
-            return 2
+            return error(f"--param {key} is given twice")
         params[key] = bounds
     try:
         res = fit(args.scene, args.observed, params, model=args.model, seeds=args.seeds, bootstrap=args.bootstrap,
                   use=args.use.split(",") if args.use else None, threads=args.threads, tolerance=args.tolerance,
                   check_seeds=args.check_seeds)
     except (ValueError, FileNotFoundError, TypeError) as e:
-        print(f"grainca: error: {e}", file=sys.stderr)
-        return 2
+        return error(e)
     name = os.path.splitext(os.path.basename(args.scene))[0] + "_fit"
     toml, png, js = (os.path.join(args.out, name + ext) for ext in (".toml", ".png", ".json"))
     try:
         write_outputs(res, summary(res, args), toml, png, js)
     except OSError as e:   # a full disk, a folder that cannot be made: nothing of the three is left
-        print(f"grainca: error: {' '.join(str(e.strerror or e).split())}", file=sys.stderr)
-        return 1
+        return error(e.strerror or e, EXIT_FAILED)
     print(res)
     print(f"wrote {toml}, {png} and {js}")
     return 0

@@ -491,6 +491,12 @@ def test_cli_bad_input_is_one_error_line_and_exit_2(observed_file, tmp_path):
     assert not (tmp_path / "x").exists(), "nothing is written for bad input"
     r = subprocess.run(cmd + ["--param", "segregation.k_s=5"], capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 2 and "KEY=LO:HI" in r.stderr
+    # argparse's own errors (a malformed or a missing option) are one line too, not its usage block
+    for bad in (["--param", "bad"], [], ["--param", "mixing.D=0.001:0.1", "--bootstrap", "x"]):
+        r = subprocess.run(cmd + bad, capture_output=True, text=True, timeout=HANG)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("grainca: error: "), (bad, r.stderr)
+        assert "python -m grainca fit --help" in lines[0], r.stderr
     r = subprocess.run(cmd + ["--param", "mixing.D=0.001:0.1", "--param", "mixing.D=0.01:0.1"],
                        capture_output=True, text=True, timeout=HANG)
     assert r.returncode == 2 and "given twice" in r.stderr
