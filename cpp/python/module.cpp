@@ -192,6 +192,8 @@ PYBIND11_MODULE(_core, m) {
     m.attr("format_version") = io::format_version;
     m.attr("snapshot_format_name") = io::snapshot_format_name;
     m.attr("sweep_format_name") = io::sweep_format_name;
+    m.def("step_at", static_cast<std::int64_t (*)(double, double)>(&step_at), py::arg("t"), py::arg("dt"),
+          "The step count at model time t: t / dt when a whole number of steps, else the first step after t.");
     m.def("checkpoint_fallback_warning", &io::checkpoint_fallback_warning, py::arg("why"), py::arg("used"));
     m.def("snapshot_file_name", &io::snapshot_file_name);
     m.def("snapshot_file_index", &io::snapshot_file_index);

@@ -25,7 +25,6 @@ no half-written file.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -191,7 +190,7 @@ def _row_means(m) -> str:
 
 def _continuum(args) -> int:
     """--model continuum: solve at the records the engine would take and write DIR/NAME.h5."""
-    from . import continuum, figures, io
+    from . import _core, continuum, figures, io
     from .scene import load_scene
 
     try:
@@ -200,9 +199,10 @@ def _continuum(args) -> int:
         if why:
             raise ValueError(f"the continuum cannot express this scene: {why}")
         dt, end = sc["time"]["dt"], sc["time"]["end"]
-        end_steps = max(1, round(end / dt)) if abs(end / dt - round(end / dt)) < 1e-9 else math.ceil(end / dt)
+        # the engine's schedule (cpp/include/grainca/io/runner.hpp, docs/output.md "Records")
+        end_steps = max(1, _core.step_at(end, dt))
         every = sc.get("output", {}).get("every")
-        step = max(1, round(every / dt)) if every else max(1, end_steps // 100)   # docs/output.md, Records
+        step = max(1, _core.step_at(every, dt)) if every else max(1, end_steps // 100)
         steps = sorted(set(list(range(0, end_steps, step)) + [end_steps]))
         name = os.path.splitext(os.path.basename(args.scene))[0]
         if args.form != "ca":  # each form its own file, so both can sit in one folder

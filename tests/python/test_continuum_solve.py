@@ -277,6 +277,26 @@ def test_python_m_grainca_model_continuum_writes_the_file(tmp_path, capsys):
     assert not (tmp_path / "out2" / "b.h5").exists()
 
 
+@pytest.mark.parametrize("every, end", [("0.024", "0.12"), ("0.025", "0.15"), ("0.03", "0.12"), (None, "0.37")])
+def test_python_m_grainca_model_continuum_records_at_the_engines_steps(tmp_path, every, end):
+    """--model continuum records where the engine does: a spacing between two steps is taken
+    up to the next step (every / dt = 2.4 and 2.5 record every 3 steps; rounding
+    gave 2 for both, 2.5 rounding half to even), a whole one as it is, and without
+    [output] every, every end / 100 steps."""
+    import grainca
+    from grainca.__main__ import main
+    from _grainca_cli import run
+    scene = tmp_path / "s.toml"
+    scene.write_text(f'[lattice]\nnz = 8\nnx = 100\nseed = 1\n[time]\ndt = 0.01\nend = {end}\n'
+                     '[initial]\nkind = "powerlaw"\nalpha = -2.0\n[segregation]\nk_s = 1.0\n'
+                     + (f'[output]\nevery = {every}\n' if every else ''))
+    assert main([str(scene), "--model", "continuum", "-o", str(tmp_path / "out")]) == 0
+    r = run("run", scene, "-o", tmp_path / "ca.h5", "-q")
+    assert r.returncode == 0, r.stderr
+    ca, co = grainca.open(tmp_path / "ca.h5"), grainca.open(tmp_path / "out" / "s.h5")
+    assert list(co.step) == list(ca.step) and len(ca.step) > 2
+
+
 def test_literal_conversion_runs_the_brick_walls_effective_rates_and_refuses_p_above_one():
     # literal: the effective pair rate 2R/(2 - R dt) > R, so segregation runs ahead of the
     # calibrated rule (docs/model.md); rows still keep their volume; the paper form ignores it

@@ -70,6 +70,14 @@ inline std::optional<std::int64_t> whole_steps(double t, double dt) {
     return std::nullopt;
 }
 
+// The step count at model time t: t / dt when it is a whole number of steps, else the
+// first step after t. Every schedule (the end, the records, the snapshots) is read so,
+// whichever front end computes it (grainca._core.step_at for Python's).
+inline std::int64_t step_at(double t, double dt) {
+    if (const std::optional<std::int64_t> n = whole_steps(t, dt)) return *n;
+    return static_cast<std::int64_t>(std::ceil(t / dt));
+}
+
 struct ShearParams {
     ShearProfile profile = ShearProfile::simple;
     std::vector<double> values;  // custom profile, N_z values

@@ -213,10 +213,7 @@ class Simulation {
 
     // The step count at model time t: round(t / dt) when t is a whole number of
     // steps to within rounding, otherwise the first step at or after t.
-    std::int64_t step_at(double t) const {
-        if (const std::optional<std::int64_t> n = whole_steps(t, scene_.time.dt)) return *n;
-        return static_cast<std::int64_t>(std::ceil(t / scene_.time.dt));
-    }
+    std::int64_t step_at(double t) const { return grainca::step_at(t, scene_.time.dt); }
 
     std::int64_t run_until(double t, const Observer& observe = {}) { return run_to_step(step_at(t), observe); }
 
