@@ -1,6 +1,6 @@
 // The rules grainca ships, in the one registry (rule.hpp). A new rule is its header
 // and one line: here for a shipped rule, or `static const bool r = register_rule<R>();`
-// in any translation unit of a program that wants it (cpp/tests/test_rule_registry.cpp
+// in any translation unit of a program that wants it (cpp/tests/io/test_rule_registry.cpp
 // adds one that way). Registration happens before main (static initialisation); the
 // first use of the registry (a scene parsed, a Simulation built) seals it.
 #pragma once
