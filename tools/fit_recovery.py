@@ -65,10 +65,23 @@ ALL_THREE_20 = {
     "mixing": {"D": 0.05},
 }
 
+# The held-out case of issue 27 (a two-parameter fit of a 40 x 1000 model, observations to t = 4), as
+# near as its description goes: the segregation + mixing case on twice the rows and five times the
+# columns, run four times as long, with a diffusion length over the run of about a fifth of the height.
+SEG_MIX_40 = {
+    "lattice": {"nz": 40, "nx": 1000, "seed": 1},
+    "time": {"dt": 0.005, "end": 4.0},
+    "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
+    "segregation": {"k_s": 1.0},
+    "mixing": {"D": 0.01},
+}
+
 CASES = {
     # name: (scene with the true values, {key: bounds}, start, times, sizes or None)
     "segregation+mixing": (SEG_MIX, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
                            {"segregation.k_s": 2.5, "mixing.D": 0.005}, np.linspace(0, 1, 11), None),
+    "segregation+mixing at 40 x 1000": (SEG_MIX_40, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
+                                        {"segregation.k_s": 2.5, "mixing.D": 0.005}, np.linspace(0, 4, 11), None),
     "comminution": (CRUSH, {"comminution.k_b": (0.1, 10.0), "comminution.beta": (0.05, 0.5)},
                     {"comminution.k_b": 3.0, "comminution.beta": 0.4}, np.linspace(0, 3, 7),
                     np.logspace(-6, 0, 25)),
@@ -120,6 +133,15 @@ def print_summary(summary):
               f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
 
 
+def ca_runs(res):
+    """The CA's engine runs of a fit (each seed one, the continuum's check among them): FitResult.model_runs
+    since issue 27; before it, the CA fit's evaluations and the check's runs."""
+    if getattr(res, "model_runs", None):
+        return res.model_runs["ca"]
+    check = len(res.model_check["seeds"]) if res.model_check is not None else 0
+    return (res.n_evaluations if res.model == "ca" else 0) + check
+
+
 def run_case(name, data_seeds):
     scene, params, start, times, sizes = CASES[name]
     truth = truth_of(scene, params)
@@ -135,14 +157,16 @@ def run_case(name, data_seeds):
         # spread over data seeds would miss it (a first run of this tool did that)
         res = grainca.fit(base, obs, params, seeds=[1000 * s])
         wall = time.perf_counter() - t0
+        runs = ca_runs(res)
         print(f"  {name}, data seed {100 + s}: " + ", ".join(
             f"{k} = {res.values[k]:.4g} +- {res.uncertainty[k]:.2g}" for k in params)
-            + f"; {res.n_evaluations} runs, {wall:.1f} s", flush=True)
+            + f"; {res.n_evaluations} evaluations, {runs} CA runs, {wall:.1f} s", flush=True)
         fits.append({"data_seed": 100 + s, "interval": res.interval,
                      "model_seeds": res.seeds + [x for f in res.bootstrap_fits for x in f["seeds"]],
                      "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values,
                      "uncertainty": res.uncertainty,
-                     "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
+                     "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "ca_runs": runs,
+                     "model_runs": getattr(res, "model_runs", None), "wall": wall,
                      "cost": res.cost, "notes": res.notes, "model": res.model, "model_reason": res.model_reason,
                      "model_check": res.model_check})
         if grainca.continuum.expressible(base) is None and sizes is None:
@@ -211,6 +235,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated cases (segregation+mixing, comminution, "
                                                  "all three, example)")
     ap.add_argument("--data-seeds", type=int, default=5)
+    ap.add_argument("--data-seed-list", default=None, help="comma-separated data seed indices (1 for 101, ...) "
+                                                          "instead of 1..--data-seeds")
     ap.add_argument("--json", default=None, help="results file (default docs/fitting/recovery.json; cases already "
                                                  "in it and not re-run are kept)")
     args = ap.parse_args(argv)
@@ -226,7 +252,9 @@ def main(argv=None) -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 results["example"] = worked_example(tmp)
             continue
-        results[name] = run_case(name, list(range(1, args.data_seeds + 1)))
+        seeds = ([int(x) for x in args.data_seed_list.split(",")] if args.data_seed_list
+                 else list(range(1, args.data_seeds + 1)))
+        results[name] = run_case(name, seeds)
     results["machine"] = "shared 2-core machine, other engineers' builds running; wall times good to a factor ~2"
     with open(out + ".part", "w") as f:
         json.dump(results, f, indent=1, default=float)
@@ -245,8 +273,8 @@ def main(argv=None) -> int:
             print_summary(r["continuum_summary"])
         print("\nmodels chosen by auto: " + ", ".join(f["model"] for f in r["fits"]))
         walls = [f["wall"] for f in r["fits"]]
-        ev = [f["evaluations"] for f in r["fits"]]
-        print(f"\ncost: {np.mean(ev):.0f} model runs ({r['cell_updates_per_run']:.2g} cell-updates each), "
+        ev = [f.get("ca_runs", f["evaluations"]) for f in r["fits"]]
+        print(f"\ncost: {np.mean(ev):.0f} CA runs ({r['cell_updates_per_run']:.2g} cell-updates each), "
               f"{np.mean(walls):.1f} s per fit (min {min(walls):.1f}, max {max(walls):.1f})")
     return 0
 

@@ -34,6 +34,11 @@ the fit's noise is removed from its curvature (regression dilution would shorten
 every step), and the centre moves to the minimiser of the expected cost. It runs
 twice, the second pass from the first's end with the full box again (one pass froze
 short of the minimum along the k_s-D valley: docs/fitting.md, why D came back low).
+Fewer runs (``warm``): after the continuum (``"auto"``) the CA starts at the continuum's
+CA-equivalent answer with no scan and one pass, and adopts the check's runs; the re-fits
+start at their own linearised step from the first fit's answer; every pass reads every
+run of its seeds in its box; and a pass stops when its step is below 0.25 of the standard
+error its regression gives. ``FitResult.model_runs`` counts the runs.
 
 Uncertainty (standard errors, see docs/fitting.md):
 - ``curvature``: the Gauss-Newton sandwich ``A^-1 J^T V J A^-1`` (``A = J^T J``,
@@ -63,7 +68,8 @@ coordinates), ``problem`` (the checked arguments), ``sampling`` (the one rule by
 the CA is read at given times and heights, shared by ``observe``), ``models`` (the CA
 and the continuum), ``reduction`` (the CA residuals' exact reduction), ``objective``
 (the residuals, the cache of runs, the history and the notes), ``optimisers``,
-``uncertainty`` (the terms above, the weak-direction profile among them), ``choice``
+``warm`` (the warm starts, the adopted runs and the early stop), ``uncertainty`` (the
+terms above, the weak-direction profile among them), ``choice``
 (the continuum's check and ``model="auto"``), ``run`` (the fit with one model) and
 ``result`` (``FitResult``).
 """
@@ -82,6 +88,7 @@ from .parameters import parse_params, start_point
 from .result import FitResult
 from .run import fit_model
 from .sampling import observe
+from .warm import continuum_start
 
 __all__ = ["fit", "FitResult", "Observation", "as_observation", "observe"]
 
@@ -170,23 +177,34 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         threads=threads, t_start=t_start)
     checks.check_reachable_bounds(base, plist, threads)   # the first engine run: a Simulation at the top k_s
     reason = continuum_refusal(problem, model)            # a trial solve, where the continuum may be used
+    ca = CAModel(obs, use_mean, use_grading, threads)      # one CA for the check and the fit: its runs are shared
     if model == "ca" or reason:
-        return fit_model(problem, CAModel(obs, use_mean, use_grading, threads),
-                         "asked for" if model == "ca" else f"since {reason}")
+        return _counted(fit_model(problem, ca, "asked for" if model == "ca" else f"since {reason}"), ca)
     from .. import continuum
 
-    res_c = fit_model(problem, ContinuumModel(obs, use_mean, use_grading, continuum.solve),
-                      "asked for" if model == "continuum" else "")
+    cont = ContinuumModel(obs, use_mean, use_grading, continuum.solve)
+    res_c = fit_model(problem, cont, "asked for" if model == "continuum" else "", ca=ca)
     if model == "continuum":
-        return res_c
+        return _counted(res_c, ca, cont)
     # model="auto": keep the cheaper continuum if its measured difference from the CA is within the tolerance
     ok, why = auto_choice(res_c, plist, tolerance)
     if ok:
         res_c.model_reason = f"since {why}"
-        return res_c
-    res = fit_model(problem, CAModel(obs, use_mean, use_grading, threads), f"since {why}")
+        return _counted(res_c, ca, cont)
+    # else the CA, from the continuum's CA-equivalent answer, with the check's runs (warm.py)
+    res = fit_model(problem, ca, f"since {why}", warm_start=continuum_start(res_c.model_check, res_c.values, plist))
     res.model_check = res_c.model_check
     if res_c.model_check is not None:
         res.notes.append("the continuum's fit (not used): " + ", ".join(
             f"{k} = {v:.4g} +- {res_c.uncertainty[k]:.2g}" for k, v in res_c.values.items()))
+    return _counted(res, ca, cont, res_c)
+
+
+def _counted(res: FitResult, ca: CAModel, cont: Optional[ContinuumModel] = None,
+             before: Optional[FitResult] = None) -> FitResult:
+    """``res`` with the model runs of the whole call (the continuum's fit and check before a CA fit among
+    them)."""
+    reused = res.model_runs.get("reused", 0) + (before.model_runs.get("reused", 0) if before else 0)
+    res.model_runs = {"ca": ca.runs, "continuum": cont.runs if cont is not None else 0, "reused": reused,
+                      "adopted": res.model_runs.get("adopted", 0)}
     return res

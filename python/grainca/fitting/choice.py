@@ -63,6 +63,7 @@ def continuum_check(ca, objective: Objective, est: Estimate, curv: Curvature, se
     shifts, means, grads, deltas = [], [], [], []
     for s in seeds:
         m, g = ca.predict(scene, [s])
+        ca.kept.append((scene, int(s), m, g))   # the CA fit that may follow adopts it (warm.adopt_check_runs)
         deltas.append(objective.residuals(m, g) - est.r)
         shifts.append(curv.A_inv @ (curv.J.T @ deltas[-1]))
         means.append(m)

@@ -47,6 +47,10 @@ class CAModel:
     def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, threads: Optional[int]):
         self.obs, self.use_mean, self.use_grading, self.threads = obs, use_mean, use_grading, threads
         self._plans = {}
+        self.runs = 0            #: engine runs made (one per seed): FitResult.model_runs["ca"]
+        #: runs kept with their scene, [(scene, seed, mean_size, cdf)], for a later fit to adopt (the
+        #: continuum's check keeps its runs: warm.adopt_check_runs)
+        self.kept = []
 
     def _plan(self, dt: float):
         """The steps the observed times need (run to the lower, record, one more step if a time
@@ -90,6 +94,7 @@ class CAModel:
             sc = copy.deepcopy(scene)
             sc["lattice"]["seed"] = int(seed)
             sim = Simulation(sc, threads=self.threads)
+            self.runs += 1
             means, cdfs = record(sim, needed, cdf_steps, obs.size if self.use_grading else None)
             # The two rows around each observed height at each time: element by element the same
             # sums as interpolating every row in time and then in height, in arrays the size of the
@@ -134,10 +139,12 @@ class ContinuumModel:
 
     def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, solve):
         self.obs, self.use_mean, self.use_grading, self.solve = obs, use_mean, use_grading, solve
+        self.runs = 0            #: solves made: FitResult.model_runs["continuum"]
 
     def predict(self, scene: dict, seeds=None):
         obs = self.obs
         t_all = model_times(obs, self.use_mean, self.use_grading)
+        self.runs += 1
         res = self.solve(scene, t_all, form="ca")
         t = np.asarray(res.t, dtype=float)
         zc = np.asarray(res.z, dtype=float)

@@ -58,6 +58,7 @@ class Objective:
         # a constant times the data.
         self.cache: Dict[tuple, tuple] = {}
         self.keep = None if self.is_ca else 4 * (len(plist) + 1)
+        self.reused = 0          #: evaluations answered from the cache, not by a run (FitResult.model_runs)
 
     def scene_at(self, u) -> dict:
         return scene_at(self.base, self.plist, u)
@@ -78,6 +79,7 @@ class Objective:
         ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
         sc = self.scene_at(u)
         if ukey in self.cache:
+            self.reused += 1
             r, refused = self.cache[ukey]
             if prediction and refused is None:   # the runs are deterministic: the same values again
                 m, g = self.model.predict(sc, run_seeds)
@@ -118,9 +120,18 @@ class Objective:
                     break
         return J
 
-    def runs(self) -> Dict[tuple, Optional[np.ndarray]]:
-        """The residuals of every cached run with the fit's own seeds, by point (None: refused)."""
-        return {k[0]: c[0] if c[1] is None else None for k, c in self.cache.items() if k[1] == tuple(self.seeds)}
+    def runs(self, run_seeds: Optional[Sequence[int]] = None) -> Dict[tuple, Optional[np.ndarray]]:
+        """The residuals of every cached run with ``run_seeds`` (default the fit's own), by point (None:
+        refused)."""
+        key = tuple(run_seeds or self.seeds)
+        return {k[0]: c[0] if c[1] is None else None for k, c in self.cache.items() if k[1] == key}
+
+    def adopt(self, u, run_seeds: Sequence[int], m, g) -> None:
+        """Enter a run made elsewhere (the model's values ``m``, ``g`` at ``u`` with ``run_seeds``) in the
+        cache, as if evaluated: the runs are deterministic, so a later request for it needs no run."""
+        ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
+        if ukey not in self.cache:
+            self.cache[ukey] = (self.residuals(m, g), None)
 
     def refusals(self) -> List[dict]:
         """The runs the engine refused, in order."""

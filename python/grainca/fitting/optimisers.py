@@ -21,8 +21,14 @@ from .parameters import values_at
 _PASSES = 2            # regression Gauss-Newton passes of a CA fit (docs/fitting.md: why D came back low; 4 did not reach the all-three N_z = 20 optimum either)
 
 
-def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seeds: Optional[Sequence[int]] = None):
-    """Scan, then the local method; the fit with one set of seeds: (u, message)."""
+def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seeds: Optional[Sequence[int]] = None,
+            warm: bool = False, stop=None):
+    """Scan, then the local method; the fit with one set of seeds: (u, message).
+
+    ``warm``: x0 is already near the answer (the continuum's fit, or for a re-fit its own linearised
+    step from the first fit's answer: ``warm.py``): no scan, and one pass of the CA's local method (the
+    second pass is a restart from near the answer, which a warm start already is). ``stop``: the CA's
+    early stop (``warm.stop_rule``)."""
     kind = "objective" if run_seeds is None else "bootstrap"
     r0, _, refused0 = objective.evaluate(np.array(x0), kind, run_seeds)
     if refused0 is not None:
@@ -30,7 +36,7 @@ def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seed
     # A space-filling scan (Latin hypercube, fixed seed) picks the start: the CA's cost is flat and
     # noisy far from the optimum, where a local method given a poor start stops early.
     u_start, c_start = np.array(x0, dtype=float), float(r0 @ r0)
-    if scan > 0:
+    if scan > 0 and not warm:
         from scipy.stats import qmc
 
         for u in qmc.LatinHypercube(d=len(objective.plist), seed=0).random(scan):
@@ -38,23 +44,27 @@ def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seed
             if refused is None and float(r @ r) < c_start:
                 u_start, c_start = u, float(r @ r)
     if objective.is_ca:
-        return regression_passes(objective, u_start, budget, run_seeds)
+        return regression_passes(objective, u_start, budget, run_seeds, passes=1 if warm else _PASSES, stop=stop)
     return trust_region(objective, u_start, budget, h, run_seeds)
 
 
-def regression_passes(objective: Objective, u0, budget: int, run_seeds=None):
-    """The CA's local fit: two passes of the regression Gauss-Newton, the second from the first's end.
+def regression_passes(objective: Objective, u0, budget: int, run_seeds=None, passes: int = _PASSES, stop=None):
+    """The CA's local fit: ``passes`` passes of the regression Gauss-Newton, each from the previous one's end.
 
-    The second restarts with the full radius and its own runs. One pass from a start along the
+    The second restarts with the full radius. One pass from a start along the
     k_s-D valley froze short of the minimum on the side it came from (the radius shrinks every
     iteration while the steps along the weakly curved valley are shortened by the noise floor of
     the curvature): measured on the segregation + mixing case of docs/fitting.md from the scan's
     start, D 16 % low with twice the linearised spread; the restart's +- radius points bracket the
-    minimum, and both went away (docs/fitting.md)."""
+    minimum, and both went away (docs/fitting.md). Every pass regresses on every run of its seeds in
+    its box (the cache: the scan's, an earlier pass's, the continuum check's), not only its own; a pass
+    that starts near the answer (every pass but a cold start's first) shrinks its box faster once the
+    minimum lies well inside it (``settle``)."""
     kind = "objective" if run_seeds is None else "bootstrap"
     u1, msg = u0, ""
-    for _ in range(_PASSES):
-        u1, msg = regression_gauss_newton(lambda u: objective.evaluate(u, kind, run_seeds), u1, budget)
+    for k in range(passes):
+        u1, msg = regression_gauss_newton(lambda u: objective.evaluate(u, kind, run_seeds), u1, budget,
+                                          pts=objective.runs(run_seeds), settle=k > 0 or passes == 1, stop=stop)
     return u1, msg
 
 
@@ -94,7 +104,8 @@ def _box_step(pts, centre, rad):
     return res.x, n
 
 
-def regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, smallest: float = 0.01):
+def regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, smallest: float = 0.01,
+                            pts: Optional[Dict[tuple, Optional[np.ndarray]]] = None, settle: bool = False, stop=None):
     """Minimise |r(u)|^2 on the unit cube for a noisy residual vector r (the CA's).
 
     Each iteration evaluates the centre and the 2p points centre +- radius along each
@@ -102,37 +113,52 @@ def regression_gauss_newton(evaluate, u0, budget: int, radius: float = 0.2, smal
     the radius (so the noise of single runs averages out), and moves the centre to
     the minimiser of the expected cost in the box of that radius (``local_quadratic``).
     The radius shrinks every iteration, by 0.8, or by 0.95 when the step reached its
-    edge. The answer is the last centre,
+    edge, or with ``settle`` by 0.5 when the step stayed within a quarter of it (the box is
+    then wider than the minimum needs). The answer is the last centre,
     the model's minimiser, not the best single evaluation (which favours lucky noise).
-    Returns (centre, message).
+    ``pts``: runs already made with these seeds ({point: residuals or None}), read by the regression
+    as its own (and the new runs are added to it). ``stop(regression, step)``: True ends the pass
+    early (``warm.stop_rule``: the step below a fraction of the standard error). ``budget`` counts
+    the new runs. Returns (centre, message).
     """
     u = np.clip(np.asarray(u0, dtype=float), 0.0, 1.0)
     p = u.size
-    pts: Dict[tuple, Optional[np.ndarray]] = {}
+    pts = {} if pts is None else pts
+    made = [0]
+
+    def run(v):
+        made[0] += 1
+        return evaluate(v)
+
     message = "evaluation budget used"
     for _ in range(100):
-        if len(pts) + 2 * p + 1 > budget:
+        if made[0] + 2 * p + 1 > budget:
             break
-        _evaluated(pts, evaluate, u)
+        _evaluated(pts, run, u)
         for i in range(p):
             for sgn in (1.0, -1.0):
                 v = u.copy()
                 v[i] += sgn * radius
                 if 0.0 <= v[i] <= 1.0:
-                    _evaluated(pts, evaluate, v)
+                    _evaluated(pts, run, v)
                 else:   # at a bound: the mirrored point keeps two points on the axis
                     v[i] = u[i] - 2 * sgn * radius
                     if 0.0 <= v[i] <= 1.0:
-                        _evaluated(pts, evaluate, v)
+                        _evaluated(pts, run, v)
         d, n = _box_step(pts, u, radius)
         if d is None:
             message = "too few admissible evaluations near the centre (the engine refused the others)"
             break
+        centre = u
         u = np.clip(u + d, 0.0, 1.0)
         # The radius shrinks every iteration (faster when the step stays inside it): with a noisy cost a
         # ratio test cannot tell a good step from a lucky one, and a radius kept open lets noise-driven
         # steps random-walk the centre.
-        radius *= 0.95 if np.max(np.abs(d)) >= 0.99 * radius else 0.8
+        edge = np.max(np.abs(d)) >= 0.99 * radius
+        if stop is not None and not edge and stop(local_regression(pts, centre, radius), d):
+            message = "the step fell below the early-stop fraction of the standard error"
+            break
+        radius *= 0.95 if edge else (0.5 if settle and np.max(np.abs(d)) < 0.25 * radius else 0.8)
         if radius < smallest:
             message = f"the trust radius fell below {smallest} of the range"
             break
@@ -182,3 +208,24 @@ def positive(A, noise_level=0.0):
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     floor = max(noise_level, 1e-9 * max(float(np.max(np.abs(w))), 1e-300))
     return (V * np.maximum(w, floor)) @ V.T
+
+
+def sandwich(objective: Objective, r: np.ndarray, J: np.ndarray, M: np.ndarray, noise: np.ndarray):
+    """The Gauss-Newton sandwich at residuals r with Jacobian J (for the CA a regression's, with its
+    design's M and residual noise; zeros for the continuum): the per-residual variance V of each block,
+    A = J^T J corrected for the regression's noise (before the floor and after), A^-1, the covariance
+    A^-1 J^T V J A^-1 and the largest eigenvalue of M's slope block. Returns (V, A_raw, A, A_inv, cov, m_top)."""
+    p = J.shape[1]
+    dof = max(1, objective.n_obs - p)
+    var = np.zeros(objective.n_res)
+    for i, (name, data, _) in enumerate(objective.blocks):
+        sel = objective.block_of == i
+        c0_i = objective.reduced[name].c0 if name in objective.reduced else 0.0
+        var[sel] = (np.sum(r[sel] ** 2) + c0_i) / data.size * objective.n_obs / dof
+    # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see local_quadratic)
+    m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if objective.is_ca else 0.0
+    A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
+    A = positive(A_raw, float(np.sum(noise)) * m_top)
+    A_inv = np.linalg.pinv(A)
+    B = positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:], float(np.sum(var * noise)) * m_top)
+    return var, A_raw, A, A_inv, A_inv @ B @ A_inv, m_top

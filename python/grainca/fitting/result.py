@@ -38,6 +38,10 @@ class FitResult:
     model_check: Optional[dict] = None
     log_scale: Dict[str, bool] = field(default_factory=dict)
     bounds: Dict[str, Tuple[float, float]] = field(default_factory=dict)
+    #: the model runs of the whole call to fit: "ca" engine runs (one per seed, the continuum's check among
+    #: them), "continuum" solves, "reused" evaluations answered from the cache instead of a run, and
+    #: "adopted" the check's CA runs entered in the CA fit's cache (docs/fitting.md, fewer runs)
+    model_runs: Dict[str, int] = field(default_factory=dict)
 
     def __str__(self) -> str:
         name = "CA" if self.model == "ca" else self.model

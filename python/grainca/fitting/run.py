@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time as _time
+from typing import Optional
 
 import numpy as np
 
@@ -15,16 +16,25 @@ from .objective import Objective
 from .optimisers import one_fit
 from .problem import Problem
 from .result import FitResult
+from .warm import adopt_check_runs, stop_rule
 
 
-def fit_model(problem: Problem, model, model_reason: str) -> FitResult:
+def fit_model(problem: Problem, model, model_reason: str, ca: Optional[CAModel] = None,
+              warm_start=None) -> FitResult:
     """Fit ``model`` to the problem: scan and local fit, the re-fits with fresh seeds (CA), the estimate
-    and its uncertainty terms (and, for the continuum, its check against the CA)."""
+    and its uncertainty terms (and, for the continuum, its check against the CA, run with ``ca``, which
+    keeps its runs for the CA fit that may follow). ``warm_start``: the CA's start from the continuum's
+    fit (warm.continuum_start), with no scan, one pass and the early stop; the check's runs kept by
+    ``model`` are adopted into the fit's cache."""
     pb = problem
     objective = Objective(model, pb.base, pb.plist, pb.obs, pb.weights, pb.use_mean, pb.use_grading, pb.seeds)
     is_ca = objective.is_ca
     h = pb.jacobian_step if pb.jacobian_step is not None else (0.05 if is_ca else 0.01)
-    u_main, message = one_fit(objective, pb.x0, pb.scan, pb.budget, h)
+    adopted = adopt_check_runs(objective, model) if is_ca else 0
+    if is_ca and warm_start is not None:
+        u_main, message = one_fit(objective, warm_start, pb.scan, pb.budget, h, warm=True, stop=stop_rule(objective))
+    else:
+        u_main, message = one_fit(objective, pb.x0, pb.scan, pb.budget, h, stop=stop_rule(objective) if is_ca else None)
     est = unc.bootstrap(objective, u_main, pb.x0, pb.bootstrap, pb.scan, pb.budget, h)
     cost = float(est.r @ est.r) + objective.c0
     curv = unc.curvature(objective, est, h)
@@ -36,7 +46,7 @@ def fit_model(problem: Problem, model, model_reason: str) -> FitResult:
             se_u["data"] = data_se
     model_check = None
     if not is_ca and pb.check_seeds:
-        model_check = _checked(objective, est, curv, pb, se_u)
+        model_check = _checked(objective, est, curv, pb, se_u, ca)
     total_u = unc.total(se_u, is_ca)
     plist, u_best = pb.plist, est.u
     values = {p.key: p.to_value(u) for p, u in zip(plist, u_best)}
@@ -58,13 +68,14 @@ def fit_model(problem: Problem, model, model_reason: str) -> FitResult:
         prediction=est.prediction, prediction_seed_sets=est.prediction_seed_sets, seeds=list(pb.seeds),
         bootstrap_fits=est.re_fits, n_evaluations=len(objective.history), model_check=public_check(model_check, plist),
         wall_time=_time.perf_counter() - pb.t_start, message=message, notes=objective.notes,
-        log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist})
+        log_scale={p.key: p.log for p in plist}, bounds={p.key: (p.lo, p.hi) for p in plist},
+        model_runs={"reused": objective.reused, "adopted": adopted})
 
 
-def _checked(objective: Objective, est, curv, pb: Problem, se_u: dict):
+def _checked(objective: Objective, est, curv, pb: Problem, se_u: dict, ca: Optional[CAModel]):
     """The continuum's check against the CA at its estimate, entered in ``se_u`` as its model (and data) term;
     None, with a note, if the engine refuses a run."""
-    ca = CAModel(pb.obs, pb.use_mean, pb.use_grading, pb.threads)
+    ca = ca or CAModel(pb.obs, pb.use_mean, pb.use_grading, pb.threads)
     try:
         mc = continuum_check(ca, objective, est, curv, pb.check_seeds)
     except ValueError as e:

@@ -20,8 +20,9 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .objective import Objective
-from .optimisers import local_regression, one_fit, positive
+from .optimisers import local_regression, one_fit, sandwich
 from .parameters import values_at
+from .warm import refit_start, stop_rule
 
 
 @dataclass
@@ -53,15 +54,22 @@ class Curvature:
 
 def bootstrap(objective: Objective, u_main, x0, count: int, scan: int, budget: int, h: float) -> Estimate:
     """CA: the same fit with ``count`` fresh sets of seeds. The estimate is the mean of all the fits
-    (in the fitting coordinate) and their spread / sqrt(count) its error from the CA's own noise."""
+    (in the fitting coordinate) and their spread / sqrt(count) its error from the CA's own noise.
+    Each re-fit starts warm, at its own linearised step from the first fit's answer (warm.refit_start),
+    with the early stop (warm.stop_rule)."""
     fits, re_fits = [u_main], []
     seeds = objective.seeds
     if objective.is_ca and count > 0:
         top = max(seeds)
+        stop = stop_rule(objective)
         for k in range(count):
             s_k = [top + 1 + k * len(seeds) + j for j in range(len(seeds))]
             try:
-                u_k, _ = one_fit(objective, x0, scan, budget, h, s_k)
+                try:
+                    start = refit_start(objective, u_main, s_k, h)
+                    u_k, _ = one_fit(objective, start, scan, budget, h, s_k, warm=True, stop=stop)
+                except ValueError:   # the engine refused the warm start: the cold fit, as the first one
+                    u_k, _ = one_fit(objective, x0, scan, budget, h, s_k, stop=stop)
             except ValueError as e:
                 objective.notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
                 continue
@@ -93,19 +101,8 @@ def curvature(objective: Objective, est: Estimate, h: float) -> Curvature:
     else:
         J = objective.jacobian(est.u, h)
         M, noise = np.zeros((p + 1, p + 1)), np.zeros(objective.n_res)
-    dof = max(1, objective.n_obs - p)
-    var = np.zeros(objective.n_res)
-    for i, (name, data, _) in enumerate(objective.blocks):
-        sel = objective.block_of == i
-        c0_i = objective.reduced[name].c0 if name in objective.reduced else 0.0
-        var[sel] = (np.sum(est.r[sel] ** 2) + c0_i) / data.size * objective.n_obs / dof
-    # the regression's noise inflates J^T J and J^T V J by tr(Sigma) M and tr(V Sigma) M (see local_quadratic)
-    m_top = float(np.max(np.linalg.eigvalsh(M[1:, 1:]))) if objective.is_ca else 0.0
-    A_raw = J.T @ J - float(np.sum(noise)) * M[1:, 1:]
-    A = positive(A_raw, float(np.sum(noise)) * m_top)
-    A_inv = np.linalg.pinv(A)
-    B = positive((J.T * var) @ J - float(np.sum(var * noise)) * M[1:, 1:], float(np.sum(var * noise)) * m_top)
-    return Curvature(J, M, noise, var, A_raw, A, A_inv, A_inv @ B @ A_inv, m_top)
+    var, A_raw, A, A_inv, cov, m_top = sandwich(objective, est.r, J, M, noise)
+    return Curvature(J, M, noise, var, A_raw, A, A_inv, cov, m_top)
 
 
 def curvature_term(objective: Objective, curv: Curvature, est: Estimate, h: float) -> np.ndarray:
