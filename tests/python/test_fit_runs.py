@@ -17,8 +17,8 @@ START = {"segregation.k_s": 2.5, "mixing.D": 0.005}
 # The CA runs grainca 0.2.0 (main f3ab5a5, before issue 27) made for the two calls below: measured with that
 # code (a fixed-seed fit is deterministic: these are its n_evaluations, plus the continuum check's 8 runs for
 # "auto"). Every one of its fits began with a scan of 1 + 16 runs and ran two passes on its own runs.
-OLD_RUNS_CA = None
-OLD_RUNS_AUTO = None
+OLD_RUNS_CA = 475
+OLD_RUNS_AUTO = 475 + 8
 
 
 @pytest.fixture

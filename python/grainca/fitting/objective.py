@@ -59,6 +59,9 @@ class Objective:
         self.cache: Dict[tuple, tuple] = {}
         self.keep = None if self.is_ca else 4 * (len(plist) + 1)
         self.reused = 0          #: evaluations answered from the cache, not by a run (FitResult.model_runs)
+        # The model's values of the evaluations asked for with prediction=True (the estimate with each seed
+        # set: a few, of the observations' size), so that a second request needs no run.
+        self.predictions: Dict[tuple, dict] = {}
 
     def scene_at(self, u) -> dict:
         return scene_at(self.base, self.plist, u)
@@ -79,19 +82,21 @@ class Objective:
         ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
         sc = self.scene_at(u)
         if ukey in self.cache:
-            self.reused += 1
             r, refused = self.cache[ukey]
-            if prediction and refused is None:   # the runs are deterministic: the same values again
+            if prediction and refused is None and ukey not in self.predictions:
+                # the runs are deterministic: the same values again (a run, but not a new one for history)
                 m, g = self.model.predict(sc, run_seeds)
-                return r, {"mean_size": m, "cdf": g}, refused
-            return r, None, refused
+                self.predictions[ukey] = {"mean_size": m, "cdf": g}
+                return r, self.predictions[ukey], refused
+            self.reused += 1
+            return r, (self.predictions[ukey] if prediction and refused is None else None), refused
         vals = values_at(self.plist, u)
         refused = pred = None
         try:
             m, g = self.model.predict(sc, run_seeds)
             r = self.residuals(m, g)
             if prediction:
-                pred = {"mean_size": m, "cdf": g}
+                pred = self.predictions[ukey] = {"mean_size": m, "cdf": g}
         except ValueError as e:
             # the engine refused the trial (e.g. segregation c > 2 mid-run): a large residual makes the
             # trust region step back; the note says so
