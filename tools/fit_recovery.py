@@ -129,7 +129,8 @@ def summarise(truth, fits, params=None):
 def print_summary(summary):
     """The Markdown rows of a summary (summarise): one per coefficient."""
     for k, s in summary.items():
-        print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
+        sd = s["sd_over_data_seeds"]   # None for one data seed
+        print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {'-' if sd is None else f'{sd:.2g}'} | "
               f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 import grainca
@@ -83,15 +84,22 @@ def test_the_early_stop_moves_the_answer_by_less_than_its_standard_error(monkeyp
     # se the fit reports; what the pass would still have done is at most about that step per fit, and the
     # estimate is the mean over the fits. So the two answers must agree to within one reported se in the
     # fitting coordinate (ln here: both keys are log-scaled), four times the design's bound, while the early
-    # stop must save runs (or it was not tested).
-    obs = synthetic(SEG, seed=101, nx=400, times=TIMES[::2])
+    # stop must save runs (or it was not tested). Row means at three heights only: a weakly determined fit
+    # (se of 8-12 % in k_s), where the stop fires; with all 20 rows the curvature se is below the steps the
+    # noise leaves at the smallest radius and the pass ends on its radius floor, as before.
+    full_obs = synthetic(SEG, seed=101, nx=400, times=TIMES[::2])
+    z = np.array([0.1, 0.5, 0.9])
+    obs = {"time": full_obs["time"], "z": z,
+           "mean_size": np.array([np.interp(z, full_obs["z"], row) for row in full_obs["mean_size"]])}
     kw = dict(model="ca", start=START, bootstrap=2)
     early = grainca.fit(SEG, obs, PARAMS, **kw)
+    assert "early-stop" in early.message
     monkeypatch.setattr(warm, "STOP_FRACTION", 0.0)
     full = grainca.fit(SEG, obs, PARAMS, **kw)
     assert early.model_runs["ca"] < full.model_runs["ca"]
-    for key in PARAMS:
+    for key, truth in (("segregation.k_s", 1.0), ("mixing.D", 0.05)):
         se_ln = full.uncertainty[key] / full.values[key]
         assert abs(math.log(early.values[key]) - math.log(full.values[key])) <= se_ln, (
             key, early.values[key], full.values[key], full.uncertainty[key])
-    _recovered(early)
+        # and the truth within 3 of the early fit's own reported se (0.3 % to fail if calibrated)
+        assert abs(early.values[key] - truth) <= 3 * early.uncertainty[key], (key, early.values[key])
