@@ -185,6 +185,34 @@ def local_regression(pts, centre, rad):
     return coef[0], coef[1:].T, M, noise, len(near)
 
 
+def pooled_regression(sets, centre, rad):
+    """``local_regression`` over the runs of several seed sets at once (``sets``: one {point: residuals}
+    per set), each set its own intercept and all one J: with common random numbers a seed set's noise is
+    nearly the same offset at nearby points, and the slope is the model's, so every fit's runs near the
+    centre fix J, not only the first fit's. Returns (a of the first set, J, M, noise, n) with M the
+    (1 + p)-square block of (X^T X)^-1 for that intercept and the slopes."""
+    p = centre.size
+    rows, R = [], []
+    for k, pts in enumerate(sets):
+        for key, r in pts.items():
+            if r is not None and np.max(np.abs(np.array(key) - centre)) <= rad * (1 + 1e-9):
+                dummy = np.zeros(len(sets))
+                dummy[k] = 1.0
+                rows.append(np.concatenate([dummy, np.array(key) - centre]))
+                R.append(r)
+    used = sorted({int(np.argmax(x[:len(sets)])) for x in rows})
+    if len(rows) < len(used) + p + 1 or 0 not in used:
+        return None, None, None, None, len(rows)
+    X = np.array(rows)[:, used + list(range(len(sets), len(sets) + p))]
+    R = np.array(R)
+    coef, *_ = np.linalg.lstsq(X, R, rcond=None)
+    M_all = np.linalg.pinv(X.T @ X)
+    keep = [0] + list(range(len(used), len(used) + p))
+    dof = len(rows) - len(used) - p
+    noise = np.sum((R - X @ coef) ** 2, axis=0) / dof if dof > 0 else np.zeros(R.shape[1])
+    return coef[0], coef[len(used):].T, M_all[np.ix_(keep, keep)], noise, len(rows)
+
+
 def local_quadratic(pts, centre, rad):
     """The expected cost |a + J d|^2 / 2 as (A, b) of d^T A d / 2 + b^T d, corrected for noise.
 

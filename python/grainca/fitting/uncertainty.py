@@ -20,7 +20,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .objective import Objective
-from .optimisers import local_regression, one_fit, sandwich
+from .optimisers import one_fit, pooled_regression, sandwich
 from .parameters import values_at
 from .warm import refit_start, stop_rule
 
@@ -97,7 +97,10 @@ def curvature(objective: Objective, est: Estimate, h: float) -> Curvature:
                 v[i] += sgn * h
                 if 0.0 <= v[i] <= 1.0:
                     objective.evaluate(v, "jacobian")
-        _, J, M, noise, _ = local_regression(objective.runs(), est.u, 2 * h)
+        # every fit's runs near the estimate, each seed set its own offset and all one J (pooled_regression):
+        # a warm re-fit leaves fewer runs of its own there than a cold one did
+        sets = [objective.runs()] + [objective.runs(f["seeds"]) for f in est.re_fits]
+        _, J, M, noise, _ = pooled_regression(sets, est.u, 2 * h)
     else:
         J = objective.jacobian(est.u, h)
         M, noise = np.zeros((p + 1, p + 1)), np.zeros(objective.n_res)
