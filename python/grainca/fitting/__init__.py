@@ -35,7 +35,7 @@ every step), and the centre moves to the minimiser of the expected cost. It runs
 twice, the second pass from the first's end with the full box again (one pass froze
 short of the minimum along the k_s-D valley: docs/fitting.md, why D came back low).
 Fewer runs (``warm``): after the continuum (``"auto"``) the CA starts at the continuum's
-CA-equivalent answer with no scan and one pass, and adopts the check's runs; the re-fits
+CA-equivalent answer with no scan, and adopts the check's runs; the re-fits
 start at their own linearised step from the first fit's answer; every pass reads every
 run of its seeds in its box; and a pass stops when its step is below 0.25 of the standard
 error its regression gives. ``FitResult.model_runs`` counts the runs.

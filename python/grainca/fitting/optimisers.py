@@ -22,13 +22,13 @@ _PASSES = 2            # regression Gauss-Newton passes of a CA fit (docs/fittin
 
 
 def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seeds: Optional[Sequence[int]] = None,
-            warm: bool = False, stop=None):
+            warm: bool = False, stop=None, passes: Optional[int] = None):
     """Scan, then the local method; the fit with one set of seeds: (u, message).
 
     ``warm``: x0 is already near the answer (the continuum's fit, or for a re-fit its own linearised
-    step from the first fit's answer: ``warm.py``): no scan, and one pass of the CA's local method (the
-    second pass is a restart from near the answer, which a warm start already is). ``stop``: the CA's
-    early stop (``warm.stop_rule``)."""
+    step from the first fit's answer: ``warm.py``): no scan, and ``passes`` (default one) passes of the
+    CA's local method, each shrinking faster once the minimum lies well inside its box. ``stop``: the
+    CA's early stop (``warm.stop_rule``)."""
     kind = "objective" if run_seeds is None else "bootstrap"
     r0, _, refused0 = objective.evaluate(np.array(x0), kind, run_seeds)
     if refused0 is not None:
@@ -44,11 +44,13 @@ def one_fit(objective: Objective, x0, scan: int, budget: int, h: float, run_seed
             if refused is None and float(r @ r) < c_start:
                 u_start, c_start = u, float(r @ r)
     if objective.is_ca:
-        return regression_passes(objective, u_start, budget, run_seeds, passes=1 if warm else _PASSES, stop=stop)
+        return regression_passes(objective, u_start, budget, run_seeds, stop=stop, warm_start=warm,
+                                 passes=passes or (1 if warm else _PASSES))
     return trust_region(objective, u_start, budget, h, run_seeds)
 
 
-def regression_passes(objective: Objective, u0, budget: int, run_seeds=None, passes: int = _PASSES, stop=None):
+def regression_passes(objective: Objective, u0, budget: int, run_seeds=None, passes: int = _PASSES, stop=None,
+                      warm_start: bool = False):
     """The CA's local fit: ``passes`` passes of the regression Gauss-Newton, each from the previous one's end.
 
     The second restarts with the full radius. One pass from a start along the
@@ -64,7 +66,7 @@ def regression_passes(objective: Objective, u0, budget: int, run_seeds=None, pas
     u1, msg = u0, ""
     for k in range(passes):
         u1, msg = regression_gauss_newton(lambda u: objective.evaluate(u, kind, run_seeds), u1, budget,
-                                          pts=objective.runs(run_seeds), settle=k > 0 or passes == 1, stop=stop)
+                                          pts=objective.runs(run_seeds), settle=k > 0 or warm_start, stop=stop)
     return u1, msg
 
 

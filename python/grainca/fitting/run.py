@@ -32,7 +32,10 @@ def fit_model(problem: Problem, model, model_reason: str, ca: Optional[CAModel] 
     h = pb.jacobian_step if pb.jacobian_step is not None else (0.05 if is_ca else 0.01)
     adopted = adopt_check_runs(objective, model) if is_ca else 0
     if is_ca and warm_start is not None:
-        u_main, message = one_fit(objective, warm_start, pb.scan, pb.budget, h, warm=True, stop=stop_rule(objective))
+        # two passes still: the continuum's start can lie along the k_s-D valley, where one pass froze short
+        # (docs/fitting.md), and every re-fit starts from this fit's answer
+        u_main, message = one_fit(objective, warm_start, pb.scan, pb.budget, h, warm=True, stop=stop_rule(objective),
+                                  passes=2)
     else:
         u_main, message = one_fit(objective, pb.x0, pb.scan, pb.budget, h, stop=stop_rule(objective) if is_ca else None)
     est = unc.bootstrap(objective, u_main, pb.x0, pb.bootstrap, pb.scan, pb.budget, h)

@@ -8,9 +8,11 @@ same cold start, and most of its runs were spent finding again what was known al
   row means, or gradings of a two-size mixture; no ``[cycles]``, neighbour means or array starts),
   ``model="auto"`` has fitted it and measured, with ``check_seeds`` CA runs at its estimate u_C, the
   shift to the CA's own estimate (``choice.continuum_check``). The CA's first fit starts at that
-  CA-equivalent estimate, u_C - shift (:func:`continuum_start`), with no scan and one pass: the scan
-  is there to find the valley from afar, and the second pass is a restart from near the answer,
-  which this start already is. The check's runs are the CA's at u_C with the fit's seed sets
+  CA-equivalent estimate, u_C - shift (:func:`continuum_start`), with no scan (it is there to find
+  the valley from afar) but still two passes: the start can lie along the k_s-D valley, where one
+  pass froze short, and every re-fit starts from this fit's answer, so a shortfall here would be
+  shared by all five fits, which the seeds term cannot see (measured: one pass left D 21 % low on
+  the segregation + mixing case, against 15 % with the old cold fits). The check's runs are the CA's at u_C with the fit's seed sets
   (``problem.check_seed_list``: the fit's seeds, then the next ones up, which are the bootstrap's),
   so they enter the CA fit's cache (:func:`adopt_check_runs`) and its regressions.
 - **The first fit's answer, for the re-fits.** A re-fit with fresh seeds differs from the first fit
