@@ -1,6 +1,7 @@
 """Measure grainca.fit's recovery of known coefficients (docs/fitting.md).
 
-    python tools/fit_recovery.py                 # every case, 5 data seeds each (a few minutes)
+    python tools/fit_recovery.py                 # every case, 5 data seeds each (the 40 x 1000 one the longest)
+    python tools/fit_recovery.py --only "segregation+mixing at 40 x 1000" --data-seed-list 1   # issue 27's case
     python tools/fit_recovery.py --only crush --data-seeds 2
 
 For each case: synthetic observations made by the CA at another seed and 4 x the
