@@ -11,6 +11,13 @@ own (what a per-band choice of k would cost). Writes one JSON file per study.
     python tools/substeps_study.py coupled   # 50 x 800, all three rules, to t = 15
     python tools/substeps_study.py fig16     # figure 16's D = 0.005 member, 100 x 1000 to t = 10
     python tools/substeps_study.py coupled --summary   # print the comparison from the JSON
+
+Per-band sub-steps (segregation.substep_k, docs/accuracy.md "Per-band sub-steps"): the
+studies `default` (scenes/default.toml), `fig16-band` (figure 16's D = 0.005 member) and
+`ks3` (30 x 1000, k_s = 3) each run the lattice-wide k, the per-band k and dt = 0.0001,
+seed by seed in turn (A/B interleaved on the shared machine):
+
+    python tools/substeps_study.py default    # then --summary
 """
 
 from __future__ import annotations
@@ -46,7 +53,36 @@ BASE = {
         "segregation": {"k_s": 1.0},
         "mixing": {"D": 0.005},
     },
+    # scenes/default.toml
+    "default": {
+        "lattice": {"nz": 100, "nx": 1000, "seed": 1},
+        "time": {"dt": 0.0005, "end": 5.0},
+        "initial": {"kind": "powerlaw", "alpha": -2.0},
+        "comminution": {"k_b": 1.0, "beta": 0.2},
+        "segregation": {"k_s": 1.0},
+        "mixing": {"D": 0.005},
+    },
+    # scenes/paper/fig16_sturzstrom.toml, member D = 0.005
+    "fig16-band": {
+        "lattice": {"nz": 100, "nx": 1000, "seed": 1},
+        "time": {"dt": 0.0005, "end": 10.0},
+        "initial": {"kind": "powerlaw", "alpha": -2.0},
+        "comminution": {"k_b": 1.0, "beta": 0.2},
+        "segregation": {"k_s": 1.0},
+        "mixing": {"D": 0.005},
+    },
+    # k_s = 3: the base needs tens of sub-steps a step by t = 8
+    "ks3": {
+        "lattice": {"nz": 30, "nx": 1000, "seed": 1},
+        "time": {"dt": 0.002, "end": 8.0},
+        "initial": {"kind": "powerlaw", "alpha": -1.5},
+        "comminution": {"k_b": 1.0, "beta": 0.3},
+        "segregation": {"k_s": 3.0},
+        "mixing": {"D": 0.005},
+    },
 }
+# The per-band studies: the reference, then the lattice-wide and the per-band k at the scene's dt.
+_BAND = {"default": 0.0005, "fig16-band": 0.0005, "ks3": 0.002}
 # (label, dt, segregation overrides); the first is the fixed small-dt reference.
 VARIANTS = {
     "coupled": [
@@ -63,8 +99,13 @@ VARIANTS = {
         ("dt = 0.0005, c_max = 0.2", 0.0005, {"c_max": 0.2}),
     ],
 }
-SEEDS = {"coupled": [1, 2, 3, 4, 5, 6, 7, 8], "fig16": [1, 2, 3]}
-RECORD_EVERY = {"coupled": 1.0, "fig16": 1.0}
+for _s, _dt in _BAND.items():
+    VARIANTS[_s] = [("reference dt = 0.0001", 0.0001, {"substep_k": "lattice"}),
+                    (f"dt = {_dt:g}, lattice-wide k", _dt, {"substep_k": "lattice"}),
+                    (f"dt = {_dt:g}, per-band k", _dt, {"substep_k": "band"})]
+SEEDS = {"coupled": [1, 2, 3, 4, 5, 6, 7, 8], "fig16": [1, 2, 3], "default": list(range(1, 9)),
+         "fig16-band": list(range(1, 9)), "ks3": list(range(1, 9))}
+RECORD_EVERY = {"coupled": 1.0, "fig16": 1.0, "default": 1.0, "fig16-band": 1.0, "ks3": 1.0}
 DEPTHS = (0.9, 0.5, 0.1)
 EDGES = np.logspace(-12, 0, 12 * 8 + 1)
 
@@ -108,6 +149,9 @@ def one_run(study, dt, seg, seed):
         rec["t"].append(sim.time)
         rec["row_mean"].append(sim.row_mean().tolist())
         rec["substeps"].append(sim.segregation_substeps)
+        # the pair-row sub-steps taken: (N_z - 1) K per step, less those per band skipped
+        rec.setdefault("pair_substeps", []).append(
+            (sim.scene["lattice"]["nz"] - 1) * sim.segregation_substeps - sim.counters["segregation_pair_substeps_skipped"])
         rec["steps"].append(sim.steps)
         rec["cpu"].append(cpu)
     s = np.asarray(sim.lattice)
@@ -117,23 +161,21 @@ def one_run(study, dt, seg, seed):
     return rec
 
 
-def run_study(study, only=None):
+def run_study(study, only=None, seeds=None):
     path = OUT / f"substeps_{study}.json"
     data = json.loads(path.read_text()) if path.exists() else {}
-    for label, dt, seg in VARIANTS[study]:
-        if only and only not in label:
+    # seed by seed, every variant in turn: the variants' CPU times interleaved (A/B)
+    for seed, (label, dt, seg) in [(s, v) for s in (seeds or SEEDS[study]) for v in VARIANTS[study]]:
+        key = f"{label} | seed {seed}"
+        if (only and only not in label) or key in data:
             continue
-        for seed in SEEDS[study]:
-            key = f"{label} | seed {seed}"
-            if key in data:
-                continue
-            t0 = time.time()
-            data[key] = {"label": label, "dt": dt, "seg": seg, "seed": seed, **one_run(study, dt, seg, seed)}
-            r = data[key]
-            print(f"{key}: cpu {r['cpu'][-1] if r['cpu'] else 0:.1f} s, wall {time.time() - t0:.1f} s, "
-                  f"steps {r['steps'][-1] if r['steps'] else 0}, substeps {r['substeps'][-1] if r['substeps'] else 0}"
-                  + (f", REFUSED {r['refused']}" if "refused" in r else ""), flush=True)
-            path.write_text(json.dumps(data))
+        t0 = time.time()
+        data[key] = {"label": label, "dt": dt, "seg": seg, "seed": seed, **one_run(study, dt, seg, seed)}
+        r = data[key]
+        print(f"{key}: cpu {r['cpu'][-1] if r['cpu'] else 0:.1f} s, wall {time.time() - t0:.1f} s, "
+              f"steps {r['steps'][-1] if r['steps'] else 0}, substeps {r['substeps'][-1] if r['substeps'] else 0}"
+              + (f", REFUSED {r['refused']}" if "refused" in r else ""), flush=True)
+        path.write_text(json.dumps(data))
     return data
 
 
@@ -165,6 +207,7 @@ def summary(study):
         return [f(a, b) for i, a in enumerate(rs) for b in rs[i + 1:]]
     times = ref[0]["t"]
     rows = []
+    pair_work = {}
     for lab in labels:
         rs = runs[lab]
         if not rs:
@@ -186,21 +229,31 @@ def summary(study):
         cpu = np.mean([r["cpu"][-1] for r in rs])
         sub = np.mean([r["substeps"][-1] / r["steps"][-1] for r in rs])
         band = np.mean([np.mean(r["band_work"]) for r in rs])
+        nz1 = len(rs[0]["row_mean"][-1]) - 1
+        # pair-row sub-steps per step and pair-row: the segregation work actually done
+        pair_k = np.mean([r["pair_substeps"][-1] / r["steps"][-1] / nz1 for r in rs]) if "pair_substeps" in rs[0] else sub
         rows.append((lab, len(rs), np.mean(d_prof), np.mean(s_prof), d_end, s_end, g, gs, cpu, sub, band,
                      np.mean([r["steps"][-1] for r in rs])))
+        pair_work[lab] = pair_k
     cpu_ref = rows[0][8]
     n_ref = len(ref)
     print(f"study {study}: {n_ref} reference seeds. Distances between this run's seed mean and the reference's; "
           "'noise' = the distance two seed means of these sizes have by chance alone: the mean distance between two "
           "single reference runs times sqrt((1/n + 1/n_ref) / 2)")
     print("| run | seeds | row-mean L1 (mean over records) | noise | at the end | noise | grading KS at z = 0.9 / 0.5 / 0.1 |"
-          " noise | CPU s | CPU / reference | seg sub-steps per step |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          " noise | CPU s | CPU / reference | seg sub-steps per step (largest k) | pair-row sub-steps per step and pair |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows:
         f = math.sqrt((1 / n + 1 / n_ref) / 2)
         print(f"| {lab} | {n} | {dp:.4f} | {sp * f:.4f} | {de:.4f} | {se * f:.4f} | "
               f"{' / '.join(f'{g[d]:.3f}' for d in map(str, DEPTHS))} | {' / '.join(f'{gs[d] * f:.3f}' for d in map(str, DEPTHS))} | "
-              f"{cpu:.1f} | {cpu / cpu_ref:.3f} | {sub:.2f} |")
+              f"{cpu:.1f} | {cpu / cpu_ref:.3f} | {sub:.2f} | {pair_work[lab]:.2f} |")
+    if len(rows) == 3 and study in _BAND:  # the per-band studies: per-band against lattice-wide, same seeds
+        lat, band_row = rows[1], rows[2]
+        ratios = [b["cpu"][-1] / a["cpu"][-1] for a in runs[labels[1]] for b in runs[labels[2]] if a["seed"] == b["seed"]]
+        print(f"\nper-band / lattice-wide CPU, seed by seed: mean {np.mean(ratios):.3f} (range {min(ratios):.3f}-"
+              f"{max(ratios):.3f}, {len(ratios)} seeds); per-band / reference {band_row[8] / cpu_ref:.3f}, "
+              f"lattice-wide / reference {lat[8] / cpu_ref:.3f}")
     print()
     # CPU = a steps + b sub-steps, least squares over the runs at the study's dt (not the reference)
     pts = [(r["steps"][-1], r["substeps"][-1], r["cpu"][-1]) for lab in labels[1:] for r in runs[lab]]
@@ -268,13 +321,14 @@ def main(argv=None):
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--plot", action="store_true", help="draw docs/accuracy/substeps_STUDY.png from the JSON")
     ap.add_argument("--only", help="run only the variants whose label contains this")
+    ap.add_argument("--seeds", help="run only these seeds (comma-separated)")
     a = ap.parse_args(argv)
     if a.plot:
         plot(a.study)
     elif a.summary:
         summary(a.study)
     else:
-        run_study(a.study, a.only)
+        run_study(a.study, a.only, [int(s) for s in a.seeds.split(",")] if a.seeds else None)
     return 0
 
 

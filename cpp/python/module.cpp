@@ -282,6 +282,11 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("cycles_done", &Simulation::cycles_done)
         .def_property_readonly("counters", [](const Simulation& s) { return by_name(s.counters()); })
         .def_property_readonly("last_step_counts", [](const Simulation& s) { return by_name(s.last_step_counts()); })
+        .def_property_readonly("segregation_pair_substeps", [](const Simulation& s) {
+            const Segregation* r = s.rule<Segregation>();
+            const std::vector<std::uint32_t> k = r ? r->pair_substeps() : std::vector<std::uint32_t>{};
+            return py::array_t<std::uint32_t>(static_cast<py::ssize_t>(k.size()), k.data());
+        })
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("threads_used", &Simulation::threads_used)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })

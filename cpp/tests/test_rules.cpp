@@ -66,21 +66,107 @@ TEST_CASE("segregation too fast for the conversion is refused with the admissibl
 
 TEST_CASE("segregation too fast for dt is split into sub-steps of at most c_max") {
     // k_s = 1000 at dt = 0.002, dz = 1/24: c0 = k_s dt / dz = 48, times the drive s/m - 1.
-    for (const char* conv : {"calibrated", "literal"}) {
-        const Scene sc = scene_with(std::string("[segregation]\nk_s = 1000.0\n[rates]\nconversion = \"") + conv + "\"\n");
+    for (const char* conv : {"calibrated", "literal"})
+        for (const char* how : {"lattice", "band"}) {
+        INFO(conv << ", substep_k = " << how);
+        const Scene sc = scene_with(std::string("[segregation]\nk_s = 1000.0\nsubstep_k = \"") + how +
+                                    "\"\n[rates]\nconversion = \"" + conv + "\"\n");
         Simulation sim(sc);
         Segregation probe(*sc.params<Segregation>(), shear_rate(sc), sc.dz(), sc.time.dt, sc.conversion);
         const double c = std::max(probe.max_c(sim.lattice(), 0, 1), probe.max_c(sim.lattice(), 1, 1));
         REQUIRE(c > 2.0);
         const Lattice start = sim.lattice();
         REQUIRE(sim.step());
-        // The first step's k is computed from the initial state: exactly ceil(c / c_max).
-        CHECK(sim.last_step_counts()["segregation_substeps"] == static_cast<std::uint64_t>(std::ceil(c / default_c_max)));
+        // The first step's k is computed from the initial state: exactly ceil(c / c_max),
+        // and per band the largest k_P, the power of two at or above it.
+        const std::uint64_t k = static_cast<std::uint64_t>(std::ceil(c / default_c_max));
+        std::uint64_t K = 1;
+        while (K < k) K *= 2;
+        CHECK(sim.last_step_counts()["segregation_substeps"] == (std::string(how) == "band" ? K : k));
         CHECK(sim.counters()["segregation_substeps"] == sim.last_step_counts()["segregation_substeps"]);
         sim.run();
         CHECK(sim.counters()["segregation_substeps"] > static_cast<std::uint64_t>(sim.steps()));
         CHECK((sorted_columns(sim.lattice()) == sorted_columns(start)).all());
     }
+}
+
+TEST_CASE("per-band sub-steps: a scene whose every pair of rows needs no split has the lattice-wide bits") {
+    // c <= c_max everywhere (k_s small): one sub-step per step either way, the same draws and
+    // arithmetic, in every layout (events, dense words and half-words, neighbour means).
+    for (const char* extra : {"", "draws = \"dense\"\n", "mean = \"x-neighbours\"\n", "mean = \"z-neighbours\"\n"})
+        for (const char* bits : {"16", "32"}) {
+            INFO(extra << "draw_bits = " << bits);
+            const std::string tables = std::string("[comminution]\nk_b = 2.0\n[mixing]\nD = 0.001\n[segregation]\nk_s = 0.1\n") +
+                                       extra + "SUBSTEP_K[rates]\ndraw_bits = " + bits + "\n";
+            auto with = [&](const std::string& k) {
+                std::string t = tables;
+                t.replace(t.find("SUBSTEP_K"), 9, "substep_k = \"" + k + "\"\n");
+                return scene_with(t);
+            };
+            Simulation band(with("band")), lattice(with("lattice"));
+            band.run();
+            lattice.run();
+            CHECK(band.counters()["segregation_substeps"] == static_cast<std::uint64_t>(band.steps()));
+            CHECK(band.counters() == lattice.counters());
+            CHECK((band.lattice() == lattice.lattice()).all());
+            CHECK(band.counters()["segregation_swaps"] > 0);
+            CHECK(band.counters()["segregation_pair_substeps_skipped"] == 0);
+        }
+}
+
+namespace {
+// Rows over a base of fines: rows 0-3 hold sizes 0.001 with one coarse grain (1.0) in
+// every hundredth column, the rows above sizes in [0.5, 1). At k_s = 0.5, dt = 0.002 and
+// N_z = 40 a pair's c is 0.04 (s / m - 1) + ...: about 3.6 for a coarse grain over fines
+// at the base (m near 0.011; k = 19), below 0.07 for every pair with a row above row 3.
+Lattice graded_base(Index nz, Index nx) {
+    Lattice s(nz, nx);
+    for (Index i = 0; i < nz; ++i)
+        for (Index j = 0; j < nx; ++j)
+            s(i, j) = i < 4 ? (j % 100 == i ? 1.0 : 0.001) : 0.5 + 0.5 * static_cast<double>((7 * j + 3 * i) % 97) / 97.0;
+    return s;
+}
+}  // namespace
+
+TEST_CASE("per-band sub-steps split only the pairs of rows that need it") {
+    const Index nz = 40, nx = 1700;  // >= 2^16 cells: two threads split the rows between them
+    const Scene sc = parse_scene_text("[lattice]\nnz = 40\nnx = 1700\nseed = 3\n[time]\ndt = 0.002\nend = 0.02\n"
+                                      "[initial]\nkind = \"array\"\n[segregation]\nk_s = 0.5\n");
+    Scene lat = sc;
+    lat.params<Segregation>()->substep_k = SegregationSubstepK::lattice;
+    Simulation band(sc, graded_base(nz, nx), 1), two(sc, graded_base(nz, nx), 2), whole(lat, graded_base(nz, nx), 1);
+    REQUIRE(band.step());
+    REQUIRE(two.step());
+    REQUIRE(whole.step());
+    const Segregation* r = band.rule<Segregation>();
+    REQUIRE(r);
+    const std::vector<std::uint32_t> k = r->pair_substeps();
+    REQUIRE(k.size() == static_cast<std::size_t>(nz - 1));
+    const std::uint64_t K = band.last_step_counts()["segregation_substeps"];
+    CHECK(K > 4);  // the base needs several
+    CHECK(*std::max_element(k.begin(), k.end()) == K);
+    std::uint64_t skipped = 0;
+    for (Index g = 0; g < nz - 1; ++g) {
+        INFO("pair-row " << g);
+        CHECK((k[g] & (k[g] - 1)) == 0);  // a power of two
+        if (g >= 5) CHECK(k[g] == 1);     // no coarse grain among fines there
+        skipped += K - k[g];
+    }
+    CHECK(k[0] > 1);
+    CHECK(band.last_step_counts()["segregation_pair_substeps_skipped"] == skipped);
+    // The lattice-wide k splits every pair-row: its K is the same largest need, unrounded.
+    const std::uint64_t kl = whole.last_step_counts()["segregation_substeps"];
+    CHECK(kl <= K);
+    CHECK(2 * kl > K);
+    CHECK(whole.last_step_counts()["segregation_pair_substeps_skipped"] == 0);
+    for (std::uint32_t x : whole.rule<Segregation>()->pair_substeps()) CHECK(x == kl);
+    // Thread counts agree, and keep agreeing over more steps.
+    CHECK((band.lattice() == two.lattice()).all());
+    band.run();
+    two.run();
+    CHECK(band.counters() == two.counters());
+    CHECK((band.lattice() == two.lattice()).all());
+    CHECK(band.counters()["segregation_substeps"] > static_cast<std::uint64_t>(band.steps()));
 }
 
 TEST_CASE("a step whose c stays within c_max is not split and keeps its bits") {
@@ -110,9 +196,13 @@ TEST_CASE("a step whose c stays within c_max is not split and keeps its bits") {
 TEST_CASE("sub-stepped segregation does not depend on the thread count") {
     const Scene sc = parse_scene_text("[lattice]\nnz = 64\nnx = 1101\nseed = 5\n[time]\ndt = 0.01\nend = 0.05\n"
                                       "[initial]\n[comminution]\nk_b = 5.0\n[segregation]\nk_s = 5.0\n[mixing]\n");
-    for (const char* mean : {"row", "x-neighbours"}) {
+    for (const char* mean : {"row", "x-neighbours", "row-dense", "row-lattice"}) {
+        INFO(mean);
         Scene m = sc;
-        m.params<Segregation>()->mean = std::string(mean) == "row" ? SegregationMean::row : SegregationMean::x_neighbours;
+        const std::string how = mean;
+        m.params<Segregation>()->mean = how == "x-neighbours" ? SegregationMean::x_neighbours : SegregationMean::row;
+        if (how == "row-dense") m.params<Segregation>()->draws = SegregationDraws::dense;
+        if (how == "row-lattice") m.params<Segregation>()->substep_k = SegregationSubstepK::lattice;
         Simulation one(m, std::nullopt, 1), two(m, std::nullopt, 2);
         one.run();
         two.run();

@@ -60,6 +60,10 @@ TEST_CASE("bad scenes are refused with a message that names the problem") {
         {base + "[segregation]\nc_max = 1.5\n[rates]\nconversion = \"literal\"\n", "segregation.c_max must be <= 1"},
         {base + "[segregation]\nc_max = \"big\"\n", "segregation.c_max must be a number"},
         {base + "[segregation]\nsubsteps = \"never\"\n", "segregation.substeps must be one of"},
+        {base + "[segregation]\nsubstep_k = \"row\"\n",
+         "segregation.substep_k must be one of \"band\", \"lattice\" (got \"row\")"},
+        {base + "[segregation]\nsubstep_k = 2\n", "segregation.substep_k must be a string"},
+        {base + "[segregation]\nsubsteps_k = \"band\"\n", "did you mean segregation.substep_k"},
         // lam = D dt / dz^2 = 1 exactly: admitted before, refused now (p = 1 is deterministic)
         {"[lattice]\nnz = 8\n[time]\ndt = 0.01\nend = 1.0\n[initial]\n[mixing]\nD = 1.5625\n[rates]\nconversion = \"literal\"\n",
          "p = D*dt/dz^2 = 1 must be < 1"},
@@ -82,4 +86,17 @@ TEST_CASE("bad scenes are refused with a message that names the problem") {
         CHECK(msg.find(c.needle) != std::string::npos);
         CHECK(msg.find('\n') == std::string::npos);
     }
+}
+
+TEST_CASE("segregation.substep_k: per band in a new scene, lattice-wide in a stored scene without it") {
+    const std::string base = "[lattice]\nnz = 10\nnx = 20\n[time]\ndt = 0.01\nend = 1.0\n[initial]\n[segregation]\n";
+    CHECK(parse_scene_text(base).params<Segregation>()->substep_k == SegregationSubstepK::band);
+    CHECK(parse_scene_text(base + "substep_k = \"lattice\"\n").params<Segregation>()->substep_k == SegregationSubstepK::lattice);
+    // a stored scene of grainca <= 0.2.0 lacks the key: it meant the lattice-wide k
+    CHECK(parse_stored_scene_text(base).params<Segregation>()->substep_k == SegregationSubstepK::lattice);
+    CHECK(parse_stored_scene_text(base + "substep_k = \"band\"\n").params<Segregation>()->substep_k == SegregationSubstepK::band);
+    // the canonical form names it, so a stored scene keeps its own
+    const std::string text = to_toml_text(parse_scene_text(base));
+    CHECK(text.find("substep_k = \"band\"") != std::string::npos);
+    CHECK(parse_stored_scene_text(text).params<Segregation>()->substep_k == SegregationSubstepK::band);
 }

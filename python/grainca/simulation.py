@@ -134,8 +134,17 @@ class Simulation:
     def last_step_counts(self) -> Dict[str, int]:
         """What the last step added to every counter, by name (all 0 before the first step,
         and after ``from_checkpoint``): ``last_step_counts["segregation_substeps"]`` is that
-        step's segregation sub-steps ``k`` (1 when it was not split, 0 with segregation off)."""
+        step's segregation sub-steps ``k`` (1 when it was not split, 0 with segregation off;
+        per band, ``segregation.substep_k = "band"``, the largest ``k`` of its pairs of rows)."""
         return self._sim.last_step_counts
+
+    @property
+    def segregation_pair_substeps(self) -> np.ndarray:
+        """The sub-steps ``k_P`` each pair of rows took in the last step, by its lower row
+        (``N_z - 1`` values; docs/model.md, "Sub-steps"): its own with ``segregation.substep_k
+        = "band"``, the step's one ``k`` for all with ``"lattice"``; all 1 in the strict mode
+        and before the first step; empty without segregation."""
+        return self._sim.segregation_pair_substeps
 
     @property
     def threads(self) -> int:

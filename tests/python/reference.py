@@ -17,6 +17,8 @@ SEGREGATION_EVENTS_BELOW = 1.0 / 16.0
 LAYOUT_USED = {"events": 0, "words": 0}
 # Decisions of the 16-bit layout its leading half could not settle (the tests check one happens).
 TIES = {"segregation": 0, "mixing": 0}
+# The k_P of each pair of rows in the last step segregation took (pair_substeps).
+PAIR_K = []
 
 
 def events(p, n, seed, step, stream, half, line):
@@ -173,20 +175,41 @@ def _pair_c(s, lo, j, mode, row_means, k_s, g, dz, dt, calibrated):
         (k_s * abs(g[lo + 1]) / dz * dt) * max(1.0 - s_hi * inv_hi, 0.0)
 
 
-def substeps(s, scene):
-    """k for this step: the largest c (time.dt) over the pairs of both half-steps on the
-    state at the start of the rule, 1 up to segregation.c_max, else ceil(c / c_max)."""
+def pair_substeps(s, scene):
+    """The sub-steps of each pair of rows (lower row lo = 0 .. nz - 2) for this step, from
+    the pair c (time.dt) on the state at the start of the rule, 1 up to segregation.c_max,
+    else ceil(c / c_max): per band (segregation.substep_k = "band") each pair-row's from its
+    own largest c, raised to a power of two; lattice-wide ("lattice", or a scene without the
+    key) all the one k of the largest c over every pair-row."""
     p = scene["segregation"]
-    if p["substeps"] == "off":
-        return 1
     nz, nx = s.shape
+    if p["substeps"] == "off":
+        return [1] * (nz - 1)
     dz = 1.0 / nz
     g = shear_rate(scene)
     calibrated = scene["rates"]["conversion"] == "calibrated"
     row_means = [row_sum(s[i]) / nx for i in range(nz)]
-    c = max((_pair_c(s, lo, j, p["mean"], row_means, p["k_s"], g, dz, scene["time"]["dt"], calibrated)
-             for h in (0, 1) for lo in range(h, nz - 1, 2) for j in range(nx)), default=0.0)
-    return 1 if c <= p["c_max"] else math.ceil(c / p["c_max"])
+    c = [max((_pair_c(s, lo, j, p["mean"], row_means, p["k_s"], g, dz, scene["time"]["dt"], calibrated)
+              for j in range(nx)), default=0.0) for lo in range(nz - 1)]
+
+    def k_of(x):
+        return 1 if x <= p["c_max"] else math.ceil(x / p["c_max"])
+
+    if p.get("substep_k", "lattice") == "band":
+        return [1 << (k_of(x) - 1).bit_length() for x in c]
+    return [k_of(max(c, default=0.0))] * (nz - 1)
+
+
+def substeps(s, scene):
+    """The step's sub-steps K: the largest of pair_substeps (every pair-row's, lattice-wide)."""
+    return max(pair_substeps(s, scene), default=1)
+
+
+def _active(ks, K, q, lo):
+    """Whether pair-row lo takes part in sub-step q of K, and as which of its own: its
+    sub-step q / (K / k_P) of k_P when q is a multiple of K / k_P."""
+    every = K // ks[lo]
+    return q % every == 0, q // every
 
 
 def _segregation_setup(s, scene):
@@ -215,20 +238,29 @@ def _swaps_at(c, calibrated):
 
 
 def segregation(s, scene, step):
+    """One step of segregation: K sub-steps, in each both half-steps, each over the
+    pair-rows taking part in that sub-step (all of them lattice-wide), pair-row lo with
+    dt / k_P and the draws of its own sub-step. Returns (swaps, K); PAIR_K holds the k_P."""
     seed, k_s, nz, nx, dz, g, calibrated, limit = _segregation_setup(s, scene)
     mode = scene["segregation"]["mean"]
-    k = substeps(s, scene)
-    dt = scene["time"]["dt"] if k == 1 else scene["time"]["dt"] / k
+    ks = pair_substeps(s, scene)
+    K = max(ks, default=1)
+    PAIR_K[:] = ks
+    dt_step = scene["time"]["dt"]
     p = scene["segregation"]
     if p.get("draws", "dense") == "auto" and p["substeps"] == "auto" and mode == "row":
-        return _segregation_events(s, scene, step, k, dt), k
+        return _segregation_events(s, scene, step, ks, K), K
     swaps = 0
-    for q in range(k):
-        key, stream = _substep_draws(seed, k, q)
+    for q in range(K):
         for h in (0, 1):
             row_means = [row_sum(s[i]) / nx for i in range(nz)]
             decide = []
             for lo in range(h, nz - 1, 2):
+                active, q_own = _active(ks, K, q, lo)
+                if not active:
+                    continue
+                key, stream = _substep_draws(seed, ks[lo], q_own)
+                dt = dt_step if ks[lo] == 1 else dt_step / ks[lo]
                 for j in range(nx):
                     c = _pair_c(s, lo, j, mode, row_means, k_s, g, dz, dt, calibrated)
                     if c == 0.0:
@@ -239,10 +271,10 @@ def segregation(s, scene, step):
             for lo, j in decide:
                 s[lo, j], s[lo + 1, j] = s[lo + 1, j], s[lo, j]
                 swaps += 1
-    return swaps, k
+    return swaps, K
 
 
-def _segregation_events(s, scene, step, k, dt):
+def _segregation_events(s, scene, step, ks, K):
     """The event layout (segregation.draws = "auto", row means, sub-steps on): row sums,
     largest and smallest sizes taken once at the start of the rule and kept through the
     step as swaps happen; per pair of rows a bound c_B from them; candidates at
@@ -260,10 +292,14 @@ def _segregation_events(s, scene, step, k, dt):
         c = min(c, lim)
         return alpha * c / (alpha + beta * c)
 
-    for q in range(k):
-        key, stream = _substep_draws(seed, k, q)
+    for q in range(K):
         for h in (0, 1):
             for lo in range(h, nz - 1, 2):
+                active, q_own = _active(ks, K, q, lo)
+                if not active:
+                    continue
+                key, stream = _substep_draws(seed, ks[lo], q_own)
+                dt = scene["time"]["dt"] if ks[lo] == 1 else scene["time"]["dt"] / ks[lo]
                 hi = lo + 1
                 if calibrated:
                     inv_lo = inv_hi = 1.0 / (0.5 * (total[lo] / nx + total[hi] / nx))

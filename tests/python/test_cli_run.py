@@ -186,19 +186,24 @@ def test_kill9_at_random_steps_then_resume_is_bit_identical(long_run, tmp_path):
 
 
 @pytest.mark.process
-def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_path):
-    (tmp_path / "full.toml").write_text(SPLIT)
+@pytest.mark.parametrize("substep_k", ["band", "lattice"])
+def test_sub_stepped_run_is_bit_identical_across_threads_kill9_and_resume(tmp_path, substep_k):
+    split = SPLIT.replace("k_s = 1.0", f'k_s = 1.0\nsubstep_k = "{substep_k}"')
+    (tmp_path / "full.toml").write_text(split)
     r = run("run", tmp_path / "full.toml", "-o", tmp_path / "full.h5", "--threads", 1)
     assert r.returncode == 0, r.stderr
     full = grainca.open(tmp_path / "full.h5")
     # Steps were split, more and more as the fines collect (the series is cumulative).
     extra = np.diff(full.counters["segregation_substeps"].astype(np.int64)) - np.diff(full.step)
     assert full.segregation_substeps > 2 * full.steps and extra[-1] > extra[0] >= 0
+    # Per band most pairs of rows need fewer sub-steps than the step's largest k; lattice-wide none.
+    skipped = full.segregation_pair_substeps_skipped
+    assert (skipped > 0) if substep_k == "band" else (skipped == 0)
     out = tmp_path / "cut.h5"
-    _kill9_and_resume(tmp_path, SPLIT, out)
+    _kill9_and_resume(tmp_path, split, out)
     assert_identical(tmp_path / "full.h5", out)
     # The same scene in strict fixed-step mode is refused part-way, as before sub-steps.
-    (tmp_path / "strict.toml").write_text(SPLIT.replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
+    (tmp_path / "strict.toml").write_text(split.replace("k_s = 1.0", "k_s = 1.0\nsubsteps = \"off\""))
     r = run("run", tmp_path / "strict.toml", "-o", tmp_path / "strict.h5")
     assert r.returncode == 2 and "segregation: c = rate*dt reaches" in one_error_line(r.stderr)
     info = run("info", tmp_path / "full.h5")

@@ -229,6 +229,8 @@ SCENES["substeps"] = vary(SCENES["open"], ("k_s = 1.0", "k_s = 10.0"))
 # sub-steps with z-neighbour means (two halo rows), literal conversion, a small c_max
 SCENES["substeps-z"] = vary(SCENES["z-neighbours"], ("dt = 0.0002", "dt = 0.002"), ("end = 1.0", "end = 0.5"),
                             ("k_s = 1.0", "k_s = 5.0"), ('mean = "z-neighbours"', 'mean = "z-neighbours"\nc_max = 0.05'))
+# New scenes take per-band sub-steps (each pair of rows its own k); this one the lattice-wide k
+SCENES["substeps-lattice"] = vary(SCENES["substeps"], ("k_s = 10.0", 'k_s = 10.0\nsubstep_k = "lattice"'))
 
 
 @pytest.fixture(scope="module")
@@ -254,6 +256,8 @@ def test_split_run_is_the_serial_file(serial_outputs, tmp_path, name, ranks):
         h5py = pytest.importorskip("h5py")
         with h5py.File(reference, "r") as f:  # the steps were split, so this tests sub-steps
             assert f.attrs["segregation_substeps"] > 2 * f.attrs["steps"]
+            # per band, pairs of rows took different k (so the split's agreement on them is tested)
+            assert (f.attrs["segregation_pair_substeps_skipped"] > 0) == (name != "substeps-lattice")
 
 
 @pytest.mark.process

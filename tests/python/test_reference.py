@@ -112,6 +112,12 @@ THREADED = {
                                       comminution={"k_b": 20.0, "beta": 0.4, "neighbourhood": 2},
                                       segregation={"k_s": 1.0, "mean": "x-neighbours"}, time={"dt": 0.002, "end": 1.0}),
 }
+# New scenes take per-band sub-steps (segregation.substep_k = "band"); each sub-stepped case
+# also runs lattice-wide ("lattice", grainca <= 0.2.0 and every stored scene without the key).
+for _cases in (CASES, THREADED):
+    for _name in sorted(n for n in _cases if "substeps" in n):
+        _cases[_name + "-lattice"] = {**_cases[_name], "segregation": {**_cases[_name]["segregation"],
+                                                                       "substep_k": "lattice"}}
 SUBSTEPPED = {name for name in {**CASES, **THREADED} if "substeps" in name}
 # Ties of the 16-bit layout come at 2^-16 a decision, so they need many: 3 steps of this
 # case take about 1.8e5 dense mixing decisions and 0.9e5 dense segregation decisions (about
@@ -135,6 +141,8 @@ def test_engine_matches_reference_cell_for_cell(name):
     reference.LAYOUT_USED.update(events=0, words=0)
     reference.TIES.update(segregation=0, mixing=0)
     seg_on = canonical.get("segregation", {}).get("k_s", 0) > 0 and s.shape[0] > 1   # as reference.step
+    per_band = seg_on and canonical["segregation"]["substep_k"] == "band"
+    uneven = 0  # steps whose pairs of rows took different k
     for n in range(3 if threaded else 12):
         assert sim.step(), "no case here reaches an absorbing state"
         k = reference.step(s, canonical, n)
@@ -142,6 +150,12 @@ def test_engine_matches_reference_cell_for_cell(name):
         # reference.step says 1 without segregation, where the engine counts no sub-step
         got = sim.last_step_counts["segregation_substeps"]
         assert got == (k if seg_on else 0), f"{name}: step {n} took {got} sub-steps, the reference {k}"
+        if seg_on:
+            kp = list(sim.segregation_pair_substeps)
+            assert kp == reference.PAIR_K, f"{name}: step {n}: pair-row sub-steps {kp}, the reference {reference.PAIR_K}"
+            skipped = sim.last_step_counts["segregation_pair_substeps_skipped"]
+            assert skipped == sum(k - x for x in kp), f"{name}: step {n} skipped {skipped} pair-row sub-steps"
+            uneven += len(set(kp)) > 1
         split += k > 1
         changed |= not np.array_equal(s, grainca.Simulation(sc).lattice)
     assert changed, f"{name}: nothing happened, so the comparison proves nothing"
@@ -159,5 +173,7 @@ def test_engine_matches_reference_cell_for_cell(name):
         assert reference.TIES == {"segregation": 0, "mixing": 0}, f"{name}: the 32-bit layout met a tie"
     if name in SUBSTEPPED:
         assert split > 0, f"{name}: no step was split, so it does not test sub-steps"
+        if per_band:
+            assert uneven > 0, f"{name}: every pair of rows took the same k, so it does not test per-band sub-steps"
     elif name not in EVENTS:  # the event cases may split: they are about the draws
         assert split == 0, f"{name}: a step was split; the unsplit cases keep today's bits"

@@ -17,9 +17,10 @@ def test_the_registry_lists_the_shipped_rules_in_step_order_and_their_counters()
     assert _core.rules == ("comminution", "segregation", "mixing")
     names = [c["name"] for c in _core.counters]
     # per-event counters first, then the per-step ones (the file order of earlier versions)
-    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps"]
-    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "segregation"]
-    assert [c["per_step"] for c in _core.counters] == [False, False, False, True]
+    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "segregation_substeps",
+                     "segregation_pair_substeps_skipped"]
+    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "segregation", "segregation"]
+    assert [c["per_step"] for c in _core.counters] == [False, False, False, True, True]
     # every stream id once; the rules' streams are in the dict
     assert len(set(_core.streams.values())) == len(_core.streams)
     assert {"comminution_break", "segregation_substep", "mixing_events"} <= set(_core.streams)

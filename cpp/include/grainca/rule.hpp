@@ -70,9 +70,11 @@ struct CounterSpec {
     std::string name;       // the file's attribute and series, the Python property
     std::string long_name;  // the series' long_name
     std::string words;      // how a message says it: "segregation swaps"
-    // Counted once per step, by the process that owns row 0 (a sum over processes is
-    // the run's), rather than per event by the process that owns it. Files list the
-    // per-event counters of all rules first, then the per-step ones.
+    // Counted per step (segregation's sub-steps by the process that owns row 0; its
+    // pair-row sub-steps skipped by the owner of each pair-row: a sum over processes is
+    // the run's) rather than per event: a measure of the work, not an event, so messages
+    // and the sweep index leave it out. Files list the per-event counters of all rules
+    // first, then the per-step ones.
     bool per_step = false;
     // The value in a file written before the counter existed (from its scene and steps),
     // also for every record (with that record's steps); unset: such a file is refused.

@@ -484,8 +484,9 @@ inline Scene parse_scene_text(const std::string& text, const std::string& name =
 
 // A scene stored by a run (a file's scene attribute, a run directory's scene.toml):
 // a key added since 0.1.0 that it lacks means what the version that wrote it did, which
-// for segregation.draws is the dense layout and for rates.draw_bits 32 (grainca <= 0.2.0),
-// not a new scene's defaults, so that an old run resumes to its own bits.
+// for segregation.draws is the dense layout, for segregation.substep_k the lattice-wide k
+// and for rates.draw_bits 32 (grainca <= 0.2.0), not a new scene's defaults, so that an
+// old run resumes to its own bits.
 inline Scene parse_stored_scene_text(const std::string& text, const std::string& name = "scene") {
     const TomlValue v = parse_toml_text(text, name);
     Scene sc = parse_scene(v);
@@ -496,6 +497,8 @@ inline Scene parse_stored_scene_text(const std::string& text, const std::string&
         const auto it = v.is_table() ? v.as_table().find("segregation") : v.as_table().end();
         if (it != v.as_table().end() && it->second.is_table() && !it->second.as_table().count("draws"))
             p->draws = SegregationDraws::dense;
+        if (it != v.as_table().end() && it->second.is_table() && !it->second.as_table().count("substep_k"))
+            p->substep_k = SegregationSubstepK::lattice;
     }
     return sc;
 }

@@ -12,11 +12,19 @@
 // the shared mean m_lo = m_hi = (sbar_lo + sbar_hi) / 2, which removes the O(c) bias of
 // own-row means in a mixture; the literal conversion keeps the paper's m = own sbar.
 // Sub-steps: c grows without bound in long coupled runs (fines at the base make s/sbar
-// of a coarse grain there large), so at the start of the rule in every step the largest
-// c = r dt over the pairs of both half-steps is found on the current state (the same
-// expression the half-steps use, agreed across processes by a maximum); if it exceeds
-// c_max, the step's segregation is k = ceil(c / c_max) sub-steps of both half-steps
-// with dt / k, sub-step q drawing from its own key (random.hpp: substep_key). k = 1
+// of a coarse grain there large), so at the start of the rule in every step the pair
+// c = r dt is found on the current state (the same expression the half-steps use).
+// Lattice-wide (segregation.substep_k = "lattice", grainca <= 0.2.0): if the largest c
+// over the pairs of both half-steps (agreed across processes by a maximum) exceeds c_max,
+// the step's segregation is k = ceil(c / c_max) sub-steps of both half-steps with dt / k,
+// sub-step q drawing from its own key (random.hpp: substep_key). Per band ("band", the
+// default of new scenes): each pair of rows P takes k_P, the smallest power of two
+// >= ceil(c_P / c_max) of its own largest c_P; the step is K = max k_P sub-steps, and in
+// sub-step q both half-steps run, each over its pair-rows with q % (K / k_P) == 0, each
+// such pair-row with dt / k_P and the draws of its own sub-step q / (K / k_P) of k_P
+// (segregation_kernels.hpp: SegregationSubstep). The pair-rows of one half-step share no
+// row, so their order within it does not matter, as without sub-steps; a pair-row that
+// needs no split runs once, in sub-step 0, as in an unsplit step. k = 1 (every k_P = 1)
 // keeps the unsplit step's draws and arithmetic, so such a step's bits are unchanged.
 // With row means a cheap bound comes first: the same expression with the lower row's
 // largest and the upper row's smallest size, which is >= every pair's c (each operation
@@ -64,12 +72,18 @@ constexpr double default_c_max = 0.2;
 // their bits.
 enum class SegregationDraws { events, dense };
 
+// How a step's sub-steps are chosen (docs/model.md, "Sub-steps"): `band` (scene "band",
+// the default of new scenes) each pair of rows its own k; `lattice` one k for the whole
+// lattice, the way of grainca <= 0.2.0 and what a stored scene without the key means.
+enum class SegregationSubstepK { band, lattice };
+
 struct SegregationParams {
     double k_s = 1.0;
     SegregationMean mean = SegregationMean::row;
     double c_max = default_c_max;
     bool substeps = true;
     SegregationDraws draws = SegregationDraws::events;
+    SegregationSubstepK substep_k = SegregationSubstepK::band;
 };
 
 // The rule: its scene table and declarations (rule.hpp), and one step as k sub-steps
@@ -90,13 +104,16 @@ class Segregation : public Rule {
         s.c_max = r.number_at_least("c_max", default_c_max, 0.0, true);
         s.substeps = r.choice("substeps", "auto", {"auto", "off"}) == "auto";
         s.draws = r.choice("draws", "auto", {"auto", "dense"}) == "auto" ? SegregationDraws::events : SegregationDraws::dense;
+        s.substep_k = r.choice("substep_k", "band", {"band", "lattice"}) == "band" ? SegregationSubstepK::band
+                                                                                    : SegregationSubstepK::lattice;
         return s;
     }
     static TomlTable print(const Params& p) {
         const char* m = p.mean == SegregationMean::row ? "row"
                         : p.mean == SegregationMean::x_neighbours ? "x-neighbours" : "z-neighbours";
         return TomlTable{{"k_s", p.k_s}, {"mean", m}, {"c_max", p.c_max}, {"substeps", p.substeps ? "auto" : "off"},
-                         {"draws", p.draws == SegregationDraws::events ? "auto" : "dense"}};
+                         {"draws", p.draws == SegregationDraws::events ? "auto" : "dense"},
+                         {"substep_k", p.substep_k == SegregationSubstepK::band ? "band" : "lattice"}};
     }
     static bool on(const Params& p, const Scene& sc) { return p.k_s > 0 && sc.lattice.nz > 1; }
     // The probabilities depend on the sizes: the simulation checks them on its lattice (start()).
@@ -108,7 +125,7 @@ class Segregation : public Rule {
     }
     static Index halo(const Params& p) { return p.mean == SegregationMean::z_neighbours ? 2 : 1; }
     static std::set<std::string> keys_added_since_0_1_0() {
-        return {"segregation.c_max", "segregation.substeps", "segregation.draws"};
+        return {"segregation.c_max", "segregation.substeps", "segregation.draws", "segregation.substep_k"};
     }
     static std::vector<StreamSpec> streams() {
         return {{"segregation", Stream::segregation},
@@ -123,8 +140,17 @@ class Segregation : public Rule {
         };
         return {{"segregation_swaps", "segregation swaps so far", "segregation swaps"},
                 {"segregation_substeps",
-                 "segregation sub-steps so far (the steps with segregation on, more where a step was split)",
-                 "segregation sub-steps", true, unsplit}};
+                 "segregation sub-steps so far (the steps with segregation on, more where a step was split: "
+                 "the step's largest k)",
+                 "segregation sub-steps", true, unsplit},
+                // Per band, the pair-row sub-steps a step left out against its largest k K:
+                // the sum over pairs of rows of K - k_P. With one k for the lattice, and in
+                // every file written before the counter, 0. The pair-row sub-steps taken are
+                // (N_z - 1) segregation_substeps - this.
+                {"segregation_pair_substeps_skipped",
+                 "pair-row sub-steps of segregation not taken, against the step's largest k (per-band sub-steps)",
+                 "segregation pair-row sub-steps skipped", true,
+                 [](const Scene&, std::int64_t) { return std::uint64_t(0); }}};
     }
 
     Segregation(const Params& p, const RuleSetup& s)
@@ -133,16 +159,18 @@ class Segregation : public Rule {
     }
     Segregation(const SegregationParams& p, const std::vector<double>& gdot, double dz, double dt, Conversion conv,
                 int draw_bits = 16)
-        : dt_(dt), substeps_(p.substeps),
+        : dt_(dt), substeps_(p.substeps), per_band_(p.substep_k == SegregationSubstepK::band),
           halves_(p.mean, conv, k_rows(p.k_s, gdot, dz), !p.substeps, draw_bits == 16,
                   p.draws == SegregationDraws::events && p.substeps && p.mean == SegregationMean::row),
           plan_(p.c_max, dt) {}
 
-    // counts: swaps, then sub-steps (on the process that owns row 0).
+    // counts: swaps, sub-steps (on the process that owns row 0), and the pair-row
+    // sub-steps skipped (by the owner of each pair-row's lower row).
     void apply(StepContext& c, std::uint64_t* counts) override {
         const Result r = one_step(c.s, c.seed, c.step, c.threads, c.band, c.coll);
         counts[0] += r.swaps;
         if (c.band.first == 0) counts[1] += r.substeps;
+        counts[2] += r.skipped;
     }
     // The strict mode refuses as early as possible: a c beyond the conversion on the initial lattice.
     void start(StepContext& c) override {
@@ -156,7 +184,8 @@ class Segregation : public Rule {
 
     struct Result {
         std::uint64_t swaps = 0;
-        std::uint64_t substeps = 1;  // k
+        std::uint64_t substeps = 1;  // k (per band: K, the largest k_P)
+        std::uint64_t skipped = 0;   // per band: the sum of K - k_P over the pair-rows this process counts
     };
 
     // The largest c = r dt (time.dt, not a sub-step's) of the pairs of half-step h on
@@ -169,6 +198,14 @@ class Segregation : public Rule {
         return max_c(s, h, threads, Band::whole(s.rows()), Collective::single());
     }
     bool substeps() const { return substeps_; }
+    // The sub-steps each pair of rows took in the last step, indexed by its lower row
+    // (N_z - 1 of them): per band its k_P (0 for a pair-row outside this process's band),
+    // lattice-wide the step's k for all; 1 before the first step and in the strict mode.
+    std::vector<std::uint32_t> pair_substeps() const {
+        if (per_band_ && substeps_ && !plan_.pair_k().empty()) return plan_.pair_k();
+        return std::vector<std::uint32_t>(static_cast<std::size_t>(std::max<Index>(halves_.band().nz - 1, 0)),
+                                          static_cast<std::uint32_t>(last_k_));
+    }
 
   private:  // one_step: through apply() only
     // One step of the rule: k sub-steps of both half-steps. Throws ProbabilityError
@@ -182,14 +219,52 @@ class Segregation : public Rule {
         halves_.set_band(band);
         Result res;
         bool means_current = false;  // the half-steps' row means describe this state
+        if (substeps_ && per_band_) return per_band_step(s, seed, step, threads, coll, means_current);
         if (substeps_) res.substeps = plan_.k(s, threads, coll, halves_, means_current);
         const std::uint64_t k = res.substeps;
+        last_k_ = k;
         const double dt = k == 1 ? dt_ : dt_ / static_cast<double>(k);
         for (std::uint64_t q = 0; q < k; ++q) {
             const SegregationDrawKey d = k == 1 ? SegregationDrawKey{seed, Stream::segregation}
                                                 : SegregationDrawKey{substep_key(seed, q), Stream::segregation_substep};
+            const SegregationSubstep sub{dt, d};
             for (std::uint32_t h = 0; h < 2; ++h) {
-                res.swaps += halves_.half_step(s, d, step, h, dt, dt_, threads, coll, means_current);
+                res.swaps += halves_.half_step(s, sub, step, h, dt_, threads, coll, means_current);
+                means_current = false;
+            }
+        }
+        return res;
+    }
+
+    // Per band: K = max k_P sub-steps, sub-step q running the pair-rows of each half-step
+    // whose k_P it is a sub-step of (SegregationSubstep). A half-step none of whose
+    // pair-rows, on any process, takes part in q (its largest k_P, agreed, says so) is
+    // skipped, halo exchange and all, on every process alike: it would change nothing.
+    Result per_band_step(Lattice& s, std::uint64_t seed, std::uint64_t step, int threads, Collective& coll,
+                         bool& means_current) {
+        Result res;
+        std::uint64_t Kh[2];
+        plan_.pair_k(s, threads, coll, halves_, means_current, Kh);
+        const std::uint64_t K = std::max(Kh[0], Kh[1]);
+        res.substeps = K;
+        const std::vector<std::uint32_t>& kp = plan_.pair_k();
+        const Band& band = halves_.band();
+        for (std::uint32_t h = 0; h < 2; ++h) {
+            const Band::Pairs pr = band.pairs(h);
+            for (Index k = 0; k < pr.count; ++k) {
+                const Index g = pr.lo0 + 2 * k;
+                if (band.counts(g)) res.skipped += K - kp[static_cast<std::size_t>(g)];
+            }
+        }
+        keys_.resize(static_cast<std::size_t>(K));
+        if (K > 1)
+            for (std::uint64_t q = 0; q < K; ++q) keys_[q] = substep_key(seed, q);
+        SegregationSubstep sub{dt_, SegregationDrawKey{seed, Stream::segregation}, kp.data(), K, 0, dt_, keys_.data()};
+        for (std::uint64_t q = 0; q < K; ++q) {
+            sub.q = q;
+            for (std::uint32_t h = 0; h < 2; ++h) {
+                if (q % (K / Kh[h]) != 0) continue;  // no pair-row of half-step h takes part in q
+                res.swaps += halves_.half_step(s, sub, step, h, dt_, threads, coll, means_current);
                 means_current = false;
             }
         }
@@ -204,8 +279,11 @@ class Segregation : public Rule {
 
     double dt_;
     bool substeps_;
+    bool per_band_;  // substep_k = "band"
     SegregationHalfSteps halves_;
     SegregationSubsteps plan_;
+    std::vector<std::uint64_t> keys_;  // per band: substep_key(seed, q) of the step's sub-steps
+    std::uint64_t last_k_ = 1;         // lattice-wide: the last step's k (pair_substeps)
 };
 
 }  // namespace grainca

@@ -254,6 +254,30 @@ struct SegregationDrawKey {
     Stream stream;
 };
 
+// Which pair-rows take part in one sub-step q of a step, with which dt and draws
+// (segregation.hpp: one_step). Lattice-wide (k == nullptr): every pair-row, with dt and d.
+// Per band: pair-row g (global lower row) has its own k_P = k[g], a power of two dividing
+// the step's K, and takes part in sub-step q when q % (K / k_P) == 0, as its own sub-step
+// q_P = q / (K / k_P) of k_P, with dt_step / k_P (dt_step itself when k_P = 1) and the
+// draws of that sub-step: the run seed's segregation stream when k_P = 1, else the key of
+// its q_P (keys[q_P], random.hpp: substep_key), so a pair-row's draws depend on its own
+// k_P alone, and a pair-row of k_P = K draws as the lattice-wide k = K does.
+struct SegregationSubstep {
+    double dt;                         // lattice-wide: the sub-step's dt
+    SegregationDrawKey d;              // lattice-wide: its draws; per band: those of k_P = 1
+    const std::uint32_t* k = nullptr;  // per band: k_P of each pair-row
+    std::uint64_t K = 1, q = 0;
+    double dt_step = 0;                // per band: time.dt
+    const std::uint64_t* keys = nullptr;  // per band: substep_key(seed, q') for q' < K
+
+    bool active(Index g) const { return !k || q % (K / k[g]) == 0; }
+    double dt_of(Index g) const { return !k ? dt : k[g] == 1 ? dt_step : dt_step / static_cast<double>(k[g]); }
+    SegregationDrawKey key_of(Index g) const {
+        if (!k || k[g] == 1) return d;
+        return SegregationDrawKey{keys[q / (K / k[g])], Stream::segregation_substep};
+    }
+};
+
 // The half-steps of segregation on one process's band, and the rates of the state they
 // share with the sub-step planning: each row's k_s |gdot| / dz, the means the conversion
 // compares with, and the row statistics (sums and extremes) the event layout keeps
@@ -276,18 +300,18 @@ class SegregationHalfSteps {
     static constexpr Index max_chunk = 8 * L;
     Index chunk_cells() const { return bits16_ ? 8 * L : 4 * L; }
 
-    // One half-step h of the scene's layout with dt (a sub-step's); dt_step (time.dt) names
-    // the admissible dt when the strict mode refuses. means_current: the row means already
-    // describe this state (row_stats ran on it).
-    std::uint64_t half_step(Lattice& s, const SegregationDrawKey& d, std::uint64_t step, std::uint32_t h, double dt,
-                            double dt_step, int threads, Collective& coll, bool means_current) {
+    // One half-step h of the scene's layout in sub-step sub (its pair-rows, their dt and
+    // draws); dt_step (time.dt) names the admissible dt when the strict mode refuses.
+    // means_current: the row means already describe this state (row_stats ran on it).
+    std::uint64_t half_step(Lattice& s, const SegregationSubstep& sub, std::uint64_t step, std::uint32_t h, double dt_step,
+                            int threads, Collective& coll, bool means_current) {
         if (events_) {
             refresh_halo_tracked(s, coll);
-            return event_half_step(s, d, step, h, dt, threads);
+            return event_half_step(s, sub, step, h, threads);
         }
         coll.refresh_halo(s, band_);
-        return mean_ == SegregationMean::row ? row_half_step(s, d, step, h, dt, dt_step, threads, coll, means_current)
-                                             : generic_half_step(s, d, step, h, dt, dt_step, threads, coll);
+        return mean_ == SegregationMean::row ? row_half_step(s, sub, step, h, dt_step, threads, coll, means_current)
+                                             : generic_half_step(s, sub, step, h, dt_step, threads, coll);
     }
 
     // What the pair rate of pair-row g (global lower row) reads, from the rows' own means.
@@ -321,11 +345,20 @@ class SegregationHalfSteps {
         return pair_row(g, own_mean(s, lo, j), own_mean(s, lo + 1, j), dt).c(s_lo, s_hi);
     }
 
-    // The row means of this state (row means only; nothing for neighbour means).
-    void prepare_means(const Lattice& s, int threads) {
+    // The row means of this state (row means only; nothing for neighbour means). Given a
+    // sub-step and the pairs of its half-step, only the rows of its active pair-rows, the
+    // only ones it reads (each row's mean is its own sum: the same bits either way).
+    void prepare_means(const Lattice& s, int threads, const SegregationSubstep* sub = nullptr, Band::Pairs pr = {}) {
         if (mean_ != SegregationMean::row) return;
         row_mean_.resize(static_cast<std::size_t>(s.rows()));
-        row_means(s.data(), s.rows(), s.cols(), row_mean_.data(), threads);
+        if (!sub || !sub->k) return row_means(s.data(), s.rows(), s.cols(), row_mean_.data(), threads);
+        const Index nx = s.cols(), off = band_.offset;
+#pragma omp parallel for schedule(static) num_threads(threads)
+        for (Index k = 0; k < pr.count; ++k) {
+            const Index g = pr.lo0 + 2 * k, lo = g - off;
+            if (!sub->active(g)) continue;
+            for (Index i = lo; i <= lo + 1; ++i) row_mean_[i] = row_sum(s.data() + i * nx, nx) / static_cast<double>(nx);
+        }
     }
 
     // Row means (as prepare_means, bit for bit) and each local row's sum, largest and
@@ -351,25 +384,26 @@ class SegregationHalfSteps {
   private:
     // Row means: every decision of a pair reads only the pair's two cells and the
     // two row means, so each chunk is decided and swapped in one pass.
-    std::uint64_t row_half_step(Lattice& s, const SegregationDrawKey& d, std::uint64_t step, std::uint32_t h, double dt,
+    std::uint64_t row_half_step(Lattice& s, const SegregationSubstep& sub, std::uint64_t step, std::uint32_t h,
                                 double dt_step, int threads, Collective& coll, bool means_current) {
         const Band::Pairs pr = band_.pairs(h);
         const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
-        if (!means_current) prepare_means(s, threads);
+        if (!means_current) prepare_means(s, threads, &sub, pr);
         std::uint64_t swaps = 0;
         double cmax = 0;
 #pragma omp parallel for collapse(2) schedule(static) reduction(+ : swaps) reduction(max : cmax) num_threads(threads)
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
                 const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
+                if (!sub.active(g)) continue;
                 double* a = s.data() + lo * nx + j0;
                 double* b = a + nx;
                 double c[max_chunk];
-                const double chunk_max = detail::segregation_pair_rates(a, b, c, n, row_pair_row(g, dt));
+                const double chunk_max = detail::segregation_pair_rates(a, b, c, n, row_pair_row(g, sub.dt_of(g)));
                 cmax = std::max(cmax, chunk_max);
                 if (!(chunk_max > 0)) continue;
                 std::int64_t mask[max_chunk];
-                decide_chunk(d, step, h, g, j0, c, mask, n);
+                decide_chunk(sub.key_of(g), step, h, g, j0, c, mask, n);
                 const std::uint64_t m = swap_where(a, b, mask, n);
                 swaps += band_.counts(g) ? m : 0;
             }
@@ -384,7 +418,7 @@ class SegregationHalfSteps {
     // The event layout's half-step (segregation_events.hpp): each pair-row, whole, on one
     // thread, its means from the kept sums, by events below the bound's threshold and by
     // one word per pair above it; every swap updates the kept statistics.
-    std::uint64_t event_half_step(Lattice& s, const SegregationDrawKey& d, std::uint64_t step, std::uint32_t h, double dt,
+    std::uint64_t event_half_step(Lattice& s, const SegregationSubstep& sub, std::uint64_t step, std::uint32_t h,
                                   int threads) {
         const Band::Pairs pr = band_.pairs(h);
         const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, off = band_.offset;
@@ -394,7 +428,9 @@ class SegregationHalfSteps {
 #pragma omp parallel for schedule(static) reduction(+ : swaps) num_threads(threads)
         for (Index k = 0; k < npairs; ++k) {
             const Index g = pr.lo0 + 2 * k, lo = g - off;
-            const SegregationPairRow row = pair_row(g, stats_.sum[lo] / n, stats_.sum[lo + 1] / n, dt);
+            if (!sub.active(g)) continue;
+            const SegregationDrawKey d = sub.key_of(g);
+            const SegregationPairRow row = pair_row(g, stats_.sum[lo] / n, stats_.sum[lo + 1] / n, sub.dt_of(g));
             double cb = row.c(stats_.top[lo], stats_.bottom[lo + 1]);
             if (!(cb > 0)) continue;
             conv.clamp(cb);
@@ -479,7 +515,7 @@ class SegregationHalfSteps {
 
     // x- and z-neighbour means read cells of other columns or other pairs, so every
     // decision is taken on the start-of-half-step state before any swap is applied.
-    std::uint64_t generic_half_step(Lattice& s, const SegregationDrawKey& d, std::uint64_t step, std::uint32_t h, double dt,
+    std::uint64_t generic_half_step(Lattice& s, const SegregationSubstep& sub, std::uint64_t step, std::uint32_t h,
                                     double dt_step, int threads, Collective& coll) {
         const Band::Pairs pr = band_.pairs(h);
         const Index cw = chunk_cells(), nx = s.cols(), npairs = pr.count, nchunks = (nx + cw - 1) / cw, off = band_.offset;
@@ -489,6 +525,8 @@ class SegregationHalfSteps {
         for (Index k = 0; k < npairs; ++k)
             for (Index ch = 0; ch < nchunks; ++ch) {
                 const Index g = pr.lo0 + 2 * k, lo = g - off, j0 = ch * cw, n = std::min<Index>(cw, nx - j0);
+                if (!sub.active(g)) continue;
+                const double dt = sub.dt_of(g);
                 double c[max_chunk];
                 bool any = false;
                 for (Index j = 0; j < n; ++j) {
@@ -497,7 +535,7 @@ class SegregationHalfSteps {
                     cmax = std::max(cmax, c[j]);
                 }
                 if (!any) continue;
-                decide_chunk(d, step, h, g, j0, c, swap_.data() + k * nx + j0, n);
+                decide_chunk(sub.key_of(g), step, h, g, j0, c, swap_.data() + k * nx + j0, n);
             }
         if (strict_) {
             cmax = coll.max(cmax);
