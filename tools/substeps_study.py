@@ -255,6 +255,8 @@ def summary(study):
               f"{max(ratios):.3f}, {len(ratios)} seeds); per-band / reference {band_row[8] / cpu_ref:.3f}, "
               f"lattice-wide / reference {lat[8] / cpu_ref:.3f}")
     print()
+    if study in _BAND:  # the fits below model one lattice-wide k: not of these studies
+        return
     # CPU = a steps + b sub-steps, least squares over the runs at the study's dt (not the reference)
     pts = [(r["steps"][-1], r["substeps"][-1], r["cpu"][-1]) for lab in labels[1:] for r in runs[lab]]
     if len(pts) >= 2:
