@@ -5,5 +5,5 @@
 #define GRAINCA_VERSION_PATCH 0
 
 namespace grainca {
-inline const char* version() { return "0.2.0"; }
+inline const char* version() { return "0.3.0"; }
 }  // namespace grainca
