@@ -2,7 +2,9 @@
 splits has the bits of the lattice-wide k in both modes, file for file; a stored scene
 without the key means the lattice-wide k; a wrong value is one clear line."""
 
+import shutil
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +12,8 @@ import pytest
 import grainca
 from grainca import _core
 from _grainca_cli import one_error_line, run
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.2.0"
 
 h5py = pytest.importorskip("h5py")
 
@@ -93,6 +97,28 @@ def test_a_stored_scene_without_the_key_means_the_lattice_wide_k():
     assert np.asarray(stored.lattice).tobytes() == lattice.lattice.tobytes()
     assert np.asarray(stored.lattice).tobytes() != band.lattice.tobytes()
     assert stored.counters["segregation_pair_substeps_skipped"] == 0 < band.segregation_pair_substeps_skipped
+
+
+def test_a_file_of_0_2_0_that_sub_stepped_resumes_to_its_own_bits(tmp_path):
+    """A run 0.2.0 wrote (its base rows sub-stepping lattice-wide), resumed by this version,
+    carries on lattice-wide: every dataset of 0.2.0's own longer run, bit for bit (only the
+    version attributes name the newer writer)."""
+    half = tmp_path / "half.h5"
+    shutil.copyfile(FIXTURES / "substeps_half.h5", half)
+    r = run("resume", half, "--end", "0.8", "-q", "--threads", "2")
+    assert r.returncode == 0, r.stderr
+    got, want = _datasets_and_attributes(half), _datasets_and_attributes(FIXTURES / "substeps_full.h5")
+    assert got.keys() == want.keys()
+    differ = [k for k in got if got[k] != want[k] and k not in ("@source", "@grainca_version")]
+    assert not differ, f"the resumed file differs from 0.2.0's in {differ}"
+    out = grainca.open(half)
+    assert out.segregation_substeps > 2 * out.steps   # it did sub-step, so the modes are told apart
+    # the same scene as a new one (per band) gives other bits: the fixture tells the modes apart
+    (tmp_path / "s.toml").write_text((FIXTURES / "substeps.toml").read_text().replace("end = 0.4", "end = 0.8"))
+    r = run("run", tmp_path / "s.toml", "-o", tmp_path / "band.h5", "-q")
+    assert r.returncode == 0, r.stderr
+    band = _datasets_and_attributes(tmp_path / "band.h5")
+    assert band["lattice"] != want["lattice"]
 
 
 def test_per_band_k_is_a_power_of_two_per_pair_of_rows():
