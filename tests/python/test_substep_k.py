@@ -108,7 +108,12 @@ def test_a_file_of_0_2_0_that_sub_stepped_resumes_to_its_own_bits(tmp_path):
     r = run("resume", half, "--end", "0.8", "-q", "--threads", "2")
     assert r.returncode == 0, r.stderr
     got, want = _datasets_and_attributes(half), _datasets_and_attributes(FIXTURES / "substeps_full.h5")
-    assert got.keys() == want.keys()
+    # the one thing added: the counter of per-band skips, 0 in every record of a lattice-wide run
+    assert set(got) - set(want) == {"segregation_pair_substeps_skipped", "@segregation_pair_substeps_skipped"}
+    with h5py.File(half, "r") as f:
+        assert not f["segregation_pair_substeps_skipped"][...].any() and f.attrs["segregation_pair_substeps_skipped"] == 0
+    assert set(want) <= set(got)
+    got = {k: got[k] for k in want}
     differ = [k for k in got if got[k] != want[k] and k not in ("@source", "@grainca_version")]
     assert not differ, f"the resumed file differs from 0.2.0's in {differ}"
     out = grainca.open(half)
