@@ -93,7 +93,7 @@ TEST_CASE("a rule registered in a test is in the registry: its table, stream and
     std::vector<std::string> names;
     for (const CounterRef& c : rule_registry().counters()) names.push_back(c.spec.name);
     CHECK(names == std::vector<std::string>{"crushes", "segregation_swaps", "mixing_swaps", "abrasions",
-                                            "segregation_substeps"});
+                                            "segregation_substeps", "segregation_pair_substeps_skipped"});
     bool stream = false;
     for (const StreamSpec& s : rule_registry().streams()) stream = stream || (s.name == "abrasion" && s.id == abrasion_stream);
     CHECK(stream);
