@@ -212,7 +212,7 @@ def test_a_file_with_the_old_text_is_the_same_scene(tmp_path):
     """python -m grainca compares the file's scene with the scene file as scenes, not text."""
     sc = tmp_path / "coupled.toml"
     sc.write_text((FIXTURES / "coupled.toml").read_text().replace(
-        "[segregation]\nk_s = 1.0", '[segregation]\nk_s = 1.0\ndraws = "dense"') + "[rates]\ndraw_bits = 32\n")
+        "[segregation]\nk_s = 1.0", '[segregation]\nk_s = 1.0\ndraws = "dense"\nsubstep_k = "lattice"') + "[rates]\ndraw_bits = 32\n")
     (tmp_path / "o").mkdir()
     import shutil
 
