@@ -639,7 +639,10 @@ def test_the_reduction_changes_a_ca_fit_in_nothing_but_memory(monkeypatch):
     a = grainca.fit(sc, dense, {"segregation.k_s": (0.1, 2.0)}, **kw)
     monkeypatch.setattr(fitting.CAModel, "reductions", lambda self, scene, blocks: {})
     b = grainca.fit(sc, dense, {"segregation.k_s": (0.1, 2.0)}, **kw)
-    assert [h["values"] for h in a.history] == pytest.approx([h["values"] for h in b.history], rel=1e-9)
+    # each record's values are a dict (pytest.approx compares numbers, not dicts of them)
+    assert [sorted(h["values"]) for h in a.history] == [sorted(h["values"]) for h in b.history]
+    flat = lambda r: [h["values"][k] for h in r.history for k in sorted(h["values"])]   # noqa: E731
+    assert flat(a) == pytest.approx(flat(b), rel=1e-9)
     assert [h["cost"] for h in a.history] == pytest.approx([h["cost"] for h in b.history], rel=1e-9)
     assert a.values["segregation.k_s"] == pytest.approx(b.values["segregation.k_s"], rel=1e-9)
     assert a.uncertainty["segregation.k_s"] == pytest.approx(b.uncertainty["segregation.k_s"], rel=1e-6)
