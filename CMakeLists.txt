@@ -61,6 +61,19 @@ endif()
 
 set(GRAINCA_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wno-unknown-pragmas>)
 
+# The git commit of this build (cmake/build_commit.cmake: "unknown" outside a git
+# checkout, "-dirty" with uncommitted engine changes), for grainca --version and
+# grainca._core.build_commit, which every generated artefact records
+# (python/grainca/provenance.py). Read at every build, not only at configure time, so a
+# commit made since is never missed; the header changes, and its one includer
+# recompiles (cpp/build_commit.cpp, one line), only when the commit does.
+set(GRAINCA_GENERATED_DIR ${CMAKE_CURRENT_BINARY_DIR}/generated)
+add_custom_target(grainca_build_commit
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}
+          -DOUTPUT=${GRAINCA_GENERATED_DIR}/grainca_build_commit.hpp -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/build_commit.cmake
+  BYPRODUCTS ${GRAINCA_GENERATED_DIR}/grainca_build_commit.hpp
+  VERBATIM)
+
 # HDF5 I/O (cpp/include/grainca/io/): only the executable and its tests use it;
 # the engine headers and the Python module do not include HDF5.
 if(GRAINCA_APP OR GRAINCA_TESTS)
@@ -77,10 +90,12 @@ endif()
 if(GRAINCA_APP)
   # The command line's parser (header-only; Debian: libcli11-dev).
   find_package(CLI11 2.1 CONFIG REQUIRED)
-  add_executable(grainca_app cpp/app/main.cpp)
+  add_executable(grainca_app cpp/app/main.cpp cpp/build_commit.cpp)
   set_target_properties(grainca_app PROPERTIES OUTPUT_NAME grainca)
   target_link_libraries(grainca_app PRIVATE grainca_io CLI11::CLI11)
   target_compile_options(grainca_app PRIVATE ${GRAINCA_WARNINGS})
+  target_include_directories(grainca_app PRIVATE ${GRAINCA_GENERATED_DIR})
+  add_dependencies(grainca_app grainca_build_commit)
   if(GRAINCA_MPI)
     find_package(MPI REQUIRED COMPONENTS CXX)
     target_link_libraries(grainca_app PRIVATE MPI::MPI_CXX)
@@ -101,9 +116,11 @@ endif()
 if(GRAINCA_PYTHON)
   find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core cpp/python/module.cpp)
+  pybind11_add_module(_core cpp/python/module.cpp cpp/build_commit.cpp)
   target_link_libraries(_core PRIVATE grainca)
   target_compile_options(_core PRIVATE ${GRAINCA_WARNINGS})
+  target_include_directories(_core PRIVATE ${GRAINCA_GENERATED_DIR})
+  add_dependencies(_core grainca_build_commit)
   install(TARGETS _core DESTINATION grainca)
 endif()
 

@@ -16,6 +16,7 @@
 #include "sweep.hpp"
 #include "wait_policy.hpp"
 
+#include <grainca/build_commit.hpp>
 #include <grainca/grainca.hpp>
 #include <grainca/io/runner.hpp>
 #ifdef GRAINCA_MPI
@@ -40,13 +41,14 @@ std::string joined(const std::vector<std::string>& names) {
     return out;
 }
 
-// grainca --version: what this build holds. The kernels' clones and Philox's paths
-// compiled and the ones this CPU runs, OpenMP, and the HDF5 and MPI libraries this
-// process has loaded (a wheel bundles its own HDF5: the one that runs, not the headers').
+// grainca --version: what this build holds. The commit it was built from, the kernels'
+// clones and Philox's paths compiled and the ones this CPU runs, OpenMP, and the HDF5
+// and MPI libraries this process has loaded (a wheel bundles its own HDF5: the one that runs, not the headers').
 std::string version_text() {
     std::ostringstream os;
     os << "grainca " << grainca::version() << " (scene schema v" << grainca::scene_schema_version
        << ", output format " << grainca::io::format_version << ")\n";
+    os << "commit:  " << grainca::build_commit() << "\n";
     const std::vector<std::string> clones = grainca::kernel_clones();
     os << "kernels: "
        << (clones.empty() ? "compiled once, for this build's flags"

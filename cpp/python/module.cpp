@@ -1,5 +1,6 @@
 // grainca._core: the C++ engine as seen from Python. Registration only; names,
 // keyword arguments and documentation belong to python/grainca/.
+#include <grainca/build_commit.hpp>
 #include <grainca/grainca.hpp>
 #include <grainca/io/consistency.hpp>
 #include <grainca/io/format.hpp>
@@ -135,6 +136,7 @@ py::object run_released(const py::object& progress, F&& body) {
 PYBIND11_MODULE(_core, m) {
     m.doc() = "grainca engine (private; use the grainca package)";
     m.attr("__version__") = version();
+    m.attr("build_commit") = build_commit();
     m.attr("have_openmp") = have_openmp();
     m.attr("default_threads") = default_threads();
     m.attr("wait_spin_count") = wait_spin_count;

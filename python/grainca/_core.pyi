@@ -11,6 +11,9 @@ _SceneLike = Union[str, Mapping[str, Any]]
 _Progress = Optional[Callable[[int, float], Any]]
 
 __version__: str
+#: The git commit this build was made from ("-dirty": with uncommitted engine changes;
+#: "unknown": not built from a git checkout). cmake/build_commit.cmake.
+build_commit: str
 have_openmp: bool
 default_threads: int
 wait_spin_count: str

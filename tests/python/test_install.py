@@ -178,7 +178,8 @@ def _cpu_flags() -> set:
 def test_version_says_what_the_build_holds():
     first, v = _version(OMP_NUM_THREADS="3", GRAINCA_SIMD="")
     assert first == f"grainca {grainca.__version__} (scene schema v1, output format {grainca._core.format_version})"
-    assert sorted(v) == ["HDF5", "MPI", "OpenMP", "kernels", "philox"]
+    assert sorted(v) == ["HDF5", "MPI", "OpenMP", "commit", "kernels", "philox"]
+    assert v["commit"] == grainca._core.build_commit   # one build: the module's and the executable's
     if os.uname().machine == "x86_64":
         # The portable build: every hot loop in three clones, and GCC's resolver runs
         # the widest the CPU has; every Philox path, the widest the CPU has.
