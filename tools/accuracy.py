@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Convergence, cost and stability of the CA and the finite-volume schemes (docs/accuracy.md).
 
-    python tools/accuracy.py [--quick] [--threads N]
+    python tools/accuracy.py --all [--quick] [--threads N]    # the whole study (what the docs show)
+    python tools/accuracy.py [--quick] [--threads N]          # the bidisperse problems and stability map only
 
 For each reference problem it measures the L1 error of the row-mean size
 sbar(z, t) against the reference, averaged over the cells of each row, and the
@@ -33,6 +34,7 @@ import numpy as np
 
 import grainca
 from grainca import continuum as C
+from grainca import provenance
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 OUT = os.path.join(ROOT, "docs", "accuracy")
@@ -153,13 +155,12 @@ def ca_scene(problem, nz, nx, dt, seed, conversion="calibrated", substeps="auto"
     p = PROBLEMS[problem]
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": whole_end(dt)},
           "initial": {"kind": p["initial"], "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
-          # and a word per decision (rates.draw_bits = 32; 16 has the same law, other bits)
-          "rates": {"conversion": conversion, "draw_bits": 32}}
+          "rates": {"conversion": conversion}}
     if p["k_s"]:
-        # The shipped results (docs/accuracy.md) were made with the dense draw layout; the
-        # event layout (segregation.draws = "auto", docs/model.md) has the same law but other
-        # bits, so the study pins the layout that reproduces its numbers bit for bit.
-        sc["segregation"] = {"k_s": p["k_s"], "mean": "row", "substeps": substeps, "draws": "dense"}
+        # The draw layout and bits are the defaults (segregation.draws = "auto",
+        # rates.draw_bits = 16): the study measures the engine users run, whose advice
+        # (grainca.advise) it feeds.
+        sc["segregation"] = {"k_s": p["k_s"], "mean": "row", "substeps": substeps}
     if p["D"]:
         sc["mixing"] = {"D": p["D"]}
     return sc
@@ -489,10 +490,12 @@ def continuum_on_bidisperse(cfg_old):
 
 
 def extra_figures(results, label):
+    """The Pareto charts of the --extra problems; returns the PNGs written."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     os.makedirs(OUT, exist_ok=True)
+    written = []
     for problem in EXTRA:
         res = results[problem]
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
@@ -520,8 +523,10 @@ def extra_figures(results, label):
         ax.set_ylabel("L1 error of sbar, mean over t = 0.5, 1, 2")
         ax.legend(fontsize=6)
         fig.tight_layout()
-        fig.savefig(os.path.join(OUT, f"pareto_{problem}.png"), dpi=110)
+        written.append(os.path.join(OUT, f"pareto_{problem}.png"))
+        fig.savefig(written[-1], dpi=110)
         plt.close(fig)
+    return written
 
 
 def extra_markdown(data):
@@ -606,11 +611,14 @@ def pareto_front(points):
 
 
 def figures(results, stab, label):
+    """The Pareto charts of the bidisperse problems, the CA's convergence and the stability
+    maps; returns the PNGs written."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     os.makedirs(OUT, exist_ok=True)
+    written = []
     colours = {"godunov": "tab:blue", "lax-wendroff": "tab:orange", "muscl": "tab:green", "ca": "tab:red"}
     for problem, res in results.items():
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
@@ -640,7 +648,8 @@ def figures(results, stab, label):
         ax.set_title(f"{problem}{label}")
         ax.legend(fontsize=6.5)
         fig.tight_layout()
-        fig.savefig(os.path.join(OUT, f"pareto_{problem}.png"), dpi=110)
+        written.append(os.path.join(OUT, f"pareto_{problem}.png"))
+        fig.savefig(written[-1], dpi=110)
         plt.close(fig)
 
     # convergence: CA error against N_x at each N_z, and the floor against N_z
@@ -670,7 +679,8 @@ def figures(results, stab, label):
     ax.set_title(f"CA floor against N_z{label}", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.path.join(OUT, "ca_convergence.png"), dpi=110)
+    written.append(os.path.join(OUT, "ca_convergence.png"))
+    fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
     # stability map
@@ -719,14 +729,17 @@ def figures(results, stab, label):
         panel(axes[1, k], stab["ca"][key], "c", "nz", f"{titles.get(key, 'CA ' + key)}, N_x = 1000, t = 1", xl)
     fig.suptitle("relative L1 error of sbar at t = 1 (bold: within 1 %)" + label, fontsize=10)
     fig.tight_layout()
-    fig.savefig(os.path.join(OUT, "stability.png"), dpi=110)
+    written.append(os.path.join(OUT, "stability.png"))
+    fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     panel(ax, stab["ca"]["small-nx"], "nx", "nz", "CA segregation, c = 0.1, t = 1: small N_x", "N_x")
     fig.tight_layout()
-    fig.savefig(os.path.join(OUT, "stability_small_nx.png"), dpi=110)
+    written.append(os.path.join(OUT, "stability_small_nx.png"))
+    fig.savefig(written[-1], dpi=110)
     plt.close(fig)
+    return written
 
 
 # --------------------------------------------------------------------------- #
@@ -752,7 +765,7 @@ def table(results, ords):
 
 
 DOC = os.path.join(ROOT, "docs", "accuracy.md")
-BEGIN, END = "<!-- BEGIN GENERATED by tools/accuracy.py -->", "<!-- END GENERATED -->"
+SECTION = "tools/accuracy.py"     # the generated section's key in docs/accuracy.md (grainca.provenance)
 
 
 def markdown(data):
@@ -793,106 +806,57 @@ def markdown(data):
 
 
 def write_doc(data):
-    if not os.path.exists(DOC):
-        return
-    text = open(DOC).read()
-    if BEGIN not in text or END not in text:
-        return
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    with open(DOC, "w") as f:
-        f.write(head + BEGIN + "\n" + markdown(data) + "\n" + END + tail)
+    """Rewrites the generated section of docs/accuracy.md, headed by the results' provenance."""
+    provenance.replace_section(DOC, SECTION, markdown(data), data["provenance"])
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="a small sweep (< 2 min), for checking the tool")
-    ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
-    ap.add_argument("--from-results", action="store_true",
-                    help="redraw the figures and docs/accuracy.md from the results (python/grainca/data/accuracy.json), no runs")
-    ap.add_argument("--extra", action="store_true",
-                    help="only the polydisperse and comminution problems and solve() on the bidisperse ones, "
-                         "merged into the existing results (the bidisperse CA runs are kept as they are)")
-    ap.add_argument("--extra-continuum", default=None, metavar="PROBLEMS",
-                    help="re-measure only continuum.solve on these --extra problems (comma-separated), "
-                         "recomputing their reference, and replace those points in the results")
-    ap.add_argument("--stability-only", action="store_true",
-                    help="run again only the CA panels of the stability map that segregation sub-steps changed, "
-                         "keep the rest of the results, redraw")
-    args = ap.parse_args(argv)
-    if args.extra_continuum:
-        with open(RESULTS) as f:
-            data = json.load(f)
-        cfg = EXTRA_FULL
-        start = time.perf_counter()
-        for problem in args.extra_continuum.split(","):
-            ref, _ = extra_reference(problem, cfg, args.threads)
-            res = data["results_extra"][problem]
-            rows = []
-            for form in C.FORMS:
-                if problem.startswith("polydisperse"):
-                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["poly_nz"]
-                             for cpd in cfg["cont_cpd"]]
-                elif problem == "comminution":
-                    rows += [extra_continuum_point(problem, form, 1, cpd, ref) for cpd in cfg["closed_cpd"]]
-                else:
-                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["coupled_nz"]
-                             for cpd in cfg["coupled_cpd"]]
-            res["continuum"] = rows
-            res["continuum_remeasured"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-            print(f"[{time.perf_counter() - start:6.0f} s] {problem}: continuum re-measured", file=sys.stderr)
-        with open(RESULTS, "w") as f:
-            json.dump(data, f, indent=1)
-        extra_figures(data["results_extra"], "")
+def canonical_command(quick=False, threads=1):
+    """The one command that regenerates the whole study (the results, charts and section)."""
+    return provenance.command("python tools/accuracy.py", ["--all"] + (["--quick"] if quick else [])
+                              + (["--threads", str(threads)] if threads != 1 else []))
+
+
+def results_path(quick, extra_only=False):
+    """Where results go: the package data for a full study, never a quick one (advise must
+    never ship a quick sweep)."""
+    if not quick:
+        return RESULTS
+    return os.path.join(OUT, "results_quick_extra.json") if extra_only else QUICK_RESULTS
+
+
+def publish(data, rec, path, figures_too=True):
+    """The results with their provenance, then every chart stamped with it and pointing at
+    them, then (full results only) the generated section of docs/accuracy.md."""
+    data["provenance"] = rec
+    provenance.write_json(path, data, rec)
+    if not figures_too:
+        return
+    label = " (QUICK run)" if data["quick"] else ""
+    pngs = figures(data["results"], data["stability"], label)
+    if data.get("results_extra"):
+        pngs += extra_figures(data["results_extra"], " (QUICK run)" if data.get("quick_extra") else "")
+    for png in pngs:
+        provenance.stamp_png(png, rec, data=os.path.relpath(path, ROOT))
+    if path == RESULTS:
         write_doc(data)
-        print(extra_markdown(data))
-        return
-    if args.extra:
-        with open(RESULTS) as f:
-            data = json.load(f)
-        start = time.perf_counter()
-        old_cfg = QUICK if data["quick"] else FULL
-        for problem, rows in continuum_on_bidisperse(old_cfg).items():
-            data["results"][problem]["continuum"] = rows
-        data["results_extra"] = run_extra(EXTRA_QUICK if args.quick else EXTRA_FULL, args.threads, start)
-        data["generated_extra"] = (time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-                                   + (" QUICK" if args.quick else "") + f", load average {os.getloadavg()[0]:.1f}")
-        data["quick_extra"] = bool(args.quick)
-        path = os.path.join(OUT, "results_quick_extra.json") if args.quick else RESULTS
-        with open(path, "w") as f:
-            json.dump(data, f, indent=1)
-        extra_figures(data["results_extra"], " (QUICK run)" if args.quick else "")
-        if not args.quick:
-            figures(data["results"], data["stability"], "")
-            write_doc(data)
-        print(extra_markdown(data))
-        print(f"total {time.perf_counter() - start:.0f} s")
-        return
-    if args.stability_only:
-        path = RESULTS
-        with open(path) as f:
-            data = json.load(f)
-        cfg = QUICK if args.quick else FULL
-        start = time.perf_counter()
-        data["stability"] = stability(cfg, args.threads, old=data["stability"])
-        data["stability_generated"] = (f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-                                       f"{'QUICK' if args.quick else 'full'}, load average at start {os.getloadavg()[0]:.1f}")
-        print(f"[{time.perf_counter() - start:6.0f} s] stability map done", file=sys.stderr, flush=True)
-        if not args.quick:
-            with open(path, "w") as f:
-                json.dump(data, f, indent=1)
-        figures(data["results"], data["stability"], " (QUICK run)" if args.quick or data["quick"] else "")
-        return
-    if args.from_results:
-        with open(RESULTS) as f:
-            data = json.load(f)
-        figures(data["results"], data["stability"], " (QUICK run)" if data["quick"] else "")
-        if data.get("results_extra"):
-            extra_figures(data["results_extra"], "")
-        write_doc(data)
-        print(table(data["results"], data["orders"]))
-        return
-    cfg = QUICK if args.quick else FULL
+
+
+def load_for_merge(what):
+    """The shipped results, for a partial rerun that merges into them: only if the installed
+    engine made them, or the file would mix two engines' numbers under one provenance."""
+    with open(RESULTS) as f:
+        data = json.load(f)
+    if not provenance.same_engine(data.get("provenance")):
+        rec = data.get("provenance") or {}
+        sys.exit(f"accuracy.py: error: {os.path.relpath(RESULTS, ROOT)} was made by grainca "
+                 f"{rec.get('grainca', data.get('grainca', '?'))} (commit {rec.get('commit', '?')}), not by the "
+                 f"installed engine ({grainca.__version__}, {provenance.engine_commit()}): {what} would mix two "
+                 f"engines' numbers; run the whole study: {canonical_command()}")
+    return data
+
+
+def run_bidisperse(cfg, threads):
+    """The bidisperse problems (FV and CA sweeps, orders) and the stability map: the study's data."""
     start = time.perf_counter()
     results = {}
     from grainca._progress import Bar   # a bar on a terminal, quiet in a log
@@ -909,35 +873,128 @@ def main(argv=None):
         for nz in nzs:
             for nx in cfg["ca_nx"]:
                 if nz * nx <= cfg["ca_max_cells"] or nx == min(cfg["ca_nx"]):
-                    res["ca_grid"].append(ca_point(problem, nz, nx, 0.1, cfg, args.threads))
+                    res["ca_grid"].append(ca_point(problem, nz, nx, 0.1, cfg, threads))
         nz, nx = cfg["ca_c_grid"]
         for c in cfg["ca_c"]:
             if c != 0.1:
-                res["ca_dt"].append(ca_point(problem, nz, nx, c, cfg, args.threads))
+                res["ca_dt"].append(ca_point(problem, nz, nx, c, cfg, threads))
         results[problem] = res
         bar.to(bar.n + 1)
     ords = orders(results, cfg)
     bar.describe("stability map")
-    stab = stability(cfg, args.threads)
+    stab = stability(cfg, threads)
     bar.to(bar.n + 1)
     bar.close()
-    label = " (QUICK run)" if args.quick else ""
-    data = {"quick": bool(args.quick), "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    quick = cfg is QUICK
+    print(f"[{time.perf_counter() - start:6.0f} s] bidisperse problems and stability map done", file=sys.stderr,
+          flush=True)
+    return {"quick": quick, "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores shared with other jobs; "
                        f"load average at start {os.getloadavg()[0]:.1f}",
-            "threads": args.threads, "grainca": grainca.__version__,
+            "threads": threads,
             "problems": {k: {**v, "phi0": PHI0, "s_small": S_SMALL, "s_large": S_LARGE, "times": TIMES}
                          for k, v in PROBLEMS.items()},
             "n_ref": cfg["n_ref"], "seeds": list(cfg["seeds"]),
             "results": results, "orders": ords, "stability": stab}
-    os.makedirs(OUT, exist_ok=True)
-    figures(results, stab, label)
-    with open(QUICK_RESULTS if args.quick else RESULTS, "w") as f:   # advise must never ship a quick sweep
-        json.dump(data, f, indent=1)
-    write_doc(data)
-    print(table(results, ords))
-    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png and "
-          f"{QUICK_RESULTS if args.quick else RESULTS}")
+
+
+def add_extra(data, quick, threads):
+    """The polydisperse and comminution problems, and continuum.solve on the bidisperse ones,
+    merged into ``data``."""
+    start = time.perf_counter()
+    for problem, rows in continuum_on_bidisperse(QUICK if data["quick"] else FULL).items():
+        data["results"][problem]["continuum"] = rows
+    data["results_extra"] = run_extra(EXTRA_QUICK if quick else EXTRA_FULL, threads, start)
+    data["generated_extra"] = (time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+                               + (" QUICK" if quick else "") + f", load average {os.getloadavg()[0]:.1f}")
+    data["quick_extra"] = bool(quick)
+    return data
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--all", action="store_true",
+                    help="the whole study in one run: the bidisperse problems and the stability map, then the "
+                         "--extra problems; what the shipped results, the charts and docs/accuracy.md are made by")
+    ap.add_argument("--quick", action="store_true", help="a small sweep (< 2 min), for checking the tool")
+    ap.add_argument("--threads", type=int, default=1, help="CA threads (default 1: one-core wall times)")
+    ap.add_argument("--from-results", action="store_true",
+                    help="redraw the figures and docs/accuracy.md from the results (python/grainca/data/accuracy.json), no runs")
+    ap.add_argument("--extra", action="store_true",
+                    help="only the polydisperse and comminution problems and solve() on the bidisperse ones, "
+                         "merged into the existing results (the bidisperse CA runs are kept as they are; "
+                         "only if the installed engine made them)")
+    ap.add_argument("--extra-continuum", default=None, metavar="PROBLEMS",
+                    help="re-measure only continuum.solve on these --extra problems (comma-separated), "
+                         "recomputing their reference, and replace those points in the results")
+    ap.add_argument("--stability-only", action="store_true",
+                    help="run again only the CA panels of the stability map that segregation sub-steps changed, "
+                         "keep the rest of the results, redraw")
+    args = ap.parse_args(argv)
+    start = time.perf_counter()
+    # What regenerates the results, whichever part of the study this run redoes.
+    rec = provenance.record(canonical_command(args.quick, args.threads))
+    if args.from_results:
+        with open(RESULTS) as f:
+            data = json.load(f)
+        if "provenance" not in data:
+            sys.exit(f"accuracy.py: error: {os.path.relpath(RESULTS, ROOT)} records no provenance (an older "
+                     f"grainca's): run the whole study: {canonical_command()}")
+        publish(data, data["provenance"], RESULTS)   # redrawn: the record of the engine that made the numbers
+        print(table(data["results"], data["orders"]))
+        return
+    if args.extra_continuum:
+        data = load_for_merge("--extra-continuum")
+        cfg = EXTRA_FULL
+        for problem in args.extra_continuum.split(","):
+            ref, _ = extra_reference(problem, cfg, args.threads)
+            res = data["results_extra"][problem]
+            rows = []
+            for form in C.FORMS:
+                if problem.startswith("polydisperse"):
+                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["poly_nz"]
+                             for cpd in cfg["cont_cpd"]]
+                elif problem == "comminution":
+                    rows += [extra_continuum_point(problem, form, 1, cpd, ref) for cpd in cfg["closed_cpd"]]
+                else:
+                    rows += [extra_continuum_point(problem, form, nz, cpd, ref) for nz in cfg["coupled_nz"]
+                             for cpd in cfg["coupled_cpd"]]
+            res["continuum"] = rows
+            res["continuum_remeasured"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+            print(f"[{time.perf_counter() - start:6.0f} s] {problem}: continuum re-measured", file=sys.stderr)
+        publish(data, rec, RESULTS)
+        print(extra_markdown(data))
+        return
+    if args.extra:
+        data = load_for_merge("--extra")
+        add_extra(data, args.quick, args.threads)
+        publish(data, rec, results_path(args.quick, extra_only=True), figures_too=not args.quick)
+        if args.quick:
+            extra_figures(data["results_extra"], " (QUICK run)")
+        print(extra_markdown(data))
+        print(f"total {time.perf_counter() - start:.0f} s")
+        return
+    if args.stability_only:
+        data = load_for_merge("--stability-only")
+        cfg = QUICK if args.quick else FULL
+        data["stability"] = stability(cfg, args.threads, old=data["stability"])
+        data["stability_generated"] = (f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                                       f"{'QUICK' if args.quick else 'full'}, load average at start {os.getloadavg()[0]:.1f}")
+        print(f"[{time.perf_counter() - start:6.0f} s] stability map done", file=sys.stderr, flush=True)
+        if not args.quick:
+            publish(data, rec, RESULTS)
+        else:
+            figures(data["results"], data["stability"], " (QUICK run)")
+        return
+    data = run_bidisperse(QUICK if args.quick else FULL, args.threads)
+    if args.all:
+        add_extra(data, args.quick, args.threads)
+    path = results_path(args.quick)
+    publish(data, rec, path)
+    print(table(data["results"], data["orders"]))
+    if args.all:
+        print(extra_markdown(data))
+    print(f"\ntotal {time.perf_counter() - start:.0f} s; wrote {OUT}/*.png and {path}")
 
 
 if __name__ == "__main__":

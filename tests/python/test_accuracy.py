@@ -48,11 +48,10 @@ def whole_end(t, dt):
 def seg_scene(nz, nx, seed, c=0.1, conversion="calibrated", **extra):
     sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": c / nz, "end": whole_end(2.0, c / nz)},
           "initial": {"kind": "bidisperse", "small": S_SMALL, "large": S_LARGE, "fraction_small": PHI0},
-          # the dense draw layout: the one the shipped study (tools/accuracy.py) was made with,
-          # so that its numbers come back bit for bit below (the event layout has the same law),
-          # and its word per decision (rates.draw_bits = 16 has the same law, other bits)
-          "segregation": {"k_s": 1.0, "mean": "row", "draws": "dense"},
-          "rates": {"conversion": conversion, "draw_bits": 32}}
+          # the default draw layout and bits, as the shipped study's (tools/accuracy.py), so
+          # that its numbers come back bit for bit below
+          "segregation": {"k_s": 1.0, "mean": "row"},
+          "rates": {"conversion": conversion}}
     sc.update(extra)
     return sc
 

@@ -22,6 +22,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
+from .. import provenance
 from .._progress import Bar
 from .figfile import figure_files, load_figure
 from .results import Failed, Run
@@ -224,10 +225,17 @@ def main(argv=None) -> int:
                 print(f"grainca.reproduce: error: {saved} holds the untyped results of an older grainca: "
                       "run without --replot", file=sys.stderr)
                 return 2
+        meta = {}
         if os.path.isfile(meta_path):
             with open(meta_path, "rb") as fh:
                 meta = pickle.load(fh)
             start -= meta.get("wall", 0.0)   # report the run's wall time, not the replot's
+        # The figures and report say which engine made the numbers: the run's, not this process's.
+        rec = meta.get("provenance")
+        if rec is None:
+            print(f"grainca.reproduce: error: {meta_path} does not say which engine made the saved data "
+                  "(an older grainca): run without --replot", file=sys.stderr)
+            return 2
     else:
         print(f"grainca.reproduce: {len(figs)} figures, {n_runs} runs, {args.jobs} processes"
               f"{' (quick)' if args.quick else ''} -> {out}", file=sys.stderr)
@@ -239,12 +247,27 @@ def main(argv=None) -> int:
         for f in figs:
             with open(os.path.join(out, "data", f.figure + ".pkl"), "wb") as fh:
                 pickle.dump(results.get(f.figure, {}), fh)
+        # The command that regenerates these files: this one, without --replot's redraw.
+        rec = provenance.record(provenance.command("python -m grainca.reproduce",
+                                                   [a for a in (sys.argv[1:] if argv is None else argv)
+                                                    if a != "--replot"]))
         with open(meta_path, "wb") as fh:
-            pickle.dump({"wall": time.perf_counter() - start, "jobs": args.jobs}, fh)
+            pickle.dump({"wall": time.perf_counter() - start, "jobs": args.jobs, "provenance": rec}, fh)
     wall = time.perf_counter() - start
-    pngs = [paper.plot(f, results.get(f.figure, {}), os.path.join(out, f.figure + ".png"), quick=args.quick)
-            for f in figs if not paper.failures(results.get(f.figure, {}))]
-    report = paper.write_report(figs, results, os.path.join(out, "report.md"), quick=args.quick, wall=wall,
+    pngs = []
+    for f in figs:
+        res = results.get(f.figure, {})
+        if paper.failures(res):
+            continue
+        written = paper.plot(f, res, os.path.join(out, f.figure + ".png"), quick=args.quick)
+        # Each figure's numbers beside its PNGs, and the PNGs pointing at them.
+        data = provenance.write_json(os.path.join(out, f.figure + ".json"),
+                                     {"figure": f.figure, "title": f.title, "figure_file": os.path.relpath(f.path),
+                                      "quick": args.quick, "members": res}, rec, indent=None)
+        for png in written:
+            provenance.stamp_png(png, rec, data=os.path.basename(data))
+        pngs += written
+    report = paper.write_report(figs, results, os.path.join(out, "report.md"), rec, quick=args.quick, wall=wall,
                                 jobs=args.jobs, replot=args.replot)
     print(f"wrote {len(pngs)} figures and {report} in {_fmt_time(wall)}", file=sys.stderr)
     failed = [f.figure for f in figs if paper.failures(results.get(f.figure, {}))]
