@@ -17,7 +17,6 @@ On a shared or small machine the ranks compete for cores: the method is the poin
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -25,6 +24,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from grainca import provenance
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
@@ -80,7 +81,7 @@ def measure(exe: str, ranks: int, threads: int, nz: int, nx: int, steps: int, re
             "median_s": med, "spread_s": max(times) - min(times), "cell_updates_per_s": nz * nx * steps / med}
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--reps", type=int, default=3)
@@ -90,7 +91,9 @@ def main() -> None:
     ap.add_argument("--nx", type=int, default=10_000)
     ap.add_argument("--exe", default=os.path.join(REPO, "build", "mpi", "grainca"))
     ap.add_argument("--out", default=os.path.join(HERE, "mpi_results.json"))
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
+    # the MPI build's own version and commit, not the Python package's
+    rec = provenance.record(provenance.command("python benchmarks/mpi_scaling.py", argv), executable=a.exe)
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for p in a.ranks:
@@ -100,9 +103,8 @@ def main() -> None:
         for p in a.ranks:
             rows.append(("threads", measure(a.exe, 1, p, a.rows, a.nx, a.steps, a.reps, d)))
     base = {kind: next(r for k, r in rows if k == kind) for kind in ("strong", "weak", "threads")}
-    print(f"# mpirun scaling on {platform.node()} ({os.cpu_count()} cores), {a.steps} steps, medians of {a.reps}\n")
-    print("| kind | ranks x threads | lattice | wall s (spread) | cell-updates/s | speed-up | efficiency |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    table = ["| kind | ranks x threads | lattice | wall s (spread) | cell-updates/s | speed-up | efficiency |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for kind, r in rows:
         b = base[kind]
         workers = r["ranks"] * r["threads"]
@@ -111,11 +113,16 @@ def main() -> None:
         else:
             speed = b["median_s"] / r["median_s"]
         r["speedup"], r["efficiency"] = speed, speed / workers
-        print(f"| {kind} | {r['ranks']} x {r['threads']} | {r['nz']} x {r['nx']} | {r['median_s']:.2f} "
-              f"({r['spread_s']:.2f}) | {r['cell_updates_per_s']:.3g} | {speed:.2f} | {speed / workers:.2f} |")
-    with open(a.out, "w") as f:
-        json.dump({"machine": platform.node(), "cores": os.cpu_count(), "steps": a.steps, "reps": a.reps,
-                   "rows": [dict(kind=k, **r) for k, r in rows]}, f, indent=1)
+        table.append(f"| {kind} | {r['ranks']} x {r['threads']} | {r['nz']} x {r['nx']} | {r['median_s']:.2f} "
+                     f"({r['spread_s']:.2f}) | {r['cell_updates_per_s']:.3g} | {speed:.2f} | {speed / workers:.2f} |")
+    text = (f"mpirun scaling on {platform.node()} ({os.cpu_count()} cores), {a.steps} steps, medians of {a.reps}:\n\n"
+            + "\n".join(table))
+    print(text)
+    provenance.write_json(a.out, {"machine": platform.node(), "cores": os.cpu_count(), "steps": a.steps,
+                                  "reps": a.reps, "rows": [dict(kind=k, **r) for k, r in rows]}, rec)
+    if os.path.abspath(a.out) == os.path.join(HERE, "mpi_results.json"):
+        # the tracked results: docs/hpc.md shows their table
+        provenance.replace_section(os.path.join(REPO, "docs", "hpc.md"), "benchmarks/mpi_scaling.py", text, rec)
     print(f"\nwrote {a.out}")
 
 

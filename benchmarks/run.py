@@ -17,7 +17,6 @@ explains each column. Nothing here asserts on time: targets are reported, not en
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import math
 import os
@@ -39,6 +38,7 @@ from numpy_rules import NumpySimulation  # noqa: E402
 
 try:
     import grainca
+    from grainca import provenance
 except ImportError as e:  # pragma: no cover
     sys.exit(f"run.py: grainca is not importable ({e}); install it first (docs/performance.md)")
 
@@ -120,11 +120,11 @@ def _value(x):
 
 
 def machine():
+    # The version, the engine's commit, the date and the CPU's name are the provenance's
+    # (res["provenance"], grainca.provenance); this is the rest of the machine.
     info = {"nproc": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-            "numpy": np.__version__, "grainca": getattr(grainca, "__version__", "?"),
-            "grainca_path": os.path.dirname(grainca.__file__),
-            "grainca_openmp": bool(_value(getattr(grainca, "have_openmp", False))),
-            "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
+            "numpy": np.__version__, "grainca_path": os.path.dirname(grainca.__file__),
+            "grainca_openmp": bool(_value(getattr(grainca, "have_openmp", False)))}
     info["omp_env"] = {k: v for k, v in os.environ.items() if k.startswith(("OMP_", "GOMP_"))}
     try:
         info["affinity"] = len(os.sched_getaffinity(0))
@@ -133,7 +133,7 @@ def machine():
     try:
         with open("/proc/cpuinfo") as f:
             cpu = f.read()
-        for key in ("model name", "cache size", "cpu MHz"):
+        for key in ("cache size", "cpu MHz"):
             for line in cpu.splitlines():
                 if line.startswith(key):
                     info[key.replace(" ", "_")] = line.split(":", 1)[1].strip()
@@ -147,11 +147,6 @@ def machine():
             info["mem_total"] = f.readline().split(":", 1)[1].strip()
     except OSError:
         pass
-    try:
-        info["git_commit"] = subprocess.run(["git", "-C", REPO, "rev-parse", "--short", "HEAD"], capture_output=True,
-                                            text=True, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        info["git_commit"] = None
     return info
 
 
@@ -560,10 +555,10 @@ def report(res, cfg):
     m = res["machine"]
     L.append("## grainca benchmark" + (" (--quick: tiny sizes, a smoke test, not results)" if cfg["quick"] else ""))
     L.append("")
-    L.append(f"- machine: {m.get('model_name', '?')}, {m['nproc']} logical CPUs ({m['affinity']} usable), "
-             f"{m.get('mem_total', '?')}, SIMD {m.get('simd', '?')}")
-    L.append(f"- grainca {m['grainca']} ({'OpenMP' if m['grainca_openmp'] else 'serial'}) from {m['grainca_path']}; "
-             f"repo {m.get('git_commit')}; NumPy {m['numpy']}; Python {m['python']}; {m['date_utc']}")
+    p = res["provenance"]
+    L.append(f"- machine: {p['cpu']} ({m['nproc']} logical), {m.get('mem_total', '?')}, SIMD {m.get('simd', '?')}")
+    L.append(f"- grainca {p['grainca']} ({'OpenMP' if m['grainca_openmp'] else 'serial'}) from {m['grainca_path']}; "
+             f"engine commit {p['commit']}; NumPy {m['numpy']}; Python {m['python']}; {p['date']}")
     L.append(f"- OpenMP environment: {' '.join(f'{k}={v}' for k, v in m['omp_env'].items()) or 'none set'}")
     la = res["load"]
     busy = max(la["start"], la["end"]) > 0.5
@@ -808,7 +803,8 @@ def main(argv=None):
 
     t_start = time.perf_counter()
     cfg["deadline"] = t_start + (50 if args.quick else 13 * 60)  # the budget sections shrink to fit
-    res = {"config": {k: v for k, v in cfg.items() if k != "deadline"}, "threads": threads, "machine": machine(),
+    res = {"provenance": provenance.record(provenance.command("python benchmarks/run.py", argv)),
+           "config": {k: v for k, v in cfg.items() if k != "deadline"}, "threads": threads, "machine": machine(),
            "load": {"start": loadavg()}}
     with tempfile.TemporaryDirectory(prefix="grainca-bench-") as wd:
         res["limits"] = run_limits(args, threads, wd)
@@ -829,9 +825,14 @@ def main(argv=None):
     text = report(res, cfg)
     print(text)
     print(f"(benchmark wall time {res['wall_s']:.0f} s; all numbers in {os.path.relpath(args.out)})")
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=1, default=str)
-        f.write("\n")
+    provenance.write_json(args.out, json.loads(json.dumps(res, default=str)), res["provenance"])
+    if os.path.abspath(args.out) == os.path.join(HERE, "results.json"):
+        # the tracked results: docs/performance.md shows their report
+        # (its headings one level down, under the page's "The benchmark's output")
+        body = "\n".join("#" + ln if ln.startswith("#") else ln for ln in text.splitlines())
+        provenance.replace_section(os.path.join(REPO, "docs", "performance.md"), "benchmarks/run.py",
+                                   f"{body}\n\n(benchmark wall time {res['wall_s']:.0f} s; all numbers in "
+                                   "benchmarks/results.json)", res["provenance"])
     return 0
 
 

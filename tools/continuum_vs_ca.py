@@ -12,7 +12,8 @@ C  coupled scenes (comminution + segregation [+ mixing], comminution + mixing, a
    figures 15, 16 and 13 of the reproduction, on smaller lattices): row means and
    alpha, CA against the continuum.
 
-Writes docs/continuum/results.json and prints the tables docs/continuum.md quotes.
+Writes docs/continuum/results.json (with its provenance), the generated table of
+docs/continuum.md 12.1, and prints the numbers sections 12.2 and 12.3 quote.
 Wall times are time.perf_counter around each solve on a shared machine (one CA thread):
 ratios within one run, not absolute speeds.
 """
@@ -30,6 +31,7 @@ import numpy as np
 import grainca
 from grainca import analysis
 from grainca import continuum as C
+from grainca import provenance
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 OUT = os.path.join(ROOT, "docs", "continuum")
@@ -208,6 +210,28 @@ QUICK = dict(cpd=20, cpd_b=5, a_nx=(100, 1000), a_seeds={100: (1, 2), 1000: (1, 
              c_nz=20, c_nx=200, c_times=(0.5, 1.0), c_times13=(1.0, 5.0))
 
 
+DOC = os.path.join(ROOT, "docs", "continuum.md")
+SECTION = "tools/continuum_vs_ca.py"   # docs/continuum.md 12.1's generated table (grainca.provenance)
+
+
+def table_a(parts):
+    """docs/continuum.md 12.1: the CA against both closures as N_x grows, mean +- standard
+    error over seeds of the L1 distance over rows and times."""
+    def mse(values):
+        v = np.asarray(values, dtype=float)
+        return f"{v.mean():.5f} ± {(v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else 0.0):.5f}"
+
+    lines = ["| D | $N_x$ | seeds | CA vs `form=\"ca\"` | CA vs `form=\"paper\"` |", "|---|---|---|---|---|"]
+    for rec in parts:
+        for row in rec["ca"]:
+            runs = row["runs"]
+            lines.append(f"| {rec['D']:g} | {row['nx']} | {len(runs)} | {mse([r['l1_ca_form'] for r in runs])} | "
+                         f"{mse([r['l1_paper_form'] for r in runs])} |")
+    lines += ["", "The two closures differ from each other by "
+              + " and ".join(f"{rec['forms_l1']:.4f} (D = {rec['D']:g})" for rec in parts) + "."]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
@@ -216,10 +240,18 @@ def main(argv=None):
     cfg = QUICK if args.quick else FULL
     parts = [p.strip() for p in args.only.split(",")]
     path = os.path.join(OUT, "results.json" if not args.quick else "results_quick.json")
+    # The command that regenerates the whole file: every part, quick or not.
+    rec = provenance.record(provenance.command("python tools/continuum_vs_ca.py", ["--quick"] if args.quick else []))
     data = {}
-    if os.path.exists(path):
+    if os.path.exists(path) and set(parts) != {"A", "B", "C"}:
+        # Parts not rerun are kept, but only from this engine: one file, one engine's numbers.
         with open(path) as f:
             data = json.load(f)
+        if not provenance.same_engine(data.get("provenance")):
+            old = data.get("provenance") or {}
+            sys.exit(f"continuum_vs_ca.py: error: {os.path.relpath(path, ROOT)} was made by grainca "
+                     f"{old.get('grainca', '?')} (commit {old.get('commit', '?')}), not by the installed engine: "
+                     f"--only {args.only} would mix two engines' numbers; run every part (no --only)")
     data.update({"generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "quick": bool(args.quick),
                  "load": os.getloadavg()[0]})
     start = time.perf_counter()
@@ -228,8 +260,11 @@ def main(argv=None):
             data[p] = fun(cfg)
             print(f"[{time.perf_counter() - start:.0f} s] part {p} done", file=sys.stderr, flush=True)
             os.makedirs(OUT, exist_ok=True)
-            with open(path, "w") as f:
-                json.dump(data, f, indent=1)
+            provenance.write_json(path, data, rec)
+    if "A" in data:
+        print(table_a(data["A"]))
+        if not args.quick:
+            provenance.replace_section(DOC, SECTION, table_a(data["A"]), rec)
 
 
 if __name__ == "__main__":

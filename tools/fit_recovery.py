@@ -10,7 +10,8 @@ the bias and spread of the estimates over data seeds against the standard error 
 fit reports. The worked example fits a reproduction figure's scene
 (scenes/paper/fig14_bi_seg_diffusion.toml, member D = 0.05, quick lattice) from an
 output file the executable wrote at the figure's own N_x = 1000.
-Writes docs/fitting/recovery.json and prints Markdown tables.
+Writes docs/fitting/recovery.json (with its provenance; fig14_fit.png points at it) and
+prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import time
 import numpy as np
 
 import grainca
+from grainca import provenance
 from grainca.executable import find_executable
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -218,9 +220,20 @@ def main(argv=None) -> int:
     os.makedirs(os.path.join(REPO, "docs", "fitting"), exist_ok=True)
     out = args.json or os.path.join(REPO, "docs", "fitting", "recovery.json")
     results = {}
-    if os.path.isfile(out):
+    everything = set(only) == set(CASES) | {"example"}
+    if os.path.isfile(out) and not everything:
+        # Cases not re-run are kept, but only from this engine: one file, one engine's numbers.
         with open(out) as f:
             results = json.load(f)
+        if not provenance.same_engine(results.get("provenance")):
+            old = results.get("provenance") or {}
+            print(f"fit_recovery.py: error: {os.path.relpath(out, REPO)} was made by grainca "
+                  f"{old.get('grainca', '?')} (commit {old.get('commit', '?')}), not by the installed engine: "
+                  f"--only would mix two engines' numbers; run every case (no --only)", file=sys.stderr)
+            return 2
+    # The command that regenerates the whole file (every case).
+    rec = provenance.record(provenance.command("python tools/fit_recovery.py",
+                                               [] if args.data_seeds == 5 else ["--data-seeds", str(args.data_seeds)]))
     for name in only:
         if name == "example":
             with tempfile.TemporaryDirectory() as tmp:
@@ -228,9 +241,10 @@ def main(argv=None) -> int:
             continue
         results[name] = run_case(name, list(range(1, args.data_seeds + 1)))
     results["machine"] = "shared 2-core machine, other engineers' builds running; wall times good to a factor ~2"
-    with open(out + ".part", "w") as f:
-        json.dump(results, f, indent=1, default=float)
-    os.replace(out + ".part", out)
+    provenance.write_json(out, json.loads(json.dumps(results, default=float)), rec)
+    if "example" in results and "example" in only:
+        provenance.stamp_png(os.path.join(REPO, results["example"]["figure"]), rec,
+                             data=os.path.relpath(out, REPO))
     for name in CASES:
         if name not in results:
             continue

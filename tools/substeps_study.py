@@ -11,6 +11,10 @@ own (what a per-band choice of k would cost). Writes one JSON file per study.
     python tools/substeps_study.py coupled   # 50 x 800, all three rules, to t = 15
     python tools/substeps_study.py fig16     # figure 16's D = 0.005 member, 100 x 1000 to t = 10
     python tools/substeps_study.py coupled --summary   # print the comparison from the JSON
+    python tools/substeps_study.py all       # every study: runs, charts, docs/accuracy.md's sections
+
+A study's run (without --only) also draws its chart and rewrites its generated section of
+docs/accuracy.md; runs already in the JSON are kept when the installed engine made them.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 import grainca
+from grainca import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "accuracy"
@@ -117,9 +122,20 @@ def one_run(study, dt, seg, seed):
     return rec
 
 
+def command(study):
+    return provenance.command("python tools/substeps_study.py", [study])
+
+
 def run_study(study, only=None):
+    """Runs every variant and seed not yet in the study's JSON, saving after each run. Runs
+    of another engine (version or commit) are not kept: the file holds one engine's runs."""
     path = OUT / f"substeps_{study}.json"
     data = json.loads(path.read_text()) if path.exists() else {}
+    if data and not provenance.same_engine(data.get("provenance")):
+        print(f"{path.name}: made by another engine ({(data.get('provenance') or {}).get('grainca', 'before 0.2')}): "
+              "starting afresh", flush=True)
+        data = {}
+    rec = provenance.record(command(study))
     for label, dt, seg in VARIANTS[study]:
         if only and only not in label:
             continue
@@ -133,7 +149,7 @@ def run_study(study, only=None):
             print(f"{key}: cpu {r['cpu'][-1] if r['cpu'] else 0:.1f} s, wall {time.time() - t0:.1f} s, "
                   f"steps {r['steps'][-1] if r['steps'] else 0}, substeps {r['substeps'][-1] if r['substeps'] else 0}"
                   + (f", REFUSED {r['refused']}" if "refused" in r else ""), flush=True)
-            path.write_text(json.dumps(data))
+            provenance.write_json(str(path), data, rec, indent=None)
     return data
 
 
@@ -150,7 +166,8 @@ def finished_runs(study):
     runs (one per seed; a refused run is left out)."""
     data = json.loads((OUT / f"substeps_{study}.json").read_text())
     labels = [v[0] for v in VARIANTS[study]]
-    runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    runs = {lab: [r for k, r in data.items() if k != "provenance" and r["label"] == lab and "refused" not in r]
+            for lab in labels}
     return data, labels, runs
 
 
@@ -168,7 +185,7 @@ def summary(study):
     for lab in labels:
         rs = runs[lab]
         if not rs:
-            print(f"{lab}: no finished run ({[r.get('refused') for r in data.values() if r['label'] == lab]})")
+            print(f"{lab}: no finished run ({[r.get('refused') for k, r in data.items() if k != 'provenance' and r['label'] == lab]})")
             continue
         # Row-mean profile: the seed-mean of this variant against the reference's seed-mean,
         # at each record time, averaged over the times; the single-run spread for scale.
@@ -260,21 +277,43 @@ def plot(study):
     fig.tight_layout()
     fig.savefig(OUT / f"substeps_{study}.png", dpi=100)
     plt.close(fig)
+    data, _, _ = finished_runs(study)
+    provenance.stamp_png(str(OUT / f"substeps_{study}.png"), data["provenance"],
+                         data=f"docs/accuracy/substeps_{study}.json")
+
+
+def write_section(study):
+    """docs/accuracy.md's generated section of the study: the summary's tables and cost fit."""
+    import contextlib
+    import io
+
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        summary(study)
+    data, _, _ = finished_runs(study)
+    provenance.replace_section(str(ROOT / "docs" / "accuracy.md"), f"tools/substeps_study.py {study}",
+                               text.getvalue(), data["provenance"])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("study", choices=sorted(BASE))
+    ap.add_argument("study", choices=sorted(BASE) + ["all"],
+                    help="a study, or all: every study run, drawn and written into docs/accuracy.md")
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--plot", action="store_true", help="draw docs/accuracy/substeps_STUDY.png from the JSON")
     ap.add_argument("--only", help="run only the variants whose label contains this")
     a = ap.parse_args(argv)
-    if a.plot:
-        plot(a.study)
-    elif a.summary:
-        summary(a.study)
-    else:
-        run_study(a.study, a.only)
+    studies = sorted(BASE) if a.study == "all" else [a.study]
+    for study in studies:
+        if a.plot:
+            plot(study)
+        elif a.summary:
+            summary(study)
+        else:
+            run_study(study, a.only)
+            if not a.only:
+                plot(study)
+                write_section(study)
     return 0
 
 

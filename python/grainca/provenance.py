@@ -35,7 +35,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from . import _durable
 
-__all__ = ["FIELDS", "record", "command", "cpu", "engine_commit", "problems", "same_engine", "markdown_line",
+__all__ = ["FIELDS", "record", "executable_build", "command", "cpu", "engine_commit", "problems", "same_engine", "markdown_line",
            "from_markdown", "replace_section", "stamp_png", "from_png", "write_json", "read", "jsonable"]
 
 #: The fields of a record, in the order they are written.
@@ -78,15 +78,30 @@ def command(program: str, argv: Optional[Sequence[str]] = None) -> str:
     return " ".join([program] + [shlex.quote(str(a)) for a in args])
 
 
-def record(cmd: str) -> Dict[str, str]:
-    """The provenance of an artefact made now by this process with the installed engine."""
+def executable_build(path: str) -> Dict[str, str]:
+    """The version and commit a grainca executable says it is (``path --version``): for
+    artefacts another build made (an MPI build, benchmarks/mpi_scaling.py)."""
+    import subprocess
+
+    try:
+        out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=120, check=True).stdout
+    except (OSError, subprocess.SubprocessError) as e:
+        raise OSError(f"{path}: cannot ask its version ({e})") from None
+    first = re.match(r"grainca (\S+) ", out)
+    commit = re.search(r"^commit: +(\S+)$", out, re.M)
+    return {"grainca": first.group(1) if first else UNKNOWN, "commit": commit.group(1) if commit else UNKNOWN}
+
+
+def record(cmd: str, executable: Optional[str] = None) -> Dict[str, str]:
+    """The provenance of an artefact made now by this process with the installed engine,
+    or with the grainca ``executable`` given (its own version and commit)."""
     from . import __version__
 
     if not cmd or not cmd.strip():
         raise ValueError("provenance: the command that regenerates the artefact is needed")
+    build = executable_build(executable) if executable else {"grainca": __version__, "commit": engine_commit()}
     date = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
-    return {"grainca": __version__, "commit": engine_commit(), "date": date.strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "cpu": cpu(), "command": " ".join(cmd.split())}
+    return {**build, "date": date.strftime("%Y-%m-%dT%H:%M:%SZ"), "cpu": cpu(), "command": " ".join(cmd.split())}
 
 
 def problems(rec: Any, version: Optional[str] = None) -> List[str]:
