@@ -844,14 +844,12 @@ def publish(data, rec, path, figures_too=True):
 def load_for_merge(what):
     """The shipped results, for a partial rerun that merges into them: only if the installed
     engine made them, or the file would mix two engines' numbers under one provenance."""
-    with open(RESULTS) as f:
-        data = json.load(f)
-    if not provenance.same_engine(data.get("provenance")):
-        rec = data.get("provenance") or {}
-        sys.exit(f"accuracy.py: error: {os.path.relpath(RESULTS, ROOT)} was made by grainca "
-                 f"{rec.get('grainca', data.get('grainca', '?'))} (commit {rec.get('commit', '?')}), not by the "
-                 f"installed engine ({grainca.__version__}, {provenance.engine_commit()}): {what} would mix two "
-                 f"engines' numbers; run the whole study: {canonical_command()}")
+    try:
+        data = provenance.earlier_results(RESULTS, what, canonical_command())
+    except ValueError as e:
+        sys.exit(f"accuracy.py: error: {e}")
+    if not data:
+        sys.exit(f"accuracy.py: error: no {RESULTS} to merge {what} into; run `{canonical_command()}`")
     return data
 
 

@@ -21,7 +21,6 @@ ratios within one run, not absolute speeds.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -243,15 +242,12 @@ def main(argv=None):
     # The command that regenerates the whole file: every part, quick or not.
     rec = provenance.record(provenance.command("python tools/continuum_vs_ca.py", ["--quick"] if args.quick else []))
     data = {}
-    if os.path.exists(path) and set(parts) != {"A", "B", "C"}:
+    if set(parts) != {"A", "B", "C"}:
         # Parts not rerun are kept, but only from this engine: one file, one engine's numbers.
-        with open(path) as f:
-            data = json.load(f)
-        if not provenance.same_engine(data.get("provenance")):
-            old = data.get("provenance") or {}
-            sys.exit(f"continuum_vs_ca.py: error: {os.path.relpath(path, ROOT)} was made by grainca "
-                     f"{old.get('grainca', '?')} (commit {old.get('commit', '?')}), not by the installed engine: "
-                     f"--only {args.only} would mix two engines' numbers; run every part (no --only)")
+        try:
+            data = provenance.earlier_results(path, f"--only {args.only}", rec["command"])
+        except ValueError as e:
+            sys.exit(f"continuum_vs_ca.py: error: {e}")
     data.update({"generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "quick": bool(args.quick),
                  "load": os.getloadavg()[0]})
     start = time.perf_counter()

@@ -219,21 +219,17 @@ def main(argv=None) -> int:
     only = args.only.split(",") if args.only else list(CASES) + ["example"]
     os.makedirs(os.path.join(REPO, "docs", "fitting"), exist_ok=True)
     out = args.json or os.path.join(REPO, "docs", "fitting", "recovery.json")
-    results = {}
-    everything = set(only) == set(CASES) | {"example"}
-    if os.path.isfile(out) and not everything:
-        # Cases not re-run are kept, but only from this engine: one file, one engine's numbers.
-        with open(out) as f:
-            results = json.load(f)
-        if not provenance.same_engine(results.get("provenance")):
-            old = results.get("provenance") or {}
-            print(f"fit_recovery.py: error: {os.path.relpath(out, REPO)} was made by grainca "
-                  f"{old.get('grainca', '?')} (commit {old.get('commit', '?')}), not by the installed engine: "
-                  f"--only would mix two engines' numbers; run every case (no --only)", file=sys.stderr)
-            return 2
     # The command that regenerates the whole file (every case).
     rec = provenance.record(provenance.command("python tools/fit_recovery.py",
                                                [] if args.data_seeds == 5 else ["--data-seeds", str(args.data_seeds)]))
+    results = {}
+    if set(only) != set(CASES) | {"example"}:
+        # Cases not re-run are kept, but only from this engine: one file, one engine's numbers.
+        try:
+            results = provenance.earlier_results(out, f"--only {args.only}", rec["command"])
+        except ValueError as e:
+            print(f"fit_recovery.py: error: {e}", file=sys.stderr)
+            return 2
     for name in only:
         if name == "example":
             with tempfile.TemporaryDirectory() as tmp:

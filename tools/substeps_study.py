@@ -130,11 +130,9 @@ def run_study(study, only=None):
     """Runs every variant and seed not yet in the study's JSON, saving after each run. Runs
     of another engine (version or commit) are not kept: the file holds one engine's runs."""
     path = OUT / f"substeps_{study}.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    if data and not provenance.same_engine(data.get("provenance")):
-        print(f"{path.name}: made by another engine ({(data.get('provenance') or {}).get('grainca', 'before 0.2')}): "
-              "starting afresh", flush=True)
-        data = {}
+    data = provenance.earlier_results(str(path), "resuming", command(study), discard=True)
+    if path.exists() and not data:
+        print(f"{path.name}: made by another engine: starting afresh", flush=True)
     rec = provenance.record(command(study))
     for label, dt, seg in VARIANTS[study]:
         if only and only not in label:

@@ -35,7 +35,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from . import _durable
 
-__all__ = ["FIELDS", "record", "executable_build", "command", "cpu", "engine_commit", "problems", "same_engine", "markdown_line",
+__all__ = ["FIELDS", "record", "executable_build", "command", "cpu", "engine_commit", "problems", "same_engine", "earlier_results", "markdown_line",
            "from_markdown", "section", "replace_section", "stamp_png", "from_png", "write_json", "read", "jsonable"]
 
 #: The fields of a record, in the order they are written.
@@ -124,6 +124,26 @@ def same_engine(rec: Any) -> bool:
     """Whether ``rec`` was made by the installed engine (same version and commit): what a
     generator that keeps earlier results (resumable studies) may reuse."""
     return isinstance(rec, dict) and not problems(rec) and rec.get("commit") == engine_commit()
+
+
+def earlier_results(path: str, what: str, whole: str, discard: bool = False) -> Dict[str, Any]:
+    """The JSON results at ``path`` a generator keeps between runs (a resumed study, a
+    partial rerun ``what`` merged into them): {} when there are none; the results when the
+    installed engine made them (:func:`same_engine`); otherwise, one file holding one
+    engine's numbers, {} with ``discard`` (the study starts afresh) or a ValueError naming
+    the file, the engine that made it and ``whole``, the command that remakes all of it."""
+    if not os.path.exists(path):
+        return {}
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)
+    if same_engine(data.get("provenance")):
+        return data
+    old = data.get("provenance") or {}
+    if discard:
+        return {}
+    raise ValueError(f"{path} was made by grainca {old.get('grainca', 'of an earlier version')} (commit "
+                     f"{old.get('commit', 'not recorded')}), not by the installed engine ({engine_commit()}): "
+                     f"{what} would mix two engines' numbers in one file; run `{whole}`")
 
 
 # -- Markdown ------------------------------------------------------------------------
