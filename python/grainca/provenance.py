@@ -35,14 +35,16 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from . import _durable
 
-__all__ = ["FIELDS", "record", "executable_build", "command", "cpu", "engine_commit", "problems", "same_engine", "earlier_results", "markdown_line",
-           "from_markdown", "section", "replace_section", "stamp_png", "from_png", "write_json", "read", "jsonable"]
+__all__ = ["FIELDS", "record", "executable_build", "command", "cpu", "engine_commit", "problems", "same_engine",
+           "earlier_results", "markdown_line", "from_markdown", "section", "replace_section", "stamp_png", "from_png",
+           "write_json", "read", "jsonable"]
 
 #: The fields of a record, in the order they are written.
 FIELDS = ("grainca", "commit", "date", "cpu", "command")
 #: The PNG text chunk's keyword (PNG keywords: 1-79 Latin-1 characters).
 PNG_KEY = "grainca provenance"
 UNKNOWN = "unknown"
+DIRTY = "-dirty"
 
 
 def engine_commit() -> str:
@@ -117,11 +119,14 @@ def problems(rec: Any, version: Optional[str] = None) -> List[str]:
         out.append(f"made by grainca {rec['grainca']}, this is {version}: regenerate it (`{rec.get('command')}`)")
     if rec.get("commit") == UNKNOWN:
         out.append("commit unknown: made by an engine not built from a git checkout")
+    elif isinstance(rec.get("commit"), str) and rec["commit"].endswith(DIRTY):
+        out.append(f"made by an engine with uncommitted changes ({rec['commit']}): no commit holds it")
     return out
 
 
 def same_engine(rec: Any) -> bool:
-    """Whether ``rec`` was made by the installed engine (same version and commit): what a
+    """Whether ``rec`` was made by the installed engine (same version and commit, a
+    committed one: two dirty builds of one commit need not be the same engine): what a
     generator that keeps earlier results (resumable studies) may reuse."""
     return isinstance(rec, dict) and not problems(rec) and rec.get("commit") == engine_commit()
 

@@ -58,7 +58,8 @@ def test_the_artefacts_page_lists_every_generator_and_output():
 
 def test_a_stale_artefact_is_named_with_its_command(tmp_path):
     # The check the test above makes can fail: another version, no commit, no command.
-    rec = provenance.record("python tools/x.py")
+    # (A committed engine's record, whatever build runs the tests: a dirty one, mid-change.)
+    rec = dict(provenance.record("python tools/x.py"), commit="0" * 40)
     old = dict(rec, grainca="0.0.1")
     path = provenance.write_json(str(tmp_path / "a.json"), {"x": 1}, old)
     found = REGENERATE.output_problems(REGENERATE.Output(os.path.relpath(path, REGENERATE.ROOT)))
@@ -66,6 +67,8 @@ def test_a_stale_artefact_is_named_with_its_command(tmp_path):
                for p in found), found
     assert provenance.problems(dict(rec, commit="unknown")) == [
         "commit unknown: made by an engine not built from a git checkout"]
+    assert provenance.problems(dict(rec, commit="0" * 40 + "-dirty")) == [
+        f"made by an engine with uncommitted changes ({'0' * 40}-dirty): no commit holds it"]
     assert provenance.problems({k: v for k, v in rec.items() if k != "command"}) == ["no 'command'"]
     (tmp_path / "none.json").write_text('{"x": 1}')
     assert REGENERATE.output_problems(REGENERATE.Output(os.path.relpath(tmp_path / "none.json", REGENERATE.ROOT))) \
@@ -83,7 +86,7 @@ def test_a_record_has_every_field_from_this_build():
     assert rec["command"] == "python tools/accuracy.py --all"
     assert rec["date"].endswith("Z") and rec["date"][:4].isdigit()
     assert rec["cpu"].endswith(("CPU", "CPUs"))
-    assert provenance.problems(rec) == [] or rec["commit"] == "unknown"
+    assert provenance.problems(dict(rec, commit="0" * 40)) == []
     with pytest.raises(ValueError, match="command"):
         provenance.record("  ")
 
@@ -132,7 +135,7 @@ def test_the_three_forms_read_back(tmp_path):
 
 def test_results_of_another_engine_are_not_reused():
     rec = provenance.record("python tools/x.py")
-    assert provenance.same_engine(rec) == (rec["commit"] != "unknown")
+    assert provenance.same_engine(rec) == (rec["commit"] != "unknown" and not rec["commit"].endswith("-dirty"))
     assert not provenance.same_engine(dict(rec, commit="0" * 40))
     assert not provenance.same_engine(dict(rec, grainca="0.0.1"))
     assert not provenance.same_engine(None)
