@@ -65,7 +65,15 @@ class Generator:
         return "python " + " ".join(self.command)
 
 
+# In order of cost, the cheapest first (docs/README.md): a failure shows early, and a run
+# stopped part-way has done the most generators.
 ARTEFACTS: Tuple[Generator, ...] = (
+    Generator("continuum-speed", ("tools/continuum_speed.py",),
+              (Output("docs/accuracy/continuum_speed.json"), Output("docs/accuracy.md", "tools/continuum_speed.py")),
+              "the 50-row polydisperse solve: continuum against CA, interleaved repeats (docs/accuracy.md)"),
+    Generator("continuum", ("tools/continuum_vs_ca.py",),
+              (Output("docs/continuum/results.json"), Output("docs/continuum.md", "tools/continuum_vs_ca.py")),
+              "the continuum model against the CA (docs/continuum.md section 12)"),
     Generator("benchmarks", ("benchmarks/run.py",),
               (Output("benchmarks/results.json"), Output("docs/performance.md", "benchmarks/run.py")),
               "cell-updates per second against the memory and Philox limits and NumPy (docs/performance.md)"),
@@ -74,17 +82,6 @@ ARTEFACTS: Tuple[Generator, ...] = (
               "strong, weak and thread scaling of one lattice over MPI ranks (docs/hpc.md)",
               before=(("cmake", "-S", ".", "-B", "build/mpi", "-DGRAINCA_MPI=ON", "-DGRAINCA_TESTS=OFF"),
                       ("cmake", "--build", "build/mpi"))),
-    Generator("accuracy", ("tools/accuracy.py", "--all"),
-              (Output("python/grainca/data/accuracy.json"), Output("docs/accuracy/pareto_*.png"),
-               Output("docs/accuracy/ca_convergence.png"), Output("docs/accuracy/stability*.png"),
-               Output("docs/accuracy.md", "tools/accuracy.py")),
-              "convergence, cost and stability of the CA and the continuum solvers; grainca.advise's table"),
-    Generator("continuum", ("tools/continuum_vs_ca.py",),
-              (Output("docs/continuum/results.json"), Output("docs/continuum.md", "tools/continuum_vs_ca.py")),
-              "the continuum model against the CA (docs/continuum.md section 12)"),
-    Generator("continuum-speed", ("tools/continuum_speed.py",),
-              (Output("docs/accuracy/continuum_speed.json"), Output("docs/accuracy.md", "tools/continuum_speed.py")),
-              "the 50-row polydisperse solve: continuum against CA, interleaved repeats (docs/accuracy.md)"),
     Generator("substeps", ("tools/substeps_study.py", "all"),
               (Output("docs/accuracy/substeps_*.json"), Output("docs/accuracy/substeps_*.png"),
                Output("docs/accuracy.md", "tools/substeps_study.py coupled"),
@@ -93,6 +90,11 @@ ARTEFACTS: Tuple[Generator, ...] = (
     Generator("fitting", ("tools/fit_recovery.py",),
               (Output("docs/fitting/recovery.json"), Output("docs/fitting/fig14_fit.png")),
               "grainca.fit's recovery of known coefficients and the worked example (docs/fitting.md)"),
+    Generator("accuracy", ("tools/accuracy.py", "--all"),
+              (Output("python/grainca/data/accuracy.json"), Output("docs/accuracy/pareto_*.png"),
+               Output("docs/accuracy/ca_convergence.png"), Output("docs/accuracy/stability*.png"),
+               Output("docs/accuracy.md", "tools/accuracy.py")),
+              "convergence, cost and stability of the CA and the continuum solvers; grainca.advise's table"),
     Generator("paper", ("-m", "grainca.reproduce", "-o", "docs/paper"),
               (Output("docs/paper/report.md"), Output("docs/paper/fig*.png"), Output("docs/paper/fig*.json")),
               "the paper's figures and report, every member with three seeds (docs/paper)"),
