@@ -18,6 +18,7 @@ import os
 import shutil
 import struct
 import subprocess
+import sys
 import zlib
 
 import pytest
@@ -31,6 +32,7 @@ from conftest import REPO
 def _regenerate():
     spec = importlib.util.spec_from_file_location("regenerate", os.path.join(REPO, "tools", "regenerate.py"))
     module = importlib.util.module_from_spec(spec)
+    sys.modules["regenerate"] = module    # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
