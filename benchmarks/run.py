@@ -556,7 +556,7 @@ def report(res, cfg):
     L.append("## grainca benchmark" + (" (--quick: tiny sizes, a smoke test, not results)" if cfg["quick"] else ""))
     L.append("")
     p = res["provenance"]
-    L.append(f"- machine: {p['cpu']} ({m['nproc']} logical), {m.get('mem_total', '?')}, SIMD {m.get('simd', '?')}")
+    L.append(f"- machine: {p['cpu']} usable of {m['nproc']} logical, {m.get('mem_total', '?')}, SIMD {m.get('simd', '?')}")
     L.append(f"- grainca {p['grainca']} ({'OpenMP' if m['grainca_openmp'] else 'serial'}) from {m['grainca_path']}; "
              f"engine commit {p['commit']}; NumPy {m['numpy']}; Python {m['python']}; {p['date']}")
     L.append(f"- OpenMP environment: {' '.join(f'{k}={v}' for k, v in m['omp_env'].items()) or 'none set'}")
