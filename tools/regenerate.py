@@ -80,7 +80,9 @@ ARTEFACTS: Tuple[Generator, ...] = (
     Generator("mpi", ("benchmarks/mpi_scaling.py", "--reps", "5"),
               (Output("benchmarks/mpi_results.json"), Output("docs/hpc.md", "benchmarks/mpi_scaling.py")),
               "strong, weak and thread scaling of one lattice over MPI ranks (docs/hpc.md)",
-              before=(("cmake", "-S", ".", "-B", "build/mpi", "-DGRAINCA_MPI=ON", "-DGRAINCA_TESTS=OFF"),
+              # the MPI build tools/test.sh makes (same folder, generator and options: one build)
+              before=(("cmake", "-S", ".", "-B", "build/mpi", "-G", "Ninja", "-DCMAKE_BUILD_TYPE=Release",
+                       "-DGRAINCA_MPI=ON", "-DGRAINCA_TESTS=OFF"),
                       ("cmake", "--build", "build/mpi"))),
     Generator("substeps", ("tools/substeps_study.py", "all"),
               (Output("docs/accuracy/substeps_*.json"), Output("docs/accuracy/substeps_*.png"),
