@@ -288,9 +288,20 @@ def write_section(study):
     text = io.StringIO()
     with contextlib.redirect_stdout(text):
         summary(study)
+    # Markdown: the tables as they are, each line of prose an item of a list, a blank line
+    # between the two kinds (a table must not run on from a paragraph).
+    out, last = [], None
+    for line in text.getvalue().splitlines():
+        kind = "table" if line.startswith("|") else "prose" if line.strip() else None
+        if kind is None:
+            continue
+        if last is not None and kind != last:
+            out.append("")
+        out.append(line if kind == "table" else f"- {line}")
+        last = kind
     data, _, _ = finished_runs(study)
     provenance.replace_section(str(ROOT / "docs" / "accuracy.md"), f"tools/substeps_study.py {study}",
-                               text.getvalue(), data["provenance"])
+                               "\n".join(out), data["provenance"])
 
 
 def main(argv=None):
