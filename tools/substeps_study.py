@@ -13,11 +13,15 @@ own (what a per-band choice of k would cost). Writes one JSON file per study.
     python tools/substeps_study.py coupled --summary   # print the comparison from the JSON
 
 Per-band sub-steps (segregation.substep_k, docs/accuracy.md "Per-band sub-steps"): the
-studies `default` (scenes/default.toml), `fig16-band` (figure 16's D = 0.005 member) and
+studies `default` (scenes/default.toml), `fig16-band` (figure 16's D = 0.05 member) and
 `ks3` (30 x 1000, k_s = 3) each run the lattice-wide k, the per-band k and dt = 0.0001,
 seed by seed in turn (A/B interleaved on the shared machine):
 
     python tools/substeps_study.py default    # then --summary
+    python tools/substeps_study.py all       # every study: runs, charts, docs/accuracy.md's sections
+
+A study's run (without --only) also draws its chart and rewrites its generated section of
+docs/accuracy.md; runs already in the JSON are kept when the installed engine made them.
 """
 
 from __future__ import annotations
@@ -27,11 +31,13 @@ import json
 import math
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 import grainca
+from grainca import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "accuracy"
@@ -53,24 +59,6 @@ BASE = {
         "segregation": {"k_s": 1.0},
         "mixing": {"D": 0.005},
     },
-    # scenes/default.toml
-    "default": {
-        "lattice": {"nz": 100, "nx": 1000, "seed": 1},
-        "time": {"dt": 0.0005, "end": 5.0},
-        "initial": {"kind": "powerlaw", "alpha": -2.0},
-        "comminution": {"k_b": 1.0, "beta": 0.2},
-        "segregation": {"k_s": 1.0},
-        "mixing": {"D": 0.005},
-    },
-    # scenes/paper/fig16_sturzstrom.toml, member D = 0.005
-    "fig16-band": {
-        "lattice": {"nz": 100, "nx": 1000, "seed": 1},
-        "time": {"dt": 0.0005, "end": 10.0},
-        "initial": {"kind": "powerlaw", "alpha": -2.0},
-        "comminution": {"k_b": 1.0, "beta": 0.2},
-        "segregation": {"k_s": 1.0},
-        "mixing": {"D": 0.005},
-    },
     # k_s = 3: the base needs tens of sub-steps a step by t = 8
     "ks3": {
         "lattice": {"nz": 30, "nx": 1000, "seed": 1},
@@ -81,6 +69,31 @@ BASE = {
         "mixing": {"D": 0.005},
     },
 }
+
+
+def scene_file(path, member=None):
+    """A scene of scenes/ as the study's dict: a scene file as it is, or a figure's base
+    with one member's dotted overrides (``"mixing.D" = 0.05``), so the study runs what the
+    file says rather than a copy of it."""
+    with open(ROOT / "scenes" / path, "rb") as f:
+        doc = tomllib.load(f)
+    if member is None:
+        return {k: doc[k] for k in ("lattice", "time", "initial", "comminution", "segregation", "mixing") if k in doc}
+    sc = json.loads(json.dumps(doc["base"]))
+    sc.pop("schema", None)
+    (m,) = [m for m in doc["member"] if m["name"] == member]
+    for key, value in m.items():
+        if key != "name":
+            table, name = key.split(".")
+            sc.setdefault(table, {})[name] = value
+    return sc
+
+
+BASE["default"] = scene_file("default.toml")
+# figure 16's D = 0.05 member: ten times the default's mixing (k_s 1, D 0.05 against ks3's
+# k_s 3, D 0.005), which carries coarse grains down among the fines the whole run
+BASE["fig16-band"] = scene_file("paper/fig16_sturzstrom.toml", "D = 0.05")
+
 # The per-band studies: the reference, then the lattice-wide and the per-band k at the scene's dt.
 _BAND = {"default": 0.0005, "fig16-band": 0.0005, "ks3": 0.002}
 # (label, dt, segregation overrides); the first is the fixed small-dt reference.
@@ -161,10 +174,19 @@ def one_run(study, dt, seg, seed):
     return rec
 
 
+def command(study):
+    return provenance.command("python tools/substeps_study.py", [study])
+
+
 def run_study(study, only=None, seeds=None):
+    """Runs every variant and seed not yet in the study's JSON, saving after each run. Runs
+    of another engine (version or commit) are not kept: the file holds one engine's runs.
+    Seed by seed, every variant in turn, so that the variants' CPU times are interleaved (A/B)."""
     path = OUT / f"substeps_{study}.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    # seed by seed, every variant in turn: the variants' CPU times interleaved (A/B)
+    data = provenance.earlier_results(str(path), "resuming", command(study), discard=True)
+    if path.exists() and not data:
+        print(f"{path.name}: made by another engine: starting afresh", flush=True)
+    rec = provenance.record(command(study))
     for seed, (label, dt, seg) in [(s, v) for s in (seeds or SEEDS[study]) for v in VARIANTS[study]]:
         key = f"{label} | seed {seed}"
         if (only and only not in label) or key in data:
@@ -175,7 +197,7 @@ def run_study(study, only=None, seeds=None):
         print(f"{key}: cpu {r['cpu'][-1] if r['cpu'] else 0:.1f} s, wall {time.time() - t0:.1f} s, "
               f"steps {r['steps'][-1] if r['steps'] else 0}, substeps {r['substeps'][-1] if r['substeps'] else 0}"
               + (f", REFUSED {r['refused']}" if "refused" in r else ""), flush=True)
-        path.write_text(json.dumps(data))
+        provenance.write_json(str(path), data, rec, indent=None)
     return data
 
 
@@ -192,7 +214,8 @@ def finished_runs(study):
     runs (one per seed; a refused run is left out)."""
     data = json.loads((OUT / f"substeps_{study}.json").read_text())
     labels = [v[0] for v in VARIANTS[study]]
-    runs = {lab: [r for r in data.values() if r["label"] == lab and "refused" not in r] for lab in labels}
+    runs = {lab: [r for k, r in data.items() if k != "provenance" and r["label"] == lab and "refused" not in r]
+            for lab in labels}
     return data, labels, runs
 
 
@@ -211,7 +234,7 @@ def summary(study):
     for lab in labels:
         rs = runs[lab]
         if not rs:
-            print(f"{lab}: no finished run ({[r.get('refused') for r in data.values() if r['label'] == lab]})")
+            print(f"{lab}: no finished run ({[r.get('refused') for k, r in data.items() if k != 'provenance' and r['label'] == lab]})")
             continue
         # Row-mean profile: the seed-mean of this variant against the reference's seed-mean,
         # at each record time, averaged over the times; the single-run spread for scale.
@@ -315,22 +338,55 @@ def plot(study):
     fig.tight_layout()
     fig.savefig(OUT / f"substeps_{study}.png", dpi=100)
     plt.close(fig)
+    data, _, _ = finished_runs(study)
+    provenance.stamp_png(str(OUT / f"substeps_{study}.png"), data["provenance"],
+                         data=f"docs/accuracy/substeps_{study}.json")
+
+
+def write_section(study):
+    """docs/accuracy.md's generated section of the study: the summary's tables and cost fit."""
+    import contextlib
+    import io
+
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        summary(study)
+    # Markdown: the tables as they are, each line of prose an item of a list, a blank line
+    # between the two kinds (a table must not run on from a paragraph).
+    out, last = [], None
+    for line in text.getvalue().splitlines():
+        kind = "table" if line.startswith("|") else "prose" if line.strip() else None
+        if kind is None:
+            continue
+        if last is not None and kind != last:
+            out.append("")
+        out.append(line if kind == "table" else f"- {line}")
+        last = kind
+    data, _, _ = finished_runs(study)
+    provenance.replace_section(str(ROOT / "docs" / "accuracy.md"), f"tools/substeps_study.py {study}",
+                               "\n".join(out), data["provenance"])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("study", choices=sorted(BASE))
+    ap.add_argument("study", choices=sorted(BASE) + ["all"],
+                    help="a study, or all: every study run, drawn and written into docs/accuracy.md")
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--plot", action="store_true", help="draw docs/accuracy/substeps_STUDY.png from the JSON")
     ap.add_argument("--only", help="run only the variants whose label contains this")
     ap.add_argument("--seeds", help="run only these seeds (comma-separated)")
     a = ap.parse_args(argv)
-    if a.plot:
-        plot(a.study)
-    elif a.summary:
-        summary(a.study)
-    else:
-        run_study(a.study, a.only, [int(s) for s in a.seeds.split(",")] if a.seeds else None)
+    studies = sorted(BASE) if a.study == "all" else [a.study]
+    for study in studies:
+        if a.plot:
+            plot(study)
+        elif a.summary:
+            summary(study)
+        else:
+            run_study(study, a.only, [int(s) for s in a.seeds.split(",")] if a.seeds else None)
+            if not (a.only or a.seeds):
+                plot(study)
+                write_section(study)
     return 0
 
 
