@@ -1,6 +1,7 @@
 """Measure grainca.fit's recovery of known coefficients (docs/fitting.md).
 
-    python tools/fit_recovery.py                 # every case, 5 data seeds each (a few minutes)
+    python tools/fit_recovery.py                 # every case, 5 data seeds each (the 40 x 1000 one the longest)
+    python tools/fit_recovery.py --only "segregation+mixing at 40 x 1000" --data-seed-list 1   # issue 27's case
     python tools/fit_recovery.py --only crush --data-seeds 2
 
 For each case: synthetic observations made by the CA at another seed and 4 x the
@@ -10,7 +11,8 @@ the bias and spread of the estimates over data seeds against the standard error 
 fit reports. The worked example fits a reproduction figure's scene
 (scenes/paper/fig14_bi_seg_diffusion.toml, member D = 0.05, quick lattice) from an
 output file the executable wrote at the figure's own N_x = 1000.
-Writes docs/fitting/recovery.json and prints Markdown tables.
+Writes docs/fitting/recovery.json (with its provenance; fig14_fit.png points at it) and
+prints Markdown tables.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import time
 import numpy as np
 
 import grainca
+from grainca import provenance
 from grainca.executable import find_executable
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -65,10 +68,23 @@ ALL_THREE_20 = {
     "mixing": {"D": 0.05},
 }
 
+# The held-out case of issue 27 (a two-parameter fit of a 40 x 1000 model, observations to t = 4), as
+# near as its description goes: the segregation + mixing case on twice the rows and five times the
+# columns, run four times as long, with a diffusion length over the run of about a fifth of the height.
+SEG_MIX_40 = {
+    "lattice": {"nz": 40, "nx": 1000, "seed": 1},
+    "time": {"dt": 0.005, "end": 4.0},
+    "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
+    "segregation": {"k_s": 1.0},
+    "mixing": {"D": 0.01},
+}
+
 CASES = {
     # name: (scene with the true values, {key: bounds}, start, times, sizes or None)
     "segregation+mixing": (SEG_MIX, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
                            {"segregation.k_s": 2.5, "mixing.D": 0.005}, np.linspace(0, 1, 11), None),
+    "segregation+mixing at 40 x 1000": (SEG_MIX_40, {"segregation.k_s": (0.2, 5.0), "mixing.D": (1e-3, 0.2)},
+                                        {"segregation.k_s": 2.5, "mixing.D": 0.005}, np.linspace(0, 4, 11), None),
     "comminution": (CRUSH, {"comminution.k_b": (0.1, 10.0), "comminution.beta": (0.05, 0.5)},
                     {"comminution.k_b": 3.0, "comminution.beta": 0.4}, np.linspace(0, 3, 7),
                     np.logspace(-6, 0, 25)),
@@ -116,8 +132,18 @@ def summarise(truth, fits, params=None):
 def print_summary(summary):
     """The Markdown rows of a summary (summarise): one per coefficient."""
     for k, s in summary.items():
-        print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {s['sd_over_data_seeds']:.2g} | "
+        sd = s["sd_over_data_seeds"]   # None for one data seed
+        print(f"| `{k}` | {s['truth']:g} | {s['mean']:.4g} | {s['bias']:+.2g} | {'-' if sd is None else f'{sd:.2g}'} | "
               f"{s['mean_reported_se']:.2g} | {s['within_2se']}/{s['n']} | {s['within_interval']}/{s['n']} |")
+
+
+def ca_runs(res):
+    """The CA's engine runs of a fit (each seed one, the continuum's check among them): FitResult.model_runs
+    since issue 27; before it, the CA fit's evaluations and the check's runs."""
+    if getattr(res, "model_runs", None):
+        return res.model_runs["ca"]
+    check = len(res.model_check["seeds"]) if res.model_check is not None else 0
+    return (res.n_evaluations if res.model == "ca" else 0) + check
 
 
 def run_case(name, data_seeds):
@@ -135,14 +161,16 @@ def run_case(name, data_seeds):
         # spread over data seeds would miss it (a first run of this tool did that)
         res = grainca.fit(base, obs, params, seeds=[1000 * s])
         wall = time.perf_counter() - t0
+        runs = ca_runs(res)
         print(f"  {name}, data seed {100 + s}: " + ", ".join(
             f"{k} = {res.values[k]:.4g} +- {res.uncertainty[k]:.2g}" for k in params)
-            + f"; {res.n_evaluations} runs, {wall:.1f} s", flush=True)
+            + f"; {res.n_evaluations} evaluations, {runs} CA runs, {wall:.1f} s", flush=True)
         fits.append({"data_seed": 100 + s, "interval": res.interval,
                      "model_seeds": res.seeds + [x for f in res.bootstrap_fits for x in f["seeds"]],
                      "bootstrap_values": [f["values"] for f in res.bootstrap_fits], "values": res.values,
                      "uncertainty": res.uncertainty,
-                     "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "wall": wall,
+                     "parts": res.uncertainty_parts, "evaluations": res.n_evaluations, "ca_runs": runs,
+                     "model_runs": getattr(res, "model_runs", None), "wall": wall,
                      "cost": res.cost, "notes": res.notes, "model": res.model, "model_reason": res.model_reason,
                      "model_check": res.model_check})
         if grainca.continuum.expressible(base) is None and sizes is None:
@@ -211,26 +239,38 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated cases (segregation+mixing, comminution, "
                                                  "all three, example)")
     ap.add_argument("--data-seeds", type=int, default=5)
+    ap.add_argument("--data-seed-list", default=None, help="comma-separated data seed indices (1 for 101, ...) "
+                                                          "instead of 1..--data-seeds")
     ap.add_argument("--json", default=None, help="results file (default docs/fitting/recovery.json; cases already "
                                                  "in it and not re-run are kept)")
     args = ap.parse_args(argv)
     only = args.only.split(",") if args.only else list(CASES) + ["example"]
     os.makedirs(os.path.join(REPO, "docs", "fitting"), exist_ok=True)
     out = args.json or os.path.join(REPO, "docs", "fitting", "recovery.json")
+    # The command that regenerates the whole file (every case).
+    rec = provenance.record(provenance.command("python tools/fit_recovery.py",
+                                               [] if args.data_seeds == 5 else ["--data-seeds", str(args.data_seeds)]))
     results = {}
-    if os.path.isfile(out):
-        with open(out) as f:
-            results = json.load(f)
+    if set(only) != set(CASES) | {"example"}:
+        # Cases not re-run are kept, but only from this engine: one file, one engine's numbers.
+        try:
+            results = provenance.earlier_results(out, f"--only {args.only}", rec["command"])
+        except ValueError as e:
+            print(f"fit_recovery.py: error: {e}", file=sys.stderr)
+            return 2
     for name in only:
         if name == "example":
             with tempfile.TemporaryDirectory() as tmp:
                 results["example"] = worked_example(tmp)
             continue
-        results[name] = run_case(name, list(range(1, args.data_seeds + 1)))
+        seeds = ([int(x) for x in args.data_seed_list.split(",")] if args.data_seed_list
+                 else list(range(1, args.data_seeds + 1)))
+        results[name] = run_case(name, seeds)
     results["machine"] = "shared 2-core machine, other engineers' builds running; wall times good to a factor ~2"
-    with open(out + ".part", "w") as f:
-        json.dump(results, f, indent=1, default=float)
-    os.replace(out + ".part", out)
+    provenance.write_json(out, json.loads(json.dumps(results, default=float)), rec)
+    if "example" in results and "example" in only:
+        provenance.stamp_png(os.path.join(REPO, results["example"]["figure"]), rec,
+                             data=os.path.relpath(out, REPO))
     for name in CASES:
         if name not in results:
             continue
@@ -245,8 +285,8 @@ def main(argv=None) -> int:
             print_summary(r["continuum_summary"])
         print("\nmodels chosen by auto: " + ", ".join(f["model"] for f in r["fits"]))
         walls = [f["wall"] for f in r["fits"]]
-        ev = [f["evaluations"] for f in r["fits"]]
-        print(f"\ncost: {np.mean(ev):.0f} model runs ({r['cell_updates_per_run']:.2g} cell-updates each), "
+        ev = [f.get("ca_runs", f["evaluations"]) for f in r["fits"]]
+        print(f"\ncost: {np.mean(ev):.0f} CA runs ({r['cell_updates_per_run']:.2g} cell-updates each), "
               f"{np.mean(walls):.1f} s per fit (min {min(walls):.1f}, max {max(walls):.1f})")
     return 0
 

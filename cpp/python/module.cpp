@@ -1,5 +1,6 @@
 // grainca._core: the C++ engine as seen from Python. Registration only; names,
 // keyword arguments and documentation belong to python/grainca/.
+#include <grainca/build_commit.hpp>
 #include <grainca/grainca.hpp>
 #include <grainca/io/consistency.hpp>
 #include <grainca/io/format.hpp>
@@ -135,6 +136,7 @@ py::object run_released(const py::object& progress, F&& body) {
 PYBIND11_MODULE(_core, m) {
     m.doc() = "grainca engine (private; use the grainca package)";
     m.attr("__version__") = version();
+    m.attr("build_commit") = build_commit();
     m.attr("have_openmp") = have_openmp();
     m.attr("default_threads") = default_threads();
     m.attr("wait_spin_count") = wait_spin_count;
@@ -196,6 +198,8 @@ PYBIND11_MODULE(_core, m) {
     m.attr("format_version") = io::format_version;
     m.attr("snapshot_format_name") = io::snapshot_format_name;
     m.attr("sweep_format_name") = io::sweep_format_name;
+    m.def("step_at", static_cast<std::int64_t (*)(double, double)>(&step_at), py::arg("t"), py::arg("dt"),
+          "The step count at model time t: t / dt when a whole number of steps, else the first step after t.");
     m.def("checkpoint_fallback_warning", &io::checkpoint_fallback_warning, py::arg("why"), py::arg("used"));
     m.def("snapshot_file_name", &io::snapshot_file_name);
     m.def("snapshot_file_index", &io::snapshot_file_index);
@@ -286,6 +290,11 @@ PYBIND11_MODULE(_core, m) {
         .def_property_readonly("cycles_done", &Simulation::cycles_done)
         .def_property_readonly("counters", [](const Simulation& s) { return by_name(s.counters()); })
         .def_property_readonly("last_step_counts", [](const Simulation& s) { return by_name(s.last_step_counts()); })
+        .def_property_readonly("segregation_pair_substeps", [](const Simulation& s) {
+            const Segregation* r = s.rule<Segregation>();
+            const std::vector<std::uint32_t> k = r ? r->pair_substeps() : std::vector<std::uint32_t>{};
+            return py::array_t<std::uint32_t>(static_cast<py::ssize_t>(k.size()), k.data());
+        })
         .def_property("threads", &Simulation::threads, &Simulation::set_threads)
         .def_property_readonly("threads_used", &Simulation::threads_used)
         .def_property_readonly("scene", [](const Simulation& s) { return to_python(to_toml(s.scene())); })

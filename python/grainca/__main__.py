@@ -25,7 +25,6 @@ no half-written file.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -35,12 +34,9 @@ import warnings
 
 from . import __version__
 
-EXIT_DONE, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 3
-
-
-def _error(msg: str, code: int = EXIT_BAD_INPUT) -> int:
-    print(f"grainca: error: {' '.join(str(msg).split())}", file=sys.stderr)
-    return code
+from ._cli import EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED
+from ._cli import Parser as _Parser
+from ._cli import error as _error
 
 
 def _failed(e: OSError) -> int:
@@ -80,11 +76,6 @@ def _depths(text: str):
     if not d or any(not 0 <= x <= 1 for x in d):
         raise argparse.ArgumentTypeError(f"depths are heights z / H in [0, 1] (got {text!r})")
     return d
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, as the executable's
-        sys.exit(_error(f"{message} (see {self.prog} --help)"))
 
 
 def plot_main(argv) -> int:
@@ -185,15 +176,21 @@ def run_main(argv) -> int:
     speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
     print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {io.events(out.totals)}"
           + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
-    m = out.mean_size[-1]
-    print(f"row mean size: bottom {m[0]:.4g}, middle {m[nz // 2]:.4g}, top {m[-1]:.4g}")
+    print(_row_means(out.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 
 
+def _row_means(m) -> str:
+    """The last record's row means in one line: bottom, middle and top of a column; one row's alone."""
+    if m.size == 1:
+        return f"mean size {m[0]:.4g} (one row)"
+    return f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}"
+
+
 def _continuum(args) -> int:
     """--model continuum: solve at the records the engine would take and write DIR/NAME.h5."""
-    from . import continuum, figures, io
+    from . import _core, continuum, figures, io
     from .scene import load_scene
 
     try:
@@ -202,9 +199,10 @@ def _continuum(args) -> int:
         if why:
             raise ValueError(f"the continuum cannot express this scene: {why}")
         dt, end = sc["time"]["dt"], sc["time"]["end"]
-        end_steps = max(1, round(end / dt)) if abs(end / dt - round(end / dt)) < 1e-9 else math.ceil(end / dt)
+        # the engine's schedule (cpp/include/grainca/io/runner.hpp, docs/output.md "Records")
+        end_steps = max(1, _core.step_at(end, dt))
         every = sc.get("output", {}).get("every")
-        step = max(1, round(every / dt)) if every else max(1, end_steps // 100)   # docs/output.md, Records
+        step = max(1, _core.step_at(every, dt)) if every else max(1, end_steps // 100)
         steps = sorted(set(list(range(0, end_steps, step)) + [end_steps]))
         name = os.path.splitext(os.path.basename(args.scene))[0]
         if args.form != "ca":  # each form its own file, so both can sit in one folder
@@ -229,10 +227,9 @@ def _continuum(args) -> int:
         figures.overview(io.open(data), png)
     except OSError as e:
         return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
-    m = res.mean_size[-1]
     print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
           f"{res.sizes.size} size classes, t = {res.t[-1]:g} in {wall:.2f} s")
-    print(f"row mean size: bottom {m[0]:.4g}, middle {m[m.size // 2]:.4g}, top {m[-1]:.4g}")
+    print(_row_means(res.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 

@@ -17,11 +17,13 @@ def test_the_registry_lists_the_shipped_rules_in_step_order_and_their_counters()
     assert _core.rules == ("comminution", "segregation", "mixing", "flow")
     names = [c["name"] for c in _core.counters]
     # per-event counters first, then the per-step ones (the file order of earlier versions)
-    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "advected", "segregation_substeps"]
-    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "flow", "segregation"]
-    assert [c["per_step"] for c in _core.counters] == [False, False, False, False, True]
+    assert names == ["crushes", "segregation_swaps", "mixing_swaps", "advected", "segregation_substeps",
+                     "segregation_pair_substeps_skipped"]
+    assert [c["rule"] for c in _core.counters] == ["comminution", "segregation", "mixing", "flow", "segregation",
+                                                   "segregation"]
+    assert [c["per_step"] for c in _core.counters] == [False, False, False, False, True, True]
     # advection's counter is in a file only when its scene has [flow] (so files without it keep their bits)
-    assert [c["only_with_table"] for c in _core.counters] == [False, False, False, True, False]
+    assert [c["only_with_table"] for c in _core.counters] == [False, False, False, True, False, False]
     # every stream id once; the rules' streams are in the dict
     assert len(set(_core.streams.values())) == len(_core.streams)
     assert {"comminution_break", "segregation_substep", "mixing_events"} <= set(_core.streams)
