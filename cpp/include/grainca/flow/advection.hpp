@@ -79,6 +79,16 @@ class FlowSchedule {
 };
 
 // Inflow grain k of row i in step n, drawn from grading g.
+// Every row's schedule: r_i = N_x u_i dt / dx cells a step, at most N_x (parse refuses
+// u dt / dx > 1; this keeps its rounding from adding a cell). The checks of a file's
+// tallies (io/consistency.hpp) use it too.
+inline std::vector<FlowSchedule> flow_schedule(const FlowParams& p, const Scene& sc) {
+    const double nx = static_cast<double>(sc.lattice.nx);
+    std::vector<FlowSchedule> s;
+    for (double x : flow_velocity(p, sc)) s.emplace_back(std::min(nx * x * sc.time.dt / p.dx, nx));
+    return s;
+}
+
 inline double inflow_size(const InitialParams& g, Index nz, std::uint64_t seed, std::uint64_t n, Index i, std::uint64_t k) {
     switch (g.kind) {
         case InitialKind::layered:
@@ -169,10 +179,7 @@ class Advection : public Rule {
     Advection(const FlowParams& p, const RuleSetup& s)
         : nz_(s.scene.lattice.nz), nx_(s.scene.lattice.nx), seed_(s.scene.lattice.seed),
           inflow_(p.inflow ? *p.inflow : s.scene.initial) {
-        const std::vector<double> u = flow_velocity(p, s.scene);
-        // At most N_x (parse refuses u dt / dx > 1; this keeps its rounding from adding a cell).
-        for (double x : u)
-            schedule_.emplace_back(std::min(static_cast<double>(nx_) * x * s.scene.time.dt / p.dx, static_cast<double>(nx_)));
+        schedule_ = flow_schedule(p, s.scene);
     }
 
     // The cells of row i that cross each station boundary in step n (at most N_x: parse

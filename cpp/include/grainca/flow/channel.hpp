@@ -29,6 +29,7 @@ struct Tally {
 
     Tally() = default;
     Tally(std::vector<double> e, Index nz) : edges(std::move(e)), counts(static_cast<std::size_t>(nz) * edges.size(), 0) {}
+    Tally(std::vector<double> e, std::vector<std::int64_t> c) : edges(std::move(e)), counts(std::move(c)) {}
     bool empty() const { return edges.empty(); }
     void add(const std::vector<std::vector<double>>& rows) {
         if (edges.empty()) return;
@@ -41,9 +42,14 @@ class Channel {
   public:
     using Observer = std::function<bool(const Channel&)>;
 
-    explicit Channel(Scene scene, int threads = 0) : scene_(std::move(scene)) {
+    explicit Channel(Scene scene, int threads = 0) : Channel(std::move(scene), std::nullopt, threads) {}
+    // The form io::BasicRun builds a simulation with: a channel starts from its grading
+    // only (a given lattice is refused, as initial.kind = "array" is).
+    Channel(Scene scene, std::optional<Lattice> initial, int threads) : scene_(std::move(scene)) {
         const FlowParams* fp = scene_.params<Advection>();
-        if (!fp) throw SceneError("a channel needs a [flow] table");
+        if (!fp || !scene_.has(Advection::table)) throw SceneError("a channel needs a [flow] table");
+        if (scene_.cycles) throw SceneError("[cycles] cannot be used with [flow]: cycles of crushing need a closed system");
+        if (initial) throw SceneError("a channel starts from its [initial] grading, not from a given lattice");
         if (scene_.initial.kind == InitialKind::array)
             throw SceneError("initial.kind = \"array\" is not available with [flow] yet: every station starts from a grading");
         threads_ = threads > 0 ? threads : default_threads();
@@ -79,6 +85,26 @@ class Channel {
     std::int64_t steps() const { return progress_.steps; }
     double time() const { return static_cast<double>(progress_.steps) * scene_.time.dt; }
     std::int64_t cycles_done() const { return 0; }
+    // The row means of every station, station after station (station c's row i at c * nz + i).
+    std::vector<double> row_mean() const {
+        std::vector<double> m;
+        m.reserve(static_cast<std::size_t>(stations() * scene_.lattice.nz));
+        for (const auto& s : stations_) {
+            const std::vector<double> r = s->row_mean();
+            m.insert(m.end(), r.begin(), r.end());
+        }
+        return m;
+    }
+    // At time.end, or nothing can change any more.
+    bool finished() {
+        if (progress_.steps >= step_at(*scene_.time.end)) return true;
+        return spanning_.empty() && std::all_of(stations_.begin(), stations_.end(), [](const auto& s) { return s->absorbing(); });
+    }
+    // A channel has no cycles of crushing (refused with [flow]); io::BasicRun's cycles
+    // mode is compiled for every simulation but never reached with a channel.
+    std::int64_t run_cycles(std::int64_t, const Observer& = {}) {
+        throw std::logic_error("cycles of crushing need a closed system, not a channel");
+    }
     // Every rule's counters summed over the stations, and the spanning rules' own.
     const Counters& counters() const { return progress_.counters; }
     const Progress& progress() const { return progress_; }

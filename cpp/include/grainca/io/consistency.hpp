@@ -3,6 +3,8 @@
 // and Python check a file alike, with one implementation.
 #pragma once
 
+#include "../flow/advection.hpp"
+#include "../rules.hpp"
 #include "../scene.hpp"
 #include "errors.hpp"
 #include "series.hpp"
@@ -12,6 +14,60 @@
 #include <vector>
 
 namespace grainca::io {
+
+// A channel's tallies (docs/flow.md): at each record, the outflow and the inflow have
+// each moved exactly C_i(n) cells of row i (the flow schedule, a function of the step),
+// they never decrease, the state's (lattice_*_grading) are between the last record's and
+// the schedule's at the lattice's step; and without comminution (sizes never change)
+// volume balances bin by bin: the cells of every station plus the outflow are the
+// first record's plus the inflow.
+inline void check_flow_tallies(const RunFile& rf, const std::string& path) {
+    const Series& se = rf.series;
+    const Scene& sc = rf.scene;
+    const std::size_t nt = se.size(), nz = static_cast<std::size_t>(sc.lattice.nz), nb = se.bins();
+    const std::size_t rows = static_cast<std::size_t>(record_rows(sc));
+    auto bad = [&](const std::string& what) { throw FileError(path + ": " + what + " (the file is damaged or was edited)"); };
+    const std::size_t per = nz * nb;
+    if (se.outflow_grading.size() != nt * per || se.inflow_grading.size() != nt * per || rf.outflow_now.size() != per ||
+        rf.inflow_now.size() != per)
+        bad("the outflow and inflow tallies do not fit the series");
+    const FlowParams& fp = *sc.params<Advection>();
+    const std::vector<FlowSchedule> schedule = flow_schedule(fp, sc);
+    auto check_counts = [&](const std::int64_t* t, std::int64_t step, const std::string& what) {
+        for (std::size_t i = 0; i < nz; ++i) {
+            std::int64_t cells = 0;
+            for (std::size_t b = 0; b < nb; ++b) cells += t[i * nb + b];
+            if (cells != schedule[i].crossed_by(static_cast<std::uint64_t>(step)))
+                bad(what + " does not count the cells the flow moves by its step in row " + std::to_string(i));
+        }
+    };
+    bool comminution = false;
+    for (const RuleEntry& e : rule_registry().rules())
+        if (std::string(e.table) == "comminution" && sc.has(e.table) && e.on(sc)) comminution = true;
+    for (std::size_t k = 0; k < nt; ++k) {
+        const std::int64_t* out = se.outflow_grading.data() + k * per;
+        const std::int64_t* in = se.inflow_grading.data() + k * per;
+        check_counts(out, se.step[k], "/outflow_grading of record " + std::to_string(k));
+        check_counts(in, se.step[k], "/inflow_grading of record " + std::to_string(k));
+        for (std::size_t x = 0; k > 0 && x < per; ++x)
+            if (out[x] < out[x - per] || in[x] < in[x - per]) bad("a tally of the outflow or inflow decreases at record " + std::to_string(k));
+        if (comminution) continue;
+        for (std::size_t b = 0; b < nb; ++b) {
+            std::int64_t now = 0, before = 0;
+            for (std::size_t i = 0; i < rows; ++i) {
+                now += se.grading[(k * rows + i) * nb + b];
+                before += se.grading[i * nb + b];
+            }
+            for (std::size_t i = 0; i < nz; ++i) {
+                now += out[i * nb + b] - se.outflow_grading[i * nb + b];
+                before += in[i * nb + b] - se.inflow_grading[i * nb + b];
+            }
+            if (now != before) bad("volume does not balance in size bin " + std::to_string(b) + " at record " + std::to_string(k));
+        }
+    }
+    check_counts(rf.outflow_now.data(), rf.progress.steps, "/lattice_outflow_grading");
+    check_counts(rf.inflow_now.data(), rf.progress.steps, "/lattice_inflow_grading");
+}
 
 // The attributes against the data, and the series against itself: what a damaged
 // or edited file cannot keep true. `mean` and `grad` are the row means and grading
@@ -23,7 +79,7 @@ inline void check_consistency(const RunFile& rf, const std::vector<double>& mean
                               const std::string& path) {
     const Series& se = rf.series;
     const Scene& sc = rf.scene;
-    const std::size_t nt = se.size(), nz = static_cast<std::size_t>(sc.lattice.nz), nb = se.bins();
+    const std::size_t nt = se.size(), nz = static_cast<std::size_t>(record_rows(sc)), nb = se.bins();
     auto bad = [&](const std::string& what) { throw FileError(path + ": " + what + " (the file is damaged or was edited)"); };
     if (nt < 1) bad("the time series is empty");
     for (std::size_t k = 0; k < nt; ++k) {
@@ -38,6 +94,7 @@ inline void check_consistency(const RunFile& rf, const std::vector<double>& mean
             if (cells != sc.lattice.nx) bad("/grading of record " + std::to_string(k) + " does not count lattice.nx cells in row " + std::to_string(i));
         }
     }
+    if (file_stations(sc) > 0) check_flow_tallies(rf, path);
     for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
         if (rf.snapshot_time[k] != static_cast<double>(rf.snapshot_step[k]) * sc.time.dt ||
             (k > 0 && rf.snapshot_step[k] < rf.snapshot_step[k - 1]))

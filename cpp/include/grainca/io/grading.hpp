@@ -1,6 +1,7 @@
 // The grading of the output file: log-spaced size bins and the cells of each row per bin.
 #pragma once
 
+#include "../flow/channel.hpp"
 #include "../parallel.hpp"
 #include "../simulation.hpp"
 
@@ -48,6 +49,12 @@ inline void grading(const Lattice& s, const std::vector<double>& edges, std::int
 // The grading of every row of a simulation (mpi::Distributed has its own: ADL finds it).
 inline void grading_of(const Simulation& sim, const std::vector<double>& edges, std::int64_t* out) {
     grading(sim.lattice(), edges, out, sim.threads());
+}
+// A channel's: station after station, nz rows each.
+inline void grading_of(const Channel& ch, const std::vector<double>& edges, std::int64_t* out) {
+    const std::size_t per = static_cast<std::size_t>(ch.scene().lattice.nz) * edges.size();
+    for (Index c = 0; c < ch.stations(); ++c)
+        grading(ch.station(c).lattice(), edges, out + static_cast<std::size_t>(c) * per, ch.threads());
 }
 
 }  // namespace grainca::io

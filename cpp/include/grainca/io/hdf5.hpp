@@ -303,27 +303,30 @@ void write_slab(hid_t ds, hsize_t index, const std::vector<hsize_t>& dims, const
     check(H5Dwrite(ds, native_type<T>(), ms, fs, H5P_DEFAULT, data), "writing " + name);
 }
 
-// Rows [first, first + count) of the last two dimensions (nz x nx) of a 2-D dataset,
-// or of slab `lead` of a 3-D one: a lattice written or read a block at a time.
-inline std::pair<Handle, Handle> row_selection(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count,
+// Rows [first, first + count) of the last two dimensions (nz x nx) of a dataset whose
+// leading indices are `lead` (none: a 2-D dataset; {k}: slab k of a 3-D one; {k, c}:
+// station c of slab k of a 4-D one): a lattice written or read a block at a time.
+inline std::pair<Handle, Handle> row_selection(hid_t ds, const std::vector<hsize_t>& lead, hsize_t first, hsize_t count,
                                                hsize_t nx, const std::string& name) {
     Handle fs(H5Dget_space(ds), H5Sclose, "dataspace of " + name);
-    hsize_t start[3] = {lead, first, 0}, n[3] = {1, count, nx};
-    const hsize_t* s = rank == 3 ? start : start + 1;
-    const hsize_t* c = rank == 3 ? n : n + 1;
-    check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, s, nullptr, c, nullptr), "rows of " + name);
-    Handle ms(H5Screate_simple(rank, c, nullptr), H5Sclose, "rows of " + name);
+    std::vector<hsize_t> start(lead), n(lead.size(), 1);
+    start.push_back(first);
+    start.push_back(0);
+    n.push_back(count);
+    n.push_back(nx);
+    check(H5Sselect_hyperslab(fs, H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr), "rows of " + name);
+    Handle ms(H5Screate_simple(static_cast<int>(n.size()), n.data(), nullptr), H5Sclose, "rows of " + name);
     return {std::move(fs), std::move(ms)};
 }
-inline void write_rows(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count, hsize_t nx, const double* data,
+inline void write_rows(hid_t ds, const std::vector<hsize_t>& lead, hsize_t first, hsize_t count, hsize_t nx, const double* data,
                        const std::string& name) {
-    auto [fs, ms] = row_selection(ds, rank, lead, first, count, nx, name);
+    auto [fs, ms] = row_selection(ds, lead, first, count, nx, name);
     check(H5Dwrite(ds, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, data), "writing " + name);
 }
 // False (and the HDF5 error left to last_error()) if the rows cannot be read.
-inline bool read_rows(hid_t ds, int rank, hsize_t lead, hsize_t first, hsize_t count, hsize_t nx, double* data,
+inline bool read_rows(hid_t ds, const std::vector<hsize_t>& lead, hsize_t first, hsize_t count, hsize_t nx, double* data,
                       const std::string& name) {
-    auto [fs, ms] = row_selection(ds, rank, lead, first, count, nx, name);
+    auto [fs, ms] = row_selection(ds, lead, first, count, nx, name);
     return H5Dread(ds, H5T_NATIVE_DOUBLE, ms, fs, H5P_DEFAULT, data) >= 0;
 }
 

@@ -98,6 +98,13 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     const hsize_t nz = static_cast<hsize_t>(sc.lattice.nz), nx = static_cast<hsize_t>(sc.lattice.nx);
     const Series& se = rf.series;
     const hsize_t nt = se.size(), nb = se.bins(), ns = rf.snapshot_time.size();
+    // A channel's data have a station dimension before z; a closed column's have none.
+    const LatticeShape shape = lattice_shape(sc);
+    const hsize_t nc = static_cast<hsize_t>(shape.stations);
+    auto with_stations = [nc](std::vector<hsize_t> dims, std::size_t at) {
+        if (nc > 0) dims.insert(dims.begin() + static_cast<std::ptrdiff_t>(at), nc);
+        return dims;
+    };
     const std::string u_time = detail::units_or_one(sc.units.time), u_size = detail::units_or_one(sc.units.size),
                       u_H = detail::units_or_one(sc.units.H);
 
@@ -122,6 +129,7 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     // CF conventions: netCDF tools label the axes from the coordinates' attributes
     // (cf_coordinate below). Attributes only: no dataset's data depend on them.
     attr_string(f, "Conventions", "CF-1.8");
+    if (nc > 0) attr_scalar<std::int64_t>(f, "stations", static_cast<std::int64_t>(nc));
 
     // Coordinates.
     std::vector<double> z(nz);
@@ -137,6 +145,18 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     make_scale(dx, "x");
     attr_string(dx, "long_name", "column index j (internal coordinate, periodic)");
     detail::cf_coordinate(dx, "1", "X");
+    Handle dc;
+    if (nc > 0) {
+        // The distance of each station's centre down the slope, (c + 1/2) flow.dx.
+        const double spacing = sc.params<Advection>()->dx;
+        std::vector<double> at(nc);
+        for (hsize_t c = 0; c < nc; ++c) at[c] = (static_cast<double>(c) + 0.5) * spacing;
+        dc = write_dataset(f, "station", {nc}, at.data());
+        make_scale(dc, "station");
+        attr_string(dc, "long_name", "distance of the station's centre down the slope over the layer depth H, (c + 1/2) dx");
+        detail::cf_coordinate(dc, u_H, "");
+        attr_string(dc, "positive", "down the slope");
+    }
     Handle dt = write_dataset(f, "time", {nt}, se.time.data(), Layout{{std::max<hsize_t>(nt, 1)}, false, false, true});
     make_scale(dt, "time");
     attr_string(dt, "long_name", "model time of the record, step * dt");
@@ -154,32 +174,66 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
     for (std::size_t k = 0; k < counters.size(); ++k)
         if (counter_in_file(counters[k], sc))
             detail::series_var(f, counters[k].spec.name, se.counters[k], dt, "1", counters[k].spec.long_name);
+    // attach(d, scale, k) for a variable whose dimension k is z, after a station dimension
+    // if there is one.
+    auto attach_z = [&](hid_t d, unsigned k, const std::string& what) {
+        if (nc > 0) attach(d, dc, k++, what);
+        attach(d, dz, k, what);
+        return k + 1;
+    };
     {
-        Handle d = write_dataset(f, "mean_size", {nt, nz}, se.mean_size.data());
+        Handle d = write_dataset(f, "mean_size", with_stations({nt, nz}, 1), se.mean_size.data());
         attach(d, dt, 0, "mean_size");
-        attach(d, dz, 1, "mean_size");
+        attach_z(d, 1, "mean_size");
         attr_string(d, "long_name", "row mean grainsize sbar_i(t)");
         attr_string(d, "units", u_size);
         // Every cell is the same volume of material: the mean over the row's cells.
         attr_string(d, "cell_methods", "area: mean (comment: over the nx cells of the row)");
     }
     {
-        Handle d = write_dataset(f, "grading", {nt, nz, nb}, se.grading.data(),
-                                 Layout{{1, std::max<hsize_t>(1, std::min<hsize_t>(nz, (1 << 17) / nb)), nb}, true, false, true});
+        const hsize_t cz = std::max<hsize_t>(1, std::min<hsize_t>(nz, (1 << 17) / nb));
+        Handle d = write_dataset(f, "grading", with_stations({nt, nz, nb}, 1), se.grading.data(),
+                                 Layout{nc > 0 ? std::vector<hsize_t>{1, 1, cz, nb} : std::vector<hsize_t>{1, cz, nb}, true, false, true});
         attach(d, dt, 0, "grading");
-        attach(d, dz, 1, "grading");
-        attach(d, dsz, 2, "grading");
+        attach(d, dsz, attach_z(d, 1, "grading"), "grading");
         attr_string(d, "long_name", "cells of the row in each size bin; F_i(size[k]) = cumsum(grading)[k] / nx");
         attr_string(d, "units", "1");
+    }
+    if (nc > 0) {
+        // The tallies of a channel: what has left its last station (the deposit) and
+        // entered its first by each record, so that volume balances in the file itself.
+        const hsize_t cz = std::max<hsize_t>(1, std::min<hsize_t>(nz, (1 << 17) / nb));
+        const std::pair<const char*, const std::vector<std::int64_t>*> tallies[2] = {
+            {"outflow_grading", &se.outflow_grading}, {"inflow_grading", &se.inflow_grading}};
+        for (const auto& [name, v] : tallies) {
+            Handle d = write_dataset(f, name, {nt, nz, nb}, v->data(), Layout{{1, cz, nb}, true, false, true});
+            attach(d, dt, 0, name);
+            attach(d, dz, 1, name);
+            attach(d, dsz, 2, name);
+            attr_string(d, "long_name", std::string("cells of the row in each size bin that have ") +
+                                            (v == &se.outflow_grading ? "left the last station (the outflow, the deposit)"
+                                                                      : "entered the first station (the inflow)") +
+                                            " since step 0, by the record");
+            attr_string(d, "units", "1");
+        }
+        const std::pair<const char*, const std::vector<std::int64_t>*> now[2] = {{"lattice_outflow_grading", &rf.outflow_now},
+                                                                                  {"lattice_inflow_grading", &rf.inflow_now}};
+        for (const auto& [name, v] : now) {
+            Handle d = write_dataset(f, name, {nz, nb}, v->data());
+            attach(d, dz, 0, name);
+            attach(d, dsz, 1, name);
+            attr_string(d, "long_name", std::string("/") + (v == &rf.outflow_now ? "outflow" : "inflow") +
+                                            "_grading at lattice_time (the state of /lattice)");
+            attr_string(d, "units", "1");
+        }
     }
 
     // The lattice the file ends on: the final state, or the checkpoint's.
     {
-        Handle d = write_dataset<double>(f, "lattice", {nz, nx}, nullptr,
-                                         Layout{detail::lattice_chunk(nz, nx, false), true, true, false});
-        write_lattice(d, 2, 0, sc.lattice.nz, sc.lattice.nx, lattice, "lattice");
-        attach(d, dz, 0, "lattice");
-        attach(d, dx, 1, "lattice");
+        Handle d = write_dataset<double>(f, "lattice", with_stations({nz, nx}, 0), nullptr,
+                                         Layout{detail::lattice_chunk(nz, nx, nc > 0), true, true, false});
+        write_lattice(d, {}, shape, lattice, "lattice");
+        attach(d, dx, attach_z(d, 0, "lattice"), "lattice");
         attr_string(d, "long_name", "grainsize s[i, j] at lattice_time");
         attr_string(d, "units", u_size);
         attr_scalar<double>(d, "time", static_cast<double>(rf.progress.steps) * sc.time.dt);
@@ -199,18 +253,18 @@ inline void write_run_file(const std::string& path, const RunFile& rf, const Row
         attr_string(d, "units", "1");
     }
     {
-        std::vector<hsize_t> dims{ns, nz, nx};
-        Handle d = write_dataset<double>(f, "snapshots", dims, nullptr,
-                                         Layout{detail::lattice_chunk(nz, nx, true), true, true, true, true});
+        std::vector<hsize_t> chunk = detail::lattice_chunk(nz, nx, true);
+        if (nc > 0) chunk.insert(chunk.begin(), 1);
+        Handle d = write_dataset<double>(f, "snapshots", with_stations({ns, nz, nx}, 1), nullptr,
+                                         Layout{chunk, true, true, true, true});
         attach(d, dst, 0, "snapshots");
-        attach(d, dz, 1, "snapshots");
-        attach(d, dx, 2, "snapshots");
+        attach(d, dx, attach_z(d, 1, "snapshots"), "snapshots");
         attr_string(d, "long_name", "grainsize s[i, j] at snapshot_time");
         attr_string(d, "units", u_size);
         if (ns > 0 && snapshots)
             for (hsize_t k = 0; k < ns; ++k) {
                 const LatticeReader snap = snapshots(k);
-                write_lattice(d, 3, k, sc.lattice.nz, sc.lattice.nx, snap.rows(), "snapshots");
+                write_lattice(d, {k}, shape, snap.rows(), "snapshots");
             }
     }
     attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
@@ -326,6 +380,17 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
     if (read_attr_scalar<double>(f, "lattice_time", path) != static_cast<double>(rf.progress.steps) * sc.time.dt)
         throw FileError(path + ": attribute lattice_time is not steps * dt");
 
+    // A channel's data have a station dimension before z (nc stations); a closed column's none.
+    const LatticeShape shape = lattice_shape(sc);
+    const long long nc = shape.stations, rows = shape.rows();
+    auto with_stations = [nc](std::vector<long long> dims, std::size_t at) {
+        if (nc > 0) dims.insert(dims.begin() + static_cast<std::ptrdiff_t>(at), nc);
+        return dims;
+    };
+    if (nc > 0 && (!has_attr(f, "stations") || read_attr_scalar<std::int64_t>(f, "stations", path) != nc))
+        throw FileError(path + ": attribute stations does not match the scene's flow.stations");
+    if (nc == 0 && has_link(f, "station")) throw FileError(path + ": a /station dimension in a file whose scene has no [flow]");
+
     Series& se = rf.series;
     if (written) {
         // What was meant to be written, attribute by attribute, then the data.
@@ -343,8 +408,12 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
                     dataset_equals<std::int64_t>(f, "cycle", {nt}, w.cycle, path);
         for (std::size_t k = 0; same && k < counters.size(); ++k)
             same = not_in_file[k] || dataset_equals<std::uint64_t>(f, counters[k].spec.name, {nt}, w.counters[k], path);
-        same = same && dataset_equals<double>(f, "mean_size", {nt, nz}, w.mean_size, path) &&
-               dataset_equals<std::int64_t>(f, "grading", {nt, nz, nb}, w.grading, path) &&
+        same = same && dataset_equals<double>(f, "mean_size", with_stations({nt, nz}, 1), w.mean_size, path) &&
+               dataset_equals<std::int64_t>(f, "grading", with_stations({nt, nz, nb}, 1), w.grading, path) &&
+               (nc == 0 || (dataset_equals<std::int64_t>(f, "outflow_grading", {nt, nz, nb}, w.outflow_grading, path) &&
+                            dataset_equals<std::int64_t>(f, "inflow_grading", {nt, nz, nb}, w.inflow_grading, path) &&
+                            dataset_equals<std::int64_t>(f, "lattice_outflow_grading", {nz, nb}, written->outflow_now, path) &&
+                            dataset_equals<std::int64_t>(f, "lattice_inflow_grading", {nz, nb}, written->inflow_now, path))) &&
                dataset_equals<double>(f, "snapshot_time", {-1}, written->snapshot_time, path) &&
                dataset_equals<std::int64_t>(f, "snapshot_step", {-1}, written->snapshot_step, path);
         if (!same) differs("its series");
@@ -371,8 +440,14 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
             if (has_link(f, spec.name)) throw FileError(path + ": /" + spec.name + " without its attribute");
             for (std::int64_t n : se.step) se.counters[k].push_back(spec.if_absent(sc, n));
         }
-        se.mean_size = read_dataset<double>(f, "mean_size", {nt, nz}, path);
-        se.grading = read_dataset<std::int64_t>(f, "grading", {nt, nz, nb}, path);
+        se.mean_size = read_dataset<double>(f, "mean_size", with_stations({nt, nz}, 1), path);
+        se.grading = read_dataset<std::int64_t>(f, "grading", with_stations({nt, nz, nb}, 1), path);
+        if (nc > 0) {
+            se.outflow_grading = read_dataset<std::int64_t>(f, "outflow_grading", {nt, nz, nb}, path);
+            se.inflow_grading = read_dataset<std::int64_t>(f, "inflow_grading", {nt, nz, nb}, path);
+            rf.outflow_now = read_dataset<std::int64_t>(f, "lattice_outflow_grading", {nz, nb}, path);
+            rf.inflow_now = read_dataset<std::int64_t>(f, "lattice_inflow_grading", {nz, nb}, path);
+        }
         rf.snapshot_time = read_dataset<double>(f, "snapshot_time", {-1}, path);
         const long long ns = static_cast<long long>(rf.snapshot_time.size());
         rf.snapshot_step = read_dataset<std::int64_t>(f, "snapshot_step", {ns}, path);
@@ -383,12 +458,12 @@ inline RunFile read_or_check_run_file(const std::string& path, bool lattice, con
     // /lattice, block by block, with its row means and grading (to compare with the
     // last record below).
     const std::size_t nb = content.series.bins();
-    std::vector<double> mean(static_cast<std::size_t>(nz));
-    std::vector<std::int64_t> grad(static_cast<std::size_t>(nz) * nb);
+    std::vector<double> mean(static_cast<std::size_t>(rows));
+    std::vector<std::int64_t> grad(static_cast<std::size_t>(rows) * nb);
     {
         Handle again = opened(H5Freopen(f), H5Fclose, path);
-        const LatticeReader lat(std::move(again), path, "lattice", -1, nz, nx);
-        if (lattice) rf.lattice.resize(nz, nx);
+        const LatticeReader lat(std::move(again), path, "lattice", -1, shape);
+        if (lattice) rf.lattice.resize(rows, nx);
         lat.for_each_block([&](Index first, Index count, const double* rows) {
             if (lattice) std::copy(rows, rows + count * nx, rf.lattice.data() + first * nx);
             row_means(rows, count, nx, mean.data() + first);
@@ -448,11 +523,14 @@ inline std::optional<LatestCheckpoint> read_latest_checkpoint(const std::string&
 inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) {
     return LatticeReader(open_run_file(path), path, "lattice", -1, nz, nx);
 }
+inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, const LatticeShape& shape) {
+    return LatticeReader(h5::open_for_reading(path), path, "snapshots", static_cast<long long>(k), shape);
+}
 inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, Index nz, Index nx) {
-    return LatticeReader(h5::open_for_reading(path), path, "snapshots", static_cast<long long>(k), nz, nx);
+    return finished_snapshot(path, k, LatticeShape{0, nz, nx});
 }
 // Reads snapshot k (0-based) of a finished file into out (nz x nx).
-inline void read_snapshot(const std::string& path, std::size_t k, Lattice& out) {
+inline void read_snapshot(const std::string& path, std::size_t k, Lattice& out) {  // a closed column's
     finished_snapshot(path, k, out.rows(), out.cols()).read_all(out);
 }
 
@@ -468,7 +546,7 @@ inline Scene snapshot_scene(Scene sc) {
 // the same layout as a run file's /lattice, with the run's snapshot_scene text to tie
 // it to its run.
 inline void write_snapshot_file(const std::string& path, const std::string& scene_text, std::int64_t step,
-                                double time, Index nz, Index nx, const RowsOut& rows) {
+                                double time, const LatticeShape& shape, const RowsOut& rows) {
     using namespace h5;
     quiet();
     WriteFile f(path);
@@ -478,11 +556,17 @@ inline void write_snapshot_file(const std::string& path, const std::string& scen
     attr_scalar<std::uint32_t>(f, "scene_crc32", crc32(scene_text));
     attr_scalar<std::int64_t>(f, "step", step);
     attr_scalar<double>(f, "time", time);
-    const hsize_t z = static_cast<hsize_t>(nz), x = static_cast<hsize_t>(nx);
-    Handle d = write_dataset<double>(f, "lattice", {z, x}, nullptr, Layout{detail::lattice_chunk(z, x, false), true, true, false});
-    write_lattice(d, 2, 0, nz, nx, rows, "lattice");
+    const hsize_t z = static_cast<hsize_t>(shape.nz), x = static_cast<hsize_t>(shape.nx);
+    std::vector<hsize_t> dims{z, x};
+    if (shape.stations > 0) dims.insert(dims.begin(), static_cast<hsize_t>(shape.stations));
+    Handle d = write_dataset<double>(f, "lattice", dims, nullptr, Layout{detail::lattice_chunk(z, x, shape.stations > 0), true, true, false});
+    write_lattice(d, {}, shape, rows, "lattice");
     attr_scalar<std::uint32_t>(f, "strings_crc32", strings_crc32(f, path));  // the last attribute written
     f.commit();
+}
+inline void write_snapshot_file(const std::string& path, const std::string& scene_text, std::int64_t step,
+                                double time, Index nz, Index nx, const RowsOut& rows) {
+    write_snapshot_file(path, scene_text, step, time, LatticeShape{0, nz, nx}, rows);
 }
 
 // A snapshot file of the run whose snapshot_scene is `sc`, at `step`, checked, to read
@@ -503,17 +587,17 @@ inline LatticeReader open_snapshot_file(const std::string& path, const Scene& sc
     if (!diff.empty()) throw FileError(path + " is from another scene (" + diff + " differs)");
     if (read_attr_scalar<std::int64_t>(f, "step", path) != step)
         throw FileError(path + ": holds another step than its run expects");
-    return LatticeReader(std::move(f), path, "lattice", -1, sc.lattice.nz, sc.lattice.nx);
+    return LatticeReader(std::move(f), path, "lattice", -1, lattice_shape(sc));
 }
 
 // Reads and checks the data of every snapshot a file read with read_run_file lists: a
 // finished file's slabs of /snapshots, or a checkpoint's snapshot files beside it.
 inline void check_snapshots(const std::string& path, const RunFile& rf) {
-    const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
+    const LatticeShape shape = lattice_shape(rf.scene);
     if (rf.status == "complete") {
         const h5::Handle f = h5::open_for_reading(path);  // once: each slab reads through a reopen of it
         for (std::size_t k = 0; k < rf.snapshot_time.size(); ++k)
-            LatticeReader(h5::opened(H5Freopen(f), H5Fclose, path), path, "snapshots", static_cast<long long>(k), nz, nx)
+            LatticeReader(h5::opened(H5Freopen(f), H5Fclose, path), path, "snapshots", static_cast<long long>(k), shape)
                 .check_all();
         return;
     }

@@ -27,7 +27,8 @@
 
 namespace grainca::io {
 
-// Sim: Simulation, or mpi::Distributed (rank 0 of a lattice split across ranks).
+// Sim: Simulation, mpi::Distributed (rank 0 of a lattice split across ranks), or
+// Channel (a [flow] scene's stations: docs/flow.md).
 template <class Sim>
 struct BasicRunOptions {
     int threads = 0;
@@ -119,7 +120,7 @@ class BasicRun {
         const std::string ck = dir_ + "/checkpoint.h5", prev = dir_ + "/checkpoint_prev.h5", tmp = ck + ".tmp";
         RunFile& st = state_;
         st.status = "checkpoint";
-        st.progress = sim.progress();
+        take_state(st, sim);
         try {
             write_run_file(tmp, st, rows_of(sim));
             // Read back and checked (checksums, attributes against the data, every value
@@ -150,9 +151,9 @@ class BasicRun {
 
   private:
     using Clock = std::chrono::steady_clock;
-    // A Simulation holds the whole lattice; a split one (mpi::Distributed) reads and
-    // writes it a block at a time and never holds it whole.
-    static constexpr bool whole_lattice = std::is_same_v<Sim, Simulation>;
+    // A Simulation (and a Channel) holds the whole lattice; a split one
+    // (mpi::Distributed) reads and writes it a block at a time and never holds it whole.
+    static constexpr bool whole_lattice = std::is_same_v<Sim, Simulation> || std::is_same_v<Sim, Channel>;
 
     BasicRun(std::string out, BasicRunOptions<Sim> opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
 
@@ -208,12 +209,14 @@ class BasicRun {
             if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
         } else {
             state_.series.edges = grading_edges(max_size(sim));
+            if constexpr (std::is_same_v<Sim, Channel>) sim_->tally(state_.series.edges);
             if (cycles()) state_.record_every = 0;
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);
         }
         warn_series_size();
-        state_.series.reserve(static_cast<std::size_t>(std::min(expected_records(), 0x1p40)), scene.lattice.nz);
+        state_.series.reserve(static_cast<std::size_t>(std::min(expected_records(), 0x1p40)), record_rows(scene),
+                              file_stations(scene) > 0 ? scene.lattice.nz : 0);
         std::set<std::int64_t> snaps;
         for (double t : scene.output.snapshots) {
             const std::int64_t n = sim.step_at(t);
@@ -238,7 +241,8 @@ class BasicRun {
     // before the run starts.
     void warn_series_size() const {
         const double records = expected_records();
-        const double bytes = records * state_.series.record_bytes(state_.scene.lattice.nz);
+        const Scene& sc = state_.scene;
+        const double bytes = records * state_.series.record_bytes(record_rows(sc), file_stations(sc) > 0 ? sc.lattice.nz : 0);
         if (bytes > 0x1p30 && opt_.warn) {
             char buf[160];
             std::snprintf(buf, sizeof buf, "%.0f records of %.3g MB each: the series will take %.3g GB of memory (and of the output)",
@@ -313,10 +317,10 @@ class BasicRun {
         lock_ = create_dir_durably(dir_, [&](const std::string& d) {
             write_text_durably(d + "/scene.toml", state_.scene_text);
             for (std::size_t k = 0; k < state_.snapshot_time.size(); ++k) {
-                const LatticeReader snap = finished_snapshot(out_, k, sc.lattice.nz, sc.lattice.nx);
+                const LatticeReader snap = finished_snapshot(out_, k, lattice_shape(sc));
                 const std::string p = d + "/" + snapshot_file_name(k);
                 write_snapshot_file(p + ".tmp", snapshot_scene_text_, state_.snapshot_step[k], state_.snapshot_time[k],
-                                    sc.lattice.nz, sc.lattice.nx, snap.rows());
+                                    lattice_shape(sc), snap.rows());
                 publish(p + ".tmp", p);
             }
         });
@@ -383,8 +387,7 @@ class BasicRun {
         const double t = static_cast<double>(at) * sim.scene().time.dt;
         const std::string p = snapshot_path(k);
         try {
-            write_snapshot_file(p + ".tmp", snapshot_scene_text_, at, t, sim.scene().lattice.nz, sim.scene().lattice.nx,
-                                rows_of(sim));
+            write_snapshot_file(p + ".tmp", snapshot_scene_text_, at, t, lattice_shape(sim.scene()), rows_of(sim));
             open_snapshot_file(p + ".tmp", snapshot_scene_, at).check_all();
             publish(p + ".tmp", p);
         } catch (const FileError& e) {
@@ -465,7 +468,7 @@ class BasicRun {
         const Sim& sim = *sim_;
         RunFile& st = state_;
         st.status = "complete";
-        st.progress = sim.progress();
+        take_state(st, sim);
         const std::string part = out_ + ".part";
         try {
             write_run_file(part, st, rows_of(sim), [&](std::size_t k) {
