@@ -16,6 +16,33 @@
 
 namespace grainca::app {
 
+// A [flow] scene runs as a channel of stations (docs/flow.md), on one process.
+inline bool is_flow(const grainca::Scene& sc) { return grainca::io::file_stations(sc) > 0; }
+inline void check_flow_here(const grainca::Scene& sc) {
+#ifdef GRAINCA_MPI
+    int ranks = 1;
+    MPI_Comm_size(MPI_COMM_WORLD, &ranks);
+    if (is_flow(sc) && ranks > 1)
+        throw grainca::SceneError("[flow] runs on one process yet: run it without mpirun (MPI by station is to come, docs/flow.md)");
+#else
+    (void)sc;
+#endif
+}
+// The scene of the run of output `out`, to choose the kind of run to resume: its run
+// directory's scene.toml, or the finished file's; nothing if neither reads (resume then
+// says what is wrong, as for any run).
+inline std::optional<grainca::Scene> stored_scene_of(const std::string& out) {
+    namespace io = grainca::io;
+    try {
+        const std::string dir = io::run_dir_of(out);
+        if (io::is_dir(dir)) return grainca::load_stored_scene(dir + "/scene.toml");
+        const io::h5::Handle f = io::open_run_file(out);
+        return grainca::parse_stored_scene_text(io::h5::read_attr_string(f, "scene", out), out);
+    } catch (const std::exception&) {
+        return std::nullopt;
+    }
+}
+
 inline int cmd_run(const Options& a) {
     namespace io = grainca::io;
     const std::string& out = a.output;
@@ -39,10 +66,19 @@ inline int cmd_run(const Options& a) {
         // --force discards an unfinished run, never a live one: take its lock first
         // (refused, exit 2, while another grainca runs it) and hold it while removing.
         const io::DirLock held(dir);
-        grainca::Simulation check(scene, std::nullopt, 1);  // a bad scene must not cost the old run
+        // A bad scene must not cost the old run.
+        if (is_flow(scene)) grainca::Channel check(scene, std::nullopt, 1);
+        else grainca::Simulation check(scene, std::nullopt, 1);
         io::remove_flat_dir(dir);
     }
     Progress progress;
+    if (is_flow(scene)) {
+        check_flow_here(scene);
+        auto opt = run_options<grainca::Channel>(a, progress, out);
+        opt.replace = a.force;
+        ChannelRun run = ChannelRun::start(scene, out, std::move(opt));
+        return run_to_end(run, progress, a, {"", "grainca resume " + out, true});
+    }
     auto opt = run_options(a, progress, out);
     opt.replace = a.force;
     SimRun run = SimRun::start(scene, out, std::move(opt));
@@ -57,13 +93,20 @@ inline int cmd_resume(const Options& a) {
     // stands as it was: a refused resume changes nothing.
     const bool from_finished = !io::is_dir(io::run_dir_of(out));
     Progress progress;
-    SimRun run = SimRun::resume(out, a.end, run_options(a, progress, out));
-    if (run.already_complete()) {
-        std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
-                  << "); give --end T to run it further" << std::endl;
-        return exit_done;
+    auto go = [&](auto run) {
+        if (run.already_complete()) {
+            std::cerr << "grainca: " << out << " is already complete (t = " << grainca::show_number(run.simulation().time())
+                      << "); give --end T to run it further" << std::endl;
+            return exit_done;
+        }
+        return run_to_end(run, progress, a, {"", "grainca resume " + out, from_finished});
+    };
+    const std::optional<grainca::Scene> stored = stored_scene_of(out);
+    if (stored && is_flow(*stored)) {
+        check_flow_here(*stored);
+        return go(ChannelRun::resume(out, a.end, run_options<grainca::Channel>(a, progress, out)));
     }
-    return run_to_end(run, progress, a, {"", "grainca resume " + out, from_finished});
+    return go(SimRun::resume(out, a.end, run_options(a, progress, out)));
 }
 
 inline void describe(std::ostream& os, const std::string& path, const grainca::io::RunFile& rf) {
@@ -88,11 +131,23 @@ inline void describe(std::ostream& os, const std::string& path, const grainca::i
     }
     os << "\n";
     os << "lattice: " << sc.lattice.nz << " x " << sc.lattice.nx << " (z x x), seed " << sc.lattice.seed << "\n";
+    const grainca::Index stations = grainca::io::file_stations(sc);
+    if (stations > 0) {
+        const grainca::FlowParams& fp = *sc.params<grainca::Advection>();
+        std::int64_t out_cells = 0;
+        for (std::int64_t x : rf.outflow_now) out_cells += x;
+        os << "flow: " << stations << " stations " << grainca::show_number(fp.dx) << " apart (channel length "
+           << grainca::show_number(static_cast<double>(stations) * fp.dx) << "); " << out_cells
+           << " cells have left the last station; data have a station dimension before z, and "
+              "outflow_grading(time, z, size), inflow_grading(time, z, size) count what left and entered\n";
+    }
     os << "time series: " << se.size() << " records";
     if (se.size()) os << " from t = " << grainca::show_number(se.time.front()) << " to " << grainca::show_number(se.time.back());
     if (rf.record_every > 0) os << ", every " << rf.record_every << " steps";
     else os << ", one per cycle";
-    os << "; mean_size(time, z), grading(time, z, size) on " << se.bins() << " size bins up to "
+    os << (stations > 0 ? "; mean_size(time, station, z), grading(time, station, z, size) on "
+                        : "; mean_size(time, z), grading(time, z, size) on ")
+       << se.bins() << " size bins up to "
        << grainca::show_number(se.edges.back()) << "\n";
     os << "snapshots: " << rf.snapshot_time.size();
     if (!rf.snapshot_time.empty()) {
@@ -153,7 +208,9 @@ inline int cmd_info(const Options& a) {
 inline int cmd_check(const Options& a) {
     const std::string file = a.file;
     const grainca::Scene sc = interruptible(file, [file] { return grainca::load_scene(file); });
-    grainca::Simulation sim(sc, std::nullopt, 1);  // the checks that need the lattice
+    // The checks that need the lattice (a [flow] scene's: every station's).
+    if (is_flow(sc)) grainca::Channel ch(sc, std::nullopt, 1);
+    else grainca::Simulation sim(sc, std::nullopt, 1);
     for (const std::string& note : grainca::schedule_notes(sc)) std::cerr << "grainca: note: " << note << "\n";
     std::cout << grainca::to_toml_text(sc);
     return exit_done;

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <grainca/grainca.hpp>
+#include <grainca/io/series.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -42,7 +43,8 @@ class ProgressLine {
         next_ = now + std::chrono::milliseconds(500);
         const double el = std::chrono::duration<double>(now - t0_).count();
         const double steps = static_cast<double>(sim.steps() - s0_);
-        const double cells = static_cast<double>(sim.scene().lattice.nz) * static_cast<double>(sim.scene().lattice.nx);
+        // A channel's cells are every station's.
+        const double cells = static_cast<double>(grainca::io::record_rows(sim.scene())) * static_cast<double>(sim.scene().lattice.nx);
         if (json_) {
             std::ostringstream js;
             js.precision(17);

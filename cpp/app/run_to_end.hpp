@@ -34,6 +34,8 @@ using Sim = grainca::mpi::Distributed;
 using Sim = grainca::Simulation;
 #endif
 using SimRun = grainca::io::BasicRun<Sim>;
+// A [flow] scene's run: its stations (docs/flow.md), on one process.
+using ChannelRun = grainca::io::BasicRun<grainca::Channel>;
 
 inline volatile std::sig_atomic_t g_stop = 0;
 extern "C" inline void on_signal(int) { g_stop = 1; }
@@ -55,7 +57,8 @@ inline void install_signals() {
 // resume), but the run reports to it from its options, given before: this holds it.
 struct Progress {
     std::optional<ProgressLine> line;
-    void operator()(const Sim& s) {
+    template <class S>
+    void operator()(const S& s) {
         if (line) (*line)(s);
     }
 };
@@ -100,17 +103,18 @@ inline void notify_hold(const std::string& record) {
         throw grainca::io::IoError(std::string("cannot write GRAINCA_HOLD_NOTIFY ") + path);
 }
 
-// The options of the run of output `out`.
-inline grainca::io::BasicRunOptions<Sim> run_options(const Options& a, Progress& progress, const std::string& out) {
-    grainca::io::BasicRunOptions<Sim> opt;
+// The options of the run of output `out` (S: Sim, or Channel for a [flow] scene).
+template <class S = Sim>
+grainca::io::BasicRunOptions<S> run_options(const Options& a, Progress& progress, const std::string& out) {
+    grainca::io::BasicRunOptions<S> opt;
     opt.threads = a.threads;
     opt.stop = &g_stop;
     opt.checkpoint_seconds = a.checkpoint_seconds;
-    opt.progress = [&progress](const Sim& s) { progress(s); };
+    opt.progress = [&progress](const S& s) { progress(s); };
     opt.warn = [](const std::string& w) { std::cerr << "grainca: warning: " << one_line(w) << std::endl; };
     opt.hold_at_step = hold_at_step(out);
     opt.release = &g_release;
-    opt.event = [&progress, json = a.json_progress](const std::string& name, const Sim& s) {
+    opt.event = [&progress, json = a.json_progress](const std::string& name, const S& s) {
         if (progress.line) progress.line->event(name, s);
         if (name != "hold") return;
         notify_hold(ProgressLine::event_record(name, s));
@@ -136,9 +140,10 @@ struct RunToEnd {
 // "grainca: wrote OUT.h5: t = 5 after 10000 steps (4.2 s, 2.4e+07 cell-updates/s);
 // 12 crushes, ...": what a batch job's log keeps of a run that went well. Said unless
 // --quiet, or --progress-format json (a program reads the file instead).
-inline void say_done(const SimRun& run, std::int64_t first_step, double seconds) {
-    const Sim& sim = run.simulation();
-    const double cells = static_cast<double>(sim.scene().lattice.nz) * static_cast<double>(sim.scene().lattice.nx);
+template <class Run>
+void say_done(const Run& run, std::int64_t first_step, double seconds) {
+    const auto& sim = run.simulation();
+    const double cells = static_cast<double>(grainca::io::record_rows(sim.scene())) * static_cast<double>(sim.scene().lattice.nx);
     const double steps = static_cast<double>(sim.steps() - first_step);
     std::ostringstream os;
     os << "grainca: wrote " << run.output() << ": t = " << grainca::show_number(sim.time()) << " after " << sim.steps()
@@ -163,7 +168,8 @@ inline void say_done(const SimRun& run, std::int64_t first_step, double seconds)
 
 // Runs to the end (exit_done) or to an interruption, after which a checkpoint is
 // written (exit_interrupted); anything else is thrown, for failure_of to judge.
-inline int run_to_end(SimRun& run, Progress& progress, const Options& a, const RunToEnd& how) {
+template <class Run>
+int run_to_end(Run& run, Progress& progress, const Options& a, const RunToEnd& how) {
     namespace io = grainca::io;
     progress.line.emplace(a.show_progress(), run.end_step(), run.cycles(), a.json_progress);
     ProgressLine& line = *progress.line;
