@@ -21,24 +21,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import grainca
+from grainca import provenance
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main(argv=None) -> int:
@@ -84,7 +74,7 @@ def main(argv=None) -> int:
                 "substeps_per_step": (r["substeps"][j] - r["substeps"][i]) / steps,
                 "pair_substeps_per_step_and_pair": (r["pair_substeps"][j] - r["pair_substeps"][i]) / steps / nz1}
 
-    out = {"cpu": cpu_name(), "scene": a.scene, "early": a.early, "end": a.end, "threads": 1, "modes": {}}
+    out = {"cpu": provenance.cpu(), "scene": a.scene, "early": a.early, "end": a.end, "threads": 1, "modes": {}}
     print(f"CPU: {out['cpu']}; {a.scene}, one thread, t = 0..{a.early:g} against t = {a.early:g}..{a.end:g}")
     print("| substep_k | early CPU s / steps | late CPU s / steps | late / early CPU per step | "
           "sub-steps a step (largest k), early / late | pair-row sub-steps a step and pair, early / late |")

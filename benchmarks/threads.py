@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import signal
 import statistics
 import subprocess
@@ -29,16 +28,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def hogs(n: int):
@@ -84,13 +73,14 @@ def main() -> None:
         env[k] = v
     # The scene to a shorter end, through the same parser (grainca check would refuse a bad one).
     import grainca
+    from grainca import provenance
     sc = grainca.validate_scene(a.scene)
     sc["time"]["end"] = a.end
     fd, scene = tempfile.mkstemp(suffix=".toml")
     os.close(fd)
     Path(scene).write_text(grainca._core.scene_text(sc))
     rows = []
-    print(f"# {cpu_name()}, {os.cpu_count()} CPUs; {a.scene} to t = {a.end}; env {' '.join(a.env) or '(as given)'}")
+    print(f"# {provenance.cpu()}; {a.scene} to t = {a.end}; env {' '.join(a.env) or '(as given)'}")
     print("| cores busy | default (s) | --threads 1 (s) | default / 1 thread: median (min-max) |")
     print("|---|---|---|---|")
     try:
@@ -113,7 +103,7 @@ def main() -> None:
     finally:
         os.remove(scene)
     if a.json:
-        Path(a.json).write_text(json.dumps({"cpu": cpu_name(), "scene": a.scene, "end": a.end, "env": a.env,
+        Path(a.json).write_text(json.dumps({"cpu": provenance.cpu(), "scene": a.scene, "end": a.end, "env": a.env,
                                             "rows": rows}, indent=1) + "\n")
 
 
