@@ -278,12 +278,15 @@ def summary(study):
               f"{max(ratios):.3f}, {len(ratios)} seeds); per-band / reference {band_row[8] / cpu_ref:.3f}, "
               f"lattice-wide / reference {lat[8] / cpu_ref:.3f}")
     print()
-    if study in _BAND:  # the fits below model one lattice-wide k: not of these studies
+    # The fits below model one lattice-wide k: not of the per-band studies, nor of a study
+    # whose runs take the default (per-band) k.
+    if study in _BAND or not all(v[2].get("substep_k") == "lattice" for v in VARIANTS[study][1:]):
         return
     # CPU = a steps + b sub-steps, least squares over the runs at the study's dt (not the reference)
     pts = [(r["steps"][-1], r["substeps"][-1], r["cpu"][-1]) for lab in labels[1:] for r in runs[lab]]
-    if len(pts) >= 2:
-        A = np.array([[p[0], p[1]] for p in pts], float)
+    A = np.array([[p[0], p[1]] for p in pts], float)
+    # steps and sub-steps must vary independently over the runs for the two costs to be told apart
+    if len(pts) >= 3 and np.linalg.matrix_rank(A / A.max(axis=0), tol=1e-3) == 2:
         (a, b), *_ = np.linalg.lstsq(A, np.array([p[2] for p in pts]), rcond=None)
         print(f"cost fit over {len(pts)} runs: CPU = {a * 1e3:.3f} ms per step + {b * 1e3:.3f} ms per segregation sub-step")
         for lab, n, dp, sp, de, se, g, gs, cpu, sub, band, steps in rows[1:]:
