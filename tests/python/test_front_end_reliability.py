@@ -83,13 +83,21 @@ def interrupted_then_resumed(out: Path, ref: Path) -> None:
     assert_identical(out, ref)
 
 
+def _default_signals():
+    # An ignored signal is inherited across exec: under `nohup` (or a CI runner that ignores
+    # SIGHUP) the front end would rightly keep ignoring SIGHUP, and the test of its own
+    # handling would wait for an exit that never comes. Start it as a shell would.
+    for sig in (signal.SIGHUP, signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def started(argv, tmp_path, env=ENV):
     """A Python front end started with `argv`, whose executable holds at HOLD_STEP and says
     so in a file (GRAINCA_HOLD_NOTIFY): the front end reads the executable's stderr itself."""
     notify = tmp_path / "held.json"
     proc = subprocess.Popen([sys.executable, *map(str, argv)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             stdin=subprocess.DEVNULL, text=True, env=hold_env(HOLD_STEP, notify=notify, env=env),
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_signals)
     return proc, notify
 
 
