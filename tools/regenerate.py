@@ -101,7 +101,9 @@ ARTEFACTS: Tuple[Generator, ...] = (
                Output("docs/accuracy.md", "tools/accuracy.py")),
               "convergence, cost and stability of the CA and the continuum solvers; grainca.advise's table"),
     Generator("paper", ("-m", "grainca.reproduce", "-o", "docs/paper"),
-              (Output("docs/paper/report.md"), Output("docs/paper/fig*.png"), Output("docs/paper/fig*.json")),
+              # each figure's numbers (fig*.json, 4-7 MB each at full size) are written beside the
+              # PNGs but not tracked (.gitignore): the report and the PNGs carry the provenance
+              (Output("docs/paper/report.md"), Output("docs/paper/fig*.png")),
               "the paper's figures and report, every member with three seeds (docs/paper)"),
 )
 
