@@ -26,6 +26,7 @@ version's provenance. The last line is the total.
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import glob
 import os
 import subprocess
@@ -117,6 +118,13 @@ def by_name(names: str) -> List[Generator]:
     return [g for g in ARTEFACTS if g.name in chosen]
 
 
+def is_artefact(path: str) -> bool:
+    """Whether a file is one of ARTEFACTS' outputs (tracked, so present in every clone)."""
+    path = os.path.abspath(path)
+    return any(out.section is None and fnmatch.fnmatch(path, os.path.join(ROOT, out.path))
+               for gen in ARTEFACTS for out in gen.outputs)
+
+
 def output_problems(out: Output) -> List[str]:
     """What is wrong with the provenance of an output: the provenance test's check."""
     from grainca import provenance
@@ -140,7 +148,11 @@ def output_problems(out: Output) -> List[str]:
             data = os.path.join(os.path.dirname(path), recs[0]["data"])
             data = data if os.path.isfile(data) else os.path.join(ROOT, recs[0]["data"])
             if not os.path.isfile(data):
-                found.append(f"{rel}: its data {recs[0]['data']} is missing")
+                # a figure's data that is itself an artefact (accuracy.json) must be there;
+                # one that is only a run's output (the paper's fig*.json, not tracked) is
+                # absent from a clone and checked only where a run has left it
+                if is_artefact(data):
+                    found.append(f"{rel}: its data {recs[0]['data']} is missing")
             elif provenance.read(data) != [{k: recs[0][k] for k in provenance.FIELDS}]:
                 found.append(f"{rel}: its data {recs[0]['data']} is from another run")
     return found

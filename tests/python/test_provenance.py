@@ -77,6 +77,28 @@ def test_a_stale_artefact_is_named_with_its_command(tmp_path):
         == [f"{os.path.relpath(tmp_path / 'none.json', REGENERATE.ROOT)}: records no provenance"]
 
 
+def test_a_figures_data_is_required_only_where_it_is_an_artefact(tmp_path, monkeypatch):
+    # A clone holds the tracked artefacts and not a run's other outputs: the paper's
+    # fig*.json are ignored by git, so a PNG naming one passes where it is absent (the CI
+    # run of 8299b7a failed here), while a PNG whose data is an artefact (accuracy.json for
+    # the accuracy charts) fails when that file is missing, and either fails when the data
+    # present is from another run.
+    rec = dict(provenance.record("python tools/x.py"), commit="0" * 40)
+    monkeypatch.setattr(REGENERATE, "ROOT", str(tmp_path))
+    monkeypatch.setattr(REGENERATE, "ARTEFACTS", (REGENERATE.Generator(
+        "x", ("tools/x.py",), (REGENERATE.Output("tracked.json"), REGENERATE.Output("*.png")), "x"),))
+    for name, data in (("run.png", "run.json"), ("chart.png", "tracked.json")):
+        (tmp_path / name).write_bytes(_tiny_png())
+        provenance.stamp_png(str(tmp_path / name), rec, data=data)
+    assert REGENERATE.output_problems(REGENERATE.Output("run.png")) == []
+    assert REGENERATE.output_problems(REGENERATE.Output("chart.png")) == ["chart.png: its data tracked.json is missing"]
+    provenance.write_json(str(tmp_path / "run.json"), {"x": 1}, dict(rec, command="python tools/y.py"))
+    assert REGENERATE.output_problems(REGENERATE.Output("run.png")) == ["run.png: its data run.json is from another run"]
+    provenance.write_json(str(tmp_path / "tracked.json"), {"x": 1}, rec)
+    assert REGENERATE.output_problems(REGENERATE.Output("chart.png")) == []
+    assert REGENERATE.is_artefact(str(tmp_path / "tracked.json")) and not REGENERATE.is_artefact(str(tmp_path / "run.json"))
+
+
 # -- the helper ------------------------------------------------------------------------
 
 def test_a_record_has_every_field_from_this_build():
