@@ -16,18 +16,9 @@
 
 namespace grainca::app {
 
-// A [flow] scene runs as a channel of stations (docs/flow.md), on one process.
+// A [flow] scene runs as a channel of stations (docs/flow.md): with MPI, its stations
+// split over the ranks.
 inline bool is_flow(const grainca::Scene& sc) { return grainca::io::file_stations(sc) > 0; }
-inline void check_flow_here(const grainca::Scene& sc) {
-#ifdef GRAINCA_MPI
-    int ranks = 1;
-    MPI_Comm_size(MPI_COMM_WORLD, &ranks);
-    if (is_flow(sc) && ranks > 1)
-        throw grainca::SceneError("[flow] runs on one process yet: run it without mpirun (MPI by station is to come, docs/flow.md)");
-#else
-    (void)sc;
-#endif
-}
 // The scene of the run of output `out`, to choose the kind of run to resume: its run
 // directory's scene.toml, or the finished file's; nothing if neither reads (resume then
 // says what is wrong, as for any run).
@@ -73,8 +64,7 @@ inline int cmd_run(const Options& a) {
     }
     Progress progress;
     if (is_flow(scene)) {
-        check_flow_here(scene);
-        auto opt = run_options<grainca::Channel>(a, progress, out);
+        auto opt = run_options<Chan>(a, progress, out);
         opt.replace = a.force;
         ChannelRun run = ChannelRun::start(scene, out, std::move(opt));
         return run_to_end(run, progress, a, {"", "grainca resume " + out, true});
@@ -103,8 +93,7 @@ inline int cmd_resume(const Options& a) {
     };
     const std::optional<grainca::Scene> stored = stored_scene_of(out);
     if (stored && is_flow(*stored)) {
-        check_flow_here(*stored);
-        return go(ChannelRun::resume(out, a.end, run_options<grainca::Channel>(a, progress, out)));
+        return go(ChannelRun::resume(out, a.end, run_options<Chan>(a, progress, out)));
     }
     return go(SimRun::resume(out, a.end, run_options(a, progress, out)));
 }

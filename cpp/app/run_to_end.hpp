@@ -27,15 +27,17 @@
 
 namespace grainca::app {
 
-// What the commands drive: with MPI, rank 0's view of a lattice split over the ranks.
+// What the commands drive: with MPI, rank 0's view of a lattice split over the ranks,
+// and of a [flow] scene's stations (docs/flow.md) split over them.
 #ifdef GRAINCA_MPI
 using Sim = grainca::mpi::Distributed;
+using Chan = grainca::mpi::DistributedChannel;
 #else
 using Sim = grainca::Simulation;
+using Chan = grainca::Channel;
 #endif
 using SimRun = grainca::io::BasicRun<Sim>;
-// A [flow] scene's run: its stations (docs/flow.md), on one process.
-using ChannelRun = grainca::io::BasicRun<grainca::Channel>;
+using ChannelRun = grainca::io::BasicRun<Chan>;
 
 inline volatile std::sig_atomic_t g_stop = 0;
 extern "C" inline void on_signal(int) { g_stop = 1; }
@@ -103,7 +105,7 @@ inline void notify_hold(const std::string& record) {
         throw grainca::io::IoError(std::string("cannot write GRAINCA_HOLD_NOTIFY ") + path);
 }
 
-// The options of the run of output `out` (S: Sim, or Channel for a [flow] scene).
+// The options of the run of output `out` (S: Sim, or Chan for a [flow] scene).
 template <class S = Sim>
 grainca::io::BasicRunOptions<S> run_options(const Options& a, Progress& progress, const std::string& out) {
     grainca::io::BasicRunOptions<S> opt;

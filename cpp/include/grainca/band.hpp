@@ -67,7 +67,10 @@ class Collective {
     // same call (mpi/ broadcasts it from rank 0; a single process has no one to tell).
     enum class Op : std::int32_t {
         setup = 1, step, count, shuffle, counters, row_means, grading,
-        gather_blocks, scatter_blocks, max_size, quit
+        gather_blocks, scatter_blocks, max_size, quit,
+        // a channel's stations split over the processes (mpi/channel.hpp)
+        channel_setup, channel_step, channel_counters, channel_row_means, channel_grading,
+        channel_gather, channel_scatter, channel_max_size, channel_finished
     };
     virtual void announce(Op /*op*/, std::int64_t /*arg*/ = 0) {}
     // The bands from rank 0's whole lattice (an array scene; checkpoints go by blocks).

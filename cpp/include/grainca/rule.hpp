@@ -97,10 +97,16 @@ struct StreamSpec {
 // each station's lattice and seed, in order down the slope, and what the rule leaves
 // for the channel to record: per row, the grains that entered station 0 and the grains
 // that left the last station in this step, in the order they moved.
+// A channel split over processes (mpi/channel.hpp) gives each a block of stations:
+// then `outflow` is what leaves the block's last station, and a block that does not
+// start the channel draws no inflow (draws_inflow false): its first station's vacated
+// columns are left in `vacated`, for the grains the block before sends.
 struct Stations {
     std::vector<Lattice*> lattice;
     std::vector<std::uint64_t> seed;
     std::vector<std::vector<double>> inflow, outflow;  // [row][k]
+    bool draws_inflow = true;
+    std::vector<std::vector<Index>> vacated;  // [row][k], when !draws_inflow
 };
 
 // What a rule is built from.

@@ -24,6 +24,7 @@
 #include <cmath>
 #include <cstdint>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -193,6 +194,7 @@ class Advection : public Rule {
         const Index ns = static_cast<Index>(st.lattice.size());
         st.inflow.assign(static_cast<std::size_t>(nz_), {});
         st.outflow.assign(static_cast<std::size_t>(nz_), {});
+        st.vacated.assign(st.draws_inflow ? 0 : static_cast<std::size_t>(nz_), {});
         std::uint64_t moved = 0;
         const int threads = threads_for(static_cast<double>(ns) * static_cast<double>(nz_) * static_cast<double>(nx_), c.threads);
 #pragma omp parallel num_threads(threads) reduction(+ : moved)
@@ -216,6 +218,11 @@ class Advection : public Rule {
                     for (std::int64_t k = 0; k < m; ++k) to[here[k]] = from[before[k]];
                     std::swap(here, before);
                 }
+                if (!st.draws_inflow) {  // the block before sends them (fill_vacated)
+                    st.vacated[static_cast<std::size_t>(i)] = here;
+                    moved += static_cast<std::uint64_t>(m) * static_cast<std::uint64_t>(ns);
+                    continue;
+                }
                 double* first = st.lattice[0]->data() + i * nx_;
                 std::vector<double>& in = st.inflow[static_cast<std::size_t>(i)];
                 for (std::int64_t k = 0; k < m; ++k) {
@@ -227,6 +234,19 @@ class Advection : public Rule {
             }
         }
         counts[0] += moved;
+    }
+
+    // A block of stations that does not start the channel: the grains leaving the last
+    // station of the block before (`entering`, per row in the order they left) fill its
+    // first station's vacated columns, the k-th grain the k-th column, as within a block.
+    static void fill_vacated(Stations& st, const std::vector<std::vector<double>>& entering) {
+        const Index nx = st.lattice[0]->cols();
+        for (std::size_t i = 0; i < st.vacated.size(); ++i) {
+            const std::vector<Index>& to = st.vacated[i];
+            if (entering[i].size() != to.size()) throw std::logic_error("a block of stations sent another number of grains than its schedule");
+            double* first = st.lattice[0]->data() + static_cast<Index>(i) * nx;
+            for (std::size_t k = 0; k < to.size(); ++k) first[to[k]] = entering[i][k];
+        }
     }
 
   private:

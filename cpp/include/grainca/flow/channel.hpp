@@ -4,6 +4,10 @@
 // column (stations are independent here: any order, any thread), then advection moves
 // grains between them, simultaneously. Every draw is a function of (seed, step,
 // station, row, cell), so the bits do not depend on threads.
+// Split over MPI ranks (mpi/channel.hpp), each process holds a block of whole stations
+// and a StationLink to the others: only advection crosses a block's ends, and it moves
+// exactly the grains it would move between two stations of one block, so the bits do
+// not depend on the split either.
 #pragma once
 
 #include "../simulation.hpp"
@@ -17,9 +21,36 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace grainca {
+
+// The stations [first, first + count) of a channel a process holds: all of them, or a
+// block of a channel split over processes.
+struct StationBlock {
+    Index first = 0, count = 0;
+};
+
+// The other processes of a channel split over them (mpi/channel.hpp), as a step needs
+// them; a channel on one process has none.
+class StationLink {
+  public:
+    virtual ~StationLink() = default;
+    // Rank 0: tells the others that a step comes, which they then take too.
+    virtual void announce_step() = 0;
+    // The grains leaving this block's last station (per row, in the order they left) go
+    // to the next block; `entering` gets those leaving the block before's, as many per
+    // row (every station boundary moves m_i(n)). The block that starts the channel gets
+    // the last block's: the channel's outflow.
+    virtual void pass(const std::vector<std::vector<double>>& leaving, std::vector<std::vector<double>>& entering) = 0;
+    // Whether x holds on every process.
+    virtual bool all(bool x) = 0;
+    // A step's error, agreed: given this block's first station that refused its step
+    // (and why), the message of the first such station of the channel (the one a
+    // single process meets first) everywhere it is needed; nothing when none did.
+    virtual std::optional<std::string> first_error(const std::optional<std::pair<Index, std::string>>& mine) = 0;
+};
 
 // Grains counted per row and size bin since step 0: the outflow's (the deposit) or the
 // inflow's. counts[i * bins + k]; bins as the output's gradings (size_bin).
@@ -45,7 +76,10 @@ class Channel {
     explicit Channel(Scene scene, int threads = 0) : Channel(std::move(scene), std::nullopt, threads) {}
     // The form io::BasicRun builds a simulation with: a channel starts from its grading
     // only (a given lattice is refused, as initial.kind = "array" is).
-    Channel(Scene scene, std::optional<Lattice> initial, int threads) : scene_(std::move(scene)) {
+    Channel(Scene scene, std::optional<Lattice> initial, int threads) : Channel(std::move(scene), std::move(initial), threads, {}, nullptr) {}
+    // A block of the stations (count 0: all of them), on a process linked to the others'.
+    Channel(Scene scene, std::optional<Lattice> initial, int threads, StationBlock block, StationLink* link)
+        : scene_(std::move(scene)), link_(link) {
         const FlowParams* fp = scene_.params<Advection>();
         if (!fp || !scene_.has(Advection::table)) throw SceneError("a channel needs a [flow] table");
         if (scene_.cycles) throw SceneError("[cycles] cannot be used with [flow]: cycles of crushing need a closed system");
@@ -53,11 +87,15 @@ class Channel {
         if (scene_.initial.kind == InitialKind::array)
             throw SceneError("initial.kind = \"array\" is not available with [flow] yet: every station starts from a grading");
         threads_ = threads > 0 ? threads : default_threads();
-        const Index n = fp->stations;
+        if (block.count == 0) block = StationBlock{0, fp->stations};
+        if (block.first < 0 || block.count < 1 || block.first + block.count > fp->stations)
+            throw std::logic_error("a block of stations outside the channel");
+        first_ = block.first;
+        const Index n = block.count;
         stations_.reserve(static_cast<std::size_t>(n));
         for (Index c = 0; c < n; ++c) {
             Scene sc = scene_;
-            sc.lattice.seed = station_seed(scene_.lattice.seed, c);
+            sc.lattice.seed = station_seed(scene_.lattice.seed, first_ + c);
             stations_.push_back(std::make_unique<Simulation>(std::move(sc), std::nullopt, threads, true));
         }
         const RuleRegistry& reg = rule_registry();
@@ -73,12 +111,15 @@ class Channel {
             spanning_.push_back(std::move(a));
         }
         moved_.seed.resize(static_cast<std::size_t>(n));
-        for (Index c = 0; c < n; ++c) moved_.seed[static_cast<std::size_t>(c)] = station_seed(scene_.lattice.seed, c);
+        for (Index c = 0; c < n; ++c) moved_.seed[static_cast<std::size_t>(c)] = station_seed(scene_.lattice.seed, first_ + c);
+        moved_.draws_inflow = first_ == 0;
     }
 
     const Scene& scene() const { return scene_; }
+    // The stations this process holds: all of them, or a block from first_station().
     Index stations() const { return static_cast<Index>(stations_.size()); }
-    // Station c (its scene carries the station's seed).
+    Index first_station() const { return first_; }
+    // Station first_station() + c (its scene carries the station's seed).
     const Simulation& station(Index c) const { return *stations_.at(static_cast<std::size_t>(c)); }
     int threads() const { return threads_; }
 
@@ -98,7 +139,7 @@ class Channel {
     // At time.end, or nothing can change any more.
     bool finished() {
         if (progress_.steps >= step_at(*scene_.time.end)) return true;
-        return spanning_.empty() && std::all_of(stations_.begin(), stations_.end(), [](const auto& s) { return s->absorbing(); });
+        return spanning_.empty() && absorbing();
     }
     // A channel has no cycles of crushing (refused with [flow]); io::BasicRun's cycles
     // mode is compiled for every simulation but never reached with a channel.
@@ -134,17 +175,27 @@ class Channel {
     // (the grains stand still and every station is absorbing).
     bool step() {
         if (failed_) throw std::logic_error("this channel stopped in the middle of a step after an error and cannot continue");
-        if (spanning_.empty() && std::all_of(stations_.begin(), stations_.end(), [](const auto& s) { return s->absorbing(); }))
-            return false;
+        if (link_) link_->announce_step();
+        if (spanning_.empty() && absorbing()) return false;
         failed_ = true;
         const std::uint64_t n = static_cast<std::uint64_t>(progress_.steps);
-        for (auto& s : stations_) {
-            // Only with the grains standing still can a station stop (it is then a closed
-            // column that nothing else touches): it stays as it is, its steps behind.
-            if (!s->step()) continue;
-            const Counters& d = s->last_step_counts();
+        std::optional<std::pair<Index, std::string>> error;
+        for (std::size_t c = 0; c < stations_.size(); ++c) {
+            Simulation& s = *stations_[c];
+            try {
+                // Only with the grains standing still can a station stop (it is then a
+                // closed column that nothing else touches): it stays as it is, its steps behind.
+                if (!s.step()) continue;
+            } catch (const ProbabilityError& e) {
+                if (!link_) throw;
+                error.emplace(first_ + static_cast<Index>(c), e.what());  // the others are told first
+                break;
+            }
+            const Counters& d = s.last_step_counts();
             for (std::size_t k = 0; k < d.size(); ++k) progress_.counters[k] += d[k];
         }
+        if (link_)
+            if (const std::optional<std::string> e = link_->first_error(error)) throw ProbabilityError(*e);
         if (!spanning_.empty()) {
             moved_.lattice.clear();
             for (auto& s : stations_) moved_.lattice.push_back(&s->lattice_to_change());
@@ -154,6 +205,11 @@ class Channel {
                 StepContext c{*moved_.lattice[0], scene_.lattice.seed, n, threads_, whole, Collective::single(), 0, &moved_};
                 a.rule->apply(c, counts);
                 for (std::size_t k = 0; k < a.counter.size(); ++k) progress_.counters[a.counter[k]] += counts[k];
+            }
+            if (link_) {
+                link_->pass(moved_.outflow, entering_);
+                if (first_ > 0) Advection::fill_vacated(moved_, entering_);
+                else std::swap(moved_.outflow, entering_);  // the last block's: the channel's outflow
             }
             outflow_.add(moved_.outflow);
             inflow_.add(moved_.inflow);
@@ -210,6 +266,11 @@ class Channel {
         std::unique_ptr<Rule> rule;
         std::vector<std::size_t> counter;  // its counters' places in Counters
     };
+    // Every station absorbing (on every process).
+    bool absorbing() {
+        const bool here = std::all_of(stations_.begin(), stations_.end(), [](const auto& s) { return s->absorbing(); });
+        return link_ ? link_->all(here) : here;
+    }
     const Advection* advection() const {
         for (const Spanning& a : spanning_)
             if (const Advection* r = dynamic_cast<const Advection*>(a.rule.get())) return r;
@@ -217,6 +278,9 @@ class Channel {
     }
 
     Scene scene_;
+    StationLink* link_ = nullptr;
+    Index first_ = 0;  // the global index of stations_[0]
+    std::vector<std::vector<double>> entering_;  // from the block before, each step
     int threads_ = 1;
     std::vector<std::unique_ptr<Simulation>> stations_;
     std::vector<Spanning> spanning_;

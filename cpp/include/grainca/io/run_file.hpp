@@ -520,9 +520,10 @@ inline std::optional<LatestCheckpoint> read_latest_checkpoint(const std::string&
 }
 
 // The lattice of a run file, or snapshot k (0-based) of a finished file, to read by blocks.
-inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) {
-    return LatticeReader(open_run_file(path), path, "lattice", -1, nz, nx);
+inline LatticeReader run_lattice(const std::string& path, const LatticeShape& shape) {
+    return LatticeReader(open_run_file(path), path, "lattice", -1, shape);
 }
+inline LatticeReader run_lattice(const std::string& path, Index nz, Index nx) { return run_lattice(path, LatticeShape{0, nz, nx}); }
 inline LatticeReader finished_snapshot(const std::string& path, std::size_t k, const LatticeShape& shape) {
     return LatticeReader(h5::open_for_reading(path), path, "snapshots", static_cast<long long>(k), shape);
 }

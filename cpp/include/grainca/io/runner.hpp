@@ -27,8 +27,9 @@
 
 namespace grainca::io {
 
-// Sim: Simulation, mpi::Distributed (rank 0 of a lattice split across ranks), or
-// Channel (a [flow] scene's stations: docs/flow.md).
+// Sim: Simulation, mpi::Distributed (rank 0 of a lattice split across ranks), Channel
+// (a [flow] scene's stations: docs/flow.md) or mpi::DistributedChannel (rank 0 of
+// stations split across ranks).
 template <class Sim>
 struct BasicRunOptions {
     int threads = 0;
@@ -152,7 +153,8 @@ class BasicRun {
   private:
     using Clock = std::chrono::steady_clock;
     // A Simulation (and a Channel) holds the whole lattice; a split one
-    // (mpi::Distributed) reads and writes it a block at a time and never holds it whole.
+    // (mpi::Distributed, mpi::DistributedChannel) reads and writes it a block at a time
+    // and never holds it whole.
     static constexpr bool whole_lattice = std::is_same_v<Sim, Simulation> || std::is_same_v<Sim, Channel>;
 
     BasicRun(std::string out, BasicRunOptions<Sim> opt) : out_(std::move(out)), dir_(run_dir_of(out_)), opt_(std::move(opt)) {}
@@ -209,7 +211,7 @@ class BasicRun {
             if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
         } else {
             state_.series.edges = grading_edges(max_size(sim));
-            if constexpr (std::is_same_v<Sim, Channel>) sim_->tally(state_.series.edges);
+            if constexpr (is_channel_v<Sim>) sim_->tally(state_.series.edges);
             if (cycles()) state_.record_every = 0;
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
             else state_.record_every = std::max<std::int64_t>(1, end_step_ / 100);

@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 namespace grainca::io {
@@ -21,6 +22,15 @@ inline Index file_stations(const Scene& sc) {
     const FlowParams* fp = sc.params<Advection>();
     return sc.has("flow") && fp ? fp->stations : 0;
 }
+// A channel's stations, on one process (Channel) or split (mpi::DistributedChannel):
+// what has an outflow tally.
+template <class Sim, class = void>
+struct is_channel : std::false_type {};
+template <class Sim>
+struct is_channel<Sim, std::void_t<decltype(std::declval<const Sim&>().outflow_tally())>> : std::true_type {};
+template <class Sim>
+inline constexpr bool is_channel_v = is_channel<Sim>::value;
+
 // The rows a record's row means and grading hold: nz, or nz per station.
 inline Index record_rows(const Scene& sc) { return std::max<Index>(1, file_stations(sc)) * sc.lattice.nz; }
 
@@ -81,7 +91,7 @@ struct Series {
         const std::size_t off = grading.size();
         grading.resize(off + m.size() * bins());
         grading_of(sim, edges, grading.data() + off);
-        if constexpr (std::is_same_v<Sim, Channel>) {
+        if constexpr (is_channel_v<Sim>) {
             if (sim.outflow_tally().edges != edges) throw std::logic_error("a channel recorded without its tallies in the series' bins");
             outflow_grading.insert(outflow_grading.end(), sim.outflow_tally().counts.begin(), sim.outflow_tally().counts.end());
             inflow_grading.insert(inflow_grading.end(), sim.inflow_tally().counts.begin(), sim.inflow_tally().counts.end());
@@ -111,7 +121,7 @@ struct RunFile {
 template <class Sim>
 void take_state(RunFile& rf, const Sim& sim) {
     rf.progress = sim.progress();
-    if constexpr (std::is_same_v<Sim, Channel>) {
+    if constexpr (is_channel_v<Sim>) {
         rf.outflow_now = sim.outflow_tally().counts;
         rf.inflow_now = sim.inflow_tally().counts;
     }

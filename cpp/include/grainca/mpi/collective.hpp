@@ -26,6 +26,13 @@ inline void check(int rc, const char* what) {
     if (rc != MPI_SUCCESS) throw std::runtime_error(std::string("MPI error in ") + what);
 }
 
+inline void broadcast_text(MPI_Comm comm, std::string& text) {
+    std::int64_t n = static_cast<std::int64_t>(text.size());
+    check(MPI_Bcast(&n, 1, MPI_INT64_T, 0, comm), "sending the scene");
+    text.resize(static_cast<std::size_t>(n));
+    check(MPI_Bcast(text.data(), static_cast<int>(n), MPI_CHAR, 0, comm), "sending the scene");
+}
+
 // A command from rank 0 to the others: what Simulation call to make next.
 struct Command {
     std::int64_t op = 0, arg = 0;

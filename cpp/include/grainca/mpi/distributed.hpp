@@ -16,6 +16,7 @@
 #include "../io/output.hpp"
 #include "../scene.hpp"
 #include "../simulation.hpp"
+#include "channel.hpp"
 #include "collective.hpp"
 
 #include <functional>
@@ -24,13 +25,6 @@
 #include <string>
 
 namespace grainca::mpi {
-
-inline void broadcast_text(MPI_Comm comm, std::string& text) {
-    std::int64_t n = static_cast<std::int64_t>(text.size());
-    check(MPI_Bcast(&n, 1, MPI_INT64_T, 0, comm), "sending the scene");
-    text.resize(static_cast<std::size_t>(n));
-    check(MPI_Bcast(text.data(), static_cast<int>(n), MPI_CHAR, 0, comm), "sending the scene");
-}
 
 // Every rank's part of setting up: the collective, the band, its rows, and the band's
 // Simulation. The rows are the scene's initial rows, made by each rank for itself
@@ -207,6 +201,7 @@ class Distributed {
 // The other ranks: make rank 0's calls until it says quit.
 inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
     std::unique_ptr<Part> part;
+    std::unique_ptr<ChannelPart> channel;  // a [flow] scene's stations (channel.hpp)
     using Op = Collective::Op;
     while (true) {
         const Command c = MpiCollective::receive_command(comm);
@@ -231,6 +226,22 @@ inline void serve(MPI_Comm comm = MPI_COMM_WORLD) {
                 case Op::scatter_blocks: part->restore_by_blocks(nullptr, Progress{}, c.arg); break;
                 case Op::max_size: part->max_size(); break;
                 case Op::grading: part->grading({}, nullptr); break;
+                case Op::channel_setup: {
+                    std::string text;
+                    broadcast_text(comm, text);
+                    channel.reset();
+                    channel = std::make_unique<ChannelPart>(comm, parse_stored_scene_text(text, "the scene from rank 0"),
+                                                            static_cast<int>(c.arg));
+                    break;
+                }
+                case Op::channel_step:
+                case Op::channel_counters:
+                case Op::channel_row_means:
+                case Op::channel_grading:
+                case Op::channel_gather:
+                case Op::channel_scatter:
+                case Op::channel_max_size:
+                case Op::channel_finished: channel->serve(static_cast<Op>(c.op), c.arg); break;
                 case Op::quit: return;
                 default: throw std::logic_error("unknown command " + std::to_string(c.op) + " from rank 0");
             }
