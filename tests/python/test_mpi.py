@@ -366,3 +366,112 @@ def test_ranks_with_threads_give_the_same_file(serial_outputs, tmp_path):
     out = tmp_path / "out.h5"
     ok(mpirun(2, "run", scene, "-o", out, "-q", "-t", "2", bind=False))
     assert_identical(reference, out)
+
+
+# A [flow] scene: its stations split over the ranks (docs/flow.md, "MPI by station").
+# Five stations of the "open" scene (every rule; records, checkpoints, snapshots) fed by
+# an inflow of another grading: on 2 ranks blocks of 2 and 3 stations, on 3 of 1, 2, 2.
+# At the top u dt / dx = 0.01, 2 cells a step cross each boundary of the top row.
+FLOW = SCENES["open"] + """
+[flow]
+stations = 5
+dx = 0.1
+[flow.inflow]
+kind = "bidisperse"
+small = 0.3
+large = 1.0
+fraction_small = 0.5
+"""
+
+
+@pytest.fixture(scope="module")
+def serial_flow(tmp_path_factory):
+    d = tmp_path_factory.mktemp("serial_flow")
+    scene = write_scene(d / "flow.toml", FLOW)
+    ok(serial("run", scene, "-o", d / "flow.h5", *QUIET))
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(d / "flow.h5", "r") as f:  # grains did cross every boundary, and the outflow
+        assert f.attrs["stations"] == 5 and f["outflow_grading"][-1].sum() > 0
+    return scene, d / "flow.h5"
+
+
+@pytest.mark.parametrize("ranks", [1, 2, 3, 5])
+def test_flow_split_by_station_is_the_serial_file(serial_flow, tmp_path, ranks):
+    scene, reference = serial_flow
+    out = tmp_path / "out.h5"
+    ok(mpirun(ranks, "run", scene, "-o", out, *QUIET))
+    assert_identical(reference, out)  # datasets, attributes and the file's bytes
+
+
+def test_flow_stations_with_threads_give_the_same_file(tmp_path):
+    # 2 ranks of 2 threads, each station 69000 cells (above 2^16), so that the threads
+    # share every station's loops and advection's.
+    scene = write_scene(tmp_path / "s.toml", vary(FLOW, ("nx = 200", "nx = 3000"), ("stations = 5", "stations = 3"),
+                                                  ("end = 0.5", "end = 0.02"), ("every = 0.05", "every = 0.01"),
+                                                  ("checkpoint_every = 0.1", "checkpoint_every = 0.01"),
+                                                  ("snapshots = [0.0, 0.25]", "snapshots = [0.01]")))
+    a, b = tmp_path / "serial.h5", tmp_path / "split.h5"
+    ok(serial("run", scene, "-o", a, *QUIET))
+    ok(mpirun(2, "run", scene, "-o", b, "-q", "-t", "2", bind=False))
+    assert_identical(a, b)
+
+
+@pytest.mark.process
+def test_flow_checkpoint_of_two_ranks_resumes_on_three(serial_flow, tmp_path):
+    scene, reference = serial_flow
+    out = tmp_path / "split.h5"
+    ck = tmp_path / "split.h5.run" / "checkpoint.h5"
+    # Rank 0 holds at step 250, after the checkpoints of steps 100 and 200.
+    held = tmp_path / "held.json"
+    proc = subprocess.Popen(mpirun_args(2, "run", scene, "-o", out, *QUIET), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            env=hold_env(250, notify=held, env=MPI_ENV))
+    with running(popen=proc):
+        assert wait_for(held, proc), proc.communicate()
+        assert ck.exists(), "no checkpoint before the hold"
+        proc.send_signal(signal.SIGTERM)  # rank 0 checkpoints (step 250) and the others quit
+        _, err = proc.communicate(timeout=HANG)
+    assert "checkpoint written" in err, err
+    assert not out.exists() and ck.exists()
+    ok(mpirun(3, "resume", out, *QUIET))
+    assert_identical(reference, out)
+
+
+def test_flow_finished_file_of_three_ranks_extends_on_one(tmp_path):
+    scene = write_scene(tmp_path / "s.toml", vary(FLOW, ("end = 0.5", "end = 0.25")))
+    a, b = tmp_path / "serial.h5", tmp_path / "split.h5"
+    ok(serial("run", scene, "-o", a, *QUIET))
+    ok(serial("resume", a, "--end", "0.5", *QUIET))
+    ok(mpirun(3, "run", scene, "-o", b, *QUIET))
+    ok(mpirun(1, "resume", b, "--end", "0.5", *QUIET))
+    assert_identical(a, b)
+
+
+def test_flow_error_on_a_station_of_the_last_rank_is_the_serial_message(tmp_path):
+    # Strict segregation, fixed steps: c passes 2 at step 27, first on station 3 or 4 (the
+    # last rank's of 3: stations 0-2, which no later station feeds, pass 2 only at step
+    # 50, asserted below). The ranks agree on the lowest failing station; its rank tells
+    # rank 0, which prints the serial message, and nothing hangs.
+    def strict(stations):
+        return write_scene(tmp_path / f"s{stations}.toml", vary(
+            FLOW, ("dt = 0.001", "dt = 0.03"), ("end = 0.5", "end = 6.0"), ("k_s = 1.0", 'k_s = 1.0\nsubsteps = "off"'),
+            ("every = 0.05\ncheckpoint_every = 0.1\nsnapshots = [0.0, 0.25]\n", ""), ("stations = 5", f"stations = {stations}"),
+            ('kind = "bidisperse"\nsmall = 0.3', 'kind = "layered"\nsmall = 0.3')))
+    s = serial("run", strict(5), "-o", tmp_path / "a.h5", *QUIET)
+    assert s.returncode == 2 and "at step 27;" in one_error_line(s.stderr), s.stderr
+    first = serial("run", strict(3), "-o", tmp_path / "c.h5", *QUIET)
+    assert first.returncode == 2 and "at step 50;" in one_error_line(first.stderr), first.stderr
+    for ranks in (2, 3):
+        r = mpirun(ranks, "run", strict(5), "-o", tmp_path / "b.h5", *QUIET)
+        assert r.returncode == 2
+        assert grainca_error(r.stderr) == one_error_line(s.stderr)
+        assert not (tmp_path / "b.h5").exists() and not (tmp_path / "b.h5.run").exists()
+
+
+def test_more_ranks_than_stations_is_bad_input(tmp_path):
+    scene = write_scene(tmp_path / "s.toml", vary(FLOW, ("stations = 5", "stations = 2")))
+    r = mpirun(3, "run", scene, "-o", tmp_path / "o.h5", "-q")
+    assert r.returncode == 2
+    assert grainca_error(r.stderr) == ("flow.stations = 2 stations cannot be split over 3 MPI ranks "
+                                       "(each rank needs at least 1 station); use at most 2 ranks")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]  # nothing written

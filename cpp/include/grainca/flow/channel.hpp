@@ -80,12 +80,8 @@ class Channel {
     // A block of the stations (count 0: all of them), on a process linked to the others'.
     Channel(Scene scene, std::optional<Lattice> initial, int threads, StationBlock block, StationLink* link)
         : scene_(std::move(scene)), link_(link) {
+        check_scene(scene_, initial.has_value());
         const FlowParams* fp = scene_.params<Advection>();
-        if (!fp || !scene_.has(Advection::table)) throw SceneError("a channel needs a [flow] table");
-        if (scene_.cycles) throw SceneError("[cycles] cannot be used with [flow]: cycles of crushing need a closed system");
-        if (initial) throw SceneError("a channel starts from its [initial] grading, not from a given lattice");
-        if (scene_.initial.kind == InitialKind::array)
-            throw SceneError("initial.kind = \"array\" is not available with [flow] yet: every station starts from a grading");
         threads_ = threads > 0 ? threads : default_threads();
         if (block.count == 0) block = StationBlock{0, fp->stations};
         if (block.first < 0 || block.count < 1 || block.first + block.count > fp->stations)
@@ -93,11 +89,20 @@ class Channel {
         first_ = block.first;
         const Index n = block.count;
         stations_.reserve(static_cast<std::size_t>(n));
+        std::optional<std::pair<Index, std::string>> error;  // a station's start refused (strict segregation)
         for (Index c = 0; c < n; ++c) {
             Scene sc = scene_;
             sc.lattice.seed = station_seed(scene_.lattice.seed, first_ + c);
-            stations_.push_back(std::make_unique<Simulation>(std::move(sc), std::nullopt, threads, true));
+            try {
+                stations_.push_back(std::make_unique<Simulation>(std::move(sc), std::nullopt, threads, true));
+            } catch (const SceneError& e) {
+                if (!link_) throw;
+                error.emplace(first_ + c, e.what());  // the others are told first
+                break;
+            }
         }
+        if (link_)
+            if (const std::optional<std::string> e = link_->first_error(error)) throw SceneError(*e);
         const RuleRegistry& reg = rule_registry();
         const std::vector<double> g = shear_rate(scene_);
         const Band whole = Band::whole(scene_.lattice.nz);
@@ -113,6 +118,16 @@ class Channel {
         moved_.seed.resize(static_cast<std::size_t>(n));
         for (Index c = 0; c < n; ++c) moved_.seed[static_cast<std::size_t>(c)] = station_seed(scene_.lattice.seed, first_ + c);
         moved_.draws_inflow = first_ == 0;
+    }
+
+    // What a channel refuses of the whole scene (before any station is built).
+    static void check_scene(const Scene& sc, bool given_lattice) {
+        const FlowParams* fp = sc.params<Advection>();
+        if (!fp || !sc.has(Advection::table)) throw SceneError("a channel needs a [flow] table");
+        if (sc.cycles) throw SceneError("[cycles] cannot be used with [flow]: cycles of crushing need a closed system");
+        if (given_lattice) throw SceneError("a channel starts from its [initial] grading, not from a given lattice");
+        if (sc.initial.kind == InitialKind::array)
+            throw SceneError("initial.kind = \"array\" is not available with [flow] yet: every station starts from a grading");
     }
 
     const Scene& scene() const { return scene_; }

@@ -239,19 +239,19 @@ class DistributedChannel {
   public:
     using Observer = std::function<bool(const DistributedChannel&)>;
 
-    // Collective: the other ranks join through serve(). Rank 0 builds its block of
-    // stations first: a scene error is found (as every rank would) before anyone is told.
+    // Collective: the other ranks join through serve(). A scene error of the whole
+    // scene is found before anyone is told; one of a station's start (strict
+    // segregation on its initial lattice) is agreed, as a step's is.
     DistributedChannel(const Scene& scene, std::optional<Lattice> initial, int threads, MPI_Comm comm = MPI_COMM_WORLD)
         : comm_(comm) {
         int size = 1;
         MPI_Comm_size(comm_, &size);
-        if (io::file_stations(scene) == 0) throw SceneError("a channel needs a [flow] table");
+        Channel::check_scene(scene, initial.has_value());
         check_station_split(scene, size);
-        if (initial) throw SceneError("a channel starts from its [initial] grading, not from a given lattice");
-        part_ = std::make_unique<ChannelPart>(comm_, scene, threads);
         std::string text = to_toml_text(scene);
         MpiCollective::send_command(comm_, Command{static_cast<std::int64_t>(Collective::Op::channel_setup), threads});
         broadcast_text(comm_, text);
+        part_ = std::make_unique<ChannelPart>(comm_, scene, threads);
     }
 
     const Scene& scene() const { return ch().scene(); }
