@@ -56,6 +56,9 @@ def main(argv=None) -> int:
     p.add_argument("--bootstrap", type=int, default=4, help="CA: fits with fresh seeds for the seed term (default 4)")
     p.add_argument("--use", default=None, help="mean_size, grading or mean_size,grading (default: see docs)")
     p.add_argument("--threads", type=int, default=1, help="OpenMP threads of each CA run (default 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="CA runs at once, the bootstrap's re-fits and the check's (default: the CPUs this process "
+                        "may use; the result does not depend on it)")
     p.add_argument("--version", action="version", version=f"grainca {__version__}")
     args = p.parse_args(argv)
 
@@ -69,7 +72,7 @@ def main(argv=None) -> int:
     try:
         res = fit(args.scene, args.observed, params, model=args.model, seeds=args.seeds, bootstrap=args.bootstrap,
                   use=args.use.split(",") if args.use else None, threads=args.threads, tolerance=args.tolerance,
-                  check_seeds=args.check_seeds)
+                  check_seeds=args.check_seeds, workers=args.workers)
     except (ValueError, FileNotFoundError, TypeError) as e:
         return error(e)
     name = os.path.splitext(os.path.basename(args.scene))[0] + "_fit"

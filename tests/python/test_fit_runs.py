@@ -4,6 +4,7 @@ continuum and the early stop (grainca/fitting/warm.py, docs/fitting.md)."""
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -27,9 +28,11 @@ def engine_runs(monkeypatch):
     """Every engine run of the CA model (models.record: one per seed), counted from outside the fitter."""
     count = [0]
     real = models.record
+    lock = threading.Lock()    # the runs may be in worker threads (fitting/parallel.py)
 
     def record(*a, **k):
-        count[0] += 1
+        with lock:
+            count[0] += 1
         return real(*a, **k)
 
     monkeypatch.setattr(models, "record", record)

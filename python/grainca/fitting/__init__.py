@@ -84,6 +84,7 @@ from . import problem as checks
 from .choice import auto_choice, continuum_refusal
 from .models import CAModel, ContinuumModel
 from .observation import Observation, as_observation
+from .parallel import check_workers
 from .parameters import parse_params, start_point
 from .result import FitResult
 from .run import fit_model
@@ -97,7 +98,8 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         seeds: Union[None, int, Sequence[int]] = None, weights=None, use: Optional[Sequence[str]] = None,
         bootstrap: int = 4, log_scale: Optional[Mapping[str, bool]] = None, start: Optional[Mapping] = None,
         jacobian_step: Optional[float] = None, scan: Optional[int] = None, max_evaluations: Optional[int] = None,
-        threads: Optional[int] = 1, tolerance: Optional[float] = None, check_seeds: int = 8) -> FitResult:
+        threads: Optional[int] = 1, tolerance: Optional[float] = None, check_seeds: int = 8,
+        workers: Optional[int] = None) -> FitResult:
     """Fit a scene's coefficients to observations.
 
     scene
@@ -155,6 +157,12 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         half the radius of the regression, from which the curvature term is read.
     threads
         OpenMP threads of each CA run (default 1; the result does not depend on it).
+    workers
+        CA runs made at once, each on its own thread: the bootstrap's re-fits and the
+        continuum check's runs, which do not depend on each other (default: the CPUs this
+        process may use; ``workers * threads`` threads at most). The result, its history and
+        its notes do not depend on it; only ``model_runs`` may count a few more CA runs
+        where the engine refuses one of the check's (the others had started beside it).
 
     Bad input (unknown keys, bounds outside a key's admissible range, NaNs, sizes
     <= 0, times past the scene's end, ...) raises ``ValueError`` before any model run.
@@ -174,10 +182,10 @@ def fit(scene: SceneLike, observed, params: Mapping[str, Tuple[float, float]], *
         check_seeds=checks.check_seed_list(seeds, check_seeds), x0=start_point(plist, base, start),
         bootstrap=int(bootstrap), scan=8 * len(plist) if scan is None else int(scan),
         budget=checks.budget(max_evaluations, plist), jacobian_step=checks.check_jacobian_step(jacobian_step),
-        threads=threads, t_start=t_start)
+        threads=threads, t_start=t_start, workers=check_workers(workers))
     checks.check_reachable_bounds(base, plist, threads)   # the first engine run: a Simulation at the top k_s
     reason = continuum_refusal(problem, model)            # a trial solve, where the continuum may be used
-    ca = CAModel(obs, use_mean, use_grading, threads)      # one CA for the check and the fit: its runs are shared
+    ca = CAModel(obs, use_mean, use_grading, threads, problem.workers)   # one CA for the check and the fit: its runs are shared
     if model == "ca" or reason:
         return _counted(fit_model(problem, ca, "asked for" if model == "ca" else f"since {reason}"), ca)
     from .. import continuum

@@ -18,6 +18,7 @@ import numpy as np
 from ..scene import validate_scene
 from .models import two_sizes
 from .objective import Objective
+from .parallel import ordered_map
 from .parameters import scene_at
 from .problem import Problem
 from .uncertainty import Curvature, Estimate
@@ -61,8 +62,8 @@ def continuum_check(ca, objective: Objective, est: Estimate, curv: Curvature, se
     """
     scene = objective.scene_at(est.u)
     shifts, means, grads, deltas = [], [], [], []
-    for s in seeds:
-        m, g = ca.predict(scene, [s])
+    # one run per seed, on the model's workers; everything after in the seeds' order (fitting/parallel.py)
+    for s, (m, g) in zip(seeds, ordered_map(lambda s: ca.predict(scene, [s]), seeds, ca.workers, ca.stop)):
         ca.kept.append((scene, int(s), m, g))   # the CA fit that may follow adopts it (warm.adopt_check_runs)
         deltas.append(objective.residuals(m, g) - est.r)
         shifts.append(curv.A_inv @ (curv.J.T @ deltas[-1]))

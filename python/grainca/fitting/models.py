@@ -9,6 +9,7 @@ with ``(mean_size, cdf)`` at the observed points (None for a block not fitted).
 from __future__ import annotations
 
 import copy
+import threading
 from typing import Optional, Sequence
 
 import numpy as np
@@ -44,8 +45,12 @@ class CAModel:
     at the observed times and heights are interpolated in whole arrays."""
     name = "ca"
 
-    def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, threads: Optional[int]):
+    def __init__(self, obs: Observation, use_mean: bool, use_grading: bool, threads: Optional[int],
+                 workers: int = 1):
         self.obs, self.use_mean, self.use_grading, self.threads = obs, use_mean, use_grading, threads
+        self.workers = workers   #: independent runs at once (fitting/parallel.py); the answer does not depend on it
+        self.stop = threading.Event()   #: set on Ctrl-C: every run in a worker ends at its next poll
+        self._count = threading.Lock()
         self._plans = {}
         self.runs = 0            #: engine runs made (one per seed): FitResult.model_runs["ca"]
         #: runs kept with their scene, [(scene, seed, mean_size, cdf)], for a later fit to adopt (the
@@ -94,8 +99,9 @@ class CAModel:
             sc = copy.deepcopy(scene)
             sc["lattice"]["seed"] = int(seed)
             sim = Simulation(sc, threads=self.threads)
-            self.runs += 1
-            means, cdfs = record(sim, needed, cdf_steps, obs.size if self.use_grading else None)
+            with self._count:
+                self.runs += 1
+            means, cdfs = record(sim, needed, cdf_steps, obs.size if self.use_grading else None, self.stop)
             # The two rows around each observed height at each time: element by element the same
             # sums as interpolating every row in time and then in height, in arrays the size of the
             # observations rather than of (times x rows).

@@ -12,6 +12,7 @@ gathers on the way.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Dict, List, Optional, Sequence
 
@@ -137,6 +138,27 @@ class Objective:
         ukey = (tuple(np.round(np.asarray(u, dtype=float), 12)), tuple(run_seeds))
         if ukey not in self.cache:
             self.cache[ukey] = (self.residuals(m, g), None)
+
+    def fork(self) -> "Objective":
+        """An Objective for one task run beside others (fitting/parallel.py): the same problem and model,
+        the runs made so far, and its own history, notes and new runs, which :meth:`join` adds to these
+        in the order the tasks were given, as if they had run one after the other. (Only tasks that read
+        no run another makes can be forked: the bootstrap's re-fits, each with its own seeds.)"""
+        f = copy.copy(self)
+        f.cache, f.predictions = dict(self.cache), dict(self.predictions)
+        f.history, f.notes, f.reused = [], [], 0
+        return f
+
+    def join(self, fork: "Objective") -> None:
+        """Adds what ``fork`` did (its runs, history, notes and reused count) to this objective."""
+        for k, v in fork.cache.items():
+            if k not in self.cache:
+                self.cache[k] = v
+        for k, v in fork.predictions.items():
+            self.predictions.setdefault(k, v)
+        self.history += fork.history
+        self.notes += fork.notes
+        self.reused += fork.reused
 
     def refusals(self) -> List[dict]:
         """The runs the engine refused, in order."""

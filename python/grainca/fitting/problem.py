@@ -36,6 +36,7 @@ class Problem:
     jacobian_step: Optional[float]  #: None: the model's default
     threads: Optional[int]
     t_start: float                  #: time.perf_counter() when the fit began
+    workers: int = 1                #: independent CA runs at once (fitting/parallel.py)
 
 
 def base_scene(scene) -> dict:

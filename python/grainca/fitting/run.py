@@ -78,7 +78,7 @@ def fit_model(problem: Problem, model, model_reason: str, ca: Optional[CAModel] 
 def _checked(objective: Objective, est, curv, pb: Problem, se_u: dict, ca: Optional[CAModel]):
     """The continuum's check against the CA at its estimate, entered in ``se_u`` as its model (and data) term;
     None, with a note, if the engine refuses a run."""
-    ca = ca or CAModel(pb.obs, pb.use_mean, pb.use_grading, pb.threads)
+    ca = ca or CAModel(pb.obs, pb.use_mean, pb.use_grading, pb.threads, pb.workers)
     try:
         mc = continuum_check(ca, objective, est, curv, pb.check_seeds)
     except ValueError as e:

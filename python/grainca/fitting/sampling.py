@@ -38,18 +38,27 @@ def steps_around(t: np.ndarray, dt: float):
     return lo, lo + (frac > 0), frac
 
 
-def record(sim, steps: np.ndarray, cdf_steps: np.ndarray, sizes: Optional[np.ndarray]):
+def record(sim, steps: np.ndarray, cdf_steps: np.ndarray, sizes: Optional[np.ndarray], stop=None):
     """Run ``sim`` through the sorted ``steps``; the row means at each, ``(steps, nz)``, and with
     ``sizes`` the gradings at ``cdf_steps`` (a subset of ``steps``), ``(cdf_steps, nz, sizes)``.
-    A run that reaches an absorbing state keeps its last state for the later steps."""
+    A run that reaches an absorbing state keeps its last state for the later steps. With ``stop``
+    (a threading.Event) the run ends with KeyboardInterrupt soon after it is set: a run in a worker
+    thread does not see Ctrl-C itself (fitting/parallel.py)."""
     nz = sim.lattice.shape[0]
     done = 0
     means = np.empty((steps.size, nz))
     cdfs = np.empty((cdf_steps.size, nz, sizes.size)) if sizes is not None else None
+    progress = None
+    if stop is not None:
+        def progress(_steps, _time):
+            if stop.is_set():
+                raise KeyboardInterrupt("the fit was stopped")
+        if stop.is_set():
+            raise KeyboardInterrupt("the fit was stopped")
     c = 0
     for i, k in enumerate(steps.tolist()):
         if k > done and not sim.absorbing():
-            sim.run(steps=k - done)
+            sim.run(steps=k - done, progress=progress)
         done = k
         means[i] = sim.row_mean()
         if c < cdf_steps.size and cdf_steps[c] == k:

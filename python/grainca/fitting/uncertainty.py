@@ -21,6 +21,7 @@ import numpy as np
 
 from .objective import Objective
 from .optimisers import one_fit, pooled_regression, sandwich
+from .parallel import ordered_map
 from .parameters import values_at
 from .warm import refit_start, stop_rule
 
@@ -62,19 +63,28 @@ def bootstrap(objective: Objective, u_main, x0, count: int, scan: int, budget: i
     if objective.is_ca and count > 0:
         top = max(seeds)
         stop = stop_rule(objective)
-        for k in range(count):
+
+        def re_fit(k):
+            # each re-fit reads only the runs of its own seeds (and the first fit's, made before): it
+            # runs in its own fork, beside the others on the model's workers (fitting/parallel.py)
+            mine = objective.fork()
             s_k = [top + 1 + k * len(seeds) + j for j in range(len(seeds))]
             try:
                 try:
-                    start = refit_start(objective, u_main, s_k, h)
-                    u_k, _ = one_fit(objective, start, scan, budget, h, s_k, warm=True, stop=stop)
+                    start = refit_start(mine, u_main, s_k, h)
+                    u_k, _ = one_fit(mine, start, scan, budget, h, s_k, warm=True, stop=stop)
                 except ValueError:   # the engine refused the warm start: the cold fit, as the first one
-                    u_k, _ = one_fit(objective, x0, scan, budget, h, s_k, stop=stop)
+                    u_k, _ = one_fit(mine, x0, scan, budget, h, s_k, stop=stop)
             except ValueError as e:
-                objective.notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
-                continue
-            fits.append(u_k)
-            re_fits.append({"seeds": s_k, "values": values_at(objective.plist, u_k)})
+                mine.notes.append(f"the fit with seeds {s_k} was refused by the engine: {e}")
+                u_k = None
+            return mine, s_k, u_k
+
+        for mine, s_k, u_k in ordered_map(re_fit, range(count), objective.model.workers, objective.model.stop):
+            objective.join(mine)
+            if u_k is not None:
+                fits.append(u_k)
+                re_fits.append({"seeds": s_k, "values": values_at(objective.plist, u_k)})
     u_best = np.mean(np.array(fits), axis=0)
     r_best, pred_best, refused_best = objective.evaluate(u_best, "objective", prediction=True)
     if refused_best is not None:
