@@ -313,6 +313,26 @@ def _grading_axes(ax, title, xlabel="s"):
     return ax
 
 
+def _point_sizes(out):
+    """The continuum's exact sizes where it solved the file's scene on point classes, else None."""
+    from .continuum.classes import point_sizes
+    from .scene import rules_on
+
+    sc = out.scene
+    edges = np.asarray(out.size, dtype=float)
+    try:
+        points = point_sizes(sc, bool(rules_on(sc).get("comminution")))
+    except (KeyError, TypeError, ValueError):
+        return None
+    if points is None or points.size == 0:
+        return None
+    # each step is read at the first edge at or above its size: there must be one below the next size
+    at = np.searchsorted(edges, points, side="left")
+    if np.any(at >= edges.size) or np.any(edges[np.minimum(at[:-1], edges.size - 1)] >= points[1:]):
+        return None
+    return points
+
+
 def _continuum_gradings(out, depths, ax, title):
     """A continuum file (docs/continuum.md, section 11) has no cells: its final F is the
     grading record at the bin edges (no log-normal fit: there is no sample to fit)."""
@@ -325,9 +345,20 @@ def _continuum_gradings(out, depths, ax, title):
     full = np.flatnonzero(np.all(F[rows] >= 1 - 1e-12, axis=0))
     last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
     factor, _ = _scale(out, "size")
+    points = _point_sizes(out)
     for k, i in enumerate(rows):
-        ax.semilogx(edges[first:last + 1] * factor, F[i, first:last + 1], _STYLES[k % len(_STYLES)], color=f"C{k}",
-                    label=f"z = {(i + 0.5) / nz:.3g}")
+        style = dict(color=f"C{k}", label=f"z = {(i + 0.5) / nz:.3g}")
+        if points is not None:
+            # point classes: F is flat between two sizes and steps at each, by the volume there
+            # (read from the record at an edge between that size and the next)
+            at = np.searchsorted(edges, points, side="left")
+            steps = np.append(F[i, at[:-1]], 1.0)
+            x = np.concatenate([[min(edges[first], points[0] / 2)], points, [max(edges[last], points[-1] * 2)]])
+            y = np.concatenate([[0.0], steps, [1.0]])
+            ax.step(x * factor, y, _STYLES[k % len(_STYLES)], where="post", **style)
+            ax.set_xscale("log")
+        else:
+            ax.semilogx(edges[first:last + 1] * factor, F[i, first:last + 1], _STYLES[k % len(_STYLES)], **style)
     if title is None or "log-normal" in title:
         title = "gradings (continuum: from the grading record)"
     return _grading_axes(ax, title, _axis_label(out, "size", "s"))

@@ -236,3 +236,33 @@ def test_units_label_the_axes(tmp_path):
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("t (s)", "z (m)")
     np.testing.assert_allclose(ax.get_xlim()[1], out.time[-1] * 10, rtol=0.1)
     assert figures.gradings(out).get_xlabel() == "s (mm)"
+
+
+def test_a_continuum_of_two_sizes_is_drawn_as_steps_at_its_sizes(kinds):
+    # The continuum of a bidisperse scene without comminution holds two exact sizes: F is 0 below the
+    # small, the row's small fraction from the small to below the large, and 1 from the large up (it was
+    # drawn as slopes through the record's bin edges). Each line's steps are at the two sizes and its
+    # middle level is the record's F at the bin edge just above the small size.
+    out = grainca.open(kinds["continuum"])
+    small, large = out.scene["initial"]["small"], out.scene["initial"]["large"]
+    ax = figures.gradings(out)
+    F = out.cdf()[-1]
+    edges = np.asarray(out.size)
+    above_small = np.searchsorted(edges, small)
+    rows = figures._rows_at(figures.DEPTHS, F.shape[0])
+    assert len(ax.lines) == len(rows)
+    for line, i in zip(ax.lines, rows):
+        assert line.get_drawstyle() == "steps-post"
+        x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+        np.testing.assert_array_equal(x[1:3], [small, large])
+        np.testing.assert_array_equal(y, [0.0, F[i, above_small], 1.0, 1.0])
+        assert 0 < F[i, above_small] < 1
+
+
+def test_a_continuum_with_comminution_is_drawn_through_its_record():
+    # A log grid of classes (comminution) has no steps to draw: the line goes through the record.
+    from grainca.continuum.classes import point_sizes
+
+    sc = {"lattice": {"nz": 4, "nx": 100}, "time": {"dt": 0.01, "end": 0.1}, "initial": {"kind": "bidisperse"}}
+    assert point_sizes(grainca.scene.validate_scene(sc), comminution=True) is None
+    np.testing.assert_array_equal(point_sizes(grainca.scene.validate_scene(sc), comminution=False), [0.5, 1.0])

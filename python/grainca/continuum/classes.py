@@ -111,6 +111,13 @@ def size_classes(values: np.ndarray, comminution: bool, s_floor: float, per_deca
     return _log_classes(top, float(values.min()) * 0.999, per_decade)
 
 
+def point_sizes(sc: Mapping[str, Any], comminution: bool) -> Optional[np.ndarray]:
+    """The exact sizes the continuum solves ``sc`` on (its point classes, ascending), or None where
+    it solves on a log grid: a grading of point classes is a staircase with a step at each."""
+    cl = size_classes(_initial_values(sc)[0], comminution, 1.0, 1.0) if not comminution else None
+    return None if cl is None or cl.edges is not None else cl.sizes
+
+
 def initial_state(values: np.ndarray, weights: np.ndarray, layered_at: Optional[float], cl: _Classes,
                   nz: int) -> np.ndarray:
     """phi[i, k] at t = 0 on ``nz`` rows: every row the same, or, for a layered start, smalls
