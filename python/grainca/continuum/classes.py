@@ -61,6 +61,14 @@ def _place(values: np.ndarray, weights: np.ndarray, cl: _Classes) -> np.ndarray:
     return out
 
 
+def _round_half_away(x: float) -> int:
+    """std::llround of x >= 0: the nearest whole number, halves away from zero."""
+    n = int(round(x))
+    if x - math.floor(x) == 0.5:
+        n = int(math.floor(x)) + 1
+    return n
+
+
 def _initial_values(sc: Mapping[str, Any]):
     """The engine's initial sizes as (values, weights) of one row, plus the layered split.
 
@@ -74,9 +82,7 @@ def _initial_values(sc: Mapping[str, Any]):
     if ini["kind"] == "powerlaw":
         v = (np.arange(1, nx + 1) / nx) ** (1.0 / (3.0 - ini["alpha"]))
         return v, np.full(nx, 1.0 / nx), None
-    n_small = int(round(ini["fraction_small"] * nz))   # std::llround: half away from zero
-    if ini["fraction_small"] * nz - math.floor(ini["fraction_small"] * nz) == 0.5:
-        n_small = int(math.floor(ini["fraction_small"] * nz)) + 1
+    n_small = _round_half_away(ini["fraction_small"] * nz)
     f = n_small / nz
     v = np.array([ini["small"], ini["large"]], dtype=float)
     return v, np.array([f, 1.0 - f]), (n_small / nz if ini["kind"] == "layered" else None)
@@ -97,18 +103,24 @@ def _check_classes(s_top: float, s_floor: float, per_decade: float) -> None:
                          f"{decades * per_decade:.3g} size classes, more than {MAX_CLASSES}")
 
 
-def size_classes(values: np.ndarray, comminution: bool, s_floor: float, per_decade: float) -> _Classes:
+def size_classes(values: np.ndarray, comminution: bool, s_floor: float, per_decade: float,
+                 continuous_below: Optional[float] = None) -> _Classes:
     """The classes for initial sizes ``values``: a log grid down to ``s_floor`` times the largest
-    with comminution, else the distinct sizes (a log grid over them when there are too many)."""
+    with comminution, else the distinct sizes (a log grid over them when there are too many).
+    ``continuous_below``: a continuous grading (a powerlaw inflow) reaches down to this size,
+    so without comminution the grid is logarithmic and reaches it too."""
     top = float(values.max())
     if comminution:
         _check_classes(top, s_floor * top, per_decade)
         return _log_classes(top, s_floor * top, per_decade)
     distinct = np.unique(values)
-    if distinct.size <= MAX_POINT_CLASSES:
+    if distinct.size <= MAX_POINT_CLASSES and continuous_below is None:
         return _Classes(sizes=distinct, edges=None)
-    _check_classes(top, float(values.min()) * 0.999, per_decade)
-    return _log_classes(top, float(values.min()) * 0.999, per_decade)
+    bottom = float(values.min()) * 0.999
+    if continuous_below is not None:
+        bottom = min(bottom, continuous_below)
+    _check_classes(top, bottom, per_decade)
+    return _log_classes(top, bottom, per_decade)
 
 
 def initial_state(values: np.ndarray, weights: np.ndarray, layered_at: Optional[float], cl: _Classes,

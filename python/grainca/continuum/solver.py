@@ -22,6 +22,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from ..scene import rules_on, validate_scene
+from .advection import AdvectionSteps, FlowSchedule, inflow_sizes, inflow_state, powerlaw_inflow_floor
 from .classes import _Classes, _initial_values, initial_state, size_classes
 from .comminution import ComminutionSteps, _Comminution
 from .mixing import MixingSteps
@@ -74,6 +75,8 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
     grid = _Grid.of(sc, nz)
 
     values, weights, layered_at = _initial_values(sc)
+    if "flow" in sc:
+        return _solve_flow(sc, form, on, times, opts, grid, values, weights, layered_at)
     cl = size_classes(values, on["comminution"], opts.s_floor, opts.classes_per_decade)
     # the result holds every class of every row at every time, and the steps a few copies of a state
     _check_memory(8 * cl.sizes.size * grid.nz * (times.size + 16))
@@ -91,6 +94,84 @@ def solve(scene, times: Sequence[float], form: str = "ca", *, nz: Optional[int] 
             "nz": grid.nz, "limit": model.limit(opts.dt)}
     return ContinuumResult(t=times, z=grid.z, mean_size=out @ cl.sizes, phi=out, sizes=cl.sizes, edges=cl.edges,
                            scene=sc, form=form, info=info)
+
+
+def _solve_flow(sc, form, on, times, opts, grid, values, weights, layered_at) -> ContinuumResult:
+    """A scene with [flow] (docs/continuum.md, section 14): N_c stations, each the closed
+    column's state; every splitting step advances each station by the closed column's
+    mechanisms, then applies the advection of each engine step it spans, with the CA's own
+    schedule q_i(n) (advection.py)."""
+    nc = int(sc["flow"]["stations"])
+    dt_scene = float(sc["time"]["dt"])
+    k = _steps_per_split(opts.dt, dt_scene)
+    ends = _engine_steps(times, dt_scene)
+    if ends[-1] > MAX_STEPS:
+        raise ValueError(f"t = {times[-1]:g} is {ends[-1]:.3g} steps of time.dt = {dt_scene:g}, more than "
+                         f"{MAX_STEPS:.0e}: a flow scene advects at every step of the engine")
+    _check_memory(8 * nc * grid.nz * (times.size + 16))
+    schedule = FlowSchedule(sc, grid.nz)
+    extra = inflow_sizes(sc)
+    grid_values = np.concatenate([values, [1.0] if extra is None else extra])
+    cl = size_classes(grid_values, on["comminution"], opts.s_floor, opts.classes_per_decade,
+                      continuous_below=powerlaw_inflow_floor(sc))
+    K = cl.sizes.size
+    # every class of every row of every station at every time, the outflow's at every time
+    _check_memory(8 * K * grid.nz * ((nc + 1) * times.size + 16 * nc))
+    phi = np.repeat(initial_state(values, weights, layered_at, cl, grid.nz)[None], nc, axis=0)
+    advection = AdvectionSteps(schedule, inflow_state(sc, cl, grid.nz))
+
+    model = _Model.of(sc, form, on, grid, cl, opts.quad)
+    model.check_step_counts(float(times[-1]), k * dt_scene, opts)
+    steps = model.steppers(grid, opts.cfl)
+    out = np.empty((times.size,) + phi.shape)
+    outflow = np.empty((times.size, grid.nz, K))
+    inflow = np.empty((times.size, grid.nz, K))
+    n = split_steps = 0
+    for r, end in enumerate(ends):
+        while n < end:
+            span = min(k, end - n)
+            for c in range(nc):
+                station = phi[c]
+                for mechanism in steps:
+                    station = mechanism.advance(station, span * dt_scene)
+                phi[c] = station
+            for j in range(span):
+                phi = advection.advance(phi, n + j)
+            n += span
+            split_steps += 1
+        out[r], outflow[r], inflow[r] = phi, advection.outflow, advection.inflow
+
+    seg = next((s for s in steps if isinstance(s, SegregationSteps)), None)
+    info = {"split_steps": split_steps, "segregation_substeps": seg.substeps if seg else 0,
+            "retries": seg.retries if seg else 0, "dt_split": k * dt_scene, "classes": int(K),
+            "nz": grid.nz, "limit": "given" if opts.dt is not None else "the engine's step (advection)",
+            "stations": nc, "engine_steps": int(ends[-1])}
+    station = (np.arange(nc) + 0.5) * float(sc["flow"]["dx"])
+    return ContinuumResult(t=times, z=grid.z, mean_size=out @ cl.sizes, phi=out, sizes=cl.sizes, edges=cl.edges,
+                           scene=sc, form=form, info=info, station=station, outflow=outflow, inflow=inflow)
+
+
+def _steps_per_split(dt: Optional[float], dt_scene: float) -> int:
+    """Engine steps per splitting step of a flow scene: 1 by default; a given ``dt`` must be
+    a whole number of them (advection moves the CA's cells of each engine step)."""
+    if dt is None:
+        return 1
+    k = int(round(dt / dt_scene))
+    if k < 1 or abs(k * dt_scene - dt) > 1e-9 * dt:
+        raise ValueError(f"dt = {dt:g} must be a whole number of the scene's time.dt = {dt_scene:g} in a flow "
+                         "scene: its advection is the engine's, step by step")
+    return k
+
+
+def _engine_steps(times: np.ndarray, dt_scene: float) -> np.ndarray:
+    """Each time as a whole number of engine steps (a flow scene's state exists at steps only)."""
+    n = np.rint(times / dt_scene).astype(np.int64)
+    bad = np.abs(n * dt_scene - times) > 1e-9 * np.maximum(1.0, times)
+    if bad.any():
+        t = times[np.argmax(bad)]
+        raise ValueError(f"times: t = {t:g} is not a whole number of steps of time.dt = {dt_scene:g} (a flow "
+                         "scene advects the engine's cells step by step)")
+    return n
 
 
 def _march(phi: np.ndarray, times: np.ndarray, dt_split: float, steps) -> tuple:

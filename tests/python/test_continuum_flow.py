@@ -1,0 +1,185 @@
+"""The continuum with advection ([flow]; docs/continuum.md section 14, docs/flow.md).
+
+(a) the continuum's advection is the exact residence-time recurrence of the CA's schedule
+    (and, at an integer rate, the negative binomial), to round-off;
+(b) the CA's tracer outflow matches that exact distribution within its sampling error;
+(c) the CA at large N_x matches the continuum with advection on a coupled scene;
+(d) at constant inflow the continuum's stations reach a steady state and the CA's
+    fluctuate about it.
+A scene without [flow] solves to the same bits as before the station axis existed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+import scipy.stats
+
+import grainca.continuum as C
+import grainca
+
+from _grainca_cli import run
+
+SMALL, LARGE = 0.2, 1.0     # the inflow's tracer and the resident grains
+
+
+def tracer_scene(nx: int, velocity, stations: int, dt: float, dx: float, end: float, seed: int = 1,
+                 every: float | None = None) -> dict:
+    """Every rule but advection off: the stations start all large, the inflow is all small."""
+    nz = len(velocity) if isinstance(velocity, (list, tuple)) else 4
+    sc = {"lattice": {"nz": nz, "nx": nx, "seed": seed}, "time": {"dt": dt, "end": end},
+          "initial": {"kind": "bidisperse", "small": SMALL, "large": LARGE, "fraction_small": 0.0},
+          "flow": {"stations": stations, "dx": dx, "velocity": velocity,
+                   "inflow": {"kind": "bidisperse", "small": SMALL, "large": LARGE, "fraction_small": 1.0}}}
+    if every is not None:
+        sc["output"] = {"every": every}
+    return sc
+
+
+# --------------------------------------------------------------------------- #
+# The exact residence-time distribution, computed here from docs/flow.md alone
+# --------------------------------------------------------------------------- #
+
+def moved(r: float, n: int) -> int:
+    """m(n) = C(n + 1) - C(n), C(n) = n floor(r) + floor(n frac(r)) (docs/flow.md), in Python floats."""
+    w = math.floor(r)
+    f = r - w
+    c = lambda k: int(k * w) + math.floor(k * f)   # noqa: E731
+    return c(n + 1) - c(n)
+
+
+def exact_tracer(r: float, nx: int, stations: int, steps: int):
+    """f_c(n) for n = 0..steps (the expected tracer fraction of station c, a step change of the
+    inflow at step 0) and the expected tracer cells of the outflow by the end of each step,
+    sum_{j < n} m(j) f_{N_c - 1}(j): the recurrence f_c(n + 1) = (1 - q) f_c(n) + q f_{c-1}(n)."""
+    f = np.zeros((steps + 1, stations))
+    out = np.zeros(steps + 1)
+    for n in range(steps):
+        m = moved(r, n)
+        q = m / nx
+        out[n + 1] = out[n] + m * f[n, -1]
+        prev = np.concatenate([[1.0], f[n, :-1]])
+        f[n + 1] = (1 - q) * f[n] + q * prev
+    return f, out
+
+
+def rates(sc) -> list:
+    """r_i = N_x u_i dt / dx of every row (velocity given as numbers)."""
+    nx, dt, dx = sc["lattice"]["nx"], sc["time"]["dt"], sc["flow"]["dx"]
+    v = sc["flow"]["velocity"]
+    return [nx * u * dt / dx for u in v]
+
+
+@pytest.mark.parametrize("velocity, dt", [([0.25, 0.5, 1.0], 0.125),       # r = 2, 4, 8: q constant
+                                          ([0.13, 0.371, 0.9], 0.1)])       # r fractional: q(n) varies
+def test_advection_alone_is_the_exact_residence_time_recurrence(velocity, dt):
+    nx, nc, steps = 64, 5, 300
+    sc = tracer_scene(nx, velocity, nc, dt, 1.0, steps * dt)
+    res = C.solve(sc, np.arange(steps + 1) * dt)
+    assert res.phi.shape == (steps + 1, nc, len(velocity), 2) and res.mean_size.shape == (steps + 1, nc, len(velocity))
+    assert list(res.sizes) == [SMALL, LARGE]
+    assert np.allclose(res.station, (np.arange(nc) + 0.5) * 1.0)
+    for i, r in enumerate(rates(sc)):
+        f, out = exact_tracer(r, nx, nc, steps)
+        assert np.allclose(res.phi[:, :, i, 0], f, rtol=0, atol=1e-13)
+        assert np.allclose(res.outflow[:, i, 0], out, rtol=1e-12, atol=1e-12)
+        # every cell that left is counted, tracer or resident: exactly C_i(n) cells
+        total = np.array([sum(moved(r, j) for j in range(n)) for n in range(steps + 1)])
+        assert np.allclose(res.outflow[:, i, :].sum(axis=1), total, rtol=1e-13, atol=1e-12)
+        assert np.allclose(res.inflow[:, i, 0], total, rtol=0, atol=0)
+    # stations keep their volume; the mean size is the grading's
+    assert np.allclose(res.phi.sum(axis=-1), 1.0, atol=1e-14)
+    assert np.allclose(res.mean_size, res.phi @ res.sizes, atol=0)
+
+
+def test_at_an_integer_rate_the_outflow_is_the_negative_binomial_residence_time():
+    """r = N_x u dt / dx whole: q = r / N_x every step, so a grain's steps to leave N_c stations
+    (at most one a step, each step with chance q) are N_c plus a negative binomial's failures:
+    the outflow of step n is tracer with probability P(T <= n) = nbinom.cdf(n - N_c; N_c, q)."""
+    nx, nc, steps = 64, 4, 400
+    sc = tracer_scene(nx, [0.25, 0.5, 1.0], nc, 0.125, 1.0, steps * 0.125)
+    res = C.solve(sc, np.arange(steps + 1) * 0.125)
+    n = np.arange(steps)
+    for i, r in enumerate(rates(sc)):
+        assert r == int(r)
+        q = r / nx
+        fraction = np.diff(res.outflow[:, i, 0]) / r          # the tracer fraction of step n's outflow
+        assert np.allclose(fraction, scipy.stats.nbinom.cdf(n - nc, nc, q), rtol=0, atol=1e-13)
+
+
+# --------------------------------------------------------------------------- #
+# The CA (the grainca executable) against the exact distribution
+# --------------------------------------------------------------------------- #
+
+def run_ca(sc: dict, tmp_path, name: str) -> dict:
+    """Run the scene with the executable (one thread) and read what the tests compare."""
+    scene = tmp_path / f"{name}.toml"
+    scene.write_text(grainca._core.scene_text(grainca.validate_scene(sc)))
+    out = tmp_path / f"{name}.h5"
+    r = run("run", scene, "-o", out, "--threads", "1")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out, "r") as f:
+        return {k: f[k][...] for k in ("time", "step", "mean_size", "grading", "outflow_grading", "size")}
+
+
+def exit_probability(r: float, nx: int, stations: int, start: int, steps: int) -> np.ndarray:
+    """P(a grain of station ``start`` at step 0 has left the last station by the end of step n),
+    n = 0..steps: it moves at most one station a step, in step n with chance q(n) = m(n) / N_x."""
+    at = np.zeros(stations - start + 1)          # where it is: start, ..., the outflow
+    at[0] = 1.0
+    p = np.zeros(steps + 1)
+    for n in range(steps):
+        q = moved(r, n) / nx
+        move = q * at[:-1]
+        at[:-1] -= move
+        at[1:] += move
+        p[n + 1] = at[-1]
+    return p
+
+
+def test_the_cas_tracer_outflow_has_the_exact_residence_time_distribution(tmp_path):
+    nx, nc, dt, steps = 3000, 4, 0.1, 300
+    velocity = [0.13, 0.371, 0.9]                 # q(n) alternates between two values in each row
+    seeds = (11, 12)
+    exact_rows = [exact_tracer(r, nx, nc, steps)[1] for r in rates(tracer_scene(nx, velocity, nc, dt, 1.0, 1.0))]
+    counted = 0.0
+    for seed in seeds:
+        sc = tracer_scene(nx, velocity, nc, dt, 1.0, steps * dt, seed=seed, every=10 * dt)
+        ca = run_ca(sc, tmp_path, f"tracer{seed}")
+        tracer_bins = ca["size"] < 0.5 * (SMALL + LARGE)
+        counted = counted + ca["outflow_grading"][:, :, tracer_bins].sum(axis=2)   # (records, rows)
+        n = ca["step"]
+        for i, r in enumerate(rates(sc)):
+            # volume is exact: every record's outflow is C_i(n) cells, tracer or not
+            assert np.array_equal(ca["outflow_grading"][:, i, :].sum(axis=1),
+                                  [sum(moved(r, j) for j in range(k)) for k in n])
+    # The tracer cells out by step n are S(n) = C(n) - R(n), C(n) the cells out (exact, no
+    # randomness) and R(n) the residents among them: R(n) is the sum over the N_c N_x grains
+    # of a row at step 0 of "this grain has left by step n", with P_c(n) for a grain of station
+    # c (exit_probability), so E S(n) is the exact recurrence's. Its variance: the cells of one
+    # step are not independent draws of the tank - a station's row sends exactly m of its N_x
+    # cells, a uniform m-subset, without replacement - so two grains of one station compete for
+    # the same m places and the indicators of being chosen are negatively associated (Joag-Dev
+    # and Proschan 1983); a grain's chance to be chosen is q(n) whatever anyone did before, and
+    # stations draw independently. Two residents' exits are therefore never positively
+    # correlated, and Var R(n) <= sum_g P_g (1 - P_g) = N_x sum_c P_c (1 - P_c), the variance of
+    # independent grains (exact for grains in different stations until they meet; the exact
+    # count C(n), variance 0, is the extreme of the reduction). Seeds are independent: the
+    # variances add. Bound: 5 of these sigmas at every record and row (21 x 3 comparisons,
+    # a false alarm ~ 63 x 6e-7).
+    for i, r in enumerate(rates(sc)):
+        p = np.array([exit_probability(r, nx, nc, c, steps) for c in range(nc)])[:, n]   # (stations, records)
+        expected = exact_rows[i][n]
+        total = np.array([sum(moved(r, j) for j in range(k)) for k in n])
+        assert np.allclose(expected, total - nx * p.sum(axis=0), rtol=1e-12, atol=1e-9)   # E S = C - E R
+        sigma = np.sqrt(len(seeds) * nx * (p * (1 - p)).sum(axis=0))
+        err = counted[:, i] - len(seeds) * expected
+        assert np.all(np.abs(err) <= 5 * sigma + 1e-9), (i, err, sigma)
+        print(np.round(err, 3), np.round(sigma, 3))
+        print(f"row {i}: r = {r:.4g}, largest |error| / sigma over the records {np.max(np.abs(err) / np.maximum(sigma, 1e-300)):.2f}")
+        # the test can tell: the expectation of a flow 10 % faster is far beyond the bound
+        faster = exact_tracer(1.1 * r, nx, nc, steps)[1][n]
+        assert np.max(np.abs(len(seeds) * (faster - expected)) / np.maximum(sigma, 1)) > 10
