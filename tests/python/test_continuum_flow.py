@@ -122,7 +122,7 @@ def run_ca(sc: dict, tmp_path, name: str) -> dict:
     r = run("run", scene, "-o", out, "--threads", "1")
     assert r.returncode == 0, r.stderr
     with h5py.File(out, "r") as f:
-        return {k: f[k][...] for k in ("time", "step", "mean_size", "grading", "outflow_grading", "size")}
+        return {k: f[k][...] for k in ("time", "step", "mean_size", "grading", "outflow_grading", "size") if k in f}
 
 
 def exit_probability(r: float, nx: int, stations: int, start: int, steps: int) -> np.ndarray:
@@ -178,8 +178,107 @@ def test_the_cas_tracer_outflow_has_the_exact_residence_time_distribution(tmp_pa
         sigma = np.sqrt(len(seeds) * nx * (p * (1 - p)).sum(axis=0))
         err = counted[:, i] - len(seeds) * expected
         assert np.all(np.abs(err) <= 5 * sigma + 1e-9), (i, err, sigma)
-        print(np.round(err, 3), np.round(sigma, 3))
         print(f"row {i}: r = {r:.4g}, largest |error| / sigma over the records {np.max(np.abs(err) / np.maximum(sigma, 1e-300)):.2f}")
         # the test can tell: the expectation of a flow 10 % faster is far beyond the bound
         faster = exact_tracer(1.1 * r, nx, nc, steps)[1][n]
         assert np.max(np.abs(len(seeds) * (faster - expected)) / np.maximum(sigma, 1)) > 10
+
+
+# --------------------------------------------------------------------------- #
+# The CA against the continuum with advection: a coupled scene at large N_x
+# --------------------------------------------------------------------------- #
+
+COUPLED_V = [0.5 + 0.1 * i for i in range(8)]     # every row flows: the slowest crosses the channel in 2
+COUPLED_T = np.arange(17) * 0.5                    # to t = 8, four residence times of the slowest row
+SEEDS = (1, 2, 3)
+
+
+def coupled_scene(seed: int, flow: bool) -> dict:
+    """Segregation and mixing on 8 x 10^4 cells a station, 4 stations of dx = 0.25 (a channel
+    of length 1); the inflow is [initial]'s grading, so the closed column (flow = False) is the
+    same material on the same rows, and its difference from the continuum is the CA's own."""
+    sc = {"lattice": {"nz": 8, "nx": 10_000, "seed": seed}, "time": {"dt": 0.01, "end": float(COUPLED_T[-1])},
+          "initial": {"kind": "powerlaw", "alpha": -2.0}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.005},
+          "output": {"every": 0.5}}
+    if flow:
+        sc["flow"] = {"stations": 4, "dx": 0.25, "velocity": COUPLED_V}
+    return sc
+
+
+@pytest.fixture(scope="module")
+def coupled(tmp_path_factory):
+    """The CA (3 seeds) and the continuum of the coupled scene, with and without [flow]."""
+    tmp = tmp_path_factory.mktemp("coupled")
+    ca = {flow: [run_ca(coupled_scene(s, flow), tmp, f"{'flow' if flow else 'closed'}{s}") for s in SEEDS]
+          for flow in (True, False)}
+    for runs in ca.values():
+        assert all(np.allclose(r["time"], COUPLED_T) for r in runs)
+    cont = {flow: C.solve(coupled_scene(1, flow), COUPLED_T, dt=0.01) for flow in (True, False)}
+    return {flow: (np.array([r["mean_size"] for r in ca[flow]]), cont[flow]) for flow in (True, False)}
+
+
+def pooled_se(runs: np.ndarray) -> float:
+    """The standard error of a mean over seeds, the seeds' variance pooled over every entry of
+    the last axes (times, stations, rows: (seeds - 1) x entries degrees of freedom, so that
+    4 standard errors are a 4-sigma bound and not the heavy tail of a 2-seed estimate)."""
+    return float(np.sqrt(runs.var(axis=0, ddof=1).mean() / runs.shape[0]))
+
+
+def floor(coupled, times) -> float:
+    """The CA's own departure from its mean field on this material, rows and N_x: the closed
+    column's largest |CA - continuum| over rows at ``times`` (docs/continuum.md section 12: at
+    large N_x a residual stays, the wander of each column's fronts, which the row mean averages
+    into a smeared front; it does not shrink with N_x). In a channel advection replaces cells
+    at random columns, which breaks up the columns' fronts, so a station is no further from the
+    mean field than the closed column."""
+    ca, cont = coupled[False]
+    k = np.isin(COUPLED_T, times)
+    return float(np.abs(ca.mean(axis=0)[k] - cont.mean_size[k]).max())
+
+
+def test_the_ca_follows_the_continuum_with_advection_on_a_coupled_scene(coupled):
+    ca, cont = coupled[True]
+    assert cont.mean_size.shape == ca.shape[1:] == (COUPLED_T.size, 4, 8)
+    early = (COUPLED_T > 0) & (COUPLED_T <= 2)      # the transient: advection and sorting both at work
+    diff = np.abs(ca.mean(axis=0) - cont.mean_size)[early]
+    se = np.hypot(pooled_se(ca[:, early]), pooled_se(coupled[False][0][:, early]))
+    tol = floor(coupled, COUPLED_T[early]) + 4 * se
+    print(f"|CA - continuum| with advection: mean {diff.mean():.4f}, max {diff.max():.4f}; closed floor "
+          f"{floor(coupled, COUPLED_T[early]):.4f}, se {se:.5f}")
+    assert diff.max() <= tol
+    # and the mean over stations, rows and times, against the closed column's mean difference
+    closed_ca, closed = coupled[False]
+    closed_diff = np.abs(closed_ca.mean(axis=0) - closed.mean_size)[early]
+    assert diff.mean() <= closed_diff.mean() + 4 * se
+    # the test can tell: the same stations without advection are far outside the bound
+    still = np.abs(ca.mean(axis=0) - closed.mean_size[:, None, :])[early]
+    assert still.max() > 2 * tol
+
+
+def test_at_constant_inflow_the_stations_reach_the_same_steady_state(coupled):
+    ca, cont = coupled[True]
+    # The continuum stops changing: over the last residence time of the slowest row
+    # (N_c dx / min u = 2) its stations move by less than a tenth of the CA's standard error
+    # at this N_x (far below anything the CA can see), having moved by more than 0.01 in the first.
+    steps_per_residence = int(round(4 * 0.25 / min(COUPLED_V) / 0.5))
+    first = np.abs(cont.mean_size[steps_per_residence] - cont.mean_size[0]).max()
+    last = np.abs(cont.mean_size[-1] - cont.mean_size[-1 - steps_per_residence]).max()
+    se_one_record = float(np.sqrt(ca.var(axis=0, ddof=1)[COUPLED_T >= 6].mean()))
+    print(f"continuum: change over the first residence time {first:.3g}, over the last {last:.3g}; "
+          f"CA standard deviation of a record {se_one_record:.3g}")
+    assert first > 0.01 and last < 0.1 * se_one_record
+    # The CA's stations, averaged over the steady window (t >= 6) and the seeds, sit at the
+    # continuum's steady state within the CA's own departure from its mean field (the closed
+    # column's at the same times) plus 4 standard errors of the seed mean.
+    window = COUPLED_T >= 6
+    steady = ca[:, window].mean(axis=1)                       # (seeds, stations, rows)
+    se = np.hypot(pooled_se(steady), pooled_se(coupled[False][0][:, window].mean(axis=1)))
+    off = np.abs(steady.mean(axis=0) - cont.mean_size[-1])
+    print(f"CA window mean - continuum steady state: mean {off.mean():.4f}, max {off.max():.4f}, "
+          f"floor {floor(coupled, COUPLED_T[window]):.4f}, se {se:.5f}")
+    assert off.max() <= floor(coupled, COUPLED_T[window]) + 4 * se
+    # and the CA has stopped drifting: its window halves agree within their sampling error
+    # (no floor: the same model on both sides)
+    a, b = ca[:, (COUPLED_T >= 6) & (COUPLED_T < 7)].mean(axis=1), ca[:, COUPLED_T >= 7].mean(axis=1)
+    drift = np.abs((b - a).mean(axis=0))
+    assert drift.max() <= 4 * pooled_se(b - a) + np.abs(cont.mean_size[-1] - cont.mean_size[-3]).max()
