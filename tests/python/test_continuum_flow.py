@@ -11,7 +11,11 @@ A scene without [flow] solves to the same bits as before the station axis existe
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -24,6 +28,8 @@ import grainca
 from _grainca_cli import run
 
 SMALL, LARGE = 0.2, 1.0     # the inflow's tracer and the resident grains
+#: the last commit whose solve had no station axis
+BEFORE = "8bc17a5"
 
 
 def tracer_scene(nx: int, velocity, stations: int, dt: float, dx: float, end: float, seed: int = 1,
@@ -282,3 +288,86 @@ def test_at_constant_inflow_the_stations_reach_the_same_steady_state(coupled):
     a, b = ca[:, (COUPLED_T >= 6) & (COUPLED_T < 7)].mean(axis=1), ca[:, COUPLED_T >= 7].mean(axis=1)
     drift = np.abs((b - a).mean(axis=0))
     assert drift.max() <= 4 * pooled_se(b - a) + np.abs(cont.mean_size[-1] - cont.mean_size[-3]).max()
+
+
+# --------------------------------------------------------------------------- #
+# A scene without [flow] keeps its bits; bad arguments of a flow solve
+# --------------------------------------------------------------------------- #
+
+@pytest.fixture(scope="module")
+def solve_before(tmp_path_factory):
+    """grainca.continuum.solve as it was before the station axis (commit BEFORE), imported from
+    the repository's history as a sibling package of grainca.continuum."""
+    repo = Path(__file__).resolve().parents[2]
+    where = tmp_path_factory.mktemp("before")
+    try:
+        names = subprocess.run(["git", "-C", str(repo), "ls-tree", "--name-only", BEFORE, "python/grainca/continuum/"],
+                               capture_output=True, text=True, check=True).stdout.split()
+        for name in names:
+            text = subprocess.run(["git", "-C", str(repo), "show", f"{BEFORE}:{name}"], capture_output=True,
+                                  text=True, check=True).stdout
+            (where / Path(name).name).write_text(text)
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip(f"the solver of before is read from the git history ({BEFORE}), which this checkout lacks")
+    spec = importlib.util.spec_from_file_location("grainca._continuum_before", where / "__init__.py",
+                                                  submodule_search_locations=[str(where)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    try:
+        spec.loader.exec_module(module)
+        yield module.solve
+    finally:
+        for name in [n for n in sys.modules if n.startswith(spec.name)]:
+            del sys.modules[name]
+
+
+REPO_SCENES = Path(__file__).resolve().parents[2] / "scenes"
+
+
+@pytest.mark.parametrize("scene, times, kw", [
+    (REPO_SCENES / "quick.toml", [0, 0.5, 1.0], {}),
+    ({"lattice": {"nz": 20, "nx": 1000, "seed": 1}, "time": {"dt": 0.001, "end": 2.0},
+      "initial": {"kind": "powerlaw", "alpha": -2.0}, "segregation": {"k_s": 1.0}, "mixing": {"D": 0.01}},
+     [0, 0.3, 1.0], {}),
+    ({"lattice": {"nz": 10, "nx": 100, "seed": 1}, "time": {"dt": 0.01, "end": 2.0},
+      "initial": {"kind": "layered", "small": 0.5, "large": 1.0, "fraction_small": 0.45},
+      "segregation": {"k_s": 0.5}, "mixing": {"D": 0.002}, "shear": {"profile": "inclined"}}, [0, 0.7, 2.0],
+     {"form": "paper"})], ids=["quick", "powerlaw", "layered-paper"])
+def test_a_scene_without_flow_solves_to_the_bits_of_before(solve_before, scene, times, kw):
+    new, old = C.solve(scene, times, **kw), solve_before(scene, times, **kw)
+    for name in ("t", "z", "mean_size", "phi", "sizes"):
+        assert np.array_equal(getattr(new, name), getattr(old, name)), name
+    assert (new.edges is None) == (old.edges is None) and (new.edges is None or np.array_equal(new.edges, old.edges))
+    assert np.array_equal(new.grading(), old.grading())
+    assert np.array_equal(new.cdf([0.1, 0.3, 0.9]), old.cdf([0.1, 0.3, 0.9]))
+    assert new.info == old.info and new.station is None and new.outflow is None
+
+
+def test_stations_that_do_not_flow_are_each_the_closed_column_bit_for_bit():
+    """velocity 0: every station takes the closed column's steps (a binary dt, so the closed
+    solve's accumulated time lands on each step exactly and both take the same spans)."""
+    closed = {"lattice": {"nz": 6, "nx": 1000, "seed": 1}, "time": {"dt": 0.125, "end": 2.0},
+              "initial": {"kind": "powerlaw", "alpha": -2.0}, "segregation": {"k_s": 0.5}, "mixing": {"D": 0.01},
+              "comminution": {"k_b": 0.2, "beta": 0.3}}
+    t = [0.0, 0.5, 2.0]
+    ref = C.solve(closed, t, dt=0.125)
+    res = C.solve({**closed, "flow": {"stations": 3, "dx": 0.5, "velocity": 0.0}}, t)
+    for c in range(3):
+        assert np.array_equal(res.phi[:, c], ref.phi)
+    assert not res.outflow.any()
+
+
+def test_a_flow_solve_refuses_times_and_steps_off_the_engines_steps():
+    sc = tracer_scene(64, [0.25, 0.5, 1.0], 3, 0.125, 1.0, 1.0)
+    with pytest.raises(ValueError, match=r"t = 0.3 is not a whole number of steps of time.dt = 0.125"):
+        C.solve(sc, [0.0, 0.3])
+    with pytest.raises(ValueError, match=r"dt = 0.2 must be a whole number of the scene's time.dt = 0.125"):
+        C.solve(sc, [0.0, 0.5], dt=0.2)
+    with pytest.raises(ValueError, match="flow.velocity given as 3 numbers is defined on the scene's 3 rows"):
+        C.solve(sc, [0.0, 0.5], nz=6)
+    with pytest.raises(ValueError, match="no \\[flow\\] table"):
+        C.solve({k: v for k, v in sc.items() if k != "flow"}, [0.0]).outflow_grading()
+    # a whole multiple of the step is taken: the mechanisms over 2 steps, then 2 advection steps
+    two = C.solve(sc, [0.0, 0.5, 1.0], dt=0.25)
+    assert two.info["split_steps"] == 4 and two.info["engine_steps"] == 8
+    assert np.allclose(two.phi, C.solve(sc, [0.0, 0.5, 1.0]).phi, atol=0)   # advection alone: the same

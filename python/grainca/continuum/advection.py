@@ -152,8 +152,9 @@ class AdvectionSteps:
         self.outflow = np.zeros((nz, K))
         self.inflow = np.zeros((nz, K))
 
-    def advance(self, phi: np.ndarray, n: int) -> np.ndarray:
-        """phi (N_c, nz, K) after step ``n``'s advection."""
+    def advance(self, phi: list, n: int) -> list:
+        """The stations' states (a list of (nz, K) arrays, station 0 first) after step ``n``'s
+        advection, all at once: each station's new state from the old states only."""
         m = self.schedule.moving(n)
         if not m.any():
             return phi
@@ -161,5 +162,5 @@ class AdvectionSteps:
         mc = m.astype(float)[:, None]
         self.outflow += mc * phi[-1]
         self.inflow += mc * self.phi_in
-        before = np.concatenate([self.phi_in[None], phi[:-1]], axis=0)
-        return (1.0 - q) * phi + q * before
+        before = [self.phi_in] + phi[:-1]
+        return [(1.0 - q) * p + q * b for p, b in zip(phi, before)]

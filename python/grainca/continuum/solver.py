@@ -117,13 +117,16 @@ def _solve_flow(sc, form, on, times, opts, grid, values, weights, layered_at) ->
     K = cl.sizes.size
     # every class of every row of every station at every time, the outflow's at every time
     _check_memory(8 * K * grid.nz * ((nc + 1) * times.size + 16 * nc))
-    phi = np.repeat(initial_state(values, weights, layered_at, cl, grid.nz)[None], nc, axis=0)
+    start = initial_state(values, weights, layered_at, cl, grid.nz)
+    # one array per station, each as the mechanisms return it (their memory order decides the
+    # order of numpy's sums), so a station that nothing enters is the closed column bit for bit
+    phi = [start.copy() for _ in range(nc)]
     advection = AdvectionSteps(schedule, inflow_state(sc, cl, grid.nz))
 
     model = _Model.of(sc, form, on, grid, cl, opts.quad)
     model.check_step_counts(float(times[-1]), k * dt_scene, opts)
     steps = model.steppers(grid, opts.cfl)
-    out = np.empty((times.size,) + phi.shape)
+    out = np.empty((times.size, nc) + start.shape)
     outflow = np.empty((times.size, grid.nz, K))
     inflow = np.empty((times.size, grid.nz, K))
     n = split_steps = 0
@@ -131,10 +134,8 @@ def _solve_flow(sc, form, on, times, opts, grid, values, weights, layered_at) ->
         while n < end:
             span = min(k, end - n)
             for c in range(nc):
-                station = phi[c]
                 for mechanism in steps:
-                    station = mechanism.advance(station, span * dt_scene)
-                phi[c] = station
+                    phi[c] = mechanism.advance(phi[c], span * dt_scene)
             for j in range(span):
                 phi = advection.advance(phi, n + j)
             n += span
