@@ -131,19 +131,45 @@ def run_ca(sc: dict, tmp_path, name: str) -> dict:
         return {k: f[k][...] for k in ("time", "step", "mean_size", "grading", "outflow_grading", "size") if k in f}
 
 
-def exit_probability(r: float, nx: int, stations: int, start: int, steps: int) -> np.ndarray:
-    """P(a grain of station ``start`` at step 0 has left the last station by the end of step n),
-    n = 0..steps: it moves at most one station a step, in step n with chance q(n) = m(n) / N_x."""
-    at = np.zeros(stations - start + 1)          # where it is: start, ..., the outflow
-    at[0] = 1.0
-    p = np.zeros(steps + 1)
+def residents_out(r: float, nx: int, stations: int, steps: int):
+    """The mean and the exact variance of R(n), the cells of one row that were in the channel at
+    step 0 (N_x in each station) and have left the last station by the end of step n, n = 0..steps.
+
+    One grain moves at most one station a step, in step n with chance q(n) = m(n) / N_x: its
+    station is a Markov chain (absorbed at N_c, the outflow), P_c(n) its chance to be out by n
+    from station c. Two grains interact only when they share a station at a step: the m leaving
+    cells are a uniform m-subset of the N_x (without replacement), so both leave with chance
+    m (m - 1) / (N_x (N_x - 1)), one alone m (N_x - m) / (N_x (N_x - 1)); in different stations
+    they move independently (each station draws its own). The pair's two positions are then a
+    Markov chain too, and Var R = sum_g P_g (1 - P_g) + sum_{g != h} (P(g, h both out) - P_g P_h)
+    over the N_c N_x grains, exactly."""
+    S = stations + 1
+    where = np.arange(stations)
+    one = np.zeros((stations, S))                  # [start, position]
+    one[where, where] = 1.0
+    pair = np.zeros((stations, stations, S, S))    # [start a, start b, position a, position b]
+    pair[where[:, None], where[None, :], where[:, None], where[None, :]] = 1.0
+    pairs = np.full((stations, stations), float(nx) * nx)   # ordered pairs of grains per pair of starts
+    pairs[where, where] = nx * (nx - 1.0)
+    mean, var = np.zeros(steps + 1), np.zeros(steps + 1)
     for n in range(steps):
-        q = moved(r, n) / nx
-        move = q * at[:-1]
-        at[:-1] -= move
-        at[1:] += move
-        p[n + 1] = at[-1]
-    return p
+        m, N = moved(r, n), nx
+        move = np.eye(S)
+        move[where, where], move[where, where + 1] = 1 - m / N, m / N
+        one = one @ move
+        together = pair[:, :, where, where].copy()            # both in station a < N_c
+        pair[:, :, where, where] = 0.0
+        pair = np.einsum("xyab,ac,bd->xycd", pair, move, move)
+        both, alone, neither = m * (m - 1) / (N * (N - 1)), m * (N - m) / (N * (N - 1)), \
+            (N - m) * (N - m - 1) / (N * (N - 1))
+        pair[:, :, where, where] += neither * together
+        pair[:, :, where + 1, where] += alone * together
+        pair[:, :, where, where + 1] += alone * together
+        pair[:, :, where + 1, where + 1] += both * together
+        p = one[:, stations]
+        mean[n + 1] = nx * p.sum()
+        var[n + 1] = nx * (p * (1 - p)).sum() + (pairs * (pair[:, :, stations, stations] - np.outer(p, p))).sum()
+    return mean, var
 
 
 def test_the_cas_tracer_outflow_has_the_exact_residence_time_distribution(tmp_path):
@@ -162,32 +188,29 @@ def test_the_cas_tracer_outflow_has_the_exact_residence_time_distribution(tmp_pa
             # volume is exact: every record's outflow is C_i(n) cells, tracer or not
             assert np.array_equal(ca["outflow_grading"][:, i, :].sum(axis=1),
                                   [sum(moved(r, j) for j in range(k)) for k in n])
-    # The tracer cells out by step n are S(n) = C(n) - R(n), C(n) the cells out (exact, no
-    # randomness) and R(n) the residents among them: R(n) is the sum over the N_c N_x grains
-    # of a row at step 0 of "this grain has left by step n", with P_c(n) for a grain of station
-    # c (exit_probability), so E S(n) is the exact recurrence's. Its variance: the cells of one
-    # step are not independent draws of the tank - a station's row sends exactly m of its N_x
-    # cells, a uniform m-subset, without replacement - so two grains of one station compete for
-    # the same m places and the indicators of being chosen are negatively associated (Joag-Dev
-    # and Proschan 1983); a grain's chance to be chosen is q(n) whatever anyone did before, and
-    # stations draw independently. Two residents' exits are therefore never positively
-    # correlated, and Var R(n) <= sum_g P_g (1 - P_g) = N_x sum_c P_c (1 - P_c), the variance of
-    # independent grains (exact for grains in different stations until they meet; the exact
-    # count C(n), variance 0, is the extreme of the reduction). Seeds are independent: the
-    # variances add. Bound: 5 of these sigmas at every record and row (21 x 3 comparisons,
-    # a false alarm ~ 63 x 6e-7).
+    # The tracer cells out by step n are S(n) = C(n) - R(n): C(n) the cells out (exact, no
+    # randomness), R(n) the residents among them, whose mean and variance residents_out computes
+    # exactly. The cells of one step are not independent draws of the tank: a station's row
+    # sends exactly m of its N_x cells, without replacement, so two grains of one station are
+    # negatively correlated, and Var R is far below the sum_g P_g (1 - P_g) of independent
+    # grains (2 to 10 times smaller in sigma here; 24 seeds of this scene measured the exact
+    # sigma to their sampling error). Seeds are independent: the variances add. Bound: 5 sigmas
+    # at every record and row where Var R >= 1 cell^2 (below, R is a handful of cells, no normal
+    # bound applies); about 60 comparisons, a false alarm ~ 60 x 6e-7.
     for i, r in enumerate(rates(sc)):
-        p = np.array([exit_probability(r, nx, nc, c, steps) for c in range(nc)])[:, n]   # (stations, records)
+        mean, var = (a[n] for a in residents_out(r, nx, nc, steps))
         expected = exact_rows[i][n]
         total = np.array([sum(moved(r, j) for j in range(k)) for k in n])
-        assert np.allclose(expected, total - nx * p.sum(axis=0), rtol=1e-12, atol=1e-9)   # E S = C - E R
-        sigma = np.sqrt(len(seeds) * nx * (p * (1 - p)).sum(axis=0))
+        assert np.allclose(expected, total - mean, rtol=1e-12, atol=1e-8)   # E S = C - E R: the recurrence
+        sigma = np.sqrt(len(seeds) * var)
         err = counted[:, i] - len(seeds) * expected
-        assert np.all(np.abs(err) <= 5 * sigma + 1e-9), (i, err, sigma)
-        print(f"row {i}: r = {r:.4g}, largest |error| / sigma over the records {np.max(np.abs(err) / np.maximum(sigma, 1e-300)):.2f}")
-        # the test can tell: the expectation of a flow 10 % faster is far beyond the bound
-        faster = exact_tracer(1.1 * r, nx, nc, steps)[1][n]
-        assert np.max(np.abs(len(seeds) * (faster - expected)) / np.maximum(sigma, 1)) > 10
+        normal = var >= 1
+        assert normal.sum() >= 10
+        print(f"row {i}: r = {r:.4g}, largest |error| / sigma {np.max(np.abs(err[normal]) / sigma[normal]):.2f}")
+        assert np.all(np.abs(err[normal]) <= 5 * sigma[normal]), (i, err, sigma)
+        # the test can tell: the expectation of a flow 2 % faster is beyond the bound
+        faster = exact_tracer(1.02 * r, nx, nc, steps)[1][n]
+        assert np.max(np.abs(len(seeds) * (faster - expected))[normal] / sigma[normal]) > 5
 
 
 # --------------------------------------------------------------------------- #
