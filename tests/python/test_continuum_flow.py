@@ -96,6 +96,11 @@ def test_advection_alone_is_the_exact_residence_time_recurrence(velocity, dt):
         total = np.array([sum(moved(r, j) for j in range(n)) for n in range(steps + 1)])
         assert np.allclose(res.outflow[:, i, :].sum(axis=1), total, rtol=1e-13, atol=1e-12)
         assert np.allclose(res.inflow[:, i, 0], total, rtol=0, atol=0)
+    ds = res.to_xarray()
+    assert ds["mean_size"].dims == ("time", "station", "z") and ds["outflow_grading"].dims == ("time", "z", "size")
+    assert np.allclose(ds["outflow_grading"].sum("size"), res.outflow.sum(axis=-1), rtol=1e-12)
+    with pytest.raises(ValueError, match="not written in the engine's layout yet"):
+        res.write("never.h5")
     # stations keep their volume; the mean size is the grading's
     assert np.allclose(res.phi.sum(axis=-1), 1.0, atol=1e-14)
     assert np.allclose(res.mean_size, res.phi @ res.sizes, atol=0)

@@ -87,9 +87,23 @@ class ContinuumResult:
         return engine_size_edges(float(np.max(v)))
 
     def to_xarray(self):
-        """An xarray Dataset: mean_size(time, z), phi(time, z, size_class), grading(time, z, size)."""
+        """An xarray Dataset: mean_size(time, z), phi(time, z, size_class), grading(time, z, size); with
+        [flow] a station axis after time, and outflow_grading(time, z, size)."""
         import xarray as xr
         edges = self.size_edges()
+        if self.station is not None:
+            ds = xr.Dataset(
+                {"mean_size": (("time", "station", "z"), self.mean_size),
+                 "phi": (("time", "station", "z", "size_class"), self.phi),
+                 "grading": (("time", "station", "z", "size"), self.grading(edges)),
+                 "outflow_grading": (("time", "z", "size"), self.outflow_grading(edges))},
+                coords={"time": self.t, "station": self.station, "z": self.z, "size": edges,
+                        "size_class": self.sizes},
+                attrs={"model": "continuum", "form": self.form, "scene": _core.scene_text(self.scene)})
+            ds["grading"].attrs["meaning"] = "volume fraction of the row in each engine size bin"
+            ds["outflow_grading"].attrs["meaning"] = ("expected cells of the row that have left the last "
+                                                      "station by the time, in each engine size bin")
+            return ds
         ds = xr.Dataset(
             {"mean_size": (("time", "z"), self.mean_size),
              "phi": (("time", "z", "size_class"), self.phi),
@@ -101,4 +115,7 @@ class ContinuumResult:
 
     def write(self, path) -> str:
         """Write the result in the engine's output layout (docs/output.md, docs/continuum.md)."""
+        if self.station is not None:
+            raise ValueError(f"{path}: a continuum result with [flow] stations is not written in the engine's "
+                             "layout yet (use to_xarray)")
         return write_result(self, path)
