@@ -124,6 +124,7 @@ def figure(data: dict, path: str, label: str) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4))
     dxs = sorted({r["dx"] for r in data["ca"]}, reverse=True)
     for k, dx in enumerate(dxs):
@@ -136,9 +137,12 @@ def figure(data: dict, path: str, label: str) -> str:
     cont = sorted(data["continuum"], key=lambda r: r["wall"])
     b.loglog([r["wall"] for r in cont], [r["error_reference"] for r in cont], "o--", color="tab:brown",
              label="continuum, dx = " + ", ".join(f"{r['dx']:g}" for r in cont))
-    a.set_xscale("log"), a.set_yscale("log"), b.set_xscale("log"), b.set_yscale("log")
+    for ax in (a, b):
+        ax.set_xscale("log"), ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     a.set_title(f"CA against the continuum with advection at the same dx{label}", fontsize=9)
-    b.set_title(f"against the continuum at dx = {data['reference']['dx']:g} (the PDE's limit){label}", fontsize=9)
+    b.set_title(f"against the continuum at dx = 1/{1 / data['reference']['dx']:g} (towards the PDE's limit){label}",
+                fontsize=9)
     for ax in (a, b):
         ax.set_xlabel("wall time of the run to t = 2 [s] (one core, shared machine)")
         ax.set_ylabel("mean |sbar error| over t = 0.5..2, stations, rows")
