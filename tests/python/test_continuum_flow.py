@@ -399,3 +399,21 @@ def test_a_flow_solve_refuses_times_and_steps_off_the_engines_steps():
     two = C.solve(sc, [0.0, 0.5, 1.0], dt=0.25)
     assert two.info["split_steps"] == 4 and two.info["engine_steps"] == 8
     assert np.allclose(two.phi, C.solve(sc, [0.0, 0.5, 1.0]).phi, atol=0)   # advection alone: the same
+
+
+@pytest.mark.parametrize("inflow, row_mean", [
+    ({"kind": "bidisperse", "small": 0.3, "large": 0.9, "fraction_small": 0.37}, lambda i: 0.37 * 0.3 + 0.63 * 0.9),
+    ({"kind": "layered", "small": 0.3, "large": 0.9, "fraction_small": 0.5}, lambda i: 0.3 if i < 3 else 0.9),
+    ({"kind": "powerlaw", "alpha": -2.0}, lambda i: 5.0 / 6.0)])    # E U^(1/5) = 5/6
+def test_the_inflow_enters_with_the_grading_the_engine_draws_from(inflow, row_mean):
+    """Advection alone, 6 rows (layered: round(0.5 x 6) = 3 small rows): what entered station 0
+    has, row by row, the inflow's volume and mean size exactly, and the stations tend to it."""
+    sc = {"lattice": {"nz": 6, "nx": 50, "seed": 1}, "time": {"dt": 0.5, "end": 40.0},
+          "initial": {"kind": "bidisperse", "small": 0.5, "large": 1.0, "fraction_small": 0.5},
+          "flow": {"stations": 2, "dx": 1.0, "velocity": 1.0, "inflow": inflow}}
+    res = C.solve(sc, [0.0, 40.0])
+    entered = res.inflow[-1]
+    assert np.allclose(entered.sum(axis=1), 80 * 25)          # r = 25 cells a step, 80 steps
+    expected = np.array([row_mean(i) for i in range(6)])
+    assert np.allclose(entered @ res.sizes / entered.sum(axis=1), expected, rtol=1e-12)
+    assert np.allclose(res.mean_size[-1], expected[None, :], rtol=1e-9)   # flushed: (1/2)^80 of the start left

@@ -16,7 +16,6 @@ Courant number is the CA's own ``q_i(n)``. What leaves the last station is the o
 
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping, Optional
 
 import numpy as np
@@ -124,11 +123,11 @@ def inflow_state(sc: Mapping[str, Any], cl: _Classes, nz: int) -> np.ndarray:
         row = _place(moment[keep] / w[keep], w[keep], cl)
         return np.tile(row, (nz, 1))
     values = np.array([g["small"], g["large"]], dtype=float)
+    fs = float(g["fraction_small"])
     if g["kind"] == "bidisperse":
-        fs = float(g["fraction_small"])
         return initial_state(values, np.array([fs, 1.0 - fs]), None, cl, nz)
     nz_scene = sc["lattice"]["nz"]
-    return initial_state(values, None, _round_half_away(float(g["fraction_small"]) * nz_scene) / nz_scene, cl, nz)
+    return initial_state(values, np.array([fs, 1.0 - fs]), _round_half_away(fs * nz_scene) / nz_scene, cl, nz)
 
 
 def powerlaw_inflow_floor(sc: Mapping[str, Any], volume: float = 1e-12) -> Optional[float]:
