@@ -213,7 +213,9 @@ PYBIND11_MODULE(_core, m) {
                                   const std::map<std::string, Array<std::uint64_t>>& counters, const Array<double>& mean_size,
                                   const Array<std::int64_t>& grading, const Array<double>& size,
                                   const Array<double>& snapshot_time, const Array<std::int64_t>& snapshot_step,
-                                  const Array<double>& lattice) {
+                                  const Array<double>& lattice, const Array<std::int64_t>& outflow_grading,
+                                  const Array<std::int64_t>& inflow_grading, const Array<std::int64_t>& lattice_outflow_grading,
+                                  const Array<std::int64_t>& lattice_inflow_grading) {
         io::RunFile rf;
         rf.scene_text = scene_text;
         rf.scene = parse_stored_scene_text(scene_text, path + " (attribute scene)");
@@ -238,23 +240,35 @@ PYBIND11_MODULE(_core, m) {
         }
         rf.snapshot_time = vec(snapshot_time);
         rf.snapshot_step = vec(snapshot_step);
-        const Index nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx;
-        if (lattice.ndim() != 2 || lattice.shape(0) != nz || lattice.shape(1) != nx || se.edges.empty() ||
+        // A channel's ([flow]) data have a station axis before z (station, z, x), read
+        // here as stations * nz rows, as the executable holds them (io::LatticeShape).
+        se.outflow_grading = vec(outflow_grading);
+        se.inflow_grading = vec(inflow_grading);
+        rf.outflow_now = vec(lattice_outflow_grading);
+        rf.inflow_now = vec(lattice_inflow_grading);
+        const Index stations = io::file_stations(rf.scene), nz = rf.scene.lattice.nz, nx = rf.scene.lattice.nx,
+                    rows = io::record_rows(rf.scene);
+        const bool lattice_fits = stations > 0
+                                      ? lattice.ndim() == 3 && lattice.shape(0) == stations && lattice.shape(1) == nz &&
+                                            lattice.shape(2) == nx
+                                      : lattice.ndim() == 2 && lattice.shape(0) == nz && lattice.shape(1) == nx;
+        if (!lattice_fits || se.edges.empty() ||
             se.step.size() != se.time.size() || se.cycle.size() != se.time.size() ||
-            se.mean_size.size() != se.time.size() * static_cast<std::size_t>(nz) ||
-            se.grading.size() != se.time.size() * static_cast<std::size_t>(nz) * se.edges.size() ||
+            se.mean_size.size() != se.time.size() * static_cast<std::size_t>(rows) ||
+            se.grading.size() != se.time.size() * static_cast<std::size_t>(rows) * se.edges.size() ||
             rf.snapshot_step.size() != rf.snapshot_time.size())
             throw io::FileError(path + ": its datasets do not fit the scene and the series");
-        std::vector<double> mean(static_cast<std::size_t>(nz));
-        std::vector<std::int64_t> grad(static_cast<std::size_t>(nz) * se.edges.size());
-        row_means(lattice.data(), nz, nx, mean.data());
-        io::grading_rows(lattice.data(), nz, nx, se.edges, grad.data());
+        std::vector<double> mean(static_cast<std::size_t>(rows));
+        std::vector<std::int64_t> grad(static_cast<std::size_t>(rows) * se.edges.size());
+        row_means(lattice.data(), rows, nx, mean.data());
+        io::grading_rows(lattice.data(), rows, nx, se.edges, grad.data());
         py::gil_scoped_release release;
         io::check_consistency(rf, mean, grad, path);
     }, py::kw_only(), py::arg("path"), py::arg("scene_text"), py::arg("status"), py::arg("steps"), py::arg("cycles_done"),
        py::arg("record_every"), py::arg("totals"), py::arg("time"), py::arg("step"), py::arg("cycle"), py::arg("counters"),
        py::arg("mean_size"), py::arg("grading"), py::arg("size"), py::arg("snapshot_time"), py::arg("snapshot_step"),
-       py::arg("lattice"));
+       py::arg("lattice"), py::arg("outflow_grading") = Array<std::int64_t>(), py::arg("inflow_grading") = Array<std::int64_t>(),
+       py::arg("lattice_outflow_grading") = Array<std::int64_t>(), py::arg("lattice_inflow_grading") = Array<std::int64_t>());
     m.def("scene_difference", [](const py::object& a, const py::object& b) {
         return io::scene_difference(scene_from(a, true), scene_from(b, true));
     });

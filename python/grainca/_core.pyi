@@ -60,7 +60,9 @@ def check_consistency(*, path: str, scene_text: str, status: str, steps: int, cy
                       totals: Mapping[str, int], time: npt.ArrayLike, step: npt.ArrayLike, cycle: npt.ArrayLike,
                       counters: Mapping[str, npt.ArrayLike], mean_size: npt.ArrayLike, grading: npt.ArrayLike,
                       size: npt.ArrayLike, snapshot_time: npt.ArrayLike, snapshot_step: npt.ArrayLike,
-                      lattice: npt.ArrayLike) -> None: ...
+                      lattice: npt.ArrayLike, outflow_grading: npt.ArrayLike = ..., inflow_grading: npt.ArrayLike = ...,
+                      lattice_outflow_grading: npt.ArrayLike = ...,
+                      lattice_inflow_grading: npt.ArrayLike = ...) -> None: ...
 
 class Simulation:
     def __init__(self, scene: _SceneLike, lattice: Optional[npt.ArrayLike] = None, threads: int = 0, *,
