@@ -134,6 +134,8 @@ def run_main(argv) -> int:
     png = os.path.join(args.out, name + ".png")
     rules = [r for r, on in rules_on(sc).items() if on] or ["none"]
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    stations = io.stations_of(sc)   # a flow scene's channel ([flow]), 0 for a closed column
+    cells = f"{nz} x {nx} cells" if not stations else f"{stations} stations of {nz} x {nx} cells"
 
     start = time.perf_counter()
     try:
@@ -156,7 +158,7 @@ def run_main(argv) -> int:
             print(f"grainca {__version__}: {data} is complete (the same scene); drawing it")
             ran = False
         else:
-            print(f"grainca {__version__}: {args.scene}: {nz} x {nx} cells, rules: {', '.join(rules)}, "
+            print(f"grainca {__version__}: {args.scene}: {cells}, rules: {', '.join(rules)}, "
                   f"dt = {sc['time']['dt']} -> {data}")
             out = runs.run(args.scene, data, threads=args.threads, force=args.force)
     except ValueError as e:
@@ -172,11 +174,15 @@ def run_main(argv) -> int:
         figures.overview(out, png)
     except OSError as e:
         return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
-    updates = out.steps * nz * nx
+    updates = out.steps * nz * nx * max(1, stations)
     speed = f" ({wall:.1f} s, {updates / max(wall, 1e-9) / 1e6:.1f} M cell-updates/s)" if ran else ""
     print(f"t = {out.lattice_time:g} after {out.steps} steps{speed}: {io.events(out.totals)}"
           + (f", {out.cycles_done} cycles" if "cycles" in sc else ""))
-    print(_row_means(out.mean_size[-1]))
+    if stations:
+        for c in sorted({0, stations - 1}):
+            print(f"station {c} (x = {out.station[c]:g}): {_row_means(out.mean_size[-1, c])}")
+    else:
+        print(_row_means(out.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 

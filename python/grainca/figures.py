@@ -8,12 +8,18 @@ file it is (``python -m grainca plot FILE -o DIR`` calls it):
   chosen depths with their log-normal fits, ``alpha`` against time or cycle when
   ``N_z = 1``, the event counters, and the snapshots as images;
 - one snapshot file of a run directory: the lattice as an image and its gradings;
-- a sweep's index: one row-mean map per member, on a grid along the swept keys.
+- a sweep's index: one row-mean map per member, on a grid along the swept keys;
+- a flow scene's file ([flow], docs/flow.md): the mean size over (x = distance down
+  the slope, z) at chosen times, the basal row's and the column's gradings at several
+  stations, the outflow's grading over time (the deposit), the event counters and the
+  snapshots (the stations side by side).
 
 Each figure is also a function of an opened file (``grainca.open(path)``) that draws
 into a matplotlib ``Axes`` (or a new figure), so a notebook gets the same pictures:
 ``row_mean_map``, ``gradings``, ``alpha_series``, ``counters``, ``snapshots``,
-``animate``. A file that is not grainca's raises ``ValueError``.
+``animate``; for a flow file ``station_map`` (and ``station_maps``),
+``station_gradings`` and ``outflow_gradings``. A file that is not grainca's raises
+``ValueError``.
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ import numpy as np
 from . import _core, _durable, analysis
 
 __all__ = ["plot", "kind_of", "row_mean_map", "gradings", "alpha_series", "counters", "has_events", "snapshots",
-           "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "DEPTHS"]
+           "lattice_image", "sweep_grid", "animate", "overview", "row_mean_and_gradings", "station_map",
+           "station_maps", "station_gradings", "outflow_gradings", "DEPTHS"]
 
 DEPTHS = (0.9, 0.5, 0.1)   #: default depths z / H of the grading panels, top to bottom
 _STYLES = ("-", "--", "-.", ":")
@@ -198,12 +205,19 @@ def _continuum(out) -> bool:
     return getattr(out, "model", "ca") == "continuum"
 
 
+def _stations(out) -> int:
+    """A flow file's stations N_c; 0 for a closed column (or anything without them)."""
+    return int(getattr(out, "stations", 0) or 0)
+
+
 def _title(out) -> str:
     sc = out.scene
     what = sc.get("description") or ("grainca continuum" if _continuum(out) else "grainca run")
     state = "" if out.status == "complete" else f", unfinished (checkpoint at t = {out.lattice_time:g})"
     size = (f"continuum, form {out.form}, {sc['lattice']['nz']} rows" if _continuum(out)
             else f"{sc['lattice']['nz']} x {sc['lattice']['nx']}")
+    if _stations(out):
+        size = f"{_stations(out)} station{'s' if _stations(out) > 1 else ''} of {size}"
     return f"{_name(out)}: {what} ({size}{state})"
 
 
@@ -393,15 +407,30 @@ def counters(out, ax=None, title=None):
     return ax
 
 
+def _image_of(s) -> np.ndarray:
+    """``log10 s`` of a lattice ``(N_z, N_x)``, or of a channel's ``(N_c, N_z, N_x)``
+    with its stations side by side, station 0 on the left: ``(N_z, N_c N_x)``."""
+    s = np.asarray(s)
+    if s.ndim == 3:
+        s = np.concatenate(list(s), axis=1)
+    return np.log10(s)
+
+
 def lattice_image(s, ax=None, vmin=None, vmax=None, colorbar=True, title=None):
-    """A lattice ``(N_z, N_x)`` as an image of ``log10 s``, row 0 at the bottom."""
+    """A lattice ``(N_z, N_x)`` as an image of ``log10 s``, row 0 at the bottom; a
+    channel's ``(N_c, N_z, N_x)`` (a flow file's) with its stations side by side, down
+    the slope to the right."""
     fig, ax = _axes(ax, figsize=(6, 3))
-    ls = np.log10(np.asarray(s))
+    nc = np.shape(s)[0] if np.ndim(s) == 3 else 0
+    ls = _image_of(s)
     im = ax.imshow(ls, origin="lower", aspect="auto", cmap="magma", interpolation="nearest", vmin=vmin, vmax=vmax,
-                   extent=(0, ls.shape[1], 0, 1))
+                   extent=(0, nc if nc else ls.shape[1], 0, 1))
     if colorbar:
         fig.colorbar(im, ax=ax, label=r"$\log_{10} s$")
-    ax.set_xlabel("x (column)")
+    if nc:
+        for c in range(1, nc):
+            ax.axvline(c, color="w", lw=0.5)
+    ax.set_xlabel("station (columns side by side, down the slope)" if nc else "x (column)")
     ax.set_ylabel("z / H")
     if title:
         ax.set_title(title)
@@ -411,7 +440,7 @@ def lattice_image(s, ax=None, vmin=None, vmax=None, colorbar=True, title=None):
 def _snapshot_limits(out):
     lo, hi = math.inf, -math.inf
     for k in range(len(out.snapshot_time)):
-        ls = np.log10(_snapshot_data(out, k))
+        ls = _image_of(_snapshot_data(out, k))
         lo, hi = min(lo, float(ls.min())), max(hi, float(ls.max()))
     return lo, hi
 
@@ -457,7 +486,7 @@ def animate(out, path, fps=4):
     title = ax.set_title("")
 
     def frame(k):
-        im.set_data(np.log10(_snapshot_data(out, k)))
+        im.set_data(_image_of(_snapshot_data(out, k)))
         title.set_text(f"{_name(out)}: t = {out.snapshot_time[k]:g}")
         return im, title
 
@@ -483,8 +512,17 @@ def _check_animation(out, kind: str) -> None:
 
 def overview(out, path, depths: Sequence[float] = DEPTHS):
     """The row-mean map beside the final gradings, in one PNG (what ``python -m
-    grainca SCENE`` draws). Returns ``path``."""
+    grainca SCENE`` draws); for a flow file the mean size over (x, z) at the end, the
+    basal row's gradings along the channel and the outflow's. Returns ``path``."""
     plt = _pyplot()
+    if _stations(out):
+        fig, (ax0, ax1, ax2) = plt.subplots(1, 3, figsize=(15, 4), constrained_layout=True)
+        station_map(out, ax=ax0)
+        station_gradings(out, ax=ax1)
+        outflow_gradings(out, ax=ax2)
+        _fit_title(fig, _title(out))
+        _durable.save_figure(fig, path, dpi=110)
+        return path
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     row_mean_map(out, ax=ax0)
     gradings(out, depths, ax=ax1, title="final gradings (dotted: log-normal fits)")
@@ -509,6 +547,217 @@ def row_mean_and_gradings(t, z, mean_size, lattice, path, title=""):
         _fit_title(fig, title)
     _durable.save_figure(fig, path, dpi=110)
     return path
+
+
+# -- a flow file's figures ([flow], docs/flow.md) -----------------------------------
+
+def _chosen_records(out, times=None, n=4) -> List[int]:
+    """The records nearest each of ``times`` (model time), or ``n`` records evenly
+    spread from the first to the last; each once, in time order."""
+    t = np.asarray(out.time, dtype=float)
+    if times is None:
+        picks = np.round(np.linspace(0, t.size - 1, min(n, t.size))).astype(int)
+    else:
+        picks = [int(np.argmin(np.abs(t - float(x)))) for x in np.atleast_1d(times)]
+    return sorted(set(int(k) for k in picks))
+
+
+def _chosen_stations(nc: int, n=5) -> List[int]:
+    """``n`` stations evenly spread from the first to the last (all of them if fewer)."""
+    return sorted(set(np.round(np.linspace(0, nc - 1, min(n, nc))).astype(int).tolist()))
+
+
+def _distance(out):
+    """The stations' distances down the slope (the file's /station, in [units] H) and their label."""
+    factor, unit = _scale(out, "H")
+    return np.asarray(out.station, dtype=float) * factor, ("x / H" if unit is None else f"x ({unit})")
+
+
+def _station_edges(out):
+    """Cell edges of the (x, z) map: station c spans [c dx, (c + 1) dx], row i [i / N_z, (i + 1) / N_z]."""
+    x, _ = _distance(out)
+    dx = 2 * x[0]      # the first station's centre is dx / 2
+    z_factor, _ = _scale(out, "H")
+    nz = np.shape(out.mean_size)[-1]
+    return np.arange(x.size + 1) * dx, np.arange(nz + 1) / nz * z_factor
+
+
+def _need_stations(out, what):
+    if not _stations(out):
+        raise ValueError(f"{getattr(out, 'path', 'this file')}: {what} is drawn for a flow scene's file "
+                         "([flow]); this one is a closed column")
+
+
+def _sbar_label(out):
+    unit = _scale(out, "size")[1]
+    return r"$\bar s$" if unit is None else rf"$\bar s$ ({unit})"
+
+
+def _sbar_norm(m):
+    from matplotlib.colors import LogNorm, Normalize
+
+    m = np.asarray(m, dtype=float)
+    return LogNorm(vmin=np.nanmin(m), vmax=np.nanmax(m)) if _spans_decades(m) else \
+        Normalize(vmin=np.nanmin(m), vmax=np.nanmax(m))
+
+
+def station_map(out, record: int = -1, ax=None, colorbar=True, norm=None, title=None):
+    """The row means of a flow file at one record over (x = distance down the slope,
+    z / H) as a colour map (on a log scale where they span more than a decade). A
+    channel of one-row stations (``N_z = 1``) has no height to map: its mean size is
+    drawn against x; a channel of one station (``N_c = 1``) has no length: its profile
+    ``sbar(z)`` is drawn. Returns the axes."""
+    _need_stations(out, "the mean size over (x, z)")
+    fig, ax = _axes(ax)
+    m = np.asarray(out.mean_size, dtype=float)[record] * _scale(out, "size")[0]   # (station, z)
+    t = float(np.asarray(out.time)[record]) * _scale(out, "time")[0]
+    nc, nz = m.shape
+    x, xlabel = _distance(out)
+    if title is None:
+        title = rf"$\bar s$ at t = {t:g}"
+    if nz == 1 or nc == 1:
+        if nz == 1:
+            ax.plot(x, m[:, 0], ".-")
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(_sbar_label(out) + " of the one row")
+        else:
+            ax.plot(m[0], np.asarray(out.z) * _scale(out, "H")[0], ".-")
+            ax.set_ylabel(_axis_label(out, "H", "z / H"))
+            ax.set_xlabel(_sbar_label(out) + " (one station)")
+        if _spans_decades(m):
+            (ax.set_yscale if nz == 1 else ax.set_xscale)("log")
+        ax.set_title(title)
+        return ax
+    xe, ze = _station_edges(out)
+    mesh = ax.pcolormesh(xe, ze, m.T, shading="flat", cmap="viridis", norm=norm or _sbar_norm(m))
+    if colorbar:
+        fig.colorbar(mesh, ax=ax, label=_sbar_label(out))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(_axis_label(out, "H", "z / H"))
+    ax.set_title(title)
+    return ax
+
+
+def station_maps(out, times=None, path=None):
+    """The mean size over (x, z) at the records nearest ``times`` (default: four from
+    the first record to the last), on one colour scale; for one-row stations or one
+    station, one panel with a line per record. Returns the figure (saved to ``path``)."""
+    _need_stations(out, "the mean size over (x, z)")
+    plt = _pyplot()
+    records = _chosen_records(out, times)
+    m = np.asarray(out.mean_size, dtype=float)
+    nc, nz = m.shape[1:]
+    if nz == 1 or nc == 1:
+        fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+        for j, k in enumerate(records):
+            station_map(out, record=k, ax=ax)
+            ax.lines[-1].set(color=f"C{j}", linestyle=_STYLES[j % len(_STYLES)],
+                             label=f"t = {float(out.time[k]) * _scale(out, 'time')[0]:g}")
+        ax.legend(loc="best")
+        ax.set_title(r"$\bar s$ " + ("along the channel" if nz == 1 else "of the one station"))
+    else:
+        cols = len(records)
+        fig, axes = plt.subplots(1, cols, figsize=(3.6 * cols + 1, 3.4), squeeze=False, constrained_layout=True,
+                                 sharey=True)
+        norm = _sbar_norm(m[records] * _scale(out, "size")[0])
+        for ax, k in zip(axes[0], records):
+            station_map(out, record=k, ax=ax, colorbar=False, norm=norm)
+        for ax in axes[0, 1:]:
+            ax.set_ylabel("")
+        fig.colorbar(axes[0, 0].collections[0], ax=axes, label=_sbar_label(out))
+    _fit_title(fig, _title(out))
+    if path is not None:
+        _durable.save_figure(fig, path, dpi=100)
+    return fig
+
+
+def _shown_edges(edges, F):
+    """The bin edges a grading axis shows: from where some curve reaches F = 0.001 to
+    where all reach 1 (one bin either side)."""
+    keep = np.flatnonzero(np.any(F >= _F_SHOWN, axis=0))
+    first = max(0, keep[0] - 1) if keep.size else 0
+    full = np.flatnonzero(np.all(F >= 1 - 1e-12, axis=0))
+    last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
+    return slice(first, max(last, first + 1) + 1)
+
+
+def _draw_gradings(out, ax, curves, title):
+    """Draws ``curves`` [(label, F at the bin edges, style kwargs)] against size on a
+    log axis, over the sizes where they are neither 0 nor 1."""
+    edges = np.asarray(out.size, dtype=float)
+    factor, _ = _scale(out, "size")
+    shown = _shown_edges(edges, np.array([F for _, F, _ in curves]))
+    for label, F, style in curves:
+        ax.semilogx(edges[shown] * factor, F[shown], label=label, **style)
+    return _grading_axes(ax, title, _axis_label(out, "size", "s"))
+
+
+def station_gradings(out, record: int = -1, stations=None, rows="base", ax=None, title=None):
+    """The gradings ``F(s)`` at several stations of a flow file (default: up to five,
+    the first to the last) at one record, from its grading record at the bin edges
+    (exact, docs/output.md): of the basal row (``rows="base"``: where crushing makes the
+    fines) or of the whole column (``rows="column"``); the inflow's grading dashed, as
+    fed so far. Returns the axes."""
+    _need_stations(out, "the gradings along the channel")
+    if rows not in ("base", "column"):
+        raise ValueError(f"rows is 'base' or 'column' (got {rows!r})")
+    fig, ax = _axes(ax)
+    g = np.asarray(out.grading)[record]                   # (station, z, size)
+    picks = _chosen_stations(g.shape[0]) if stations is None else list(stations)
+    x, xlabel = _distance(out)
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    curves = []
+    for j, c in enumerate(picks):
+        counts = g[c, 0] if rows == "base" else g[c].sum(axis=0)
+        F = np.cumsum(counts) / counts.sum()
+        share = j / max(1, len(picks) - 1)
+        curves.append((f"{xlabel.split(' ')[0]} = {x[c]:.3g}", F, dict(color=cmap(0.9 * share))))
+    fed = np.asarray(out.inflow_grading)[record]
+    fed = fed[0] if rows == "base" else fed.sum(axis=0)
+    if fed.sum() > 0:
+        curves.append(("inflow", np.cumsum(fed) / fed.sum(), dict(color="k", linestyle="--", lw=1)))
+    t = float(np.asarray(out.time)[record]) * _scale(out, "time")[0]
+    what = "basal row" if rows == "base" and np.shape(g)[1] > 1 else "column" if rows == "column" else "row"
+    return _draw_gradings(out, ax, curves, f"gradings of the {what} along the channel, t = {t:g}"
+                          if title is None else title)
+
+
+def outflow_gradings(out, times=None, ax=None, title=None):
+    """The outflow's grading over time, what the channel deposits: ``F(s)`` of the cells
+    that left the last station between successive chosen records (default: four
+    intervals from the first record to the last), every row together, and of all that
+    left by the last one (black, dashed). Returns the axes."""
+    _need_stations(out, "the outflow's grading")
+    fig, ax = _axes(ax)
+    tally = np.asarray(out.outflow_grading).sum(axis=1)   # (time, size), cumulative
+    records = _chosen_records(out, times, n=5)
+    if records[0] != 0 and times is None:
+        records = [0] + records
+    factor = _scale(out, "time")[0]
+    t = np.asarray(out.time, dtype=float) * factor
+    import matplotlib
+
+    cmap = matplotlib.colormaps["plasma"]
+    curves = []
+    spans = list(zip(records[:-1], records[1:]))
+    for j, (a, b) in enumerate(spans):
+        left = tally[b] - tally[a]
+        if left.sum() > 0:
+            curves.append((f"t in ({t[a]:g}, {t[b]:g}]", np.cumsum(left) / left.sum(),
+                           dict(color=cmap(0.85 * j / max(1, len(spans) - 1)))))
+    last = records[-1]
+    if tally[last].sum() > 0 and len(curves) != 1:
+        curves.append((f"all by t = {t[last]:g}", np.cumsum(tally[last]) / tally[last].sum(),
+                       dict(color="k", linestyle="--", lw=1)))
+    if title is None:
+        title = "the outflow's grading (the deposit)"
+    if not curves:
+        ax.text(0.5, 0.5, "nothing has left the channel yet", transform=ax.transAxes, ha="center")
+        ax.set_title(title)
+        return ax
+    return _draw_gradings(out, ax, curves, title)
 
 
 # -- a sweep's index ---------------------------------------------------------------
@@ -640,25 +889,29 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
         lattice_image(s, ax=ax0, title=f"lattice at t = {t:g}")
         from types import SimpleNamespace
 
-        gradings(SimpleNamespace(lattice=s, scene=sc), depths, ax=ax1,
-                 title=f"gradings at t = {t:g} (dotted: log-normal fits)")
+        channel = s.ndim == 3   # a flow run's: (station, z, x); the gradings of its last station
+        gradings(SimpleNamespace(lattice=s[-1] if channel else s, scene=sc), depths, ax=ax1,
+                 title=f"gradings{' at the last station' if channel else ''} at t = {t:g} (dotted: log-normal fits)")
         _fit_title(fig, f"{base}: snapshot of {sc.get('description') or 'a grainca run'}")
         save(fig, f"{base}.png")
         return written
 
-    fig, ax = _axes(None, figsize=(6, 4))
-    row_mean_map(out, ax=ax)
-    _fit_title(fig, _title(out), fontsize=9)
-    save(fig, f"{base}_row_mean.png")
-    fig, ax = _axes(None, figsize=(6, 4))
-    gradings(out, depths, ax=ax, title=f"gradings at t = {out.lattice_time:g} (dotted: log-normal fits)")
-    _fit_title(fig, _title(out), fontsize=9)
-    save(fig, f"{base}_gradings.png")
-    if out.mean_size.shape[1] == 1:
+    if _stations(out):
+        _flow_figures(out, save, base)
+    else:
         fig, ax = _axes(None, figsize=(6, 4))
-        alpha_series(out, ax=ax)
+        row_mean_map(out, ax=ax)
         _fit_title(fig, _title(out), fontsize=9)
-        save(fig, f"{base}_alpha.png")
+        save(fig, f"{base}_row_mean.png")
+        fig, ax = _axes(None, figsize=(6, 4))
+        gradings(out, depths, ax=ax, title=f"gradings at t = {out.lattice_time:g} (dotted: log-normal fits)")
+        _fit_title(fig, _title(out), fontsize=9)
+        save(fig, f"{base}_gradings.png")
+        if out.mean_size.shape[1] == 1:
+            fig, ax = _axes(None, figsize=(6, 4))
+            alpha_series(out, ax=ax)
+            _fit_title(fig, _title(out), fontsize=9)
+            save(fig, f"{base}_alpha.png")
     if has_events(out):  # a continuum has none, nor a scene with no rule on
         fig, ax = _axes(None, figsize=(6, 4))
         counters(out, ax=ax)
@@ -669,3 +922,24 @@ def plot(path, out_dir, depths: Sequence[float] = DEPTHS, animate_to: Optional[s
     if animate_to:
         written.append(animate(out, os.path.join(out_dir, f"{base}.{animate_to}")))
     return written
+
+
+
+def _flow_figures(out, save, base) -> None:
+    """plot()'s own figures of a flow file (the counters and snapshots are every file's):
+    the (x, z) maps at chosen times, the gradings along the channel (the basal row's and
+    the column's; one panel for one-row stations) and the outflow's."""
+    plt = _pyplot()
+    save(station_maps(out), f"{base}_stations.png")
+    one_row = np.shape(out.mean_size)[-1] == 1
+    fig, axes = plt.subplots(1, 1 if one_row else 2, figsize=(6 if one_row else 11, 4), squeeze=False,
+                             constrained_layout=True)
+    station_gradings(out, ax=axes[0, 0], rows="base")
+    if not one_row:
+        station_gradings(out, ax=axes[0, 1], rows="column")
+    _fit_title(fig, _title(out), fontsize=9)
+    save(fig, f"{base}_gradings.png")
+    fig, ax = _axes(None, figsize=(6, 4))
+    outflow_gradings(out, ax=ax)
+    _fit_title(fig, _title(out), fontsize=9)
+    save(fig, f"{base}_outflow.png")

@@ -5,6 +5,13 @@ scales: ``grainca.open(path)`` gives its contents as numpy arrays, and
 ``.to_xarray()`` (or ``xarray.open_dataset(path, engine="h5netcdf")``) as an
 xarray Dataset with coordinates ``time``, ``z``, ``x``, ``size`` and
 ``snapshot_time``. Needs h5py; xarray and h5netcdf only for ``to_xarray``.
+
+A flow scene's file ([flow], docs/flow.md) has a ``station`` axis before ``z``, as
+its datasets have: ``mean_size`` is ``(time, station, z)``, ``grading`` ``(time,
+station, z, size)``, ``lattice`` ``(station, z, x)``; ``station`` holds the distance
+of each station down the slope and ``outflow_grading`` / ``inflow_grading`` ``(time,
+z, size)`` what has left the last station (the deposit) and entered the first.
+``Output.stations`` is 0 for a closed column, whose arrays have no station axis.
 """
 
 from __future__ import annotations
@@ -128,6 +135,25 @@ class Output:
     counters: Dict[str, np.ndarray] = field(default_factory=dict)  #: every counter per record, by name
     model: str = "ca"           #: "ca" (the engine's run) or "continuum" (docs/continuum.md, section 11)
     form: str = ""              #: the continuum's closure ("ca" or "paper"); "" for a run
+    # A flow scene's ([flow], docs/flow.md); None for a closed column. Then mean_size is
+    # (time, station, z), grading (time, station, z, size), lattice (station, z, x).
+    station: Optional[np.ndarray] = None          #: (station,) distance of each station's centre down the slope
+    outflow_grading: Optional[np.ndarray] = None  #: (time, z, size) cells that have left the last station
+    inflow_grading: Optional[np.ndarray] = None   #: (time, z, size) cells that have entered the first
+    lattice_outflow_grading: Optional[np.ndarray] = None  #: (z, size) the outflow's tally at lattice_time
+    lattice_inflow_grading: Optional[np.ndarray] = None   #: (z, size) the inflow's tally at lattice_time
+
+    @property
+    def stations(self) -> int:
+        """The channel's stations ``N_c`` (``flow.stations``), 0 for a closed column."""
+        return 0 if self.station is None else len(self.station)
+
+    def _shape_words(self) -> str:
+        sc = self.scene
+        cells = f"{sc['lattice']['nz']} x {sc['lattice']['nx']} cells"
+        if self.stations:
+            return f"{self.stations} station{'s' if self.stations > 1 else ''} of {cells}"
+        return cells
 
     def __repr__(self) -> str:
         """A summary, as xarray's: what the file is and the shape of each array, not the arrays."""
@@ -135,9 +161,10 @@ class Output:
         rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
         end = sc["time"].get("end")
         what = (f"continuum (form {self.form}), {sc['lattice']['nz']} rows" if self.model == "continuum"
-                else f"{sc['lattice']['nz']} x {sc['lattice']['nx']} cells, seed {self.seed}")
+                else f"{self._shape_words()}, seed {self.seed}")
         arrays = ", ".join(f"{k} {tuple(np.shape(getattr(self, k)))}" for k in
-                           ("time", "mean_size", "grading", "size", "z", "lattice", "snapshot_time"))
+                           ("time", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
+                            *(("station", "outflow_grading", "inflow_grading") if self.stations else ())))
         lines = [f"<grainca.Output {self.path!r}>",
                  f"  status:    {self.status}, written by grainca {self.grainca_version}",
                  f"  scene:     {sc.get('description') or '(no description)'}: {what}; {', '.join(rules)}",
@@ -157,7 +184,7 @@ class Output:
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def snapshot(self, k: int) -> np.ndarray:
-        """Snapshot ``k`` (``(z, x)``), read from the file. In a checkpoint the
+        """Snapshot ``k`` (``(z, x)``; ``(station, z, x)`` for a flow scene), read from the file. In a checkpoint the
         snapshots' data are still in the run directory and read as NaN. A damaged
         chunk (its Fletcher-32 checksum) is a ``ValueError`` naming the file and
         the dataset."""
@@ -168,13 +195,25 @@ class Output:
 
     @property
     def snapshots(self) -> np.ndarray:
-        """All snapshots, ``(snapshot_time, z, x)`` (read from the file)."""
+        """All snapshots, ``(snapshot_time, z, x)`` (``(snapshot_time, station, z, x)`` for a
+        flow scene; read from the file)."""
         return _read_dataset(self.path, "snapshots", Ellipsis)
 
     def cdf(self) -> np.ndarray:
         """``F_i(size[k])`` per record: the fraction of each row's cells with size
-        <= ``size[k]``, ``(time, z, size)``."""
-        return np.cumsum(self.grading, axis=2) / float(self.lattice.shape[1])
+        <= ``size[k]``, ``(time, z, size)`` (``(time, station, z, size)`` for a flow scene)."""
+        return np.cumsum(self.grading, axis=-1) / float(self.lattice.shape[-1])
+
+    def outflow_cdf(self) -> np.ndarray:
+        """The deposit's grading: ``F(size[k])`` of all the cells that have left the last
+        station by each record (every row together), ``(time, size)``; NaN before any
+        has left. ``ValueError`` for a closed column (no outflow)."""
+        if self.outflow_grading is None:
+            raise ValueError(f"{self.path}: a closed column (no [flow]) has no outflow")
+        counts = np.cumsum(self.outflow_grading.sum(axis=1), axis=-1).astype(float)
+        total = counts[:, -1:]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(total > 0, counts / np.where(total > 0, total, 1), np.nan)
 
     def _repr_html_(self) -> str:
         """A summary table for notebooks."""
@@ -183,8 +222,8 @@ class Output:
         sc = self.scene
         rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
         rows = [("file", self.path), ("status", self.status), ("scene", sc.get("description") or ""),
-                ("lattice", f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), "
-                            f"seed {self.seed}", True),
+                ("lattice", (f"{self.stations} stations of " if self.stations else "")
+                 + f"{sc['lattice']['nz']} &times; {sc['lattice']['nx']} (z &times; x), seed {self.seed}", True),
                 ("rules", ", ".join(rules)),
                 ("progress", f"step {self.steps}, t = {self.lattice_time:g}"
                              + (f" of {sc['time']['end']:g}" if sc["time"].get("end") is not None else "")
@@ -349,8 +388,15 @@ def _read_open(f, p: str) -> Output:
     # value its rule gives such a file; any other is required (as io/run_file.hpp reads).
     absent = {c["name"]: _core.counter_if_absent(c["name"], scene, 0) is not None and c["name"] not in f.attrs
               for c in COUNTERS}
+    nc = stations_of(scene)
+    if nc and ("stations" not in f.attrs or _attr(f, "stations", p) != nc):
+        raise ValueError(f"{p}: attribute stations does not match the scene's flow.stations = {nc} (the file is "
+                         "damaged or was edited)")
+    if not nc and "station" in f:
+        raise ValueError(f"{p}: a /station dimension in a file whose scene has no [flow] (the file is damaged or "
+                         "was edited)")
     names = ("time", "step", "cycle", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
-             "snapshot_step", *(c["name"] for c in COUNTERS if not absent[c["name"]]))
+             "snapshot_step", *(c["name"] for c in COUNTERS if not absent[c["name"]]), *(_FLOW if nc else ()))
     for k in names:
         if k not in f:
             raise ValueError(f"{p}: not a complete grainca file (dataset /{k} is missing)")
@@ -391,6 +437,7 @@ def _read_open(f, p: str) -> Output:
         counters={c["name"]: read[c["name"]] for c in COUNTERS},
         model="continuum" if f.attrs.get("model") in ("continuum", b"continuum") else "ca",
         form=str(_attr(f, "form", p)) if "form" in f.attrs else "",
+        **({k: read[k] for k in _FLOW} if nc else {}),
     )
     _check_consistency(out, continuum=out.model == "continuum")
     return out
@@ -419,16 +466,29 @@ def _check_stored(p: str, name: str, d, fill: bool = False) -> int:
     return nbytes
 
 
+#: A flow scene's datasets beyond a closed column's (docs/flow.md, "Output").
+_FLOW = ("station", "outflow_grading", "inflow_grading", "lattice_outflow_grading", "lattice_inflow_grading")
+
+
+def stations_of(scene: Dict[str, Any]) -> int:
+    """The stations of a scene's files: ``flow.stations``, or 0 without ``[flow]`` (a
+    closed column: no station axis), as the engine's io::file_stations."""
+    return int(scene["flow"]["stations"]) if "flow" in scene else 0
+
+
 def _check_shapes(p: str, sc: Dict[str, Any], shapes: Dict[str, tuple]) -> None:
     """The datasets' declared shapes against the scene and each other, before any is read."""
     nz, nx = sc["lattice"]["nz"], sc["lattice"]["nx"]
+    nc = stations_of(sc)
+    st = (nc,) if nc else ()   # a flow scene's station axis, before z
 
     def bad(what):
         raise ValueError(f"{p}: {what} (the file is damaged or was edited)")
 
     lat = shapes["lattice"]
-    if lat != (nz, nx):
-        bad(f"/lattice is {' x '.join(map(str, lat))}, but the scene has lattice.nz = {nz}, lattice.nx = {nx}")
+    if lat != (*st, nz, nx):
+        bad(f"/lattice is {' x '.join(map(str, lat))}, but the scene has "
+            + (f"flow.stations = {nc}, " if nc else "") + f"lattice.nz = {nz}, lattice.nx = {nx}")
     for k in ("time", "size", "snapshot_time"):
         if len(shapes[k]) != 1:
             bad(f"/{k} is not one-dimensional")
@@ -438,8 +498,17 @@ def _check_shapes(p: str, sc: Dict[str, Any], shapes: Dict[str, tuple]) -> None:
     for k in ("step", "cycle", *(c["name"] for c in COUNTERS)):
         if k in shapes and shapes[k] != (nt,):
             bad(f"/{k} does not have one value per record")
-    if shapes["mean_size"] != (nt, nz) or shapes["grading"] != (nt, nz, nb) or shapes["z"] != (nz,):
+    if shapes["mean_size"] != (nt, *st, nz) or shapes["grading"] != (nt, *st, nz, nb) or shapes["z"] != (nz,):
         bad("/mean_size, /grading or /z does not fit the scene and the series")
+    if nc:
+        if shapes["station"] != (nc,):
+            bad(f"/station does not hold the scene's flow.stations = {nc} stations")
+        for k in ("outflow_grading", "inflow_grading"):
+            if shapes[k] != (nt, nz, nb):
+                bad(f"/{k} does not fit the scene and the series")
+        for k in ("lattice_outflow_grading", "lattice_inflow_grading"):
+            if shapes[k] != (nz, nb):
+                bad(f"/{k} does not fit the scene and the size bins")
     if shapes["snapshot_step"] != shapes["snapshot_time"]:
         bad("/snapshot_step does not have one value per snapshot")
 
@@ -466,12 +535,15 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
         return
     if o.lattice_time != o.steps * o.dt:
         bad("attribute lattice_time is not steps * dt")
+    if o.stations and not np.array_equal(o.station, (np.arange(o.stations) + 0.5) * sc["flow"]["dx"]):
+        bad("/station is not the stations' distances (c + 1/2) flow.dx")
     # The rest is the executable's own check (io/consistency.hpp), through _core.
     _core.check_consistency(
         path=p, scene_text=o.scene_text, status=o.status, steps=o.steps, cycles_done=o.cycles_done,
         record_every=o.record_every_steps, totals=o.totals, time=o.time, step=o.step, cycle=o.cycle,
         counters=o.counters, mean_size=o.mean_size, grading=o.grading, size=o.size,
-        snapshot_time=o.snapshot_time, snapshot_step=o.snapshot_step, lattice=o.lattice)
+        snapshot_time=o.snapshot_time, snapshot_step=o.snapshot_step, lattice=o.lattice,
+        **({k: getattr(o, k) for k in _FLOW if k != "station"} if o.stations else {}))
 
 
 def events(totals: Dict[str, int]) -> str:
