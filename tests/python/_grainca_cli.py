@@ -132,6 +132,40 @@ every = 0.25
 """
 
 
+# Three stations of 6 x 24 cells, segregation and mixing (no comminution: sizes never
+# change, so volume balances bin by bin), a bidisperse inflow, records, checkpoints and
+# two snapshots: 60 steps, milliseconds. u_i dt / dx = z_i 0.01 / 0.25 <= 0.04.
+FLOW = """
+description = "flow test"
+[lattice]
+nz = 6
+nx = 24
+seed = 5
+[time]
+dt = 0.01
+end = 0.6
+[initial]
+kind = "powerlaw"
+alpha = -2
+[segregation]
+k_s = 0.5
+[mixing]
+D = 0.002
+[flow]
+stations = 3
+dx = 0.25
+[flow.inflow]
+kind = "bidisperse"
+small = 0.2
+large = 1.0
+fraction_small = 0.5
+[output]
+every = 0.05
+checkpoint_every = 0.2
+snapshots = [0.0, 0.3]
+"""
+
+
 # OpenMP threads that spin while they wait make a busy shared machine crawl; the
 # results do not depend on it.
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")

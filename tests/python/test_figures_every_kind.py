@@ -1,5 +1,6 @@
 """Every standard figure of every kind of grainca file: one row, many rows, cycles, an
-unfinished run, a continuum solution, a snapshot file and a sweep's index. Each figure
+unfinished run, a continuum solution, a snapshot file, a sweep's index and flow scenes
+(a channel, one-row stations, one station). Each figure
 `python -m grainca plot` writes is checked as a reader sees it: every panel holds drawn
 data (non-background pixels inside its axes), every title lies inside the figure (its
 extent from matplotlib's renderer), no row is drawn twice, and whole-number axes (cycles)
@@ -63,6 +64,12 @@ k_s = 1.0
 [mixing]
 D = 0.01
 """
+# A flow scene ([flow], docs/flow.md) with crushing, its one-row stations (N_z = 1) and
+# its one-station channel (N_c = 1): the figures of a channel, and those with no height
+# or no length to map.
+FLOW = cli.FLOW.replace("[segregation]", "[comminution]\nk_b = 2\nbeta = 0.3\n[segregation]")
+FLOW_ONE_ROW = FLOW.replace("nz = 6", "nz = 1").replace("stations = 3", "stations = 5")
+FLOW_ONE_STATION = FLOW.replace("stations = 3", "stations = 1")
 SWEEP = '[sweep.vary]\n"segregation.k_s" = [0.1, 0.4]\n"mixing.D" = [0.001, 0.01]\n' + cli.SMALL
 
 
@@ -71,7 +78,8 @@ def kinds(tmp_path_factory):
     """One file of each kind, by name: the path `python -m grainca plot` is given."""
     d = tmp_path_factory.mktemp("kinds")
     paths = {}
-    for name, text in (("many_rows", MANY_ROWS), ("one_row", ONE_ROW), ("cycles", CYCLES)):
+    for name, text in (("many_rows", MANY_ROWS), ("one_row", ONE_ROW), ("cycles", CYCLES), ("flow", FLOW),
+                       ("flow_one_row", FLOW_ONE_ROW), ("flow_one_station", FLOW_ONE_STATION)):
         (d / f"{name}.toml").write_text(text)
         r = run("run", d / f"{name}.toml", "-o", d / f"{name}.h5", "--threads", 1)
         assert r.returncode == 0, r.stderr
@@ -160,6 +168,9 @@ EXPECTED = {
     "cycles": ["alpha", "counters", "gradings", "row_mean"],
     "unfinished": ["counters", "gradings", "row_mean", "snapshots"],
     "continuum": ["gradings", "row_mean"],     # no events in a continuum: no counters figure
+    "flow": ["counters", "gradings", "outflow", "snapshots", "stations"],
+    "flow_one_row": ["counters", "gradings", "outflow", "snapshots", "stations"],
+    "flow_one_station": ["counters", "gradings", "outflow", "snapshots", "stations"],
     "snapshot": [""],
     "sweep index": ["members"],
 }

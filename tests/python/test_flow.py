@@ -17,42 +17,9 @@ import numpy as np
 import pytest
 
 import grainca
-from _grainca_cli import HANG, ENV, one_error_line, run, running, wait_event
+from _grainca_cli import FLOW, HANG, ENV, one_error_line, run, running, wait_event
 
 h5py = pytest.importorskip("h5py")
-
-# Three stations of 6 x 24 cells, segregation and mixing (no comminution: sizes never
-# change, so volume balances bin by bin), a bidisperse inflow, records, checkpoints and
-# two snapshots: 60 steps, milliseconds. u_i dt / dx = z_i 0.01 / 0.25 <= 0.04.
-FLOW = """
-description = "flow test"
-[lattice]
-nz = 6
-nx = 24
-seed = 5
-[time]
-dt = 0.01
-end = 0.6
-[initial]
-kind = "powerlaw"
-alpha = -2
-[segregation]
-k_s = 0.5
-[mixing]
-D = 0.002
-[flow]
-stations = 3
-dx = 0.25
-[flow.inflow]
-kind = "bidisperse"
-small = 0.2
-large = 1.0
-fraction_small = 0.5
-[output]
-every = 0.05
-checkpoint_every = 0.2
-snapshots = [0.0, 0.3]
-"""
 
 # The same with crushing at the base: the balance no longer holds (sizes change), the
 # tallies' counts still do.
@@ -163,6 +130,15 @@ def test_an_unfinished_flow_run_reads_from_its_checkpoint(tmp_path):
     assert o.status == "checkpoint" and o.steps == 25
     assert o.lattice.shape == (NC, NZ, NX)
     assert o.lattice_outflow_grading.sum() >= o.outflow_grading[-1].sum() > 0
+    # Its figures: the snapshot taken so far is read from the run directory (all stations).
+    figures = _figures()
+    assert [Path(w).name for w in figures.plot(out, tmp_path / "figs")] == [
+        "flow_stations.png", "flow_gradings.png", "flow_outflow.png", "flow_counters.png", "flow_snapshots.png"]
+    fig = figures.snapshots(o)
+    images = [a.images[0].get_array() for a in fig.axes if a.images]
+    assert len(images) == 1 and images[0].shape == (NZ, NC * NX) and np.all(np.isfinite(images[0]))
+    snap = tmp_path / "flow.h5.run" / "snapshot_000000.h5"
+    assert [Path(w).name for w in figures.plot(snap, tmp_path / "snap")] == ["snapshot_000000.png"]
 
 
 # -- damaged and edited flow files -------------------------------------------------
