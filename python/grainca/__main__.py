@@ -202,6 +202,10 @@ def _continuum(args) -> int:
     try:
         sc = load_scene(args.scene)
         why = continuum.expressible(sc)
+        if not why and io.stations_of(sc):
+            # Until grainca.continuum has the advection term (docs/flow.md), a flow scene's
+            # solution would be its closed column's: refused rather than wrong.
+            why = "it has [flow], and the continuum has no advection yet (docs/flow.md)"
         if why:
             raise ValueError(f"the continuum cannot express this scene: {why}")
         dt, end = sc["time"]["dt"], sc["time"]["end"]
