@@ -270,6 +270,16 @@ def row_mean_map(out, ax=None, colorbar=True, title=None):
 _F_SHOWN = 1e-3
 
 
+def _shown_edges(edges, F):
+    """The bin edges a grading axis shows: from where some curve reaches F = 0.001 to
+    where all reach 1 (one bin either side)."""
+    keep = np.flatnonzero(np.any(F >= _F_SHOWN, axis=0))
+    first = max(0, keep[0] - 1) if keep.size else 0
+    full = np.flatnonzero(np.all(F >= 1 - 1e-12, axis=0))
+    last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
+    return slice(first, max(last, first + 1) + 1)
+
+
 def gradings(out, depths: Sequence[float] = DEPTHS, ax=None, lattice=None, title=None):
     """The gradings ``F(s)`` of the rows at heights ``depths`` (``z / H`` in [0, 1];
     each row once) of the lattice the file ends on (or of ``lattice``), each with its
@@ -334,13 +344,10 @@ def _continuum_gradings(out, depths, ax, title):
     nz = F.shape[0]
     rows = _rows_at(depths, nz)
     edges = np.asarray(out.size, dtype=float)
-    keep = np.flatnonzero(np.any(F[rows] >= _F_SHOWN, axis=0))
-    first = max(0, keep[0] - 1) if keep.size else 0
-    full = np.flatnonzero(np.all(F[rows] >= 1 - 1e-12, axis=0))
-    last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
+    shown = _shown_edges(edges, F[rows])
     factor, _ = _scale(out, "size")
     for k, i in enumerate(rows):
-        ax.semilogx(edges[first:last + 1] * factor, F[i, first:last + 1], _STYLES[k % len(_STYLES)], color=f"C{k}",
+        ax.semilogx(edges[shown] * factor, F[i, shown], _STYLES[k % len(_STYLES)], color=f"C{k}",
                     label=f"z = {(i + 0.5) / nz:.3g}")
     if title is None or "log-normal" in title:
         title = "gradings (continuum: from the grading record)"
@@ -575,11 +582,10 @@ def _distance(out):
 
 def _station_edges(out):
     """Cell edges of the (x, z) map: station c spans [c dx, (c + 1) dx], row i [i / N_z, (i + 1) / N_z]."""
-    x, _ = _distance(out)
-    dx = 2 * x[0]      # the first station's centre is dx / 2
     z_factor, _ = _scale(out, "H")
+    dx = float(out.scene["flow"]["dx"]) * z_factor
     nz = np.shape(out.mean_size)[-1]
-    return np.arange(x.size + 1) * dx, np.arange(nz + 1) / nz * z_factor
+    return np.arange(_stations(out) + 1) * dx, np.arange(nz + 1) / nz * z_factor
 
 
 def _need_stations(out, what):
@@ -671,16 +677,6 @@ def station_maps(out, times=None, path=None):
     return fig
 
 
-def _shown_edges(edges, F):
-    """The bin edges a grading axis shows: from where some curve reaches F = 0.001 to
-    where all reach 1 (one bin either side)."""
-    keep = np.flatnonzero(np.any(F >= _F_SHOWN, axis=0))
-    first = max(0, keep[0] - 1) if keep.size else 0
-    full = np.flatnonzero(np.all(F >= 1 - 1e-12, axis=0))
-    last = min(edges.size - 1, full[0] + 1) if full.size else edges.size - 1
-    return slice(first, max(last, first + 1) + 1)
-
-
 def _draw_gradings(out, ax, curves, title):
     """Draws ``curves`` [(label, F at the bin edges, style kwargs)] against size on a
     log axis, over the sizes where they are neither 0 nor 1."""
@@ -704,7 +700,7 @@ def station_gradings(out, record: int = -1, stations=None, rows="base", ax=None,
     fig, ax = _axes(ax)
     g = np.asarray(out.grading)[record]                   # (station, z, size)
     picks = _chosen_stations(g.shape[0]) if stations is None else list(stations)
-    x, xlabel = _distance(out)
+    x, _ = _distance(out)
     import matplotlib
 
     cmap = matplotlib.colormaps["viridis"]
@@ -713,7 +709,8 @@ def station_gradings(out, record: int = -1, stations=None, rows="base", ax=None,
         counts = g[c, 0] if rows == "base" else g[c].sum(axis=0)
         F = np.cumsum(counts) / counts.sum()
         share = j / max(1, len(picks) - 1)
-        curves.append((f"{xlabel.split(' ')[0]} = {x[c]:.3g}", F, dict(color=cmap(0.9 * share))))
+        unit = _scale(out, "H")[1]
+        curves.append((f"x = {x[c]:.3g}" + (f" {unit}" if unit else ""), F, dict(color=cmap(0.9 * share))))
     fed = np.asarray(out.inflow_grading)[record]
     fed = fed[0] if rows == "base" else fed.sum(axis=0)
     if fed.sum() > 0:

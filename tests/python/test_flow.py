@@ -310,6 +310,15 @@ def shapes(tmp_path_factory):
             (("flow", CRUSHING), ("one_row", ONE_ROW), ("one_station", ONE_STATION), ("one_cell_row", ONE_CELL_ROW))}
 
 
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """The figures a test draws into new axes are closed after it (pyplot keeps them, and
+    warns, an error here, past 20 open in one process)."""
+    yield
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close("all")
+
+
 def _figures():
     from grainca import figures
 
