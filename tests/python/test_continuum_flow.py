@@ -417,3 +417,20 @@ def test_the_inflow_enters_with_the_grading_the_engine_draws_from(inflow, row_me
     expected = np.array([row_mean(i) for i in range(6)])
     assert np.allclose(entered @ res.sizes / entered.sum(axis=1), expected, rtol=1e-12)
     assert np.allclose(res.mean_size[-1], expected[None, :], rtol=1e-9)   # flushed: (1/2)^80 of the start left
+
+
+def test_the_grading_bins_reach_an_inflow_coarser_than_the_column(tmp_path):
+    # Fines (0.02 | 0.05) fed with 0.2 | 1.0: the engine's bins (and the continuum's, which mirror
+    # them) reach the inflow's largest size, so the deposit's grading puts the inflow's two sizes in
+    # their own bins; sized from the initial column alone they stopped at 0.1, where every inflow
+    # grain was counted.
+    sc = tracer_scene(nx=200, velocity=[0.5, 1.0], stations=2, dt=0.01, dx=0.5, end=0.5)
+    sc["initial"].update(small=0.02, large=0.05, fraction_small=0.5)
+    ca = run_ca(sc, tmp_path, "coarse")
+    res = C.solve(grainca.validate_scene(sc), [0.0, 0.5])
+    np.testing.assert_array_equal(res.size_edges(), ca["size"])
+    assert ca["size"][-1] >= LARGE
+    out = ca["outflow_grading"][-1].sum(axis=0)          # cells per bin, over the rows
+    bins = {s: int(np.searchsorted(ca["size"], s)) for s in (0.02, 0.05, SMALL, LARGE)}
+    assert out[bins[LARGE]] == 0 and out[bins[SMALL]] > 0   # the inflow is all small; nothing else left
+    assert out.sum() == sum(out[b] for b in set(bins.values()))

@@ -391,7 +391,7 @@ def test_the_snapshots_of_a_channel_are_its_stations_side_by_side(shapes):
     np.testing.assert_array_equal(images[1], np.log10(np.concatenate([s[0], s[1], s[2]], axis=1)))
 
 
-def test_the_continuum_front_end_refuses_a_flow_scene_until_it_advects(flow, tmp_path):
+def test_the_continuum_front_end_refuses_a_flow_scene_it_cannot_write(flow, tmp_path):
     r = python("-m", "grainca", flow.with_suffix(".toml"), "--model", "continuum", "-o", tmp_path / "c")
     assert r.returncode == 2 and "[flow]" in one_error_line(r.stderr), r.stderr
     assert not (tmp_path / "c").exists()

@@ -194,6 +194,35 @@ TEST_CASE("without comminution, volume balances in a flow run's file bin by bin"
     CHECK_THROWS_WITH(gio::check_consistency(bad, mean, grad, "x.h5"), Catch::Contains("x.h5: volume does not balance in size bin"));
 }
 
+TEST_CASE("the grading bins reach an inflow coarser than the initial column", "[io][flow]") {
+    // A column of fines (0.02 | 0.05) fed with 0.2 | 1.0: the bins were sized from the initial
+    // lattice (top edge 0.1), so every inflow grain fell in the top bin. Now they reach 1.0 and
+    // the deposit's grading holds the two inflow sizes in their own bins.
+    std::string text = flow_scene(false);
+    const std::string from = "[initial]\nkind = \"powerlaw\"\nalpha = -2\n";
+    REQUIRE(text.find(from) != std::string::npos);
+    text.replace(text.find(from), from.size(), "[initial]\nkind = \"bidisperse\"\nsmall = 0.02\nlarge = 0.05\n");
+    TempDir d;
+    const std::string out = d.path + "/coarse.h5";
+    REQUIRE(ChannelRun::start(parse_scene_text(text), out, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    const gio::RunFile f = gio::read_run_file(out);
+    const std::vector<double>& e = f.series.edges;
+    REQUIRE(e.back() >= 1.0);
+    const std::size_t nb = f.series.bins(), nz = 6, last = f.series.size() - 1;
+    std::vector<std::int64_t> by_bin(nb, 0);
+    for (std::size_t i = 0; i < nz; ++i)
+        for (std::size_t b = 0; b < nb; ++b) by_bin[b] += f.series.outflow_grading[(last * nz + i) * nb + b];
+    const std::size_t b02 = static_cast<std::size_t>(size_bin(e, 0.2)), b1 = static_cast<std::size_t>(size_bin(e, 1.0));
+    CHECK(b02 != b1);
+    CHECK(by_bin[b1] > 0);
+    // what left is the column's fines and the inflow's two sizes, each in its own bin
+    std::int64_t elsewhere = 0;
+    for (std::size_t b = 0; b < nb; ++b)
+        if (b != b02 && b != b1 && b != static_cast<std::size_t>(size_bin(e, 0.02)) && b != static_cast<std::size_t>(size_bin(e, 0.05)))
+            elsewhere += by_bin[b];
+    CHECK(elsewhere == 0);
+}
+
 TEST_CASE("a flow run stopped and resumed is bit for bit the uninterrupted run", "[io][flow][restart]") {
     TempDir d;
     const Scene sc = parse_scene_text(flow_scene(true));

@@ -82,9 +82,15 @@ class ContinuumResult:
         return np.diff(np.concatenate([np.zeros(F.shape[:-1] + (1,)), F], axis=-1), axis=-1)
 
     def size_edges(self) -> np.ndarray:
-        """The engine's grading bins for this scene's largest initial size."""
+        """The engine's grading bins for this scene's largest initial size (with [flow], or the
+        inflow's largest, as the engine's: flow/advection.hpp, inflow_largest)."""
         v, _, _ = _initial_values(self.scene)
-        return engine_size_edges(float(np.max(v)))
+        top = float(np.max(v))
+        flow = self.scene.get("flow")
+        if flow is not None:
+            g = flow.get("inflow") or self.scene["initial"]
+            top = max(top, 1.0 if g.get("kind", "powerlaw") == "powerlaw" else max(float(g["small"]), float(g["large"])))
+        return engine_size_edges(top)
 
     def to_xarray(self):
         """An xarray Dataset: mean_size(time, z), phi(time, z, size_class), grading(time, z, size); with

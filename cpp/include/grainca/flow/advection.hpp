@@ -90,6 +90,14 @@ inline std::vector<FlowSchedule> flow_schedule(const FlowParams& p, const Scene&
     return s;
 }
 
+// The largest grain the inflow can bring: the output's grading bins reach it as they reach
+// the initial lattice's largest (a coarser inflow counted in the top bin of a fine column
+// would give the deposit's grading wrong). powerlaw: U^(1/(3 - alpha)) < 1; two sizes: the larger.
+inline double inflow_largest(const FlowParams& p, const Scene& sc) {
+    const InitialParams& g = p.inflow ? *p.inflow : sc.initial;
+    return g.kind == InitialKind::powerlaw ? 1.0 : std::max(g.small, g.large);
+}
+
 inline double inflow_size(const InitialParams& g, Index nz, std::uint64_t seed, std::uint64_t n, Index i, std::uint64_t k) {
     switch (g.kind) {
         case InitialKind::layered:

@@ -210,7 +210,9 @@ class BasicRun {
             state_.snapshot_step = std::move(from->snapshot_step);
             if (!cycles() && state_.record_every < 1) throw FileError(from_path_ + ": record_every_steps must be >= 1");
         } else {
-            state_.series.edges = grading_edges(max_size(sim));
+            double top = max_size(sim);
+            if constexpr (is_channel_v<Sim>) top = std::max(top, inflow_largest(*scene.template params<Advection>(), scene));
+            state_.series.edges = grading_edges(top);
             if constexpr (is_channel_v<Sim>) sim_->tally(state_.series.edges);
             if (cycles()) state_.record_every = 0;
             else if (scene.output.every) state_.record_every = std::max<std::int64_t>(1, sim.step_at(*scene.output.every));
