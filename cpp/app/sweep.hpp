@@ -3,6 +3,7 @@
 #pragma once
 
 #include "command_line.hpp"
+#include "commands.hpp"
 #include "exit_codes.hpp"
 #include "interruptible.hpp"
 #include "run_to_end.hpp"
@@ -28,6 +29,7 @@ inline int cmd_sweep(const Options& a) {
     std::string dir = a.output;
     while (dir.size() > 1 && dir.back() == '/') dir.pop_back();
     const grainca::Sweep sw = interruptible(file, [file] { return grainca::load_sweep(file); });
+    io::check_member_stations(sw);  // one index holds them all: one station count
     if (a.index_only) {
         if (!io::is_dir(dir)) throw Usage(dir + " is not a directory: there is nothing to index");
         io::write_sweep_index(dir, sw);
@@ -75,19 +77,27 @@ inline int cmd_sweep(const Options& a) {
         try {
             io::clear_member_error(dir, m);  // tried again now: an earlier failure no longer holds
             Progress progress;
-            std::optional<SimRun> run;
-            if (resuming) run.emplace(SimRun::resume(out, std::nullopt, run_options(a, progress, out)));
-            else run.emplace(SimRun::start(*m.scene, out, run_options(a, progress, out)));
-            if (talk) {
-                std::cerr << "grainca: member " << m.name << " (" << sw.describe(m) << "): ";
-                if (resuming)
-                    std::cerr << "resuming at step " << run->simulation().steps() << " (t = "
-                              << grainca::show_number(run->simulation().time()) << ")";
-                else std::cerr << "running";
-                std::cerr << std::endl;
+            // A [flow] member runs as a channel of stations, as `grainca run` runs it.
+            auto go = [&](auto&& run) {
+                if (talk) {
+                    std::cerr << "grainca: member " << m.name << " (" << sw.describe(m) << "): ";
+                    if (resuming)
+                        std::cerr << "resuming at step " << run.simulation().steps() << " (t = "
+                                  << grainca::show_number(run.simulation().time()) << ")";
+                    else std::cerr << "running";
+                    std::cerr << std::endl;
+                }
+                return run_to_end(run, progress, a, {"member " + m.name + " ", again, !resuming, false});
+            };
+            int code;
+            if (is_flow(*m.scene)) {
+                code = resuming ? go(ChannelRun::resume(out, std::nullopt, run_options<Chan>(a, progress, out)))
+                                : go(ChannelRun::start(*m.scene, out, run_options<Chan>(a, progress, out)));
+            } else {
+                code = resuming ? go(SimRun::resume(out, std::nullopt, run_options(a, progress, out)))
+                                : go(SimRun::start(*m.scene, out, run_options(a, progress, out)));
             }
-            if (run_to_end(*run, progress, a, {"member " + m.name + " ", again, !resuming, false}) == exit_interrupted)
-                return exit_interrupted;
+            if (code == exit_interrupted) return exit_interrupted;
             ++complete;
         } catch (...) {
             // Bad input (a scene impossible mid-run, a bad checkpoint, a run another

@@ -799,7 +799,10 @@ def sweep_grid(index, path=None):
     """One row-mean map per member of a sweep's index: a grid along the swept keys
     (rows the first key's values, columns the second's) for one or two keys in
     product mode, else one panel per member. A member that is not complete gets an
-    empty panel with its error. Returns the figure (saved to ``path`` if given)."""
+    empty panel with its error. Closed columns draw sbar(t, z); channels ([flow]
+    scenes, docs/flow.md) their last record's sbar over (distance down the slope, z),
+    or sbar against the distance for one-row stations. Returns the figure (saved to
+    ``path`` if given)."""
     import h5py
 
     from .io import check_sweep_index
@@ -823,6 +826,8 @@ def sweep_grid(index, path=None):
         final = f["final_mean_size"][...] if "final_mean_size" in f else None
         t = f["time"][...] if "time" in f and mean is not None else None
         z = f["z"][...] if "z" in f else None
+        # A channel's index: a station dimension before z, each member's distances.
+        distance = f["station_distance"][...] if "station_distance" in f and "z" in f else None
         keys = {}
         if mode == "zip":  # each swept key is a coordinate along `member`
             for name in f:
@@ -839,6 +844,10 @@ def sweep_grid(index, path=None):
         rows = -(-len(members) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False, constrained_layout=True,
                              sharex=True, sharey=True)
+    if distance is not None:
+        # What each panel draws: the last record (time, station, z), or the final means.
+        shown = mean[(Ellipsis, -1, slice(None), slice(None))] if mean is not None else final
+        mean, final = None, shown
     finite = [v for v in (mean, final) if v is not None]
     lo = np.nanmin(finite[0]) if finite and np.isfinite(finite[0]).any() else None
     hi = np.nanmax(finite[0]) if finite and np.isfinite(finite[0]).any() else None
@@ -859,20 +868,36 @@ def sweep_grid(index, path=None):
             ax.text(0.5, 0.5, "not complete\n" + (errors[idx][:60] or ""), transform=ax.transAxes, ha="center",
                     va="center", fontsize=7, wrap=True)
             continue
-        if mean is not None:
+        if distance is not None and len(z) == 1:
+            ax.plot(distance[idx], final[idx][:, 0], marker="." if len(distance[idx]) < 30 else None)
+            if norm is not None:
+                ax.set_yscale("log")
+        elif distance is not None:
+            mesh = ax.pcolormesh(distance[idx], z, final[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi,
+                                 norm=norm)
+        elif mean is not None:
             mesh = ax.pcolormesh(t, z, mean[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi, norm=norm)
         elif final is not None:
             ax.plot(final[idx], z)
+    x_units = z_units
     for ax in axes[-1, :]:
-        ax.set_xlabel(("t" if t_units == "1" else f"t (1 = {t_units})") if mean is not None else r"final $\bar s$")
+        if distance is not None:
+            ax.set_xlabel("x / H, down the slope" if x_units == "1" else f"x / H (H = {x_units}), down the slope")
+        else:
+            ax.set_xlabel(("t" if t_units == "1" else f"t (1 = {t_units})") if mean is not None else r"final $\bar s$")
     for ax in axes[:, 0]:
-        ax.set_ylabel("z / H" if z_units == "1" else f"z / H (H = {z_units})")
+        if distance is not None and len(z) == 1:
+            ax.set_ylabel(r"$\bar s$")
+        else:
+            ax.set_ylabel("z / H" if z_units == "1" else f"z / H (H = {z_units})")
     for ax in list(axes.flat)[len(members):]:
         ax.set_visible(False)
     if mesh is not None:
         fig.colorbar(mesh, ax=axes, label=r"$\bar s$")
     what = f": {title}" if title and title != "grainca sweep" else ""
-    _fit_title(fig, f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}{what}: row means of {len(members)} members")
+    at = (f" at t = {t[-1]:g}" if t is not None else " at their ends") if distance is not None else ""
+    _fit_title(fig, f"{os.path.basename(os.path.dirname(os.path.abspath(index)))}{what}: row means of "
+                    f"{len(members)} members{at}")
     if path is not None:
         _durable.save_figure(fig, path, dpi=100)
     return fig

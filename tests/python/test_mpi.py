@@ -475,3 +475,20 @@ def test_more_ranks_than_stations_is_bad_input(tmp_path):
     assert grainca_error(r.stderr) == ("flow.stations = 2 stations cannot be split over 3 MPI ranks "
                                        "(each rank needs at least 1 station); use at most 2 ranks")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]  # nothing written
+
+
+def test_a_sweep_of_flow_scenes_under_mpirun_splits_each_members_stations(tmp_path):
+    # Each member a channel, its stations split over 3 ranks (blocks of 1, 2, 2): the
+    # serial sweep's files and index, byte for byte.
+    sweep = write_scene(tmp_path / "sweep.toml", FLOW + '[sweep.vary]\n"lattice.seed" = [1, 2]\n"flow.dx" = [0.1, 0.2]\n')
+    a, b = tmp_path / "serial", tmp_path / "split"
+    ok(serial("sweep", sweep, "-o", a, *QUIET))
+    ok(mpirun(3, "sweep", sweep, "-o", b, *QUIET))
+    members = sorted(p.name for p in a.glob("m*.h5"))
+    assert members == ["m0000.h5", "m0001.h5", "m0002.h5", "m0003.h5"]
+    for m in members:
+        assert_identical(a / m, b / m)
+    assert (a / "index.h5").read_bytes() == (b / "index.h5").read_bytes()
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(b / "index.h5", "r") as f:
+        assert f["mean_size"].shape[-2:] == (5, f["z"].shape[0]) and f["station"].shape == (5,)

@@ -119,6 +119,31 @@ inline MemberStatus member_status(const std::string& dir, const SweepMember& m) 
     return {MemberState::to_run, ""};
 }
 
+// The stations of a member's channel, in a message: "a channel of 4 stations" or
+// "a closed column (no [flow])".
+inline std::string stations_text(Index nc) {
+    return nc > 0 ? "a channel of " + std::to_string(nc) + " station" + (nc == 1 ? "" : "s") : "a closed column (no [flow])";
+}
+
+// One index stacks every member's data (sweep_index.hpp), so the valid members share
+// one station count: all closed columns, or all channels of N_c stations. Otherwise
+// the sweep is bad input as a whole, refused before anything runs.
+inline void check_member_stations(const Sweep& sw) {
+    const SweepMember* first = nullptr;
+    for (const SweepMember& m : sw.members) {
+        if (!m.valid()) continue;
+        if (!first) {
+            first = &m;
+            continue;
+        }
+        const Index a = file_stations(*first->scene), b = file_stations(*m.scene);
+        if (a != b)
+            throw SweepError("member " + first->name + " (" + sw.describe(*first) + ") is " + stations_text(a) +
+                             " but member " + m.name + " (" + sw.describe(m) + ") is " + stations_text(b) +
+                             ": one sweep's members have one station count (sweep the others apart)");
+    }
+}
+
 // Writes the member's scene file unless it already holds that text, so that a rerun
 // changes nothing that is in place.
 inline void write_member_scene(const std::string& dir, const SweepMember& m) {
