@@ -180,8 +180,14 @@ inline int cmd_info(const Options& a) {
         os << "time series: " << h.time.size() << " records";
         if (!h.time.empty())
             os << " from t = " << grainca::show_number(h.time.front()) << " to " << grainca::show_number(h.time.back());
-        os << "; mean_size(time, z) on " << h.nz << " rows, grading(time, z, size) in expected cells on " << h.edges.size()
-           << " size bins";
+        if (h.stations > 0)
+            os << "; mean_size(time, station, z) on " << h.stations << " stations of " << h.nz
+               << " rows, grading(time, station, z, size), outflow_grading(time, z, size) and inflow_grading(time, z, "
+                  "size) in expected cells on "
+               << h.edges.size() << " size bins";
+        else
+            os << "; mean_size(time, z) on " << h.nz << " rows, grading(time, z, size) in expected cells on "
+               << h.edges.size() << " size bins";
         if (!h.edges.empty()) os << " up to " << grainca::show_number(h.edges.back());
         os << "\nscene:\n" << h.scene_text;
         if (!h.scene_text.empty() && h.scene_text.back() != '\n') os << "\n";

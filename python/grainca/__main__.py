@@ -202,12 +202,6 @@ def _continuum(args) -> int:
     try:
         sc = load_scene(args.scene)
         why = continuum.expressible(sc)
-        if not why and io.stations_of(sc):
-            # grainca.continuum.solve takes a flow scene (its station axis), but no file layout
-            # holds a continuum's stations yet (ContinuumResult.write refuses it): refused here
-            # before the solve rather than after it.
-            why = ("it has [flow]: grainca.continuum.solve solves it from Python, but its stations "
-                   "cannot be written to a file yet (docs/flow.md)")
         if why:
             raise ValueError(f"the continuum cannot express this scene: {why}")
         dt, end = sc["time"]["dt"], sc["time"]["end"]
@@ -241,7 +235,11 @@ def _continuum(args) -> int:
         return _error(f"{e.strerror} ({data} is complete: python -m grainca plot {data} draws it)", EXIT_FAILED)
     print(f"grainca {__version__}: {args.scene}: continuum (form = {args.form}), {res.z.size} rows, "
           f"{res.sizes.size} size classes, t = {res.t[-1]:g} in {wall:.2f} s")
-    print(_row_means(res.mean_size[-1]))
+    if res.station is not None:   # a channel: its first and last stations, as a run's
+        for c in sorted({0, res.station.size - 1}):
+            print(f"station {c} (x = {res.station[c]:g}): {_row_means(res.mean_size[-1, c])}")
+    else:
+        print(_row_means(res.mean_size[-1]))
     print(f"wrote {data} and {png}")
     return EXIT_DONE
 

@@ -214,10 +214,10 @@ def _title(out) -> str:
     sc = out.scene
     what = sc.get("description") or ("grainca continuum" if _continuum(out) else "grainca run")
     state = "" if out.status == "complete" else f", unfinished (checkpoint at t = {out.lattice_time:g})"
-    size = (f"continuum, form {out.form}, {sc['lattice']['nz']} rows" if _continuum(out)
-            else f"{sc['lattice']['nz']} x {sc['lattice']['nx']}")
-    if _stations(out):
-        size = f"{_stations(out)} station{'s' if _stations(out) > 1 else ''} of {size}"
+    nc = _stations(out)
+    stations = f"{nc} station{'s' if nc > 1 else ''} of " if nc else ""
+    size = (f"continuum, form {out.form}, {stations}{sc['lattice']['nz']} rows" if _continuum(out)
+            else f"{stations}{sc['lattice']['nz']} x {sc['lattice']['nx']}")
     return f"{_name(out)}: {what} ({size}{state})"
 
 

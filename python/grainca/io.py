@@ -160,7 +160,9 @@ class Output:
         sc = self.scene
         rules = [r for r in (*_core.rules, "cycles") if r in sc] or ["none"]
         end = sc["time"].get("end")
-        what = (f"continuum (form {self.form}), {sc['lattice']['nz']} rows" if self.model == "continuum"
+        what = (f"continuum (form {self.form}), "
+                + (f"{self.stations} stations of {sc['lattice']['nz']} rows" if self.stations else
+                   f"{sc['lattice']['nz']} rows") if self.model == "continuum"
                 else f"{self._shape_words()}, seed {self.seed}")
         arrays = ", ".join(f"{k} {tuple(np.shape(getattr(self, k)))}" for k in
                            ("time", "mean_size", "grading", "size", "z", "lattice", "snapshot_time",
@@ -519,7 +521,10 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
     (io/consistency.hpp, through _core). A continuum file
     (docs/continuum.md, section 11) has no cells: its /grading holds expected cells
     (float64) and its /lattice is NaN, so those two checks become: every row's grading
-    sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for."""
+    sums to N_x (to rounding), the lattice is NaN; its times are the ones solved for. A
+    continuum channel's tallies are expected cells too: they never decrease, each row's
+    outflow equals its inflow (what moves down a row leaves it at the end), and the last
+    record's are the tallies at lattice_time (to rounding)."""
     p, sc = o.path, o.scene
     nx = sc["lattice"]["nx"]
 
@@ -528,15 +533,27 @@ def _check_consistency(o: Output, continuum: bool = False) -> None:
 
     if o.dt != sc["time"]["dt"] or o.seed != sc["lattice"]["seed"]:
         bad("attribute dt or seed does not match the scene")
+    if o.stations and not np.array_equal(o.station, (np.arange(o.stations) + 0.5) * sc["flow"]["dx"]):
+        bad("/station is not the stations' distances (c + 1/2) flow.dx")
     if continuum:
-        if not np.allclose(o.grading.sum(axis=2), nx, rtol=1e-9, atol=0) or not np.all(np.isnan(o.lattice)):
+        if not np.allclose(o.grading.sum(axis=-1), nx, rtol=1e-9, atol=0) or not np.all(np.isnan(o.lattice)):
             bad("a continuum file's /grading does not hold lattice.nx expected cells per row, or its /lattice "
                 "is not NaN")
+        if o.stations:
+            out, inflow = o.outflow_grading, o.inflow_grading
+            # Sums of m_i(n) times volume fractions that sum to 1: equal to rounding.
+            tol = 1e-9 * max(1.0, float(np.abs(inflow).max(initial=0.0)))
+            if (np.diff(out, axis=0) < -tol).any() or (np.diff(inflow, axis=0) < -tol).any() or \
+                    (out < -tol).any() or (inflow < -tol).any():
+                bad("a continuum channel's /outflow_grading or /inflow_grading decreases")
+            if not np.allclose(out.sum(axis=-1), inflow.sum(axis=-1), rtol=1e-9, atol=tol) or \
+                    not np.array_equal(o.lattice_outflow_grading, out[-1]) or \
+                    not np.array_equal(o.lattice_inflow_grading, inflow[-1]):
+                bad("a continuum channel's tallies do not balance (each row's outflow is its inflow) or the "
+                    "lattice_*_grading are not the last record's")
         return
     if o.lattice_time != o.steps * o.dt:
         bad("attribute lattice_time is not steps * dt")
-    if o.stations and not np.array_equal(o.station, (np.arange(o.stations) + 0.5) * sc["flow"]["dx"]):
-        bad("/station is not the stations' distances (c + 1/2) flow.dx")
     # The rest is the executable's own check (io/consistency.hpp), through _core.
     _core.check_consistency(
         path=p, scene_text=o.scene_text, status=o.status, steps=o.steps, cycles_done=o.cycles_done,

@@ -81,7 +81,7 @@ def rates(sc) -> list:
 
 @pytest.mark.parametrize("velocity, dt", [([0.25, 0.5, 1.0], 0.125),       # r = 2, 4, 8: q constant
                                           ([0.13, 0.371, 0.9], 0.1)])       # r fractional: q(n) varies
-def test_advection_alone_is_the_exact_residence_time_recurrence(velocity, dt):
+def test_advection_alone_is_the_exact_residence_time_recurrence(velocity, dt, tmp_path):
     nx, nc, steps = 64, 5, 300
     sc = tracer_scene(nx, velocity, nc, dt, 1.0, steps * dt)
     res = C.solve(sc, np.arange(steps + 1) * dt)
@@ -99,8 +99,16 @@ def test_advection_alone_is_the_exact_residence_time_recurrence(velocity, dt):
     ds = res.to_xarray()
     assert ds["mean_size"].dims == ("time", "station", "z") and ds["outflow_grading"].dims == ("time", "z", "size")
     assert np.allclose(ds["outflow_grading"].sum("size"), res.outflow.sum(axis=-1), rtol=1e-12)
-    with pytest.raises(ValueError, match="not written in the engine's layout yet"):
-        res.write("never.h5")
+    # Written in a channel's layout (docs/flow.md), it reads back as the engine's files do.
+    out = grainca.open(res.write(tmp_path / "tracer.h5"))
+    assert out.model == "continuum" and out.stations == nc
+    assert out.station.tobytes() == ((np.arange(nc) + 0.5) * 1.0).tobytes()
+    assert out.mean_size.tobytes() == res.mean_size.tobytes()
+    assert np.array_equal(out.outflow_grading, res.outflow_grading()) and np.array_equal(
+        out.inflow_grading, res.inflow_grading())
+    assert np.array_equal(out.lattice_outflow_grading, out.outflow_grading[-1])
+    assert out.lattice.shape == (nc, len(velocity), nx) and np.isnan(out.lattice).all()
+    assert np.allclose(out.outflow_grading.sum(axis=-1), res.outflow.sum(axis=-1), rtol=1e-12)
     # stations keep their volume; the mean size is the grading's
     assert np.allclose(res.phi.sum(axis=-1), 1.0, atol=1e-14)
     assert np.allclose(res.mean_size, res.phi @ res.sizes, atol=0)

@@ -391,7 +391,36 @@ def test_the_snapshots_of_a_channel_are_its_stations_side_by_side(shapes):
     np.testing.assert_array_equal(images[1], np.log10(np.concatenate([s[0], s[1], s[2]], axis=1)))
 
 
-def test_the_continuum_front_end_refuses_a_flow_scene_it_cannot_write(flow, tmp_path):
+def test_the_continuum_front_end_writes_a_flow_scene_in_the_channels_layout(flow, tmp_path):
     r = python("-m", "grainca", flow.with_suffix(".toml"), "--model", "continuum", "-o", tmp_path / "c")
-    assert r.returncode == 2 and "[flow]" in one_error_line(r.stderr), r.stderr
-    assert not (tmp_path / "c").exists()
+    assert r.returncode == 0, r.stderr
+    assert "station 0 (x = 0.125): row mean size" in r.stdout and "station 2 (x = 0.625)" in r.stdout, r.stdout
+    data = tmp_path / "c" / "flow.h5"
+    out, ca = grainca.open(data), grainca.open(flow)
+    assert out.model == "continuum" and out.stations == NC
+    # The layout of the engine's file of the same scene: every dataset, the same shapes.
+    with h5py.File(data, "r") as f, h5py.File(flow, "r") as g:
+        assert {k: f[k].shape for k in ("mean_size", "grading", "station", "outflow_grading", "inflow_grading",
+                                        "lattice_outflow_grading", "lattice_inflow_grading", "lattice", "size")} == \
+            {k: g[k].shape for k in ("mean_size", "grading", "station", "outflow_grading", "inflow_grading",
+                                     "lattice_outflow_grading", "lattice_inflow_grading", "lattice", "size")}
+        assert f.attrs["stations"] == g.attrs["stations"] == NC
+    assert np.array_equal(out.station, ca.station) and np.array_equal(out.time, ca.time)
+    # Expected cells: every row of every station holds N_x, each row's outflow is its inflow,
+    # and as many cells have left each row as the CA's (C_i(n), exact in both).
+    assert np.allclose(out.grading.sum(axis=-1), NX, rtol=1e-12)
+    assert np.allclose(out.outflow_grading.sum(axis=-1), ca.outflow_grading.sum(axis=-1), rtol=1e-12)
+    assert (tmp_path / "c" / "flow.png").stat().st_size > 0
+    info = run("info", data)
+    assert info.returncode == 0 and "on 3 stations of 6 rows" in info.stdout, info.stdout + info.stderr
+    p = python("-m", "grainca", "plot", data, "-o", tmp_path / "figs")
+    assert p.returncode == 0, p.stderr
+    assert {"flow_stations.png", "flow_gradings.png", "flow_outflow.png"} <= {x.name for x in (tmp_path / "figs").iterdir()}
+    # A tally edited to decrease is damage, named.
+    bad = tmp_path / "bad.h5"
+    shutil.copy(data, bad)
+    with h5py.File(bad, "r+") as f:
+        f["outflow_grading"][-1] = 0.0
+    with pytest.raises(ValueError, match="bad.h5: a continuum channel's /outflow_grading or /inflow_grading "
+                                         "decreases"):
+        grainca.open(bad)

@@ -77,8 +77,19 @@ class ContinuumResult:
         ``outflow_grading`` (cumulative)."""
         if self.outflow is None:
             raise ValueError("outflow_grading: the scene has no [flow] table, so nothing flows out")
+        return self._tally_grading(self.outflow, size_edges)
+
+    def inflow_grading(self, size_edges=None) -> np.ndarray:
+        """[flow]: the expected cells of each row that have entered the first station by each
+        time, in the bins of ``size_edges`` (default the engine's), ``(T, N_z, bins)``: the
+        engine's ``inflow_grading`` (cumulative)."""
+        if self.inflow is None:
+            raise ValueError("inflow_grading: the scene has no [flow] table, so nothing flows in")
+        return self._tally_grading(self.inflow, size_edges)
+
+    def _tally_grading(self, tally, size_edges):
         edges = self.size_edges() if size_edges is None else np.asarray(size_edges, dtype=float)
-        F = self._below(self.outflow, edges, self.outflow.sum(axis=-1, keepdims=True))
+        F = self._below(tally, edges, tally.sum(axis=-1, keepdims=True))
         return np.diff(np.concatenate([np.zeros(F.shape[:-1] + (1,)), F], axis=-1), axis=-1)
 
     def size_edges(self) -> np.ndarray:
@@ -120,8 +131,6 @@ class ContinuumResult:
         return ds
 
     def write(self, path) -> str:
-        """Write the result in the engine's output layout (docs/output.md, docs/continuum.md)."""
-        if self.station is not None:
-            raise ValueError(f"{path}: a continuum result with [flow] stations is not written in the engine's "
-                             "layout yet (use to_xarray)")
+        """Write the result in the engine's output layout (docs/output.md, docs/continuum.md); with
+        [flow], a channel's layout (docs/flow.md, "Output"), its tallies in expected cells."""
         return write_result(self, path)

@@ -305,6 +305,7 @@ struct ContinuumHead {
     std::string version, form, scene_text;
     std::vector<double> time, edges;
     long long nz = 0;
+    long long stations = 0;  // a channel's ([flow]), 0 for a closed column
 };
 inline ContinuumHead read_continuum_head(const std::string& path) {
     using namespace h5;
@@ -316,6 +317,7 @@ inline ContinuumHead read_continuum_head(const std::string& path) {
     h.time = read_dataset<double>(f, "time", {-1}, path);
     h.edges = read_dataset<double>(f, "size", {-1}, path);
     h.nz = static_cast<long long>(read_dataset<double>(f, "z", {-1}, path).size());
+    if (has_attr(f, "stations")) h.stations = read_attr_scalar<std::int64_t>(f, "stations", path);
     return h;
 }
 
