@@ -17,18 +17,6 @@ namespace {
 
 using ChannelRun = gio::BasicRun<Channel>;
 
-gio::BasicRunOptions<Channel> channel_opts(volatile std::sig_atomic_t* stop, std::int64_t stop_at, int threads = 1) {
-    gio::BasicRunOptions<Channel> o;
-    o.threads = threads;
-    o.stop = stop;
-    o.observe_seconds = 0;  // observe after every step, so the stop lands where the test says
-    if (stop)
-        o.progress = [stop, stop_at](const Channel& c) {
-            if (c.steps() >= stop_at) *stop = 1;
-        };
-    return o;
-}
-
 // 3 stations of 6 x 24 cells, every rule on, records, checkpoints and snapshots: 60 steps.
 std::string flow_scene(bool comminution) {
     return std::string(R"(
@@ -71,41 +59,13 @@ std::vector<hsize_t> dims_of(hid_t f, const std::string& name) {
     return dims;
 }
 
-Lattice flow_snapshot(const std::string& path, const Scene& sc, std::size_t k) {
-    Lattice l;
-    gio::finished_snapshot(path, k, gio::lattice_shape(sc)).read_all(l);
-    return l;
-}
-
-// Two finished files of a flow scene hold the same bits: series, tallies, lattice, snapshots.
-void same_flow_files(const std::string& a, const std::string& b) {
-    const gio::RunFile x = gio::read_run_file(a), y = gio::read_run_file(b);
-    CHECK(x.status == "complete");
-    CHECK(y.status == "complete");
-    CHECK(x.scene_text == y.scene_text);
-    CHECK(x.progress.steps == y.progress.steps);
-    CHECK(x.progress.counters == y.progress.counters);
-    CHECK(x.series.counters == y.series.counters);
-    CHECK(x.series.step == y.series.step);
-    CHECK(x.series.mean_size == y.series.mean_size);
-    CHECK(x.series.grading == y.series.grading);
-    CHECK(x.series.outflow_grading == y.series.outflow_grading);
-    CHECK(x.series.inflow_grading == y.series.inflow_grading);
-    CHECK(x.outflow_now == y.outflow_now);
-    CHECK(x.inflow_now == y.inflow_now);
-    REQUIRE(x.lattice.rows() == y.lattice.rows());
-    CHECK((x.lattice == y.lattice).all());
-    REQUIRE(x.snapshot_time == y.snapshot_time);
-    for (std::size_t k = 0; k < x.snapshot_time.size(); ++k) CHECK((flow_snapshot(a, x.scene, k) == flow_snapshot(b, y.scene, k)).all());
-}
-
 }  // namespace
 
 TEST_CASE("a flow run's file has a station dimension and holds every station", "[io][flow]") {
     TempDir d;
     const std::string out = d.path + "/flow.h5";
     const Scene sc = parse_scene_text(flow_scene(true));
-    REQUIRE(ChannelRun::start(sc, out, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sc, out, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
     const gio::RunFile f = gio::read_run_file(out);
     const std::size_t nt = 13, nb = f.series.bins();  // a record every 5 steps, 0 to 60
     REQUIRE(f.series.size() == nt);
@@ -152,14 +112,14 @@ TEST_CASE("a flow run's file has a station dimension and holds every station", "
     // The last snapshot is the channel at step 30.
     Channel half(sc, 1);
     half.run_to_step(30);
-    const Lattice s1 = flow_snapshot(out, sc, 1);
+    const Lattice s1 = snapshot_of(out, sc, 1);
     for (Index c = 0; c < 3; ++c) CHECK((s1.middleRows(c * 6, 6) == half.station(c).lattice()).all());
 }
 
 TEST_CASE("without comminution, volume balances in a flow run's file bin by bin", "[io][flow]") {
     TempDir d;
     const std::string out = d.path + "/flow.h5";
-    REQUIRE(ChannelRun::start(parse_scene_text(flow_scene(false)), out, channel_opts(nullptr, 0)).run() ==
+    REQUIRE(ChannelRun::start(parse_scene_text(flow_scene(false)), out, opts<Channel>(nullptr, 0)).run() ==
             gio::RunResult::complete);
     const gio::RunFile f = gio::read_run_file(out);  // read_run_file checks the balance too: the test recomputes it
     const std::size_t nt = f.series.size(), nb = f.series.bins(), rows = 18, nz = 6;
@@ -204,7 +164,7 @@ TEST_CASE("the grading bins reach an inflow coarser than the initial column", "[
     text.replace(text.find(from), from.size(), "[initial]\nkind = \"bidisperse\"\nsmall = 0.02\nlarge = 0.05\n");
     TempDir d;
     const std::string out = d.path + "/coarse.h5";
-    REQUIRE(ChannelRun::start(parse_scene_text(text), out, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(parse_scene_text(text), out, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
     const gio::RunFile f = gio::read_run_file(out);
     const std::vector<double>& e = f.series.edges;
     REQUIRE(e.back() >= 1.0);
@@ -227,26 +187,26 @@ TEST_CASE("a flow run stopped and resumed is bit for bit the uninterrupted run",
     TempDir d;
     const Scene sc = parse_scene_text(flow_scene(true));
     const std::string full = d.path + "/full.h5", cut = d.path + "/cut.h5";
-    REQUIRE(ChannelRun::start(sc, full, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sc, full, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
     // Between records (7), on a record (25), on a checkpoint and record (40), after the last snapshot.
     for (std::int64_t stop_at : {1, 7, 25, 40, 59}) {
         INFO("stopped at step " << stop_at);
         volatile std::sig_atomic_t stop = 0;
-        REQUIRE(ChannelRun::start(sc, cut, channel_opts(&stop, stop_at)).run() == gio::RunResult::interrupted);
+        REQUIRE(ChannelRun::start(sc, cut, opts<Channel>(&stop, stop_at)).run() == gio::RunResult::interrupted);
         CHECK_FALSE(gio::exists(cut));
         const gio::RunFile ck = gio::read_run_file(gio::run_dir_of(cut) + "/checkpoint.h5");
         CHECK(ck.progress.steps == stop_at);
-        REQUIRE(ChannelRun::resume(cut, std::nullopt, channel_opts(nullptr, 0, 2)).run() == gio::RunResult::complete);
-        same_flow_files(full, cut);
+        REQUIRE(ChannelRun::resume(cut, std::nullopt, opts<Channel>(nullptr, 0, 2)).run() == gio::RunResult::complete);
+        same_files(full, cut);
         std::remove(cut.c_str());
     }
     // A finished flow run extended with --end goes on as one run to the later end.
     const std::string longer = d.path + "/longer.h5", ext = d.path + "/ext.h5";
     Scene sl = sc;
     sl.time.end = 0.8;
-    REQUIRE(ChannelRun::start(sl, longer, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
-    REQUIRE(ChannelRun::start(sc, ext, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
-    REQUIRE(ChannelRun::resume(ext, 0.8, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sl, longer, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sc, ext, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::resume(ext, 0.8, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
     const gio::RunFile a = gio::read_run_file(longer), b = gio::read_run_file(ext);
     CHECK((a.lattice == b.lattice).all());
     CHECK(a.outflow_now == b.outflow_now);
@@ -257,9 +217,9 @@ TEST_CASE("a flow run's file is the same on 1 and 2 threads", "[io][flow]") {
     TempDir d;
     const Scene sc = parse_scene_text(flow_scene(true));
     const std::string one = d.path + "/one.h5", two = d.path + "/two.h5";
-    REQUIRE(ChannelRun::start(sc, one, channel_opts(nullptr, 0, 1)).run() == gio::RunResult::complete);
-    REQUIRE(ChannelRun::start(sc, two, channel_opts(nullptr, 0, 2)).run() == gio::RunResult::complete);
-    same_flow_files(one, two);
+    REQUIRE(ChannelRun::start(sc, one, opts<Channel>(nullptr, 0, 1)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sc, two, opts<Channel>(nullptr, 0, 2)).run() == gio::RunResult::complete);
+    same_files(one, two);
 }
 
 TEST_CASE("bad flow input gets one line naming the problem", "[io][flow][bad]") {
@@ -270,10 +230,10 @@ TEST_CASE("bad flow input gets one line naming the problem", "[io][flow][bad]") 
     CHECK_THROWS_WITH(gio::Run::start(sc, out, opts(nullptr, 0)), Catch::Contains("is a channel of stations"));
     CHECK_FALSE(gio::exists(gio::run_dir_of(out)));
     // A scene without [flow] is no channel.
-    CHECK_THROWS_WITH(ChannelRun::start(parse_scene_text(mixed_scene), out, channel_opts(nullptr, 0)),
+    CHECK_THROWS_WITH(ChannelRun::start(parse_scene_text(mixed_scene), out, opts<Channel>(nullptr, 0)),
                       Catch::Contains("a channel needs a [flow] table"));
     CHECK_FALSE(gio::exists(gio::run_dir_of(out)));
-    REQUIRE(ChannelRun::start(sc, out, channel_opts(nullptr, 0)).run() == gio::RunResult::complete);
+    REQUIRE(ChannelRun::start(sc, out, opts<Channel>(nullptr, 0)).run() == gio::RunResult::complete);
     // Its lattice read as a closed column's, or with another number of stations.
     CHECK_THROWS_WITH(gio::run_lattice(out, 6, 24), Catch::Contains(out + ": dataset /lattice has 3 dimensions, expected 2"));
     CHECK_THROWS_WITH(gio::LatticeReader(gio::open_run_file(out), out, "lattice", -1, gio::LatticeShape{4, 6, 24}),

@@ -32,29 +32,6 @@ beta = 0.2
 count = 6
 )";
 
-void same_files(const std::string& a, const std::string& b) {
-    const gio::RunFile x = gio::read_run_file(a), y = gio::read_run_file(b);
-    CHECK(x.status == "complete");
-    CHECK(y.status == "complete");
-    CHECK(x.scene_text == y.scene_text);
-    CHECK(x.progress.steps == y.progress.steps);
-    CHECK(x.progress.cycles_done == y.progress.cycles_done);
-    CHECK(x.progress.counters == y.progress.counters);
-    CHECK(x.series.counters == y.series.counters);
-    CHECK((x.lattice == y.lattice).all());
-    CHECK(x.series.time == y.series.time);
-    CHECK(x.series.step == y.series.step);
-    CHECK(x.series.mean_size == y.series.mean_size);
-    CHECK(x.series.grading == y.series.grading);
-    CHECK(x.snapshot_time == y.snapshot_time);
-    Lattice sa(x.scene.lattice.nz, x.scene.lattice.nx), sb = sa;
-    for (std::size_t k = 0; k < x.snapshot_time.size(); ++k) {
-        gio::read_snapshot(a, k, sa);
-        gio::read_snapshot(b, k, sb);
-        CHECK((sa == sb).all());
-    }
-}
-
 }  // namespace
 
 TEST_CASE("a run file holds the series, the final lattice and the snapshots", "[io]") {
