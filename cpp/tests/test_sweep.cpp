@@ -2,6 +2,7 @@
 // by path or inline, and every way a sweep file is refused, by its message.
 #include <grainca/sweep.hpp>
 
+#include "sweep_base.hpp"
 #include "temp_dir.hpp"
 
 #include <catch2/catch.hpp>
@@ -14,23 +15,7 @@ using namespace grainca::test;
 
 namespace {
 
-const std::string base = R"(
-[lattice]
-nz = 4
-nx = 8
-seed = 1
-[time]
-dt = 0.01
-end = 0.1
-[initial]
-kind = "powerlaw"
-[segregation]
-k_s = 1.0
-)";
-
-Sweep expand(const std::string& sweep_table, const std::string& scene = base) {
-    return parse_sweep_text(sweep_table + scene, "test.toml");
-}
+const std::string& base = sweep_base;
 
 std::string sweep_error(const std::string& sweep_table, const std::string& scene = base) {
     try {

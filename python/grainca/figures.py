@@ -216,7 +216,8 @@ def _title(out) -> str:
     state = "" if out.status == "complete" else f", unfinished (checkpoint at t = {out.lattice_time:g})"
     nc = _stations(out)
     stations = f"{nc} station{'s' if nc > 1 else ''} of " if nc else ""
-    size = (f"continuum, form {out.form}, {stations}{sc['lattice']['nz']} rows" if _continuum(out)
+    nz = sc["lattice"]["nz"]
+    size = (f"continuum, form {out.form}, {stations}{nz} row{'s' if nz != 1 else ''}" if _continuum(out)
             else f"{stations}{sc['lattice']['nz']} x {sc['lattice']['nx']}")
     return f"{_name(out)}: {what} ({size}{state})"
 
@@ -879,10 +880,9 @@ def sweep_grid(index, path=None):
             mesh = ax.pcolormesh(t, z, mean[idx].T, shading="nearest", cmap="viridis", vmin=lo, vmax=hi, norm=norm)
         elif final is not None:
             ax.plot(final[idx], z)
-    x_units = z_units
     for ax in axes[-1, :]:
         if distance is not None:
-            ax.set_xlabel("x / H, down the slope" if x_units == "1" else f"x / H (H = {x_units}), down the slope")
+            ax.set_xlabel("x / H, down the slope" if z_units == "1" else f"x / H (H = {z_units}), down the slope")
         else:
             ax.set_xlabel(("t" if t_units == "1" else f"t (1 = {t_units})") if mean is not None else r"final $\bar s$")
     for ax in axes[:, 0]:

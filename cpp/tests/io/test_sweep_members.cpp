@@ -2,33 +2,18 @@
 // station count, so that one index stacks them.
 #include <grainca/io/sweep_dir.hpp>
 
+#include "../sweep_base.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <string>
 
 using namespace grainca;
+using namespace grainca::test;
 namespace io = grainca::io;
 
 namespace {
-
-const std::string base = R"(
-[lattice]
-nz = 4
-nx = 8
-seed = 1
-[time]
-dt = 0.01
-end = 0.1
-[initial]
-kind = "powerlaw"
-[segregation]
-k_s = 1.0
-)";
-
-Sweep expand(const std::string& sweep_table, const std::string& scene = base) {
-    return parse_sweep_text(sweep_table + scene, "test.toml");
-}
-
+const std::string& base = sweep_base;
 }  // namespace
 
 TEST_CASE("one index stacks one station count: channels of other counts are refused, invalid members aside") {
