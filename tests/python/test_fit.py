@@ -305,6 +305,30 @@ def test_a_direction_the_observations_do_not_fix_gets_an_interval_to_its_bounds(
     assert res.uncertainty["segregation.k_s"] < 0.2, str(res)
 
 
+def test_a_direction_flat_out_to_a_large_scale_keeps_that_stretch_in_its_interval():
+    # tools/fit_recovery.py's all-three case at N_z = 10 (data seed 101 at 4 N_x): the cost along D is flat
+    # within the CA's noise out to 0.4 of the range and rises only at 0.8, and the fit ends at D's lower
+    # bound. The slope of the profile's regression out to 0.8 put the curvature term at 0.1 of the range and
+    # the interval at D 0.001..0.0052, excluding the truth 0.02 (grainca 0.3.0); the term must be at least
+    # half the scale at which the cost first rises, so the interval covers the flat stretch.
+    scene = {"lattice": {"nz": 10, "nx": 200, "seed": 1}, "time": {"dt": 0.002, "end": 1.0},
+             "initial": {"kind": "powerlaw", "alpha": -2.0}, "comminution": {"k_b": 1.0, "beta": 0.2},
+             "segregation": {"k_s": 0.5}, "mixing": {"D": 0.02}}
+    params = {"comminution.k_b": (0.1, 10.0), "segregation.k_s": (0.05, 2.0), "mixing.D": (1e-3, 0.2)}
+    obs = synthetic(scene, 101, 800, times=np.linspace(0, 1, 6), sizes=np.logspace(-5, 0, 21))
+    base = copy.deepcopy(scene)
+    base["comminution"]["k_b"], base["segregation"]["k_s"], base["mixing"]["D"] = 3.0, 0.2, 0.005
+    res = grainca.fit(base, obs, params, seeds=[1000])
+    import re
+    found = [re.search(r"rises above the noise within ([0-9.e-]+) of the range.*\(([0-9.e-]+) of the range along it\)", n)
+             for n in res.notes]
+    found = [(float(m.group(1)), float(m.group(2))) for m in found if m]
+    assert found, res.notes                    # the direction is resolved only far out (else no test here)
+    assert all(reach >= scale / 2 for scale, reach in found), found
+    lo, hi = res.interval["mixing.D"]
+    assert lo <= 0.02 <= hi, (lo, hi)
+
+
 # --------------------------------------------------------------------------- #
 # Trials the engine refuses
 # --------------------------------------------------------------------------- #

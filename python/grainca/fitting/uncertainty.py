@@ -151,8 +151,12 @@ def profile(objective: Objective, curv: Curvature, est: Estimate, v: np.ndarray,
     No curvature to read there: look further along v (a profile). At scales T = 4h, 8h, ... up to the
     bounds' chord through the estimate, regress the residual vector on the distance t along v over the runs
     at t = 0, +-2h, +-T/2, +-T, and take the first scale at which the slope is resolved above the noise (the
-    same test); its se along v, (b^T V b) / (b^T b)^2 with b the noise-corrected slope, but at least 2h, is
-    the curvature term along v. If no scale resolves it, nothing says where along v, inside the bounds, the
+    same test); its se along v, (b^T V b) / (b^T b)^2 with b the noise-corrected slope, but at least 2h and
+    at least T/2, is the curvature term along v. T/2 because out to +-T/2 the cost did not change beyond the
+    noise (the scale before did not resolve it), so nothing there tells one position along v from another,
+    and the slope of a regression out to +-T, steep where the cost finally rises, says nothing of where in
+    that flat stretch the optimum is (without the floor the all-three case at N_z = 10 reported D = 0.001
+    in 0.001..0.0052 for a truth of 0.02, its cost flat within the noise out to 0.4 of the range). If no scale resolves it, nothing says where along v, inside the bounds, the
     optimum is: the term is the distance to the farther end of the chord, and the interval of a coefficient
     along v spans its bounds. (With +- 2h alone, the all-three case of docs/fitting.md reported
     D = 0.0056 +- 0.0064 for a truth of 0.02; with the chord alone, k_b, which lies a little along that
@@ -181,7 +185,7 @@ def profile(objective: Objective, curv: Curvature, est: Estimate, v: np.ndarray,
             b_v = coef[1]
             lam_v = float(b_v @ b_v) - float(np.sum(nse)) * M1[1, 1]
             if lam_v > float(np.sum(nse)) * M1[1, 1]:
-                reach = min(chord, max(2 * h, math.sqrt(float(np.sum(var * b_v ** 2))) / lam_v))
+                reach = min(chord, max(2 * h, T / 2, math.sqrt(float(np.sum(var * b_v ** 2))) / lam_v))
                 scale_found = T
                 break
         if T >= chord:
@@ -196,7 +200,8 @@ def profile(objective: Objective, curv: Curvature, est: Estimate, v: np.ndarray,
                                f"range along it)")
     else:
         objective.notes.append(f"{unresolved}; along it the cost rises above the noise within {scale_found:.2g} "
-                               f"of the range, and its curvature term is the standard error read there "
+                               f"of the range, and its curvature term is the standard error read there, but at "
+                               f"least half that distance, over which the cost is flat within the noise "
                                f"({reach:.2g} of the range along it): it is weakly determined by these "
                                "observations")
     return reach
