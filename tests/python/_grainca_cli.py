@@ -290,6 +290,20 @@ def read_all(path) -> dict:
     return out
 
 
+def datasets(path) -> dict:
+    """Every dataset of an HDF5 file by name: its dtype, shape and bytes (strings as their repr)."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                a = obj[...]
+                out[name] = (a.dtype.str, a.shape, a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()))
+        f.visititems(visit)
+    return out
+
+
 def assert_identical(a, b) -> None:
     x, y = read_all(a), read_all(b)
     assert x.keys() == y.keys()

@@ -9,23 +9,11 @@ from pathlib import Path
 import pytest
 
 import grainca
-from _grainca_cli import run
+from _grainca_cli import datasets, run
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.3.0"
 
 h5py = pytest.importorskip("h5py")
-
-
-def _datasets(path):
-    """Every dataset's dtype, shape and bytes."""
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset):
-                a = obj[...]
-                out[name] = (a.dtype.str, a.shape, a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()))
-        f.visititems(visit)
-    return out
 
 
 def test_the_fixture_drew_segregation_by_events():
@@ -45,7 +33,7 @@ def test_a_file_of_0_3_0_resumes_to_its_own_bits(tmp_path, threads):
     shutil.copyfile(FIXTURES / "events_half.h5", half)
     r = run("resume", half, "--end", "0.4", "-q", "--threads", str(threads))
     assert r.returncode == 0, r.stderr
-    got, want = _datasets(half), _datasets(FIXTURES / "events_full.h5")
+    got, want = datasets(half), datasets(FIXTURES / "events_full.h5")
     assert set(want) <= set(got), sorted(set(want) - set(got))
     differ = [k for k in want if got[k] != want[k]]
     assert not differ, f"the resumed file differs from 0.3.0's in {differ}"
@@ -56,6 +44,6 @@ def test_python_resumes_a_file_of_0_3_0_to_its_own_bits(tmp_path):
     half = tmp_path / "half.h5"
     shutil.copyfile(FIXTURES / "events_half.h5", half)
     grainca.resume(half, end=0.4, threads=1, progress=False)
-    got, want = _datasets(half), _datasets(FIXTURES / "events_full.h5")
+    got, want = datasets(half), datasets(FIXTURES / "events_full.h5")
     differ = [k for k in want if got.get(k) != want[k]]
     assert not differ, f"the resumed file differs from 0.3.0's in {differ}"

@@ -11,7 +11,7 @@ import pytest
 
 import grainca
 from grainca import _core
-from _grainca_cli import one_error_line, run
+from _grainca_cli import datasets, one_error_line, run
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v0.2.0"
 
@@ -46,13 +46,8 @@ snapshots = [0.5]
 def _datasets_and_attributes(path):
     """Every dataset's bytes and every attribute of a file but those that hold (or check) the
     scene's text, which names its substep_k."""
-    out = {}
+    out = datasets(path)
     with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset):
-                a = obj[...]
-                out[name] = (a.dtype.str, a.shape, a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()))
-        f.visititems(visit)
         for k, v in f.attrs.items():
             if k not in ("scene", "scene_crc32", "strings_crc32"):
                 out["@" + k] = repr(v)
