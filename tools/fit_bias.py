@@ -12,12 +12,15 @@ k_s = 1, D = 0.05, row means at t = 0.1, .., 1: 200 numbers):
    its standard error, on 200 points (about 200 +- 20 where the layouts agree);
 2. the resolution: N_x = 200 against the data's N_x = 800 (a quarter of the seeds);
 3. the test's power: the same chi^2 between the truth and D 5 % and 10 % low, k_s 3 % low;
-4. the estimator: `grainca.fit` (CA, no bootstrap) started at the truth, on noise-free data
+4. the estimator: `grainca.fit` (CA, no bootstrap) of the truth's scene (its scan picks the
+   start), on noise-free data
    (the mean of 64 data seeds at N_x = 800), with `--fits` model seeds one at a time and
    with four model seeds a fit: the mean of ln(estimate / truth) and its standard error;
 5. the cost the fit minimises, averaged over 30 model seeds, along ln D at the true k_s;
 6. the same cost of each of those 30 seeds on a grid in (ln k_s, ln D) around the truth,
-   and the mean of the grid points where each is least: the estimator without an optimiser.
+   and the mean of the grid points where each is least (the estimator without an
+   optimiser), against grainca.fit of each seed alone (by default, and from the truth
+   with no scan), with the cost at the fit's answer above the grid's least.
 Prints what it finds; nothing asserts.
 """
 
@@ -57,6 +60,10 @@ def chi2(a, b):
     v = a.var(0, ddof=1) / len(a) + b.var(0, ddof=1) / len(b)
     ok = v > 0
     return float((d[ok] ** 2 / v[ok]).sum()), int(ok.sum())
+
+
+def truth_values():
+    return {k: SCENE[k.split(".")[0]][k.split(".")[1]] for k in PARAMS}
 
 
 def fits_from_truth(data, nfit, per_fit):
@@ -101,7 +108,8 @@ def main(argv=None) -> int:
             "mean_size": np.mean([np.asarray(grainca.observe(
                 {**copy.deepcopy(SCENE), "lattice": {**SCENE["lattice"], "seed": 500 + s, "nx": 800}},
                 TIMES)["mean_size"]) for s in range(64)], axis=0)}
-    print("4. fits from the truth on noise-free data (64 data seeds at N_x = 800):", flush=True)
+    print("4. fits of the truth's scene (the scan picks the start) on noise-free data (64 data seeds at N_x = 800):",
+          flush=True)
     print(f"   {nfit} fits, one model seed each: " + fits_from_truth(data, nfit, 1), flush=True)
     nfit4 = max(2 * nfit // 3, 3)
     print(f"   {nfit4} fits, four model seeds each: " + fits_from_truth(data, nfit4, 4), flush=True)
@@ -112,19 +120,39 @@ def main(argv=None) -> int:
                        - flat) ** 2).sum() for m in range(30 if not a.quick else 3)]) for g in grid]
     print("   along ln(D / truth) at the true k_s: " + ", ".join(f"{g:+.2f}: {c:.5f}" for g, c in zip(grid, cost)),
           flush=True)
-    gk, gd = np.linspace(-0.10, 0.06, 9), np.linspace(-0.40, 0.25, 27)
-    best = []
+    gk, gd = np.linspace(-0.10, 0.06, 17), np.linspace(-0.40, 0.25, 27)
+    obs = {"time": np.asarray(TIMES), "z": data["z"], "mean_size": data["mean_size"]}
+
+    def cost_at(seed, lk, ld):
+        return ((means(seed, 200, segregation={"k_s": float(SCENE["segregation"]["k_s"] * np.exp(lk))},
+                       mixing={"D": float(SCENE["mixing"]["D"] * np.exp(ld))}).ravel() - flat) ** 2).sum()
+
+    rows = {"grid": [], "fit": [], "fit from the truth, no scan": []}
+    above = {k: [] for k in rows if k != "grid"}
     for m in range(30 if not a.quick else 2):
-        c = np.array([[((means(31 + 1000 * m, 200, segregation={"k_s": float(SCENE["segregation"]["k_s"] * np.exp(x))},
-                               mixing={"D": float(SCENE["mixing"]["D"] * np.exp(y))}).ravel() - flat) ** 2).sum()
-                       for y in gd] for x in gk])
+        seed = 31 + 1000 * m
+        c = np.array([[cost_at(seed, x, y) for y in gd] for x in gk])
         i, j = np.unravel_index(c.argmin(), c.shape)
-        best.append((gk[i], gd[j]))
-    best = np.array(best)
-    se = best.std(axis=0, ddof=1) / np.sqrt(len(best))
-    print(f"6. each seed's least cost on a {len(gk)} x {len(gd)} grid (steps 0.02 in ln k_s, 0.025 in ln D), "
-          f"{len(best)} seeds: ln(k_s / truth) {best[:, 0].mean():+.4f} +- {se[0]:.4f}, "
-          f"ln(D / truth) {best[:, 1].mean():+.4f} +- {se[1]:.4f}")
+        rows["grid"].append((gk[i], gd[j]))
+        for label, kw in (("fit", {}), ("fit from the truth, no scan",
+                                         {"scan": 0, "start": truth_values()})):
+            res = grainca.fit(copy.deepcopy(SCENE), obs, PARAMS, model="ca", seeds=[seed], bootstrap=0, **kw)
+            lk = np.log(res.values["segregation.k_s"] / SCENE["segregation"]["k_s"])
+            ld = np.log(res.values["mixing.D"] / SCENE["mixing"]["D"])
+            rows[label].append((lk, ld))
+            above[label].append(cost_at(seed, lk, ld) - c.min())
+    print(f"6. each of {len(rows['grid'])} model seeds' least cost on a {len(gk)} x {len(gd)} grid (steps 0.01 in "
+          "ln k_s, 0.025 in ln D), against the fit of that seed alone:", flush=True)
+    for label, v in rows.items():
+        v = np.array(v)
+        se = v.std(axis=0, ddof=1) / np.sqrt(len(v))
+        extra = ""
+        if label in above:
+            d = np.array(above[label])
+            extra = (f"; its cost above the grid's least by {d.mean():.4f} +- {d.std(ddof=1) / np.sqrt(len(d)):.4f} "
+                     f"(above it for {int((d > 0).sum())} of {len(d)} seeds)")
+        print(f"   {label}: ln(k_s / truth) {v[:, 0].mean():+.4f} +- {se[0]:.4f}, "
+              f"ln(D / truth) {v[:, 1].mean():+.4f} +- {se[1]:.4f}{extra}", flush=True)
     print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
 
