@@ -72,22 +72,29 @@ def class_edges(v, classes, up):
     return np.exp(lo + (q + (1.0 if up else 0.0)) * w)
 
 
+def rates(L, scene):
+    """k_s |gdot| dt / dz (gdot = 1), c_max, and each pair of rows' inverse shared mean."""
+    seg = scene["segregation"]
+    m = L.mean(axis=1)
+    return seg["k_s"] * L.shape[0] * scene["time"]["dt"], seg.get("c_max", 0.2), 1.0 / (0.5 * (m[:-1] + m[1:]))
+
+
+def substep_k(c_pair, c_max):
+    """A pair of rows' k_P for its largest c: the engine's power of two, and exact ceil(c / c_max)."""
+    exact = max(1, math.ceil(c_pair / c_max))
+    return 1 << (exact - 1).bit_length(), exact
+
+
 def state_counts(L, scene, classes):
     nz, nx = L.shape
-    seg = scene["segregation"]
-    c_max = seg.get("c_max", 0.2)
-    kdt = seg["k_s"] * nz * scene["time"]["dt"]  # k_s |gdot| dt / dz with gdot = 1
-    m = L.mean(axis=1)
+    kdt, c_max, invs = rates(L, scene)
     out = {"swaps": 0.0, "pair_substeps_pow2": 0, "pair_substeps_exact": 0}
     bounds = {"pair-row": None, "chunk 128": 128, "chunk 64": 64, f"{classes} size classes": "class"}
     for b in bounds:
         out[b] = {"candidates": 0.0, "dense_pairs": 0.0}
     for lo in range(nz - 1):
-        x, y = L[lo], L[lo + 1]
-        inv = 1.0 / (0.5 * (m[lo] + m[lo + 1]))
-        c_step = pair_c(x, y, kdt, inv)
-        k_exact = max(1, math.ceil(c_step.max() / c_max))
-        k = 1 << (k_exact - 1).bit_length()  # the smallest power of two >= k_exact
+        x, y, inv = L[lo], L[lo + 1], invs[lo]
+        k, k_exact = substep_k(pair_c(x, y, kdt, inv).max(), c_max)
         out["pair_substeps_pow2"] += k
         out["pair_substeps_exact"] += k_exact
         ks = kdt / k  # each of the k sub-steps at dt / k, on this state
@@ -107,13 +114,9 @@ def state_counts(L, scene, classes):
 
 def pair_k(L, scene):
     """k_P of each pair of rows on state L: a power of two (the engine's) and exact."""
-    nz = L.shape[0]
-    seg = scene["segregation"]
-    kdt = seg["k_s"] * nz * scene["time"]["dt"]
-    m = L.mean(axis=1)
-    exact = np.array([max(1, math.ceil(pair_c(L[i], L[i + 1], kdt, 1.0 / (0.5 * (m[i] + m[i + 1]))).max()
-                                       / seg.get("c_max", 0.2))) for i in range(nz - 1)])
-    return np.array([1 << (int(k) - 1).bit_length() for k in exact]), exact
+    kdt, c_max, invs = rates(L, scene)
+    ks = [substep_k(pair_c(L[i], L[i + 1], kdt, invs[i]).max(), c_max) for i in range(L.shape[0] - 1)]
+    return np.array([k for k, _ in ks]), np.array([e for _, e in ks])
 
 
 def substeps_over(scene, spans, every, threads):

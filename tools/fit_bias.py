@@ -66,8 +66,7 @@ def truth_values():
     return {k: SCENE[k.split(".")[0]][k.split(".")[1]] for k in PARAMS}
 
 
-def fits_from_truth(data, nfit, per_fit):
-    obs = {"time": np.asarray(TIMES), "z": data["z"], "mean_size": data["mean_size"]}
+def fits_from_truth(obs, nfit, per_fit):
     ln_k, ln_d = [], []
     for m in range(nfit):
         res = grainca.fit(copy.deepcopy(SCENE), obs, PARAMS, model="ca",
@@ -103,30 +102,30 @@ def main(argv=None) -> int:
         other = stack(range(4 * 10**6 + 1, 4 * 10**6 + n + 1), **tables)
         c, k = chi2(truth, other)
         print(f"   truth against {label}: chi^2 {c:.1f} on {k}", flush=True)
-    first = grainca.observe({**copy.deepcopy(SCENE), "lattice": {**SCENE["lattice"], "seed": 500, "nx": 800}}, TIMES)
-    data = {"z": np.asarray(first["z"]),
-            "mean_size": np.mean([np.asarray(grainca.observe(
-                {**copy.deepcopy(SCENE), "lattice": {**SCENE["lattice"], "seed": 500 + s, "nx": 800}},
-                TIMES)["mean_size"]) for s in range(64)], axis=0)}
-    print("4. fits of the truth's scene (the scan picks the start) on noise-free data (64 data seeds at N_x = 800):",
-          flush=True)
-    print(f"   {nfit} fits, one model seed each: " + fits_from_truth(data, nfit, 1), flush=True)
-    nfit4 = max(2 * nfit // 3, 3)
-    print(f"   {nfit4} fits, four model seeds each: " + fits_from_truth(data, nfit4, 4), flush=True)
-    print("5. the cost (sum of squared differences of the row means), averaged over 30 model seeds,", flush=True)
-    grid = np.linspace(-0.4, 0.2, 13)
-    flat = data["mean_size"][1:].ravel()
-    cost = [np.mean([((means(31 + 1000 * m, 200, mixing={"D": float(SCENE["mixing"]["D"] * np.exp(g))}).ravel()
-                       - flat) ** 2).sum() for m in range(30 if not a.quick else 3)]) for g in grid]
-    print("   along ln(D / truth) at the true k_s: " + ", ".join(f"{g:+.2f}: {c:.5f}" for g, c in zip(grid, cost)),
-          flush=True)
-    gk, gd = np.linspace(-0.10, 0.06, 17), np.linspace(-0.40, 0.25, 27)
-    obs = {"time": np.asarray(TIMES), "z": data["z"], "mean_size": data["mean_size"]}
+    # data without noise of their own: the mean of 64 data seeds at the data's N_x
+    runs = [grainca.observe({**copy.deepcopy(SCENE), "lattice": {**SCENE["lattice"], "seed": 500 + s, "nx": 800}}, TIMES)
+            for s in range(64)]
+    obs = {"time": np.asarray(TIMES), "z": np.asarray(runs[0]["z"]),
+           "mean_size": np.mean([np.asarray(r["mean_size"]) for r in runs], axis=0)}
+    flat = obs["mean_size"][1:].ravel()
 
     def cost_at(seed, lk, ld):
+        """The cost the fit minimises (up to a constant factor) of model seed `seed` at ln(k_s / truth) = lk,
+        ln(D / truth) = ld."""
         return ((means(seed, 200, segregation={"k_s": float(SCENE["segregation"]["k_s"] * np.exp(lk))},
                        mixing={"D": float(SCENE["mixing"]["D"] * np.exp(ld))}).ravel() - flat) ** 2).sum()
 
+    print("4. fits of the truth's scene (the scan picks the start) on noise-free data (64 data seeds at N_x = 800):",
+          flush=True)
+    print(f"   {nfit} fits, one model seed each: " + fits_from_truth(obs, nfit, 1), flush=True)
+    nfit4 = max(2 * nfit // 3, 3)
+    print(f"   {nfit4} fits, four model seeds each: " + fits_from_truth(obs, nfit4, 4), flush=True)
+    print("5. the cost (sum of squared differences of the row means), averaged over 30 model seeds,", flush=True)
+    grid = np.linspace(-0.4, 0.2, 13)
+    cost = [np.mean([cost_at(31 + 1000 * m, 0.0, g) for m in range(30 if not a.quick else 3)]) for g in grid]
+    print("   along ln(D / truth) at the true k_s: " + ", ".join(f"{g:+.2f}: {c:.5f}" for g, c in zip(grid, cost)),
+          flush=True)
+    gk, gd = np.linspace(-0.10, 0.06, 17), np.linspace(-0.40, 0.25, 27)
     rows = {"grid": [], "fit": [], "fit from the truth, no scan": []}
     above = {k: [] for k in rows if k != "grid"}
     for m in range(30 if not a.quick else 2):

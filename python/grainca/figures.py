@@ -218,7 +218,7 @@ def _title(out) -> str:
     stations = f"{nc} station{'s' if nc > 1 else ''} of " if nc else ""
     nz = sc["lattice"]["nz"]
     size = (f"continuum, form {out.form}, {stations}{nz} row{'s' if nz != 1 else ''}" if _continuum(out)
-            else f"{stations}{sc['lattice']['nz']} x {sc['lattice']['nx']}")
+            else f"{stations}{nz} x {sc['lattice']['nx']}")
     return f"{_name(out)}: {what} ({size}{state})"
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -319,7 +320,6 @@ def test_a_direction_flat_out_to_a_large_scale_keeps_that_stretch_in_its_interva
     base = copy.deepcopy(scene)
     base["comminution"]["k_b"], base["segregation"]["k_s"], base["mixing"]["D"] = 3.0, 0.2, 0.005
     res = grainca.fit(base, obs, params, seeds=[1000])
-    import re
     found = [re.search(r"rises above the noise within ([0-9.e-]+) of the range.*\(([0-9.e-]+) of the range along it\)", n)
              for n in res.notes]
     found = [(float(m.group(1)), float(m.group(2))) for m in found if m]

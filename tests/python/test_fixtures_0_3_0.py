@@ -25,6 +25,12 @@ def test_the_fixture_drew_segregation_by_events():
     assert out.counters["segregation_swaps"][-1] > 0 and out.steps == 800
 
 
+def _differs_from_0_3_0(half):
+    """The datasets of 0.3.0's run to t = 0.4 that the resumed `half` lacks or holds other bytes of."""
+    got, want = datasets(half), datasets(FIXTURES / "events_full.h5")
+    return [k for k in want if got.get(k) != want[k]]
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_file_of_0_3_0_resumes_to_its_own_bits(tmp_path, threads):
     """0.3.0's half-way file, resumed by this version to 0.3.0's end, has every dataset of
@@ -33,9 +39,7 @@ def test_a_file_of_0_3_0_resumes_to_its_own_bits(tmp_path, threads):
     shutil.copyfile(FIXTURES / "events_half.h5", half)
     r = run("resume", half, "--end", "0.4", "-q", "--threads", str(threads))
     assert r.returncode == 0, r.stderr
-    got, want = datasets(half), datasets(FIXTURES / "events_full.h5")
-    assert set(want) <= set(got), sorted(set(want) - set(got))
-    differ = [k for k in want if got[k] != want[k]]
+    differ = _differs_from_0_3_0(half)
     assert not differ, f"the resumed file differs from 0.3.0's in {differ}"
 
 
@@ -44,6 +48,5 @@ def test_python_resumes_a_file_of_0_3_0_to_its_own_bits(tmp_path):
     half = tmp_path / "half.h5"
     shutil.copyfile(FIXTURES / "events_half.h5", half)
     grainca.resume(half, end=0.4, threads=1, progress=False)
-    got, want = datasets(half), datasets(FIXTURES / "events_full.h5")
-    differ = [k for k in want if got.get(k) != want[k]]
+    differ = _differs_from_0_3_0(half)
     assert not differ, f"the resumed file differs from 0.3.0's in {differ}"

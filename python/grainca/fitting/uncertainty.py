@@ -156,8 +156,8 @@ def profile(objective: Objective, curv: Curvature, est: Estimate, v: np.ndarray,
     noise (the scale before did not resolve it), so nothing there tells one position along v from another,
     and the slope of a regression out to +-T, steep where the cost finally rises, says nothing of where in
     that flat stretch the optimum is (without the floor the all-three case at N_z = 10 reported D = 0.001
-    in 0.001..0.0052 for a truth of 0.02, its cost flat within the noise out to 0.4 of the range). If no scale resolves it, nothing says where along v, inside the bounds, the
-    optimum is: the term is the distance to the farther end of the chord, and the interval of a coefficient
+    in 0.001..0.0052 for a truth of 0.02, its cost flat within the noise out to 0.4 of the range). If no
+    scale resolves it, nothing says where along v, inside the bounds, the optimum is: the term is the distance to the farther end of the chord, and the interval of a coefficient
     along v spans its bounds. (With +- 2h alone, the all-three case of docs/fitting.md reported
     D = 0.0056 +- 0.0064 for a truth of 0.02; with the chord alone, k_b, which lies a little along that
     direction, got +- 0.9 where the gradings fix it to +- 0.1.) Adds a note saying which it was.
